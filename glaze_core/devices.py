@@ -1,0 +1,35 @@
+"""Device selection: 'auto' means the first CUDA device when present, else the CPU."""
+
+from __future__ import annotations
+
+import os
+
+import warp as wp
+
+from .errors import GlazeError
+
+
+def resolve_device(name: str) -> wp.context.Device:
+    """Return the Warp device for a config's ``simulation.device``."""
+    init()
+    if name == "auto":
+        return wp.get_device("cuda:0" if wp.is_cuda_available() else "cpu")
+    if name.startswith("cuda") and not wp.is_cuda_available():
+        raise GlazeError(f"simulation.device: {name!r} requested but no CUDA device is available "
+                         "(use 'cpu' or 'auto')")
+    try:
+        return wp.get_device(name)
+    except (RuntimeError, ValueError) as exc:
+        raise GlazeError(f"simulation.device: {name!r}: {exc}") from None
+
+
+def init() -> None:
+    """Initialise Warp quietly (set ``GLAZE_WARP_VERBOSE=1`` to see its module-load lines)."""
+    wp.config.quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+    wp.init()
+
+
+def available_devices() -> list[str]:
+    """Names of every device present ('cpu' always), for tests that run kernels everywhere."""
+    init()
+    return [d.alias for d in wp.get_devices()]

@@ -1,0 +1,55 @@
+"""From a scene file (or document) to a finished run: the code behind ``glaze run``."""
+
+from __future__ import annotations
+
+from importlib import metadata
+from pathlib import Path
+
+from .config import SceneConfig, load_config, parse_document
+from .output import HDF5Writer, HDF5WriterParams
+from .pipeline import Plan, plan
+from .plugins import Registry, default_registry
+from .scheduler import Simulation
+
+
+def glaze_version() -> str:
+    try:
+        return metadata.version("glaze")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
+        return "0+unknown"
+
+
+def resolve_scene_path(name_or_path: str | None, registry: Registry | None = None) -> Path:
+    """A file path, or the name of a scene a plugin ships (``None`` = ``default``)."""
+    reg = registry or default_registry()
+    if name_or_path is None:
+        name_or_path = "default"
+    p = Path(name_or_path)
+    if p.exists() or p.suffix in (".toml", ".json") or "/" in str(name_or_path):
+        return p
+    if name_or_path in reg.scenes:
+        return Path(reg.scenes[name_or_path])
+    return p  # missing: load_config reports "no such file" naming it
+
+
+def plan_file(path: str | Path, registry: Registry | None = None) -> Plan:
+    """Load, validate and assemble (without allocating) a scene file."""
+    cfg = load_config(path)
+    return plan(cfg, registry, source=str(path))
+
+
+def simulation_from_plan(p: Plan) -> Simulation:
+    """Allocate the plan's state and attach the HDF5 writer its ``[output]`` asks for."""
+    extra = []
+    out = p.output_path()
+    if out is not None:
+        wparams = HDF5WriterParams(path=str(out), every=p.config.output.every, fields=p.config.output.fields)
+        extra.append(HDF5Writer(wparams, p.config.model_dump_json(), glaze_version()))
+    return Simulation(p, extra_observers=extra)
+
+
+def simulate(config: SceneConfig | dict, registry: Registry | None = None, base_dir: str | Path | None = None
+             ) -> Simulation:
+    """Assemble a simulation from a config object or a plain dict (notebooks, tests)."""
+    cfg = config if isinstance(config, SceneConfig) else parse_document(config)
+    return simulation_from_plan(plan(cfg, registry, base_dir=base_dir))

@@ -1,0 +1,84 @@
+"""The stage contract.
+
+A stage implementation fills one *slot* of the time step (``exchange``, ``conduction``,
+``emit``, ``p2g``, ``forces``, ``projection``, ``g2p``, ``advect``, ``sticking``,
+``freeze``, ...). It is a subclass of :class:`Stage` with:
+
+- ``slot`` and ``name`` (class attributes; ``(slot, name)`` is unique among all plugins),
+- ``Params``: a :class:`~glaze_core.model.StageParams` model of its parameters,
+- ``reads`` and ``writes``: the field names it uses (see ``glaze_core.fields``); an
+  instance may narrow or widen them in ``__init__`` from its parameters,
+- ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
+  build kernels, precompute constants (host work is allowed here),
+- ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
+  allocation, no Python loop over particles), so that a whole substep can be captured
+  in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
+- optionally ``diagnostics(state)``: host-side numbers (solver residual, energy...)
+  read between steps by observers, never inside a step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import warp as wp
+
+from .grid import Grid
+from .materials import Materials
+from .model import StageParams
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What a stage knows about the run at assembly.
+
+    ``dt``: the substep length [s] (fixed for the run); ``particle_radius`` [m];
+    ``capacity``: particle-store slots; ``seed``: the run's base seed (a stage derives
+    its own stream from it and its index); ``scene``: free-form scene facts a builder
+    publishes (e.g. rain rate) for stages that need them.
+    """
+
+    grid: Grid
+    device: wp.context.Device
+    dt: float
+    capacity: int
+    particle_radius: float
+    materials: Materials
+    seed: int
+    index: int = 0
+    scene: dict[str, Any] = field(default_factory=dict)
+
+
+class Stage:
+    """Base class of stage implementations (see the module docstring for the contract)."""
+
+    slot: ClassVar[str] = ""
+    name: ClassVar[str] = ""
+    Params: ClassVar[type[StageParams]] = StageParams
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+
+    def __init__(self, params: StageParams, ctx: StageContext):
+        self.params = params
+        self.ctx = ctx
+
+    def setup(self, state) -> None:  # noqa: B027 - optional hook with a no-op default
+        """Allocate scratch and precompute, once, after the state is allocated."""
+
+    def step(self, state) -> None:
+        """Advance by one substep of ``ctx.dt`` with Warp launches only."""
+        raise NotImplementedError(f"stage {self.slot}/{self.name} does not implement step()")
+
+    def diagnostics(self, state) -> dict[str, float]:
+        """Host-side figures for observers (called between steps, may read back)."""
+        return {}
+
+    @classmethod
+    def summary(cls) -> str:
+        """First line of the class docstring."""
+        return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+    @property
+    def key(self) -> str:
+        return f"{self.slot}/{self.name}"

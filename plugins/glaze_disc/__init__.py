@@ -1,0 +1,21 @@
+"""The paper's disc heat validation (§4, Fig. 4–6, Table 1).
+
+A 2-D square domain (one cell thick) with a disc in its centre; cells outside the disc
+are held at ``T_boundary``; the disc starts at ``T_disc``. ``disc_error`` compares the
+run against the exact Bessel-series solution of the heat equation on the disc.
+"""
+
+from glaze_core import hookimpl
+
+from .builder import DiscScene
+from .observer import DiscError
+
+
+@hookimpl
+def glaze_scene_builders():
+    return [DiscScene]
+
+
+@hookimpl
+def glaze_observers():
+    return [DiscError]
