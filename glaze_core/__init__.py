@@ -6,19 +6,23 @@ Public API for plugin authors and notebooks::
     from glaze_core import SceneBuilderAPI, simulate, load_config
 """
 
-from .builder import SceneBuilderAPI
-from .config import SceneConfig, load_config
-from .errors import ConfigError, GlazeError, PluginError, SimulationError
-from .fields import FieldSpec
-from .grid import Grid
-from .hookspecs import hookimpl, hookspec
-from .materials import Material, Materials
-from .model import StageParams, StrictModel
-from .observers import Observer
-from .runner import simulate
-from .scene import SceneBuilder
-from .stage import Stage, StageContext
-from .state import State
+from .devices import quiet_warp
+
+quiet_warp()
+
+from .builder import SceneBuilderAPI  # noqa: E402
+from .config import SceneConfig, load_config  # noqa: E402
+from .errors import ConfigError, GlazeError, PluginError, SimulationError  # noqa: E402
+from .fields import FieldSpec  # noqa: E402
+from .grid import Grid  # noqa: E402
+from .hookspecs import hookimpl, hookspec  # noqa: E402
+from .materials import Material, Materials  # noqa: E402
+from .model import StageParams, StrictModel  # noqa: E402
+from .observers import Observer  # noqa: E402
+from .runner import simulate  # noqa: E402
+from .scene import SceneBuilder  # noqa: E402
+from .stage import Stage, StageContext  # noqa: E402
+from .state import State  # noqa: E402
 
 __all__ = [
     "ConfigError", "FieldSpec", "GlazeError", "Grid", "Material", "Materials", "Observer", "PluginError",

@@ -23,9 +23,13 @@ def resolve_device(name: str) -> wp.context.Device:
         raise GlazeError(f"simulation.device: {name!r}: {exc}") from None
 
 
-def init() -> None:
-    """Initialise Warp quietly (set ``GLAZE_WARP_VERBOSE=1`` to see its module-load lines)."""
+def quiet_warp() -> None:
+    """Silence Warp's start-up and module-load lines (``GLAZE_WARP_VERBOSE=1`` keeps them)."""
     wp.config.quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+
+
+def init() -> None:
+    """Initialise Warp (once)."""
     wp.init()
 
 
