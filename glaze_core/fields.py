@@ -69,4 +69,6 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec("cell_T", "cell", wp.float32, "K", "temperature of the grid medium (air) in each cell"),
     FieldSpec("cell_T_fixed", "cell", wp.uint8, "1",
               "1 where the cell temperature is a held (Dirichlet) boundary value, 0 where it evolves"),
+    FieldSpec("cell_phi", "cell", wp.float32, "m",
+              "signed distance to the surface where held temperatures apply: < 0 in free cells, > 0 in held ones"),
 )

@@ -25,7 +25,7 @@ class DiscScene(SceneBuilder):
 
     def __init__(self, params: DiscParams):
         super().__init__(params)
-        self.provides = ("cell_T", "cell_T_fixed") + (
+        self.provides = ("cell_T", "cell_T_fixed", "cell_phi") + (
             ("particle_x", "particle_T", "particle_phase") if params.particles else ())
 
     def particle_count(self, ctx) -> int:
@@ -54,6 +54,7 @@ class DiscScene(SceneBuilder):
         inside = r < self.params.radius
         state.set_field("cell_T", np.where(inside, self.params.T_disc, self.params.T_boundary))
         state.set_field("cell_T_fixed", (~inside).astype(np.uint8))
+        state.set_field("cell_phi", r - self.params.radius)
         n = self.params.particles
         if n:
             state.set_particles(particle_x=self.particle_positions(grid),

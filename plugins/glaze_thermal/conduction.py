@@ -3,7 +3,11 @@
 The 7-point Laplacian on cells (2-D scenes, one cell thick, get no z-neighbours);
 cells marked in ``cell_T_fixed`` hold their value (Dirichlet); domain walls are either
 insulated (zero flux) or held at ``wall_temperature`` (the wall sits on the boundary
-face, half a cell from the cell centre).
+face, half a cell from the cell centre). With ``held_boundary = "subcell"`` the held value
+applies on the surface φ = 0 of the signed-distance field ``cell_phi`` (negative in free
+cells, positive in held ones) instead of at the held cell's centre: the free–held link
+gets the weight 1/θ, θ = φ_i/(φ_i − φ_j) ∈ [0.01, 1] (Gibou et al. 2002), which makes a
+curved held boundary second-order accurate instead of first-order (staircase).
 
 - ``crank_nicolson`` (θ = ½, second order in time, A-stable) and ``backward_euler``
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
@@ -34,6 +38,8 @@ class ConductionParams(StageParams):
                                       description="thermal diffusivity a [m²/s]; default: the medium's k/(ρc)")
     walls: Literal["insulated", "held"] = Field("insulated", description="domain-wall condition")
     wall_temperature: float = Field(273.15, gt=0.0, le=2000.0, description="temperature of held walls [K]")
+    held_boundary: Literal["cell", "subcell"] = Field(
+        "cell", description="where a held cell's value applies: its centre, or the surface cell_phi = 0")
 
 
 class ImplicitParams(ConductionParams):
@@ -50,13 +56,18 @@ class ExplicitParams(ConductionParams):
     safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep")
 
 
+THETA_MIN = wp.constant(0.01)
+
+
 @wp.func
 def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held: int, T_wall: float,
-                  use_fixed_as_zero: int, fixed: wp.array3d(dtype=wp.uint8)):
-    """Σ over the 6 neighbours of (T_j − T_i), with held walls counted at distance h/2 (weight 2).
+                  use_fixed_as_zero: int, fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
+                  subcell: int):
+    """Σ over the 6 neighbours of w_ij (T_j − T_i) and Σ w_ij (the diagonal), in units of 1/h².
 
-    With ``use_fixed_as_zero`` the neighbour values of held cells and walls are taken as 0
-    (the operator on increments). Returns (sum, diagonal count)."""
+    w = 1 between cells, 2 to a held wall (the wall is h/2 away), 1/θ to a held cell with
+    ``subcell`` on. With ``use_fixed_as_zero`` the values of held cells and walls are taken
+    as 0 (the operator on increments)."""
     nx = T.shape[0]
     ny = T.shape[1]
     nz = T.shape[2]
@@ -87,10 +98,19 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
                 q = kk
             if q >= 0 and q < n:
                 Tj = T[ii, jj, kk]
-                if use_fixed_as_zero != 0 and fixed[ii, jj, kk] != wp.uint8(0):
-                    Tj = 0.0
-                s += Tj - Ti
-                d += 1.0
+                wgt = float(1.0)
+                if fixed[ii, jj, kk] != wp.uint8(0):
+                    if use_fixed_as_zero != 0:
+                        Tj = 0.0
+                    if subcell != 0:
+                        pi = phi[i, j, k]
+                        pj = phi[ii, jj, kk]
+                        theta = float(1.0)
+                        if pi < 0.0 and pj > 0.0:
+                            theta = wp.clamp(pi / (pi - pj), THETA_MIN, 1.0)
+                        wgt = 1.0 / theta
+                s += wgt * (Tj - Ti)
+                d += wgt
             elif held != 0 and n > 1:
                 Tw = T_wall
                 if use_fixed_as_zero != 0:
@@ -101,8 +121,8 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
 
 
 @wp.kernel
-def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), s: float, theta: float,
-            held: int, T_wall: float, delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
+def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
+            subcell: int, s: float, theta: float, held: int, T_wall: float, delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
             z: wp.array3d(dtype=wp.float32), p: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
             scal: wp.array(dtype=wp.float64)):
     i, j, k = wp.tid()
@@ -113,7 +133,7 @@ def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), 
         p[i, j, k] = 0.0
         diag[i, j, k] = 1.0
         return
-    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed)
+    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed, phi, subcell)
     b = s * nd[0]
     dg = 1.0 + theta * s * nd[1]
     diag[i, j, k] = dg
@@ -135,13 +155,14 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 
 
 @wp.kernel
-def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), s: float, theta: float, held: int,
+def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
+             subcell: int, s: float, theta: float, held: int,
              Ap: wp.array3d(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
     i, j, k = wp.tid()
     if fixed[i, j, k] != wp.uint8(0):
         Ap[i, j, k] = 0.0
         return
-    nd = neighbour_sum(p, i, j, k, held, 0.0, 1, fixed)
+    nd = neighbour_sum(p, i, j, k, held, 0.0, 1, fixed, phi, subcell)
     v = p[i, j, k] - theta * s * nd[0]
     Ap[i, j, k] = v
     wp.atomic_add(scal, 1, wp.float64(p[i, j, k]) * wp.float64(v))
@@ -192,13 +213,13 @@ def add_increment(T: wp.array3d(dtype=wp.float32), delta: wp.array3d(dtype=wp.fl
 
 
 @wp.kernel
-def explicit_step(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), s: float, held: int,
-                  T_wall: float, T_out: wp.array3d(dtype=wp.float32)):
+def explicit_step(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
+                  subcell: int, s: float, held: int, T_wall: float, T_out: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
     if fixed[i, j, k] != wp.uint8(0):
         T_out[i, j, k] = T[i, j, k]
         return
-    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed)
+    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed, phi, subcell)
     T_out[i, j, k] = T[i, j, k] + s * nd[0]
 
 
@@ -206,6 +227,19 @@ class _Conduction(Stage):
     slot = "conduction"
     reads = ("cell_T", "cell_T_fixed")
     writes = ("cell_T",)
+
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        self.subcell = 1 if params.held_boundary == "subcell" else 0
+        if self.subcell:
+            self.reads = (*self.reads, "cell_phi")
+
+    def phi(self, state) -> wp.array:
+        """The signed-distance field, or the held mask as a dummy argument when subcell is off."""
+        return state.cell_phi if self.subcell else self._no_phi
+
+    def setup(self, state) -> None:
+        self._no_phi = wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
 
     @property
     def diffusivity(self) -> float:
@@ -225,6 +259,7 @@ class _ThetaConduction(_Conduction):
     theta = 0.5
 
     def setup(self, state) -> None:
+        super().setup(state)
         dev, shape = self.ctx.device, self.ctx.grid.shape
         self._work = {n: wp.zeros(shape, dtype=wp.float32, device=dev) for n in ("delta", "r", "z", "p", "Ap", "diag")}
         self.scal = wp.zeros(4, dtype=wp.float64, device=dev)
@@ -239,16 +274,17 @@ class _ThetaConduction(_Conduction):
         w, dev, shape = self._work, self.ctx.device, self.ctx.grid.shape
         T, fixed, th = state.cell_T, state.cell_T_fixed, self.theta
         self.scal.zero_()
-        wp.launch(cg_init, dim=shape, inputs=[T, fixed, self.s, th, self.held, self.params.wall_temperature,
+        wp.launch(cg_init, dim=shape, inputs=[T, fixed, self.phi(state), self.subcell, self.s, th, self.held, self.params.wall_temperature,
                                               w["delta"], w["r"], w["z"], w["p"], w["diag"], self.scal], device=dev)
         wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.abs2], device=dev)
-        wp.capture_while(self.active, self._iterate, fixed=fixed)
+        wp.capture_while(self.active, self._iterate, fixed=fixed, phi=self.phi(state))
         wp.launch(add_increment, dim=shape, inputs=[T, w["delta"]], device=dev)
 
-    def _iterate(self, fixed) -> None:
+    def _iterate(self, fixed, phi) -> None:
         """One preconditioned CG iteration (4 launches)."""
         w, dev, shape, th = self._work, self.ctx.device, self.ctx.grid.shape, self.theta
-        wp.launch(cg_apply, dim=shape, inputs=[w["p"], fixed, self.s, th, self.held, w["Ap"], self.scal], device=dev)
+        wp.launch(cg_apply, dim=shape, inputs=[w["p"], fixed, phi, self.subcell, self.s, th, self.held, w["Ap"],
+                                               self.scal], device=dev)
         wp.launch(cg_update, dim=shape, inputs=[w["p"], w["Ap"], w["diag"], w["delta"], w["r"], w["z"], self.scal],
                   device=dev)
         wp.launch(cg_direction, dim=shape, inputs=[w["z"], w["p"], self.scal], device=dev)
@@ -283,6 +319,9 @@ class ExplicitEulerConduction(_Conduction):
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
+        if self.subcell:
+            raise ValueError("held_boundary = 'subcell' is supported by the implicit schemes only "
+                             "(its 1/θ weights can make the explicit limit arbitrarily small)")
         c_max = (3 if self.held else 2) * max(self.dims, 1)
         self.dt_limit = ctx.grid.cell_size**2 / (self.diffusivity * c_max)
         n = max(1, math.ceil(ctx.dt / (self.params.safety * self.dt_limit)))
@@ -292,14 +331,15 @@ class ExplicitEulerConduction(_Conduction):
         self.substeps = n
 
     def setup(self, state) -> None:
+        super().setup(state)
         self.tmp = wp.zeros(self.ctx.grid.shape, dtype=wp.float32, device=self.ctx.device)
         self.s = (self.ctx.dt / self.substeps) * self.diffusivity / self.ctx.grid.cell_size**2
 
     def step(self, state) -> None:
         for _ in range(self.substeps):
             wp.launch(explicit_step, dim=self.ctx.grid.shape,
-                      inputs=[state.cell_T, state.cell_T_fixed, self.s, self.held, self.params.wall_temperature,
-                              self.tmp], device=self.ctx.device)
+                      inputs=[state.cell_T, state.cell_T_fixed, self._no_phi, 0, self.s, self.held,
+                              self.params.wall_temperature, self.tmp], device=self.ctx.device)
             wp.copy(state.cell_T, self.tmp)
 
     def diagnostics(self, state) -> dict[str, float]:

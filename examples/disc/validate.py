@@ -1,0 +1,131 @@
+"""The paper's disc validation (§4, Fig. 6, Table 1) and a grid-refinement study.
+
+Runs ``grid.toml`` (grid-only method) and ``particles.toml`` (particles + grid) as
+shipped, then both methods on 25², 50², 100², 200² cells (h = 4, 2, 1, 0.5 mm; the
+particle count grows with the cell count, 1000 at 50², and the particle radius with h,
+so the particles' volume fraction stays 5.2 %) to t = 1186 s (τ = a t/R0² = 0.1), and
+writes to ``--out`` (default ``out/disc``):
+
+- ``fig6_rmse.csv`` / ``fig6_rmse.png``: RMSE [K] against the exact solution over time,
+- ``table1.md``: time per step of both methods (median, device-synchronised),
+- ``convergence.csv`` / ``convergence.png``: RMSE at τ = 0.1 against h, with the observed
+  order p from a least-squares fit of log RMSE = p log h + c.
+
+Usage: ``python examples/disc/validate.py [--device cpu] [--sizes 25 50 100 200] [--out DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from glaze_core import simulate
+from glaze_core.config import read_document
+
+HERE = Path(__file__).parent
+BOX = 0.1  # domain edge [m]
+T_REFINE = 1186.0  # [s], τ = 0.1 for a = 1.349e-7 m²/s and R0 = 0.04 m
+
+
+def run(doc: dict, device: str, steps: int | None = None):
+    doc = copy.deepcopy(doc)
+    doc["simulation"]["device"] = device
+    if steps is not None:
+        doc["simulation"]["steps"] = steps
+    doc.pop("output", None)
+    for ob in doc.get("observers", []):
+        ob["params"] = {}
+    sim = simulate(doc)
+    summary = sim.run(progress=False)
+    disc = next(ob for ob in sim.observers if ob.name == "disc_error")
+    return summary, disc.table
+
+
+def refined(doc: dict, n: int) -> dict:
+    doc = copy.deepcopy(doc)
+    h = BOX / n
+    doc["grid"]["shape"] = [n, n, 1]
+    doc["grid"]["cell_size"] = h
+    doc["simulation"]["steps"] = int(round(T_REFINE / doc["simulation"]["dt"]))
+    if doc["scene"]["params"].get("particles"):
+        count = int(round(1000 * (n / 50) ** 2))
+        doc["scene"]["params"]["particles"] = count
+        doc["particles"] = {"capacity": count, "radius": 0.0005 * 50 / n}
+    return doc
+
+
+def order(h: np.ndarray, err: np.ndarray) -> float:
+    return float(np.polyfit(np.log(h), np.log(err), 1)[0])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[25, 50, 100, 200])
+    ap.add_argument("--out", default="out/disc")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    docs = {"grid": read_document(HERE / "grid.toml"), "particles": read_document(HERE / "particles.toml")}
+
+    curves, timing = {}, {}
+    for method, doc in docs.items():
+        summary, table = run(doc, args.device)
+        curves[method] = table
+        timing[method] = (summary["ms_per_step_median"], summary["device"])
+    with open(out / "fig6_rmse.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["time_s", "grid_rmse_K", "particles_rmse_K"])
+        for a, b in zip(curves["grid"], curves["particles"]):
+            w.writerow([a[0], a[1], b[2]])
+    from glaze_disc.plot import plot_rmse
+
+    plot_rmse({"grid only (cells)": curves["grid"][:, :2], "particles + grid (particles)": curves["particles"][:, [0, 2]]},
+              str(out / "fig6_rmse.png"), title="disc validation, 50x50 cells, 1000 particles (paper Fig. 6)")
+    (out / "table1.md").write_text(
+        "| method | cells | particles | ms per step | device |\n|---|---|---|---|---|\n"
+        f"| grid only | 50x50 | - | {timing['grid'][0]:.3f} | {timing['grid'][1]} |\n"
+        f"| particles + grid | 50x50 | 1000 | {timing['particles'][0]:.3f} | {timing['particles'][1]} |\n")
+
+    rows = []
+    for n in args.sizes:
+        for method, doc in docs.items():
+            summary, table = run(refined(doc, n), args.device)
+            col = 1 if method == "grid" else 2
+            rows.append({"method": method, "cells_per_side": n, "h_m": BOX / n, "rmse_K": float(table[-1, col]),
+                         "ms_per_step": summary["ms_per_step_median"]})
+            print(json.dumps(rows[-1]))
+    with open(out / "convergence.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    orders = {}
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4), dpi=120)
+    for method in docs:
+        h = np.array([r["h_m"] for r in rows if r["method"] == method])
+        e = np.array([r["rmse_K"] for r in rows if r["method"] == method])
+        orders[method] = order(h, e) if len(h) > 1 else float("nan")
+        ax.loglog(h * 1e3, e, "o-", label=f"{method} (order {orders[method]:.2f})")
+    ax.set_xlabel("cell size h [mm]")
+    ax.set_ylabel("RMSE at τ = 0.1 [K]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "convergence.png")
+    (out / "convergence.json").write_text(json.dumps({"orders": orders, "rows": rows}, indent=2))
+    print((out / "table1.md").read_text())
+    print("observed convergence orders:", json.dumps(orders))
+
+
+if __name__ == "__main__":
+    main()
