@@ -1,0 +1,59 @@
+"""Shared fixtures: devices to run kernels on, small scene documents, a CLI runner."""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from glaze_core.config import read_document
+from glaze_core.devices import available_devices
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+DEVICES = available_devices()
+
+
+def pytest_generate_tests(metafunc):
+    """Every test taking a ``device`` argument runs on every device present (CPU always)."""
+    if "device" in metafunc.fixturenames:
+        metafunc.parametrize("device", DEVICES)
+
+
+def small_disc(n: int = 16, particles: int = 0, steps: int = 5, dt: float = 10.0, **conduction) -> dict:
+    """The disc validation on an n×n grid (a few steps), as a config document."""
+    doc = read_document(EXAMPLES / "disc" / ("particles.toml" if particles else "grid.toml"))
+    doc = copy.deepcopy(doc)
+    doc["simulation"].update(steps=steps, dt=dt, device="cpu", timing=False)
+    doc["grid"] = {"shape": [n, n, 1], "cell_size": 0.1 / n}
+    doc["observers"] = []
+    doc.pop("output", None)
+    if particles:
+        doc["scene"]["params"]["particles"] = particles
+        doc["particles"] = {"capacity": particles, "radius": 0.0005 * 50 / n}
+    for st in doc["pipeline"]:
+        if st["slot"] == "conduction":
+            st["params"].update(conduction)
+    return doc
+
+
+@pytest.fixture
+def disc_doc():
+    return small_disc
+
+
+def run_glaze(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+    """Run the installed ``glaze`` CLI in a subprocess (a fresh plugin registry)."""
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "glaze_core.cli", *args], cwd=cwd, env=full_env,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture
+def glaze_cli():
+    return run_glaze
