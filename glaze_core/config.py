@@ -34,7 +34,7 @@ class SimulationConfig(StrictModel):
 
     device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$",
                         description="'auto' (CUDA when present, else CPU), 'cpu', 'cuda' or 'cuda:N'")
-    dt: float = Field(gt=0.0, le=60.0, description="time step [s]")
+    dt: float = Field(gt=0.0, le=1.0e6, description="time step [s] (0 < dt ≤ 1e6)")
     substeps: int = Field(1, ge=1, le=100_000, description="substeps per step; the stages advance by dt/substeps")
     steps: int = Field(ge=0, le=100_000_000, description="number of steps to run")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="base seed of every random stream (deterministic runs)")

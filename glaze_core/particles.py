@@ -1,0 +1,169 @@
+"""Particle-store utilities shared by stages: removal with on-device compaction.
+
+The particle store has a fixed capacity (``particles.capacity``); live particles occupy
+slots ``[0, particle_count[0])``. A stage that removes particles (they left the domain,
+evaporated, were merged...) must keep that invariant without reallocating and without a
+host read-back, so that the substep stays capturable as a CUDA graph.
+
+:class:`ParticleCompactor` does this:
+
+1. the stage marks particles to remove by writing ``0`` into ``compactor.keep[i]``
+   (``keep`` is all ones between compactions; :func:`remove_particle` is a ``wp.func``
+   doing it from inside any kernel);
+2. ``compactor.compact()`` builds ``flag[i] = keep[i]`` for live slots (0 beyond the
+   count), an exclusive prefix sum ``offset`` of the flags (``wp.utils.array_scan``,
+   capturable), moves every allocated particle field (``state.specs`` with location
+   ``particle``, whatever its dtype) so that survivor ``i`` lands in slot ``offset[i]``
+   (order preserved), sets ``particle_count[0]`` to the survivors and adds the number
+   of removed particles to the global field ``particles_removed`` (and their mass to
+   ``particles_removed_mass`` when a ``particle_mass`` field [kg] is allocated), then
+   resets ``keep`` to ones.
+
+Every kernel is launched over the capacity and returns early for free slots or when no
+particle was marked (a device flag), so a step without removals costs one flag pass and
+one scan. Stage-private per-particle scratch arrays are *not* moved: keep per-particle
+data that must survive a step in declared fields.
+
+Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` hook; the
+``glaze_flip`` plugin does) — each shape (1,):
+
+- ``particles_removed`` [1] int32: particles removed from the store since the start.
+- ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from .fields import FieldSpec
+
+REMOVED_COUNT = "particles_removed"
+REMOVED_MASS = "particles_removed_mass"
+MASS_FIELD = "particle_mass"
+
+STORE_FIELDS: tuple[FieldSpec, ...] = (
+    FieldSpec(REMOVED_COUNT, "global", wp.int32, "1",
+              "particles removed from the store since the start of the run (left the domain, ...)"),
+    FieldSpec(REMOVED_MASS, "global", wp.float32, "kg",
+              "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
+)
+
+
+@wp.func
+def remove_particle(keep: wp.array(dtype=wp.int32), i: int):
+    """Mark live particle ``i`` for removal at the next ``ParticleCompactor.compact()``."""
+    keep[i] = 0
+
+
+@wp.kernel
+def flag_survivors(keep: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                   flag: wp.array(dtype=wp.int32), any_removed: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    f = int(0)
+    if i < count[0]:
+        f = 1
+        if keep[i] == 0:
+            f = 0
+            any_removed[0] = 1
+    flag[i] = f
+
+
+@wp.kernel
+def accumulate_removed_mass(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                            mass: wp.array(dtype=wp.float32), removed_mass: wp.array(dtype=wp.float32)):
+    i = wp.tid()
+    if i < count[0] and flag[i] == 0:
+        wp.atomic_add(removed_mass, 0, mass[i])
+
+
+@wp.kernel
+def finish_compaction(flag: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                      count: wp.array(dtype=wp.int32), removed: wp.array(dtype=wp.int32), last: int):
+    survivors = offset[last] + flag[last]
+    removed[0] = removed[0] + (count[0] - survivors)
+    count[0] = survivors
+
+
+@wp.kernel
+def scatter_survivors(src: wp.array(dtype=Any), flag: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                      any_removed: wp.array(dtype=wp.int32), dst: wp.array(dtype=Any)):
+    i = wp.tid()
+    if any_removed[0] == 0:
+        return
+    if flag[i] != 0:
+        dst[offset[i]] = src[i]
+
+
+@wp.kernel
+def gather_survivors(src: wp.array(dtype=Any), count: wp.array(dtype=wp.int32),
+                     any_removed: wp.array(dtype=wp.int32), dst: wp.array(dtype=Any)):
+    i = wp.tid()
+    if any_removed[0] == 0:
+        return
+    if i < count[0]:
+        dst[i] = src[i]
+
+
+@wp.kernel
+def reset_keep(keep: wp.array(dtype=wp.int32), any_removed: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    keep[i] = 1
+    if i == 0:
+        any_removed[0] = 0
+
+
+class ParticleCompactor:
+    """Removes marked particles and compacts the store on the device (see the module docstring).
+
+    Build it in a stage's ``setup(state)`` (it allocates: ``keep``, ``flag``, ``offset``
+    int32 of shape (capacity,), one scratch array per particle dtype); call
+    ``compact()`` from ``step``. The removed count goes to ``particles_removed`` when
+    that field is allocated (list it in the stage's ``writes``), and to the compactor's
+    own counter ``removed_total`` otherwise.
+    """
+
+    def __init__(self, state):
+        self.state = state
+        self.device = state.device
+        cap = state.capacity
+        self.capacity = cap
+        self.keep = wp.ones(max(cap, 1), dtype=wp.int32, device=self.device)
+        self.flag = wp.zeros(max(cap, 1), dtype=wp.int32, device=self.device)
+        self.offset = wp.zeros(max(cap, 1), dtype=wp.int32, device=self.device)
+        self.any_removed = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self.removed_total = (state.fields[REMOVED_COUNT] if state.has(REMOVED_COUNT)
+                              else wp.zeros(1, dtype=wp.int32, device=self.device))
+        self.removed_mass = state.fields[REMOVED_MASS] if state.has(REMOVED_MASS) else None
+        self.mass = state.fields[MASS_FIELD] if state.has(MASS_FIELD) else None
+        self.particle_fields = [arr for name, arr in state.fields.items()
+                                if state.specs[name].location == "particle"]
+        self._scratch: dict[Any, wp.array] = {}
+        for arr in self.particle_fields:
+            if arr.dtype not in self._scratch:
+                self._scratch[arr.dtype] = wp.zeros(max(cap, 1), dtype=arr.dtype, device=self.device)
+                # explicit overloads, created at assembly so nothing is compiled while a graph is captured
+                typed = wp.array(dtype=arr.dtype)
+                wp.overload(scatter_survivors, {"src": typed, "dst": typed})
+                wp.overload(gather_survivors, {"src": typed, "dst": typed})
+
+    def compact(self) -> None:
+        """Remove the marked particles and compact the survivors (Warp launches only)."""
+        cap, dev, st = self.capacity, self.device, self.state
+        if cap == 0:
+            return
+        wp.launch(flag_survivors, dim=cap, inputs=[self.keep, st.particle_count, self.flag, self.any_removed],
+                  device=dev)
+        wp.utils.array_scan(self.flag, self.offset, inclusive=False)
+        if self.mass is not None and self.removed_mass is not None:
+            wp.launch(accumulate_removed_mass, dim=cap,
+                      inputs=[self.flag, st.particle_count, self.mass, self.removed_mass], device=dev)
+        wp.launch(finish_compaction, dim=1,
+                  inputs=[self.flag, self.offset, st.particle_count, self.removed_total, cap - 1], device=dev)
+        for arr in self.particle_fields:
+            tmp = self._scratch[arr.dtype]
+            wp.launch(scatter_survivors, dim=cap, inputs=[arr, self.flag, self.offset, self.any_removed, tmp],
+                      device=dev)
+            wp.launch(gather_survivors, dim=cap, inputs=[tmp, st.particle_count, self.any_removed, arr], device=dev)
+        wp.launch(reset_keep, dim=cap, inputs=[self.keep, self.any_removed], device=dev)

@@ -1,0 +1,113 @@
+"""Thermal stages on every device: energy conservation, stability, accuracy against the exact disc solution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glaze_core import ConfigError, simulate
+
+from .conftest import small_disc
+
+
+def _energy(sim) -> float:
+    """Σ C_p (T_p − 273.15 K) + Σ C_c (T_c − 273.15 K) [J], in float64."""
+    st, ex = sim.state, sim.stages[0]
+    C_p = ex.C.numpy()[st.live_particles("particle_phase")].astype(np.float64)
+    Tp = st.live_particles("particle_T").astype(np.float64) - 273.15
+    Tc = st.cell_T.numpy().astype(np.float64) - 273.15
+    return float(np.sum(C_p * Tp) + ex.C_cell * np.sum(Tc))
+
+
+@pytest.mark.parametrize("dt", [1.0, 1.0e5])
+def test_exchange_conserves_energy_and_is_monotone(device, dt):
+    doc = small_disc(n=16, particles=200, steps=3, dt=dt)
+    doc["simulation"]["device"] = device
+    doc["pipeline"] = [{"slot": "exchange", "impl": "fourier"}]
+    sim = simulate(doc)
+    sim.state.cell_T_fixed.zero_()  # no reservoir: a closed system
+    rng = np.random.default_rng(1)
+    T0 = rng.uniform(250.0, 300.0, 200).astype(np.float32)
+    T = sim.state.particle_T.numpy()
+    T[:200] = T0
+    sim.state.particle_T.assign(T)
+    e0 = _energy(sim)
+    sim.run(progress=False)
+    Tp = sim.state.live_particles("particle_T")
+    assert np.isfinite(Tp).all()
+    scale = float(np.sum(sim.stages[0].C.numpy()[3] * np.abs(T0 - 273.15)))
+    assert abs(_energy(sim) - e0) <= 1e-4 * scale
+    assert Tp.min() >= 250.0 - 1e-3 and Tp.max() <= 300.0 + 1e-3
+    assert np.std(Tp) < np.std(T0)  # heat really moved
+
+
+def _disc_rmse(n: int, impl: str, device: str, dt: float = 10.0, steps: int = 40, **params) -> tuple[float, dict]:
+    doc = small_disc(n=n, steps=steps, dt=dt, **params)
+    doc["simulation"]["device"] = device
+    doc["pipeline"][0]["impl"] = impl
+    if impl == "explicit_euler":
+        doc["pipeline"][0]["params"].pop("tolerance")
+    doc["observers"] = [{"name": "disc_error", "params": {}}]
+    sim = simulate(doc)
+    summary = sim.run(progress=False)
+    return summary["disc.rmse_cells_final_K"], summary
+
+
+@pytest.mark.parametrize("impl", ["crank_nicolson", "backward_euler"])
+def test_implicit_conduction_converges_second_order_in_space(device, impl):
+    """Sub-cell held boundary: the grid method's error falls ~4x per halving of h."""
+    coarse, _ = _disc_rmse(16, impl, device, dt=4.0, steps=100)
+    fine, summary = _disc_rmse(32, impl, device, dt=4.0, steps=100)
+    assert fine < 0.05  # K, on a 10 K contrast
+    assert coarse / fine > 2.8
+    key = f"conduction/{impl}.cg_iterations_last"
+    assert 0 < summary[key] < 200
+
+
+def test_subcell_boundary_beats_staircase(device):
+    staircase, _ = _disc_rmse(32, "crank_nicolson", device, dt=4.0, steps=100, held_boundary="cell")
+    subcell, _ = _disc_rmse(32, "crank_nicolson", device, dt=4.0, steps=100)
+    assert staircase > 5 * subcell
+
+
+def test_explicit_substeps_and_matches_implicit(device):
+    err_explicit, summary = _disc_rmse(24, "explicit_euler", device, dt=40.0, steps=10, held_boundary="cell")
+    assert summary["conduction/explicit_euler.substeps"] > 1  # 40 s is beyond its limit here
+    err_cn, _ = _disc_rmse(24, "crank_nicolson", device, dt=40.0, steps=10, held_boundary="cell")
+    assert abs(err_explicit - err_cn) < 0.05
+
+
+def test_explicit_refuses_beyond_limit_when_asked():
+    doc = small_disc(n=24, dt=40.0)
+    doc["pipeline"][0] = {"slot": "conduction", "impl": "explicit_euler", "params": {"beyond_limit": "refuse"}}
+    with pytest.raises(ConfigError, match=r"pipeline\[0\].*stability limit"):
+        simulate(doc)
+
+
+@pytest.mark.parametrize("impl", ["crank_nicolson", "backward_euler"])
+def test_implicit_stable_at_huge_dt(device, impl):
+    doc = small_disc(n=16, steps=5, dt=1.0e6)
+    doc["simulation"]["device"] = device
+    doc["pipeline"][0]["impl"] = impl
+    sim = simulate(doc)
+    free = sim.state.cell_T_fixed.numpy() == 0
+    norms = []
+    for _ in range(5):
+        norms.append(np.linalg.norm(sim.state.cell_T.numpy()[free] - 273.15))
+        sim.step()
+    T = sim.state.cell_T.numpy()
+    assert np.isfinite(T).all()
+    assert all(b <= a * (1 + 1e-4) for a, b in zip(norms, norms[1:]))  # A-stable: no growth
+    if impl == "backward_euler":  # L-stable and monotone: straight to the steady state
+        assert np.abs(T - 273.15).max() < 1e-2
+
+
+def test_particles_follow_exact_solution(device):
+    """Particle + grid method: particles track the exact solution within the paper's error level."""
+    doc = small_disc(n=32, particles=400, steps=60, dt=20.0)
+    doc["simulation"]["device"] = device
+    doc["observers"] = [{"name": "disc_error", "params": {}}]
+    summary = simulate(doc).run(progress=False)
+    # K on a 10 K contrast; measured 0.32 K (CPU, 32², 400 particles), largest near the held boundary
+    assert summary["disc.rmse_particles_final_K"] < 0.6
+    assert summary["disc.rmse_cells_final_K"] < 0.3  # measured 0.14 K (CPU, 32², 400 particles)
