@@ -1,0 +1,146 @@
+"""Assembly: only the fields a scene needs, the Python builder API, determinism, timing, progress."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+import warp as wp
+
+from glaze_core import SceneBuilder, SceneBuilderAPI, SimulationError, Stage, hookimpl, simulate
+from glaze_core.plugins import Registry
+from glaze_core.progress import Progress
+
+from .conftest import small_disc
+
+
+@wp.kernel
+def _drift(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), dx: wp.vec3):
+    i = wp.tid()
+    if i < count[0]:
+        x[i] = x[i] + dx
+
+
+class Drift(Stage):
+    """Moves every particle by a fixed offset (test stage without temperature)."""
+
+    slot = "advect"
+    name = "test_drift"
+    reads = ("particle_x",)
+    writes = ("particle_x",)
+
+    def step(self, state):
+        wp.launch(_drift, dim=state.capacity, inputs=[state.particle_x, state.particle_count, wp.vec3(0.001, 0, 0)],
+                  device=self.ctx.device)
+
+
+class Dots(SceneBuilder):
+    """Ten particles in a row (test builder)."""
+
+    name = "test_dots"
+    provides = ("particle_x",)
+
+    def particle_count(self, ctx):
+        return 10
+
+    def build(self, state, ctx):
+        state.set_particles(particle_x=np.stack([np.linspace(0.01, 0.05, 10), np.full(10, 0.02),
+                                                 np.full(10, 0.005)], axis=1))
+
+
+def _registry():
+    reg = Registry()
+    reg.load_entry_points(autoload=False)
+    reg.register(types.SimpleNamespace(glaze_stages=hookimpl(lambda: [Drift]),
+                                       glaze_scene_builders=hookimpl(lambda: [Dots])), "testplugin")
+    return reg
+
+
+def test_scene_without_thermal_stage_allocates_no_temperature(device):
+    sim = (SceneBuilderAPI(dt=0.1, steps=3, grid=(8, 8, 1), cell_size=0.01, device=device)
+           .particles(capacity=16).scene("test_dots").stage("advect", "test_drift").build(registry=_registry()))
+    sim.run(progress=False)
+    assert set(sim.state.fields) == {"particle_x"}
+    with pytest.raises(AttributeError, match="'cell_T' is not allocated"):
+        _ = sim.state.cell_T
+    x = sim.state.live_particles("particle_x")
+    assert np.allclose(x[:, 0], np.linspace(0.01, 0.05, 10) + 0.003, atol=1e-6)
+
+
+def test_builder_api_document_equals_file_form():
+    api = (SceneBuilderAPI(dt=10.0, steps=2, grid=(8, 8, 1), cell_size=0.0125, device="cpu")
+           .scene("disc", radius=0.04, T_disc=283.15, T_boundary=273.15)
+           .stage("conduction", "crank_nicolson", tolerance=1e-6))
+    doc = api.document()
+    assert doc["pipeline"] == [{"slot": "conduction", "impl": "crank_nicolson", "params": {"tolerance": 1e-6}}]
+    summary = api.build().run(progress=False)
+    assert summary["steps"] == 2
+
+
+def test_runs_are_deterministic():
+    results = []
+    for _ in range(2):
+        sim = simulate(small_disc(n=16, particles=300, steps=8))
+        sim.run(progress=False)
+        results.append((sim.state.cell_T.numpy().copy(), sim.state.live_particles("particle_T").copy()))
+    assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
+
+
+def test_timing_reports_every_stage():
+    doc = small_disc(n=16, particles=100, steps=3)
+    doc["simulation"]["timing"] = True
+    summary = simulate(doc).run(progress=False)
+    assert set(summary["stage_ms_per_substep"]) == {"exchange/fourier", "conduction/crank_nicolson"}
+    assert all(v > 0 for v in summary["stage_ms_per_substep"].values())
+    assert summary["ms_per_step_median"] > 0
+
+
+def test_substeps_divide_dt():
+    doc = small_disc(n=16, steps=2, dt=20.0)
+    doc["simulation"]["substeps"] = 4
+    sim = simulate(doc)
+    assert sim.stages[0].ctx.dt == 5.0
+    assert sim.run(progress=False)["simulated_time_s"] == 40.0
+
+
+class NanDots(Dots):
+    """Like Dots, with one NaN position (test builder)."""
+
+    name = "test_nan_dots"
+
+    def build(self, state, ctx):
+        super().build(state, ctx)
+        x = state.particle_x.numpy()
+        x[4, 1] = np.nan
+        state.particle_x.assign(x)
+
+
+def test_nan_in_initial_state_is_named():
+    reg = _registry()
+    reg.register(types.SimpleNamespace(glaze_scene_builders=hookimpl(lambda: [NanDots])), "nanplugin")
+    api = (SceneBuilderAPI(dt=0.1, steps=3, grid=(8, 8, 1), cell_size=0.01, device="cpu")
+           .particles(capacity=16).scene("test_nan_dots").stage("advect", "test_drift"))
+    with pytest.raises(SimulationError, match="particle_x.*initial state.*test_nan_dots"):
+        api.build(registry=reg)
+
+
+def test_nan_during_run_is_named():
+    sim = simulate(small_disc(n=8, steps=3))
+    T = sim.state.cell_T.numpy()
+    T[3, 3, 0] = np.nan
+    sim.state.cell_T.assign(T)
+    with pytest.raises(SimulationError, match=r"cell_T.*after step"):
+        sim.run(progress=False)
+
+
+def test_progress_silent_when_not_a_terminal(capsys):
+    p = Progress(10, 1.0)  # stderr is captured: not a TTY
+    p.update(5)
+    p.close()
+    assert capsys.readouterr().err == ""
+    p = Progress(10, 1.0, enabled=True, hz=1e9)
+    p.update(5)
+    p.close()
+    err = capsys.readouterr().err
+    assert "step 5/10" in err and "ETA" in err and "t = 5 s" in err
