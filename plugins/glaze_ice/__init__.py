@@ -1,1 +1,25 @@
-"""Glaze physics stages (paper §3.1–3.2.3): rain emission, sticking, heat-balance freezing, melting."""
+"""Glaze physics stages (paper §3.1–3.2.3): rain emission, sticking, heat-balance freezing, melting.
+
+Registered through the ``glaze`` entry point ``ice``. See ``docs/ice.md``.
+"""
+
+from glaze_core import hookimpl
+
+from .builders import BUILDERS
+from .emit import MarshallPalmerRain
+from .fields import ICE_FIELDS
+
+
+@hookimpl
+def glaze_fields():
+    return list(ICE_FIELDS)
+
+
+@hookimpl
+def glaze_stages():
+    return [MarshallPalmerRain]
+
+
+@hookimpl
+def glaze_scene_builders():
+    return list(BUILDERS)

@@ -1,0 +1,173 @@
+"""Scene builders of the glaze scenes: weather (air, rain, wind) plus solid objects as particles.
+
+Every builder sets the air temperature of every cell (``cell_T``; held as a reservoir
+when ``hold_air`` is on, the default: the open sky around a branch does not warm up from
+a few drops freezing), places the object's particles as SOLID at ``T_solid`` with mass
+ρ_solid·4/3·π·r_d³ (``materials.solid``), and publishes the weather as scene facts that
+the ice stages use when their own parameters are left unset: ``T_air``, ``T_rain``,
+``rain_rate``, ``wind``, ``up`` (+y).
+
+- ``rain_box``: weather only, no object.
+- ``cylinder``: a circular cylinder along z (a horizontal wire or branch in a 2-D x-y scene).
+- ``branch``: tubes of one radius along one or more polylines (bent or forked branch).
+- ``mesh``: particles sampled on (and inside) a closed triangle mesh from an OBJ file.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from glaze_core import SceneBuilder, StageParams
+from glaze_core.phases import SOLID
+
+from . import geometry
+
+Vec3 = tuple[float, float, float]
+
+
+class WeatherParams(StageParams):
+    T_air: float = Field(268.15, gt=150.0, le=400.0, description="air temperature [K]")
+    T_solid: float | None = Field(None, gt=150.0, le=400.0, description="initial object temperature [K] "
+                                                                        "(default T_air)")
+    T_rain: float | None = Field(None, gt=150.0, le=400.0,
+                                 description="rain temperature at the emitter [K] (default min(T_air, 273.15 − 2))")
+    rain_rate: float = Field(6.944e-6, ge=0.0, le=1.0e-4,
+                             description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
+    wind: Vec3 = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
+    hold_air: bool = Field(True, description="hold every cell's air temperature (an infinite reservoir)")
+    spacing: float = Field(2.0, gt=0.5, le=4.0, description="solid sample spacing in particle radii [1]")
+    layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled)")
+
+
+class WeatherScene(SceneBuilder):
+    """Weather only: uniform air temperature, published rain rate and wind, no object."""
+
+    name = "rain_box"
+    Params = WeatherParams
+    provides = ("cell_T", "cell_T_fixed")
+
+    def __init__(self, params):
+        super().__init__(params)
+        self._cache = None
+
+    def facts(self) -> dict:
+        p = self.params
+        T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, 273.15 - 2.0)
+        return {"T_air": p.T_air, "T_rain": T_rain, "rain_rate": p.rain_rate, "wind": tuple(p.wind),
+                "up": (0.0, 1.0, 0.0)}
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        return np.zeros((0, 3))
+
+    def _solids(self, ctx) -> np.ndarray:
+        if self._cache is None:
+            pts = self.solid_positions(ctx)
+            lo = np.asarray(ctx.grid.origin)
+            hi = lo + np.asarray(ctx.grid.extent)
+            inside = np.all((pts >= lo) & (pts < hi), axis=1)
+            self._cache = pts[inside]
+        return self._cache
+
+    def particle_count(self, ctx) -> int:
+        return len(self._solids(ctx))
+
+    def build(self, state, ctx) -> None:
+        p = self.params
+        state.set_field("cell_T", np.full(ctx.grid.shape, p.T_air))
+        state.set_field("cell_T_fixed", np.full(ctx.grid.shape, 1 if p.hold_air else 0, dtype=np.uint8))
+        pts = self._solids(ctx)
+        n = len(pts)
+        if n:
+            r = ctx.particle_radius
+            m = ctx.materials.solid.density * 4.0 / 3.0 * math.pi * r**3
+            state.set_particles(particle_x=pts, particle_v=np.zeros((n, 3)),
+                                particle_T=np.full(n, p.T_solid if p.T_solid is not None else p.T_air),
+                                particle_phase=np.full(n, int(SOLID)), particle_mass=np.full(n, m),
+                                particle_cooling=np.zeros(n))
+
+
+class _ObjectScene(WeatherScene):
+    provides = ("cell_T", "cell_T_fixed", "particle_x", "particle_v", "particle_T", "particle_phase",
+                "particle_mass", "particle_cooling")
+
+
+class CylinderParams(WeatherParams):
+    centre: tuple[float, float] = Field(description="axis position (x, y) [m]; the axis runs along z")
+    radius: float = Field(gt=0.0, le=10.0, description="cylinder radius [m]")
+    z_range: tuple[float, float] | None = Field(None, description="axial extent [m] (default: the whole domain)")
+
+
+class CylinderScene(_ObjectScene):
+    """A circular cylinder along z, sampled in rings (its surface is exact at the nominal radius)."""
+
+    name = "cylinder"
+    Params = CylinderParams
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        p, g, r = self.params, ctx.grid, ctx.particle_radius
+        if p.radius <= r:
+            raise ValueError(f"scene.params.radius {p.radius} m must exceed the particle radius {r} m")
+        z0, z1 = p.z_range if p.z_range is not None else (g.origin[2], g.origin[2] + g.extent[2])
+        return geometry.sample_tube((p.centre[0], p.centre[1], z0), (p.centre[0], p.centre[1], z1), p.radius, r,
+                                    p.spacing * r, p.layers)
+
+    def facts(self) -> dict:
+        return {**super().facts(), "cylinder_radius": self.params.radius, "cylinder_centre": self.params.centre}
+
+
+class BranchParams(WeatherParams):
+    polylines: list[list[Vec3]] = Field(min_length=1, description="branch axes: one or more polylines of "
+                                                                  "points [m] (a fork: polylines sharing a point)")
+    radius: float = Field(gt=0.0, le=10.0, description="branch radius [m]")
+
+
+class BranchScene(_ObjectScene):
+    """A bent or forked branch: tubes of one radius along polylines, with rounded joints."""
+
+    name = "branch"
+    Params = BranchParams
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        p, r = self.params, ctx.particle_radius
+        if p.radius <= r:
+            raise ValueError(f"scene.params.radius {p.radius} m must exceed the particle radius {r} m")
+        for k, poly in enumerate(p.polylines):
+            if len(poly) < 2:
+                raise ValueError(f"scene.params.polylines[{k}] needs at least 2 points")
+        return geometry.sample_polyline([np.asarray(q) for q in p.polylines], p.radius, r, p.spacing * r, p.layers)
+
+
+class MeshParams(WeatherParams):
+    path: str = Field(min_length=1, description="OBJ file (relative paths: to the working directory, then to "
+                                                "this plugin's data folder)")
+    scale: float = Field(1.0, gt=0.0, le=1.0e3, description="scale applied to the mesh coordinates [1]")
+    translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+    fill: bool = Field(True, description="also fill the inside of the (closed) mesh")
+
+
+class MeshScene(_ObjectScene):
+    """Particles sampled on and inside a triangle mesh read from an OBJ file."""
+
+    name = "mesh"
+    Params = MeshParams
+
+    def _path(self) -> Path:
+        p = Path(self.params.path)
+        if p.is_file():
+            return p
+        q = Path(__file__).parent / "data" / p
+        if q.is_file():
+            return q
+        raise ValueError(f"scene.params.path: no such OBJ file {self.params.path!r}")
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        V, F = geometry.read_obj(self._path())
+        V = V * self.params.scale + np.asarray(self.params.translate)
+        return geometry.sample_mesh(V, F, self.params.spacing * ctx.particle_radius, self.params.fill)
+
+
+BUILDERS = [WeatherScene, CylinderScene, BranchScene, MeshScene]

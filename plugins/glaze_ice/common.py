@@ -1,0 +1,20 @@
+"""Shared helpers of the glaze-ice stages: scene facts, constants."""
+
+from __future__ import annotations
+
+T_MELT = 273.15  # K
+L_FUSION = 333.4e3  # J/kg, latent heat of fusion of water (paper Table 2)
+GRAVITY = 9.81  # m/s^2; "up" is +y in every glaze-ice stage (a 2-D scene is x-y, one cell thick in z)
+
+
+def from_scene(value, ctx, key: str, param: str, default=None):
+    """A stage parameter that may be left to the scene: the param if given, else the scene
+    builder's published fact ``key``, else ``default``; raises naming the parameter when
+    none is available."""
+    if value is not None:
+        return value
+    if key in ctx.scene:
+        return ctx.scene[key]
+    if default is not None:
+        return default
+    raise ValueError(f"parameter {param!r} is not given and the scene builder publishes no {key!r}")

@@ -1,0 +1,18 @@
+"""Fields the glaze-ice stages declare (see ``glaze_core.fields``)."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from glaze_core import FieldSpec
+
+ICE_FIELDS = (
+    FieldSpec("particle_mass", "particle", wp.float32, "kg",
+              "mass a particle stands for (a rain particle carries a share of its drop; solids: rho*4/3*pi*r^3)"),
+    FieldSpec("particle_cooling", "particle", wp.float32, "J/m^2",
+              "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
+              "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
+              "area [J/m^2]"),
+    FieldSpec("rain_mass_emitted", "global", wp.float64, "kg",
+              "total water mass the emit stage has put into the particle store since the start"),
+)
