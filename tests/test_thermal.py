@@ -73,7 +73,7 @@ def test_subcell_boundary_beats_staircase(device):
 def test_explicit_substeps_and_matches_implicit(device):
     err_explicit, summary = _disc_rmse(24, "explicit_euler", device, dt=40.0, steps=10, held_boundary="cell")
     assert summary["conduction/explicit_euler.substeps"] > 1  # 40 s is beyond its limit here
-    err_cn, _ = _disc_rmse(24, "crank_nicolson", device, dt=40.0, steps=10, held_boundary="cell")
+    err_cn, _ = _disc_rmse(24, "crank_nicolson", device, dt=40.0, steps=10, held_boundary="cell", rannacher_steps=0)
     assert abs(err_explicit - err_cn) < 0.05
 
 

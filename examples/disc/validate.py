@@ -3,7 +3,8 @@
 Runs ``grid.toml`` (grid-only method) and ``particles.toml`` (particles + grid) as
 shipped, then both methods on 25², 50², 100², 200² cells (h = 4, 2, 1, 0.5 mm; the
 particle count grows with the cell count, 1000 at 50², and the particle radius with h,
-so the particles' volume fraction stays 5.2 %) to t = 1186 s (τ = a t/R0² = 0.1), and
+so the particles' volume fraction stays 5.2 %; dt = 10 s · 50/n shrinks with h so that the
+time error, O(dt²), does not hide the space error) to t = 1186 s (τ = a t/R0² = 0.1), and
 writes to ``--out`` (default ``out/disc``):
 
 - ``fig6_rmse.csv`` / ``fig6_rmse.png``: RMSE [K] against the exact solution over time,
@@ -51,6 +52,7 @@ def refined(doc: dict, n: int) -> dict:
     h = BOX / n
     doc["grid"]["shape"] = [n, n, 1]
     doc["grid"]["cell_size"] = h
+    doc["simulation"]["dt"] = 10.0 * 50 / n
     doc["simulation"]["steps"] = int(round(T_REFINE / doc["simulation"]["dt"]))
     if doc["scene"]["params"].get("particles"):
         count = int(round(1000 * (n / 50) ** 2))

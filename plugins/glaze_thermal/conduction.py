@@ -9,7 +9,9 @@ cells, positive in held ones) instead of at the held cell's centre: the free–h
 gets the weight 1/θ, θ = φ_i/(φ_i − φ_j) ∈ [0.01, 1] (Gibou et al. 2002), which makes a
 curved held boundary second-order accurate instead of first-order (staircase).
 
-- ``crank_nicolson`` (θ = ½, second order in time, A-stable) and ``backward_euler``
+- ``crank_nicolson`` (θ = ½, second order in time, A-stable; its first
+  ``rannacher_steps`` substeps are backward Euler, Rannacher's start-up, which damps the
+  ringing CN otherwise gives on rough initial data when dt·a/h² ≫ 1) and ``backward_euler``
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
   (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T by Jacobi-preconditioned
   conjugate gradients, matrix-free. The loop is a ``wp.capture_while`` on a device flag
@@ -48,6 +50,11 @@ class ImplicitParams(ConductionParams):
     absolute_tolerance: float = Field(1.0e-7, ge=0.0, le=1.0,
                                       description="RMS residual per cell at which CG stops regardless [K]")
     max_iterations: int = Field(200, ge=1, le=100_000, description="CG iterations launched per solve")
+
+
+class CrankNicolsonParams(ImplicitParams):
+    rannacher_steps: int = Field(2, ge=0, le=1000,
+                                 description="backward-Euler substeps at the start (Rannacher smoothing) [1]")
 
 
 class ExplicitParams(ConductionParams):
@@ -122,10 +129,12 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
 
 @wp.kernel
 def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
-            subcell: int, s: float, theta: float, held: int, T_wall: float, delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
+            subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int, T_wall: float,
+            delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
             z: wp.array3d(dtype=wp.float32), p: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
             scal: wp.array(dtype=wp.float64)):
     i, j, k = wp.tid()
+    theta = theta_now[0]
     delta[i, j, k] = 0.0
     if fixed[i, j, k] != wp.uint8(0):
         r[i, j, k] = 0.0
@@ -145,6 +154,17 @@ def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), 
 
 
 @wp.kernel
+def select_theta(substep: wp.array(dtype=wp.int32), startup_steps: int, theta_startup: float, theta_main: float,
+                 theta_now: wp.array(dtype=wp.float32)):
+    """θ of this substep (backward Euler during the start-up), and count the substep."""
+    if substep[0] < startup_steps:
+        theta_now[0] = theta_startup
+    else:
+        theta_now[0] = theta_main
+    substep[0] = substep[0] + 1
+
+
+@wp.kernel
 def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
              stop2: float):
     scal[3] = scal[0]
@@ -156,9 +176,10 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 
 @wp.kernel
 def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
-             subcell: int, s: float, theta: float, held: int,
+             subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int,
              Ap: wp.array3d(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
     i, j, k = wp.tid()
+    theta = theta_now[0]
     if fixed[i, j, k] != wp.uint8(0):
         Ap[i, j, k] = 0.0
         return
@@ -258,6 +279,10 @@ class _ThetaConduction(_Conduction):
     Params = ImplicitParams
     theta = 0.5
 
+    @property
+    def startup_steps(self) -> int:
+        return 0
+
     def setup(self, state) -> None:
         super().setup(state)
         dev, shape = self.ctx.device, self.ctx.grid.shape
@@ -265,6 +290,8 @@ class _ThetaConduction(_Conduction):
         self.scal = wp.zeros(4, dtype=wp.float64, device=dev)
         self.active = wp.zeros(1, dtype=wp.int32, device=dev)
         self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
         self.s = self.ctx.dt * self.diffusivity / self.ctx.grid.cell_size**2
         n = self.ctx.grid.cell_count
         self.rel2 = self.params.tolerance**2
@@ -272,7 +299,9 @@ class _ThetaConduction(_Conduction):
 
     def step(self, state) -> None:
         w, dev, shape = self._work, self.ctx.device, self.ctx.grid.shape
-        T, fixed, th = state.cell_T, state.cell_T_fixed, self.theta
+        T, fixed, th = state.cell_T, state.cell_T_fixed, self.theta_now
+        wp.launch(select_theta, dim=1, inputs=[self.substep, self.startup_steps, 1.0, self.theta, self.theta_now],
+                  device=dev)
         self.scal.zero_()
         wp.launch(cg_init, dim=shape, inputs=[T, fixed, self.phi(state), self.subcell, self.s, th, self.held, self.params.wall_temperature,
                                               w["delta"], w["r"], w["z"], w["p"], w["diag"], self.scal], device=dev)
@@ -282,7 +311,7 @@ class _ThetaConduction(_Conduction):
 
     def _iterate(self, fixed, phi) -> None:
         """One preconditioned CG iteration (4 launches)."""
-        w, dev, shape, th = self._work, self.ctx.device, self.ctx.grid.shape, self.theta
+        w, dev, shape, th = self._work, self.ctx.device, self.ctx.grid.shape, self.theta_now
         wp.launch(cg_apply, dim=shape, inputs=[w["p"], fixed, phi, self.subcell, self.s, th, self.held, w["Ap"],
                                                self.scal], device=dev)
         wp.launch(cg_update, dim=shape, inputs=[w["p"], w["Ap"], w["diag"], w["delta"], w["r"], w["z"], self.scal],
@@ -301,7 +330,12 @@ class CrankNicolsonConduction(_ThetaConduction):
     """Cell conduction ∂T/∂t = a∇²T by Crank–Nicolson (eq. 7), preconditioned CG, stable at any dt."""
 
     name = "crank_nicolson"
+    Params = CrankNicolsonParams
     theta = 0.5
+
+    @property
+    def startup_steps(self) -> int:
+        return self.params.rannacher_steps
 
 
 class BackwardEulerConduction(_ThetaConduction):
