@@ -8,7 +8,9 @@ time error, O(dt²), does not hide the space error) to t = 1186 s (τ = a t/R0²
 writes to ``--out`` (default ``out/disc``):
 
 - ``fig6_rmse.csv`` / ``fig6_rmse.png``: RMSE [K] against the exact solution over time,
-- ``table1.md``: time per step of both methods (median, device-synchronised),
+- ``table1.md``: time per step of both methods: the median with every stage
+  device-synchronised (eager), and the wall time per step of a plain run (on CUDA: the
+  substep replayed as a CUDA graph), 200 steps after a warm-up,
 - ``convergence.csv`` / ``convergence.png``: RMSE at τ = 0.1 against h, with the observed
   order p from a least-squares fit of log RMSE = p log h + c.
 
@@ -47,6 +49,17 @@ def run(doc: dict, device: str, steps: int | None = None):
     return summary, disc.table
 
 
+def wall_ms_per_step(doc: dict, device: str, steps: int = 200) -> float:
+    """Wall time per step [ms] as a plain run does it (CUDA graph on CUDA), after a warm-up run."""
+    doc = copy.deepcopy(doc)
+    doc["simulation"].update(device=device, timing=False)
+    doc.pop("output", None)
+    doc["observers"] = []
+    sim = simulate(doc)
+    sim.run(steps=5, progress=False)  # compile, capture
+    return 1e3 * sim.run(steps=steps, progress=False)["wall_s"] / steps
+
+
 def refined(doc: dict, n: int) -> dict:
     doc = copy.deepcopy(doc)
     h = BOX / n
@@ -79,7 +92,7 @@ def main() -> None:
     for method, doc in docs.items():
         summary, table = run(doc, args.device)
         curves[method] = table
-        timing[method] = (summary["ms_per_step_median"], summary["device"])
+        timing[method] = (summary["ms_per_step_median"], wall_ms_per_step(doc, args.device), summary["device"])
     with open(out / "fig6_rmse.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["time_s", "grid_rmse_K", "particles_rmse_K"])
@@ -90,9 +103,10 @@ def main() -> None:
     plot_rmse({"grid only (cells)": curves["grid"][:, :2], "particles + grid (particles)": curves["particles"][:, [0, 2]]},
               str(out / "fig6_rmse.png"), title="disc validation, 50x50 cells, 1000 particles (paper Fig. 6)")
     (out / "table1.md").write_text(
-        "| method | cells | particles | ms per step | device |\n|---|---|---|---|---|\n"
-        f"| grid only | 50x50 | - | {timing['grid'][0]:.3f} | {timing['grid'][1]} |\n"
-        f"| particles + grid | 50x50 | 1000 | {timing['particles'][0]:.3f} | {timing['particles'][1]} |\n")
+        "| method | cells | particles | ms per step, stages synchronised | ms per step, plain run | device |\n"
+        "|---|---|---|---|---|---|\n"
+        + "".join(f"| {label} | 50x50 | {parts} | {timing[m][0]:.3f} | {timing[m][1]:.3f} | {timing[m][2]} |\n"
+                  for m, label, parts in (("grid", "grid only", "-"), ("particles", "particles + grid", "1000"))))
 
     rows = []
     for n in args.sizes:
