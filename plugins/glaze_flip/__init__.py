@@ -1,1 +1,46 @@
-"""FLIP fluid stages (paper §3.1): P2G, forces and wind, pressure projection, G2P/APIC, advection."""
+"""FLIP fluid stages (paper §3.1): P2G, forces and wind, pressure projection, G2P/APIC, advection.
+
+Stages (slot/name):
+
+- ``p2g/flip``, ``p2g/apic``: particles → MAC grid with mass weights, cell classification.
+- ``forces/gravity_wind``: gravity, wind drag toward a prescribed velocity field, viscosity.
+- ``projection/pcg`` (preconditioned CG, tolerance) and ``projection/jacobi`` (fixed sweeps),
+  on the liquid cells only.
+- ``g2p/flip`` (FLIP/PIC blend) and ``g2p/apic``.
+- ``advect/rk``: RK2/RK3 paths, wall/solid collisions, outflow removal, CFL inner steps.
+
+Scene builder ``flip_blocks`` (liquid/solid boxes, drops); observer ``flip_monitor``.
+See ``docs/flip.md``.
+"""
+
+from glaze_core import hookimpl
+
+from .advect import RungeKuttaAdvection
+from .builder import FlipBlocksScene
+from .fields import FLIP_FIELDS
+from .forces import GravityWindViscosity
+from .g2p import ApicG2P, FlipG2P
+from .observer import FlipMonitor
+from .p2g import ApicP2G, FlipP2G
+from .projection import JacobiProjection, PCGProjection
+
+
+@hookimpl
+def glaze_fields():
+    return list(FLIP_FIELDS)
+
+
+@hookimpl
+def glaze_stages():
+    return [FlipP2G, ApicP2G, GravityWindViscosity, PCGProjection, JacobiProjection, FlipG2P, ApicG2P,
+            RungeKuttaAdvection]
+
+
+@hookimpl
+def glaze_scene_builders():
+    return [FlipBlocksScene]
+
+
+@hookimpl
+def glaze_observers():
+    return [FlipMonitor]

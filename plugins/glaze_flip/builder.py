@@ -1,0 +1,115 @@
+"""Scene builder of the FLIP tests and examples: boxes of liquid, boxes of solid, single drops.
+
+``flip_blocks`` fills axis-aligned boxes [m] with particles on a regular sub-lattice of
+the grid (``particles_per_axis`` per cell and axis, so 8 per cell in 3-D and 4 in a
+one-cell-thick 2-D scene at the default 2), optionally jittered; solid boxes get SOLID
+particles at the same spacing (their cells become solid boundaries in P2G); ``drops``
+adds single liquid particles. Liquid samples that fall inside a solid box are skipped.
+Examples: a tank at rest (one box at the bottom), a dam break (one column against the
+x− wall), a box full of liquid (the whole domain).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from glaze_core import SceneBuilder, StageParams
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
+
+Vec3 = tuple[float, float, float]
+Box = tuple[Vec3, Vec3]
+
+
+def _check_boxes(v):
+    for lo, hi in v:
+        if any(b <= a for a, b in zip(lo, hi)):
+            raise ValueError(f"box {list(lo)}..{list(hi)}: each upper corner must exceed the lower one")
+        if any(abs(c) > 1.0e4 for c in (*lo, *hi)):
+            raise ValueError("box corners must lie within ±1e4 m")
+    return v
+
+
+class BlocksParams(StageParams):
+    liquid: list[Box] = Field(default_factory=list, description="boxes [[x0,y0,z0],[x1,y1,z1]] filled with liquid [m]")
+    solid: list[Box] = Field(default_factory=list, description="boxes filled with fixed particles [m]")
+    solid_phase: Literal["solid", "ice"] = Field("solid", description="phase of the fixed particles")
+    drops: list[Vec3] = Field(default_factory=list, description="single liquid particles at these positions [m]")
+    particles_per_axis: int = Field(2, ge=1, le=8, description="particles per cell along each axis [1]")
+    jitter: float = Field(0.0, ge=0.0, lt=1.0, description="random displacement, fraction of the particle spacing [1]")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial liquid velocity [m/s]")
+    liquid_phase: Literal["water", "supercooled"] = Field("water", description="phase of the liquid particles")
+    temperature: float = Field(273.15, gt=0.0, le=2000.0, description="initial particle temperature [K]")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the jitter [1]")
+
+    _liq = field_validator("liquid")(classmethod(lambda cls, v: _check_boxes(v)))
+    _sol = field_validator("solid")(classmethod(lambda cls, v: _check_boxes(v)))
+
+
+def lattice_in_boxes(grid, boxes, per_axis: int) -> np.ndarray:
+    """Sub-lattice points [m] of the grid inside any of the boxes, shape (n, 3), float64."""
+    if not boxes:
+        return np.zeros((0, 3))
+    axes = []
+    for d in range(3):
+        n = grid.shape[d] * (per_axis if grid.shape[d] > 1 else 1)
+        step = grid.cell_size * grid.shape[d] / n
+        axes.append(grid.origin[d] + (np.arange(n) + 0.5) * step)
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = np.zeros(len(pts), dtype=bool)
+    for lo, hi in boxes:
+        inside |= np.all((pts >= np.asarray(lo)) & (pts < np.asarray(hi)), axis=1)
+    return pts[inside]
+
+
+class FlipBlocksScene(SceneBuilder):
+    """Boxes of liquid and of solid particles, plus single drops (tank, dam break, full box, obstacles)."""
+
+    name = "flip_blocks"
+    Params = BlocksParams
+    provides = ("particle_x", "particle_v", "particle_phase", "particle_T")
+
+    def _points(self, grid):
+        p = self.params
+        solid = lattice_in_boxes(grid, p.solid, p.particles_per_axis)
+        liquid = lattice_in_boxes(grid, p.liquid, p.particles_per_axis)
+        if len(liquid) and p.solid:
+            in_solid = np.zeros(len(liquid), dtype=bool)
+            for lo, hi in p.solid:
+                in_solid |= np.all((liquid >= np.asarray(lo)) & (liquid < np.asarray(hi)), axis=1)
+            liquid = liquid[~in_solid]
+        if p.jitter > 0 and len(liquid):
+            rng = np.random.default_rng(p.seed)
+            spacing = grid.cell_size / p.particles_per_axis
+            j = (rng.random(liquid.shape) - 0.5) * p.jitter * spacing
+            for d in range(3):
+                if grid.shape[d] == 1:
+                    j[:, d] = 0.0
+            liquid = liquid + j
+        drops = np.asarray(p.drops, dtype=np.float64).reshape(-1, 3)
+        return np.concatenate([liquid, drops]), solid
+
+    def particle_count(self, ctx) -> int:
+        liquid, solid = self._points(ctx.grid)
+        return len(liquid) + len(solid)
+
+    def facts(self) -> dict:
+        return {"flip_particles_per_axis": self.params.particles_per_axis}
+
+    def build(self, state, ctx) -> None:
+        p = self.params
+        liquid, solid = self._points(ctx.grid)
+        lo = np.asarray(ctx.grid.origin)
+        hi = lo + np.asarray(ctx.grid.extent)
+        if len(liquid) and (np.any(liquid < lo) or np.any(liquid > hi)):
+            raise ValueError("flip_blocks: a drop lies outside the domain")
+        x = np.concatenate([liquid, solid])
+        n = len(x)
+        v = np.zeros((n, 3))
+        v[: len(liquid)] = p.velocity
+        phase = np.full(n, int(WATER if p.liquid_phase == "water" else SUPERCOOLED), dtype=np.int32)
+        phase[len(liquid):] = int(SOLID if p.solid_phase == "solid" else ICE)
+        state.set_particles(particle_x=x.astype(np.float32), particle_v=v.astype(np.float32),
+                            particle_phase=phase, particle_T=np.full(n, p.temperature, dtype=np.float32))

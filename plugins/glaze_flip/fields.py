@@ -1,0 +1,57 @@
+"""Fields of the FLIP stages (declared through ``glaze_fields``), with cell-kind codes.
+
+MAC grid (grid shape ``(nx, ny, nz)``, cell size h): ``face_u`` lives on the x-faces,
+shape (nx+1, ny, nz), at positions origin + (i, j+½, k+½)·h; ``face_v`` on the y-faces
+(nx, ny+1, nz) at (i+½, j, k+½)·h; ``face_w`` on the z-faces (nx, ny, nz+1) at
+(i+½, j+½, k)·h. A face between a solid cell (or a closed domain wall) and anything
+holds the solid's velocity, 0.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from glaze_core import FieldSpec
+from glaze_core.particles import STORE_FIELDS
+
+AIR = wp.constant(0)
+LIQUID = wp.constant(1)
+SOLID_CELL = wp.constant(2)
+KIND_NAMES = ("air", "liquid", "solid")
+
+WALL_NAMES = ("x-", "x+", "y-", "y+", "z-", "z+")
+"""Domain walls; bit ``2*axis + side`` of ``grid_open_walls`` is set for an open wall."""
+
+_FACE = {"u": ("face_x", "x"), "v": ("face_y", "y"), "w": ("face_z", "z")}
+
+FLIP_FIELDS: tuple[FieldSpec, ...] = (
+    *(FieldSpec(f"face_{c}", loc, wp.float32, "m/s", f"MAC-grid velocity {ax}-component on the {ax}-faces")
+      for c, (loc, ax) in _FACE.items()),
+    *(FieldSpec(f"face_{c}_p2g", loc, wp.float32, "m/s",
+                f"{ax}-face velocity as transferred by P2G, before forces and projection (FLIP's old velocity)")
+      for c, (loc, ax) in _FACE.items()),
+    *(FieldSpec(f"face_mass_{c}", loc, wp.float32, "kg",
+                f"liquid mass weight Σ m_p·N(x_f − x_p) gathered by P2G on the {ax}-faces")
+      for c, (loc, ax) in _FACE.items()),
+    FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
+    FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),
+    FieldSpec("grid_open_walls", "global", wp.int32, "1",
+              "bit mask of open domain walls: bit 2·axis + side (x-, x+, y-, y+, z-, z+); 0 = closed box"),
+    *(FieldSpec(f"particle_apic_c{c}", "particle", wp.vec3, "1/s",
+                f"APIC affine velocity: gradient ∇{c} of the {ax}-velocity component carried by each particle")
+      for c, (_loc, ax) in _FACE.items()),
+    *STORE_FIELDS,
+)
+
+FACE_FIELDS = ("face_u", "face_v", "face_w")
+FACE_P2G_FIELDS = ("face_u_p2g", "face_v_p2g", "face_w_p2g")
+FACE_MASS_FIELDS = ("face_mass_u", "face_mass_v", "face_mass_w")
+APIC_FIELDS = ("particle_apic_cu", "particle_apic_cv", "particle_apic_cw")
+
+
+def open_wall_mask(walls) -> int:
+    """Bit mask of a list of wall names (``"x-"``, ``"y+"``...)."""
+    mask = 0
+    for w in walls:
+        mask |= 1 << WALL_NAMES.index(w)
+    return mask

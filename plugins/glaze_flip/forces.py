@@ -1,0 +1,184 @@
+"""Forces on the MAC-grid velocity: gravity, wind, viscosity (paper §3.1, the external force F and μ).
+
+Applied to every face that carries liquid (face mass > 0) and is not solid:
+
+- gravity: u ← u + g·dt.
+- wind, a prescribed air velocity U(x) (``uniform``: U = ``wind``; ``power``: the
+  atmospheric power law U(y) = ``wind``·((y − ``wind_ground``)/``wind_reference_height``)^α
+  above the ground height and 0 below, y being the vertical axis), acting on the liquid
+  as a linear drag relaxation du/dt = k·(U − u) with rate k = ``wind_rate`` [1/s],
+  integrated exactly over the substep: u ← U + (u − U)·exp(−k·dt) (stable at any dt,
+  never overshoots U). ``wind_applies_to = "surface"`` drags only faces next to an air
+  cell (the exposed skin and single drops); ``"all"`` every liquid face. A physical
+  estimate for a drop of radius r with drag coefficient C_d is
+  k ≈ (3/8)·C_d·(ρ_air/ρ_liquid)·|U − u|/r (≈ 2.4 s⁻¹ for r = 1 mm, C_d = 0.5, 10 m/s).
+- viscosity μ: u ← u + ν·dt·∇²u on faces between two liquid cells (ν = μ/ρ_liquid; the
+  neighbour faces that hold no liquid are left out, which is a zero-stress free surface;
+  solid faces enter with their velocity 0, no-slip). Explicit, stable for
+  ν·dt_v/h² ≤ 1/(2·D) with D the grid's dimensions (2 or 3): the stage splits the substep
+  into n = ⌈ν·dt·2D/(0.9·h²)⌉ sweeps, fixed at assembly, and refuses more than
+  ``viscosity_max_sweeps`` (then use more substeps). For water at 0 °C (μ = 1.79e-3 Pa·s)
+  on h = 1 mm cells one sweep covers dt ≤ 0.084 s in 3-D.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import warp as wp
+from pydantic import Field, field_validator
+
+from glaze_core import Stage, StageParams
+
+from .common import AIR, LIQUID, axis_step, face_is_solid, kind_at
+from .fields import FACE_FIELDS, FACE_MASS_FIELDS
+
+Vec3 = tuple[float, float, float]
+
+
+class ForcesParams(StageParams):
+    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration g [m/s²], each |g_i| ≤ 1000")
+    wind: Vec3 = Field((0.0, 0.0, 0.0), description="wind velocity U (at the reference height for 'power') "
+                                                      "[m/s], each |U_i| ≤ 200")
+    wind_profile: Literal["uniform", "power"] = Field("uniform", description="shape of the wind field")
+    wind_ground: float = Field(0.0, ge=-1.0e4, le=1.0e4, description="height y where the power profile is 0 [m]")
+    wind_reference_height: float = Field(1.0, gt=0.0, le=1.0e4,
+                                         description="height above the ground where U = wind (power profile) [m]")
+    wind_exponent: float = Field(1.0 / 7.0, ge=0.0, le=1.0, description="power-law exponent α [1]")
+    wind_rate: float = Field(1.0, ge=0.0, le=1.0e4, description="drag relaxation rate k toward the wind [1/s]")
+    wind_applies_to: Literal["surface", "all"] = Field("surface",
+                                                       description="liquid faces the wind drags: next to air, or all")
+    viscosity: float = Field(1.79e-3, ge=0.0, le=1.0e3, description="dynamic viscosity μ of the liquid [Pa·s]")
+    viscosity_max_sweeps: int = Field(1000, ge=1, le=100_000,
+                                      description="most explicit viscosity sweeps per substep before refusing [1]")
+
+    @field_validator("gravity")
+    @classmethod
+    def _g(cls, v):
+        if any(abs(c) > 1000.0 for c in v):
+            raise ValueError("each gravity component must lie within ±1000 m/s²")
+        return v
+
+    @field_validator("wind")
+    @classmethod
+    def _w(cls, v):
+        if any(abs(c) > 200.0 for c in v):
+            raise ValueError("each wind component must lie within ±200 m/s")
+        return v
+
+
+@wp.func
+def face_exposed(kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, i: int, j: int, k: int) -> bool:
+    """True when a cell beside the face is air or has an air 6-neighbour."""
+    for side in range(2):
+        c = wp.vec3i(i, j, k) - axis_step(axis, 1 - side)
+        if kind_at(kind, open_walls, c[0], c[1], c[2]) == AIR:
+            return True
+        for a in range(3):
+            for d in range(2):
+                n = c + axis_step(a, 2 * d - 1)
+                if kind_at(kind, open_walls, n[0], n[1], n[2]) == AIR:
+                    return True
+    return False
+
+
+@wp.kernel
+def apply_body_forces(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int,
+                      g_dt: float, wind: float, profile: int, ground: float, ref_height: float, alpha: float,
+                      relax: float, surface_only: int, origin_y: float, h: float):
+    i, j, k = wp.tid()
+    if mass[i, j, k] <= 0.0:
+        return
+    ow = open_walls[0]
+    if face_is_solid(kind, ow, axis, i, j, k):
+        return
+    u = face[i, j, k] + g_dt
+    if relax > 0.0:
+        if surface_only == 0 or face_exposed(kind, ow, axis, i, j, k):
+            U = wind
+            if profile == 1:
+                y = origin_y + (float(j) + 0.5) * h
+                if axis == 1:
+                    y = origin_y + float(j) * h
+                z = y - ground
+                U = 0.0
+                if z > 0.0:
+                    U = wind * wp.pow(z / ref_height, alpha)
+            u = U + (u - U) * (1.0 - relax)
+    face[i, j, k] = u
+
+
+@wp.kernel
+def diffuse_faces(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+                  kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int, s: float,
+                  face_out: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    u = face_in[i, j, k]
+    ow = open_walls[0]
+    lo = wp.vec3i(i, j, k) - axis_step(axis, 1)
+    interior = kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID and kind_at(kind, ow, i, j, k) == LIQUID
+    if interior:
+        lap = float(0.0)
+        for a in range(3):
+            for d in range(2):
+                n = wp.vec3i(i, j, k) + axis_step(a, 2 * d - 1)
+                if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
+                        n[2] >= 0 and n[2] < face_in.shape[2]:
+                    if mass[n[0], n[1], n[2]] > 0.0 or face_is_solid(kind, ow, axis, n[0], n[1], n[2]):
+                        lap += face_in[n[0], n[1], n[2]] - u
+        u = u + s * lap
+    face_out[i, j, k] = u
+
+
+class GravityWindViscosity(Stage):
+    """Gravity, wind drag toward a prescribed air velocity (exact exponential), explicit viscosity μ."""
+
+    slot = "forces"
+    name = "gravity_wind"
+    Params = ForcesParams
+    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_kind", "grid_open_walls")
+    writes = FACE_FIELDS
+
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        h = ctx.grid.cell_size
+        self.dims = max(1, sum(1 for n in ctx.grid.shape if n > 1))
+        self.nu = params.viscosity / ctx.materials.liquid.density
+        self.dt_limit = (0.9 * h * h / (2.0 * self.dims * self.nu)) if self.nu > 0 else math.inf
+        self.sweeps = 0 if self.nu == 0 else max(1, math.ceil(ctx.dt / self.dt_limit))
+        if self.sweeps > params.viscosity_max_sweeps:
+            raise ValueError(f"viscosity: dt = {ctx.dt:.4g} s needs {self.sweeps} explicit sweeps "
+                             f"(limit ν·dt/h² ≤ 1/{2 * self.dims}, dt ≤ {self.dt_limit:.4g} s per sweep), more than "
+                             f"viscosity_max_sweeps = {params.viscosity_max_sweeps}; raise simulation.substeps")
+
+    def setup(self, state) -> None:
+        g = self.ctx.grid
+        self.h = g.cell_size
+        self.origin_y = g.origin[1]
+        self.relax = 1.0 - math.exp(-self.params.wind_rate * self.ctx.dt)
+        self.s = self.nu * (self.ctx.dt / max(self.sweeps, 1)) / self.h**2
+        self.tmp = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=self.ctx.device)
+                    for n in FACE_FIELDS] if self.sweeps else []
+
+    def step(self, state) -> None:
+        p, dev = self.params, self.ctx.device
+        profile = 1 if p.wind_profile == "power" else 0
+        surface = 1 if p.wind_applies_to == "surface" else 0
+        for axis in range(3):
+            face = getattr(state, FACE_FIELDS[axis])
+            mass = getattr(state, FACE_MASS_FIELDS[axis])
+            wp.launch(apply_body_forces, dim=face.shape,
+                      inputs=[face, mass, state.cell_kind, state.grid_open_walls, axis,
+                              p.gravity[axis] * self.ctx.dt, p.wind[axis], profile, p.wind_ground,
+                              p.wind_reference_height, p.wind_exponent, self.relax, surface, self.origin_y, self.h],
+                      device=dev)
+            for _ in range(self.sweeps):
+                wp.launch(diffuse_faces, dim=face.shape,
+                          inputs=[face, mass, state.cell_kind, state.grid_open_walls, axis, self.s, self.tmp[axis]],
+                          device=dev)
+                wp.copy(face, self.tmp[axis])
+
+    def diagnostics(self, state) -> dict[str, float]:
+        return {"viscosity_sweeps": self.sweeps, "viscosity_dt_limit_s": self.dt_limit}

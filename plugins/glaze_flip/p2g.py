@@ -1,0 +1,174 @@
+"""P2G: particle velocities to the MAC grid with mass weights, and cell classification.
+
+Each liquid particle p (phase SUPERCOOLED or WATER) of mass m_p = ρ_liquid·(4/3)π r_d³
+spreads its velocity onto the 8 nearest faces of each axis with trilinear weights
+N(x_f − x_p): face mass M_f = Σ m_p N, face velocity u_f = Σ m_p N u_p / M_f (APIC adds
+the particle's affine term C_p·(x_f − x_p)). Cells holding a liquid particle are LIQUID,
+cells holding an ICE or SOLID particle are SOLID (solid wins), the rest AIR. Faces that
+touch a solid cell or a closed domain wall get velocity 0 (fixed particles never move).
+
+``open_walls`` names the domain walls through which liquid may leave (free surface
+there, particles crossing them are removed by ``advect``); every other wall is solid.
+The cost is one pass over the particles plus one over the faces (clear + normalise).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+from glaze_core.gridfuncs import cell_of
+from glaze_core.phases import is_fixed, is_liquid
+
+from .common import face_is_solid
+from .fields import APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIQUID, SOLID_CELL, open_wall_mask
+
+Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
+
+
+class P2GParams(StageParams):
+    open_walls: list[Wall] = Field(default_factory=list,
+                                   description="domain walls that are open (free surface, outflow); the others "
+                                               "are solid. Names: x-, x+, y-, y+, z-, z+")
+
+
+@wp.func
+def splat_component(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), q: wp.vec3, vel: float,
+                    affine: wp.vec3, m_p: float, h: float):
+    b0 = int(wp.floor(q[0]))
+    b1 = int(wp.floor(q[1]))
+    b2 = int(wp.floor(q[2]))
+    f = q - wp.vec3(float(b0), float(b1), float(b2))
+    for a in range(2):
+        ii = b0 + a
+        if ii >= 0 and ii < mom.shape[0]:
+            wx = 1.0 - f[0]
+            if a == 1:
+                wx = f[0]
+            for b in range(2):
+                jj = b1 + b
+                if jj >= 0 and jj < mom.shape[1]:
+                    wy = 1.0 - f[1]
+                    if b == 1:
+                        wy = f[1]
+                    for c in range(2):
+                        kk = b2 + c
+                        if kk >= 0 and kk < mom.shape[2]:
+                            wz = 1.0 - f[2]
+                            if c == 1:
+                                wz = f[2]
+                            mw = m_p * wx * wy * wz
+                            if mw > 0.0:
+                                dx = (wp.vec3(float(ii), float(jj), float(kk)) - q) * h
+                                wp.atomic_add(mass, ii, jj, kk, mw)
+                                wp.atomic_add(mom, ii, jj, kk, mw * (vel + wp.dot(affine, dx)))
+
+
+@wp.kernel
+def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                       count: wp.array(dtype=wp.int32), cu: wp.array(dtype=wp.vec3), cv: wp.array(dtype=wp.vec3),
+                       cw: wp.array(dtype=wp.vec3), use_apic: int, m_p: float, origin: wp.vec3, inv_h: float,
+                       kind: wp.array3d(dtype=wp.int32),
+                       mom_u: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
+                       mom_v: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
+                       mom_w: wp.array3d(dtype=wp.float32), mass_w: wp.array3d(dtype=wp.float32)):
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    p = x[i]
+    ph = phase[i]
+    c = cell_of(p, origin, inv_h, kind.shape[0], kind.shape[1], kind.shape[2])
+    if is_fixed(ph):
+        wp.atomic_max(kind, c[0], c[1], c[2], SOLID_CELL)
+        return
+    if not is_liquid(ph):
+        return
+    wp.atomic_max(kind, c[0], c[1], c[2], LIQUID)
+    q = (p - origin) * inv_h
+    vel = v[i]
+    a_u = wp.vec3(0.0, 0.0, 0.0)
+    a_v = wp.vec3(0.0, 0.0, 0.0)
+    a_w = wp.vec3(0.0, 0.0, 0.0)
+    if use_apic != 0:
+        a_u = cu[i]
+        a_v = cv[i]
+        a_w = cw[i]
+    h = 1.0 / inv_h
+    splat_component(mom_u, mass_u, q - wp.vec3(0.0, 0.5, 0.5), vel[0], a_u, m_p, h)
+    splat_component(mom_v, mass_v, q - wp.vec3(0.5, 0.0, 0.5), vel[1], a_v, m_p, h)
+    splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m_p, h)
+
+
+@wp.kernel
+def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+                    kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int,
+                    face: wp.array3d(dtype=wp.float32), face_p2g: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    m = mass[i, j, k]
+    u = float(0.0)
+    if m > 0.0:
+        u = mom[i, j, k] / m
+    if face_is_solid(kind, open_walls[0], axis, i, j, k):
+        u = 0.0
+    face[i, j, k] = u
+    face_p2g[i, j, k] = u
+
+
+class _P2G(Stage):
+    slot = "p2g"
+    Params = P2GParams
+    use_apic = 0
+    reads = ("particle_x", "particle_v", "particle_phase")
+    writes = ("cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS, *FACE_MASS_FIELDS)
+
+    def setup(self, state) -> None:
+        ctx = self.ctx
+        dev = ctx.device
+        r = ctx.particle_radius
+        self.m_p = ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * r**3
+        self.origin = wp.vec3(*ctx.grid.origin)
+        self.inv_h = 1.0 / ctx.grid.cell_size
+        self.mom = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=dev) for n in FACE_FIELDS]
+        self.open_mask = open_wall_mask(self.params.open_walls)
+        state.grid_open_walls.fill_(self.open_mask)
+        if self.use_apic:
+            self.affine = [getattr(state, n) for n in APIC_FIELDS]
+        else:
+            dummy = wp.zeros(1, dtype=wp.vec3, device=dev)
+            self.affine = [dummy, dummy, dummy]
+
+    def step(self, state) -> None:
+        dev = self.ctx.device
+        masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
+        state.cell_kind.zero_()
+        for m in (*self.mom, *masses):
+            m.zero_()
+        wp.launch(transfer_particles, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                          *self.affine, self.use_apic, self.m_p, self.origin, self.inv_h, state.cell_kind,
+                          self.mom[0], masses[0], self.mom[1], masses[1], self.mom[2], masses[2]], device=dev)
+        for axis in range(3):
+            face = getattr(state, FACE_FIELDS[axis])
+            wp.launch(normalise_faces, dim=face.shape,
+                      inputs=[self.mom[axis], masses[axis], state.cell_kind, state.grid_open_walls, axis, face,
+                              getattr(state, FACE_P2G_FIELDS[axis])], device=dev)
+
+
+class FlipP2G(_P2G):
+    """P2G onto the MAC grid with mass weights (trilinear), and liquid/air/solid cell classification."""
+
+    name = "flip"
+
+
+class ApicP2G(_P2G):
+    """APIC P2G: as ``flip`` plus each particle's affine velocity C_p·(x_f − x_p) (pair with g2p/apic)."""
+
+    name = "apic"
+    use_apic = 1
+    # The affine fields are read-modify-write state of the pair p2g/apic + g2p/apic: they start at 0 (their
+    # fill), so they are declared as written here (no scene has to provide them).
+    writes = (*_P2G.writes, *APIC_FIELDS)

@@ -1,0 +1,65 @@
+"""Scene documents of the standard FLIP pipeline, for tests, examples and benchmarks.
+
+``flip_document(...)`` returns the plain dict a scene TOML would hold (validate/run it
+with ``glaze_core.simulate``): builder ``flip_blocks`` and the pipeline
+p2g → forces → projection → g2p → advect.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def flip_pipeline(transfer: str = "flip", projection: str = "pcg", *, open_walls=(), forces: dict | None = None,
+                  projection_params: dict | None = None, g2p_params: dict | None = None,
+                  advect_params: dict | None = None) -> list[dict[str, Any]]:
+    """The five FLIP stages in order; ``transfer`` is ``flip`` or ``apic``, ``projection`` ``pcg`` or ``jacobi``."""
+    g2p = dict(g2p_params or {})
+    if transfer == "apic":
+        g2p = {}
+    return [
+        {"slot": "p2g", "impl": transfer, "params": {"open_walls": list(open_walls)}},
+        {"slot": "forces", "impl": "gravity_wind", "params": dict(forces or {})},
+        {"slot": "projection", "impl": projection, "params": dict(projection_params or {})},
+        {"slot": "g2p", "impl": transfer, "params": g2p},
+        {"slot": "advect", "impl": "rk", "params": dict(advect_params or {})},
+    ]
+
+
+def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: int = 1, device: str = "cpu",
+                  liquid=(), solid=(), drops=(), particles_per_axis: int = 2, jitter: float = 0.0,
+                  velocity=(0.0, 0.0, 0.0), capacity: int | None = None, radius: float | None = None,
+                  transfer: str = "flip", projection: str = "pcg", open_walls=(), forces: dict | None = None,
+                  projection_params: dict | None = None, g2p_params: dict | None = None,
+                  advect_params: dict | None = None, observers=(), cuda_graph: bool = True,
+                  timing: bool = False, seed: int = 0) -> dict[str, Any]:
+    """A whole scene document. ``capacity`` defaults to the particles placed (at least 1);
+    ``radius`` to the particle spacing's half, h/(2·particles_per_axis)."""
+    from glaze_core import Grid
+    from glaze_core.stage import StageContext
+
+    from .builder import BlocksParams, FlipBlocksScene
+
+    params = {"liquid": [list(map(list, b)) for b in liquid], "solid": [list(map(list, b)) for b in solid],
+              "drops": [list(d) for d in drops], "particles_per_axis": particles_per_axis, "jitter": jitter,
+              "velocity": list(velocity), "seed": seed}
+    if capacity is None:
+        builder = FlipBlocksScene(BlocksParams.model_validate_json(__import__("json").dumps(params)))
+        grid = Grid(tuple(shape), cell_size)
+        ctx = StageContext(grid=grid, device=None, dt=dt, capacity=0, particle_radius=1e-3,  # type: ignore[arg-type]
+                           materials=None, seed=0)  # type: ignore[arg-type]
+        capacity = max(1, builder.particle_count(ctx))
+    if radius is None:
+        radius = cell_size / (2.0 * particles_per_axis)
+    return {
+        "title": "flip scene",
+        "simulation": {"device": device, "dt": dt, "steps": steps, "substeps": substeps, "seed": seed,
+                       "cuda_graph": cuda_graph, "timing": timing},
+        "grid": {"shape": list(shape), "cell_size": cell_size},
+        "particles": {"capacity": capacity, "radius": radius},
+        "scene": {"builder": "flip_blocks", "params": params},
+        "pipeline": flip_pipeline(transfer, projection, open_walls=open_walls, forces=forces,
+                                  projection_params=projection_params, g2p_params=g2p_params,
+                                  advect_params=advect_params),
+        "observers": [dict(o) for o in observers],
+    }

@@ -1,0 +1,448 @@
+"""Pressure projection ∇·u = 0 on the liquid cells only (paper §3.1, incompressibility).
+
+Discretisation (Bridson's free-surface MAC scheme): unknown q = p·dt/ρ [m²/s] in every
+LIQUID cell; AIR cells (and open walls) hold q = 0 (free surface, Dirichlet); SOLID
+cells and closed walls are Neumann (their faces keep the solid velocity 0). For a liquid
+cell with n non-solid neighbours
+
+    (n + ε)·q_c − Σ_liquid nbrs q_n = −h·Σ_faces u_out                      (A q = b)
+
+then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and no solid, and
+the residual is r = −h²·(∇·u). ε = 1e-6 keeps A definite for a box full of liquid
+(pure Neumann) without measurably changing the solution.
+
+Cost follows the liquid: each substep flags the liquid cells, prefix-sums the flags
+(``wp.utils.array_scan``, one pass over the cells), and gathers the flat indices of the
+liquid cells into a compact list of capacity min(cells, particle capacity) — a liquid
+cell holds at least one particle. Every solver kernel is launched over that list
+(padded to 256 threads) and returns at once past the live count; the velocity update is
+done from the list too (each liquid cell updates its low faces, and its high faces that
+border air), so the box's empty part costs only the flag/scan pass and no solver work.
+
+- ``projection/pcg``: Jacobi-preconditioned conjugate gradients, stopping when
+  ‖r‖₂ ≤ ``tolerance``·‖b‖₂ or the RMS divergence ≤ ``absolute_tolerance`` [1/s], or after
+  ``max_iterations``; the loop is a ``wp.capture_while`` on a device flag (a conditional
+  node inside a CUDA graph; eager runs read the flag). Warm-started from the last
+  pressure by default.
+- ``projection/jacobi``: a fixed number of weighted-Jacobi sweeps (warm-started), cheaper
+  per substep and graph-friendly, leaving more divergence: the trade is reported by
+  ``diagnostics()``.
+
+Dot products are block-reduced with Warp tiles and accumulated in float64.
+"""
+
+from __future__ import annotations
+
+import math
+
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+
+from .common import BLOCK, axis_step, kind_at, padded, unflatten
+from .fields import AIR, FACE_FIELDS, LIQUID, SOLID_CELL
+
+EPS_DIAG = 1.0e-6
+
+# scal slots: 0 rz, 1 pAp, 2 rz_new, 3 rz0, 4 rr, 5 bb, 6 rr_new, 7 div_sq (diagnostics)
+N_SCAL = 8
+
+
+class PCGParams(StageParams):
+    tolerance: float = Field(1.0e-5, gt=0.0, lt=1.0, description="relative residual ‖r‖/‖b‖ at which CG stops [1]")
+    absolute_tolerance: float = Field(1.0e-6, ge=0.0, le=1.0e3,
+                                      description="RMS divergence at which CG stops regardless [1/s]")
+    max_iterations: int = Field(500, ge=1, le=100_000, description="CG iterations at most per solve [1]")
+    warm_start: bool = Field(True, description="start from the previous substep's pressure")
+
+
+class JacobiParams(StageParams):
+    iterations: int = Field(40, ge=1, le=100_000, description="weighted-Jacobi sweeps per solve [1]")
+    omega: float = Field(0.9, gt=0.0, le=1.0, description="Jacobi weight ω [1]")
+    warm_start: bool = Field(True, description="start from the previous substep's pressure")
+
+
+@wp.kernel
+def flag_liquid_cells(kind: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32)):
+    c = wp.tid()
+    f = int(0)
+    if kind[c] == LIQUID:
+        f = 1
+    flag[c] = f
+
+
+@wp.kernel
+def gather_liquid_cells(flag: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                        cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), last: int, cap: int):
+    c = wp.tid()
+    if flag[c] != 0 and offset[c] < cap:
+        cells[offset[c]] = c
+    if c == last:
+        count[0] = wp.min(offset[c] + flag[c], cap)
+
+
+@wp.func
+def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32),
+              c: wp.vec3i, axis: int, d: int) -> wp.vec2:
+    """(is non-solid, q of the neighbour: its unknown if liquid, 0 for air) of cell c's neighbour c + d·e_axis."""
+    n = c + axis_step(axis, d)
+    kd = kind_at(kind, ow, n[0], n[1], n[2])
+    if kd == SOLID_CELL:
+        return wp.vec2(0.0, 0.0)
+    if kd == LIQUID:
+        flat = (n[0] * kind.shape[1] + n[1]) * kind.shape[2] + n[2]
+        return wp.vec2(1.0, q[offset[flat]])
+    return wp.vec2(1.0, 0.0)
+
+
+@wp.func
+def apply_poisson(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
+                  x: wp.array(dtype=wp.float32), c: wp.vec3i, a: int, diag: float) -> float:
+    s = diag * x[a]
+    for axis in range(3):
+        for d in range(2):
+            nb = neighbour(kind, ow, offset, x, c, axis, 2 * d - 1)
+            s -= nb[1]
+    return s
+
+
+@wp.kernel
+def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
+                open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
+                v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32),
+                p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
+                diag: wp.array(dtype=wp.float32)):
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+    i = c[0]
+    j = c[1]
+    k = c[2]
+    ow = open_walls[0]
+    flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
+    n = float(0.0)
+    for axis in range(3):
+        for d in range(2):
+            nn = c + axis_step(axis, 2 * d - 1)
+            if kind_at(kind, ow, nn[0], nn[1], nn[2]) != SOLID_CELL:
+                n += 1.0
+    b[a] = -h * flux
+    diag[a] = n + EPS_DIAG
+    q0 = float(0.0)
+    if warm != 0:
+        q0 = cell_p[i, j, k] * p_to_q
+    q[a] = q0
+
+
+@wp.kernel
+def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                  kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                  offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
+                  diag: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), z: wp.array(dtype=wp.float32),
+                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+    a = wp.tid()
+    rz = wp.float64(0.0)
+    rr = wp.float64(0.0)
+    bb = wp.float64(0.0)
+    if a < count[0]:
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a])
+        zi = ri / diag[a]
+        r[a] = ri
+        z[a] = zi
+        p[a] = zi
+        rz = wp.float64(ri) * wp.float64(zi)
+        rr = wp.float64(ri) * wp.float64(ri)
+        bb = wp.float64(b[a]) * wp.float64(b[a])
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(0,))
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(4,))
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(bb)), offset=(5,))
+
+
+@wp.kernel
+def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
+             rel2: float, abs2: float):
+    scal[3] = scal[0]
+    iters[0] = 0
+    active[0] = 1
+    if scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(1.0):
+        active[0] = 0
+
+
+@wp.kernel
+def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
+             open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
+             diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+    a = wp.tid()
+    pap = wp.float64(0.0)
+    if a < count[0]:
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a])
+        Ap[a] = s
+        pap = wp.float64(p[a]) * wp.float64(s)
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(pap)), offset=(1,))
+
+
+@wp.kernel
+def cg_update(count: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32),
+              diag: wp.array(dtype=wp.float32), q: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
+              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+    a = wp.tid()
+    rz = wp.float64(0.0)
+    rr = wp.float64(0.0)
+    pap = scal[1]
+    if a < count[0] and pap > wp.float64(0.0):
+        alpha = wp.float32(scal[0] / pap)
+        q[a] = q[a] + alpha * p[a]
+        ri = r[a] - alpha * Ap[a]
+        r[a] = ri
+        zi = ri / diag[a]
+        z[a] = zi
+        rz = wp.float64(ri) * wp.float64(zi)
+        rr = wp.float64(ri) * wp.float64(ri)
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(2,))
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(6,))
+
+
+@wp.kernel
+def cg_direction(count: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
+                 scal: wp.array(dtype=wp.float64)):
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    beta = wp.float32(0.0)
+    if scal[0] > wp.float64(0.0):
+        beta = wp.float32(scal[2] / scal[0])
+    p[a] = z[a] + beta * p[a]
+
+
+@wp.kernel
+def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
+            rel2: float, abs2: float, max_iterations: int):
+    iters[0] = iters[0] + 1
+    broke = scal[1] <= wp.float64(0.0)
+    scal[0] = scal[2]
+    scal[4] = scal[6]
+    scal[1] = wp.float64(0.0)
+    scal[2] = wp.float64(0.0)
+    scal[6] = wp.float64(0.0)
+    converged = scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2)
+    if converged or broke or scal[4] != scal[4] or iters[0] >= max_iterations:
+        active[0] = 0
+
+
+@wp.kernel
+def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
+                 open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                 q_in: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32),
+                 omega: float, q_out: wp.array(dtype=wp.float32)):
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+    ow = open_walls[0]
+    s = b[a]
+    for axis in range(3):
+        for d in range(2):
+            nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
+            s += nb[1]
+    q_out[a] = (1.0 - omega) * q_in[a] + omega * s / diag[a]
+
+
+@wp.kernel
+def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                      offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), inv_h: float,
+                      q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+                      w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32)):
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+    ow = open_walls[0]
+    qc = q[a]
+    cell_p[c[0], c[1], c[2]] = qc * q_to_p
+    for axis in range(3):
+        lo = neighbour(kind, ow, offset, q, c, axis, -1)
+        if lo[0] > 0.0:  # face between c − e and c: not solid
+            g = (qc - lo[1]) * inv_h
+            if axis == 0:
+                u[c[0], c[1], c[2]] = u[c[0], c[1], c[2]] - g
+            elif axis == 1:
+                v[c[0], c[1], c[2]] = v[c[0], c[1], c[2]] - g
+            else:
+                w[c[0], c[1], c[2]] = w[c[0], c[1], c[2]] - g
+        n = c + axis_step(axis, 1)
+        if kind_at(kind, ow, n[0], n[1], n[2]) == AIR:  # high face borders air: q_air = 0
+            g = (0.0 - qc) * inv_h
+            if axis == 0:
+                u[n[0], n[1], n[2]] = u[n[0], n[1], n[2]] - g
+            elif axis == 1:
+                v[n[0], n[1], n[2]] = v[n[0], n[1], n[2]] - g
+            else:
+                w[n[0], n[1], n[2]] = w[n[0], n[1], n[2]] - g
+
+
+@wp.kernel
+def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                       kind: wp.array3d(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
+                       v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), inv_h: float,
+                       div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+    a = wp.tid()
+    d2 = wp.float64(0.0)
+    if a < count[0]:
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        i = c[0]
+        j = c[1]
+        k = c[2]
+        d = ((u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])) * inv_h
+        wp.atomic_max(div_max, 0, wp.abs(d))
+        d2 = wp.float64(d) * wp.float64(d)
+    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(d2)), offset=(7,))
+
+
+class _Projection(Stage):
+    slot = "projection"
+    reads = (*FACE_FIELDS, "cell_kind", "grid_open_walls")
+    writes = (*FACE_FIELDS, "cell_p")
+
+    def setup(self, state) -> None:
+        ctx, dev = self.ctx, self.ctx.device
+        g = ctx.grid
+        self.h = g.cell_size
+        self.rho = ctx.materials.liquid.density
+        self.q_to_p = self.rho / ctx.dt
+        self.cap = max(1, min(g.cell_count, state.capacity))
+        self.dim = padded(self.cap)
+        self.kind_flat = state.cell_kind.flatten()
+        self.flag = wp.zeros(g.cell_count, dtype=wp.int32, device=dev)
+        self.offset = wp.zeros(g.cell_count, dtype=wp.int32, device=dev)
+        self.cells = wp.zeros(self.cap, dtype=wp.int32, device=dev)
+        self.count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev) for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
+        self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
+        self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
+
+    def _list(self, state) -> None:
+        dev, n = self.ctx.device, self.ctx.grid.cell_count
+        wp.launch(flag_liquid_cells, dim=n, inputs=[self.kind_flat, self.flag], device=dev)
+        wp.utils.array_scan(self.flag, self.offset, inclusive=False)
+        wp.launch(gather_liquid_cells, dim=n, inputs=[self.flag, self.offset, self.cells, self.count, n - 1, self.cap],
+                  device=dev)
+
+    def _system(self, state) -> None:
+        v = self.vec
+        wp.launch(init_system, dim=self.cap,
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
+                          state.face_w, state.cell_p, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
+                          v["q"], v["b"], v["diag"]], device=self.ctx.device)
+
+    def _residual(self, state) -> None:
+        v = self.vec
+        self.scal.zero_()
+        wp.launch(init_residual, dim=self.dim, block_dim=BLOCK,
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["q"], v["b"],
+                          v["diag"], v["r"], v["z"], v["p"], self.scal], device=self.ctx.device)
+
+    def _apply(self, state) -> None:
+        state.cell_p.zero_()
+        wp.launch(subtract_gradient, dim=self.cap,
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, self.vec["q"],
+                          1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p],
+                  device=self.ctx.device)
+
+    def divergence(self, state) -> dict[str, float]:
+        """Divergence of the face velocity on the liquid cells of the last projection [1/s] (reads back)."""
+        dev = self.ctx.device
+        self.div_max.zero_()
+        scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
+        wp.launch(measure_divergence, dim=self.dim, block_dim=BLOCK,
+                  inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
+                          1.0 / self.h, self.div_max, scal], device=dev)
+        n = int(self.count.numpy()[0])
+        own = self.scal.numpy()
+        bb = float(own[5])
+        rms_before = math.sqrt(bb / n) / self.h**2 if n else 0.0
+        rms = math.sqrt(float(scal.numpy()[7]) / n) if n else 0.0
+        return {"liquid_cells": n, "divergence_max_per_s": float(self.div_max.numpy()[0]),
+                "divergence_rms_per_s": rms, "divergence_rms_before_per_s": rms_before,
+                "divergence_relative": rms / rms_before if rms_before > 0 else 0.0}
+
+
+class PCGProjection(_Projection):
+    """Pressure projection on the liquid cells by Jacobi-preconditioned CG with a tolerance (graph-capturable)."""
+
+    name = "pcg"
+    Params = PCGParams
+
+    def setup(self, state) -> None:
+        super().setup(state)
+        dev = self.ctx.device
+        self.active = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.rel2 = self.params.tolerance**2
+        # RMS divergence d_abs over n cells ⇔ ‖r‖² = n·(h²·d_abs)²; n is not known on the host, so the bound uses
+        # one cell (stricter, never looser).
+        self.abs2 = (self.params.absolute_tolerance * self.h**2) ** 2
+
+    def step(self, state) -> None:
+        dev = self.ctx.device
+        self._list(state)
+        self._system(state)
+        self._residual(state)
+        wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2], device=dev)
+        wp.capture_while(self.active, self._iterate, state=state)
+        self._apply(state)
+
+    def _iterate(self, state) -> None:
+        v, dev = self.vec, self.ctx.device
+        wp.launch(cg_apply, dim=self.dim, block_dim=BLOCK,
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["p"],
+                          v["diag"], v["Ap"], self.scal], device=dev)
+        wp.launch(cg_update, dim=self.dim, block_dim=BLOCK,
+                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal], device=dev)
+        wp.launch(cg_direction, dim=self.cap, inputs=[self.count, v["z"], v["p"], self.scal], device=dev)
+        wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
+                                          self.params.max_iterations], device=dev)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        out = self.divergence(state)
+        s = self.scal.numpy()
+        out["cg_iterations_last"] = int(self.iters.numpy()[0])
+        out["cg_relative_residual_last"] = math.sqrt(float(s[4]) / float(s[5])) if s[5] > 0 else 0.0
+        return out
+
+
+class JacobiProjection(_Projection):
+    """Pressure projection on the liquid cells by a fixed number of weighted-Jacobi sweeps (cheap, approximate)."""
+
+    name = "jacobi"
+    Params = JacobiParams
+
+    def setup(self, state) -> None:
+        super().setup(state)
+        self.tmp = wp.zeros(self.dim, dtype=wp.float32, device=self.ctx.device)
+
+    def step(self, state) -> None:
+        dev, v = self.ctx.device, self.vec
+        self._list(state)
+        self._system(state)
+        src, dst = v["q"], self.tmp
+        for _ in range(self.params.iterations):
+            wp.launch(jacobi_sweep, dim=self.cap,
+                      inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, src, v["b"],
+                              v["diag"], self.params.omega, dst], device=dev)
+            src, dst = dst, src
+        if src is not v["q"]:
+            wp.copy(v["q"], src)
+        self._residual(state)  # residual of the result, for the diagnostics (one extra pass)
+        self._apply(state)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        out = self.divergence(state)
+        s = self.scal.numpy()
+        out["jacobi_iterations"] = self.params.iterations
+        out["jacobi_relative_residual_last"] = math.sqrt(float(s[4]) / float(s[5])) if s[5] > 0 else 0.0
+        return out
