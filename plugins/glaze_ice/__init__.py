@@ -5,9 +5,14 @@ Registered through the ``glaze`` entry point ``ice``. See ``docs/ice.md``.
 
 from glaze_core import hookimpl
 
+from .advect import BallisticAdvect
 from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
+from .freeze import FreezeStage, HeatBalanceFreeze, ThresholdFreeze
+from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
+
+__all__ = ["FreezeStage", "StickingStage"]
 
 
 @hookimpl
@@ -17,7 +22,8 @@ def glaze_fields():
 
 @hookimpl
 def glaze_stages():
-    return [MarshallPalmerRain]
+    return [MarshallPalmerRain, HeatBalanceFreeze, ThresholdFreeze, PaperSticking, SmoothSticking, NoSticking,
+            BallisticAdvect]
 
 
 @hookimpl

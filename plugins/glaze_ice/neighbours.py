@@ -44,6 +44,12 @@ def face_offset(k: int) -> wp.vec3i:
 
 
 @wp.func
+def cube_offset(k: int) -> wp.vec3i:
+    """k = 0..26: the 3x3x3 block of cells around a cell (13 is the cell itself)."""
+    return wp.vec3i(k % 3 - 1, (k / 3) % 3 - 1, k / 9 - 1)
+
+
+@wp.func
 def in_grid(c: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
     return c[0] >= 0 and c[0] < nx and c[1] >= 0 and c[1] < ny and c[2] >= 0 and c[2] < nz
 

@@ -1,0 +1,185 @@
+"""``advect/ballistic``: a particle-only mover for rain and surface water without a fluid grid.
+
+For validation (the Jones 1998 cylinder) and for light scenes without FLIP. Each liquid
+particle moves with its own velocity, with optional gravity (−y) and a linear drag
+toward the wind, dv/dt = g + (U − v)/τ, integrated exactly over the substep. The move is
+split into micro-moves of at most min(h/2, h − 2·r_d); each is swept against the ICE and SOLID
+particles of the 3×3×3 cells around the current one (wider than the paper's N_i of 7 cells,
+so that a move near a cell corner cannot miss a solid particle in a diagonal cell): the particle
+stops at the first contact (centre distance 2·r_d), keeps only its tangential velocity
+(times 1 − ``friction``) and continues along the surface within the substep, so
+nothing tunnels through a solid at any dt. Particles that leave the domain are removed
+(``glaze_core.particles.ParticleCompactor``; their mass goes to
+``particles_removed_mass``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+from glaze_core.gridfuncs import cell_of
+from glaze_core.particles import ParticleCompactor, remove_particle
+from glaze_core.phases import is_fixed, is_liquid
+
+from .common import from_scene
+from .neighbours import CellBins, cube_offset, in_grid
+
+Vec3 = tuple[float, float, float]
+
+
+class BallisticParams(StageParams):
+    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
+                             description="τ of the linear drag toward the wind [s] (0: no drag, no gravity "
+                                         "limit); τ·|g| is the terminal fall speed")
+    wind: Vec3 | None = Field(None, description="air velocity U the drag pulls toward [m/s]; default: scene wind")
+    friction: float = Field(0.0, ge=0.0, le=1.0, description="fraction of tangential velocity lost at a contact [1]")
+    on_contact: Literal["slide", "stop"] = Field("slide", description="at a contact: slide on along the surface "
+                                                                      "for the rest of the substep, or stop there")
+    max_micro_moves: int = Field(64, ge=1, le=100_000, description="micro-moves per substep at most [1]")
+
+
+@wp.func
+def segment_hit(a: wp.vec3, b: wp.vec3, p: wp.vec3, R: float) -> float:
+    """Smallest s in [0, 1] with |a + s(b − a) − p| = R, or 2 when the segment misses the sphere
+    (a start already inside counts as a hit at 0)."""
+    d = b - a
+    f = a - p
+    A = wp.dot(d, d)
+    C = wp.dot(f, f) - R * R
+    if C <= 0.0:
+        return 0.0
+    if A <= 0.0:
+        return 2.0
+    B = wp.dot(f, d)
+    if B >= 0.0:
+        return 2.0
+    disc = B * B - A * C
+    if disc < 0.0:
+        return 2.0
+    s = (-B - wp.sqrt(disc)) / A
+    if s > 1.0:
+        return 2.0
+    return wp.max(s, 0.0)
+
+
+@wp.kernel
+def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                   count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                   origin: wp.vec3, upper: wp.vec3, inv_h: float, h: float, dt: float, g: wp.vec3, wind: wp.vec3,
+                   tau: float, contact: float, friction: float, max_moves: int, stop: int, keep: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_liquid(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    vi = v[i]
+    # exact velocity update and mean velocity over the substep for dv/dt = g + (U - v)/tau
+    v_mean = vi + 0.5 * g * dt
+    v_end = vi + g * dt
+    if tau > 0.0:
+        v_inf = wind + g * tau
+        e = wp.exp(-dt / tau)
+        v_end = v_inf + (vi - v_inf) * e
+        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    xi = x[i]
+    travel = wp.length(v_mean) * dt
+    n_moves = wp.clamp(int(wp.ceil(travel / wp.min(0.5 * h, h - contact))), 1, max_moves)
+    step = v_mean * (dt / float(n_moves))
+    vcur = v_end
+    stopped = int(0)
+    for s in range(n_moves):
+        if stopped != 0:
+            continue
+        target = xi + step
+        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        best = float(2.0)
+        best_j = int(-1)
+        for o in range(27):
+            cc = c + cube_offset(o)
+            if in_grid(cc, nx, ny, nz):
+                j = head[cc[0], cc[1], cc[2]]
+                while j >= 0:
+                    if is_fixed(phase[j]):
+                        sh = segment_hit(xi, target, x[j], contact)
+                        if sh < best:
+                            best = sh
+                            best_j = j
+                    j = nxt[j]
+        if best_j >= 0:
+            hit = xi + best * step
+            nrm = hit - x[best_j]
+            ln = wp.length(nrm)
+            if ln > 1.0e-12:
+                nrm = nrm / ln
+            else:
+                nrm = wp.vec3(0.0, 1.0, 0.0)
+            hit = x[best_j] + nrm * contact * 1.0001
+            # the rest of the micro-move and the velocity lose their normal part
+            rest = step * (1.0 - best)
+            rn = wp.dot(rest, nrm)
+            if rn < 0.0:
+                rest = rest - rn * nrm
+            vn = wp.dot(vcur, nrm)
+            if vn < 0.0:
+                vcur = (vcur - vn * nrm) * (1.0 - friction)
+            sn = wp.dot(step, nrm)
+            if sn < 0.0:
+                step = (step - sn * nrm) * (1.0 - friction)
+            if stop != 0:
+                xi = hit
+                stopped = 1
+            else:
+                xi = hit + rest * (1.0 - friction)
+        else:
+            xi = target
+    x[i] = xi
+    v[i] = vcur
+    if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] >= upper[0] or xi[1] >= upper[1] \
+            or xi[2] >= upper[2]:
+        remove_particle(keep, i)
+
+
+class BallisticAdvect(Stage):
+    """Particle-only rain/water mover: gravity, drag to the wind, swept contact with solids, removal at walls."""
+
+    slot = "advect"
+    name = "ballistic"
+    Params = BallisticParams
+    reads = ("particle_x", "particle_v", "particle_phase", "particle_mass")
+    writes = ("particle_x", "particle_v", "particles_removed", "particles_removed_mass")
+
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        if ctx.grid.cell_size <= 2.0 * ctx.particle_radius:
+            raise ValueError(f"grid.cell_size {ctx.grid.cell_size} m must exceed 2·particles.radius "
+                             f"({2 * ctx.particle_radius} m) for the swept contact test")
+
+    def setup(self, state) -> None:
+        ctx = self.ctx
+        g = ctx.grid
+        self.bins = CellBins(g, state.capacity, ctx.device)
+        self.compactor = ParticleCompactor(state)
+        self.origin = wp.vec3(*g.origin)
+        self.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
+        self.wind = wp.vec3(*from_scene(self.params.wind, ctx, "wind", "wind", (0.0, 0.0, 0.0)))
+
+    def step(self, state) -> None:
+        p, ctx = self.params, self.ctx
+        self.bins.build(state)
+        wp.launch(move_ballistic, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                          self.bins.head, self.bins.next, self.origin, self.upper, 1.0 / ctx.grid.cell_size,
+                          ctx.grid.cell_size, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
+                          2.0 * ctx.particle_radius, p.friction, p.max_micro_moves, int(p.on_contact == "stop"),
+                          self.compactor.keep],
+                  device=ctx.device)
+        self.compactor.compact()

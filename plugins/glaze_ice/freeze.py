@@ -1,0 +1,330 @@
+"""Freezing, melting and the liquid phases (paper §3.2.3, eqs. 9–14, Fig. 2).
+
+Every substep, for every live particle that is not SOLID (one kernel, built at assembly
+with the stage's *criterion* — a ``@wp.func`` — fused in):
+
+- **contact**: a liquid particle is *attached* when an ICE or SOLID particle lies closer
+  than ``contact_distance``·2·r_d (searched in the 3×3×3 cells around the particle's
+  cell: the paper's N_i of 7 cells misses contacts across a cell edge or corner).
+- **heat balance** (eqs. 9–13) at an attached particle, per unit area:
+  Qs = −π·h_a·(T_m − T_air), Qi = −π·L_e·h_v·Δρ_v, Qf = L_f·w,
+  w = 1e-3·√((R/3.6)² + (0.067·R^0.846·V)²) with R in mm/h and V in m/s (eq. 13, Jones
+  1998); T_air is the temperature of the particle's cell (``cell_T``), T_m = 273.15 K the
+  temperature of a freezing water film. The cooling integral (``particle_cooling``)
+  grows by max(0, −(Qs+Qi))·dt while attached and restarts at 0 when the particle
+  detaches (eq. 14's integral "limited to the attached time"). Only cooling counts: the
+  paper writes |Qs + Qi|, which would also freeze drops in air that heats them.
+- **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
+  H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is at
+  or below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
+  freezes at once: the all-freezes limit of Jones 1998).
+- a frozen particle becomes ICE with zero velocity: a fixed boundary for the fluid.
+- liquid that does not freeze is SUPERCOOLED below T_m and WATER at or above it.
+- **melting**: an ICE particle takes up heat from (a) its own temperature above T_m
+  (raised by a particle–air exchange stage such as ``exchange/fourier``; the particle
+  is then held at T_m) and (b), with ``convective_melting``, the flux h_a·(T_air − T_m)
+  through its surface 4π r_d² from a cell warmer than T_m (taken from the cell). The heat
+  taken up is stored in ``particle_cooling`` [J/m²]; when it reaches m·L_f the particle
+  becomes WATER at T_m. In air below T_m the stored heat flows back to the air at the
+  same rate (partly melted ice refreezes).
+- **latent heat** (``latent_heat_to``): freezing releases m·L_f. With ``"air"`` (default)
+  it heats the particle's cell (ΔT = m·L_f / (ρc_air·h³)); held cells (``cell_T_fixed``)
+  are a reservoir: the heat is counted, the temperature stays. With ``"surface_flux"``
+  it is counted as carried away by Qs + Qi and not put anywhere in the grid.
+  Melting draws m·L_f from the particle's sensible heat and the cell.
+
+``diagnostics()`` reports the energy ledger: latent heat released by freezing and taken
+up by melting, heat put into free cells and into held cells, the enthalpy of particles
+and free cells, and the mean freezing fraction −(Qs+Qi)/Qf (Makkonen) over the run.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+from glaze_core.gridfuncs import cell_of
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
+
+from .common import L_FUSION, T_MELT, from_scene
+from .neighbours import CellBins, cube_offset, in_grid
+from .rain import jones_flux
+
+
+class FreezeParams(StageParams):
+    h_a: float = Field(5.69, ge=0.0, le=1.0e4, description="air heat-exchange coefficient h_a [W/(m²·K)]")
+    h_v: float = Field(4.9e-3, ge=0.0, le=10.0, description="vapour exchange coefficient h_v [m/s] "
+                                                            "(paper: 0.05; Chilton–Colburn ≈ 4.9e-3)")
+    L_e: float = Field(2.498e6, ge=0.0, le=1.0e7, description="latent heat of evaporation L_e [J/kg] "
+                                                              "(paper prints 2.498)")
+    delta_rho_v: float = Field(1.61e-3, ge=-1.0, le=1.0, description="vapour density difference Δρ_v [kg/m³]")
+    L_f: float = Field(L_FUSION, gt=0.0, le=1.0e7, description="latent heat of fusion L_f [J/kg]")
+    rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4, description="R for eq. 13 [m/s]; default: scene")
+    wind_speed: float | None = Field(None, ge=0.0, le=200.0, description="V for eq. 13 [m/s]; default: scene "
+                                                                          "wind magnitude")
+    contact_distance: float = Field(1.25, gt=0.5, le=4.0,
+                                    description="attached when a fixed particle is closer than this × 2·r_d [1]")
+    convective_melting: bool = Field(True, description="ice takes up h_a·(T_air − T_m) from a warm cell")
+    latent_heat_to: Literal["air", "surface_flux"] = Field("air", description="where freezing's latent heat goes")
+
+
+class HeatBalanceParams(FreezeParams):
+    H_f: float | None = Field(333.4, gt=0.0, le=1.0e9,
+                              description="heat per unit area to freeze, eq. 14 [J/m²] (paper prints 333.4 J/m³); "
+                                          "null: m·L_f / (4π r_d²), the particle's own latent heat over its surface")
+
+
+class ThresholdParams(FreezeParams):
+    T_freeze: float = Field(T_MELT, gt=150.0, le=300.0,
+                            description="an attached liquid particle at or below this temperature freezes [K]")
+
+
+@wp.func
+def heat_balance_criterion(cooling: float, T_particle: float, T_air: float, c: wp.vec4) -> int:
+    """Eq. 14: freeze when the attached cooling ∫|Qs+Qi|dt [J/m²] reaches H_f = c[0]."""
+    if cooling >= c[0]:
+        return 1
+    return 0
+
+
+@wp.func
+def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.vec4) -> int:
+    """Freeze an attached particle whose temperature is at or below T_freeze = c[0]."""
+    if T_particle <= c[0]:
+        return 1
+    return 0
+
+
+_FREEZE_KERNELS: dict = {}
+
+
+def make_freeze_kernel(criterion):
+    """The freeze kernel with ``criterion(cooling, T_particle, T_air, c: vec4) -> int`` fused in.
+
+    Built once per criterion (cached), at pipeline assembly; a third-party criterion is any
+    ``@wp.func`` with that signature."""
+    key = criterion.key if hasattr(criterion, "key") else id(criterion)
+    if key in _FREEZE_KERNELS:
+        return _FREEZE_KERNELS[key]
+
+    @wp.kernel(module="unique")
+    def freeze_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
+                         phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
+                         cooling: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
+                         head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                         cell_T: wp.array3d(dtype=wp.float32), fixed_cell: wp.array3d(dtype=wp.uint8),
+                         origin: wp.vec3, inv_h: float, contact2: float, dt: float,
+                         q_surface: float, area: float, h_a: float, L_f: float, c_ice: float, C_cell: float,
+                         c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4,
+                         new_phase: wp.array(dtype=wp.int32), ledger: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        if i >= count[0]:
+            return
+        ph = phase[i]
+        new_phase[i] = ph
+        if ph == SOLID:
+            return
+        nx = head.shape[0]
+        ny = head.shape[1]
+        nz = head.shape[2]
+        xi = x[i]
+        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        T_air = cell_T[c[0], c[1], c[2]]
+        held = fixed_cell[c[0], c[1], c[2]] != wp.uint8(0)
+        m = mass[i]
+        if is_liquid(ph):
+            attached = int(0)
+            for k in range(27):
+                cc = c + cube_offset(k)
+                if in_grid(cc, nx, ny, nz):
+                    j = head[cc[0], cc[1], cc[2]]
+                    while j >= 0:
+                        if j != i and is_fixed(phase[j]):
+                            d = x[j] - xi
+                            if wp.dot(d, d) < contact2:
+                                attached = 1
+                        j = nxt[j]
+            if attached != 0:
+                # eq. 9-11 with the surface at T_m: Qs + Qi [W/m^2], q_surface = Qi precomputed
+                q = -3.14159265358979 * h_a * (273.15 - T_air) + q_surface
+                cool = cooling[i] + wp.max(0.0, -q) * dt
+                cooling[i] = cool
+                wp.atomic_add(ledger, 6, wp.float64(m) * wp.float64(dt))  # attached mass-time [kg s]
+                wp.atomic_add(ledger, 7, wp.float64(m) * wp.float64(-q) * wp.float64(dt))
+                if criterion(cool, T[i], T_air, crit) != 0:
+                    new_phase[i] = ICE
+                    v[i] = wp.vec3(0.0)
+                    cooling[i] = 0.0
+                    e = wp.float64(m) * wp.float64(L_f)
+                    wp.atomic_add(ledger, 0, e)  # latent heat released by freezing [J]
+                    wp.atomic_add(ledger, 4, wp.float64(1.0))
+                    if latent_to_air != 0:
+                        if held:
+                            wp.atomic_add(ledger, 3, e)  # into the held (reservoir) cells
+                        else:
+                            wp.atomic_add(ledger, 2, e)  # into free cells
+                            wp.atomic_add(cell_T, c[0], c[1], c[2], float(e) / C_cell)
+                    return
+            else:
+                cooling[i] = 0.0
+            if T[i] < 273.15:
+                new_phase[i] = SUPERCOOLED
+            else:
+                new_phase[i] = WATER
+            return
+        # ICE: melting / refreezing of the partly melted ice
+        store = cooling[i] * area  # heat taken up towards melting [J]
+        if T[i] > 273.15:
+            store += m * c_ice * (T[i] - 273.15)
+            T[i] = 273.15
+        flux = float(0.0)
+        if convective != 0:
+            flux = h_a * (T_air - 273.15) * area * dt  # > 0: from the cell into the ice
+            if flux < 0.0:
+                flux = -wp.min(-flux, store)  # refreezing gives back at most what was stored
+            store += flux
+            if flux != 0.0:
+                if held:
+                    wp.atomic_add(ledger, 3, wp.float64(-flux))
+                else:
+                    wp.atomic_add(ledger, 2, wp.float64(-flux))
+                    wp.atomic_sub(cell_T, c[0], c[1], c[2], flux / C_cell)
+        if store >= m * L_f:
+            new_phase[i] = WATER
+            store = store - m * L_f
+            T[i] = 273.15 + store / (m * c_liq)
+            store = 0.0
+            wp.atomic_add(ledger, 1, wp.float64(m) * wp.float64(L_f))  # latent heat taken up by melting
+            wp.atomic_add(ledger, 5, wp.float64(1.0))
+        cooling[i] = store / area
+
+    @wp.kernel(module="unique")
+    def commit_phase(new_phase: wp.array(dtype=wp.int32), phase: wp.array(dtype=wp.int32),
+                     count: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        if i < count[0]:
+            phase[i] = new_phase[i]
+
+    _FREEZE_KERNELS[key] = (freeze_particles, commit_phase)
+    return _FREEZE_KERNELS[key]
+
+
+class FreezeStage(Stage):
+    """Base of the freezing stages: contact, heat balance, melting, latent heat (module docs).
+
+    Subclasses set ``criterion`` (a ``@wp.func``: ``(cooling, T_particle, T_air, c: vec4) -> int``)
+    and ``criterion_constants()``; a third-party criterion subclasses this the same way."""
+
+    slot = "freeze"
+    criterion = None
+    reads = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "cell_T", "cell_T_fixed")
+    writes = ("particle_v", "particle_T", "particle_phase", "particle_cooling", "cell_T")
+
+    def criterion_constants(self) -> tuple[float, float, float, float]:
+        return (0.0, 0.0, 0.0, 0.0)
+
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        p = params
+        self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
+        wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
+        self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
+        self.Qi = -math.pi * p.L_e * p.h_v * p.delta_rho_v  # W/m^2
+        self.Qf = p.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
+        self.r = ctx.particle_radius
+        self.area = 4.0 * math.pi * self.r**2
+
+    def setup(self, state) -> None:
+        ctx, dev = self.ctx, self.ctx.device
+        self.bins = CellBins(ctx.grid, state.capacity, dev)
+        self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
+        # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
+        # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2
+        self.ledger = wp.zeros(8, dtype=wp.float64, device=dev)
+        self.kernels = make_freeze_kernel(type(self).criterion)
+        self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
+        self.origin = wp.vec3(*ctx.grid.origin)
+        self.inv_h = 1.0 / ctx.grid.cell_size
+        self.contact2 = (self.params.contact_distance * 2.0 * self.r) ** 2
+        self.crit = wp.vec4(*self.criterion_constants())
+
+    def step(self, state) -> None:
+        dev, p = self.ctx.device, self.params
+        self.bins.build(state)
+        k_freeze, k_commit = self.kernels
+        wp.launch(k_freeze, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
+                          state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
+                          self.bins.next, state.cell_T, state.cell_T_fixed, self.origin, self.inv_h, self.contact2,
+                          self.ctx.dt, self.Qi, self.area, p.h_a, p.L_f, self.ctx.materials.ice.specific_heat,
+                          self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting), int(p.latent_heat_to == "air"), self.crit,
+                          self.new_phase, self.ledger], device=dev)
+        wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
+                  device=dev)
+
+    def enthalpy(self, state) -> float:
+        """Σ particles m·(c·T + L_f·[liquid]) + Σ free cells ρc·h³·T [J] (host, between steps)."""
+        mats = self.ctx.materials.by_phase()
+        ph = state.live_particles("particle_phase")
+        T = state.live_particles("particle_T").astype(np.float64)
+        m = state.live_particles("particle_mass").astype(np.float64)
+        c = np.array([mt.specific_heat for mt in mats])[ph]
+        H = float(np.sum(m * (c * T + self.params.L_f * (ph <= 1))))
+        cells = state.cell_T.numpy().astype(np.float64)
+        free = state.cell_T_fixed.numpy() == 0
+        return H + float(np.sum(cells[free]) * self.C_cell)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        L = self.ledger.numpy()
+        ph = state.live_particles("particle_phase")
+        m = state.live_particles("particle_mass").astype(np.float64)
+        cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
+        return {
+            "latent_released_J": float(L[0]),
+            "latent_absorbed_J": float(L[1]),
+            "heat_to_free_cells_J": float(L[2]),
+            "heat_to_held_cells_J": float(L[3]),
+            "freeze_events": float(L[4]),
+            "melt_events": float(L[5]),
+            "ice_mass_kg": float(m[ph == int(ICE)].sum()),
+            "liquid_mass_kg": float(m[ph <= 1].sum()),
+            "Qi_W_m2": self.Qi,
+            "Qf_W_m2": self.Qf,
+            "mean_attached_cooling_W_m2": float(cool),
+            "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
+            "enthalpy_J": self.enthalpy(state),
+        }
+
+
+class HeatBalanceFreeze(FreezeStage):
+    """Heat-balance freezing (eqs. 9–14): attached liquid freezes when ∫|Qs+Qi|dt reaches H_f."""
+
+    name = "heat_balance"
+    Params = HeatBalanceParams
+    criterion = heat_balance_criterion
+
+    def criterion_constants(self):
+        p = self.params
+        if p.H_f is not None:
+            H_f = p.H_f
+        else:
+            m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3
+            H_f = m * p.L_f / self.area
+        self.H_f = H_f
+        return (H_f, 0.0, 0.0, 0.0)
+
+
+class ThresholdFreeze(FreezeStage):
+    """Temperature threshold: an attached liquid particle at or below T_freeze freezes at once."""
+
+    name = "threshold"
+    Params = ThresholdParams
+    criterion = threshold_criterion
+
+    def criterion_constants(self):
+        return (self.params.T_freeze, 0.0, 0.0, 0.0)

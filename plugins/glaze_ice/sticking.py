@@ -1,0 +1,233 @@
+"""Sticking (adhesion) force and contact with fixed particles (paper §3.2.2, eq. 8).
+
+For every liquid particle i, over the particles j of its neighbour set N_i (its own
+cell and the 6 face neighbours on the FLIP grid):
+
+    F_i = Σ_j law(p_j − p_i, κ_j, ℓ),   κ_j = κ_liquid (0.5 N) or κ_solid (2.0 N, ICE or SOLID)
+
+The paper's law is law = κ·d/|d|² (``sticking/paper``). It is singular at d → 0 and,
+at the paper's step (dt = 1 s, m ≈ 4 mg, κ = 0.5 N), stiff beyond any explicit
+integration (κ/(m·|d|²)·dt² ≈ 10⁸). Two regularisations make it usable:
+
+1. softening: law = κ·d/(|d|² + ε²), ε = ``softening``·r_d (bounded at d → 0);
+2. a linearly implicit update: with the secant stiffness k_i = Σ_j |f_j|/|d_j|,
+   Δv_i = (F_i/m_i)·dt / (1 + k_i·dt²/m_i). For k·dt² ≫ m this moves the particle at most
+   to the force-weighted mean of its neighbours' offsets in one step (no overshoot, no
+   blow-up at any dt or κ); for k·dt² ≪ m it is the explicit update.
+
+Other laws (same kernel, a different ``@wp.func`` fused in at assembly):
+
+- ``sticking/smooth``: κ·√e·d/ℓ²·exp(−|d|²/(2ℓ²)): zero at d = 0, peak κ/ℓ at |d| = ℓ
+  (the paper's value there), smooth, short-ranged (ℓ = ``length``·r_d).
+- ``sticking/none``: no force (contact handling only).
+
+Contact: a liquid particle closer than 2·r_d to an ICE or SOLID particle (searched in the
+3×3×3 cells around its cell, wider than the paper's 7 so that no contact across a cell
+edge is missed) is pushed out along the joining line and loses its
+velocity component into the surface (inelastic), so no liquid particle ends a substep
+inside a fixed one. Fixed particles never move.
+
+A law is a ``@wp.func`` ``law(d: wp.vec3, kappa: float, length: float) -> wp.vec3`` [N]; a
+plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_func``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+from glaze_core.gridfuncs import cell_of
+from glaze_core.phases import is_fixed, is_liquid
+
+from .neighbours import CellBins, cube_offset, face_offset, in_grid
+
+
+class StickingParams(StageParams):
+    kappa_liquid: float = Field(0.5, ge=0.0, le=1.0e4, description="κ of a liquid neighbour [N] (paper: 0.5)")
+    kappa_solid: float = Field(2.0, ge=0.0, le=1.0e4, description="κ of an ICE or SOLID neighbour [N] (paper: 2.0)")
+    softening: float = Field(1.0, gt=0.0, le=100.0, description="ε = softening·r_d in |d|² + ε² [1]")
+    length: float = Field(2.0, gt=0.0, le=100.0, description="range ℓ = length·r_d of the smooth law [1]")
+    implicit: bool = Field(True, description="linearly implicit velocity update (stable at any dt)")
+    contact_push: float = Field(1.0, ge=0.0, le=1.0,
+                                description="fraction of the overlap with fixed particles removed per substep [1]")
+    contact_iterations: int = Field(2, ge=0, le=16, description="contact passes per substep [1]")
+
+
+@wp.func
+def paper_law(d: wp.vec3, kappa: float, length: float) -> wp.vec3:
+    """Eq. 8, softened: κ·d/(|d|² + ε²) with ε = length (the stage passes softening·r_d)."""
+    return kappa * d / (wp.dot(d, d) + length * length)
+
+
+@wp.func
+def smooth_law(d: wp.vec3, kappa: float, length: float) -> wp.vec3:
+    """κ·√e·d/ℓ²·exp(−|d|²/(2ℓ²)): zero at 0, peak κ/ℓ at |d| = ℓ."""
+    return kappa * 1.6487212707 * d / (length * length) * wp.exp(-wp.dot(d, d) / (2.0 * length * length))
+
+
+@wp.func
+def no_law(d: wp.vec3, kappa: float, length: float) -> wp.vec3:
+    return wp.vec3(0.0)
+
+
+_KERNELS: dict = {}
+
+
+def make_sticking_kernel(law):
+    """The sticking kernel with ``law`` fused in (built once per law, at assembly)."""
+    key = law.key if hasattr(law, "key") else id(law)
+    if key in _KERNELS:
+        return _KERNELS[key]
+
+    @wp.kernel(module="unique")
+    def apply_sticking(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                       mass: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
+                       head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                       inv_h: float, kappa_liquid: float, kappa_solid: float, length: float, dt: float,
+                       implicit: int, force_out: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        if i >= count[0]:
+            return
+        if not is_liquid(phase[i]):
+            return
+        nx = head.shape[0]
+        ny = head.shape[1]
+        nz = head.shape[2]
+        xi = x[i]
+        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        F = wp.vec3(0.0)
+        k = float(0.0)
+        for o in range(7):
+            cc = c + face_offset(o)
+            if in_grid(cc, nx, ny, nz):
+                j = head[cc[0], cc[1], cc[2]]
+                while j >= 0:
+                    if j != i:
+                        d = x[j] - xi
+                        kap = kappa_liquid
+                        if is_fixed(phase[j]):
+                            kap = kappa_solid
+                        f = law(d, kap, length)
+                        F += f
+                        k += wp.length(f) / wp.max(wp.length(d), 1.0e-3 * length)
+                    j = nxt[j]
+        m = wp.max(mass[i], 1.0e-12)
+        dv = F * (dt / m)
+        if implicit != 0:
+            dv = dv / (1.0 + k * dt * dt / m)
+        v[i] = v[i] + dv
+        force_out[i] = F
+
+    _KERNELS[key] = apply_sticking
+    return apply_sticking
+
+
+@wp.kernel
+def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                     count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                     nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, contact: float, push: float):
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_liquid(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    corr = wp.vec3(0.0)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = xi - x[j]
+                    dist = wp.length(d)
+                    if dist < contact:
+                        nrm = wp.vec3(0.0, 1.0, 0.0)
+                        if dist > 1.0e-9 * contact:
+                            nrm = d / dist
+                        corr += (contact - dist) * nrm
+                j = nxt[j]
+    lc = wp.length(corr)
+    if lc > 0.0:
+        x[i] = xi + push * corr
+        n = corr / lc
+        vn = wp.dot(v[i], n)
+        if vn < 0.0:
+            v[i] = v[i] - vn * n
+
+
+class StickingStage(Stage):
+    """Base of the sticking stages: eq. 8 over N_i with a fused law, regularised; contact push-out."""
+
+    slot = "sticking"
+    Params = StickingParams
+    law = None
+    reads = ("particle_x", "particle_v", "particle_phase", "particle_mass")
+    writes = ("particle_x", "particle_v")
+
+    def length(self) -> float:
+        """The law's length parameter [m] (ε for the paper law, ℓ for the smooth one)."""
+        return self.params.length * self.ctx.particle_radius
+
+    def setup(self, state) -> None:
+        ctx = self.ctx
+        self.bins = CellBins(ctx.grid, state.capacity, ctx.device)
+        self.kernel = make_sticking_kernel(type(self).law)
+        self.force = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
+        self.origin = wp.vec3(*ctx.grid.origin)
+        self.inv_h = 1.0 / ctx.grid.cell_size
+
+    def step(self, state) -> None:
+        p, dev = self.params, self.ctx.device
+        self.bins.build(state)
+        wp.launch(self.kernel, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_mass,
+                          state.particle_count, self.bins.head, self.bins.next, self.origin, self.inv_h,
+                          p.kappa_liquid, p.kappa_solid, self.length(), self.ctx.dt, int(p.implicit), self.force],
+                  device=dev)
+        for _ in range(p.contact_iterations):
+            wp.launch(resolve_contacts, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                              self.bins.head, self.bins.next, self.origin, self.inv_h,
+                              2.0 * self.ctx.particle_radius, p.contact_push], device=dev)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        import numpy as np
+
+        n = int(state.particle_count.numpy()[0])
+        f = self.force.numpy()[:n]
+        ph = state.live_particles("particle_phase")
+        liq = ph <= 1
+        mag = np.linalg.norm(f[liq], axis=1) if liq.any() else np.zeros(1)
+        return {"mean_force_N": float(mag.mean()), "max_force_N": float(mag.max())}
+
+
+class PaperSticking(StickingStage):
+    """The paper's law κ·d/|d|² (eq. 8), softened by ε and integrated linearly implicitly."""
+
+    name = "paper"
+    law = paper_law
+
+    def length(self) -> float:
+        return self.params.softening * self.ctx.particle_radius
+
+
+class SmoothSticking(StickingStage):
+    """A smooth short-range law κ·√e·d/ℓ²·exp(−|d|²/2ℓ²) (zero at contact distance 0)."""
+
+    name = "smooth"
+    law = smooth_law
+
+
+class NoSticking(StickingStage):
+    """No adhesion: contact push-out from fixed particles only."""
+
+    name = "none"
+    law = no_law

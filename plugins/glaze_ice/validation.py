@@ -1,0 +1,95 @@
+"""Validation scenes assembled in code (used by the tests and ``examples/cylinder/jones.py``).
+
+``jones_cylinder`` rains on a horizontal cylinder (axis z) with every impinging drop
+frozen (``freeze/threshold`` at T_m, ``advect/ballistic`` without gravity: drops keep
+their entry velocity, Atlas fall speed plus wind, and stop at the first contact) and
+returns the accreted ice mass per metre and hour next to Jones (1998).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from glaze_core import SceneBuilderAPI
+
+from .rain import MM_PER_H, jones_flux, jones_thickness_rate
+
+
+def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind: float = 0.0,
+                   length: float = 0.2, time: float = 40.0, dt: float = 0.02, particle_radius: float = 5e-4,
+                   cell_size: float = 5e-3, slope: float | None = 4000.0, D_max: float = 3e-3,
+                   device: str = "cpu", seed: int = 0, capacity: int | None = None) -> dict:
+    """Run the cylinder-in-rain scene and compare with Jones (1998). Lengths in m, times in s.
+
+    The drop-size distribution does not enter Jones's model; a narrow one (``slope``
+    4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
+    noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
+    """
+    h = cell_size
+    v_min = 1.0  # slowest drops we care about [m/s]
+    gap = 1.2 * 9.65 * dt + 2 * h  # the emitter sits above the cylinder by more than a substep's fall
+    tilt_run = abs(wind) / v_min * (gap + 2 * radius) if wind else 0.0
+    half_w = radius + 3 * particle_radius + 2 * h
+    x_lo = -half_w - (tilt_run if wind > 0 else 0.0)
+    x_hi = half_w + (tilt_run if wind < 0 else 0.0)
+    x_lo = max(x_lo, -half_w - 0.3)
+    x_hi = min(x_hi, half_w + 0.3)
+    nx = int(math.ceil((x_hi - x_lo) / h)) + 2
+    y_lo = -radius - 2 * h
+    ny = int(math.ceil((radius + gap + h - y_lo) / h)) + 1
+    nz = max(1, int(round(length / h)))
+    L = nz * h
+    origin = (x_lo - h, y_lo, 0.0)
+    top = radius + gap
+    steps = int(round(time / dt))
+    rho = 1000.0
+    area = (x_hi - x_lo) * L
+    n_solid = int(2 * math.pi * radius / (2 * particle_radius) + 1) * (int(L / (2 * particle_radius)) + 1)
+    cap = capacity or n_solid + int(rho * rain_rate * area * time / (rho * 4 / 3 * math.pi * particle_radius**3) * 3 + 4000)
+    emit = dict(emitter_min=(x_lo, top, 0.0), emitter_max=(x_hi, top, L), D_max=D_max, temperature=268.15,
+                on_overflow="error", wind=(wind, 0.0, 0.0))
+    if slope is not None:
+        emit["slope"] = slope
+    b = (SceneBuilderAPI(dt=dt, steps=steps, grid=(nx, ny, nz), cell_size=h, origin=origin, device=device, seed=seed,
+                         check_every=max(1, steps // 4))
+         .particles(cap, particle_radius)
+         .materials(liquid={"density": rho, "specific_heat": 4217.0, "conductivity": 0.569})
+         .scene("cylinder", T_air=268.15, rain_rate=rain_rate, wind=(wind, 0.0, 0.0), centre=(0.0, 0.0),
+                radius=radius, layers=1)
+         .stage("emit", "marshall_palmer", **emit)
+         .stage("advect", "ballistic", gravity=(0.0, 0.0, 0.0), drag_time=0.0, on_contact="stop")
+         .stage("freeze", "threshold"))
+    sim = b.build()
+    summary = sim.run(progress=False)
+    st = sim.state
+    ph = st.live_particles("particle_phase")
+    m = st.live_particles("particle_mass").astype(np.float64)
+    x = st.live_particles("particle_x").astype(np.float64)
+    ice = ph == 2
+    ice_mass = float(m[ice].sum())
+    t_hours = steps * dt / 3600.0
+    per_m_h = ice_mass / L / t_hours
+    r_eff = radius + particle_radius  # a drop particle touches when its centre is r_d from the surface
+    jones_w = jones_flux(rain_rate, abs(wind))
+    jones_per_m_h = jones_w * 2 * r_eff * 3600.0
+    thickness = per_m_h / (math.pi * 2 * r_eff * 900.0)  # m/h, Jones's ρ_ice = 900
+    ang = np.arctan2(x[ice, 0], x[ice, 1])  # from +y (top), positive toward +x
+    mean_dir = math.degrees(math.atan2(np.sum(m[ice] * np.sin(ang)), np.sum(m[ice] * np.cos(ang)))) if ice.any() else 0.0
+    emitter = next(s for s in sim.stages if s.slot == "emit")
+    vbar = emitter.dist.mean_fall_speed_mass_weighted()
+    flux_tilt = math.degrees(math.atan2(-wind, vbar))  # the ice faces into the flux: upwind of the top
+    liquid = float(m[ph <= 1].sum())
+    return {
+        "ice_mass_kg": ice_mass, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
+        "ratio": per_m_h / jones_per_m_h, "thickness_mm_per_h": thickness * 1e3,
+        "jones_thickness_mm_per_h": jones_thickness_rate(rain_rate, abs(wind)) * 1e3 * 3600.0,
+        "thickness_nominal_radius_mm_per_h": per_m_h / (math.pi * 2 * radius * 900.0) * 1e3,
+        "ice_direction_deg": mean_dir, "flux_tilt_deg": flux_tilt,
+        "jones_tilt_deg": -math.degrees(math.atan(3.6 * abs(wind) * 0.067 * (rain_rate / MM_PER_H) ** 0.846
+                                                  / max(rain_rate / MM_PER_H, 1e-12))) * (1 if wind >= 0 else -1),
+        "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "removed_kg": float(st.particles_removed_mass.numpy()[0]),
+        "liquid_kg": liquid, "particles": int(len(ph)), "wall_s": summary["wall_s"], "length_m": L,
+        "captured_particles": int(ice.sum()),
+    }
