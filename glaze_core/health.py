@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import warp as wp
 
@@ -9,18 +11,9 @@ from .errors import SimulationError
 
 
 @wp.kernel
-def flag_non_finite_scalar(values: wp.array(dtype=wp.float32), live: wp.array(dtype=wp.int32), limit_to_live: int,
-                           flags: wp.array(dtype=wp.int32), slot: int):
-    i = wp.tid()
-    if limit_to_live != 0 and i >= live[0]:
-        return
-    if not wp.isfinite(values[i]):
-        flags[slot] = 1
-
-
-@wp.kernel
-def flag_non_finite_vec3(values: wp.array(dtype=wp.vec3), live: wp.array(dtype=wp.int32), limit_to_live: int,
-                         flags: wp.array(dtype=wp.int32), slot: int):
+def flag_non_finite(values: wp.array(dtype=Any), live: wp.array(dtype=wp.int32), limit_to_live: int,
+                    flags: wp.array(dtype=wp.int32), slot: int):
+    """flags[slot] = 1 if any (live, for particle fields) entry is NaN or infinite."""
     i = wp.tid()
     if limit_to_live != 0 and i >= live[0]:
         return
@@ -42,8 +35,7 @@ class FiniteCheck:
             arr = st.fields[name]
             flat = arr.flatten()
             live = 1 if st.specs[name].location == "particle" else 0
-            kernel = flag_non_finite_scalar if arr.dtype == wp.float32 else flag_non_finite_vec3
-            wp.launch(kernel, dim=flat.shape[0], inputs=[flat, st.particle_count, live, self.flags, slot],
+            wp.launch(flag_non_finite, dim=flat.shape[0], inputs=[flat, st.particle_count, live, self.flags, slot],
                       device=st.device)
 
     def raise_if_bad(self, when: str) -> None:
