@@ -49,19 +49,28 @@ class BlocksParams(StageParams):
 
 
 def lattice_in_boxes(grid, boxes, per_axis: int) -> np.ndarray:
-    """Sub-lattice points [m] of the grid inside any of the boxes, shape (n, 3), float64."""
+    """Sub-lattice points [m] of the grid inside any of the boxes, shape (n, 3), float64.
+
+    Only the index ranges the boxes cover are generated (a small block in a large grid
+    costs what the block holds); points of overlapping boxes are counted once."""
     if not boxes:
         return np.zeros((0, 3))
-    axes = []
-    for d in range(3):
-        n = grid.shape[d] * (per_axis if grid.shape[d] > 1 else 1)
-        step = grid.cell_size * grid.shape[d] / n
-        axes.append(grid.origin[d] + (np.arange(n) + 0.5) * step)
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    inside = np.zeros(len(pts), dtype=bool)
+    counts = [grid.shape[d] * (per_axis if grid.shape[d] > 1 else 1) for d in range(3)]
+    steps = [grid.cell_size * grid.shape[d] / counts[d] for d in range(3)]
+    blocks = []
     for lo, hi in boxes:
-        inside |= np.all((pts >= np.asarray(lo)) & (pts < np.asarray(hi)), axis=1)
-    return pts[inside]
+        ranges = []
+        for d in range(3):
+            # points origin + (m + ½)·step with lo ≤ point < hi
+            m0 = max(0, int(np.ceil((lo[d] - grid.origin[d]) / steps[d] - 0.5)))
+            m1 = min(counts[d], int(np.ceil((hi[d] - grid.origin[d]) / steps[d] - 0.5)))
+            ranges.append(np.arange(m0, max(m0, m1)))
+        idx = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+        blocks.append(idx)
+    idx = np.concatenate(blocks)
+    if len(boxes) > 1:
+        idx = np.unique(idx, axis=0)
+    return np.asarray(grid.origin) + (idx + 0.5) * np.asarray(steps)
 
 
 class FlipBlocksScene(SceneBuilder):
