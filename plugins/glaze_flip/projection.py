@@ -8,8 +8,10 @@ cell with n non-solid neighbours
     (n + ε)·q_c − Σ_liquid nbrs q_n = −h·Σ_faces u_out                      (A q = b)
 
 then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and no solid, and
-the residual is r = −h²·(∇·u). ε = 1e-6 keeps A definite for a box full of liquid
-(pure Neumann) without measurably changing the solution.
+the residual is r = −h²·(∇·u). ε = 0 whenever some liquid cell touches air; when none
+does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A definite
+(a device flag set while the system is built, no read-back). A liquid cell with no
+non-solid neighbour is decoupled (q = 0).
 
 Cost follows the liquid: each substep flags the liquid cells, prefix-sums the flags
 (``wp.utils.array_scan``, one pass over the cells), and gathers the flat indices of the
@@ -23,7 +25,10 @@ border air), so the box's empty part costs only the flag/scan pass and no solver
   ‖r‖₂ ≤ ``tolerance``·‖b‖₂ or the RMS divergence ≤ ``absolute_tolerance`` [1/s], or after
   ``max_iterations``; the loop is a ``wp.capture_while`` on a device flag (a conditional
   node inside a CUDA graph; eager runs read the flag). Warm-started from the last
-  pressure by default.
+  pressure by default. After convergence the true residual b − A q is recomputed and CG
+  restarted from it (``refinements`` times, default 1; ``max_iterations`` bounds the total),
+  because in float32 the recursive residual drifts below the true one on large systems
+  (measured: 128³ dam break, first step, relative divergence 1.5e-4 without, see docs).
 - ``projection/jacobi``: a fixed number of weighted-Jacobi sweeps (warm-started), cheaper
   per substep and graph-friendly, leaving more divergence: the trade is reported by
   ``diagnostics()``.
@@ -55,6 +60,10 @@ class PCGParams(StageParams):
                                       description="RMS divergence at which CG stops regardless [1/s]")
     max_iterations: int = Field(500, ge=1, le=100_000, description="CG iterations at most per solve [1]")
     warm_start: bool = Field(True, description="start from the previous substep's pressure")
+    refinements: int = Field(1, ge=0, le=10,
+                             description="restarts from the true residual after CG converges (float32 CG's recursive "
+                                         "residual drifts from the true one on large systems); each costs one pass "
+                                         "when already converged [1]")
 
 
 class JacobiParams(StageParams):
@@ -98,13 +107,21 @@ def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=
 
 @wp.func
 def apply_poisson(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
-                  x: wp.array(dtype=wp.float32), c: wp.vec3i, a: int, diag: float) -> float:
+                  x: wp.array(dtype=wp.float32), c: wp.vec3i, a: int, diag: float, eps: float) -> float:
     s = diag * x[a]
     for axis in range(3):
         for d in range(2):
             nb = neighbour(kind, ow, offset, x, c, axis, 2 * d - 1)
             s -= nb[1]
-    return s
+    return s + eps * x[a]
+
+
+@wp.func
+def regularisation(dirichlet: wp.array(dtype=wp.int32)) -> float:
+    """ε of the system: 0 when some liquid cell touches air, EPS_DIAG for a pure Neumann system."""
+    if dirichlet[0] != 0:
+        return 0.0
+    return EPS_DIAG
 
 
 @wp.kernel
@@ -112,7 +129,7 @@ def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
                 open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                 v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32),
                 p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                diag: wp.array(dtype=wp.float32)):
+                diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32)):
     a = wp.tid()
     if a >= count[0]:
         return
@@ -126,10 +143,15 @@ def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
     for axis in range(3):
         for d in range(2):
             nn = c + axis_step(axis, 2 * d - 1)
-            if kind_at(kind, ow, nn[0], nn[1], nn[2]) != SOLID_CELL:
+            kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
+            if kd != SOLID_CELL:
                 n += 1.0
+            if kd == AIR:
+                dirichlet[0] = 1
     b[a] = -h * flux
-    diag[a] = n + EPS_DIAG
+    if n == 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
+        n = 1.0
+    diag[a] = n
     q0 = float(0.0)
     if warm != 0:
         q0 = cell_p[i, j, k] * p_to_q
@@ -141,15 +163,16 @@ def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
                   kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                   offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
                   diag: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), z: wp.array(dtype=wp.float32),
-                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32)):
     a = wp.tid()
     rz = wp.float64(0.0)
     rr = wp.float64(0.0)
     bb = wp.float64(0.0)
     if a < count[0]:
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a])
-        zi = ri / diag[a]
+        eps = regularisation(dirichlet)
+        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a], eps)
+        zi = ri / (diag[a] + eps)
         r[a] = ri
         z[a] = zi
         p[a] = zi
@@ -163,10 +186,13 @@ def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
 
 @wp.kernel
 def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-             rel2: float, abs2: float):
+             rel2: float, abs2: float, restart: int, max_iterations: int):
     scal[3] = scal[0]
-    iters[0] = 0
+    if restart == 0:
+        iters[0] = 0
     active[0] = 1
+    if iters[0] >= max_iterations:
+        active[0] = 0
     if scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(1.0):
         active[0] = 0
 
@@ -174,12 +200,13 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 @wp.kernel
 def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
              open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
-             diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+             diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64),
+             dirichlet: wp.array(dtype=wp.int32)):
     a = wp.tid()
     pap = wp.float64(0.0)
     if a < count[0]:
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a])
+        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a], regularisation(dirichlet))
         Ap[a] = s
         pap = wp.float64(p[a]) * wp.float64(s)
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(pap)), offset=(1,))
@@ -188,7 +215,7 @@ def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), k
 @wp.kernel
 def cg_update(count: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32),
               diag: wp.array(dtype=wp.float32), q: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
-              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32)):
     a = wp.tid()
     rz = wp.float64(0.0)
     rr = wp.float64(0.0)
@@ -198,7 +225,7 @@ def cg_update(count: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32), Ap
         q[a] = q[a] + alpha * p[a]
         ri = r[a] - alpha * Ap[a]
         r[a] = ri
-        zi = ri / diag[a]
+        zi = ri / (diag[a] + regularisation(dirichlet))
         z[a] = zi
         rz = wp.float64(ri) * wp.float64(zi)
         rr = wp.float64(ri) * wp.float64(ri)
@@ -237,7 +264,7 @@ def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), 
 def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                  open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
                  q_in: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32),
-                 omega: float, q_out: wp.array(dtype=wp.float32)):
+                 omega: float, q_out: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32)):
     a = wp.tid()
     if a >= count[0]:
         return
@@ -248,7 +275,7 @@ def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32
         for d in range(2):
             nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
             s += nb[1]
-    q_out[a] = (1.0 - omega) * q_in[a] + omega * s / diag[a]
+    q_out[a] = (1.0 - omega) * q_in[a] + omega * s / (diag[a] + regularisation(dirichlet))
 
 
 @wp.kernel
@@ -324,6 +351,7 @@ class _Projection(Stage):
         self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev) for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
+        self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
 
     def _list(self, state) -> None:
         dev, n = self.ctx.device, self.ctx.grid.cell_count
@@ -334,17 +362,18 @@ class _Projection(Stage):
 
     def _system(self, state) -> None:
         v = self.vec
+        self.dirichlet.zero_()
         wp.launch(init_system, dim=self.cap,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
                           state.face_w, state.cell_p, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
-                          v["q"], v["b"], v["diag"]], device=self.ctx.device)
+                          v["q"], v["b"], v["diag"], self.dirichlet], device=self.ctx.device)
 
     def _residual(self, state) -> None:
         v = self.vec
         self.scal.zero_()
         wp.launch(init_residual, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["q"], v["b"],
-                          v["diag"], v["r"], v["z"], v["p"], self.scal], device=self.ctx.device)
+                          v["diag"], v["r"], v["z"], v["p"], self.scal, self.dirichlet], device=self.ctx.device)
 
     def _apply(self, state) -> None:
         state.cell_p.zero_()
@@ -392,17 +421,22 @@ class PCGProjection(_Projection):
         self._list(state)
         self._system(state)
         self._residual(state)
-        wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2], device=dev)
-        wp.capture_while(self.active, self._iterate, state=state)
+        for restart in range(1 + self.params.refinements):
+            if restart:
+                self._residual(state)  # true residual b − A q of the current q (float32 CG drifts from it)
+            wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2, restart,
+                                               self.params.max_iterations], device=dev)
+            wp.capture_while(self.active, self._iterate, state=state)
         self._apply(state)
 
     def _iterate(self, state) -> None:
         v, dev = self.vec, self.ctx.device
         wp.launch(cg_apply, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["p"],
-                          v["diag"], v["Ap"], self.scal], device=dev)
+                          v["diag"], v["Ap"], self.scal, self.dirichlet], device=dev)
         wp.launch(cg_update, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal], device=dev)
+                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal, self.dirichlet],
+                  device=dev)
         wp.launch(cg_direction, dim=self.cap, inputs=[self.count, v["z"], v["p"], self.scal], device=dev)
         wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
                                           self.params.max_iterations], device=dev)
@@ -433,7 +467,7 @@ class JacobiProjection(_Projection):
         for _ in range(self.params.iterations):
             wp.launch(jacobi_sweep, dim=self.cap,
                       inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, src, v["b"],
-                              v["diag"], self.params.omega, dst], device=dev)
+                              v["diag"], self.params.omega, dst, self.dirichlet], device=dev)
             src, dst = dst, src
         if src is not v["q"]:
             wp.copy(v["q"], src)
