@@ -125,8 +125,9 @@ def tri_gradient(f: wp.vec3, a: int, b: int, c: int, inv_h: float) -> wp.vec3:
 @wp.func
 def face_valid(face_mass: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int,
                i: int, j: int, k: int) -> bool:
-    """A face carries a meaningful velocity: it received liquid mass, or it is solid (velocity 0)."""
-    return face_mass[i, j, k] > 0.0 or face_is_solid(kind, open_walls, axis, i, j, k)
+    """A face carries a meaningful velocity: it received liquid mass (> 0), or it is solid (P2G marks those with
+    mass SOLID_FACE_MASS = −1, velocity 0); 0 means empty. One read per face."""
+    return face_mass[i, j, k] != 0.0
 
 
 @wp.func

@@ -14,6 +14,9 @@ import warp as wp
 from glaze_core import FieldSpec
 from glaze_core.particles import STORE_FIELDS
 
+SOLID_FACE_MASS = wp.constant(-1.0)
+"""Mark P2G writes into ``face_mass_*`` on solid faces (velocity 0), so M < 0 means solid, 0 empty, > 0 liquid."""
+
 AIR = wp.constant(0)
 LIQUID = wp.constant(1)
 SOLID_CELL = wp.constant(2)
@@ -31,7 +34,8 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
                 f"{ax}-face velocity as transferred by P2G, before forces and projection (FLIP's old velocity)")
       for c, (loc, ax) in _FACE.items()),
     *(FieldSpec(f"face_mass_{c}", loc, wp.float32, "kg",
-                f"liquid mass weight Σ m_p·N(x_f − x_p) gathered by P2G on the {ax}-faces")
+                f"liquid mass weight Σ m_p·N(x_f − x_p) gathered by P2G on the {ax}-faces; −1 marks a solid face "
+                f"(touching a solid cell or closed wall), 0 an empty one")
       for c, (loc, ax) in _FACE.items()),
     FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
     FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),

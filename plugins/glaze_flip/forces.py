@@ -31,7 +31,7 @@ from pydantic import Field, field_validator
 
 from glaze_core import Stage, StageParams
 
-from .common import AIR, LIQUID, axis_step, face_is_solid, kind_at
+from .common import AIR, LIQUID, axis_step, kind_at
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS
 
 Vec3 = tuple[float, float, float]
@@ -89,11 +89,9 @@ def apply_body_forces(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype
                       g_dt: float, wind: float, profile: int, ground: float, ref_height: float, alpha: float,
                       relax: float, surface_only: int, origin_y: float, h: float):
     i, j, k = wp.tid()
-    if mass[i, j, k] <= 0.0:
+    if mass[i, j, k] <= 0.0:  # empty (0) or solid (−1, velocity held at 0)
         return
     ow = open_walls[0]
-    if face_is_solid(kind, ow, axis, i, j, k):
-        return
     u = face[i, j, k] + g_dt
     if relax > 0.0:
         if surface_only == 0 or face_exposed(kind, ow, axis, i, j, k):
@@ -126,7 +124,7 @@ def diffuse_faces(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=
                 n = wp.vec3i(i, j, k) + axis_step(a, 2 * d - 1)
                 if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
                         n[2] >= 0 and n[2] < face_in.shape[2]:
-                    if mass[n[0], n[1], n[2]] > 0.0 or face_is_solid(kind, ow, axis, n[0], n[1], n[2]):
+                    if mass[n[0], n[1], n[2]] != 0.0:  # liquid, or solid (velocity 0)
                         lap += face_in[n[0], n[1], n[2]] - u
         u = u + s * lap
     face_out[i, j, k] = u

@@ -5,7 +5,9 @@ spreads its velocity onto the 8 nearest faces of each axis with trilinear weight
 N(x_f − x_p): face mass M_f = Σ m_p N, face velocity u_f = Σ m_p N u_p / M_f (APIC adds
 the particle's affine term C_p·(x_f − x_p)). Cells holding a liquid particle are LIQUID,
 cells holding an ICE or SOLID particle are SOLID (solid wins), the rest AIR. Faces that
-touch a solid cell or a closed domain wall get velocity 0 (fixed particles never move).
+touch a solid cell or a closed domain wall get velocity 0 (fixed particles never move)
+and the mass mark −1 (``SOLID_FACE_MASS``), so later stages tell liquid (M > 0), solid
+(M < 0) and empty (M = 0) faces apart with one read.
 
 ``open_walls`` names the domain walls through which liquid may leave (free surface
 there, particles crossing them are removed by ``advect``); every other wall is solid.
@@ -25,7 +27,8 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import face_is_solid
-from .fields import APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIQUID, SOLID_CELL, open_wall_mask
+from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIQUID, SOLID_CELL, SOLID_FACE_MASS,
+                     open_wall_mask)
 
 Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
@@ -114,6 +117,7 @@ def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
         u = mom[i, j, k] / m
     if face_is_solid(kind, open_walls[0], axis, i, j, k):
         u = 0.0
+        mass[i, j, k] = SOLID_FACE_MASS
     face[i, j, k] = u
     face_p2g[i, j, k] = u
 
