@@ -1,6 +1,7 @@
 """Dam break: simulated surge front vs Martin & Moyce (1952), plot and deviation.
 
     python examples/dam_break/plot_front.py [--scene dam_break.toml] [--device cpu] [--out out/]
+        [--cells-per-a 16] [--transfer flip|apic] [--projection pcg|jacobi] [--flip-ratio 0.95]
 
 Runs the scene (its ``flip_monitor`` records the front every 2 steps), converts to the
 experiment's variables T = t·sqrt(2g/a), Z = x_front/a (x_front = the largest liquid
@@ -48,11 +49,40 @@ def deviation(T_sim, Z_sim, T_exp, Z_exp, z_max: float) -> dict:
             "max_abs_relative": float(np.abs(rel).max()) if len(rel) else math.nan}
 
 
-def run_scene(scene: Path, device: str | None, out: Path):
+def vary(doc: dict, cells_per_a: int | None, transfer: str | None, projection: str | None,
+         flip_ratio: float | None) -> dict:
+    """The scene with another resolution (same domain in units of a; dt scaled with h) or other stages."""
+    liquid = doc["scene"]["params"]["liquid"][0]
+    a = liquid[1][0] - liquid[0][0]
+    if cells_per_a:
+        h_old = doc["grid"]["cell_size"]
+        h = a / cells_per_a
+        scale = h / h_old
+        doc["grid"]["shape"] = [max(1, round(n / scale)) if n > 1 else 1 for n in doc["grid"]["shape"]]
+        doc["grid"]["cell_size"] = h
+        liquid[1][2] = h  # one cell thick
+        doc["simulation"]["dt"] *= scale
+        doc["simulation"]["steps"] = round(doc["simulation"]["steps"] / scale)
+        doc["particles"]["radius"] *= scale
+        ppa = doc["scene"]["params"].get("particles_per_axis", 2)
+        doc["particles"]["capacity"] = (cells_per_a * ppa) * (2 * cells_per_a * ppa)
+    for st in doc["pipeline"]:
+        if transfer and st["slot"] in ("p2g", "g2p"):
+            st["impl"] = transfer
+            if st["slot"] == "g2p":
+                st["params"] = {}
+        if projection and st["slot"] == "projection":
+            st["impl"], st["params"] = projection, {}
+        if flip_ratio is not None and st["slot"] == "g2p" and st["impl"] == "flip":
+            st["params"]["flip_ratio"] = flip_ratio
+    return doc
+
+
+def run_scene(scene: Path, device: str | None, out: Path, **variant):
     from glaze_core import simulate
     from glaze_core.config import read_document
 
-    doc = read_document(scene)
+    doc = vary(read_document(scene), **variant)
     if device:
         doc["simulation"]["device"] = device
     for ob in doc.get("observers", []):
@@ -60,6 +90,7 @@ def run_scene(scene: Path, device: str | None, out: Path):
             ob["params"]["csv"] = str(out / "dam_break_front.csv")
     sim = simulate(doc, base_dir=scene.parent)
     summary = sim.run(progress=False)
+    summary["grid_h"] = doc["grid"]["cell_size"]
     monitor = next(o for o in sim.observers if o.name == "flip_monitor")
     liquid = doc["scene"]["params"]["liquid"][0]
     a = liquid[1][0] - liquid[0][0]
@@ -74,14 +105,22 @@ def main(argv=None) -> dict:
     ap.add_argument("--device", default=None, help="cpu, cuda or auto (default: the scene's)")
     ap.add_argument("--out", type=Path, default=Path("out"))
     ap.add_argument("--no-plot", action="store_true")
+    ap.add_argument("--cells-per-a", type=int, default=None, help="resolution: cells across the column width a")
+    ap.add_argument("--transfer", choices=("flip", "apic"), default=None, help="p2g/g2p implementation")
+    ap.add_argument("--projection", choices=("pcg", "jacobi"), default=None, help="projection implementation")
+    ap.add_argument("--flip-ratio", type=float, default=None, help="FLIP/PIC blend of g2p/flip")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, a, half, summary = run_scene(args.scene, args.device, args.out)
+    rows, a, half, summary = run_scene(args.scene, args.device, args.out, cells_per_a=args.cells_per_a,
+                                       transfer=args.transfer, projection=args.projection,
+                                       flip_ratio=args.flip_ratio)
     T, Z = front_series(rows, a, half)
     T_exp, Z_exp = load_experiment(2.25)
     T_exp2, Z_exp2 = load_experiment(1.125)
     dev = deviation(T, Z, T_exp, Z_exp, z_max=5.0)
     result = {"scene": str(args.scene), "device": summary["device"], "wall_s": summary["wall_s"], "a_m": a,
+              "variant": {"cells_per_a": args.cells_per_a, "transfer": args.transfer, "projection": args.projection,
+                          "flip_ratio": args.flip_ratio},
               "deviation_vs_a_2.25in": dev}
     np.savetxt(args.out / "front_vs_martin_moyce.csv", np.stack([T, Z], axis=1), delimiter=",",
                header="T = t*sqrt(2g/a), Z = x_front/a (simulated)", comments="# ")
@@ -92,7 +131,8 @@ def main(argv=None) -> dict:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(6, 4.2))
-        ax.plot(T, Z, "-", color="C0", label="glaze FLIP (2-D, h = a/16)")
+        cpa = round(a / summary["grid_h"]) if "grid_h" in summary else args.cells_per_a
+        ax.plot(T, Z, "-", color="C0", label=f"glaze {args.transfer or 'flip'} (2-D, h = a/{cpa or 16})")
         ax.plot(T_exp, Z_exp, "o", color="C3", label="Martin & Moyce 1952, a = 2.25 in")
         ax.plot(T_exp2, Z_exp2, "s", mfc="none", color="C2", label="Martin & Moyce 1952, a = 1.125 in")
         ax.set_xlim(0, max(T.max(), 0.5) * 1.02)
