@@ -232,3 +232,15 @@ def test_liquid_cells_follow_particles(device):
     sim, _ = run(tank(device, steps=1))
     kind = sim.state.cell_kind.numpy()[:, :, 0]
     assert np.all(kind[:, :8] == int(LIQUID)) and np.all(kind[:, 8:] == 0)
+
+
+def test_tank_at_rest_3d_with_jitter(device):
+    """10³ tank, jittered particles (not on the lattice), half full: settles without spurious flow."""
+    doc = flip_document(shape=(10, 10, 10), cell_size=H, dt=0.005, steps=60, device=device, jitter=0.5,
+                        liquid=[((0, 0, 0), (0.1, 0.05, 0.1))], observers=[MONITOR])
+    sim, s = run(doc)
+    rows = sim.observers[0].rows
+    assert len(rows) == 13
+    print(f"\n3-D jittered tank on {device}: largest speed {s['flip_monitor.max_speed_seen_m_per_s']:.3g} m/s")
+    assert s["flip_monitor.max_speed_seen_m_per_s"] < 1e-4  # g·dt = 0.049 m/s: the kick is cancelled each substep
+    assert s["flip_monitor.liquid_particles"] == 10 * 5 * 10 * 8
