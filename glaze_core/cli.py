@@ -125,6 +125,26 @@ def plugins() -> None:
     out.print(table)
 
 
+@app.command()
+def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder for bench.json and bench.md"),
+          quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
+          device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
+          scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
+                                                          "scale_grid (default: all)"),
+          sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
+          particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
+          n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),
+          steps: Optional[int] = typer.Option(None, help="timed steps per scene (median reported)"),
+          warmup: Optional[int] = typer.Option(None, help="untimed steps first"),
+          no_peer: bool = typer.Option(False, "--no-peer", help="do not time Warp's APIC fluid example")) -> None:
+    """Time the benchmark scenes: ms per step and per stage, throughput, memory, bandwidth, a peer."""
+    from . import bench as bench_mod
+
+    with user_errors():
+        bench_mod.cli_main(out, quick=quick, device=device, scenes=scenes, sizes=sizes, particles=particles, n=n,
+                           steps=steps, warmup=warmup, peer=not no_peer, log=print)
+
+
 def main() -> None:
     try:
         app()
