@@ -9,6 +9,7 @@ from .advect import BallisticAdvect
 from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
+from .observers import IceLedger, IcePreview
 from .freeze import FreezeStage, HeatBalanceFreeze, ThresholdFreeze
 from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
 
@@ -29,3 +30,8 @@ def glaze_stages():
 @hookimpl
 def glaze_scene_builders():
     return list(BUILDERS)
+
+
+@hookimpl
+def glaze_observers():
+    return [IceLedger, IcePreview]

@@ -60,6 +60,9 @@ R2_A2_W = wp.constant(wp.uint32(R2_A2))
 
 
 class EmitParams(StageParams):
+    preset: Literal["paper", "physical"] = Field("physical",
+                                                 description="'paper': Table 2 as printed (λ = 119.2 /m, eq. 4 "
+                                                             "particles per drop); 'physical': Λ(R), mass kept")
     rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4,
                                     description="rain rate R [m/s of water depth] (25 mm/h = 6.944e-6), 0..1e-4; "
                                                 "default: the scene's 'rain_rate'")
@@ -76,10 +79,14 @@ class EmitParams(StageParams):
     emitter_min: Vec3 | None = Field(None, description="lower corner of the emitter box [m]; default: domain top")
     emitter_max: Vec3 | None = Field(None, description="upper corner of the emitter box [m]; drops enter at its "
                                                        "top (y = emitter_max[1])")
-    mass_rule: Literal["conserve", "paper"] = Field("conserve", description="particles per drop, see module docs")
+    mass_rule: Literal["conserve", "paper"] | None = Field(None, description="particles per drop, see module docs; "
+                                                                            "unset: the preset's")
     particle_mass: float | None = Field(None, gt=0.0, le=1.0,
                                         description="mass of one particle under mass_rule='paper' [kg]; "
                                                     "default ρ_w·4/3·π·r_d³")
+    time_lapse: float = Field(1.0, ge=1.0, le=1.0e5,
+                              description="rain k times denser than R (drop sizes still those of R): one simulated "
+                                          "second stands for k seconds of rain [1]")
     max_particles_per_drop: int = Field(64, ge=1, le=4096, description="cap on particles per drop [1]")
     sampling: Literal["quasi", "random"] = Field("quasi", description="drop position/size sampling")
     max_drops: int | None = Field(None, ge=1, le=10_000_000,
@@ -220,7 +227,11 @@ class MarshallPalmerRain(Stage):
     name = "marshall_palmer"
     Params = EmitParams
     reads = ()
-    writes = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "rain_mass_emitted")
+    # particles_removed_mass is declared here so that it is allocated whenever rain falls: the
+    # core's ParticleCompactor (used by every advect stage that removes particles) then adds the
+    # mass of what leaves the domain to it, which the mass ledger needs.
+    writes = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "rain_mass_emitted",
+              "particles_removed_mass")
 
     def __init__(self, params: EmitParams, ctx):
         super().__init__(params, ctx)
@@ -230,7 +241,13 @@ class MarshallPalmerRain(Stage):
         self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate"))
         if not (0.0 <= self.rain_rate <= 1.0e-4):
             raise ValueError(f"rain_rate {self.rain_rate} m/s is outside 0..1e-4 m/s")
-        self.slope = p.slope if p.slope is not None else marshall_palmer_slope(max(self.rain_rate, 1e-9))
+        self.mass_rule = p.mass_rule or ("paper" if p.preset == "paper" else "conserve")
+        if p.slope is not None:
+            self.slope = p.slope
+        elif p.preset == "paper":
+            self.slope = 0.1192e3  # Table 2 as printed (Marshall–Palmer gives 2.09e3 /m at 25 mm/h)
+        else:
+            self.slope = marshall_palmer_slope(max(self.rain_rate, 1e-9))
         self.T_rain = float(from_scene(p.temperature, ctx, "T_rain", "temperature", 268.15))
         self.wind = tuple(from_scene(p.wind, ctx, "wind", "wind", (0.0, 0.0, 0.0)))
         g = ctx.grid
@@ -249,12 +266,12 @@ class MarshallPalmerRain(Stage):
         self.rho = ctx.materials.liquid.density
         self.dist = FluxDistribution(self.slope, p.D_min, p.D_max)
         self.mean_mass = self.dist.mean_drop_mass(self.rho)
-        self.mass_rate = self.rho * self.rain_rate * self.area  # kg/s
+        self.mass_rate = self.rho * self.rain_rate * self.area * p.time_lapse  # kg/s
         r = ctx.particle_radius
         self.paper_mass = p.particle_mass if p.particle_mass is not None else self.rho * 4.0 / 3.0 * math.pi * r**3
         lam = self.mass_rate * ctx.dt / self.mean_mass
         self.max_drops = p.max_drops or int(math.ceil(lam + 8.0 * math.sqrt(lam) + 16.0 + 0.1 * lam))
-        if p.mass_rule == "paper" and p.D_max ** 3 / (8 * r**3) < 1.0:
+        if self.mass_rule == "paper" and p.D_max ** 3 / (8 * r**3) < 1.0:
             raise ValueError(f"mass_rule='paper' with particles.radius {r} m: even D_max = {p.D_max} m gives "
                              f"n = 0 particles per drop (eq. 4); every drop would be discarded")
 
@@ -299,7 +316,7 @@ class MarshallPalmerRain(Stage):
         wp.launch(emit_drops, dim=self.max_drops,
                   inputs=[self.n_drops, self.counter, self.serial, self.seed, self.max_drops,
                           int(p.sampling == "quasi"), self.table, wp.vec3(*self.emin), wp.vec3(*self.emax),
-                          wp.vec3(*self.wind), dt, self.rho, self.ctx.particle_radius, int(p.mass_rule == "paper"),
+                          wp.vec3(*self.wind), dt, self.rho, self.ctx.particle_radius, int(self.mass_rule == "paper"),
                           self.paper_mass, p.max_particles_per_drop, self.T_rain, state.capacity,
                           state.particle_count, state.particle_x, state.particle_v, state.particle_T,
                           state.particle_phase, state.particle_mass, self.account, self.tallies, self.overflow],

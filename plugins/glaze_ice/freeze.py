@@ -56,14 +56,25 @@ from .neighbours import CellBins, cube_offset, in_grid
 from .rain import jones_flux
 
 
+PRESETS = {
+    # the paper's Table 2 as printed (L_e = 2.498 J/kg, h_v = 0.05 m/s, H_f = 333.4 "J/m³" read as J/m²)
+    "paper": {"h_a": 5.69, "h_v": 0.05, "L_e": 2.498, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": 333.4},
+    # corrected units (DESIGN.md §2.2): L_e = 2.498e6 J/kg, Chilton–Colburn h_v ≈ 4.9e-3 m/s, and H_f
+    # the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
+    "physical": {"h_a": 5.69, "h_v": 4.9e-3, "L_e": 2.498e6, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": None},
+}
+
+
 class FreezeParams(StageParams):
-    h_a: float = Field(5.69, ge=0.0, le=1.0e4, description="air heat-exchange coefficient h_a [W/(m²·K)]")
-    h_v: float = Field(4.9e-3, ge=0.0, le=10.0, description="vapour exchange coefficient h_v [m/s] "
-                                                            "(paper: 0.05; Chilton–Colburn ≈ 4.9e-3)")
-    L_e: float = Field(2.498e6, ge=0.0, le=1.0e7, description="latent heat of evaporation L_e [J/kg] "
-                                                              "(paper prints 2.498)")
-    delta_rho_v: float = Field(1.61e-3, ge=-1.0, le=1.0, description="vapour density difference Δρ_v [kg/m³]")
-    L_f: float = Field(L_FUSION, gt=0.0, le=1.0e7, description="latent heat of fusion L_f [J/kg]")
+    preset: Literal["paper", "physical"] = Field("physical", description="source of every coefficient left "
+                                                                         "unset (docs/ice.md, Presets)")
+    h_a: float | None = Field(None, ge=0.0, le=1.0e4, description="air heat-exchange coefficient h_a [W/(m²·K)]")
+    h_v: float | None = Field(None, ge=0.0, le=10.0, description="vapour exchange coefficient h_v [m/s] "
+                                                                "(paper: 0.05; Chilton–Colburn ≈ 4.9e-3)")
+    L_e: float | None = Field(None, ge=0.0, le=1.0e7, description="latent heat of evaporation L_e [J/kg] "
+                                                                 "(paper prints 2.498; water: 2.498e6)")
+    delta_rho_v: float | None = Field(None, ge=-1.0, le=1.0, description="vapour density difference Δρ_v [kg/m³]")
+    L_f: float | None = Field(None, gt=0.0, le=1.0e7, description="latent heat of fusion L_f [J/kg]")
     rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4, description="R for eq. 13 [m/s]; default: scene")
     wind_speed: float | None = Field(None, ge=0.0, le=200.0, description="V for eq. 13 [m/s]; default: scene "
                                                                           "wind magnitude")
@@ -72,11 +83,16 @@ class FreezeParams(StageParams):
     convective_melting: bool = Field(True, description="ice takes up h_a·(T_air − T_m) from a warm cell")
     latent_heat_to: Literal["air", "surface_flux"] = Field("air", description="where freezing's latent heat goes")
 
+    def coefficient(self, name: str):
+        """The parameter if given, else the preset's value."""
+        v = getattr(self, name)
+        return PRESETS[self.preset][name] if v is None else v
+
 
 class HeatBalanceParams(FreezeParams):
-    H_f: float | None = Field(333.4, gt=0.0, le=1.0e9,
+    H_f: float | None = Field(None, gt=0.0, le=1.0e9,
                               description="heat per unit area to freeze, eq. 14 [J/m²] (paper prints 333.4 J/m³); "
-                                          "null: m·L_f / (4π r_d²), the particle's own latent heat over its surface")
+                                          "unset: the preset's (physical: m·L_f/(4π r_d²))")
 
 
 class ThresholdParams(FreezeParams):
@@ -234,8 +250,10 @@ class FreezeStage(Stage):
         self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
         wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
-        self.Qi = -math.pi * p.L_e * p.h_v * p.delta_rho_v  # W/m^2
-        self.Qf = p.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
+        self.h_a = p.coefficient("h_a")
+        self.L_f = p.coefficient("L_f")
+        self.Qi = -math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
+        self.Qf = self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
 
@@ -261,7 +279,7 @@ class FreezeStage(Stage):
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
                           state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
                           self.bins.next, state.cell_T, state.cell_T_fixed, self.origin, self.inv_h, self.contact2,
-                          self.ctx.dt, self.Qi, self.area, p.h_a, p.L_f, self.ctx.materials.ice.specific_heat,
+                          self.ctx.dt, self.Qi, self.area, self.h_a, self.L_f, self.ctx.materials.ice.specific_heat,
                           self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting), int(p.latent_heat_to == "air"), self.crit,
                           self.new_phase, self.ledger], device=dev)
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
@@ -274,7 +292,7 @@ class FreezeStage(Stage):
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
-        H = float(np.sum(m * (c * T + self.params.L_f * (ph <= 1))))
+        H = float(np.sum(m * (c * T + self.L_f * (ph <= 1))))
         cells = state.cell_T.numpy().astype(np.float64)
         free = state.cell_T_fixed.numpy() == 0
         return H + float(np.sum(cells[free]) * self.C_cell)
@@ -294,6 +312,7 @@ class FreezeStage(Stage):
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
             "liquid_mass_kg": float(m[ph <= 1].sum()),
             "Qi_W_m2": self.Qi,
+            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - float(self.ctx.scene.get("T_air", 273.15))),
             "Qf_W_m2": self.Qf,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
@@ -310,11 +329,10 @@ class HeatBalanceFreeze(FreezeStage):
 
     def criterion_constants(self):
         p = self.params
-        if p.H_f is not None:
-            H_f = p.H_f
-        else:
+        H_f = p.H_f if p.H_f is not None else PRESETS[p.preset]["H_f"]
+        if H_f is None:
             m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3
-            H_f = m * p.L_f / self.area
+            H_f = m * self.L_f / self.area
         self.H_f = H_f
         return (H_f, 0.0, 0.0, 0.0)
 

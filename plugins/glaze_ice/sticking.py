@@ -3,7 +3,12 @@
 For every liquid particle i, over the particles j of its neighbour set N_i (its own
 cell and the 6 face neighbours on the FLIP grid):
 
-    F_i = Σ_j law(p_j − p_i, κ_j, ℓ),   κ_j = κ_liquid (0.5 N) or κ_solid (2.0 N, ICE or SOLID)
+    F_i = Σ_j law(p_j − p_i, κ_j, ℓ),   κ_j = κ_liquid (0.5) or κ_solid (2.0, ICE or SOLID)
+
+κ·d/|d|² is a force only if κ is in N·m (the paper prints "N"). Preset ``paper`` takes
+the printed numbers as N·m; preset ``physical`` sets κ_liquid = γ·(2r_d)² (γ = 0.0756 N/m,
+so F = γ·2r_d at contact, the surface-tension force along a particle's width) and
+κ_solid = 4·κ_liquid (the paper's ratio).
 
 The paper's law is law = κ·d/|d|² (``sticking/paper``). It is singular at d → 0 and,
 at the paper's step (dt = 1 s, m ≈ 4 mg, κ = 0.5 N), stiff beyond any explicit
@@ -25,7 +30,10 @@ Contact: a liquid particle closer than 2·r_d to an ICE or SOLID particle (searc
 3×3×3 cells around its cell, wider than the paper's 7 so that no contact across a cell
 edge is missed) is pushed out along the joining line and loses its
 velocity component into the surface (inelastic), so no liquid particle ends a substep
-inside a fixed one. Fixed particles never move.
+inside a fixed one. Fixed particles never move. With ``wall_friction`` f > 0 a particle
+within ``wet_distance``·2·r_d of a fixed one keeps (1 − f) of its velocity per substep:
+the no-slip drag of a water film thinner than a grid cell, which FLIP's free-slip solid
+cells do not see.
 
 A law is a ``@wp.func`` ``law(d: wp.vec3, kappa: float, length: float) -> wp.vec3`` [N]; a
 plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_func``.
@@ -34,6 +42,7 @@ plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import warp as wp
 from pydantic import Field
@@ -45,15 +54,28 @@ from glaze_core.phases import is_fixed, is_liquid
 from .neighbours import CellBins, cube_offset, face_offset, in_grid
 
 
+SURFACE_TENSION = 0.0756  # N/m, water at 0 °C
+
+
 class StickingParams(StageParams):
-    kappa_liquid: float = Field(0.5, ge=0.0, le=1.0e4, description="κ of a liquid neighbour [N] (paper: 0.5)")
-    kappa_solid: float = Field(2.0, ge=0.0, le=1.0e4, description="κ of an ICE or SOLID neighbour [N] (paper: 2.0)")
+    preset: Literal["paper", "physical"] = Field("paper", description="source of κ when unset: 'paper' 0.5 / "
+                                                                      "2.0 (Table 2), 'physical' γ·(2r_d)² and 4× that")
+    kappa_liquid: float | None = Field(None, ge=0.0, le=1.0e4,
+                                       description="κ of a liquid neighbour [N·m] (paper: 0.5, printed as N)")
+    kappa_solid: float | None = Field(None, ge=0.0, le=1.0e4,
+                                      description="κ of an ICE or SOLID neighbour [N·m] (paper: 2.0, printed as N)")
+    kappa_scale: float = Field(1.0, ge=0.0, le=1.0e6, description="factor on both κ [1]")
     softening: float = Field(1.0, gt=0.0, le=100.0, description="ε = softening·r_d in |d|² + ε² [1]")
     length: float = Field(2.0, gt=0.0, le=100.0, description="range ℓ = length·r_d of the smooth law [1]")
     implicit: bool = Field(True, description="linearly implicit velocity update (stable at any dt)")
     contact_push: float = Field(1.0, ge=0.0, le=1.0,
                                 description="fraction of the overlap with fixed particles removed per substep [1]")
-    contact_iterations: int = Field(2, ge=0, le=16, description="contact passes per substep [1]")
+    contact_iterations: int = Field(2, ge=1, le=16, description="contact passes per substep [1]")
+    wall_friction: float = Field(0.0, ge=0.0, le=1.0,
+                                 description="fraction of a wet particle's velocity relative to the surface removed "
+                                             "per substep (sub-grid no-slip of a film thinner than a cell) [1]")
+    wet_distance: float = Field(1.5, ge=1.0, le=4.0,
+                                description="a particle is wet on a surface within this × 2·r_d of a fixed one [1]")
 
 
 @wp.func
@@ -128,7 +150,8 @@ def make_sticking_kernel(law):
 @wp.kernel
 def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
-                     nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, contact: float, push: float):
+                     nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, contact: float, push: float,
+                     wet2: float, keep: float):
     i = wp.tid()
     if i >= count[0]:
         return
@@ -140,6 +163,7 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     xi = x[i]
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
     corr = wp.vec3(0.0)
+    wet = int(0)
     for o in range(27):
         cc = c + cube_offset(o)
         if in_grid(cc, nx, ny, nz):
@@ -147,6 +171,8 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
             while j >= 0:
                 if is_fixed(phase[j]):
                     d = xi - x[j]
+                    if wp.dot(d, d) < wet2:
+                        wet = 1
                     dist = wp.length(d)
                     if dist < contact:
                         nrm = wp.vec3(0.0, 1.0, 0.0)
@@ -154,6 +180,8 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                             nrm = d / dist
                         corr += (contact - dist) * nrm
                 j = nxt[j]
+    if wet != 0:
+        v[i] = v[i] * keep
     lc = wp.length(corr)
     if lc > 0.0:
         x[i] = xi + push * corr
@@ -176,8 +204,21 @@ class StickingStage(Stage):
         """The law's length parameter [m] (ε for the paper law, ℓ for the smooth one)."""
         return self.params.length * self.ctx.particle_radius
 
+    def kappas(self) -> tuple[float, float]:
+        """(κ_liquid, κ_solid) [N·m] after the preset and the scale."""
+        p, r = self.params, self.ctx.particle_radius
+        if p.preset == "paper":
+            kl, ks = 0.5, 2.0
+        else:
+            kl = SURFACE_TENSION * (2.0 * r) ** 2  # F = κ/|d| = γ·2r_d at contact
+            ks = 4.0 * kl
+        kl = p.kappa_liquid if p.kappa_liquid is not None else kl
+        ks = p.kappa_solid if p.kappa_solid is not None else ks
+        return kl * p.kappa_scale, ks * p.kappa_scale
+
     def setup(self, state) -> None:
         ctx = self.ctx
+        self.kl, self.ks = self.kappas()
         self.bins = CellBins(ctx.grid, state.capacity, ctx.device)
         self.kernel = make_sticking_kernel(type(self).law)
         self.force = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
@@ -190,13 +231,14 @@ class StickingStage(Stage):
         wp.launch(self.kernel, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_mass,
                           state.particle_count, self.bins.head, self.bins.next, self.origin, self.inv_h,
-                          p.kappa_liquid, p.kappa_solid, self.length(), self.ctx.dt, int(p.implicit), self.force],
+                          self.kl, self.ks, self.length(), self.ctx.dt, int(p.implicit), self.force],
                   device=dev)
-        for _ in range(p.contact_iterations):
+        r2 = 2.0 * self.ctx.particle_radius
+        for it in range(p.contact_iterations):
             wp.launch(resolve_contacts, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                              self.bins.head, self.bins.next, self.origin, self.inv_h,
-                              2.0 * self.ctx.particle_radius, p.contact_push], device=dev)
+                              self.bins.head, self.bins.next, self.origin, self.inv_h, r2, p.contact_push,
+                              (p.wet_distance * r2) ** 2, 1.0 - p.wall_friction if it == 0 else 1.0], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         import numpy as np
@@ -206,7 +248,8 @@ class StickingStage(Stage):
         ph = state.live_particles("particle_phase")
         liq = ph <= 1
         mag = np.linalg.norm(f[liq], axis=1) if liq.any() else np.zeros(1)
-        return {"mean_force_N": float(mag.mean()), "max_force_N": float(mag.max())}
+        return {"mean_force_N": float(mag.mean()), "max_force_N": float(mag.max()), "kappa_liquid": self.kl,
+                "kappa_solid": self.ks}
 
 
 class PaperSticking(StickingStage):

@@ -1,0 +1,171 @@
+"""Observers of the glaze scenes: mass/energy ledger (CSV) and phase-coloured previews (PNG)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from glaze_core import Observer, StageParams
+from glaze_core.errors import SimulationError
+
+PHASE_COLOURS = ("#8fd3ff", "#b8e6ff", "#1f4fbf", "#7a4a21")  # supercooled, water, ice, solid (paper Fig. 7)
+
+
+def mass_ledger(state) -> dict[str, float]:
+    """Water masses [kg] of a state: emitted, liquid, ice, removed (left the domain), and the residual."""
+    ph = state.live_particles("particle_phase")
+    m = state.live_particles("particle_mass").astype(np.float64)
+    emitted = float(state.rain_mass_emitted.numpy()[0]) if state.has("rain_mass_emitted") else 0.0
+    removed = float(state.particles_removed_mass.numpy()[0]) if state.has("particles_removed_mass") else 0.0
+    liquid = float(m[ph <= 1].sum())
+    ice = float(m[ph == 2].sum())
+    return {"emitted_kg": emitted, "liquid_kg": liquid, "ice_kg": ice, "removed_kg": removed,
+            "residual_kg": emitted - liquid - ice - removed}
+
+
+class LedgerParams(StageParams):
+    every: int = Field(1, ge=1, le=100_000_000, description="record every N steps")
+    csv: str = Field("", description="CSV file of the ledger over time ('' = none)")
+    tolerance: float = Field(1.0e-4, ge=0.0, le=1.0,
+                             description="relative mass residual (of the emitted mass) that stops the run [1]; "
+                                         "0 disables the check")
+
+
+class IceLedger(Observer):
+    """Mass accounting (emitted = liquid + ice + removed) and energy ledger, every N steps; checks overflow."""
+
+    name = "ice_ledger"
+    Params = LedgerParams
+
+    def on_start(self, sim) -> None:
+        self.rows: list[dict] = []
+        self.initial_ice = None
+
+    def on_step(self, sim, step: int) -> None:
+        st = sim.state
+        for s in sim.stages:
+            if hasattr(s, "check"):
+                s.check()
+        row = {"step": step, "time_s": sim.time, **mass_ledger(st)}
+        if self.initial_ice is None:
+            self.initial_ice = row["ice_kg"]  # ice placed by the scene, if any
+        row["residual_kg"] = row["emitted_kg"] - row["liquid_kg"] - (row["ice_kg"] - self.initial_ice) - row["removed_kg"]
+        for s in sim.stages:
+            if s.slot == "freeze" and hasattr(s, "ledger"):
+                L = s.ledger.numpy()
+                row.update(latent_released_J=float(L[0]), latent_absorbed_J=float(L[1]),
+                           heat_to_free_cells_J=float(L[2]), heat_to_held_cells_J=float(L[3]))
+        self.rows.append(row)
+        tol = self.params.tolerance
+        if tol > 0 and abs(row["residual_kg"]) > tol * max(row["emitted_kg"], 1e-12) + 1e-12:
+            raise SimulationError(f"ice_ledger: water mass not conserved at step {step}: emitted "
+                                  f"{row['emitted_kg']:.6g} kg != liquid {row['liquid_kg']:.6g} + ice "
+                                  f"{row['ice_kg']:.6g} + removed {row['removed_kg']:.6g} kg")
+
+    def on_end(self, sim, summary: dict) -> None:
+        if not self.rows:
+            return
+        last = self.rows[-1]
+        summary["ledger.max_abs_residual_kg"] = max(abs(r["residual_kg"]) for r in self.rows)
+        for k in ("emitted_kg", "liquid_kg", "ice_kg", "removed_kg"):
+            summary[f"ledger.{k}"] = last[k]
+        if self.params.csv:
+            Path(self.params.csv).parent.mkdir(parents=True, exist_ok=True)
+            keys = list(dict.fromkeys(k for r in self.rows for k in r))
+            with open(self.params.csv, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=keys)
+                w.writeheader()
+                w.writerows(self.rows)
+            summary["ledger.csv"] = self.params.csv
+
+
+class PreviewParams(StageParams):
+    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps")
+    directory: str = Field("glaze-out/preview", min_length=1, description="folder of the PNG files")
+    prefix: str = Field("frame", min_length=1, description="file-name prefix")
+    view: str = Field("xy", pattern=r"^(xy|xz|zy)$", description="projection plane (horizontal, vertical axis)")
+    size: float = Field(6.0, gt=1.0, le=40.0, description="figure width [inch]")
+    point_size: float = Field(2.0, gt=0.0, le=100.0, description="marker size [pt²]")
+    montage: int = Field(4, ge=0, le=16, description="panels of the end-of-run montage (several times, as the "
+                                                     "paper's Fig. 8); 0 = none")
+
+
+class IcePreview(Observer):
+    """PNG previews of the particles coloured by phase (solid brown, liquid light blue, ice dark blue)."""
+
+    name = "ice_preview"
+    Params = PreviewParams
+
+    def on_start(self, sim) -> None:
+        self.frames: list[tuple[float, dict]] = []
+        self.dir = Path(self.params.directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        g = sim.state.grid
+        self.axes = {"xy": (0, 1), "xz": (0, 2), "zy": (2, 1)}[self.params.view]
+        lo = np.asarray(g.origin)
+        hi = lo + np.asarray(g.extent)
+        self.box = (lo, hi)
+
+    def _snapshot(self, sim) -> dict:
+        st = sim.state
+        x = st.live_particles("particle_x")
+        ph = st.live_particles("particle_phase")
+        return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy()}
+
+    def _draw(self, ax, snap, title) -> None:
+        a, b = self.axes
+        lo, hi = self.box
+        for code in (3, 2, 1, 0):
+            sel = snap["phase"] == code
+            if sel.any():
+                ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=self.params.point_size, c=PHASE_COLOURS[code],
+                           linewidths=0, label=("supercooled", "water", "ice", "solid")[code])
+        ax.set_xlim(lo[a], hi[a])
+        ax.set_ylim(lo[b], hi[b])
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("xyz"[a] + " [m]", fontsize=8)
+        ax.set_ylabel("xyz"[b] + " [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+
+    def on_step(self, sim, step: int) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        snap = self._snapshot(sim)
+        self.frames.append((sim.time, snap))
+        lo, hi = self.box
+        a, b = self.axes
+        aspect = (hi[b] - lo[b]) / max(hi[a] - lo[a], 1e-12)
+        fig, ax = plt.subplots(figsize=(self.params.size, self.params.size * min(max(aspect, 0.3), 3.0)))
+        self._draw(ax, snap, f"step {step}, t = {sim.time:.3g} s")
+        ax.legend(loc="upper right", fontsize=7, markerscale=3)
+        fig.tight_layout()
+        fig.savefig(self.dir / f"{self.params.prefix}_{step:06d}.png", dpi=110)
+        plt.close(fig)
+
+    def on_end(self, sim, summary: dict) -> None:
+        if not self.frames or self.params.montage == 0:
+            return
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        k = min(self.params.montage, len(self.frames))
+        pick = np.unique(np.linspace(0, len(self.frames) - 1, k).round().astype(int))
+        fig, axes = plt.subplots(1, len(pick), figsize=(3.2 * len(pick), 3.4), squeeze=False)
+        for ax, idx in zip(axes[0], pick):
+            t, snap = self.frames[idx]
+            self._draw(ax, snap, f"t = {t:.3g} s")
+        fig.tight_layout()
+        path = self.dir / f"{self.params.prefix}_montage.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        summary["preview.montage"] = str(path)
+        summary["preview.frames"] = len(self.frames)
