@@ -32,7 +32,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.particles import REMOVED_COUNT, ParticleCompactor
+from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
 from glaze_core.phases import is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, wall_open
@@ -159,7 +159,7 @@ class RungeKuttaAdvection(Stage):
     Params = AdvectParams
     reads = ("particle_x", "particle_v", "particle_phase", "cell_kind", "grid_open_walls", *FACE_FIELDS,
              *FACE_MASS_FIELDS)
-    writes = ("particle_x", "particle_v", REMOVED_COUNT)
+    writes = ("particle_x", "particle_v", REMOVED_COUNT, REMOVED_MASS)
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
