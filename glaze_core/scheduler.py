@@ -79,6 +79,12 @@ class Simulation:
             self.step_seconds.append(time.perf_counter() - t0)
         self.step_index += 1
 
+    def check(self) -> None:
+        """Between steps: every stage's own check, then NaN/inf in any float field."""
+        for st in self.stages:
+            st.check(self.state)
+        self.health.raise_if_bad(f"after step {self.step_index} (t = {self.time:.6g} s)")
+
     def run(self, steps: int | None = None, progress: bool | None = None) -> dict:
         """Run ``steps`` steps (default: the config's), calling observers; return a summary dict."""
         total = self.config.simulation.steps if steps is None else steps
@@ -93,7 +99,7 @@ class Simulation:
             for k in range(1, total + 1):
                 self.step()
                 if k % check_every == 0 or k == total:
-                    self.health.raise_if_bad(f"after step {self.step_index} (t = {self.time:.6g} s)")
+                    self.check()
                 for ob in self.observers:
                     if self.step_index % ob.every == 0:
                         ob.on_step(self, self.step_index)

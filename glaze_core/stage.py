@@ -14,7 +14,10 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
   allocation, no Python loop over particles), so that a whole substep can be captured
   in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
 - optionally ``diagnostics(state)``: host-side numbers (solver residual, energy...)
-  read between steps by observers, never inside a step.
+  read between steps by observers, never inside a step,
+- optionally ``check(state)``: raise :class:`~glaze_core.errors.SimulationError` if the
+  stage flagged a problem on the device (store overflow, solver failure); the scheduler
+  calls it between steps, every ``simulation.check_every`` steps.
 """
 
 from __future__ import annotations
@@ -73,6 +76,9 @@ class Stage:
     def diagnostics(self, state) -> dict[str, float]:
         """Host-side figures for observers (called between steps, may read back)."""
         return {}
+
+    def check(self, state) -> None:  # noqa: B027
+        """Raise SimulationError for a problem the stage flagged on the device (between steps)."""
 
     @classmethod
     def summary(cls) -> str:
