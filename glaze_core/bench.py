@@ -335,10 +335,14 @@ def _live(sim) -> int:
 
 
 def _finite(sim) -> tuple[bool, str]:
+    """(True, '') if the between-step checks pass (finite fields, no stage flagging a problem), else the message."""
     from .errors import GlazeError
 
     try:
-        sim.health.raise_if_bad("after the benchmark steps")
+        if hasattr(sim, "check"):
+            sim.check()  # every stage's own check (store overflow, solver failure), then NaN/inf
+        else:  # pragma: no cover - an engine without stage checks
+            sim.health.raise_if_bad("after the benchmark steps")
         return True, ""
     except GlazeError as exc:
         return False, str(exc)

@@ -145,6 +145,23 @@ def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder fo
                            steps=steps, warmup=warmup, peer=not no_peer, log=print)
 
 
+@app.command()
+def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder for study/extremes JSON, Markdown, PNGs"),
+          quick: bool = typer.Option(False, "--quick", help="tiny versions (a few minutes on a CPU)"),
+          device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
+          problems: Optional[str] = typer.Option(None, help="comma list of disc, dam_break, cylinder, laws "
+                                                            "(default: all)"),
+          extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
+          isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
+                                                 help="run each matrix cell in its own process "
+                                                      "(default: on, off with --quick)")) -> None:
+    """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
+    from . import study as study_mod
+
+    with user_errors():
+        study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate)
+
+
 def main() -> None:
     try:
         app()
