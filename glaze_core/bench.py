@@ -253,6 +253,12 @@ def warp_arrays(obj, seen: set[int] | None = None, depth: int = 0) -> list:
     return found
 
 
+def nbytes(a) -> int:
+    """Bytes a Warp array owns (its allocation; views count as the array they view, deduplicated by pointer)."""
+    cap = getattr(a, "capacity", None)
+    return int(cap) if cap else int(a.size) * __import__("warp").types.type_size_in_bytes(a.dtype)
+
+
 def allocated_bytes(sim) -> dict:
     """Bytes of the state's fields and the stages' scratch arrays, split into particle and grid arrays."""
     st = sim.state
@@ -267,7 +273,7 @@ def allocated_bytes(sim) -> dict:
         if a.ptr in seen_ptr or a.size == 0:
             return
         seen_ptr.add(a.ptr)
-        nb = int(a.capacity) if getattr(a, "capacity", None) else int(a.nbytes)
+        nb = nbytes(a)
         is_particle = (location == "particle") if location else (cap > 0 and cap in tuple(a.shape))
         if is_particle:
             part += nb
