@@ -17,6 +17,10 @@ from glaze_core.particles import STORE_FIELDS
 SOLID_FACE_MASS = wp.constant(-1.0)
 """Mark P2G writes into ``face_mass_*`` on solid faces (velocity 0), so M < 0 means solid, 0 empty, > 0 liquid."""
 
+FRINGE_FACE_MASS = wp.constant(1.0e-30)
+"""Mass P2G gives a face of a liquid cell that received no weight (its velocity is copied from the cell's
+opposite face): > 0, so it counts as a liquid face, and negligible."""
+
 AIR = wp.constant(0)
 LIQUID = wp.constant(1)
 SOLID_CELL = wp.constant(2)
@@ -39,6 +43,13 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
       for c, (loc, ax) in _FACE.items()),
     FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
     FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),
+    FieldSpec("cell_liquid_slot", "cell", wp.int32, "1",
+              "position of each LIQUID cell in cell_liquid_list (exclusive prefix sum of the liquid flags, C order); "
+              "meaningless for other cells"),
+    FieldSpec("cell_liquid_list", "cell", wp.int32, "1",
+              "compact list: entries [0, grid_liquid_cells[0]) of the flattened array hold the flat C-order indices "
+              "of the LIQUID cells in increasing order; the rest is unused"),
+    FieldSpec("grid_liquid_cells", "global", wp.int32, "1", "number of LIQUID cells (length of cell_liquid_list)"),
     FieldSpec("grid_open_walls", "global", wp.int32, "1",
               "bit mask of open domain walls: bit 2·axis + side (x-, x+, y-, y+, z-, z+); 0 = closed box"),
     *(FieldSpec(f"particle_apic_c{c}", "particle", wp.vec3, "1/s",
@@ -51,6 +62,7 @@ FACE_FIELDS = ("face_u", "face_v", "face_w")
 FACE_P2G_FIELDS = ("face_u_p2g", "face_v_p2g", "face_w_p2g")
 FACE_MASS_FIELDS = ("face_mass_u", "face_mass_v", "face_mass_w")
 APIC_FIELDS = ("particle_apic_cu", "particle_apic_cv", "particle_apic_cw")
+LIST_FIELDS = ("cell_liquid_slot", "cell_liquid_list", "grid_liquid_cells")
 
 
 def open_wall_mask(walls) -> int:

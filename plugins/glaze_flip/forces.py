@@ -1,6 +1,8 @@
 """Forces on the MAC-grid velocity: gravity, wind, viscosity (paper §3.1, the external force F and μ).
 
-Applied to every face that carries liquid (face mass > 0) and is not solid:
+Applied to every face that carries liquid (face mass > 0; P2G makes these exactly the
+non-solid faces of liquid cells), launched over P2G's compact list of liquid cells, so the
+cost follows the liquid, not the box:
 
 - gravity: u ← u + g·dt.
 - wind, a prescribed air velocity U(x) (``uniform``: U = ``wind``; ``power``: the
@@ -31,8 +33,8 @@ from pydantic import Field, field_validator
 
 from glaze_core import Stage, StageParams
 
-from .common import AIR, LIQUID, axis_step, kind_at
-from .fields import FACE_FIELDS, FACE_MASS_FIELDS
+from .common import AIR, LIQUID, axis_step, kind_at, unflatten
+from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 Vec3 = tuple[float, float, float]
 
@@ -83,51 +85,123 @@ def face_exposed(kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, i
     return False
 
 
-@wp.kernel
-def apply_body_forces(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int,
-                      g_dt: float, wind: float, profile: int, ground: float, ref_height: float, alpha: float,
-                      relax: float, surface_only: int, origin_y: float, h: float):
-    i, j, k = wp.tid()
-    if mass[i, j, k] <= 0.0:  # empty (0) or solid (−1, velocity held at 0)
+@wp.func
+def force_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+               kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, g_dt: float, wind: float,
+               profile: int, ground: float, ref_height: float, alpha: float, relax: float, surface_only: int,
+               origin_y: float, h: float):
+    """Gravity and wind drag on face f of ``axis`` (skipped unless it holds liquid)."""
+    if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1, velocity held at 0)
         return
-    ow = open_walls[0]
-    u = face[i, j, k] + g_dt
+    u = face[f[0], f[1], f[2]] + g_dt
     if relax > 0.0:
-        if surface_only == 0 or face_exposed(kind, ow, axis, i, j, k):
+        if surface_only == 0 or face_exposed(kind, ow, axis, f[0], f[1], f[2]):
             U = wind
             if profile == 1:
-                y = origin_y + (float(j) + 0.5) * h
+                y = origin_y + (float(f[1]) + 0.5) * h
                 if axis == 1:
-                    y = origin_y + float(j) * h
+                    y = origin_y + float(f[1]) * h
                 z = y - ground
                 U = 0.0
                 if z > 0.0:
                     U = wind * wp.pow(z / ref_height, alpha)
             u = U + (u - U) * (1.0 - relax)
-    face[i, j, k] = u
+    face[f[0], f[1], f[2]] = u
 
 
 @wp.kernel
-def diffuse_faces(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-                  kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int, s: float,
-                  face_out: wp.array3d(dtype=wp.float32)):
-    i, j, k = wp.tid()
-    u = face_in[i, j, k]
+def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                      u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+                      w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
+                      mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), g_dt: wp.vec3,
+                      wind: wp.vec3, profile: int, ground: float, ref_height: float, alpha: float, relax: float,
+                      surface_only: int, origin_y: float, h: float):
+    """Over the liquid cells: each updates its low faces and its high faces that border air (each liquid face
+    exactly once)."""
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
     ow = open_walls[0]
-    lo = wp.vec3i(i, j, k) - axis_step(axis, 1)
-    interior = kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID and kind_at(kind, ow, i, j, k) == LIQUID
-    if interior:
-        lap = float(0.0)
-        for a in range(3):
-            for d in range(2):
-                n = wp.vec3i(i, j, k) + axis_step(a, 2 * d - 1)
-                if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
-                        n[2] >= 0 and n[2] < face_in.shape[2]:
-                    if mass[n[0], n[1], n[2]] != 0.0:  # liquid, or solid (velocity 0)
-                        lap += face_in[n[0], n[1], n[2]] - u
-        u = u + s * lap
-    face_out[i, j, k] = u
+    for axis in range(3):
+        for side in range(2):
+            f = c + axis_step(axis, side)
+            todo = side == 0
+            if side == 1:
+                todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
+            if todo:
+                if axis == 0:
+                    force_face(u, mu, kind, ow, 0, f, g_dt[0], wind[0], profile, ground, ref_height, alpha, relax,
+                               surface_only, origin_y, h)
+                elif axis == 1:
+                    force_face(v, mv, kind, ow, 1, f, g_dt[1], wind[1], profile, ground, ref_height, alpha, relax,
+                               surface_only, origin_y, h)
+                else:
+                    force_face(w, mw, kind, ow, 2, f, g_dt[2], wind[2], profile, ground, ref_height, alpha, relax,
+                               surface_only, origin_y, h)
+
+
+@wp.func
+def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), f: wp.vec3i,
+                 s: float, face_out: wp.array3d(dtype=wp.float32)):
+    u = face_in[f[0], f[1], f[2]]
+    lap = float(0.0)
+    for a in range(3):
+        for d in range(2):
+            n = f + axis_step(a, 2 * d - 1)
+            if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
+                    n[2] >= 0 and n[2] < face_in.shape[2]:
+                if mass[n[0], n[1], n[2]] != 0.0:  # liquid, or solid (velocity 0)
+                    lap += face_in[n[0], n[1], n[2]] - u
+    face_out[f[0], f[1], f[2]] = u + s * lap
+
+
+@wp.kernel
+def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
+                  open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
+                  v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
+                  mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), s: float,
+                  tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
+                  tw: wp.array3d(dtype=wp.float32)):
+    """One explicit sweep on the faces between two liquid cells (the low face of a liquid cell whose low
+    neighbour is liquid), into the scratch arrays."""
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+    ow = open_walls[0]
+    for axis in range(3):
+        lo = c - axis_step(axis, 1)
+        if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
+            if axis == 0:
+                diffuse_face(u, mu, c, s, tu)
+            elif axis == 1:
+                diffuse_face(v, mv, c, s, tv)
+            else:
+                diffuse_face(w, mw, c, s, tw)
+
+
+@wp.kernel
+def copy_interior_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                        kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                        tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
+                        tw: wp.array3d(dtype=wp.float32), u: wp.array3d(dtype=wp.float32),
+                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32)):
+    a = wp.tid()
+    if a >= count[0]:
+        return
+    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+    ow = open_walls[0]
+    for axis in range(3):
+        lo = c - axis_step(axis, 1)
+        if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
+            if axis == 0:
+                u[c[0], c[1], c[2]] = tu[c[0], c[1], c[2]]
+            elif axis == 1:
+                v[c[0], c[1], c[2]] = tv[c[0], c[1], c[2]]
+            else:
+                w[c[0], c[1], c[2]] = tw[c[0], c[1], c[2]]
 
 
 class GravityWindViscosity(Stage):
@@ -136,7 +210,7 @@ class GravityWindViscosity(Stage):
     slot = "forces"
     name = "gravity_wind"
     Params = ForcesParams
-    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_kind", "grid_open_walls")
+    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_kind", "grid_open_walls", *LIST_FIELDS)
     writes = FACE_FIELDS
 
     def __init__(self, params, ctx):
@@ -157,26 +231,24 @@ class GravityWindViscosity(Stage):
         self.origin_y = g.origin[1]
         self.relax = 1.0 - math.exp(-self.params.wind_rate * self.ctx.dt)
         self.s = self.nu * (self.ctx.dt / max(self.sweeps, 1)) / self.h**2
+        self.cap = max(1, min(g.cell_count, state.capacity))  # a liquid cell holds at least one particle
+        self.cells = state.cell_liquid_list.flatten()
         self.tmp = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=self.ctx.device)
                     for n in FACE_FIELDS] if self.sweeps else []
 
     def step(self, state) -> None:
         p, dev = self.params, self.ctx.device
-        profile = 1 if p.wind_profile == "power" else 0
-        surface = 1 if p.wind_applies_to == "surface" else 0
-        for axis in range(3):
-            face = getattr(state, FACE_FIELDS[axis])
-            mass = getattr(state, FACE_MASS_FIELDS[axis])
-            wp.launch(apply_body_forces, dim=face.shape,
-                      inputs=[face, mass, state.cell_kind, state.grid_open_walls, axis,
-                              p.gravity[axis] * self.ctx.dt, p.wind[axis], profile, p.wind_ground,
-                              p.wind_reference_height, p.wind_exponent, self.relax, surface, self.origin_y, self.h],
-                      device=dev)
-            for _ in range(self.sweeps):
-                wp.launch(diffuse_faces, dim=face.shape,
-                          inputs=[face, mass, state.cell_kind, state.grid_open_walls, axis, self.s, self.tmp[axis]],
-                          device=dev)
-                wp.copy(face, self.tmp[axis])
+        faces = [getattr(state, n) for n in FACE_FIELDS]
+        masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
+        common = [self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls]
+        wp.launch(apply_body_forces, dim=self.cap,
+                  inputs=[*common, *faces, *masses, wp.vec3(*p.gravity) * self.ctx.dt, wp.vec3(*p.wind),
+                          1 if p.wind_profile == "power" else 0, p.wind_ground, p.wind_reference_height,
+                          p.wind_exponent, self.relax, 1 if p.wind_applies_to == "surface" else 0, self.origin_y,
+                          self.h], device=dev)
+        for _ in range(self.sweeps):
+            wp.launch(diffuse_faces, dim=self.cap, inputs=[*common, *faces, *masses, self.s, *self.tmp], device=dev)
+            wp.launch(copy_interior_faces, dim=self.cap, inputs=[*common, *self.tmp, *faces], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         return {"viscosity_sweeps": self.sweeps, "viscosity_dt_limit_s": self.dt_limit}

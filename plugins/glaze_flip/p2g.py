@@ -11,7 +11,12 @@ and the mass mark −1 (``SOLID_FACE_MASS``), so later stages tell liquid (M > 0
 
 ``open_walls`` names the domain walls through which liquid may leave (free surface
 there, particles crossing them are removed by ``advect``); every other wall is solid.
-The cost is one pass over the particles plus one over the faces (clear + normalise).
+Faces that a particle's stencil reaches but that lie between two air cells are left empty
+(M = 0): the liquid faces are exactly the faces of liquid cells. Last, the liquid cells are
+gathered into a compact list (flag, ``wp.utils.array_scan``, gather: one pass over the
+cells) that ``forces`` and ``projection`` launch over, so their cost follows the liquid.
+The cost is one pass over the particles plus one over the faces (clear + normalise) and one
+over the cells.
 """
 
 from __future__ import annotations
@@ -26,9 +31,9 @@ from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
-from .common import face_is_solid
-from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIQUID, SOLID_CELL, SOLID_FACE_MASS,
-                     open_wall_mask)
+from .common import axis_step, face_is_solid, face_touches_liquid, kind_at
+from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIST_FIELDS, LIQUID, SOLID_CELL,
+                     SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
 
 Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
@@ -115,11 +120,59 @@ def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
     u = float(0.0)
     if m > 0.0:
         u = mom[i, j, k] / m
-    if face_is_solid(kind, open_walls[0], axis, i, j, k):
+    ow = open_walls[0]
+    if face_is_solid(kind, ow, axis, i, j, k):
         u = 0.0
         mass[i, j, k] = SOLID_FACE_MASS
+    elif not face_touches_liquid(kind, ow, axis, i, j, k):
+        if m > 0.0:
+            # reached by a particle's stencil but between two air cells: neither forces nor projection act on
+            # it, so it is left out of the liquid faces (sampling renormalises over the others)
+            u = 0.0
+            mass[i, j, k] = 0.0
+    elif m <= 0.0:
+        # a face of a liquid cell that got no weight (a particle exactly on the opposite face): take the
+        # velocity of the cell's opposite face, so the projection does not see a spurious 0
+        f = wp.vec3i(i, j, k)
+        e = axis_step(axis, 1)
+        found = False
+        for side in range(2):
+            cell = f - e
+            other = f - e
+            if side == 1:
+                cell = f
+                other = f + e
+            if not found and kind_at(kind, ow, cell[0], cell[1], cell[2]) == LIQUID:
+                if other[axis] >= 0 and other[axis] < mass.shape[axis]:
+                    if not face_is_solid(kind, ow, axis, other[0], other[1], other[2]):
+                        mo = mass[other[0], other[1], other[2]]
+                        if mo > 0.0:
+                            u = mom[other[0], other[1], other[2]] / mo
+                            found = True
+                    else:
+                        found = True  # opposite face solid: velocity 0
+        mass[i, j, k] = FRINGE_FACE_MASS
     face[i, j, k] = u
     face_p2g[i, j, k] = u
+
+
+@wp.kernel
+def flag_liquid_cells(kind: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32)):
+    c = wp.tid()
+    f = int(0)
+    if kind[c] == LIQUID:
+        f = 1
+    flag[c] = f
+
+
+@wp.kernel
+def gather_liquid_cells(flag: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
+                        cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), last: int):
+    c = wp.tid()
+    if flag[c] != 0:
+        cells[slot[c]] = c
+    if c == last:
+        count[0] = slot[c] + flag[c]
 
 
 class _P2G(Stage):
@@ -127,7 +180,7 @@ class _P2G(Stage):
     Params = P2GParams
     use_apic = 0
     reads = ("particle_x", "particle_v", "particle_phase")
-    writes = ("cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS, *FACE_MASS_FIELDS)
+    writes = ("cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS, *FACE_MASS_FIELDS, *LIST_FIELDS)
 
     def setup(self, state) -> None:
         ctx = self.ctx
@@ -138,6 +191,10 @@ class _P2G(Stage):
         self.inv_h = 1.0 / ctx.grid.cell_size
         self.mom = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=dev) for n in FACE_FIELDS]
         self.open_mask = open_wall_mask(self.params.open_walls)
+        self.kind_flat = state.cell_kind.flatten()
+        self.slot_flat = state.cell_liquid_slot.flatten()
+        self.list_flat = state.cell_liquid_list.flatten()
+        self.flag = wp.zeros(ctx.grid.cell_count, dtype=wp.int32, device=dev)
         state.grid_open_walls.fill_(self.open_mask)
         if self.use_apic:
             self.affine = [getattr(state, n) for n in APIC_FIELDS]
@@ -160,6 +217,11 @@ class _P2G(Stage):
             wp.launch(normalise_faces, dim=face.shape,
                       inputs=[self.mom[axis], masses[axis], state.cell_kind, state.grid_open_walls, axis, face,
                               getattr(state, FACE_P2G_FIELDS[axis])], device=dev)
+        n = self.ctx.grid.cell_count
+        wp.launch(flag_liquid_cells, dim=n, inputs=[self.kind_flat, self.flag], device=dev)
+        wp.utils.array_scan(self.flag, self.slot_flat, inclusive=False)
+        wp.launch(gather_liquid_cells, dim=n,
+                  inputs=[self.flag, self.slot_flat, self.list_flat, state.grid_liquid_cells, n - 1], device=dev)
 
 
 class FlipP2G(_P2G):

@@ -13,13 +13,12 @@ does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A d
 (a device flag set while the system is built, no read-back). A liquid cell with no
 non-solid neighbour is decoupled (q = 0).
 
-Cost follows the liquid: each substep flags the liquid cells, prefix-sums the flags
-(``wp.utils.array_scan``, one pass over the cells), and gathers the flat indices of the
-liquid cells into a compact list of capacity min(cells, particle capacity) — a liquid
-cell holds at least one particle. Every solver kernel is launched over that list
-(padded to 256 threads) and returns at once past the live count; the velocity update is
+Cost follows the liquid: P2G gathers the liquid cells into a compact list
+(``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
+is launched over min(cells, particle capacity) threads (a liquid cell holds at least one
+particle), padded to 256, and returns at once past the live count; the velocity update is
 done from the list too (each liquid cell updates its low faces, and its high faces that
-border air), so the box's empty part costs only the flag/scan pass and no solver work.
+border air). The empty part of the box costs nothing here but zeroing ``cell_p``.
 
 - ``projection/pcg``: Jacobi-preconditioned conjugate gradients, stopping when
   ‖r‖₂ ≤ ``tolerance``·‖b‖₂ or the RMS divergence ≤ ``absolute_tolerance`` [1/s], or after
@@ -46,7 +45,7 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 
 from .common import BLOCK, axis_step, kind_at, padded, unflatten
-from .fields import AIR, FACE_FIELDS, LIQUID, SOLID_CELL
+from .fields import AIR, FACE_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
 EPS_DIAG = 1.0e-6
 
@@ -70,25 +69,6 @@ class JacobiParams(StageParams):
     iterations: int = Field(40, ge=1, le=100_000, description="weighted-Jacobi sweeps per solve [1]")
     omega: float = Field(0.9, gt=0.0, le=1.0, description="Jacobi weight ω [1]")
     warm_start: bool = Field(True, description="start from the previous substep's pressure")
-
-
-@wp.kernel
-def flag_liquid_cells(kind: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32)):
-    c = wp.tid()
-    f = int(0)
-    if kind[c] == LIQUID:
-        f = 1
-    flag[c] = f
-
-
-@wp.kernel
-def gather_liquid_cells(flag: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
-                        cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), last: int, cap: int):
-    c = wp.tid()
-    if flag[c] != 0 and offset[c] < cap:
-        cells[offset[c]] = c
-    if c == last:
-        count[0] = wp.min(offset[c] + flag[c], cap)
 
 
 @wp.func
@@ -332,7 +312,7 @@ def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp
 
 class _Projection(Stage):
     slot = "projection"
-    reads = (*FACE_FIELDS, "cell_kind", "grid_open_walls")
+    reads = (*FACE_FIELDS, "cell_kind", "grid_open_walls", *LIST_FIELDS)
     writes = (*FACE_FIELDS, "cell_p")
 
     def setup(self, state) -> None:
@@ -343,22 +323,13 @@ class _Projection(Stage):
         self.q_to_p = self.rho / ctx.dt
         self.cap = max(1, min(g.cell_count, state.capacity))
         self.dim = padded(self.cap)
-        self.kind_flat = state.cell_kind.flatten()
-        self.flag = wp.zeros(g.cell_count, dtype=wp.int32, device=dev)
-        self.offset = wp.zeros(g.cell_count, dtype=wp.int32, device=dev)
-        self.cells = wp.zeros(self.cap, dtype=wp.int32, device=dev)
-        self.count = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.offset = state.cell_liquid_slot.flatten()
+        self.cells = state.cell_liquid_list.flatten()
+        self.count = state.grid_liquid_cells
         self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev) for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
-
-    def _list(self, state) -> None:
-        dev, n = self.ctx.device, self.ctx.grid.cell_count
-        wp.launch(flag_liquid_cells, dim=n, inputs=[self.kind_flat, self.flag], device=dev)
-        wp.utils.array_scan(self.flag, self.offset, inclusive=False)
-        wp.launch(gather_liquid_cells, dim=n, inputs=[self.flag, self.offset, self.cells, self.count, n - 1, self.cap],
-                  device=dev)
 
     def _system(self, state) -> None:
         v = self.vec
@@ -418,7 +389,6 @@ class PCGProjection(_Projection):
 
     def step(self, state) -> None:
         dev = self.ctx.device
-        self._list(state)
         self._system(state)
         self._residual(state)
         for restart in range(1 + self.params.refinements):
@@ -461,7 +431,6 @@ class JacobiProjection(_Projection):
 
     def step(self, state) -> None:
         dev, v = self.ctx.device, self.vec
-        self._list(state)
         self._system(state)
         src, dst = v["q"], self.tmp
         for _ in range(self.params.iterations):
