@@ -24,7 +24,7 @@ def _plot_front():
 
 def test_dam_break_front_matches_martin_moyce(device, tmp_path):
     """The shipped example (2-D, h = a/16, 2048 particles, 200 steps): the front stays within 15 % (mean)
-    and 20 % (worst point) of the measured one up to Z = 5. Measured on CPU: +11.1 % mean, 13.8 % worst
+    and 20 % (worst point) of the measured one up to Z = 5. Measured on CPU: +11.3 % mean, 14.0 % worst
     (the simulation leads, as inviscid models do against this experiment's gate-opening delay)."""
     mod = _plot_front()
     result = mod.main(["--device", device, "--out", str(tmp_path), "--no-plot"])
