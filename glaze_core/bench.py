@@ -79,6 +79,43 @@ class BenchScene:
     doc: dict
     series: str = ""  # "particles" / "grid" for the scaling series, "" for the named scenes
     series_value: float = 0.0
+    prepare: Any = None  # optional host function(sim) applied to the built state before timing
+
+
+def reorder_particles(sim, order: str, seed: int = 0) -> None:
+    """Permute the live particle slots (host, before timing): ``shuffled`` (random) or ``sorted`` by flat cell index.
+
+    Every particle field is permuted alike, so the physics is unchanged; only the memory order differs."""
+    st = sim.state
+    n = int(st.particle_count.numpy()[0])
+    if n < 2:
+        return
+    if order == "shuffled":
+        perm = np.random.default_rng(seed).permutation(n)
+    else:
+        g = st.grid
+        x = st.fields["particle_x"].numpy()[:n]
+        c = np.clip(np.floor((x - np.asarray(g.origin)) / g.cell_size).astype(np.int64), 0, np.asarray(g.shape) - 1)
+        flat = (c[:, 0] * g.shape[1] + c[:, 1]) * g.shape[2] + c[:, 2]
+        perm = np.argsort(flat, kind="stable")
+    for name, arr in st.fields.items():
+        if st.specs[name].location == "particle":
+            host = arr.numpy()
+            host[:n] = host[:n][perm]
+            arr.assign(host)
+
+
+def particle_order_scenes(n: int, device: str) -> list[BenchScene]:
+    """The dam break with its particles shuffled in memory, and sorted by cell: does sorting pay?"""
+    out = []
+    for order in ("shuffled", "sorted"):
+        sc = dam_break_scene(n, device)
+        sc.name = f"dam_break_{order}"
+        sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
+        sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
+        sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
+        out.append(sc)
+    return out
 
 
 def _flip_pipeline(transfer: str = "flip") -> list[dict]:
@@ -166,7 +203,7 @@ class BenchOptions:
     """What ``glaze bench`` runs; ``quick()`` gives the CPU-sized set."""
 
     device: str = "auto"
-    scenes: tuple[str, ...] = ("paper_branch", "dam_break", "scale_particles", "scale_grid")
+    scenes: tuple[str, ...] = ("paper_branch", "dam_break", "scale_particles", "scale_grid", "particle_order")
     n: int = 128  # grid of the named scenes
     paper_particles: int = 20_000
     particle_series: tuple[int, ...] = (20_000, 250_000, 1_000_000, 4_000_000)
@@ -187,6 +224,9 @@ class BenchOptions:
         return cls(**base)
 
 
+SCENE_GROUPS = ("paper_branch", "dam_break", "scale_particles", "scale_grid", "particle_order")
+
+
 def build_scenes(opt: BenchOptions, device: str) -> list[BenchScene]:
     out: list[BenchScene] = []
     for name in opt.scenes:
@@ -198,14 +238,15 @@ def build_scenes(opt: BenchOptions, device: str) -> list[BenchScene]:
             for N in opt.particle_series:
                 sc = cube_scene(opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
                 out.append(sc)
+        elif name == "particle_order":
+            out.extend(particle_order_scenes(opt.n, device))
         elif name == "scale_grid":
             h = 1.0 / max(opt.grid_series)  # the cube's cells are the same in every box
             for m in opt.grid_series:
                 out.append(cube_scene(m, opt.grid_series_particles, device, h=h, name=f"scale_grid_{m}",
                                       series="grid", value=m))
         else:
-            raise ValueError(f"unknown bench scene {name!r}; available: paper_branch, dam_break, "
-                             "scale_particles, scale_grid")
+            raise ValueError(f"unknown bench scene {name!r}; available: {', '.join(SCENE_GROUPS)}")
     return out
 
 
@@ -380,6 +421,8 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
         tracker.wp_alloc_tracker_reset()
     t0 = time.perf_counter()
     sim = simulate(doc)
+    if scene.prepare is not None:
+        scene.prepare(sim)
     row["assemble_s"] = time.perf_counter() - t0
     dev = sim.device
     row["grid"] = list(sim.state.grid.shape)
@@ -441,6 +484,8 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
     doc = copy.deepcopy(scene.doc)
     doc["simulation"].update(timing=False, cuda_graph=True, steps=warmup + steps)
     sim = simulate(doc)
+    if scene.prepare is not None:
+        scene.prepare(sim)
     row["plain_mode"] = "cuda_graph" if sim._use_graph else "eager"
     for _ in range(warmup):
         sim.step()
@@ -796,7 +841,7 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
     kw: dict[str, Any] = {"device": device, "peer": peer}
     if scenes:
         names = tuple(s for s in scenes.replace(" ", "").split(",") if s)
-        known = ("paper_branch", "dam_break", "scale_particles", "scale_grid")
+        known = SCENE_GROUPS
         bad = [s for s in names if s not in known]
         if bad:
             raise GlazeError(f"--scenes: unknown scene(s) {', '.join(bad)}; available: {', '.join(known)}")

@@ -130,7 +130,7 @@ def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder fo
           quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
           device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
           scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
-                                                          "scale_grid (default: all)"),
+                                                          "scale_grid, particle_order (default: all)"),
           sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
           particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
           n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),

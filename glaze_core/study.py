@@ -526,14 +526,20 @@ def _geometry_checks(sim, geo, cell: Cell) -> str:
     if geo is not None and st.has("particle_phase"):
         ph = st.live_particles("particle_phase")
         liq = ph <= 1
+        r_d = sim.plan.context.particle_radius
         r = np.hypot(x[:, 0] - geo["centre"][0], x[:, 1] - geo["centre"][1])
-        depth = geo["radius"] - sim.plan.context.particle_radius - r
-        inside = liq & (depth > 0.0)
+        # depth below the centres of the branch's outer sample layer (radius R − r_d); a liquid particle resting
+        # on the branch has its centre at about R + r_d, so depth > r_d means it sits inside the solid
+        depth = geo["radius"] - r_d - r
+        touching = liq & (depth > 0.0)
+        inside = liq & (depth > r_d)
+        cell.checks["liquid_overlapping_outer_layer"] = int(touching.sum())
         cell.checks["liquid_inside_solid"] = int(inside.sum())
         cell.checks["liquid_particles"] = int(liq.sum())
         if inside.any():
-            msgs.append(f"{int(inside.sum())} liquid particle(s) inside the branch (deepest "
-                        f"{1e3 * float(depth[inside].max()):.2f} mm below its surface less r_d)")
+            msgs.append(f"particle in solid: {int(inside.sum())} liquid particle(s) inside the branch, the deepest "
+                        f"{1e3 * float(depth[inside].max()):.2f} mm below the centres of its outer sample layer "
+                        f"(branch radius {1e3 * geo['radius']:.2f} mm, r_d {1e3 * r_d:g} mm)")
     return "; ".join(msgs)
 
 

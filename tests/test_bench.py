@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 import warp as wp
 
@@ -30,7 +31,7 @@ def test_quick_bench_is_well_formed(quick_result):
     assert data["copy_bandwidth"]["verified"] and _finite_pos(data["copy_bandwidth"]["bandwidth_B_per_s"])
     names = [r["scene"] for r in data["scenes"]]
     assert names == ["paper_branch", "dam_break", "scale_particles_500", "scale_particles_2000", "scale_grid_8",
-                     "scale_grid_16"]
+                     "scale_grid_16", "dam_break_shuffled", "dam_break_sorted"]
     for r in data["scenes"]:
         assert "error" not in r, r.get("traceback")
         assert r["finite"], r["finite_message"]
@@ -76,6 +77,23 @@ def test_allocated_bytes_counts_fields_and_scratch():
     proj = next(s for s in sim.stages if s.slot == "projection")
     own = {a.ptr for a in bench.warp_arrays(proj)} - {a.ptr for a in sim.state.fields.values()}
     assert own and m["scratch_bytes"] >= sum(size(a) for a in bench.warp_arrays(proj) if a.ptr in own)
+
+
+def test_reorder_particles_permutes_every_particle_field_alike():
+    sim = simulate(bench.cube_scene(8, 500, "cpu").doc)
+    n = int(sim.state.particle_count.numpy()[0])
+    x0 = sim.state.live_particles("particle_x").copy()
+    sim.state.fields["particle_v"].assign(np.concatenate([x0, np.zeros((sim.state.capacity - n, 3))]).astype(np.float32))
+    bench.reorder_particles(sim, "shuffled", seed=1)
+    x1, v1 = sim.state.live_particles("particle_x"), sim.state.live_particles("particle_v")
+    assert not np.array_equal(x1, x0) and np.array_equal(x1, v1)  # moved, and v moved with x
+    assert np.array_equal(np.unique(x1, axis=0), np.unique(x0, axis=0))
+    bench.reorder_particles(sim, "sorted")
+    x2 = sim.state.live_particles("particle_x")
+    g = sim.state.grid
+    c = np.floor(x2 / g.cell_size).astype(int)
+    flat = (c[:, 0] * g.shape[1] + c[:, 1]) * g.shape[2] + c[:, 2]
+    assert np.all(np.diff(flat) >= 0) and np.array_equal(x2, sim.state.live_particles("particle_v"))
 
 
 def test_copy_bandwidth_reads_back_what_it_copied():
