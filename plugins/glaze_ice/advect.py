@@ -39,6 +39,11 @@ class BallisticParams(StageParams):
                                          "limit); τ·|g| is the terminal fall speed")
     wind: Vec3 | None = Field(None, description="air velocity U the drag pulls toward [m/s]; default: scene wind")
     friction: float = Field(0.0, ge=0.0, le=1.0, description="fraction of tangential velocity lost at a contact [1]")
+    impact_friction: float = Field(1.0, ge=0.0, le=10.0,
+                                   description="Coulomb coefficient μ of an impact: the tangential speed drops by "
+                                               "μ·(normal speed lost), so a drop hitting a bumpy particle surface "
+                                               "is not flung sideways; only for impacts faster than 0.3 m/s, "
+                                               "resting contact slides freely [1]")
     on_contact: Literal["slide", "stop"] = Field("slide", description="at a contact: slide on along the surface "
                                                                       "for the rest of the substep, or stop there")
     max_micro_moves: int = Field(64, ge=1, le=100_000, description="micro-moves per substep at most [1]")
@@ -72,7 +77,8 @@ def segment_hit(a: wp.vec3, b: wp.vec3, p: wp.vec3, R: float) -> float:
 def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                    count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
                    origin: wp.vec3, upper: wp.vec3, inv_h: float, h: float, dt: float, g: wp.vec3, wind: wp.vec3,
-                   tau: float, contact: float, friction: float, max_moves: int, stop: int, keep: wp.array(dtype=wp.int32)):
+                   tau: float, contact: float, friction: float, mu: float, planar: int, max_moves: int,
+                   stop: int, keep: wp.array(dtype=wp.int32)):
     i = wp.tid()
     if i >= count[0]:
         return
@@ -118,22 +124,36 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
             hit = xi + best * step
             nrm = hit - x[best_j]
             ln = wp.length(nrm)
+            if planar != 0:
+                nrm = wp.vec3(nrm[0], nrm[1], 0.0)
+                ln = wp.length(nrm)
             if ln > 1.0e-12:
                 nrm = nrm / ln
             else:
                 nrm = wp.vec3(0.0, 1.0, 0.0)
+            z_hit = hit[2]
             hit = x[best_j] + nrm * contact * 1.0001
+            if planar != 0:
+                hit = wp.vec3(hit[0], hit[1], z_hit)
             # the rest of the micro-move and the velocity lose their normal part
-            rest = step * (1.0 - best)
-            rn = wp.dot(rest, nrm)
-            if rn < 0.0:
-                rest = rest - rn * nrm
             vn = wp.dot(vcur, nrm)
             if vn < 0.0:
-                vcur = (vcur - vn * nrm) * (1.0 - friction)
+                vt = vcur - vn * nrm
+                lt = wp.length(vt)
+                keep_t = 1.0 - friction
+                if lt > 0.0 and -vn > 0.3:
+                    keep_t = keep_t * wp.max(0.0, 1.0 - mu * (-vn) / lt)
+                vcur = vt * keep_t
+                sn0 = wp.dot(step, nrm)
+                if sn0 < 0.0 and -vn > 0.3:
+                    st = step - sn0 * nrm
+                    ls = wp.length(st)
+                    if ls > 0.0:
+                        step = st * wp.max(0.0, 1.0 - mu * (-sn0) / ls)
             sn = wp.dot(step, nrm)
             if sn < 0.0:
                 step = (step - sn * nrm) * (1.0 - friction)
+            rest = step * (1.0 - best)
             if stop != 0:
                 xi = hit
                 stopped = 1
@@ -141,6 +161,8 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
                 xi = hit + rest * (1.0 - friction)
         else:
             xi = target
+    if planar != 0:
+        vcur = wp.vec3(vcur[0], vcur[1], 0.0)
     x[i] = xi
     v[i] = vcur
     if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] >= upper[0] or xi[1] >= upper[1] \
@@ -179,7 +201,8 @@ class BallisticAdvect(Stage):
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           self.bins.head, self.bins.next, self.origin, self.upper, 1.0 / ctx.grid.cell_size,
                           ctx.grid.cell_size, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
-                          2.0 * ctx.particle_radius, p.friction, p.max_micro_moves, int(p.on_contact == "stop"),
+                          2.0 * ctx.particle_radius, p.friction, p.impact_friction,
+                          int(ctx.grid.shape[2] == 1), p.max_micro_moves, int(p.on_contact == "stop"),
                           self.compactor.keep],
                   device=ctx.device)
         self.compactor.compact()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -170,4 +171,48 @@ class MeshScene(_ObjectScene):
         return geometry.sample_mesh(V, F, self.params.spacing * ctx.particle_radius, self.params.fill)
 
 
-BUILDERS = [WeatherScene, CylinderScene, BranchScene, MeshScene]
+class PlacedParams(WeatherParams):
+    positions: list[Vec3] = Field(default_factory=list, description="particle positions [m]")
+    phases: list[Literal["supercooled", "water", "ice", "solid"]] = Field(
+        default_factory=list, description="phase of each particle (same length as positions)")
+    temperatures: list[float] = Field(default_factory=list, description="temperature of each particle [K] "
+                                                                        "(empty: T_air)")
+    velocities: list[Vec3] = Field(default_factory=list, description="velocity of each particle [m/s] (empty: 0)")
+
+
+class PlacedScene(_ObjectScene):
+    """Hand-placed particles (tests, small experiments); liquid particles carry ρ_w·4/3·π·r_d³."""
+
+    name = "placed"
+    Params = PlacedParams
+
+    def __init__(self, params):
+        super().__init__(params)
+        n = len(params.positions)
+        for name in ("phases", "temperatures", "velocities"):
+            k = len(getattr(params, name))
+            if k not in ((0, n) if name != "phases" else (n,)):
+                raise ValueError(f"scene.params.{name} has {k} entries, positions has {n}")
+
+    def particle_count(self, ctx) -> int:
+        return len(self.params.positions)
+
+    def build(self, state, ctx) -> None:
+        p = self.params
+        state.set_field("cell_T", np.full(ctx.grid.shape, p.T_air))
+        state.set_field("cell_T_fixed", np.full(ctx.grid.shape, 1 if p.hold_air else 0, dtype=np.uint8))
+        n = len(p.positions)
+        if not n:
+            return
+        codes = np.array([("supercooled", "water", "ice", "solid").index(q) for q in p.phases], dtype=np.int32)
+        r = ctx.particle_radius
+        dens = np.array([ctx.materials.liquid.density, ctx.materials.liquid.density, ctx.materials.ice.density,
+                         ctx.materials.solid.density])[codes]
+        state.set_particles(particle_x=np.asarray(p.positions, float),
+                            particle_v=np.asarray(p.velocities, float) if p.velocities else np.zeros((n, 3)),
+                            particle_T=np.asarray(p.temperatures, float) if p.temperatures else np.full(n, p.T_air),
+                            particle_phase=codes, particle_mass=dens * 4.0 / 3.0 * math.pi * r**3,
+                            particle_cooling=np.zeros(n))
+
+
+BUILDERS = [WeatherScene, CylinderScene, BranchScene, MeshScene, PlacedScene]

@@ -188,7 +188,10 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
             offset = wp.vec3(0.0)
             if n > 1:
                 offset = wp.sample_unit_sphere(state) * spread
-            x[s] = centre + offset
+            q = centre + offset
+            # the emitter's z-range bounds every particle (a 2-D scene is one cell thick in z)
+            q = wp.vec3(q[0], wp.clamp(q[1], -1.0e30, emax[1]), wp.clamp(q[2], emin[2], emax[2]))
+            x[s] = q
             v[s] = vel
             T[s] = T_rain
             phase[s] = phase_code
@@ -327,7 +330,7 @@ class MarshallPalmerRain(Stage):
             wp.launch(reset_new_slots, dim=state.capacity, inputs=[arr, self.old_count, state.particle_count, value],
                       device=dev)
 
-    def check(self) -> None:
+    def check(self, state=None) -> None:
         """Raise if the particle store overflowed and ``on_overflow = "error"`` (host; between steps)."""
         if self.params.on_overflow == "error" and int(self.overflow.numpy()[0]):
             raise SimulationError(f"emit/{self.name}: the particle store is full (particles.capacity = "
@@ -338,7 +341,7 @@ class MarshallPalmerRain(Stage):
         t = self.tallies.numpy()
         steps = int(self.counter.numpy()[0])
         elapsed = steps * self.ctx.dt
-        self.check()
+        self.check(state)
         return {
             "target_mass_kg": self.mass_rate * elapsed,
             "rain_mass_kg": float(t[0]),

@@ -286,16 +286,17 @@ class FreezeStage(Stage):
                   device=dev)
 
     def enthalpy(self, state) -> float:
-        """Σ particles m·(c·T + L_f·[liquid]) + Σ free cells ρc·h³·T [J] (host, between steps)."""
+        """Σ particles m·(c·(T − T_m) + L_f·[liquid]) + Σ free cells ρc·h³·(T − T_m) [J], relative to ice and
+        air at T_m (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
-        H = float(np.sum(m * (c * T + self.L_f * (ph <= 1))))
+        H = float(np.sum(m * (c * (T - T_MELT) + self.L_f * (ph <= 1))))
         cells = state.cell_T.numpy().astype(np.float64)
         free = state.cell_T_fixed.numpy() == 0
-        return H + float(np.sum(cells[free]) * self.C_cell)
+        return H + float(np.sum(cells[free] - T_MELT) * self.C_cell)
 
     def diagnostics(self, state) -> dict[str, float]:
         L = self.ledger.numpy()

@@ -47,8 +47,7 @@ class IceLedger(Observer):
     def on_step(self, sim, step: int) -> None:
         st = sim.state
         for s in sim.stages:
-            if hasattr(s, "check"):
-                s.check()
+            s.check(st)
         row = {"step": step, "time_s": sim.time, **mass_ledger(st)}
         if self.initial_ice is None:
             self.initial_ice = row["ice_kg"]  # ice placed by the scene, if any

@@ -109,7 +109,7 @@ def make_sticking_kernel(law):
                        mass: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
                        head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
                        inv_h: float, kappa_liquid: float, kappa_solid: float, length: float, dt: float,
-                       implicit: int, force_out: wp.array(dtype=wp.vec3)):
+                       implicit: int, planar: int, force_out: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         if i >= count[0]:
             return
@@ -140,6 +140,8 @@ def make_sticking_kernel(law):
         dv = F * (dt / m)
         if implicit != 0:
             dv = dv / (1.0 + k * dt * dt / m)
+        if planar != 0:
+            dv = wp.vec3(dv[0], dv[1], 0.0)
         v[i] = v[i] + dv
         force_out[i] = F
 
@@ -151,7 +153,7 @@ def make_sticking_kernel(law):
 def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
                      nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, contact: float, push: float,
-                     wet2: float, keep: float):
+                     wet2: float, keep: float, planar: int):
     i = wp.tid()
     if i >= count[0]:
         return
@@ -178,6 +180,8 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                         nrm = wp.vec3(0.0, 1.0, 0.0)
                         if dist > 1.0e-9 * contact:
                             nrm = d / dist
+                        if planar != 0:
+                            nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                         corr += (contact - dist) * nrm
                 j = nxt[j]
     if wet != 0:
@@ -231,14 +235,16 @@ class StickingStage(Stage):
         wp.launch(self.kernel, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_mass,
                           state.particle_count, self.bins.head, self.bins.next, self.origin, self.inv_h,
-                          self.kl, self.ks, self.length(), self.ctx.dt, int(p.implicit), self.force],
+                          self.kl, self.ks, self.length(), self.ctx.dt, int(p.implicit),
+                          int(self.ctx.grid.shape[2] == 1), self.force],
                   device=dev)
         r2 = 2.0 * self.ctx.particle_radius
         for it in range(p.contact_iterations):
             wp.launch(resolve_contacts, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                               self.bins.head, self.bins.next, self.origin, self.inv_h, r2, p.contact_push,
-                              (p.wet_distance * r2) ** 2, 1.0 - p.wall_friction if it == 0 else 1.0], device=dev)
+                              (p.wet_distance * r2) ** 2, 1.0 - p.wall_friction if it == 0 else 1.0,
+                              int(self.ctx.grid.shape[2] == 1)], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         import numpy as np
