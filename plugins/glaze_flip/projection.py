@@ -27,7 +27,7 @@ border air). The empty part of the box costs nothing here but zeroing ``cell_p``
   pressure by default. After convergence the true residual b − A q is recomputed and CG
   restarted from it (``refinements`` times, default 1; ``max_iterations`` bounds the total),
   because in float32 the recursive residual drifts below the true one on large systems
-  (measured: 128³ dam break, first step, relative divergence 1.5e-4 without, see docs).
+  (measured: 128³ dam break, first step, relative divergence 1.3e-4 without, 2.3e-5 with).
 - ``projection/jacobi``: a fixed number of weighted-Jacobi sweeps (warm-started), cheaper
   per substep and graph-friendly, leaving more divergence: the trade is reported by
   ``diagnostics()``.
