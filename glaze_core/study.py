@@ -568,13 +568,17 @@ def run_cell_isolated(cell: Cell, device: str, timeout_s: float) -> Cell:
     return Cell(**json.loads(line[len("CELL_JSON "):]))
 
 
-def run_extremes(device: str, quick: bool, isolate: bool, timeout_s: float = 600.0, log=print) -> list[Cell]:
+def run_extremes(device: str, quick: bool, isolate: bool, timeout_s: float = 600.0, log=print,
+                 on_cell: Callable[[list[Cell]], None] | None = None) -> list[Cell]:
+    """Every cell of the matrix in turn (``on_cell(cells_so_far)`` after each, e.g. to save partial results)."""
     cells = []
     for c in extremes_cells(quick):
         c = run_cell_isolated(c, device, timeout_s) if isolate else run_cell(c, device)
         ms = f"{c.ms_per_step:.2f} ms/step" if c.ms_per_step is not None else ""
         log(f"  {c.axis:18s} {c.value:>8s} ({c.scene}): {c.status} {ms} {c.message[:140]}")
         cells.append(c)
+        if on_cell is not None:
+            on_cell(cells)
     return cells
 
 
@@ -644,12 +648,17 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
     result: dict[str, Any] = {"command": command, "quick": quick, **info}
     if extremes:
         iso = (not quick) if isolate is None else isolate
-        cells = run_extremes(str(dev), quick, iso, log=log)
-        result["cells"] = [c.__dict__ for c in cells]
         result["isolated"] = iso
-        (out_dir / "extremes.json").write_text(json.dumps(clean_json(result), indent=2, default=str))
-        md = extremes_markdown(cells, header)
-        (out_dir / "extremes.md").write_text(md)
+
+        def save(cells: list[Cell]) -> str:
+            result["cells"] = [c.__dict__ for c in cells]
+            (out_dir / "extremes.json").write_text(json.dumps(clean_json(result), indent=2, default=str))
+            md = extremes_markdown(cells, header)
+            (out_dir / "extremes.md").write_text(md)
+            return md
+
+        cells = run_extremes(str(dev), quick, iso, log=log, on_cell=save)
+        md = save(cells)
         log(f"wrote {out_dir / 'extremes.json'} and {out_dir / 'extremes.md'}")
         log(md.split("\n")[2])
         return result
