@@ -78,16 +78,16 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     p = x[i]
     vel = clamp_speed(v[i], vmax)
     for _s in range(inner):
-        k1 = clamp_speed(sample_velocity(p, vel, u, vv, w, mu, mv, mw, kind, ow, origin, inv_h), vmax)
+        k1 = clamp_speed(sample_velocity(p, vel, u, vv, w, mu, mv, mw, origin, inv_h), vmax)
         pn = p
         if rk3 != 0:
-            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, kind, ow, origin, inv_h),
+            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, origin, inv_h),
                              vmax)
-            k3 = clamp_speed(sample_velocity(p + 0.75 * dt * k2, k2, u, vv, w, mu, mv, mw, kind, ow, origin, inv_h),
+            k3 = clamp_speed(sample_velocity(p + 0.75 * dt * k2, k2, u, vv, w, mu, mv, mw, origin, inv_h),
                              vmax)
             pn = p + dt * ((2.0 / 9.0) * k1 + (1.0 / 3.0) * k2 + (4.0 / 9.0) * k3)
         else:
-            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, kind, ow, origin, inv_h),
+            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, origin, inv_h),
                              vmax)
             pn = p + dt * k2
         # domain walls

@@ -123,16 +123,14 @@ def tri_gradient(f: wp.vec3, a: int, b: int, c: int, inv_h: float) -> wp.vec3:
 
 
 @wp.func
-def face_valid(face_mass: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int,
-               i: int, j: int, k: int) -> bool:
+def face_valid(face_mass: wp.array3d(dtype=wp.float32), i: int, j: int, k: int) -> bool:
     """A face carries a meaningful velocity: it received liquid mass (> 0), or it is solid (P2G marks those with
     mass SOLID_FACE_MASS = −1, velocity 0); 0 means empty. One read per face."""
     return face_mass[i, j, k] != 0.0
 
 
 @wp.func
-def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32),
-                kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, q: wp.vec3) -> wp.vec2:
+def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32), q: wp.vec3) -> wp.vec2:
     """(Σ w·u, Σ w) of the trilinear stencil at lattice coordinate q over the valid faces only."""
     b0 = int(wp.floor(q[0]))
     b1 = int(wp.floor(q[1]))
@@ -149,7 +147,7 @@ def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=
                     for c in range(2):
                         kk = b2 + c
                         if kk >= 0 and kk < face.shape[2]:
-                            if face_valid(face_mass, kind, open_walls, axis, ii, jj, kk):
+                            if face_valid(face_mass, ii, jj, kk):
                                 w = tri_weight(f, a, b, c)
                                 s += w * face[ii, jj, kk]
                                 ws += w
@@ -157,9 +155,8 @@ def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=
 
 
 @wp.func
-def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32),
-                         kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, q: wp.vec3, mean: float,
-                         inv_h: float) -> wp.vec3:
+def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32), q: wp.vec3,
+                         mean: float, inv_h: float) -> wp.vec3:
     """Σ (u_f − mean)·∇w_f over the valid faces (APIC's affine row; exact for a linear field)."""
     b0 = int(wp.floor(q[0]))
     b1 = int(wp.floor(q[1]))
@@ -175,7 +172,7 @@ def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array
                     for c in range(2):
                         kk = b2 + c
                         if kk >= 0 and kk < face.shape[2]:
-                            if face_valid(face_mass, kind, open_walls, axis, ii, jj, kk):
+                            if face_valid(face_mass, ii, jj, kk):
                                 g += (face[ii, jj, kk] - mean) * tri_gradient(f, a, b, c, inv_h)
     return g
 
@@ -183,17 +180,17 @@ def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array
 @wp.func
 def sample_velocity(x: wp.vec3, fallback: wp.vec3, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
                     w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                    mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32),
-                    kind: wp.array3d(dtype=wp.int32), open_walls: int, origin: wp.vec3, inv_h: float) -> wp.vec3:
+                    mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), origin: wp.vec3,
+                    inv_h: float) -> wp.vec3:
     """Grid velocity at x [m/s]; a component with no valid face around x keeps ``fallback``'s."""
     out = fallback
-    su = sample_face(u, mu, kind, open_walls, 0, lattice(x, origin, inv_h, 0))
+    su = sample_face(u, mu, lattice(x, origin, inv_h, 0))
     if su[1] > 0.0:
         out[0] = su[0] / su[1]
-    sv = sample_face(v, mv, kind, open_walls, 1, lattice(x, origin, inv_h, 1))
+    sv = sample_face(v, mv, lattice(x, origin, inv_h, 1))
     if sv[1] > 0.0:
         out[1] = sv[0] / sv[1]
-    sw = sample_face(w, mw, kind, open_walls, 2, lattice(x, origin, inv_h, 2))
+    sw = sample_face(w, mw, lattice(x, origin, inv_h, 2))
     if sw[1] > 0.0:
         out[2] = sw[0] / sw[1]
     return out

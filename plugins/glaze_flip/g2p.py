@@ -29,13 +29,12 @@ class FlipParams(StageParams):
 
 @wp.func
 def blend_component(vp: float, face: wp.array3d(dtype=wp.float32), face_old: wp.array3d(dtype=wp.float32),
-                    mass: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), ow: int, axis: int,
-                    q: wp.vec3, alpha: float) -> float:
-    s = sample_face(face, mass, kind, ow, axis, q)
+                    mass: wp.array3d(dtype=wp.float32), q: wp.vec3, alpha: float) -> float:
+    s = sample_face(face, mass, q)
     if s[1] <= 0.0:
         return vp
     pic = s[0] / s[1]
-    old = sample_face(face_old, mass, kind, ow, axis, q)
+    old = sample_face(face_old, mass, q)
     return alpha * (vp + pic - old[0] / s[1]) + (1.0 - alpha) * pic
 
 
@@ -44,8 +43,7 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
                 w: wp.array3d(dtype=wp.float32), u0: wp.array3d(dtype=wp.float32), v0: wp.array3d(dtype=wp.float32),
                 w0: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                mw: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                origin: wp.vec3, inv_h: float, alpha: float):
+                mw: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, alpha: float):
     i = wp.tid()
     if i >= count[0]:
         return
@@ -53,21 +51,20 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
         return
     p = x[i]
     vel = v[i]
-    ow = open_walls[0]
-    out = wp.vec3(blend_component(vel[0], u, u0, mu, kind, ow, 0, lattice(p, origin, inv_h, 0), alpha),
-                  blend_component(vel[1], vv, v0, mv, kind, ow, 1, lattice(p, origin, inv_h, 1), alpha),
-                  blend_component(vel[2], w, w0, mw, kind, ow, 2, lattice(p, origin, inv_h, 2), alpha))
+    out = wp.vec3(blend_component(vel[0], u, u0, mu, lattice(p, origin, inv_h, 0), alpha),
+                  blend_component(vel[1], vv, v0, mv, lattice(p, origin, inv_h, 1), alpha),
+                  blend_component(vel[2], w, w0, mw, lattice(p, origin, inv_h, 2), alpha))
     v[i] = out
 
 
 @wp.func
-def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-                   kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, q: wp.vec3, inv_h: float) -> wp.vec4:
-    s = sample_face(face, mass, kind, ow, axis, q)
+def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), q: wp.vec3,
+                   inv_h: float) -> wp.vec4:
+    s = sample_face(face, mass, q)
     if s[1] <= 0.0:
         return wp.vec4(vp, 0.0, 0.0, 0.0)
     pic = s[0] / s[1]
-    g = sample_face_gradient(face, mass, kind, ow, axis, q, pic, inv_h) / s[1]
+    g = sample_face_gradient(face, mass, q, pic, inv_h) / s[1]
     return wp.vec4(pic, g[0], g[1], g[2])
 
 
@@ -75,8 +72,8 @@ def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array
 def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
                 w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                mw: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                origin: wp.vec3, inv_h: float, cu: wp.array(dtype=wp.vec3), cv: wp.array(dtype=wp.vec3),
+                mw: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, cu: wp.array(dtype=wp.vec3),
+                cv: wp.array(dtype=wp.vec3),
                 cw: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     if i >= count[0]:
@@ -85,10 +82,9 @@ def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
         return
     p = x[i]
     vel = v[i]
-    ow = open_walls[0]
-    a = apic_component(vel[0], u, mu, kind, ow, 0, lattice(p, origin, inv_h, 0), inv_h)
-    b = apic_component(vel[1], vv, mv, kind, ow, 1, lattice(p, origin, inv_h, 1), inv_h)
-    c = apic_component(vel[2], w, mw, kind, ow, 2, lattice(p, origin, inv_h, 2), inv_h)
+    a = apic_component(vel[0], u, mu, lattice(p, origin, inv_h, 0), inv_h)
+    b = apic_component(vel[1], vv, mv, lattice(p, origin, inv_h, 1), inv_h)
+    c = apic_component(vel[2], w, mw, lattice(p, origin, inv_h, 2), inv_h)
     v[i] = wp.vec3(a[0], b[0], c[0])
     cu[i] = wp.vec3(a[1], a[2], a[3])
     cv[i] = wp.vec3(b[1], b[2], b[3])
@@ -97,8 +93,7 @@ def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
 
 class _G2P(Stage):
     slot = "g2p"
-    reads = ("particle_x", "particle_v", "particle_phase", "cell_kind", "grid_open_walls", *FACE_FIELDS,
-             *FACE_MASS_FIELDS)
+    reads = ("particle_x", "particle_v", "particle_phase", *FACE_FIELDS, *FACE_MASS_FIELDS)
     writes = ("particle_v",)
 
     def setup(self, state) -> None:
@@ -117,8 +112,8 @@ class FlipG2P(_G2P):
         wp.launch(gather_flip, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_u_p2g, state.face_v_p2g,
-                          state.face_w_p2g, state.face_mass_u, state.face_mass_v, state.face_mass_w, state.cell_kind,
-                          state.grid_open_walls, self.origin, self.inv_h, self.params.flip_ratio],
+                          state.face_w_p2g, state.face_mass_u, state.face_mass_v, state.face_mass_w, self.origin,
+                          self.inv_h, self.params.flip_ratio],
                   device=self.ctx.device)
 
 
@@ -132,6 +127,6 @@ class ApicG2P(_G2P):
         wp.launch(gather_apic, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
-                          state.face_mass_w, state.cell_kind, state.grid_open_walls, self.origin, self.inv_h,
-                          state.particle_apic_cu, state.particle_apic_cv, state.particle_apic_cw],
+                          state.face_mass_w, self.origin, self.inv_h, state.particle_apic_cu,
+                          state.particle_apic_cv, state.particle_apic_cw],
                   device=self.ctx.device)

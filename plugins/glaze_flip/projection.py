@@ -72,7 +72,8 @@ class JacobiParams(StageParams):
 
 
 @wp.func
-def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32),
+def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
+              q: wp.array(dtype=wp.float32),
               c: wp.vec3i, axis: int, d: int) -> wp.vec2:
     """(is non-solid, q of the neighbour: its unknown if liquid, 0 for air) of cell c's neighbour c + d·e_axis."""
     n = c + axis_step(axis, d)
@@ -326,7 +327,8 @@ class _Projection(Stage):
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
         self.count = state.grid_liquid_cells
-        self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev) for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
+        self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev)
+                    for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
