@@ -834,7 +834,8 @@ def _int_list(text: str | None, what: str) -> tuple[int, ...] | None:
 
 def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str | None = None,
              sizes: str | None = None, particles: str | None = None, n: int | None = None,
-             steps: int | None = None, warmup: int | None = None, peer: bool = True, log=print) -> dict:
+             steps: int | None = None, warmup: int | None = None, peer: bool = True, log=print,
+             command: str | None = None) -> dict:
     """``glaze bench``: options as the command line gives them; writes ``out/bench.{json,md}``, prints a table."""
     from .errors import GlazeError
 
@@ -856,8 +857,41 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
                 raise GlazeError(f"--{name}: must be {'≥ 0' if name == 'warmup' else '≥ 1'}, got {val}")
             kw[name] = val
     opt = BenchOptions.quick(**kw) if quick else BenchOptions(**kw)
-    command = "glaze bench " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 and sys.argv[1] == "bench" else ""
+    if command is None:
+        command = "glaze bench " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 and sys.argv[1] == "bench" else ""
     result = run_bench(opt, Path(out), log=log, command=command or f"glaze bench --out {out}" + (" --quick" if quick else ""))
     log(f"wrote {Path(out) / 'bench.json'} and {Path(out) / 'bench.md'}")
     log(short_table(result))
     return result
+
+
+def main(argv=None) -> int:
+    """``python -m glaze_core.bench``: the same as ``glaze bench`` without typer (for bare GPU machines)."""
+    import argparse
+
+    from .errors import GlazeError
+
+    ap = argparse.ArgumentParser(prog="python -m glaze_core.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("glaze-bench"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--scenes", default=None)
+    ap.add_argument("--sizes", default=None)
+    ap.add_argument("--particles", default=None)
+    ap.add_argument("--n", type=int, default=None)
+    ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--warmup", type=int, default=None)
+    ap.add_argument("--no-peer", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        cli_main(a.out, quick=a.quick, device=a.device, scenes=a.scenes, sizes=a.sizes, particles=a.particles, n=a.n,
+                 steps=a.steps, warmup=a.warmup, peer=not a.no_peer,
+                 command="python -m glaze_core.bench " + " ".join(sys.argv[1:] if argv is None else argv))
+    except GlazeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

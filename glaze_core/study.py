@@ -680,8 +680,11 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
         for t in ts:
             log(f"    {t.knob:20s} {t.setting:28s} cost {_f(t.cost_s):>8s} s  error {_f(t.error, '.3g'):>9s}"
                 f"{' *' if t.pareto else ''}{'  ' + t.status + ': ' + t.message[:100] if t.status != 'ok' else ''}")
-        if pareto_plot(name, ts, out_dir / f"pareto_{name}.png", f"{info['device']} ({info['device_name']})"):
-            log(f"    wrote {out_dir / f'pareto_{name}.png'} ({time.perf_counter() - t0:.1f} s)")
+        try:
+            if pareto_plot(name, ts, out_dir / f"pareto_{name}.png", f"{info['device']} ({info['device_name']})"):
+                log(f"    wrote {out_dir / f'pareto_{name}.png'} ({time.perf_counter() - t0:.1f} s)")
+        except ImportError as exc:  # matplotlib missing: the table still stands
+            log(f"    no plot: {exc}")
         trials.extend(ts)
         result["trials"] = [t.__dict__ for t in trials]
         (out_dir / "study.json").write_text(json.dumps(clean_json(result), indent=2, default=str))
@@ -691,8 +694,36 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
 
 
 def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str | None = None,
-             extremes: bool = False, isolate: bool | None = None, log=print) -> dict:
+             extremes: bool = False, isolate: bool | None = None, log=print, command: str | None = None) -> dict:
     names = tuple(p for p in problems.replace(" ", "").split(",") if p) if problems else None
-    command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
+    if command is None:
+        command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
     return run_study(out, device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
                      command=command)
+
+
+def main(argv=None) -> int:
+    """``python -m glaze_core.study``: the same as ``glaze study`` without typer (for bare GPU machines)."""
+    import argparse
+
+    from .errors import GlazeError
+
+    ap = argparse.ArgumentParser(prog="python -m glaze_core.study", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("glaze-study"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--problems", default=None)
+    ap.add_argument("--extremes", action="store_true")
+    ap.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=None)
+    a = ap.parse_args(argv)
+    try:
+        cli_main(a.out, quick=a.quick, device=a.device, problems=a.problems, extremes=a.extremes, isolate=a.isolate,
+                 command="python -m glaze_core.study " + " ".join(sys.argv[1:] if argv is None else argv))
+    except GlazeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
