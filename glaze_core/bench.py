@@ -519,7 +519,8 @@ def peer_voxel_size(particles: int) -> tuple[float, int]:
     """Voxel size of the APIC example giving the particle count closest to ``particles``, and that count.
 
     The example fills [−5, 5]³ with (2k + 1)³ particles for k = ⌊10 / voxel_size⌋."""
-    k = max(1, round((particles ** (1.0 / 3.0) - 1.0) / 2.0))
+    k0 = max(1, int((particles ** (1.0 / 3.0) - 1.0) / 2.0))
+    k = min((k0, k0 + 1), key=lambda j: abs(math.log((2 * j + 1) ** 3 / max(particles, 1))))
     vs = 10.0 / k
     if int(np.array(10.0 / vs, dtype=int)) != k:  # the example's own truncation
         vs = 10.0 / (k + 1e-6)
@@ -703,7 +704,7 @@ def markdown(result: dict) -> str:
               "each step timed to a device synchronisation; *sync* = every stage between device "
               "synchronisations (`simulation.timing`).", "",
               "| scene | cells | particles | plain ms/step | sync ms/step | particles·steps/s | B/particle | B/cell "
-              "| allocated MiB | tracked peak MiB | finite |",
+              "| allocated MiB | tracked peak MiB | checks pass |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["scenes"]:
         if "error" in r:

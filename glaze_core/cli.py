@@ -154,12 +154,15 @@ def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder fo
           extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
           isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
                                                  help="run each matrix cell in its own process "
-                                                      "(default: on, off with --quick)")) -> None:
+                                                      "(default: on, off with --quick)"),
+          max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
+          max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles")) -> None:
     """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
     from . import study as study_mod
 
     with user_errors():
-        study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate)
+        study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
+                           max_grid=max_grid, max_particles=max_particles)
 
 
 def main() -> None:

@@ -569,10 +569,15 @@ def run_cell_isolated(cell: Cell, device: str, timeout_s: float) -> Cell:
 
 
 def run_extremes(device: str, quick: bool, isolate: bool, timeout_s: float = 600.0, log=print,
-                 on_cell: Callable[[list[Cell]], None] | None = None) -> list[Cell]:
-    """Every cell of the matrix in turn (``on_cell(cells_so_far)`` after each, e.g. to save partial results)."""
+                 on_cell: Callable[[list[Cell]], None] | None = None, max_grid: int | None = None,
+                 max_particles: int | None = None) -> list[Cell]:
+    """Every cell of the matrix in turn (``on_cell(cells_so_far)`` after each, e.g. to save partial results);
+    cells beyond ``max_grid`` cells per axis or ``max_particles`` particles are left out (a CPU run)."""
     cells = []
     for c in extremes_cells(quick):
+        if (max_grid is not None and c.params.get("n", 0) > max_grid) or \
+                (max_particles is not None and c.params.get("particles", 0) > max_particles):
+            continue
         c = run_cell_isolated(c, device, timeout_s) if isolate else run_cell(c, device)
         ms = f"{c.ms_per_step:.2f} ms/step" if c.ms_per_step is not None else ""
         log(f"  {c.axis:18s} {c.value:>8s} ({c.scene}): {c.status} {ms} {c.message[:140]}")
@@ -631,7 +636,8 @@ def _f(v, spec=".4g"):
 
 
 def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems: tuple[str, ...] | None = None,
-              extremes: bool = False, isolate: bool | None = None, log=print, command: str = "") -> dict:
+              extremes: bool = False, isolate: bool | None = None, log=print, command: str = "",
+              max_grid: int | None = None, max_particles: int | None = None) -> dict:
     """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs."""
     import warp as wp
 
@@ -657,7 +663,9 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
             (out_dir / "extremes.md").write_text(md)
             return md
 
-        cells = run_extremes(str(dev), quick, iso, log=log, on_cell=save)
+        result["max_grid"], result["max_particles"] = max_grid, max_particles
+        cells = run_extremes(str(dev), quick, iso, log=log, on_cell=save, max_grid=max_grid,
+                             max_particles=max_particles)
         md = save(cells)
         log(f"wrote {out_dir / 'extremes.json'} and {out_dir / 'extremes.md'}")
         log(md.split("\n")[2])
@@ -694,12 +702,13 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
 
 
 def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str | None = None,
-             extremes: bool = False, isolate: bool | None = None, log=print, command: str | None = None) -> dict:
+             extremes: bool = False, isolate: bool | None = None, log=print, command: str | None = None,
+             max_grid: int | None = None, max_particles: int | None = None) -> dict:
     names = tuple(p for p in problems.replace(" ", "").split(",") if p) if problems else None
     if command is None:
         command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
     return run_study(out, device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
-                     command=command)
+                     command=command, max_grid=max_grid, max_particles=max_particles)
 
 
 def main(argv=None) -> int:
@@ -715,9 +724,12 @@ def main(argv=None) -> int:
     ap.add_argument("--problems", default=None)
     ap.add_argument("--extremes", action="store_true")
     ap.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=None)
+    ap.add_argument("--max-grid", type=int, default=None)
+    ap.add_argument("--max-particles", type=int, default=None)
     a = ap.parse_args(argv)
     try:
         cli_main(a.out, quick=a.quick, device=a.device, problems=a.problems, extremes=a.extremes, isolate=a.isolate,
+                 max_grid=a.max_grid, max_particles=a.max_particles,
                  command="python -m glaze_core.study " + " ".join(sys.argv[1:] if argv is None else argv))
     except GlazeError as exc:
         print(f"error: {exc}", file=sys.stderr)
