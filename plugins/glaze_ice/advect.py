@@ -46,7 +46,9 @@ class BallisticParams(StageParams):
                                                "resting contact slides freely [1]")
     on_contact: Literal["slide", "stop"] = Field("slide", description="at a contact: slide on along the surface "
                                                                       "for the rest of the substep, or stop there")
-    max_micro_moves: int = Field(64, ge=1, le=100_000, description="micro-moves per substep at most [1]")
+    max_micro_moves: int = Field(100_000, ge=1, le=10_000_000,
+                                 description="micro-moves per substep at most [1] (a particle that leaves the "
+                                             "domain stops moving, so the count is bounded by the domain size)")
 
 
 @wp.func
@@ -102,9 +104,9 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
     step = v_mean * (dt / float(n_moves))
     vcur = v_end
     stopped = int(0)
-    for s in range(n_moves):
-        if stopped != 0:
-            continue
+    s = int(0)
+    while s < n_moves and stopped == 0:
+        s += 1
         target = xi + step
         c = cell_of(xi, origin, inv_h, nx, ny, nz)
         best = float(2.0)
@@ -161,6 +163,9 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
                 xi = hit + rest * (1.0 - friction)
         else:
             xi = target
+        if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] >= upper[0] or \
+                xi[1] >= upper[1] or xi[2] >= upper[2]:
+            stopped = 1
     if planar != 0:
         vcur = wp.vec3(vcur[0], vcur[1], 0.0)
     x[i] = xi

@@ -27,7 +27,9 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   taken up is stored in ``particle_cooling`` [J/m²]; when it reaches m·L_f the particle
   becomes WATER at T_m. In air below T_m the stored heat flows back to the air at the
   same rate (partly melted ice refreezes).
-- **latent heat** (``latent_heat_to``): freezing releases m·L_f. With ``"air"`` (default)
+- **latent heat** (``latent_heat_to``): freezing at temperature T releases
+  m·(L_f + (c_liq − c_ice)·(T − T_m)) (Kirchhoff's law: the enthalpy m·(c·(T − T_m) +
+  L_f·[liquid]) is conserved exactly; at −5 °C that is 3 % less than m·L_f). With ``"air"`` (default)
   it heats the particle's cell (ΔT = m·L_f / (ρc_air·h³)); held cells (``cell_T_fixed``)
   are a reservoir: the heat is counted, the temperature stays. With ``"surface_flux"``
   it is counted as carried away by Qs + Qi and not put anywhere in the grid.
@@ -176,7 +178,9 @@ def make_freeze_kernel(criterion):
                     new_phase[i] = ICE
                     v[i] = wp.vec3(0.0)
                     cooling[i] = 0.0
-                    e = wp.float64(m) * wp.float64(L_f)
+                    # latent heat at the particle's temperature (Kirchhoff): L_f + (c_liq - c_ice)(T - T_m),
+                    # so that the enthalpy m(c (T - T_m) + L_f [liquid]) is conserved exactly
+                    e = wp.float64(m) * wp.float64(L_f + (c_liq - c_ice) * (T[i] - 273.15))
                     wp.atomic_add(ledger, 0, e)  # latent heat released by freezing [J]
                     wp.atomic_add(ledger, 4, wp.float64(1.0))
                     if latent_to_air != 0:
