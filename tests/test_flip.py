@@ -159,9 +159,10 @@ def test_wind_profile_power_law_and_rate(device):
     assert 0.0 < low < 0.5 * high
 
 
-def test_single_particle_falls_and_lands(device):
+@pytest.mark.parametrize("scheme", ["rk2", "rk3"])
+def test_single_particle_falls_and_lands(device, scheme):
     doc = flip_document(shape=(8, 16, 1), cell_size=H, dt=0.004, steps=60, device=device, drops=[(0.04, 0.12, 0.005)],
-                        observers=[{"name": "flip_monitor", "params": {"every": 1}}])
+                        advect_params={"scheme": scheme}, observers=[{"name": "flip_monitor", "params": {"every": 1}}])
     sim, s = run(doc)
     x = live(sim, "particle_x")
     assert x.shape == (1, 3)
