@@ -272,3 +272,13 @@ def test_viscosity_decays_a_shear_mode_at_the_viscous_rate(device, viscosity):
     print(f"\nμ = {viscosity} Pa·s on {device}: amplitude {amplitude:.6f} m/s, expected {expected:.6f} m/s")
     assert np.abs(vl[mid, 1]).max() < 0.01 * U
     assert amplitude == pytest.approx(expected, rel=0.03)
+
+
+def test_builder_errors_and_2d_layer():
+    bad = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.01, steps=1, device="cpu", drops=[(0.5, 0.02, 0.005)],
+                        capacity=4)
+    with pytest.raises(ValueError, match=r"drops\[0\]"):
+        simulate(bad)
+    thin = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.01, steps=1, device="cpu",
+                         liquid=[((0, 0, 0.002), (0.04, 0.04, 0.003))])  # z extent inside the layer only
+    assert thin["particles"]["capacity"] == 4 * 4 * 4

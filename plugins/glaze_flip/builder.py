@@ -6,7 +6,8 @@ one-cell-thick 2-D scene at the default 2), optionally jittered; solid boxes get
 particles at the same spacing (their cells become solid boundaries in P2G); ``drops``
 adds single liquid particles. Liquid samples that fall inside a solid box are skipped.
 Examples: a tank at rest (one box at the bottom), a dam break (one column against the
-x− wall), a box full of liquid (the whole domain).
+x− wall), a box full of liquid (the whole domain). In a 2-D scene (one cell thick) a box
+counts when it overlaps the layer, whatever its z extent.
 """
 
 from __future__ import annotations
@@ -61,6 +62,10 @@ def lattice_in_boxes(grid, boxes, per_axis: int) -> np.ndarray:
     for lo, hi in boxes:
         ranges = []
         for d in range(3):
+            if grid.shape[d] == 1:  # the one layer of a 2-D scene: any overlap with it counts
+                top = grid.origin[d] + grid.cell_size
+                ranges.append(np.arange(1 if lo[d] < top and hi[d] > grid.origin[d] else 0))
+                continue
             # points origin + (m + ½)·step with lo ≤ point < hi
             m0 = max(0, int(np.ceil((lo[d] - grid.origin[d]) / steps[d] - 0.5)))
             m1 = min(counts[d], int(np.ceil((hi[d] - grid.origin[d]) / steps[d] - 0.5)))
@@ -86,8 +91,10 @@ class FlipBlocksScene(SceneBuilder):
         liquid = lattice_in_boxes(grid, p.liquid, p.particles_per_axis)
         if len(liquid) and p.solid:
             in_solid = np.zeros(len(liquid), dtype=bool)
+            axes = [d for d in range(3) if grid.shape[d] > 1]  # a 2-D scene's layer is not tested in z
             for lo, hi in p.solid:
-                in_solid |= np.all((liquid >= np.asarray(lo)) & (liquid < np.asarray(hi)), axis=1)
+                inside = (liquid >= np.asarray(lo)) & (liquid < np.asarray(hi))
+                in_solid |= np.all(inside[:, axes], axis=1)
             liquid = liquid[~in_solid]
         if p.jitter > 0 and len(liquid):
             rng = np.random.default_rng(p.seed)
@@ -104,6 +111,7 @@ class FlipBlocksScene(SceneBuilder):
         liquid, solid = self._points(ctx.grid)
         return len(liquid) + len(solid)
 
+
     def facts(self) -> dict:
         return {"flip_particles_per_axis": self.params.particles_per_axis}
 
@@ -112,8 +120,10 @@ class FlipBlocksScene(SceneBuilder):
         liquid, solid = self._points(ctx.grid)
         lo = np.asarray(ctx.grid.origin)
         hi = lo + np.asarray(ctx.grid.extent)
-        if len(liquid) and (np.any(liquid < lo) or np.any(liquid > hi)):
-            raise ValueError("flip_blocks: a drop lies outside the domain")
+        for i, d in enumerate(p.drops):
+            if np.any(np.asarray(d) < lo) or np.any(np.asarray(d) > hi):
+                raise ValueError(f"scene.params.drops[{i}] = {list(d)} lies outside the domain "
+                                 f"{lo.tolist()}..{hi.tolist()} [m]")
         x = np.concatenate([liquid, solid])
         n = len(x)
         v = np.zeros((n, 3))
