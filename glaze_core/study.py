@@ -188,6 +188,7 @@ def dam_break_trials(device: str, quick: bool) -> list[Trial]:
     for it in ((10,) if quick else (10, 40, 160)):
         plan.append(("projection", f"jacobi {it} sweeps", {"projection": "jacobi", "pparams": {"iterations": it}}))
     out = []
+    fronts: dict[int, tuple] = {}
     for knob, setting, ch in plan:
         t = Trial("dam_break", knob, setting, error_name="mean |front deviation| vs Martin & Moyce [1]")
         try:
@@ -227,9 +228,22 @@ def dam_break_trials(device: str, quick: bool) -> list[Trial]:
                          if last["volume_particles_m3"] else None,
                          "particle_loss": 1.0 - last["liquid_particles"] / first["liquid_particles"]
                          if first["liquid_particles"] else None}
+            fronts[id(t)] = (T, Z)
         except Exception as exc:
             _fail(t, exc)
         out.append(t)
+    # self-convergence: the front against the finest resolution's front (the experiment has a gate-release delay the
+    # model lacks, so the deviation from it need not shrink with h; this one must)
+    finest = max((t for t in out if t.knob == "resolution" and id(t) in fronts),
+                 key=lambda t: int(t.setting.split("/")[-1]), default=None)
+    if finest is not None:
+        T_ref, Z_ref = fronts[id(finest)]
+        for t in out:
+            if id(t) in fronts and t is not finest:
+                T, Z = fronts[id(t)]
+                sel = (T_ref > 0) & (T_ref <= T.max()) & (Z_ref <= 5.0)
+                t.metrics["front_vs_finest"] = float(np.mean(np.abs(np.interp(T_ref[sel], T, Z) - Z_ref[sel])
+                                                             / Z_ref[sel])) if sel.any() else None
     return out
 
 
@@ -626,7 +640,7 @@ def study_markdown(trials: list[Trial], header: str) -> str:
 _NOTE_KEYS = ("cells", "particles", "dt_s", "conduction/crank_nicolson.cg_iterations_last",
               "conduction/backward_euler.cg_iterations_last", "conduction/explicit_euler.substeps",
               "divergence_rms_per_s", "volume_error_cells_vs_particles", "ratio", "captured_particles",
-              "sampling_noise", "ice_fraction", "emitted_kg")
+              "sampling_noise", "ice_fraction", "emitted_kg", "front_vs_finest")
 
 
 def _f(v, spec=".4g"):

@@ -56,6 +56,8 @@ def test_dam_break_study_tracks_the_experiment():
         assert t.error < 0.3, (t.setting, t.error)  # front within 30 % of Martin & Moyce, even this coarse
         assert math.isfinite(t.metrics["divergence_rms_per_s"])
         assert t.metrics["particle_loss"] == 0.0  # a closed tank keeps its particles
+    coarse = _by(trials, "resolution", "h = a/6")
+    assert 0.0 <= coarse.metrics["front_vs_finest"] < 0.3  # against the h = a/8 run
     pcg = _by(trials, "projection", "pcg tol 0.01")
     jac = _by(trials, "projection", "jacobi 10 sweeps")
     assert jac.metrics["divergence_rms_per_s"] > pcg.metrics["divergence_rms_per_s"]
