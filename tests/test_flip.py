@@ -282,3 +282,22 @@ def test_builder_errors_and_2d_layer():
     thin = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.01, steps=1, device="cpu",
                          liquid=[((0, 0, 0.002), (0.04, 0.04, 0.003))])  # z extent inside the layer only
     assert thin["particles"]["capacity"] == 4 * 4 * 4
+
+
+def test_p2g_weights_by_the_particle_mass_field(device):
+    """Two drops in one cell, 1 kg at 1 m/s and 3 kg at rest: the faces get the mass-weighted 0.25 m/s."""
+    doc = flip_document(shape=(4, 4, 1), cell_size=H, dt=0.001, steps=1, device=device,
+                        drops=[(0.015, 0.015, 0.005), (0.015, 0.015, 0.005)], particle_mass=1.0,
+                        p2g_params={"mass": "field"}, forces={"gravity": (0.0, 0.0, 0.0)})
+    sim = simulate(doc)
+    sim.state.particle_mass.assign(np.array([1.0, 3.0], np.float32))
+    sim.state.particle_v.assign(np.array([[1.0, 0, 0], [0, 0, 0]], np.float32))
+    sim.run(progress=False)
+    u = sim.state.face_u_p2g.numpy()
+    m = sim.state.face_mass_u.numpy()
+    assert u[1, 1, 0] == pytest.approx(0.25, rel=1e-5)
+    assert m[1, 1, 0] == pytest.approx(0.5 * 4.0, rel=1e-5)  # trilinear weight ½ (x) · 1 (y, z) of 4 kg
+    no_field = flip_document(shape=(4, 4, 1), cell_size=H, dt=0.001, steps=1, device="cpu",
+                             drops=[(0.015, 0.015, 0.005)], p2g_params={"mass": "field"})
+    with pytest.raises(ConfigError, match="particle_mass"):
+        simulate(no_field)

@@ -44,6 +44,9 @@ class BlocksParams(StageParams):
     liquid_phase: Literal["water", "supercooled"] = Field("water", description="phase of the liquid particles")
     temperature: float = Field(273.15, gt=0.0, le=2000.0, description="initial particle temperature [K]")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the jitter [1]")
+    particle_mass: float | None = Field(None, gt=0.0, le=1.0e3,
+                                        description="when set, the scene provides the particle_mass field with this "
+                                                    "mass for every particle [kg] (for p2g mass = 'field')")
 
     _liq = field_validator("liquid")(classmethod(lambda cls, v: _check_boxes(v)))
     _sol = field_validator("solid")(classmethod(lambda cls, v: _check_boxes(v)))
@@ -84,6 +87,11 @@ class FlipBlocksScene(SceneBuilder):
     name = "flip_blocks"
     Params = BlocksParams
     provides = ("particle_x", "particle_v", "particle_phase", "particle_T")
+
+    def __init__(self, params):
+        super().__init__(params)
+        if params.particle_mass is not None:
+            self.provides = (*type(self).provides, "particle_mass")
 
     def _points(self, grid):
         p = self.params
@@ -130,5 +138,8 @@ class FlipBlocksScene(SceneBuilder):
         v[: len(liquid)] = p.velocity
         phase = np.full(n, int(WATER if p.liquid_phase == "water" else SUPERCOOLED), dtype=np.int32)
         phase[len(liquid):] = int(SOLID if p.solid_phase == "solid" else ICE)
+        extra = {}
+        if p.particle_mass is not None:
+            extra["particle_mass"] = np.full(n, p.particle_mass, dtype=np.float32)
         state.set_particles(particle_x=x.astype(np.float32), particle_v=v.astype(np.float32),
-                            particle_phase=phase, particle_T=np.full(n, p.temperature, dtype=np.float32))
+                            particle_phase=phase, particle_T=np.full(n, p.temperature, dtype=np.float32), **extra)

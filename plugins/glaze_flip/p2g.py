@@ -1,6 +1,7 @@
 """P2G: particle velocities to the MAC grid with mass weights, and cell classification.
 
 Each liquid particle p (phase SUPERCOOLED or WATER) of mass m_p = ρ_liquid·(4/3)π r_d³
+(or its ``particle_mass`` with ``mass = "field"``)
 spreads its velocity onto the 8 nearest faces of each axis with trilinear weights
 N(x_f − x_p): face mass M_f = Σ m_p N, face velocity u_f = Σ m_p N u_p / M_f (APIC adds
 the particle's affine term C_p·(x_f − x_p)). Cells holding a liquid particle are LIQUID,
@@ -42,6 +43,9 @@ class P2GParams(StageParams):
     open_walls: list[Wall] = Field(default_factory=list,
                                    description="domain walls that are open (free surface, outflow); the others "
                                                "are solid. Names: x-, x+, y-, y+, z-, z+")
+    mass: Literal["radius", "field"] = Field(
+        "radius", description="particle mass of the weights: 'radius' = ρ_liquid·(4/3)π r_d³ for every particle, "
+                              "'field' = the particle_mass field [kg] (a scene or emitter must provide it)")
 
 
 @wp.func
@@ -79,7 +83,8 @@ def splat_component(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
 @wp.kernel
 def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                        count: wp.array(dtype=wp.int32), cu: wp.array(dtype=wp.vec3), cv: wp.array(dtype=wp.vec3),
-                       cw: wp.array(dtype=wp.vec3), use_apic: int, m_p: float, origin: wp.vec3, inv_h: float,
+                       cw: wp.array(dtype=wp.vec3), use_apic: int, m_p: float, mass_p: wp.array(dtype=wp.float32),
+                       use_mass_field: int, origin: wp.vec3, inv_h: float,
                        kind: wp.array3d(dtype=wp.int32),
                        mom_u: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
                        mom_v: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
@@ -96,6 +101,9 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
     if not is_liquid(ph):
         return
     wp.atomic_max(kind, c[0], c[1], c[2], LIQUID)
+    m = m_p
+    if use_mass_field != 0:
+        m = mass_p[i]
     q = (p - origin) * inv_h
     vel = v[i]
     a_u = wp.vec3(0.0, 0.0, 0.0)
@@ -106,9 +114,9 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
         a_v = cv[i]
         a_w = cw[i]
     h = 1.0 / inv_h
-    splat_component(mom_u, mass_u, q - wp.vec3(0.0, 0.5, 0.5), vel[0], a_u, m_p, h)
-    splat_component(mom_v, mass_v, q - wp.vec3(0.5, 0.0, 0.5), vel[1], a_v, m_p, h)
-    splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m_p, h)
+    splat_component(mom_u, mass_u, q - wp.vec3(0.0, 0.5, 0.5), vel[0], a_u, m, h)
+    splat_component(mom_v, mass_v, q - wp.vec3(0.5, 0.0, 0.5), vel[1], a_v, m, h)
+    splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m, h)
 
 
 @wp.kernel
@@ -182,6 +190,11 @@ class _P2G(Stage):
     reads = ("particle_x", "particle_v", "particle_phase")
     writes = ("cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS, *FACE_MASS_FIELDS, *LIST_FIELDS)
 
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        if params.mass == "field":
+            self.reads = (*self.reads, "particle_mass")
+
     def setup(self, state) -> None:
         ctx = self.ctx
         dev = ctx.device
@@ -201,6 +214,8 @@ class _P2G(Stage):
         else:
             dummy = wp.zeros(1, dtype=wp.vec3, device=dev)
             self.affine = [dummy, dummy, dummy]
+        self.use_mass_field = 1 if self.params.mass == "field" else 0
+        self.mass_p = state.particle_mass if self.use_mass_field else wp.zeros(1, dtype=wp.float32, device=dev)
 
     def step(self, state) -> None:
         dev = self.ctx.device
@@ -210,7 +225,8 @@ class _P2G(Stage):
             m.zero_()
         wp.launch(transfer_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          *self.affine, self.use_apic, self.m_p, self.origin, self.inv_h, state.cell_kind,
+                          *self.affine, self.use_apic, self.m_p, self.mass_p, self.use_mass_field, self.origin,
+                          self.inv_h, state.cell_kind,
                           self.mom[0], masses[0], self.mom[1], masses[1], self.mom[2], masses[2]], device=dev)
         for axis in range(3):
             face = getattr(state, FACE_FIELDS[axis])

@@ -12,13 +12,13 @@ from typing import Any
 
 def flip_pipeline(transfer: str = "flip", projection: str = "pcg", *, open_walls=(), forces: dict | None = None,
                   projection_params: dict | None = None, g2p_params: dict | None = None,
-                  advect_params: dict | None = None) -> list[dict[str, Any]]:
+                  advect_params: dict | None = None, p2g_params: dict | None = None) -> list[dict[str, Any]]:
     """The five FLIP stages in order; ``transfer`` is ``flip`` or ``apic``, ``projection`` ``pcg`` or ``jacobi``."""
     g2p = dict(g2p_params or {})
     if transfer == "apic":
         g2p = {}
     return [
-        {"slot": "p2g", "impl": transfer, "params": {"open_walls": list(open_walls)}},
+        {"slot": "p2g", "impl": transfer, "params": {"open_walls": list(open_walls), **(p2g_params or {})}},
         {"slot": "forces", "impl": "gravity_wind", "params": dict(forces or {})},
         {"slot": "projection", "impl": projection, "params": dict(projection_params or {})},
         {"slot": "g2p", "impl": transfer, "params": g2p},
@@ -32,7 +32,8 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
                   transfer: str = "flip", projection: str = "pcg", open_walls=(), forces: dict | None = None,
                   projection_params: dict | None = None, g2p_params: dict | None = None,
                   advect_params: dict | None = None, observers=(), cuda_graph: bool = True,
-                  timing: bool = False, seed: int = 0) -> dict[str, Any]:
+                  timing: bool = False, seed: int = 0, p2g_params: dict | None = None,
+                  particle_mass: float | None = None) -> dict[str, Any]:
     """A whole scene document. ``capacity`` defaults to the particles placed (at least 1);
     ``radius`` to the particle spacing's half, h/(2·particles_per_axis)."""
     from glaze_core import Grid
@@ -43,6 +44,8 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
     params = {"liquid": [list(map(list, b)) for b in liquid], "solid": [list(map(list, b)) for b in solid],
               "drops": [list(d) for d in drops], "particles_per_axis": particles_per_axis, "jitter": jitter,
               "velocity": list(velocity), "seed": seed}
+    if particle_mass is not None:
+        params["particle_mass"] = particle_mass
     if capacity is None:
         builder = FlipBlocksScene(BlocksParams.model_validate_json(__import__("json").dumps(params)))
         grid = Grid(tuple(shape), cell_size)
@@ -60,6 +63,6 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
         "scene": {"builder": "flip_blocks", "params": params},
         "pipeline": flip_pipeline(transfer, projection, open_walls=open_walls, forces=forces,
                                   projection_params=projection_params, g2p_params=g2p_params,
-                                  advect_params=advect_params),
+                                  advect_params=advect_params, p2g_params=p2g_params),
         "observers": [dict(o) for o in observers],
     }
