@@ -33,7 +33,10 @@ velocity component into the surface (inelastic), so no liquid particle ends a su
 inside a fixed one. Fixed particles never move. With ``wall_friction`` f > 0 a particle
 within ``wet_distance``·2·r_d of a fixed one keeps (1 − f) of its velocity per substep:
 the no-slip drag of a water film thinner than a grid cell, which FLIP's free-slip solid
-cells do not see.
+cells do not see. With ``liquid_push`` > 0 overlapping liquid particles are also pushed
+apart (each by half the overlap): without a pressure solve (``advect/ballistic``) water
+then spreads as a film instead of collapsing onto one point. Each pass writes to scratch
+arrays, so no thread reads a position another thread is writing.
 
 A law is a ``@wp.func`` ``law(d: wp.vec3, kappa: float, length: float) -> wp.vec3`` [N]; a
 plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_func``.
@@ -70,6 +73,10 @@ class StickingParams(StageParams):
     implicit: bool = Field(True, description="linearly implicit velocity update (stable at any dt)")
     contact_push: float = Field(1.0, ge=0.0, le=1.0,
                                 description="fraction of the overlap with fixed particles removed per substep [1]")
+    liquid_push: float = Field(0.0, ge=0.0, le=1.0,
+                               description="fraction of the overlap of two liquid particles removed per pass: a "
+                                           "granular stand-in for incompressibility when no pressure solve runs "
+                                           "(particle-only pipelines); 0 = off [1]")
     contact_iterations: int = Field(2, ge=1, le=16, description="contact passes per substep [1]")
     wall_friction: float = Field(0.0, ge=0.0, le=1.0,
                                  description="fraction of a wet particle's velocity relative to the surface removed "
@@ -153,10 +160,13 @@ def make_sticking_kernel(law):
 def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
                      nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, contact: float, push: float,
-                     wet2: float, keep: float, planar: int):
+                     wet2: float, keep: float, planar: int, liquid_push: float, x_out: wp.array(dtype=wp.vec3),
+                     v_out: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     if i >= count[0]:
         return
+    x_out[i] = x[i]
+    v_out[i] = v[i]
     if not is_liquid(phase[i]):
         return
     nx = head.shape[0]
@@ -165,6 +175,7 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     xi = x[i]
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
     corr = wp.vec3(0.0)
+    corr_liquid = wp.vec3(0.0)
     wet = int(0)
     for o in range(27):
         cc = c + cube_offset(o)
@@ -183,16 +194,32 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                         if planar != 0:
                             nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                         corr += (contact - dist) * nrm
+                elif j != i and liquid_push > 0.0:
+                    d = xi - x[j]
+                    dist = wp.length(d)
+                    if dist < contact:
+                        nrm = wp.vec3(0.0, 1.0, 0.0)
+                        if dist > 1.0e-9 * contact:
+                            nrm = d / dist
+                        elif j < i:
+                            nrm = wp.vec3(0.0, -1.0, 0.0)
+                        if planar != 0:
+                            nrm = wp.vec3(nrm[0], nrm[1], 0.0)
+                        corr_liquid += 0.5 * (contact - dist) * nrm
                 j = nxt[j]
+    vi = v[i]
     if wet != 0:
-        v[i] = v[i] * keep
+        vi = vi * keep
     lc = wp.length(corr)
+    xi = xi + liquid_push * corr_liquid
     if lc > 0.0:
-        x[i] = xi + push * corr
+        xi = xi + push * corr
         n = corr / lc
-        vn = wp.dot(v[i], n)
+        vn = wp.dot(vi, n)
         if vn < 0.0:
-            v[i] = v[i] - vn * n
+            vi = vi - vn * n
+    x_out[i] = xi
+    v_out[i] = vi
 
 
 class StickingStage(Stage):
@@ -226,6 +253,8 @@ class StickingStage(Stage):
         self.bins = CellBins(ctx.grid, state.capacity, ctx.device)
         self.kernel = make_sticking_kernel(type(self).law)
         self.force = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
+        self.x_tmp = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
+        self.v_tmp = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
         self.origin = wp.vec3(*ctx.grid.origin)
         self.inv_h = 1.0 / ctx.grid.cell_size
 
@@ -244,7 +273,9 @@ class StickingStage(Stage):
                       inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                               self.bins.head, self.bins.next, self.origin, self.inv_h, r2, p.contact_push,
                               (p.wet_distance * r2) ** 2, 1.0 - p.wall_friction if it == 0 else 1.0,
-                              int(self.ctx.grid.shape[2] == 1)], device=dev)
+                              int(self.ctx.grid.shape[2] == 1), p.liquid_push, self.x_tmp, self.v_tmp], device=dev)
+            wp.copy(state.particle_x, self.x_tmp, count=state.capacity)
+            wp.copy(state.particle_v, self.v_tmp, count=state.capacity)
 
     def diagnostics(self, state) -> dict[str, float]:
         import numpy as np
