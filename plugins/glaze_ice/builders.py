@@ -22,12 +22,17 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from glaze_core import SceneBuilder, StageParams
+from glaze_core import ConfigError, SceneBuilder, StageParams
 from glaze_core.phases import SOLID
 
 from . import geometry
 
 Vec3 = tuple[float, float, float]
+
+
+def bad_param(name: str, message: str) -> ConfigError:
+    """A scene parameter the builder rejects, named as in the file (``scene.params.radius``)."""
+    return ConfigError("<scene>", [(f"scene.params.{name}", message)])
 
 
 class WeatherParams(StageParams):
@@ -111,7 +116,7 @@ class CylinderScene(_ObjectScene):
     def solid_positions(self, ctx) -> np.ndarray:
         p, g, r = self.params, ctx.grid, ctx.particle_radius
         if p.radius <= r:
-            raise ValueError(f"scene.params.radius {p.radius} m must exceed the particle radius {r} m")
+            raise bad_param("radius", f"{p.radius} m must exceed the particle radius {r} m")
         z0, z1 = p.z_range if p.z_range is not None else (g.origin[2], g.origin[2] + g.extent[2])
         return geometry.sample_tube((p.centre[0], p.centre[1], z0), (p.centre[0], p.centre[1], z1), p.radius, r,
                                     p.spacing * r, p.layers)
@@ -135,10 +140,10 @@ class BranchScene(_ObjectScene):
     def solid_positions(self, ctx) -> np.ndarray:
         p, r = self.params, ctx.particle_radius
         if p.radius <= r:
-            raise ValueError(f"scene.params.radius {p.radius} m must exceed the particle radius {r} m")
+            raise bad_param("radius", f"{p.radius} m must exceed the particle radius {r} m")
         for k, poly in enumerate(p.polylines):
             if len(poly) < 2:
-                raise ValueError(f"scene.params.polylines[{k}] needs at least 2 points")
+                raise bad_param(f"polylines[{k}]", "needs at least 2 points")
         return geometry.sample_polyline([np.asarray(q) for q in p.polylines], p.radius, r, p.spacing * r, p.layers)
 
 
@@ -163,10 +168,13 @@ class MeshScene(_ObjectScene):
         q = Path(__file__).parent / "data" / p
         if q.is_file():
             return q
-        raise ValueError(f"scene.params.path: no such OBJ file {self.params.path!r}")
+        raise bad_param("path", f"no such OBJ file {self.params.path!r}")
 
     def solid_positions(self, ctx) -> np.ndarray:
-        V, F = geometry.read_obj(self._path())
+        try:
+            V, F = geometry.read_obj(self._path())
+        except ValueError as exc:
+            raise bad_param("path", str(exc)) from None
         V = V * self.params.scale + np.asarray(self.params.translate)
         return geometry.sample_mesh(V, F, self.params.spacing * ctx.particle_radius, self.params.fill)
 
@@ -192,7 +200,7 @@ class PlacedScene(_ObjectScene):
         for name in ("phases", "temperatures", "velocities"):
             k = len(getattr(params, name))
             if k not in ((0, n) if name != "phases" else (n,)):
-                raise ValueError(f"scene.params.{name} has {k} entries, positions has {n}")
+                raise bad_param(name, f"has {k} entries, positions has {n}")
 
     def particle_count(self, ctx) -> int:
         return len(self.params.positions)

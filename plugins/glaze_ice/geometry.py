@@ -75,14 +75,14 @@ def fibonacci_sphere(n: int) -> np.ndarray:
 def sample_polyline(polylines: list[np.ndarray], radius: float, r_d: float, spacing: float,
                     layers: int = 0) -> np.ndarray:
     """Tubes along every polyline (a forked branch is several polylines sharing a point), with
-    spherical joints so a bend has no gap on its outer side; duplicates closer than spacing/2
-    are merged."""
+    spherical joints so a bend has no gap on its outer side and rounded end caps (water can
+    run round a tip and hang from it); duplicates closer than spacing/2 are merged."""
     pts = []
     for poly in polylines:
         poly = np.asarray(poly, float)
         for a, b in zip(poly[:-1], poly[1:]):
             pts.append(sample_tube(a, b, radius, r_d, spacing, layers))
-        for j in poly[1:-1] if len(poly) > 2 else []:
+        for j in poly:  # rounded joints and end caps
             for rho in ring_radii(radius, r_d, spacing, layers):
                 if rho <= 0:
                     continue
