@@ -301,3 +301,23 @@ def test_p2g_weights_by_the_particle_mass_field(device):
                              drops=[(0.015, 0.015, 0.005)], p2g_params={"mass": "field"})
     with pytest.raises(ConfigError, match="particle_mass"):
         simulate(no_field)
+
+
+def test_liquid_list_kernels_loop_past_their_launch_size(device, monkeypatch):
+    """The list kernels (forces, projection) launched with fewer threads than liquid cells give the same flow."""
+    import glaze_flip.common as common
+
+    def dam():
+        doc = flip_document(shape=(32, 24, 1), cell_size=H, dt=0.004, steps=5, device=device,
+                            liquid=[((0, 0, 0), (0.16, 0.24, H))], forces={"viscosity": 0.5})
+        sim = simulate(doc)
+        s = sim.run(progress=False)
+        return s, live(sim, "particle_x")
+
+    s_ref, x_ref = dam()
+    monkeypatch.setattr(common, "MAX_LIST_THREADS", 256)
+    s_small, x_small = dam()
+    assert s_ref["projection/pcg.liquid_cells"] > 256
+    assert np.abs(x_small - x_ref).max() < 1e-6
+    assert s_small["projection/pcg.divergence_relative"] == pytest.approx(
+        s_ref["projection/pcg.divergence_relative"], rel=0.05, abs=1e-7)

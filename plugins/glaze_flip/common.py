@@ -16,6 +16,12 @@ BLOCK = 256
 """Threads per block of the kernels that reduce with tiles (launch dims are padded to it)."""
 
 
+MAX_LIST_THREADS = 1 << 18
+"""Most threads a liquid-list kernel is launched with; each loops over list entries with that stride
+(enough to fill an H100: 132 SMs × 2048 threads ≈ 2.7e5), so a box full of particle capacity does not
+launch millions of idle threads per CG iteration."""
+
+
 def padded(n: int, block: int = BLOCK) -> int:
     """Smallest multiple of ``block`` ≥ n (≥ block): the launch dim of a tile-reducing kernel."""
     return max(block, ((n + block - 1) // block) * block)

@@ -33,7 +33,8 @@ from pydantic import Field, field_validator
 
 from glaze_core import Stage, StageParams
 
-from .common import AIR, LIQUID, axis_step, kind_at, unflatten
+from . import common
+from .common import AIR, LIQUID, axis_step, kind_at, padded, unflatten
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 Vec3 = tuple[float, float, float]
@@ -116,30 +117,28 @@ def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
                       w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
                       mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), g_dt: wp.vec3,
                       wind: wp.vec3, profile: int, ground: float, ref_height: float, alpha: float, relax: float,
-                      surface_only: int, origin_y: float, h: float):
+                      surface_only: int, origin_y: float, h: float, stride: int):
     """Over the liquid cells: each updates its low faces and its high faces that border air (each liquid face
     exactly once)."""
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    ow = open_walls[0]
-    for axis in range(3):
-        for side in range(2):
-            f = c + axis_step(axis, side)
-            todo = side == 0
-            if side == 1:
-                todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
-            if todo:
-                if axis == 0:
-                    force_face(u, mu, kind, ow, 0, f, g_dt[0], wind[0], profile, ground, ref_height, alpha, relax,
-                               surface_only, origin_y, h)
-                elif axis == 1:
-                    force_face(v, mv, kind, ow, 1, f, g_dt[1], wind[1], profile, ground, ref_height, alpha, relax,
-                               surface_only, origin_y, h)
-                else:
-                    force_face(w, mw, kind, ow, 2, f, g_dt[2], wind[2], profile, ground, ref_height, alpha, relax,
-                               surface_only, origin_y, h)
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        for axis in range(3):
+            for side in range(2):
+                f = c + axis_step(axis, side)
+                todo = side == 0
+                if side == 1:
+                    todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
+                if todo:
+                    if axis == 0:
+                        force_face(u, mu, kind, ow, 0, f, g_dt[0], wind[0], profile, ground, ref_height, alpha, relax,
+                                   surface_only, origin_y, h)
+                    elif axis == 1:
+                        force_face(v, mv, kind, ow, 1, f, g_dt[1], wind[1], profile, ground, ref_height, alpha, relax,
+                                   surface_only, origin_y, h)
+                    else:
+                        force_face(w, mw, kind, ow, 2, f, g_dt[2], wind[2], profile, ground, ref_height, alpha, relax,
+                                   surface_only, origin_y, h)
 
 
 @wp.func
@@ -163,23 +162,21 @@ def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
                   v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
                   mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), s: float,
                   tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
-                  tw: wp.array3d(dtype=wp.float32)):
+                  tw: wp.array3d(dtype=wp.float32), stride: int):
     """One explicit sweep on the faces between two liquid cells (the low face of a liquid cell whose low
     neighbour is liquid), into the scratch arrays."""
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    ow = open_walls[0]
-    for axis in range(3):
-        lo = c - axis_step(axis, 1)
-        if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
-            if axis == 0:
-                diffuse_face(u, mu, c, s, tu)
-            elif axis == 1:
-                diffuse_face(v, mv, c, s, tv)
-            else:
-                diffuse_face(w, mw, c, s, tw)
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        for axis in range(3):
+            lo = c - axis_step(axis, 1)
+            if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
+                if axis == 0:
+                    diffuse_face(u, mu, c, s, tu)
+                elif axis == 1:
+                    diffuse_face(v, mv, c, s, tv)
+                else:
+                    diffuse_face(w, mw, c, s, tw)
 
 
 @wp.kernel
@@ -187,21 +184,19 @@ def copy_interior_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=w
                         kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                         tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
                         tw: wp.array3d(dtype=wp.float32), u: wp.array3d(dtype=wp.float32),
-                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32)):
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    ow = open_walls[0]
-    for axis in range(3):
-        lo = c - axis_step(axis, 1)
-        if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
-            if axis == 0:
-                u[c[0], c[1], c[2]] = tu[c[0], c[1], c[2]]
-            elif axis == 1:
-                v[c[0], c[1], c[2]] = tv[c[0], c[1], c[2]]
-            else:
-                w[c[0], c[1], c[2]] = tw[c[0], c[1], c[2]]
+                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        for axis in range(3):
+            lo = c - axis_step(axis, 1)
+            if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
+                if axis == 0:
+                    u[c[0], c[1], c[2]] = tu[c[0], c[1], c[2]]
+                elif axis == 1:
+                    v[c[0], c[1], c[2]] = tv[c[0], c[1], c[2]]
+                else:
+                    w[c[0], c[1], c[2]] = tw[c[0], c[1], c[2]]
 
 
 class GravityWindViscosity(Stage):
@@ -231,7 +226,8 @@ class GravityWindViscosity(Stage):
         self.origin_y = g.origin[1]
         self.relax = 1.0 - math.exp(-self.params.wind_rate * self.ctx.dt)
         self.s = self.nu * (self.ctx.dt / max(self.sweeps, 1)) / self.h**2
-        self.cap = max(1, min(g.cell_count, state.capacity))  # a liquid cell holds at least one particle
+        # a liquid cell holds at least one particle; grid-stride loops over the list beyond MAX_LIST_THREADS
+        self.dim = min(padded(max(1, min(g.cell_count, state.capacity))), common.MAX_LIST_THREADS)
         self.cells = state.cell_liquid_list.flatten()
         self.tmp = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=self.ctx.device)
                     for n in FACE_FIELDS] if self.sweeps else []
@@ -241,14 +237,15 @@ class GravityWindViscosity(Stage):
         faces = [getattr(state, n) for n in FACE_FIELDS]
         masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
         common = [self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls]
-        wp.launch(apply_body_forces, dim=self.cap,
+        wp.launch(apply_body_forces, dim=self.dim,
                   inputs=[*common, *faces, *masses, wp.vec3(*p.gravity) * self.ctx.dt, wp.vec3(*p.wind),
                           1 if p.wind_profile == "power" else 0, p.wind_ground, p.wind_reference_height,
                           p.wind_exponent, self.relax, 1 if p.wind_applies_to == "surface" else 0, self.origin_y,
-                          self.h], device=dev)
+                          self.h, self.dim], device=dev)
         for _ in range(self.sweeps):
-            wp.launch(diffuse_faces, dim=self.cap, inputs=[*common, *faces, *masses, self.s, *self.tmp], device=dev)
-            wp.launch(copy_interior_faces, dim=self.cap, inputs=[*common, *self.tmp, *faces], device=dev)
+            wp.launch(diffuse_faces, dim=self.dim, inputs=[*common, *faces, *masses, self.s, *self.tmp, self.dim],
+                      device=dev)
+            wp.launch(copy_interior_faces, dim=self.dim, inputs=[*common, *self.tmp, *faces, self.dim], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         return {"viscosity_sweeps": self.sweeps, "viscosity_dt_limit_s": self.dt_limit}

@@ -16,7 +16,8 @@ non-solid neighbour is decoupled (q = 0).
 Cost follows the liquid: P2G gathers the liquid cells into a compact list
 (``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
 is launched over min(cells, particle capacity) threads (a liquid cell holds at least one
-particle), padded to 256, and returns at once past the live count; the velocity update is
+particle), padded to 256 and capped at 2^18, and loops over the live entries with that
+stride; the velocity update is
 done from the list too (each liquid cell updates its low faces, and its high faces that
 border air). The empty part of the box costs nothing here but zeroing ``cell_p``.
 
@@ -44,6 +45,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 
+from . import common
 from .common import BLOCK, axis_step, kind_at, padded, unflatten
 from .fields import AIR, FACE_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
@@ -110,33 +112,31 @@ def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
                 open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                 v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32),
                 p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32)):
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    i = c[0]
-    j = c[1]
-    k = c[2]
-    ow = open_walls[0]
-    flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
-    n = float(0.0)
-    for axis in range(3):
-        for d in range(2):
-            nn = c + axis_step(axis, 2 * d - 1)
-            kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
-            if kd != SOLID_CELL:
-                n += 1.0
-            if kd == AIR:
-                dirichlet[0] = 1
-    b[a] = -h * flux
-    if n == 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
-        n = 1.0
-    diag[a] = n
-    q0 = float(0.0)
-    if warm != 0:
-        q0 = cell_p[i, j, k] * p_to_q
-    q[a] = q0
+                diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        i = c[0]
+        j = c[1]
+        k = c[2]
+        ow = open_walls[0]
+        flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
+        n = float(0.0)
+        for axis in range(3):
+            for d in range(2):
+                nn = c + axis_step(axis, 2 * d - 1)
+                kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
+                if kd != SOLID_CELL:
+                    n += 1.0
+                if kd == AIR:
+                    dirichlet[0] = 1
+        b[a] = -h * flux
+        if n == 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
+            n = 1.0
+        diag[a] = n
+        q0 = float(0.0)
+        if warm != 0:
+            q0 = cell_p[i, j, k] * p_to_q
+        q[a] = q0
 
 
 @wp.kernel
@@ -144,22 +144,22 @@ def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
                   kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                   offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
                   diag: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), z: wp.array(dtype=wp.float32),
-                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32)):
-    a = wp.tid()
+                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32),
+                  stride: int):
     rz = wp.float64(0.0)
     rr = wp.float64(0.0)
     bb = wp.float64(0.0)
-    if a < count[0]:
+    eps = regularisation(dirichlet)
+    for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        eps = regularisation(dirichlet)
         ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a], eps)
         zi = ri / (diag[a] + eps)
         r[a] = ri
         z[a] = zi
         p[a] = zi
-        rz = wp.float64(ri) * wp.float64(zi)
-        rr = wp.float64(ri) * wp.float64(ri)
-        bb = wp.float64(b[a]) * wp.float64(b[a])
+        rz += wp.float64(ri) * wp.float64(zi)
+        rr += wp.float64(ri) * wp.float64(ri)
+        bb += wp.float64(b[a]) * wp.float64(b[a])
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(0,))
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(4,))
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(bb)), offset=(5,))
@@ -182,48 +182,52 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
              open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
              diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64),
-             dirichlet: wp.array(dtype=wp.int32)):
-    a = wp.tid()
+             dirichlet: wp.array(dtype=wp.int32), stride: int):
     pap = wp.float64(0.0)
-    if a < count[0]:
+    eps = regularisation(dirichlet)
+    for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a], regularisation(dirichlet))
+        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a], eps)
         Ap[a] = s
-        pap = wp.float64(p[a]) * wp.float64(s)
+        pap += wp.float64(p[a]) * wp.float64(s)
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(pap)), offset=(1,))
 
 
 @wp.kernel
 def cg_update(count: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32),
               diag: wp.array(dtype=wp.float32), q: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
-              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32)):
-    a = wp.tid()
+              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32),
+              stride: int):
     rz = wp.float64(0.0)
     rr = wp.float64(0.0)
     pap = scal[1]
-    if a < count[0] and pap > wp.float64(0.0):
+    n = count[0]
+    if pap <= wp.float64(0.0):
+        n = 0
+    alpha = wp.float32(0.0)
+    if n > 0:
         alpha = wp.float32(scal[0] / pap)
+    eps = regularisation(dirichlet)
+    for a in range(wp.tid(), n, stride):
         q[a] = q[a] + alpha * p[a]
         ri = r[a] - alpha * Ap[a]
         r[a] = ri
-        zi = ri / (diag[a] + regularisation(dirichlet))
+        zi = ri / (diag[a] + eps)
         z[a] = zi
-        rz = wp.float64(ri) * wp.float64(zi)
-        rr = wp.float64(ri) * wp.float64(ri)
+        rz += wp.float64(ri) * wp.float64(zi)
+        rr += wp.float64(ri) * wp.float64(ri)
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(2,))
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(6,))
 
 
 @wp.kernel
 def cg_direction(count: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
-                 scal: wp.array(dtype=wp.float64)):
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    beta = wp.float32(0.0)
-    if scal[0] > wp.float64(0.0):
-        beta = wp.float32(scal[2] / scal[0])
-    p[a] = z[a] + beta * p[a]
+                 scal: wp.array(dtype=wp.float64), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        beta = wp.float32(0.0)
+        if scal[0] > wp.float64(0.0):
+            beta = wp.float32(scal[2] / scal[0])
+        p[a] = z[a] + beta * p[a]
 
 
 @wp.kernel
@@ -245,18 +249,16 @@ def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), 
 def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                  open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
                  q_in: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32),
-                 omega: float, q_out: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32)):
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    ow = open_walls[0]
-    s = b[a]
-    for axis in range(3):
-        for d in range(2):
-            nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
-            s += nb[1]
-    q_out[a] = (1.0 - omega) * q_in[a] + omega * s / (diag[a] + regularisation(dirichlet))
+                 omega: float, q_out: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        s = b[a]
+        for axis in range(3):
+            for d in range(2):
+                nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
+                s += nb[1]
+        q_out[a] = (1.0 - omega) * q_in[a] + omega * s / (diag[a] + regularisation(dirichlet))
 
 
 @wp.kernel
@@ -264,50 +266,49 @@ def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
                       kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                       offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), inv_h: float,
                       q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
-                      w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32)):
-    a = wp.tid()
-    if a >= count[0]:
-        return
-    c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-    ow = open_walls[0]
-    qc = q[a]
-    cell_p[c[0], c[1], c[2]] = qc * q_to_p
-    for axis in range(3):
-        lo = neighbour(kind, ow, offset, q, c, axis, -1)
-        if lo[0] > 0.0:  # face between c − e and c: not solid
-            g = (qc - lo[1]) * inv_h
-            if axis == 0:
-                u[c[0], c[1], c[2]] = u[c[0], c[1], c[2]] - g
-            elif axis == 1:
-                v[c[0], c[1], c[2]] = v[c[0], c[1], c[2]] - g
-            else:
-                w[c[0], c[1], c[2]] = w[c[0], c[1], c[2]] - g
-        n = c + axis_step(axis, 1)
-        if kind_at(kind, ow, n[0], n[1], n[2]) == AIR:  # high face borders air: q_air = 0
-            g = (0.0 - qc) * inv_h
-            if axis == 0:
-                u[n[0], n[1], n[2]] = u[n[0], n[1], n[2]] - g
-            elif axis == 1:
-                v[n[0], n[1], n[2]] = v[n[0], n[1], n[2]] - g
-            else:
-                w[n[0], n[1], n[2]] = w[n[0], n[1], n[2]] - g
+                      w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        qc = q[a]
+        cell_p[c[0], c[1], c[2]] = qc * q_to_p
+        for axis in range(3):
+            lo = neighbour(kind, ow, offset, q, c, axis, -1)
+            if lo[0] > 0.0:  # face between c − e and c: not solid
+                g = (qc - lo[1]) * inv_h
+                if axis == 0:
+                    u[c[0], c[1], c[2]] = u[c[0], c[1], c[2]] - g
+                elif axis == 1:
+                    v[c[0], c[1], c[2]] = v[c[0], c[1], c[2]] - g
+                else:
+                    w[c[0], c[1], c[2]] = w[c[0], c[1], c[2]] - g
+            n = c + axis_step(axis, 1)
+            if kind_at(kind, ow, n[0], n[1], n[2]) == AIR:  # high face borders air: q_air = 0
+                g = (0.0 - qc) * inv_h
+                if axis == 0:
+                    u[n[0], n[1], n[2]] = u[n[0], n[1], n[2]] - g
+                elif axis == 1:
+                    v[n[0], n[1], n[2]] = v[n[0], n[1], n[2]] - g
+                else:
+                    w[n[0], n[1], n[2]] = w[n[0], n[1], n[2]] - g
 
 
 @wp.kernel
 def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                        kind: wp.array3d(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), inv_h: float,
-                       div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
-    a = wp.tid()
+                       div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), stride: int):
     d2 = wp.float64(0.0)
-    if a < count[0]:
+    dmax = float(0.0)
+    for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
         i = c[0]
         j = c[1]
         k = c[2]
         d = ((u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])) * inv_h
-        wp.atomic_max(div_max, 0, wp.abs(d))
-        d2 = wp.float64(d) * wp.float64(d)
+        dmax = wp.max(dmax, wp.abs(d))
+        d2 += wp.float64(d) * wp.float64(d)
+    wp.atomic_max(div_max, 0, dmax)
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(d2)), offset=(7,))
 
 
@@ -323,11 +324,12 @@ class _Projection(Stage):
         self.rho = ctx.materials.liquid.density
         self.q_to_p = self.rho / ctx.dt
         self.cap = max(1, min(g.cell_count, state.capacity))
-        self.dim = padded(self.cap)
+        self.size = padded(self.cap)
+        self.dim = min(self.size, common.MAX_LIST_THREADS)  # launch dim of every list kernel (grid-stride loops)
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
         self.count = state.grid_liquid_cells
-        self.vec = {n: wp.zeros(self.dim, dtype=wp.float32, device=dev)
+        self.vec = {n: wp.zeros(self.size, dtype=wp.float32, device=dev)
                     for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
@@ -336,23 +338,24 @@ class _Projection(Stage):
     def _system(self, state) -> None:
         v = self.vec
         self.dirichlet.zero_()
-        wp.launch(init_system, dim=self.cap,
+        wp.launch(init_system, dim=self.dim,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
                           state.face_w, state.cell_p, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
-                          v["q"], v["b"], v["diag"], self.dirichlet], device=self.ctx.device)
+                          v["q"], v["b"], v["diag"], self.dirichlet, self.dim], device=self.ctx.device)
 
     def _residual(self, state) -> None:
         v = self.vec
         self.scal.zero_()
         wp.launch(init_residual, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["q"], v["b"],
-                          v["diag"], v["r"], v["z"], v["p"], self.scal, self.dirichlet], device=self.ctx.device)
+                          v["diag"], v["r"], v["z"], v["p"], self.scal, self.dirichlet, self.dim],
+                  device=self.ctx.device)
 
     def _apply(self, state) -> None:
         state.cell_p.zero_()
-        wp.launch(subtract_gradient, dim=self.cap,
+        wp.launch(subtract_gradient, dim=self.dim,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, self.vec["q"],
-                          1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p],
+                          1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p, self.dim],
                   device=self.ctx.device)
 
     def divergence(self, state) -> dict[str, float]:
@@ -362,7 +365,7 @@ class _Projection(Stage):
         scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         wp.launch(measure_divergence, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
-                          1.0 / self.h, self.div_max, scal], device=dev)
+                          1.0 / self.h, self.div_max, scal, self.dim], device=dev)
         n = int(self.count.numpy()[0])
         own = self.scal.numpy()
         bb = float(own[5])
@@ -405,11 +408,12 @@ class PCGProjection(_Projection):
         v, dev = self.vec, self.ctx.device
         wp.launch(cg_apply, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["p"],
-                          v["diag"], v["Ap"], self.scal, self.dirichlet], device=dev)
+                          v["diag"], v["Ap"], self.scal, self.dirichlet, self.dim], device=dev)
         wp.launch(cg_update, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal, self.dirichlet],
+                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal, self.dirichlet,
+                          self.dim],
                   device=dev)
-        wp.launch(cg_direction, dim=self.cap, inputs=[self.count, v["z"], v["p"], self.scal], device=dev)
+        wp.launch(cg_direction, dim=self.dim, inputs=[self.count, v["z"], v["p"], self.scal, self.dim], device=dev)
         wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
                                           self.params.max_iterations], device=dev)
 
@@ -429,16 +433,16 @@ class JacobiProjection(_Projection):
 
     def setup(self, state) -> None:
         super().setup(state)
-        self.tmp = wp.zeros(self.dim, dtype=wp.float32, device=self.ctx.device)
+        self.tmp = wp.zeros(self.size, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
         dev, v = self.ctx.device, self.vec
         self._system(state)
         src, dst = v["q"], self.tmp
         for _ in range(self.params.iterations):
-            wp.launch(jacobi_sweep, dim=self.cap,
+            wp.launch(jacobi_sweep, dim=self.dim,
                       inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, src, v["b"],
-                              v["diag"], self.params.omega, dst, self.dirichlet], device=dev)
+                              v["diag"], self.params.omega, dst, self.dirichlet, self.dim], device=dev)
             src, dst = dst, src
         if src is not v["q"]:
             wp.copy(v["q"], src)
