@@ -266,32 +266,38 @@ def _tracker():
         return None
 
 
-def warp_arrays(obj, seen: set[int] | None = None, depth: int = 0) -> list:
-    """Every Warp array an object holds in its attributes (dicts, lists and tuples followed), deduplicated."""
+def named_warp_arrays(obj, path: str = "", seen: set[int] | None = None, depth: int = 0) -> list[tuple[str, Any]]:
+    """(attribute path, array) of every Warp array an object holds (dicts, lists, tuples and plain objects
+    followed, ``ctx`` and ``params`` not), each array once."""
     import warp as wp
 
     seen = set() if seen is None else seen
-    found = []
+    found: list[tuple[str, Any]] = []
     if depth > 4:
         return found
     if isinstance(obj, wp.array):
         if obj.ptr is not None and id(obj) not in seen:
             seen.add(id(obj))
-            found.append(obj)
+            found.append((path, obj))
         return found
     if isinstance(obj, dict):
-        items = list(obj.values())
+        items = [(f"{path}[{k!r}]", v) for k, v in obj.items()]
     elif isinstance(obj, (list, tuple)):
-        items = list(obj)
+        items = [(f"{path}[{i}]", v) for i, v in enumerate(obj)]
     elif hasattr(obj, "__dict__") and not isinstance(obj, type):
-        items = [v for k, v in vars(obj).items() if k not in ("ctx", "params")]
+        items = [(f"{path}.{k}" if path else k, v) for k, v in vars(obj).items() if k not in ("ctx", "params")]
     else:
         return found
-    for v in items:
+    for p, v in items:
         if isinstance(v, (wp.array, dict, list, tuple)) or (hasattr(v, "__dict__") and not callable(v)
                                                              and type(v).__module__.split(".")[0] != "warp"):
-            found.extend(warp_arrays(v, seen, depth + 1))
+            found.extend(named_warp_arrays(v, p, seen, depth + 1))
     return found
+
+
+def warp_arrays(obj) -> list:
+    """Every Warp array an object holds in its attributes, deduplicated."""
+    return [a for _, a in named_warp_arrays(obj)]
 
 
 def nbytes(a) -> int:
@@ -300,16 +306,18 @@ def nbytes(a) -> int:
     return int(cap) if cap else int(a.size) * __import__("warp").types.type_size_in_bytes(a.dtype)
 
 
-def allocated_bytes(sim) -> dict:
-    """Bytes of the state's fields and the stages' scratch arrays, split into particle and grid arrays."""
+def allocated_bytes(sim, top: int = 10) -> dict:
+    """Bytes of the state's fields and the stages' scratch arrays, split into particle and grid arrays,
+    with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``)."""
     st = sim.state
     cap = st.capacity
     cells = st.grid.cell_count
     seen_ptr: set[int] = set()
     part = grid = 0
     fields_b = scratch_b = 0
+    named: list[tuple[int, str, str]] = []
 
-    def add(a, is_field: bool, location: str | None = None):
+    def add(label, a, is_field: bool, location: str | None = None):
         nonlocal part, grid, fields_b, scratch_b
         if a.ptr in seen_ptr or a.size == 0:
             return
@@ -324,16 +332,22 @@ def allocated_bytes(sim) -> dict:
             fields_b += nb
         else:
             scratch_b += nb
+        named.append((nb, label, "particle" if is_particle else "grid"))
 
     for name, arr in st.fields.items():
-        add(arr, True, st.specs[name].location)
-    add(st.particle_count, True, "global")
+        add(f"field:{name}", arr, True, st.specs[name].location)
+    add("field:particle_count", st.particle_count, True, "global")
     for stage in sim.stages:
-        for arr in warp_arrays(stage):
-            add(arr, False)
+        for path, arr in named_warp_arrays(stage):
+            add(f"{stage.key}:{path}", arr, False)
+    named.sort(key=lambda t: -t[0])
     return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b,
             "particle_array_bytes": part, "grid_array_bytes": grid,
-            "bytes_per_particle": part / cap if cap else None, "bytes_per_cell": grid / cells}
+            "bytes_per_particle": part / cap if cap else None, "bytes_per_cell": grid / cells,
+            "largest_arrays": [{"array": lab, "bytes": nb, "kind": kind,
+                                "bytes_per_unit": nb / (cap if kind == "particle" and cap else cells)}
+                               for want in ("particle", "grid")
+                               for nb, lab, kind in [t for t in named if t[2] == want][:top]]}
 
 
 def particle_traffic_bytes(sim, stage, live: int) -> int:
@@ -658,10 +672,43 @@ def run_bench(opt: BenchOptions, out_dir: Path | None = None, log=print, command
             result["peer"].append(p)
     else:
         result["peer_note"] = "peer not run (--no-peer)"
+    result["targets"] = check_targets(rows)
     result["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     if out_dir is not None:
         write_outputs(result, out_dir)
     return result
+
+
+def check_targets(rows: list[dict]) -> list[dict]:
+    """The issue's speed and memory targets (for one H100), each with the measured value from these rows."""
+    ok = {r["scene"]: r for r in rows if "error" not in r}
+    out = []
+
+    def add(name, value, limit, unit, note):
+        out.append({"target": name, "value": value, "limit": limit, "unit": unit,
+                    "met": (value <= limit) if value is not None else None, "from": note})
+
+    if "paper_branch" in ok:
+        r = ok["paper_branch"]
+        add("paper-sized scene, plain ms per step", r["ms_per_step_plain"], 0.5, "ms",
+            f"paper_branch, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles")
+    if "dam_break" in ok:
+        r = ok["dam_break"]
+        add("dam break, plain ms per substep", r["ms_per_step_plain"] / r["substeps_per_step"], 5.0, "ms",
+            f"dam_break, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles")
+        m = r["memory"]
+        add("bytes per particle (allocated)", m["bytes_per_particle"], 100.0, "B", "dam_break")
+        add("bytes per cell (allocated)", m["bytes_per_cell"], 64.0, "B", "dam_break")
+        if m.get("tracked_peak_bytes") is not None:
+            budget = 100.0 * r["capacity"] + 64.0 * r["cells"]
+            add("tracked peak / (100 B·capacity + 64 B·cells)", m["tracked_peak_bytes"] / budget, 1.0, "", "dam_break")
+    grid = sorted((r for r in ok.values() if r["series"] == "grid"), key=lambda r: r["cells"])
+    pairs = [(a, b) for a in grid for b in grid if b["cells"] == 8 * a["cells"]]
+    if pairs:
+        a, b = pairs[-1]
+        add("empty domain ×8 at the same liquid, added time", b["ms_per_step_plain"] / a["ms_per_step_plain"] - 1.0,
+            0.10, "", f"{b['scene']} vs {a['scene']}")
+    return out
 
 
 def _peer_targets(rows: list[dict], quick: bool) -> list[tuple[str, int]]:
@@ -716,6 +763,14 @@ def markdown(result: dict) -> str:
                      f"{_fmt(r['particle_steps_per_s'], '.3g')} | {_fmt(m['bytes_per_particle'], '.1f')} | "
                      f"{_fmt(m['bytes_per_cell'], '.1f')} | {_mb(m['allocated_bytes'])} | "
                      f"{_mb(m.get('tracked_peak_bytes'))} | {'yes' if r['finite'] else 'NO'} |")
+    if result.get("targets"):
+        lines += ["", "## the issue's targets (one H100)", "", "| target | measured | limit | met | from |",
+                  "|---|---|---|---|---|"]
+        for t in result["targets"]:
+            lines.append(f"| {t['target']} | {_fmt(t['value'], '.4g')} {t['unit']} | {t['limit']:g} {t['unit']} | "
+                         f"{'yes' if t['met'] else 'no' if t['met'] is not None else '–'} | {t['from']} |")
+        if result["device"] == "cpu":
+            lines += ["", "On the CPU the speed targets are not expected to hold; they are the GPU's."]
     lines += ["", "## ms per substep of each stage (synchronised medians)", ""]
     for r in result["scenes"]:
         if "error" in r:
@@ -756,6 +811,11 @@ def markdown(result: dict) -> str:
         lines.append(f"| {r['scene']} | {_mb(m['field_bytes'])} | {_mb(m['scratch_bytes'])} | "
                      f"{_mb(m['particle_array_bytes'])} | {_mb(m['grid_array_bytes'])} | {r['capacity']} | "
                      f"{r['cells']} | {_mb(m.get('mempool_used_high_bytes_process'))} |")
+    big = next((r for r in result["scenes"] if r["scene"] == "dam_break" and "error" not in r), None) or \
+        next((r for r in result["scenes"] if "error" not in r), None)
+    if big is not None:
+        lines += ["", f"Largest arrays of {big['scene']} (bytes per particle slot or per cell):", ""]
+        lines += [f"- {a['kind']}: `{a['array']}` {a['bytes_per_unit']:.1f} B" for a in big["memory"]["largest_arrays"]]
     return "\n".join(lines) + "\n"
 
 
@@ -773,6 +833,9 @@ def short_table(result: dict) -> str:
                      f"{r['ms_per_step_plain']:10.3f} {_fmt(r['ms_per_step_synchronised'], '10.3f')} "
                      f"{r['particle_steps_per_s'] / 1e6:10.3f} {_fmt(m['bytes_per_particle'], '7.1f')} "
                      f"{m['bytes_per_cell']:7.1f}")
+    for t in result.get("targets", []):
+        met = "met" if t["met"] else "NOT met" if t["met"] is not None else "-"
+        lines.append(f"target: {t['target']}: {_fmt(t['value'], '.4g')} {t['unit']} (limit {t['limit']:g}) {met}")
     for p in result.get("peer", []):
         if "ms_per_step" in p:
             lines.append(f"peer APIC example {p['particles']:>10d} particles: {p['ms_per_step']:.3f} ms/step; "

@@ -259,7 +259,9 @@ def cylinder_trials(device: str, quick: bool) -> list[Trial]:
     for dt in ((0.01, 0.04) if quick else (0.005, 0.01, 0.02, 0.04)):
         plan.append(("dt", f"{dt:g} s", {"dt": dt}))
     for r in ((5e-4, 1e-3) if quick else (2.5e-4, 5e-4, 1e-3)):
-        plan.append(("particle radius", f"{r * 1e3:g} mm", {"particle_radius": r}))
+        # the helper's default capacity counts rain mass in particles of r_d, but a drop smaller than a particle
+        # is one lighter particle: at r_d = 1 mm the store would overflow, so give it room
+        plan.append(("particle radius", f"{r * 1e3:g} mm", {"particle_radius": r, "capacity": 200_000}))
     for h in ((5e-3, 1e-2) if quick else (2.5e-3, 5e-3, 1e-2)):
         plan.append(("cell size", f"{h * 1e3:g} mm", {"cell_size": h}))
     for f in ((0.5,) if quick else (0.25, 0.5, 2.0)):

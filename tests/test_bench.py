@@ -61,6 +61,14 @@ def test_quick_bench_is_well_formed(quick_result):
     assert by["scale_particles_500"]["particles"] == 8 * 4**3
     assert by["scale_grid_8"]["particles"] == by["scale_grid_16"]["particles"]  # same liquid, bigger box
     assert by["scale_grid_16"]["cells"] == 8 * by["scale_grid_8"]["cells"]
+    tg = {t["target"]: t for t in data["targets"]}
+    assert len(tg) == 6 and all(isinstance(t["met"], bool) and math.isfinite(t["value"]) for t in tg.values())
+    empty = tg["empty domain ×8 at the same liquid, added time"]
+    assert math.isclose(empty["value"], by["scale_grid_16"]["ms_per_step_plain"] / by["scale_grid_8"]["ms_per_step_plain"]
+                        - 1.0, rel_tol=1e-9)
+    largest = by["dam_break"]["memory"]["largest_arrays"]
+    assert {"field:particle_x", "field:face_u"} <= {a["array"] for a in largest}
+    assert next(a for a in largest if a["array"] == "field:particle_x")["bytes_per_unit"] == 12.0  # vec3 of float32
     md = (out / "bench.md").read_text()
     for name in names:
         assert f"| {name} |" in md
@@ -123,8 +131,10 @@ def test_cli_bench_writes_and_prints_a_table(glaze_cli, tmp_path):
     data = json.loads((tmp_path / "b" / "bench.json").read_text())
     assert [r["scene"] for r in data["scenes"]] == ["dam_break", "scale_grid_8", "scale_grid_12"]
     assert data["command"].startswith("glaze bench")
-    last = res.stdout.strip().splitlines()[-3:]
-    assert last[0].startswith("dam_break") and last[-1].startswith("scale_grid_12")
+    lines = res.stdout.strip().splitlines()
+    table = [ln for ln in lines[-12:] if not ln.startswith("target:")][-3:]
+    assert table[0].startswith("dam_break") and table[-1].startswith("scale_grid_12")
+    assert lines[-1].startswith("target:")  # the targets come last
 
 
 def test_cli_bench_rejects_unknown_scene(glaze_cli, tmp_path):
