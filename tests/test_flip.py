@@ -321,3 +321,27 @@ def test_liquid_list_kernels_loop_past_their_launch_size(device, monkeypatch):
     assert np.abs(x_small - x_ref).max() < 1e-6
     assert s_small["projection/pcg.divergence_relative"] == pytest.approx(
         s_ref["projection/pcg.divergence_relative"], rel=0.05, abs=1e-7)
+
+
+@pytest.mark.parametrize("transfer,flip_ratio,keeps", [("apic", None, 0.85), ("flip", 0.95, 0.85), ("flip", 0.0, None)])
+def test_rotating_block_keeps_angular_momentum(device, transfer, flip_ratio, keeps):
+    """A 12×12-cell liquid block spinning at 2 rad/s, no gravity, 40 steps (0.2 s): APIC and FLIP keep the angular
+    momentum (measured on CPU: 0.888 and 0.886 of it), PIC loses it (0.567): the transfer choice is visible."""
+    doc = flip_document(shape=(24, 24, 1), cell_size=H, dt=0.005, steps=40, device=device,
+                        liquid=[((0.06, 0.06, 0), (0.18, 0.18, H))], transfer=transfer,
+                        g2p_params={"flip_ratio": flip_ratio} if flip_ratio is not None else None,
+                        forces={"gravity": (0.0, 0.0, 0.0)})
+    sim = simulate(doc)
+    r = sim.state.particle_x.numpy() - np.array([0.12, 0.12, 0.0])
+    v = np.stack([-2.0 * r[:, 1], 2.0 * r[:, 0], np.zeros(len(r))], axis=1).astype(np.float32)
+    sim.state.particle_v.assign(v)
+    L0 = float((r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]).sum())
+    sim.run(progress=False)
+    x, v = live(sim, "particle_x"), live(sim, "particle_v")
+    r = x - x.mean(axis=0)
+    ratio = float((r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]).sum()) / L0
+    print(f"\n{transfer} {flip_ratio} on {device}: angular momentum kept {ratio:.3f}")
+    if keeps is not None:
+        assert keeps < ratio <= 1.02
+    else:
+        assert ratio < 0.7

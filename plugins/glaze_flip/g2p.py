@@ -7,7 +7,7 @@ with no valid face around a particle keeps its value (ballistic).
 
 - ``g2p/flip``: v_p ← α·(v_p + u_new(x_p) − u_p2g(x_p)) + (1 − α)·u_new(x_p), α =
   ``flip_ratio`` (1 = pure FLIP, noisy and energy-keeping; 0 = PIC, dissipative).
-- ``g2p/apic``: v_p ← u_new(x_p) and the affine rows C_p,a = Σ_f (u_f − v_p,a)·∇N_f
+- ``g2p/apic``: v_p ← u_new(x_p) and the affine rows C_p,a = Σ_f (u_f − v_p,a)·∇N_f over the valid faces
   (Jiang et al. 2015 with trilinear weights), carried to the next ``p2g/apic``.
 """
 
@@ -64,7 +64,8 @@ def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array
     if s[1] <= 0.0:
         return wp.vec4(vp, 0.0, 0.0, 0.0)
     pic = s[0] / s[1]
-    g = sample_face_gradient(face, mass, q, pic, inv_h) / s[1]
+    # not renormalised: with few valid faces (tiny weight sum) a division would blow the gradient up
+    g = sample_face_gradient(face, mass, q, pic, inv_h)
     return wp.vec4(pic, g[0], g[1], g[2])
 
 
