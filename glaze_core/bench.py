@@ -50,6 +50,7 @@ import copy
 import gc
 import json
 import math
+import os
 import platform
 import statistics
 import subprocess
@@ -212,7 +213,7 @@ class BenchOptions:
     warmup: int = 5
     steps: int = 20
     peer: bool = True
-    peer_timeout_s: float = 900.0
+    peer_timeout_s: float = 300.0
     copy_mib: int = 256
     quick_mode: bool = False
 
@@ -610,7 +611,11 @@ def device_info(device) -> dict:
 
     info = {"device": str(device), "device_name": device.name, "warp": wp.__version__,
             "python": platform.python_version(), "platform": platform.platform(), "cpu": platform.processor() or
-            platform.machine()}
+            platform.machine(), "cpu_count": os.cpu_count()}
+    try:
+        info["load_average_1_5_15min"] = [round(x, 2) for x in os.getloadavg()]  # other work sharing the host
+    except OSError:  # pragma: no cover - not on every platform
+        pass
     if device.is_cuda:
         try:
             info["driver"] = wp.context.runtime.driver_version
@@ -738,8 +743,10 @@ def _mb(b):
 
 
 def markdown(result: dict) -> str:
+    load = result.get("load_average_1_5_15min")
     lines = [f"# glaze bench — {result['device']} ({result['device_name']})", "",
-             f"Warp {result['warp']}, Python {result['python']}, {result['platform']}; started "
+             f"Warp {result['warp']}, Python {result['python']}, {result['platform']}, {result.get('cpu_count')} CPUs"
+             f"{f', load average {load[0]} / {load[1]} / {load[2]} at the start' if load else ''}; started "
              f"{result['started_utc']}.", ""]
     if result.get("command"):
         lines += [f"Command: `{result['command']}`", ""]
