@@ -119,7 +119,14 @@ def main(argv=None) -> dict:
     info = {"device": device, "device_name": dev.name, "warp": wp.__version__, "python": platform.python_version(),
             "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}}
     if dev.is_cuda:
-        info["driver"] = wp.context.runtime.driver_version
+        try:
+            drv, tk = wp.get_cuda_driver_version(), wp.get_cuda_toolkit_version()
+            info["cuda_driver"] = list(drv) if drv else None
+            info["cuda_toolkit"] = list(tk) if tk else None
+            info["sm_count"] = dev.sm_count
+            info["total_memory_GiB"] = round(dev.total_memory / 2**30, 1)
+        except Exception as exc:  # informational only
+            info["cuda_info_error"] = str(exc)
     results = []
     modes = [m for m in args.modes.split(",") if m]
     for case in [c for c in args.cases.split(",") if c]:
