@@ -104,15 +104,24 @@ def test_wind_scene_puts_more_ice_windward():
     assert windward > 1.5 * leeward
 
 
-def test_icicle_scene_grows_ice_below_the_branch():
-    doc = scene("icicles/icicles.toml", steps=4000, check_every=200)
+def test_icicle_scene_freezes_downstream_in_warm_air():
+    """Air at +2 °C (paper Fig. 9): the rain does not freeze where it lands on the upper part of the
+    branch, it runs down and freezes on the lower part (evaporative cooling, Qs + Qi < 0); the lowest
+    ice relative to the branch's underside is reported (icicles proper do not form, docs/ice.md)."""
+    doc = scene("icicles/icicles.toml", steps=5000, check_every=500)
     sim = simulate(doc)
     sim.run(progress=False)
     x, m = ice_positions(sim)
-    solid = sim.state.live_particles("particle_x")[sim.state.live_particles("particle_phase") == 3]
-    below = solid[:, 1].min() - x[:, 1].min() if len(x) else -1.0
-    print(f"icicle scene: lowest ice {below * 1e3:.1f} mm below the branch's lowest point")
-    assert len(x) > 0 and below > 0.0
+    st = sim.state
+    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    emitter = next(s for s in sim.stages if s.slot == "emit")
+    rain_centre = 0.5 * (emitter.emin[0] + emitter.emax[0])
+    assert m.sum() > 0
+    ice_centre = float(np.sum(x[:, 0] * m) / m.sum())
+    below = float(solid[:, 1].min() - x[:, 1].min())
+    print(f"icicle scene: ice centroid {1e3 * (ice_centre - rain_centre):.1f} mm downslope of the rain centre, "
+          f"lowest ice {1e3 * below:.1f} mm below the branch's lowest point")
+    assert ice_centre > rain_centre + 0.01  # froze while flowing down, not where it landed
 
 
 EXTREMES = {
