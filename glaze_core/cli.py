@@ -24,7 +24,7 @@ from .plugins import default_registry
 
 app = typer.Typer(add_completion=False, no_args_is_help=False, help=__doc__.splitlines()[0])
 err = Console(stderr=True, highlight=False)
-out = Console(highlight=False)
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
 
 @contextmanager
