@@ -345,3 +345,15 @@ def test_rotating_block_keeps_angular_momentum(device, transfer, flip_ratio, kee
         assert keeps < ratio <= 1.02
     else:
         assert ratio < 0.7
+
+
+def test_absolute_tolerance_stops_cg_at_the_rms_divergence(device):
+    doc = flip_document(shape=(24, 16, 1), cell_size=H, dt=0.004, steps=10, device=device,
+                        liquid=[((0, 0, 0), (0.06, 0.12, H))],
+                        projection_params={"tolerance": 1e-9, "absolute_tolerance": 0.01, "refinements": 0})
+    _, s = run(doc)
+    rms = s["projection/pcg.divergence_rms_per_s"]
+    print(f"\nabsolute tolerance 0.01 1/s: RMS divergence {rms:.3g} 1/s after {s['projection/pcg.cg_iterations_last']} its")
+    assert rms <= 0.011
+    assert rms > 1e-4  # it stopped there, not at the (unreachable) relative tolerance
+    assert s["projection/pcg.cg_iterations_last"] < 500

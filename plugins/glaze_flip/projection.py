@@ -167,14 +167,14 @@ def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
 
 @wp.kernel
 def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-             rel2: float, abs2: float, restart: int, max_iterations: int):
+             rel2: float, abs2: float, restart: int, max_iterations: int, count: wp.array(dtype=wp.int32)):
     scal[3] = scal[0]
     if restart == 0:
         iters[0] = 0
     active[0] = 1
     if iters[0] >= max_iterations:
         active[0] = 0
-    if scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(1.0):
+    if scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(count[0]):
         active[0] = 0
 
 
@@ -232,7 +232,7 @@ def cg_direction(count: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float32),
 
 @wp.kernel
 def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-            rel2: float, abs2: float, max_iterations: int):
+            rel2: float, abs2: float, max_iterations: int, count: wp.array(dtype=wp.int32)):
     iters[0] = iters[0] + 1
     broke = scal[1] <= wp.float64(0.0)
     scal[0] = scal[2]
@@ -240,7 +240,7 @@ def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), 
     scal[1] = wp.float64(0.0)
     scal[2] = wp.float64(0.0)
     scal[6] = wp.float64(0.0)
-    converged = scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2)
+    converged = scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(count[0])
     if converged or broke or scal[4] != scal[4] or iters[0] >= max_iterations:
         active[0] = 0
 
@@ -388,8 +388,7 @@ class PCGProjection(_Projection):
         self.active = wp.zeros(1, dtype=wp.int32, device=dev)
         self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
         self.rel2 = self.params.tolerance**2
-        # RMS divergence d_abs over n cells ⇔ ‖r‖² = n·(h²·d_abs)²; n is not known on the host, so the bound uses
-        # one cell (stricter, never looser).
+        # RMS divergence d_abs over the n liquid cells ⇔ ‖r‖² = n·(h²·d_abs)² (n is read on the device)
         self.abs2 = (self.params.absolute_tolerance * self.h**2) ** 2
 
     def step(self, state) -> None:
@@ -400,7 +399,7 @@ class PCGProjection(_Projection):
             if restart:
                 self._residual(state)  # true residual b − A q of the current q (float32 CG drifts from it)
             wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2, restart,
-                                               self.params.max_iterations], device=dev)
+                                               self.params.max_iterations, self.count], device=dev)
             wp.capture_while(self.active, self._iterate, state=state)
         self._apply(state)
 
@@ -415,7 +414,7 @@ class PCGProjection(_Projection):
                   device=dev)
         wp.launch(cg_direction, dim=self.dim, inputs=[self.count, v["z"], v["p"], self.scal, self.dim], device=dev)
         wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
-                                          self.params.max_iterations], device=dev)
+                                          self.params.max_iterations, self.count], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         out = self.divergence(state)
