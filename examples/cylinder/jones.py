@@ -23,7 +23,8 @@ def main() -> None:
     cases = [("R = 10 mm, no wind", dict(radius=0.01)), ("R = 20 mm, no wind", dict(radius=0.02)),
              ("R = 10 mm, no wind, Marshall-Palmer sizes", dict(radius=0.01, slope=None, D_max=6e-3)),
              ("R = 10 mm, 5 m/s", dict(radius=0.01, wind=5.0, slope=None, D_max=6e-3)),
-             ("R = 10 mm, 10 m/s", dict(radius=0.01, wind=10.0, slope=None, D_max=6e-3))]
+             ("R = 10 mm, 10 m/s", dict(radius=0.01, wind=10.0, slope=None, D_max=6e-3, dt=0.005, v_min=1.5,
+                                        max_upwind=0.6))]
     print("| case | ice kg/(m·h) | Jones kg/(m·h) | ratio | dR/dt mm/h | Jones mm/h | ice direction | flux tilt "
           "| Jones tilt | captured particles | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")

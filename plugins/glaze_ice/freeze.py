@@ -126,7 +126,7 @@ def make_freeze_kernel(criterion):
 
     Built once per criterion (cached), at pipeline assembly; a third-party criterion is any
     ``@wp.func`` with that signature."""
-    key = criterion.key if hasattr(criterion, "key") else id(criterion)
+    key = criterion  # the function object itself: two plugins' laws of the same name stay apart
     if key in _FREEZE_KERNELS:
         return _FREEZE_KERNELS[key]
 

@@ -107,7 +107,7 @@ _KERNELS: dict = {}
 
 def make_sticking_kernel(law):
     """The sticking kernel with ``law`` fused in (built once per law, at assembly)."""
-    key = law.key if hasattr(law, "key") else id(law)
+    key = law  # the function object itself: two plugins' laws of the same name stay apart
     if key in _KERNELS:
         return _KERNELS[key]
 

@@ -20,22 +20,26 @@ from .rain import MM_PER_H, jones_flux, jones_thickness_rate
 def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind: float = 0.0,
                    length: float = 0.2, time: float = 40.0, dt: float = 0.02, particle_radius: float = 5e-4,
                    cell_size: float = 5e-3, slope: float | None = 4000.0, D_max: float = 3e-3,
-                   device: str = "cpu", seed: int = 0, capacity: int | None = None) -> dict:
+                   device: str = "cpu", seed: int = 0, capacity: int | None = None,
+                   max_upwind: float = 0.3, v_min: float = 1.0) -> dict:
     """Run the cylinder-in-rain scene and compare with Jones (1998). Lengths in m, times in s.
+
+    With wind the emitter reaches upwind by V/v_min·(fall height) so that drops down to
+    ``v_min`` [m/s] still reach the cylinder, at most ``max_upwind`` [m]; slower drops of a
+    longer drift are missed (an under-estimate at high wind).
 
     The drop-size distribution does not enter Jones's model; a narrow one (``slope``
     4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
     noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
     """
     h = cell_size
-    v_min = 1.0  # slowest drops we care about [m/s]
     gap = 1.2 * 9.65 * dt + 2 * h  # the emitter sits above the cylinder by more than a substep's fall
     tilt_run = abs(wind) / v_min * (gap + 2 * radius) if wind else 0.0
     half_w = radius + 3 * particle_radius + 2 * h
     x_lo = -half_w - (tilt_run if wind > 0 else 0.0)
     x_hi = half_w + (tilt_run if wind < 0 else 0.0)
-    x_lo = max(x_lo, -half_w - 0.3)
-    x_hi = min(x_hi, half_w + 0.3)
+    x_lo = max(x_lo, -half_w - max_upwind)  # upwind extent of the emitter, capped
+    x_hi = min(x_hi, half_w + max_upwind)
     nx = int(math.ceil((x_hi - x_lo) / h)) + 2
     y_lo = -radius - 2 * h
     ny = int(math.ceil((radius + gap + h - y_lo) / h)) + 1
