@@ -63,3 +63,32 @@ def test_cpu_and_cuda_agree(transfer):
         print(f"\n{transfer} {name} vs cpu: max |dx| = {dx:.2e} m, max |dv| = {dv:.2e} m/s")
         assert dx < 1e-4
         assert dv < 1e-2
+
+
+def test_dam_break_scene_validates(glaze_cli):
+    res = glaze_cli("validate", str(EXAMPLE / "dam_break.toml"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "p2g/flip" in res.stdout and "advect/rk" in res.stdout
+
+
+def test_benchmark_quick_mode_writes_its_table_and_json(tmp_path):
+    """``benchmarks/bench_flip.py --quick`` (what the lead's GPU run exercises at full size) on the CPU."""
+    spec = importlib.util.spec_from_file_location("bench_flip", EXAMPLE.parents[1] / "benchmarks" / "bench_flip.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "quick.json"
+    info = mod.main(["--quick", "--device", "cpu", "--out", str(out), "--cases", "paper,paper_empty",
+                     "--projections", "pcg,jacobi"])
+    import json
+
+    saved = json.loads(out.read_text())
+    assert saved["device"] == "cpu" and len(saved["results"]) == 4
+    for row in info["results"]:
+        assert "error" not in row.get("eager", {}) and "error" not in row.get("stages", {})
+        d = row["stages"]["diagnostics"]
+        proj = f"projection/{row['projection']}"
+        assert d[f"{proj}.liquid_cells"] > 0
+        assert row["eager"]["ms_per_step_median"] > 0
+        assert set(row["stages"]["stage_ms"]) == {"p2g/flip", "forces/gravity_wind", proj, "g2p/flip", "advect/rk"}
+    small, big = (r for r in info["results"] if r["projection"] == "pcg")
+    assert big["grid"] == [2 * g for g in small["grid"]] and big["particles"] == small["particles"]
