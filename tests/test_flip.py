@@ -75,6 +75,7 @@ def test_divergence_after_projection_below_tolerance(device, tolerance):
     assert s["projection/pcg.divergence_rms_before_per_s"] > 1.0  # the dam break is moving: a real test
     assert rel <= tolerance
     assert s["projection/pcg.cg_iterations_last"] < 500
+    assert s["projection/pcg.cg_converged_last"] == 1
 
 
 def test_closed_box_conserves_count_and_volume_3d(device):
@@ -357,3 +358,8 @@ def test_absolute_tolerance_stops_cg_at_the_rms_divergence(device):
     assert rms <= 0.011
     assert rms > 1e-4  # it stopped there, not at the (unreachable) relative tolerance
     assert s["projection/pcg.cg_iterations_last"] < 500
+    assert s["projection/pcg.cg_converged_last"] == 1
+    _, capped = run(flip_document(shape=(24, 16, 1), cell_size=H, dt=0.004, steps=3, device=device,
+                                  liquid=[((0, 0, 0), (0.06, 0.12, H))],
+                                  projection_params={"tolerance": 1e-9, "max_iterations": 3, "warm_start": False}))
+    assert capped["projection/pcg.cg_iterations_last"] == 3 and capped["projection/pcg.cg_converged_last"] == 0

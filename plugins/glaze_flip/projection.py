@@ -421,6 +421,8 @@ class PCGProjection(_Projection):
         s = self.scal.numpy()
         out["cg_iterations_last"] = int(self.iters.numpy()[0])
         out["cg_relative_residual_last"] = math.sqrt(float(s[4]) / float(s[5])) if s[5] > 0 else 0.0
+        n = max(out["liquid_cells"], 1)
+        out["cg_converged_last"] = int(s[4] <= self.rel2 * s[5] or s[4] <= self.abs2 * n)
         return out
 
 
