@@ -363,3 +363,17 @@ def test_absolute_tolerance_stops_cg_at_the_rms_divergence(device):
                                   liquid=[((0, 0, 0), (0.06, 0.12, H))],
                                   projection_params={"tolerance": 1e-9, "max_iterations": 3, "warm_start": False}))
     assert capped["projection/pcg.cg_iterations_last"] == 3 and capped["projection/pcg.cg_converged_last"] == 0
+
+
+def test_full_tank_open_at_the_top_is_hydrostatic(device):
+    """Liquid up to an open y+ wall: the wall is the free surface (q = 0 half a cell above the top cell's
+    centre), nothing flows out, the pressure is hydrostatic."""
+    doc = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.005, steps=40, device=device,
+                        liquid=[((0, 0, 0), (0.08, 0.08, H))], open_walls=["y+"], observers=[MONITOR])
+    sim, s = run(doc)
+    assert s["flip_monitor.removed"] == 0 and s["flip_monitor.particles"] == 256
+    assert s["flip_monitor.max_speed_seen_m_per_s"] < 1e-4
+    p = sim.state.cell_p.numpy()[4, :, 0]
+    rho = sim.plan.context.materials.liquid.density
+    expected = rho * 9.81 * (0.08 + 0.5 * H - (np.arange(8) + 0.5) * H)
+    np.testing.assert_allclose(p, expected, rtol=1e-2)
