@@ -47,8 +47,10 @@ def test_forked_branch_covers_every_polyline():
         t = (near - q[0]) @ (np.subtract(q[1], q[0])) / np.sum(np.subtract(q[1], q[0]) ** 2)
         assert t.min() < 0.1 and t.max() > 0.9
     # no two samples closer than half the spacing
-    diff = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p))
-    assert diff.min() >= 0.5 * 2 * r_d - 1e-12
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(p).query(p, k=2)
+    assert dist[:, 1].min() >= 0.5 * 2 * r_d - 1e-12
 
 
 def test_mesh_builder_samples_the_shipped_obj(device):
