@@ -123,8 +123,9 @@ def test_heat_balance_freezes_after_H_f_while_attached(device):
     assert ph[1] == 2
     d = fr.diagnostics(sim.state)
     m = 999.8 * 4 / 3 * math.pi * R_D**3
-    assert d["latent_released_J"] == pytest.approx(m * 333.4e3, rel=1e-5)
-    assert d["heat_to_held_cells_J"] == pytest.approx(m * 333.4e3, rel=1e-5)
+    L = 333.4e3 + (4217.0 - 2050.0) * (268.15 - 273.15)  # latent heat at -5 °C
+    assert d["latent_released_J"] == pytest.approx(m * L, rel=1e-5)
+    assert d["heat_to_held_cells_J"] == pytest.approx(m * L, rel=1e-5)
 
 
 def test_cooling_restarts_when_detached(device):
@@ -185,7 +186,8 @@ def test_latent_heat_warms_a_free_cell(device):
     assert sim.stages[0].enthalpy(sim.state) == pytest.approx(H0, abs=1e-6 * 999.8 * 4 / 3 * math.pi * R_D**3 * 333.4e3)
     m = 999.8 * 4 / 3 * math.pi * R_D**3
     C = 1.292 * 1005.0 * 0.004**3
-    assert float((sim.state.cell_T.numpy() - T0).sum()) == pytest.approx(m * 333.4e3 / C, rel=1e-4)
+    L = 333.4e3 + (4217.0 - 2050.0) * (268.15 - 273.15)
+    assert float((sim.state.cell_T.numpy() - T0).sum()) == pytest.approx(m * L / C, rel=1e-4)
 
 
 def sticking_pair(device, impl, **params):
