@@ -15,9 +15,10 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   detaches (eq. 14's integral "limited to the attached time"). Only cooling counts: the
   paper writes |Qs + Qi|, which would also freeze drops in air that heats them.
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
-  H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is at
-  or below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
-  freezes at once: the all-freezes limit of Jones 1998).
+  H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is
+  below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
+  freezes at once: the all-freezes limit of Jones 1998; melt water at T_m does not refreeze
+  at once, so ice in warm air does not flip between phases every substep).
 - a frozen particle becomes ICE with zero velocity: a fixed boundary for the fluid.
 - liquid that does not freeze is SUPERCOOLED below T_m and WATER at or above it.
 - **melting**: an ICE particle takes up heat from (a) its own temperature above T_m
@@ -99,7 +100,7 @@ class HeatBalanceParams(FreezeParams):
 
 class ThresholdParams(FreezeParams):
     T_freeze: float = Field(T_MELT, gt=150.0, le=300.0,
-                            description="an attached liquid particle at or below this temperature freezes [K]")
+                            description="an attached liquid particle below this temperature freezes [K]")
 
 
 @wp.func
@@ -112,8 +113,8 @@ def heat_balance_criterion(cooling: float, T_particle: float, T_air: float, c: w
 
 @wp.func
 def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.vec4) -> int:
-    """Freeze an attached particle whose temperature is at or below T_freeze = c[0]."""
-    if T_particle <= c[0]:
+    """Freeze an attached particle whose temperature is below T_freeze = c[0]."""
+    if T_particle < c[0]:
         return 1
     return 0
 
@@ -343,7 +344,7 @@ class HeatBalanceFreeze(FreezeStage):
 
 
 class ThresholdFreeze(FreezeStage):
-    """Temperature threshold: an attached liquid particle at or below T_freeze freezes at once."""
+    """Temperature threshold: an attached liquid particle below T_freeze freezes at once."""
 
     name = "threshold"
     Params = ThresholdParams
