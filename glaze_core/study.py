@@ -266,7 +266,9 @@ def cylinder_trials(device: str, quick: bool) -> list[Trial]:
         plan.append(("cell size", f"{h * 1e3:g} mm", {"cell_size": h}))
     for f in ((0.5,) if quick else (0.25, 0.5, 2.0)):
         plan.append(("run length", f"{base['time'] * f:g} s simulated", {"time": base["time"] * f}))
-    plan.append(("wind", "5 m/s", {"wind": 5.0}))
+    if not quick:
+        plan.append(("wind", "5 m/s", {"wind": 5.0}))
+    plan.append(("wind", "5 m/s, Marshall–Palmer sizes", {"wind": 5.0, "slope": None}))
     out = []
     for knob, setting, ch in plan:
         t = Trial("cylinder", knob, setting, error_name="|ice mass / Jones 1998 − 1| [1]")
