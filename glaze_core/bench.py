@@ -927,6 +927,13 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
             if val < (0 if name == "warmup" else 1):
                 raise GlazeError(f"--{name}: must be {'≥ 0' if name == 'warmup' else '≥ 1'}, got {val}")
             kw[name] = val
+    if not quick and n is None and sizes is None and particles is None:
+        from .devices import resolve_device
+
+        if not resolve_device(device).is_cuda:
+            raise GlazeError("the full-size benchmark (128³ cells, 4 M particles) is meant for a CUDA device and "
+                             "would take hours on the CPU: use --quick, or choose the sizes (--n, --sizes, "
+                             "--particles)")
     opt = BenchOptions.quick(**kw) if quick else BenchOptions(**kw)
     if command is None:
         command = "glaze bench " + " ".join(sys.argv[2:]) if len(sys.argv) > 1 and sys.argv[1] == "bench" else ""

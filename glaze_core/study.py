@@ -671,6 +671,9 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
     out_dir.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {"command": command, "quick": quick, **info}
     if extremes:
+        if not quick and not dev.is_cuda and max_grid is None and max_particles is None:
+            raise GlazeError("the full stability matrix (256³ cells, 4 M particles) is meant for a CUDA device: on "
+                             "the CPU use --quick, or bound it with --max-grid and --max-particles")
         iso = (not quick) if isolate is None else isolate
         result["isolated"] = iso
 

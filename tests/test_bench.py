@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 import warp as wp
 
 from glaze_core import bench, simulate
+from glaze_core.errors import GlazeError
 
 
 def _finite_pos(v) -> bool:
@@ -135,6 +137,11 @@ def test_cli_bench_writes_and_prints_a_table(glaze_cli, tmp_path):
     table = [ln for ln in lines[-12:] if not ln.startswith("target:")][-3:]
     assert table[0].startswith("dam_break") and table[-1].startswith("scale_grid_12")
     assert lines[-1].startswith("target:")  # the targets come last
+
+
+def test_full_size_bench_refuses_the_cpu():
+    with pytest.raises(GlazeError, match="--quick"):
+        bench.cli_main(Path("unused"), device="cpu", log=lambda *_: None)
 
 
 def test_cli_bench_rejects_unknown_scene(glaze_cli, tmp_path):

@@ -97,6 +97,13 @@ def test_extremes_matrix_quick():
     assert by[("particles", "0")].particles == 0 and by[("particles", "1")].particles == 1
 
 
+def test_full_matrix_refuses_the_cpu(tmp_path):
+    from glaze_core.errors import GlazeError
+
+    with pytest.raises(GlazeError, match="--max-grid"):
+        study.run_study(tmp_path / "x", device="cpu", extremes=True, log=lambda *_: None)
+
+
 def test_extremes_cell_reports_a_crash_as_failure():
     c = study.Cell("bogus", "x", "flip_cube", {"n": 4, "particles": "many", "steps": 1})
     study.run_cell(c, "cpu")
