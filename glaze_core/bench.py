@@ -65,6 +65,7 @@ import numpy as np
 
 PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
 PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
+PAPER_TIME_LAPSE = 50.0  # rain density factor of the paper-sized scene (emit's time_lapse)
 FLIP_STAGES = ("p2g", "forces", "projection", "g2p", "advect")
 
 
@@ -166,10 +167,11 @@ def paper_branch_scene(n: int, particles: int, device: str) -> BenchScene:
     """The paper-sized scene: n³ cells of 2.5 mm, a branch of ~``particles`` SOLID particles, rain, every stage."""
     h = PAPER_H
     L = n * h
-    R = min(branch_radius_for(particles, L), 0.2 * L)
+    # ~60 % of the particles in the branch, the rest rain: a time-lapse rain (×50 denser than 360 mm/h) that
+    # falls through the box in ~20 steps keeps a few thousand drops in flight at 128³
+    R = min(branch_radius_for(int(0.6 * particles), L), 0.2 * L)
     cx, cy = 0.5 * L, 0.45 * L
-    solid_est = particles
-    capacity = int(solid_est * 1.25) + 2048
+    capacity = int(1.5 * particles) + 2048
     top = L - 2 * h
     doc = {
         "title": "paper-sized branch scene",
@@ -181,7 +183,8 @@ def paper_branch_scene(n: int, particles: int, device: str) -> BenchScene:
             "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
         "pipeline": [
             {"slot": "emit", "impl": "marshall_palmer",
-             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop"}},
+             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop",
+                        "time_lapse": PAPER_TIME_LAPSE}},
             {"slot": "p2g", "impl": "flip", "params": {"open_walls": ["x-", "x+", "y-", "z-", "z+"]}},
             {"slot": "forces", "impl": "gravity_wind", "params": {}},
             {"slot": "exchange", "impl": "fourier", "params": {}},
@@ -195,8 +198,9 @@ def paper_branch_scene(n: int, particles: int, device: str) -> BenchScene:
         "observers": [],
     }
     return BenchScene("paper_branch", f"paper-sized branch scene: {n}³ cells of {h * 1e3:g} mm, a branch of "
-                                      f"radius {R * 1e3:.1f} mm (~{particles} SOLID particles), 360 mm/h rain "
-                                      "at −5 °C, every stage on, dt 2 ms", doc)
+                                      f"radius {R * 1e3:.1f} mm (~{int(0.6 * particles)} SOLID particles), "
+                                      f"360 mm/h rain ×{PAPER_TIME_LAPSE:g} time-lapse at −5 °C, every stage on, "
+                                      "dt 2 ms", doc)
 
 
 @dataclass
