@@ -302,7 +302,7 @@ class MarshallPalmerRain(Stage):
                 continue
             value = arr.dtype(spec.fill) if arr.dtype in (wp.float32, wp.int32, wp.float64) else arr.dtype()
             if arr.dtype not in (wp.float32, wp.int32, wp.float64, wp.uint8):
-                value = arr.dtype(*([spec.fill] * wp.types.type_length(arr.dtype)))
+                value = arr.dtype(*([spec.fill] * arr.dtype._length_))
             elif arr.dtype == wp.uint8:
                 value = wp.uint8(int(spec.fill))
             wp.overload(reset_new_slots, {"arr": wp.array(dtype=arr.dtype), "value": arr.dtype})

@@ -13,6 +13,9 @@ ICE_FIELDS = (
               "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
               "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
               "area [J/m^2]"),
+    FieldSpec("particle_anchor", "particle", wp.vec4, "m",
+              "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "
+              "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),
     FieldSpec("rain_mass_emitted", "global", wp.float64, "kg",
               "total water mass the emit stage has put into the particle store since the start"),
 )

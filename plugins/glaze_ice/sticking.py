@@ -33,7 +33,10 @@ velocity component into the surface (inelastic), so no liquid particle ends a su
 inside a fixed one. Fixed particles never move. With ``wall_friction`` f > 0 a particle
 within ``wet_distance``·2·r_d of a fixed one keeps (1 − f) of its velocity per substep:
 the no-slip drag of a water film thinner than a grid cell, which FLIP's free-slip solid
-cells do not see. With ``liquid_push`` > 0 overlapping liquid particles are also pushed
+cells do not see. A grid advection (FLIP's ``advect/rk``) moves particles with the cell
+velocity, not their own: ``hold`` h > 0 undoes h of the displacement since the last
+substep of a particle that was wet then and is wet now (``particle_anchor`` keeps the
+position; the compactor carries it along). With ``liquid_push`` > 0 overlapping liquid particles are also pushed
 apart (each by half the overlap): without a pressure solve (``advect/ballistic``) water
 then spreads as a film instead of collapsing onto one point. Each pass writes to scratch
 arrays, so no thread reads a position another thread is writing.
@@ -77,6 +80,10 @@ class StickingParams(StageParams):
                                description="fraction of the overlap of two liquid particles removed per pass: a "
                                            "granular stand-in for incompressibility when no pressure solve runs "
                                            "(particle-only pipelines); 0 = off [1]")
+    hold: float = Field(0.0, ge=0.0, le=1.0,
+                        description="fraction of a wet particle's displacement since the last substep that is "
+                                    "undone (no-slip film on a surface under a grid advection, e.g. FLIP); "
+                                    "0 = off [1]")
     contact_iterations: int = Field(2, ge=1, le=16, description="contact passes per substep [1]")
     wall_friction: float = Field(0.0, ge=0.0, le=1.0,
                                  description="fraction of a wet particle's velocity relative to the surface removed "
@@ -154,6 +161,69 @@ def make_sticking_kernel(law):
 
     _KERNELS[key] = apply_sticking
     return apply_sticking
+
+
+@wp.kernel
+def hold_wet_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                       count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                       nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, wet2: float, hold: float,
+                       dt: float, anchor: wp.array(dtype=wp.vec4)):
+    """Undo ``hold`` of the displacement since the last substep of a particle wet then and now."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_liquid(phase[i]):
+        return
+    a = anchor[i]
+    if a[3] < 0.5:
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    wet = int(0)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = xi - x[j]
+                    if wp.dot(d, d) < wet2:
+                        wet = 1
+                j = nxt[j]
+    if wet != 0:
+        prev = wp.vec3(a[0], a[1], a[2])
+        x[i] = prev + (1.0 - hold) * (xi - prev)
+        v[i] = v[i] * (1.0 - hold)
+
+
+@wp.kernel
+def store_anchor(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                 wet2: float, anchor: wp.array(dtype=wp.vec4)):
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    xi = x[i]
+    wet = float(0.0)
+    if is_liquid(phase[i]):
+        nx = head.shape[0]
+        ny = head.shape[1]
+        nz = head.shape[2]
+        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        for o in range(27):
+            cc = c + cube_offset(o)
+            if in_grid(cc, nx, ny, nz):
+                j = head[cc[0], cc[1], cc[2]]
+                while j >= 0:
+                    if is_fixed(phase[j]):
+                        d = xi - x[j]
+                        if wp.dot(d, d) < wet2:
+                            wet = 1.0
+                    j = nxt[j]
+    anchor[i] = wp.vec4(xi[0], xi[1], xi[2], wet)
 
 
 @wp.kernel
@@ -235,6 +305,11 @@ class StickingStage(Stage):
         """The law's length parameter [m] (ε for the paper law, ℓ for the smooth one)."""
         return self.params.length * self.ctx.particle_radius
 
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        if params.hold > 0.0:
+            self.writes = (*self.writes, "particle_anchor")
+
     def kappas(self) -> tuple[float, float]:
         """(κ_liquid, κ_solid) [N·m] after the preset and the scale."""
         p, r = self.params, self.ctx.particle_radius
@@ -261,6 +336,12 @@ class StickingStage(Stage):
     def step(self, state) -> None:
         p, dev = self.params, self.ctx.device
         self.bins.build(state)
+        wet2 = (p.wet_distance * 2.0 * self.ctx.particle_radius) ** 2
+        if p.hold > 0.0:
+            wp.launch(hold_wet_particles, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                              self.bins.head, self.bins.next, self.origin, self.inv_h, wet2, p.hold, self.ctx.dt,
+                              state.particle_anchor], device=dev)
         wp.launch(self.kernel, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_mass,
                           state.particle_count, self.bins.head, self.bins.next, self.origin, self.inv_h,
@@ -276,6 +357,10 @@ class StickingStage(Stage):
                               int(self.ctx.grid.shape[2] == 1), p.liquid_push, self.x_tmp, self.v_tmp], device=dev)
             wp.copy(state.particle_x, self.x_tmp, count=state.capacity)
             wp.copy(state.particle_v, self.v_tmp, count=state.capacity)
+        if p.hold > 0.0:
+            wp.launch(store_anchor, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
+                              self.bins.next, self.origin, self.inv_h, wet2, state.particle_anchor], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         import numpy as np
