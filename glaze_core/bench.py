@@ -500,12 +500,34 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
     gc.collect()
 
     # plain run: what `glaze run` does (CUDA graph on CUDA, eager on CPU)
+    per, mode, live_plain, ok, msg = _plain_run(scene, warmup, steps, graph=True)
+    row["plain_mode"] = mode
+    row["ms_per_step_plain"] = 1e3 * statistics.median(per)
+    row["ms_per_step_plain_min"] = 1e3 * min(per)
+    row["finite"] = row["finite"] and ok
+    row["finite_message"] = row["finite_message"] or msg
+    row["particle_steps_per_s"] = live_plain * 1e3 / row["ms_per_step_plain"]
+    row["substeps_per_step"] = int(scene.doc["simulation"].get("substeps", 1))
+    if mode == "cuda_graph":  # what the graph saves: the same launches issued one by one, no synchronisation
+        per, _, _, ok, msg = _plain_run(scene, warmup, steps, graph=False)
+        row["ms_per_step_eager"] = 1e3 * statistics.median(per)
+        row["finite"] = row["finite"] and ok
+        row["finite_message"] = row["finite_message"] or msg
+    return row
+
+
+def _plain_run(scene: BenchScene, warmup: int, steps: int, graph: bool):
+    """Per-step wall times [s] of a run without stage timing (CUDA graph if ``graph`` and on CUDA)."""
+    import warp as wp
+
+    from .runner import simulate
+
     doc = copy.deepcopy(scene.doc)
-    doc["simulation"].update(timing=False, cuda_graph=True, steps=warmup + steps)
+    doc["simulation"].update(timing=False, cuda_graph=graph, steps=warmup + steps)
     sim = simulate(doc)
     if scene.prepare is not None:
         scene.prepare(sim)
-    row["plain_mode"] = "cuda_graph" if sim._use_graph else "eager"
+    mode = "cuda_graph" if sim._use_graph else "eager"
     for _ in range(warmup):
         sim.step()
     wp.synchronize_device(sim.device)
@@ -515,17 +537,11 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
         sim.step()
         wp.synchronize_device(sim.device)
         per.append(time.perf_counter() - t0)
-    row["ms_per_step_plain"] = 1e3 * statistics.median(per)
-    row["ms_per_step_plain_min"] = 1e3 * min(per)
-    live_plain = _live(sim)
+    live = _live(sim)
     ok, msg = _finite(sim)
-    row["finite"] = row["finite"] and ok
-    row["finite_message"] = row["finite_message"] or msg
-    row["particle_steps_per_s"] = live_plain * 1e3 / row["ms_per_step_plain"]
-    row["substeps_per_step"] = int(scene.doc["simulation"].get("substeps", 1))
     del sim
     gc.collect()
-    return row
+    return per, mode, live, ok, msg
 
 
 # ----------------------------------------------------------------------------- the peer
@@ -770,7 +786,9 @@ def markdown(result: dict) -> str:
             continue
         m = r["memory"]
         lines.append(f"| {r['scene']} | {'×'.join(map(str, r['grid']))} | {r['particles']} | "
-                     f"{_fmt(r['ms_per_step_plain'])} ({r['plain_mode']}) | {_fmt(r['ms_per_step_synchronised'])} | "
+                     f"{_fmt(r['ms_per_step_plain'])} ({r['plain_mode']}"
+                     f"{'; eager ' + _fmt(r['ms_per_step_eager']) if 'ms_per_step_eager' in r else ''}) | "
+                     f"{_fmt(r['ms_per_step_synchronised'])} | "
                      f"{_fmt(r['particle_steps_per_s'], '.3g')} | {_fmt(m['bytes_per_particle'], '.1f')} | "
                      f"{_fmt(m['bytes_per_cell'], '.1f')} | {_mb(m['allocated_bytes'])} | "
                      f"{_mb(m.get('tracked_peak_bytes'))} | {'yes' if r['finite'] else 'NO'} |")
