@@ -296,7 +296,8 @@ def cylinder_trials(device: str, quick: bool) -> list[Trial]:
 def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, substeps: int = 1,
                 T_air: float = 268.15,
                 wind: float = 0.0, rain_rate: float = 1.0e-4, kappa_factor: float = 1.0, sticking: str = "paper",
-                freeze: str = "heat_balance", particles: int | None = None) -> tuple[dict, dict]:
+                freeze: str = "heat_balance", particles: int | None = None,
+                time_lapse: float = 1.0) -> tuple[dict, dict]:
     """A small glaze scene with every stage on (the bench's ``paper_branch`` at n³ cells), with the
     weather, dt, κ and laws set; returns the document and the branch geometry (centre, radius)."""
     from .bench import paper_branch_scene
@@ -307,6 +308,8 @@ def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, sub
     p = doc["scene"]["params"]
     p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0])
     for st in doc["pipeline"]:
+        if st["slot"] == "emit":
+            st["params"]["time_lapse"] = time_lapse  # the rain rate as stated (the bench's scene uses ×50)
         if st["slot"] == "forces":
             st["params"]["wind"] = [wind, 0.0, 0.0]
         if st["slot"] == "sticking":
