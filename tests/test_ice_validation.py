@@ -38,7 +38,7 @@ def test_jones_accretion_without_wind(jones_runs):
 
 def test_jones_wind_tilts_the_ice_maximum():
     """With 5 m/s wind the ice faces into the flux: its direction follows the flux tilt atan(V/v̄)."""
-    d = jones_cylinder(radius=0.01, wind=5.0, slope=None, D_max=6e-3, time=20.0)
+    d = jones_cylinder(radius=0.01, wind=5.0, slope=None, D_max=6e-3, length=0.2, time=20.0)
     assert d["flux_tilt_deg"] == pytest.approx(-40.3, abs=1.0)  # Marshall–Palmer at 25 mm/h, v̄ = 5.9 m/s
     assert d["ice_direction_deg"] == pytest.approx(d["flux_tilt_deg"], abs=6.0)
     assert d["ratio"] == pytest.approx(1.0, abs=0.1)  # Jones's W = 0.067 R^0.846 vs ours ρR/v̄: 15 % apart

@@ -5,7 +5,7 @@ without wind and for 5 and 10 m/s of wind, on the CPU unless ``--device`` says o
 and prints accreted ice per metre and hour, the radial growth rate and the direction of the
 ice maximum next to Jones's numbers and the flux tilt.
 
-    python examples/cylinder/jones.py [--device cpu] [--time 40]
+    python examples/cylinder/jones.py [--device cpu] [--time 14]
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from glaze_ice.validation import jones_cylinder
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--time", type=float, default=40.0, help="simulated seconds of rain per case")
+    ap.add_argument("--time", type=float, default=14.0, help="simulated seconds of rain per case")
     a = ap.parse_args()
     cases = [("R = 10 mm, no wind", dict(radius=0.01)), ("R = 20 mm, no wind", dict(radius=0.02)),
              ("R = 10 mm, no wind, Marshall-Palmer sizes", dict(radius=0.01, slope=None, D_max=6e-3)),

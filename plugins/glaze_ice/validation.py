@@ -18,7 +18,7 @@ from .rain import MM_PER_H, jones_flux, jones_thickness_rate
 
 
 def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind: float = 0.0,
-                   length: float = 0.2, time: float = 40.0, dt: float = 0.02, particle_radius: float = 5e-4,
+                   length: float = 0.6, time: float = 14.0, dt: float = 0.02, particle_radius: float = 5e-4,
                    cell_size: float = 5e-3, slope: float | None = 4000.0, D_max: float = 3e-3,
                    device: str = "cpu", seed: int = 0, capacity: int | None = None,
                    max_upwind: float = 0.3, v_min: float = 1.0) -> dict:
@@ -28,7 +28,10 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     ``v_min`` [m/s] still reach the cylinder, at most ``max_upwind`` [m]; slower drops of a
     longer drift are missed (an under-estimate at high wind).
 
-    The drop-size distribution does not enter Jones's model; a narrow one (``slope``
+    A long cylinder and a short time keep the accreted layer to less than a monolayer of
+    particles: a covered surface captures at R + 3r_d instead of R + r_d (each ice particle
+    stands for less ice than its sphere holds), which at 40 s on 0.2 m biased the mass 4 %
+    high at R = 10 mm. The drop-size distribution does not enter Jones's model; a narrow one (``slope``
     4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
     noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
     """
