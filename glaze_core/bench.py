@@ -378,16 +378,22 @@ def measure_copy_bandwidth(device, mib: int, repeats: int = 10) -> dict:
     b = wp.empty(n, dtype=wp.float32, device=device)
     wp.copy(b, a)
     wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    wp.copy(b, a)
+    wp.synchronize_device(device)
+    batch = max(1, min(100, int(0.005 / max(time.perf_counter() - t0, 1e-9))))  # ≥ ~5 ms per sample
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        wp.copy(b, a)
+        for _ in range(batch):
+            wp.copy(b, a)
         wp.synchronize_device(device)
-        times.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0) / batch)
     t = statistics.median(times)
     ok = bool(np.allclose(b.numpy()[:: max(1, n // 1000)], 1.0))
     del a, b
-    return {"bytes": 4 * n, "median_s": t, "bandwidth_B_per_s": 2.0 * 4 * n / t, "verified": ok}
+    return {"bytes": 4 * n, "copies_per_sample": batch, "median_s": t, "bandwidth_B_per_s": 2.0 * 4 * n / t,
+            "verified": ok}
 
 
 def _clear_timing(sim) -> None:
@@ -500,16 +506,18 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
     gc.collect()
 
     # plain run: what `glaze run` does (CUDA graph on CUDA, eager on CPU)
-    per, mode, live_plain, ok, msg = _plain_run(scene, warmup, steps, graph=True)
+    per, mode, live_plain, ok, msg, batched = _plain_run(scene, warmup, steps, graph=True)
     row["plain_mode"] = mode
     row["ms_per_step_plain"] = 1e3 * statistics.median(per)
     row["ms_per_step_plain_min"] = 1e3 * min(per)
+    row["ms_per_step_plain_batched"] = 1e3 * batched
     row["finite"] = row["finite"] and ok
     row["finite_message"] = row["finite_message"] or msg
+    row["particles_plain"] = live_plain
     row["particle_steps_per_s"] = live_plain * 1e3 / row["ms_per_step_plain"]
     row["substeps_per_step"] = int(scene.doc["simulation"].get("substeps", 1))
     if mode == "cuda_graph":  # what the graph saves: the same launches issued one by one, no synchronisation
-        per, _, _, ok, msg = _plain_run(scene, warmup, steps, graph=False)
+        per, _, _, ok, msg, _ = _plain_run(scene, warmup, steps, graph=False)
         row["ms_per_step_eager"] = 1e3 * statistics.median(per)
         row["finite"] = row["finite"] and ok
         row["finite_message"] = row["finite_message"] or msg
@@ -537,11 +545,16 @@ def _plain_run(scene: BenchScene, warmup: int, steps: int, graph: bool):
         sim.step()
         wp.synchronize_device(sim.device)
         per.append(time.perf_counter() - t0)
-    live = _live(sim)
+    live = _live(sim)  # at the end of the per-step timings (rain scenes grow)
+    t0 = time.perf_counter()  # the same number of steps back to back, one synchronisation at the end
+    for _ in range(steps):
+        sim.step()
+    wp.synchronize_device(sim.device)
+    batched = (time.perf_counter() - t0) / steps
     ok, msg = _finite(sim)
     del sim
     gc.collect()
-    return per, mode, live, ok, msg
+    return per, mode, live, ok, msg, batched
 
 
 # ----------------------------------------------------------------------------- the peer

@@ -42,7 +42,11 @@ def test_quick_bench_is_well_formed(quick_result):
             assert _finite_pos(r[key]), (r["scene"], key)
         # every stage of the pipeline was timed
         assert list(r["stage_ms"]) == r["stages_in_order"] and all(_finite_pos(v) for v in r["stage_ms"].values())
-        assert math.isclose(r["particle_steps_per_s"], r["particles"] * 1e3 / r["ms_per_step_plain"], rel_tol=1e-9)
+        assert math.isclose(r["particle_steps_per_s"], r["particles_plain"] * 1e3 / r["ms_per_step_plain"],
+                            rel_tol=1e-9)
+        # both runs start from the same state and take the same steps (rain is seeded): same live count
+        assert r["particles_plain"] == r["particles"]
+        assert _finite_pos(r["ms_per_step_plain_batched"])
         m = r["memory"]
         assert m["allocated_bytes"] == m["particle_array_bytes"] + m["grid_array_bytes"] \
             == m["field_bytes"] + m["scratch_bytes"]
