@@ -90,3 +90,39 @@ def test_third_party_law_package_is_selected_from_a_config(glaze_cli):
     _, m0 = ice_positions(base)
     _, m1 = ice_positions(sim)
     assert m1.sum() > 0 and abs(m1.sum() / m0.sum() - 1.0) > 0.05
+
+
+def test_preview_and_ledger_observers_write_files(tmp_path):
+    doc = small_branch(steps=40)
+    doc["observers"] = [
+        {"name": "ice_preview", "params": {"every": 20, "directory": str(tmp_path / "png"), "prefix": "b"}},
+        {"name": "ice_ledger", "params": {"every": 10, "csv": str(tmp_path / "ledger.csv")}},
+    ]
+    sim = simulate(doc)
+    summary = sim.run(progress=False)
+    pngs = sorted(p.name for p in (tmp_path / "png").glob("*.png"))
+    assert pngs == ["b_000000.png", "b_000020.png", "b_000040.png", "b_montage.png"]
+    assert all((tmp_path / "png" / p).stat().st_size > 5000 for p in pngs)
+    rows = (tmp_path / "ledger.csv").read_text().splitlines()
+    assert rows[0].startswith("step,time_s,emitted_kg,liquid_kg,ice_kg,removed_kg,residual_kg") and len(rows) == 6
+    assert abs(summary["ledger.max_abs_residual_kg"]) < 1e-9
+
+
+def test_rain_warms_into_water_with_the_thermal_exchange(device):
+    """exchange/fourier (glaze_thermal) + freeze: a free supercooled drop in +2 °C air becomes WATER
+    once its temperature passes T_m, and ice melts there."""
+    r_d = 5e-4
+    sim = (SceneBuilderAPI(dt=0.05, steps=0, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(4, r_d)
+           .scene("placed", T_air=275.15, positions=[(0.006, 0.006, 0.006), (0.01, 0.01, 0.01)],
+                  phases=["supercooled", "ice"], temperatures=[268.15, 268.15])
+           .stage("exchange", "fourier").stage("freeze", "heat_balance").build())
+    seen = []
+    for _ in range(400):
+        sim.step()
+        seen.append(sim.state.live_particles("particle_phase").copy())
+    seen = np.asarray(seen)
+    T = sim.state.live_particles("particle_T")
+    assert seen[0, 0] == 0 and seen[-1, 0] == 1 and T[0] > 273.15  # supercooled -> water
+    assert seen[-1, 1] == 1  # the ice warmed to T_m, took up m·L_f and melted
+    assert (seen[:, 1] == 2).sum() > 10  # ... but only after holding at T_m for a while
