@@ -153,3 +153,17 @@ def test_cli_bench_rejects_unknown_scene(glaze_cli, tmp_path):
     assert res.returncode == 2
     assert "dam_brake" in res.stderr and "paper_branch" in res.stderr
     assert not (tmp_path / "b").exists()
+
+
+def test_summarize_prints_the_bench_table(quick_result, capsys):
+    import importlib.util
+
+    _, out = quick_result
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "summarize.py"
+    spec = importlib.util.spec_from_file_location("glaze_bench_summarize", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "glaze bench on cpu" in text and "dam_break_sorted" in text and "target:" in text
+    assert mod.main([str(out / "nothing-here")]) == 1
