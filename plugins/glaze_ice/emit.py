@@ -9,7 +9,9 @@ Every substep, on the device:
    within a few drop masses at every time, with no shot noise in the drop count.
 2. ``emit_drops`` (one thread per possible drop): draws D from the flux distribution
    N(D)·v(D) by inverse CDF (a table built at assembly), a position on the emitter, the
-   velocity (wind + Atlas fall speed downwards), splits the drop into particles and
+   velocity (wind + Atlas fall speed downwards) — the drop is placed below the emitter along
+   its velocity by a random fraction of the substep's travel, capped at one cell so that no
+   drop jumps past the advect stage's collision test into an object —, splits it into particles and
    appends them at ``atomic_add(particle_count, n)``; slots past the capacity are not
    written, their mass is tallied and the overflow flag is raised.
 3. ``finish_emission`` (one thread): clamps the count to the capacity, advances the step
@@ -133,7 +135,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
                serial: wp.array(dtype=wp.int32), seed: int, max_drops: int, quasi: int,
                table: wp.array(dtype=wp.float32), emin: wp.vec3, emax: wp.vec3, wind: wp.vec3, dt: float,
                rho: float, r_d: float, paper_rule: int, paper_mass: float, max_per_drop: int, T_rain: float,
-               capacity: int, count: wp.array(dtype=wp.int32),
+               capacity: int, max_offset: float, count: wp.array(dtype=wp.int32),
                x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                account: wp.array(dtype=wp.float64), tallies: wp.array(dtype=wp.float64),
@@ -160,7 +162,14 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
     vel = wind + wp.vec3(0.0, -atlas(D), 0.0)
     frac = wp.randf(state)
     centre = wp.vec3(emin[0] + ux * (emax[0] - emin[0]), emax[1], emin[2] + wp.randf(state) * (emax[2] - emin[2]))
-    centre = centre + vel * (frac * dt)
+    # spread the drops below the emitter as if they had crossed it during the substep, but by at
+    # most one cell: a longer jump would skip the collision test of the advect stage (a drop
+    # born inside an object just below the emitter)
+    travel = wp.length(vel) * dt
+    if travel > max_offset:
+        centre = centre + vel * (frac * dt * max_offset / travel)
+    else:
+        centre = centre + vel * (frac * dt)
     ratio = D * D * D / (8.0 * r_d * r_d * r_d)
     n = int(0)
     m_p = float(0.0)
@@ -320,7 +329,7 @@ class MarshallPalmerRain(Stage):
                   inputs=[self.n_drops, self.counter, self.serial, self.seed, self.max_drops,
                           int(p.sampling == "quasi"), self.table, wp.vec3(*self.emin), wp.vec3(*self.emax),
                           wp.vec3(*self.wind), dt, self.rho, self.ctx.particle_radius, int(self.mass_rule == "paper"),
-                          self.paper_mass, p.max_particles_per_drop, self.T_rain, state.capacity,
+                          self.paper_mass, p.max_particles_per_drop, self.T_rain, state.capacity, self.ctx.grid.cell_size,
                           state.particle_count, state.particle_x, state.particle_v, state.particle_T,
                           state.particle_phase, state.particle_mass, self.account, self.tallies, self.overflow],
                   device=dev)

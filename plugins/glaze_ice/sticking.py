@@ -39,7 +39,9 @@ substep of a particle that was wet then and is wet now (``particle_anchor`` keep
 position; the compactor carries it along). With ``liquid_push`` > 0 overlapping liquid particles are also pushed
 apart (each by half the overlap): without a pressure solve (``advect/ballistic``) water
 then spreads as a film instead of collapsing onto one point. Each pass writes to scratch
-arrays, so no thread reads a position another thread is writing.
+arrays, so no thread reads a position another thread is writing. A wet particle (within ``wet_distance``·2·r_d of a fixed one) also loses any velocity
+toward its nearest fixed particle: the adhesion holds it, it never drives it into the surface
+at the next advection.
 
 A law is a ``@wp.func`` ``law(d: wp.vec3, kappa: float, length: float) -> wp.vec3`` [N]; a
 plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_func``.
@@ -247,6 +249,8 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     corr = wp.vec3(0.0)
     corr_liquid = wp.vec3(0.0)
     wet = int(0)
+    nearest2 = float(1.0e30)
+    nearest_n = wp.vec3(0.0)
     for o in range(27):
         cc = c + cube_offset(o)
         if in_grid(cc, nx, ny, nz):
@@ -254,8 +258,12 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
             while j >= 0:
                 if is_fixed(phase[j]):
                     d = xi - x[j]
-                    if wp.dot(d, d) < wet2:
+                    dd = wp.dot(d, d)
+                    if dd < wet2:
                         wet = 1
+                        if dd < nearest2 and dd > 0.0:
+                            nearest2 = dd
+                            nearest_n = d / wp.sqrt(dd)
                     dist = wp.length(d)
                     if dist < contact:
                         nrm = wp.vec3(0.0, 1.0, 0.0)
@@ -280,6 +288,13 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     vi = v[i]
     if wet != 0:
         vi = vi * keep
+        # adhesion holds a wet particle, it never drives it into the surface: no velocity toward
+        # the nearest fixed particle survives (the next advect would carry it inside)
+        if planar != 0:
+            nearest_n = wp.vec3(nearest_n[0], nearest_n[1], 0.0)
+        vn0 = wp.dot(vi, nearest_n)
+        if vn0 < 0.0:
+            vi = vi - vn0 * nearest_n
     lc = wp.length(corr)
     xi = xi + liquid_push * corr_liquid
     if lc > 0.0:
