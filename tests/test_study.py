@@ -85,7 +85,7 @@ def test_extremes_matrix_quick():
     assert len(cells) >= 15
     statuses = {c.status for c in cells}
     assert statuses <= {"completed", "clean_error", "failure"}
-    failures = [(c.axis, c.value, c.message) for c in cells if c.status == "failure" and (c.axis, c.value) not in KNOWN]
+    failures = [(c.axis, c.value, c.message) for c in cells if c.status == "failure"]
     assert not failures, failures
     by = {(c.axis, c.value): c for c in cells}
     refused = by[("dt [s]", "1")]
@@ -96,16 +96,13 @@ def test_extremes_matrix_quick():
     assert by[("particles", "0")].particles == 0 and by[("particles", "1")].particles == 1
 
 
-# Cells that fail for a reason outside bench/study, each with its own test below (remove once fixed).
-KNOWN = {("dt [s] + substeps", "1 / 100")}
-
-
-@pytest.mark.xfail(strict=True, reason="emit/marshall_palmer moves a new drop by vel*(frac*dt) from the emitter top "
-                                       "without a collision test: at 10 ms substeps drops are born inside the branch")
 def test_rain_is_not_born_inside_the_branch_at_10ms_substeps():
+    """Regression: the emitter once moved a new drop by vel·frac·dt from the emitter top without a collision
+    test, so at 10 ms substeps drops were born inside the branch (found by the matrix; fixed in emit)."""
     c = next(c for c in study.extremes_cells(quick=True) if (c.axis, c.value) == ("dt [s] + substeps", "1 / 100"))
     study.run_cell(c, "cpu")
     assert c.status == "completed", c.message
+    assert c.checks["liquid_inside_solid"] == 0
 
 
 def test_full_matrix_refuses_the_cpu(tmp_path):
