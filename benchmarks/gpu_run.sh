@@ -26,6 +26,10 @@ if ! python3 -c "from glaze_core.plugins import default_registry as r; assert ('
     echo "glaze's built-in plugins are not registered: pip install -e . (or carry glaze.egg-info)"; exit 2; }
 fi
 python3 -c "import warp as wp; wp.init(); print('devices:', [str(d) + ' ' + d.name for d in wp.get_devices()])" 2>&1 | tail -1
+if command -v nvidia-smi >/dev/null 2>&1; then   # the card, driver and clocks beside the numbers
+  nvidia-smi --query-gpu=name,driver_version,memory.total,clocks.max.sm,clocks.max.mem,power.limit \
+    --format=csv >"$OUT/gpu.csv" 2>&1 && cat "$OUT/gpu.csv"
+fi
 for part in $PARTS; do
   case $part in
     bench)    cmd=(python3 -m glaze_core.bench --out "$OUT/bench") ;;
