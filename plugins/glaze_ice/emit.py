@@ -270,7 +270,8 @@ class MarshallPalmerRain(Stage):
         if np.any(emax[[0, 2]] < emin[[0, 2]]):
             raise ValueError("emitter_max must not be below emitter_min in x and z")
         if emax[1] < lo[1] or emax[1] > hi[1]:
-            raise ValueError(f"emitter top y = {emax[1]} m lies outside the domain [{lo[1]}, {hi[1]}] m")
+            raise ValueError(f"emitter_max: the emitter top y = {emax[1]} m lies outside the domain "
+                             f"[{lo[1]}, {hi[1]}] m")
         self.emin, self.emax = emin, emax
         self.area = float((emax[0] - emin[0]) * (emax[2] - emin[2]))
         if self.area <= 0.0 and self.rain_rate > 0.0:
