@@ -8,6 +8,7 @@
 # after each scene / problem / matrix cell, so a part stopped by its limit keeps what it finished. A machine
 # that allows 10 minutes per command runs one part per command:
 #   bash benchmarks/gpu_run.sh results bench; bash benchmarks/gpu_run.sh results study; ... extremes
+# The matrix resumes: run the extremes part again after its limit and it runs only the cells not yet saved.
 # The last thing printed is the short table of everything found under OUT (benchmarks/summarize.py).
 set -u
 cd "$(dirname "$0")/.."
@@ -34,7 +35,7 @@ for part in $PARTS; do
   case $part in
     bench)    cmd=(python3 -m glaze_core.bench --out "$OUT/bench") ;;
     study)    cmd=(python3 -m glaze_core.study --out "$OUT/study") ;;
-    extremes) cmd=(python3 -m glaze_core.study --extremes --out "$OUT/extremes") ;;
+    extremes) cmd=(python3 -m glaze_core.study --extremes --resume --out "$OUT/extremes") ;;
     *) echo "unknown part $part (bench, study, extremes)"; exit 2 ;;
   esac
   echo "== $part: ${cmd[*]} ${EXTRA[*]} (limit ${LIMIT} s, log $OUT/$part.log)"

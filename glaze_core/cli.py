@@ -156,13 +156,14 @@ def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder fo
                                                  help="run each matrix cell in its own process "
                                                       "(default: on, off with --quick)"),
           max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
-          max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles")) -> None:
+          max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
+          resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
     """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
     from . import study as study_mod
 
     with user_errors():
         study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
-                           max_grid=max_grid, max_particles=max_particles)
+                           max_grid=max_grid, max_particles=max_particles, resume=resume)
 
 
 def main() -> None:

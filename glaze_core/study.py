@@ -591,13 +591,19 @@ def run_cell_isolated(cell: Cell, device: str, timeout_s: float) -> Cell:
 
 def run_extremes(device: str, quick: bool, isolate: bool, timeout_s: float = 600.0, log=print,
                  on_cell: Callable[[list[Cell]], None] | None = None, max_grid: int | None = None,
-                 max_particles: int | None = None) -> list[Cell]:
+                 max_particles: int | None = None, done: list[Cell] | None = None) -> list[Cell]:
     """Every cell of the matrix in turn (``on_cell(cells_so_far)`` after each, e.g. to save partial results);
-    cells beyond ``max_grid`` cells per axis or ``max_particles`` particles are left out (a CPU run)."""
+    cells beyond ``max_grid`` cells per axis or ``max_particles`` particles are left out (a CPU run); cells
+    in ``done`` (an earlier, interrupted run of the same matrix) are kept and not run again."""
     cells = []
+    previous = {(c.axis, c.value, c.scene): c for c in (done or [])}
     for c in extremes_cells(quick):
         if (max_grid is not None and c.params.get("n", 0) > max_grid) or \
                 (max_particles is not None and c.params.get("particles", 0) > max_particles):
+            continue
+        key = (c.axis, c.value, c.scene)
+        if key in previous and previous[key].params == c.params and previous[key].status:
+            cells.append(previous[key])
             continue
         c = run_cell_isolated(c, device, timeout_s) if isolate else run_cell(c, device)
         ms = f"{c.ms_per_step:.2f} ms/step" if c.ms_per_step is not None else ""
@@ -658,7 +664,7 @@ def _f(v, spec=".4g"):
 
 def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems: tuple[str, ...] | None = None,
               extremes: bool = False, isolate: bool | None = None, log=print, command: str = "",
-              max_grid: int | None = None, max_particles: int | None = None) -> dict:
+              max_grid: int | None = None, max_particles: int | None = None, resume: bool = False) -> dict:
     """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs."""
     import warp as wp
 
@@ -688,8 +694,17 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
             return md
 
         result["max_grid"], result["max_particles"] = max_grid, max_particles
+        done = None
+        if resume and (out_dir / "extremes.json").is_file():
+            try:
+                old = json.loads((out_dir / "extremes.json").read_text())
+                if old.get("device") == result["device"] and old.get("quick") == quick:
+                    done = [Cell(**c) for c in old.get("cells", [])]
+                    log(f"  resuming: {len(done)} cells of {out_dir / 'extremes.json'} kept")
+            except (ValueError, TypeError) as exc:
+                log(f"  not resuming ({exc})")
         cells = run_extremes(str(dev), quick, iso, log=log, on_cell=save, max_grid=max_grid,
-                             max_particles=max_particles)
+                             max_particles=max_particles, done=done)
         md = save(cells)
         log(f"wrote {out_dir / 'extremes.json'} and {out_dir / 'extremes.md'}")
         log(md.split("\n")[2])
@@ -727,12 +742,12 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
 
 def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str | None = None,
              extremes: bool = False, isolate: bool | None = None, log=print, command: str | None = None,
-             max_grid: int | None = None, max_particles: int | None = None) -> dict:
+             max_grid: int | None = None, max_particles: int | None = None, resume: bool = False) -> dict:
     names = tuple(p for p in problems.replace(" ", "").split(",") if p) if problems else None
     if command is None:
         command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
     return run_study(out, device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
-                     command=command, max_grid=max_grid, max_particles=max_particles)
+                     command=command, max_grid=max_grid, max_particles=max_particles, resume=resume)
 
 
 def main(argv=None) -> int:
@@ -750,10 +765,11 @@ def main(argv=None) -> int:
     ap.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=None)
     ap.add_argument("--max-grid", type=int, default=None)
     ap.add_argument("--max-particles", type=int, default=None)
+    ap.add_argument("--resume", action="store_true")
     a = ap.parse_args(argv)
     try:
         cli_main(a.out, quick=a.quick, device=a.device, problems=a.problems, extremes=a.extremes, isolate=a.isolate,
-                 max_grid=a.max_grid, max_particles=a.max_particles,
+                 max_grid=a.max_grid, max_particles=a.max_particles, resume=a.resume,
                  command="python -m glaze_core.study " + " ".join(sys.argv[1:] if argv is None else argv))
     except GlazeError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -136,3 +136,19 @@ def test_cli_extremes_writes_matrix(glaze_cli, tmp_path, flag):
     data = json.loads((tmp_path / "e" / "extremes.json").read_text())
     assert {c["status"] for c in data["cells"]} <= {"completed", "clean_error", "failure"}
     assert "completed" in res.stdout.strip().splitlines()[-1]
+
+
+def test_extremes_resume_keeps_saved_cells(tmp_path):
+    out = tmp_path / "e"
+    first = study.run_study(out, device="cpu", quick=True, extremes=True, isolate=False, log=lambda *_: None)
+    n = len(first["cells"])
+    saved = json.loads((out / "extremes.json").read_text())
+    saved["cells"] = saved["cells"][:3]
+    for c in saved["cells"]:
+        c["message"] = "kept from the earlier run"
+    (out / "extremes.json").write_text(json.dumps(saved))
+    again = study.run_study(out, device="cpu", quick=True, extremes=True, isolate=False, resume=True,
+                            log=lambda *_: None)
+    assert len(again["cells"]) == n
+    assert [c["message"] for c in again["cells"][:3]] == ["kept from the earlier run"] * 3
+    assert all(c["message"] != "kept from the earlier run" for c in again["cells"][3:])
