@@ -104,11 +104,26 @@ def test_wind_scene_puts_more_ice_windward():
     assert windward > 1.5 * leeward
 
 
-def test_icicle_scene_freezes_downstream_in_warm_air():
-    """Air at +2 °C (paper Fig. 9): the rain does not freeze where it lands on the upper part of the
-    branch, it runs down and freezes on the lower part (evaporative cooling, Qs + Qi < 0); the lowest
-    ice relative to the branch's underside is reported (icicles proper do not form, docs/ice.md)."""
-    doc = scene("icicles/icicles.toml", steps=5000, check_every=500)
+def test_icicles_hang_below_the_twig_in_warm_air():
+    """Air at +2 °C (paper Fig. 9), 3-D twig: water runs round the twig, hangs from its underside and
+    freezes there (evaporative cooling, Qs + Qi < 0), so ice grows below the twig (reported length)."""
+    doc = scene("icicles/icicles.toml", steps=2000, check_every=500)
+    sim = simulate(doc)
+    sim.run(progress=False)
+    x, m = ice_positions(sim)
+    st = sim.state
+    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    length = float(solid[:, 1].min() - x[:, 1].min())
+    below = m[x[:, 1] < solid[:, 1].min()].sum()
+    print(f"icicle scene: ice reaches {1e3 * length:.1f} mm below the twig's lowest particle, "
+          f"{1e3 * below:.3f} g of {1e3 * m.sum():.3f} g of ice below it")
+    assert length > 0.005 and below > 0.2 * m.sum()
+
+
+def test_warm_air_water_freezes_downslope():
+    """Air at +2 °C, 2-D sloping branch: the rain does not freeze where it lands on the upper part of
+    the branch, it runs down and freezes on the lower part (paper Fig. 9's description)."""
+    doc = scene("icicles/icicles_slope.toml", steps=5000, check_every=500)
     sim = simulate(doc)
     sim.run(progress=False)
     x, m = ice_positions(sim)
@@ -181,7 +196,7 @@ def test_each_swappable_law_changes_the_result():
 
 def test_example_scenes_validate(glaze_cli):
     for name in ("branch/branch.toml", "branch/branch_flip.toml", "branch/fork.toml", "branch/twig_mesh.toml",
-                 "icicles/icicles.toml", "wind/wind.toml",
+                 "icicles/icicles.toml", "icicles/icicles_slope.toml", "wind/wind.toml",
                  "cylinder/cylinder.toml"):
         r = glaze_cli("validate", str(EXAMPLES / name))
         assert r.returncode == 0, (name, r.stdout, r.stderr)
