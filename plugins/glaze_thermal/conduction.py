@@ -64,6 +64,25 @@ class ExplicitParams(ConductionParams):
 
 
 THETA_MIN = wp.constant(0.01)
+SHARDS = wp.constant(256)
+
+
+@wp.func
+def add_to_shard(part: wp.array2d(dtype=wp.float64), row: int, i: int, j: int, k: int, ny: int, nz: int,
+                 value: wp.float64):
+    """Atomic add of a dot-product term into one of SHARDS partial sums of ``row``.
+
+    Neighbouring threads hit different addresses, so a reduction over millions of cells
+    does not serialise on one atomic; ``fold_shards`` adds the partials up afterwards."""
+    wp.atomic_add(part, row, ((i * ny + j) * nz + k) % SHARDS, value)
+
+
+@wp.kernel
+def fold_shards(part: wp.array2d(dtype=wp.float64), row: int, scal: wp.array(dtype=wp.float64), slot: int):
+    """scal[slot] += Σ part[row, :], and clear the partials for the next reduction."""
+    s = wp.tid()
+    wp.atomic_add(scal, slot, part[row, s])
+    part[row, s] = wp.float64(0.0)
 
 
 @wp.func
@@ -132,7 +151,7 @@ def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), 
             subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int, T_wall: float,
             delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
             z: wp.array3d(dtype=wp.float32), p: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
-            scal: wp.array(dtype=wp.float64)):
+            part: wp.array2d(dtype=wp.float64)):
     i, j, k = wp.tid()
     theta = theta_now[0]
     delta[i, j, k] = 0.0
@@ -150,7 +169,7 @@ def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), 
     zi = b / dg
     z[i, j, k] = zi
     p[i, j, k] = zi
-    wp.atomic_add(scal, 0, wp.float64(b) * wp.float64(zi))
+    add_to_shard(part, 0, i, j, k, T.shape[1], T.shape[2], wp.float64(b) * wp.float64(zi))
 
 
 @wp.kernel
@@ -177,7 +196,7 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 @wp.kernel
 def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
              subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int,
-             Ap: wp.array3d(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
+             Ap: wp.array3d(dtype=wp.float32), part: wp.array2d(dtype=wp.float64)):
     i, j, k = wp.tid()
     theta = theta_now[0]
     if fixed[i, j, k] != wp.uint8(0):
@@ -186,13 +205,13 @@ def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
     nd = neighbour_sum(p, i, j, k, held, 0.0, 1, fixed, phi, subcell)
     v = p[i, j, k] - theta * s * nd[0]
     Ap[i, j, k] = v
-    wp.atomic_add(scal, 1, wp.float64(p[i, j, k]) * wp.float64(v))
+    add_to_shard(part, 1, i, j, k, p.shape[1], p.shape[2], wp.float64(p[i, j, k]) * wp.float64(v))
 
 
 @wp.kernel
 def cg_update(p: wp.array3d(dtype=wp.float32), Ap: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
               delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32), z: wp.array3d(dtype=wp.float32),
-              scal: wp.array(dtype=wp.float64)):
+              scal: wp.array(dtype=wp.float64), part: wp.array2d(dtype=wp.float64)):
     i, j, k = wp.tid()
     pap = scal[1]
     if pap <= wp.float64(0.0):
@@ -203,7 +222,7 @@ def cg_update(p: wp.array3d(dtype=wp.float32), Ap: wp.array3d(dtype=wp.float32),
     r[i, j, k] = ri
     zi = ri / diag[i, j, k]
     z[i, j, k] = zi
-    wp.atomic_add(scal, 2, wp.float64(ri) * wp.float64(zi))
+    add_to_shard(part, 2, i, j, k, r.shape[1], r.shape[2], wp.float64(ri) * wp.float64(zi))
 
 
 @wp.kernel
@@ -288,6 +307,7 @@ class _ThetaConduction(_Conduction):
         dev, shape = self.ctx.device, self.ctx.grid.shape
         self._work = {n: wp.zeros(shape, dtype=wp.float32, device=dev) for n in ("delta", "r", "z", "p", "Ap", "diag")}
         self.scal = wp.zeros(4, dtype=wp.float64, device=dev)
+        self.part = wp.zeros((3, int(SHARDS)), dtype=wp.float64, device=dev)
         self.active = wp.zeros(1, dtype=wp.int32, device=dev)
         self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
         self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
@@ -304,18 +324,21 @@ class _ThetaConduction(_Conduction):
                   device=dev)
         self.scal.zero_()
         wp.launch(cg_init, dim=shape, inputs=[T, fixed, self.phi(state), self.subcell, self.s, th, self.held, self.params.wall_temperature,
-                                              w["delta"], w["r"], w["z"], w["p"], w["diag"], self.scal], device=dev)
+                                              w["delta"], w["r"], w["z"], w["p"], w["diag"], self.part], device=dev)
+        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 0, self.scal, 0], device=dev)
         wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.abs2], device=dev)
         wp.capture_while(self.active, self._iterate, fixed=fixed, phi=self.phi(state))
         wp.launch(add_increment, dim=shape, inputs=[T, w["delta"]], device=dev)
 
     def _iterate(self, fixed, phi) -> None:
-        """One preconditioned CG iteration (4 launches)."""
+        """One preconditioned CG iteration (6 launches; each dot product is a sharded atomic sum and a fold)."""
         w, dev, shape, th = self._work, self.ctx.device, self.ctx.grid.shape, self.theta_now
         wp.launch(cg_apply, dim=shape, inputs=[w["p"], fixed, phi, self.subcell, self.s, th, self.held, w["Ap"],
-                                               self.scal], device=dev)
-        wp.launch(cg_update, dim=shape, inputs=[w["p"], w["Ap"], w["diag"], w["delta"], w["r"], w["z"], self.scal],
-                  device=dev)
+                                               self.part], device=dev)
+        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 1, self.scal, 1], device=dev)
+        wp.launch(cg_update, dim=shape, inputs=[w["p"], w["Ap"], w["diag"], w["delta"], w["r"], w["z"], self.scal,
+                                                self.part], device=dev)
+        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 2, self.scal, 2], device=dev)
         wp.launch(cg_direction, dim=shape, inputs=[w["z"], w["p"], self.scal], device=dev)
         wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
                                           self.params.max_iterations], device=dev)
