@@ -73,8 +73,10 @@ def add_to_shard(part: wp.array2d(dtype=wp.float64), row: int, i: int, j: int, k
     """Atomic add of a dot-product term into one of SHARDS partial sums of ``row``.
 
     Neighbouring threads hit different addresses, so a reduction over millions of cells
-    does not serialise on one atomic; ``fold_shards`` adds the partials up afterwards."""
-    wp.atomic_add(part, row, ((i * ny + j) * nz + k) % SHARDS, value)
+    does not serialise on one atomic; ``fold_shards`` adds the partials up afterwards. Zero
+    terms (uniform regions, held cells) issue no atomic at all."""
+    if value != wp.float64(0.0):
+        wp.atomic_add(part, row, ((i * ny + j) * nz + k) % SHARDS, value)
 
 
 @wp.kernel
