@@ -34,9 +34,6 @@ class DiscScene(SceneBuilder):
     def centre(self, grid) -> np.ndarray:
         return np.asarray(grid.origin) + 0.5 * np.asarray(grid.extent)
 
-    def facts(self) -> dict:
-        return {"disc_radius": self.params.radius}
-
     def particle_positions(self, grid) -> np.ndarray:
         """Vogel (sunflower) spiral: deterministic, near-uniform samples of the disc [m], shape (n, 3)."""
         n = self.params.particles
