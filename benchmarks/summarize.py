@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def main(argv=None) -> int:
-    from glaze_core.bench import short_table
+    from glaze_lab.bench import short_table
 
     folder = Path((argv or sys.argv[1:] or ["results"])[0])
     found = False

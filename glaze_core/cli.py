@@ -1,4 +1,4 @@
-"""The ``glaze`` command line: run, validate, schema, plugins.
+"""The ``glaze`` command line: run, validate, schema, plugins (plugins add more: ``glaze_commands``).
 
 User errors (bad config, unknown plugin, failing plugin import) print one message per
 problem, naming the file and field or the plugin, and exit with status 2; nothing is
@@ -125,49 +125,18 @@ def plugins() -> None:
     out.print(table)
 
 
-@app.command()
-def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder for bench.json and bench.md"),
-          quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
-          device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-          scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
-                                                          "scale_grid, particle_order (default: all)"),
-          sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
-          particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
-          n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),
-          steps: Optional[int] = typer.Option(None, help="timed steps per scene (median reported)"),
-          warmup: Optional[int] = typer.Option(None, help="untimed steps first"),
-          no_peer: bool = typer.Option(False, "--no-peer", help="do not time Warp's APIC fluid example")) -> None:
-    """Time the benchmark scenes: ms per step and per stage, throughput, memory, bandwidth, a peer."""
-    from . import bench as bench_mod
-
-    with user_errors():
-        bench_mod.cli_main(out, quick=quick, device=device, scenes=scenes, sizes=sizes, particles=particles, n=n,
-                           steps=steps, warmup=warmup, peer=not no_peer, log=print)
-
-
-@app.command()
-def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder for study/extremes JSON, Markdown, PNGs"),
-          quick: bool = typer.Option(False, "--quick", help="tiny versions (a few minutes on a CPU)"),
-          device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-          problems: Optional[str] = typer.Option(None, help="comma list of disc, dam_break, cylinder, laws "
-                                                            "(default: all)"),
-          extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
-          isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
-                                                 help="run each matrix cell in its own process "
-                                                      "(default: on, off with --quick)"),
-          max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
-          max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
-          resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
-    """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
-    from . import study as study_mod
-
-    with user_errors():
-        study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
-                           max_grid=max_grid, max_particles=max_particles, resume=resume)
+def add_plugin_commands(registry=None) -> None:
+    """Let every plugin add its subcommands (``glaze_commands`` hook), once per process."""
+    if getattr(app, "_glaze_plugin_commands", False):
+        return
+    reg = registry or default_registry()
+    reg.pm.hook.glaze_commands(app=app)
+    app._glaze_plugin_commands = True
 
 
 def main() -> None:
     try:
+        add_plugin_commands()
         app()
     except GlazeError as exc:  # raised outside a command (registry load in a callback)
         err.print(f"error: {exc}")

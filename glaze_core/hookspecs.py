@@ -55,3 +55,14 @@ def glaze_scenes():
 
     ``glaze run NAME`` runs a shipped scene; ``glaze run`` with no argument runs ``default``.
     """
+
+
+@hookspec
+def glaze_commands(app):
+    """Add subcommands to the ``glaze`` command line.
+
+    ``app`` is the core's :class:`typer.Typer`; a plugin calls ``app.command()(fn)`` or
+    ``app.add_typer(...)`` on it. Called once, when the command line starts, so that the
+    core never imports a tool package (``glaze_lab`` adds ``bench`` and ``study`` this way).
+    Pattern: datasette's ``register_commands(cli)``.
+    """

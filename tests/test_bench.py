@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from glaze_core import bench, simulate
+from glaze_core import simulate
+from glaze_lab import bench
 from glaze_core.errors import GlazeError
 
 

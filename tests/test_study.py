@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from glaze_core import study
+from glaze_lab import study
 
 
 def _ok(trials):

@@ -408,7 +408,7 @@ def _live(sim) -> int:
 
 def _finite(sim) -> tuple[bool, str]:
     """(True, '') if the between-step checks pass (finite fields, no stage flagging a problem), else the message."""
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
     try:
         if hasattr(sim, "check"):
@@ -434,7 +434,7 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
     """Time one scene (synchronised per stage, then plain) and measure its memory and particle bandwidth."""
     import warp as wp
 
-    from .runner import simulate
+    from glaze_core.runner import simulate
 
     tracker = _tracker()
     row: dict[str, Any] = {"scene": scene.name, "description": scene.description, "series": scene.series,
@@ -528,7 +528,7 @@ def _plain_run(scene: BenchScene, warmup: int, steps: int, graph: bool):
     """Per-step wall times [s] of a run without stage timing (CUDA graph if ``graph`` and on CUDA)."""
     import warp as wp
 
-    from .runner import simulate
+    from glaze_core.runner import simulate
 
     doc = copy.deepcopy(scene.doc)
     doc["simulation"].update(timing=False, cuda_graph=graph, steps=warmup + steps)
@@ -663,7 +663,7 @@ def run_bench(opt: BenchOptions, out_dir: Path | None = None, log=print, command
     """Run every scene of ``opt`` and the peer; write ``bench.json`` and ``bench.md`` to ``out_dir``."""
     import warp as wp
 
-    from .devices import resolve_device
+    from glaze_core.devices import resolve_device
 
     dev = resolve_device(opt.device)
     result: dict[str, Any] = {"command": command, "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -925,7 +925,7 @@ def _json_default(v):
 
 
 def _int_list(text: str | None, what: str) -> tuple[int, ...] | None:
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
     if text is None:
         return None
@@ -943,7 +943,7 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
              steps: int | None = None, warmup: int | None = None, peer: bool = True, log=print,
              command: str | None = None) -> dict:
     """``glaze bench``: options as the command line gives them; writes ``out/bench.{json,md}``, prints a table."""
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
     kw: dict[str, Any] = {"device": device, "peer": peer}
     if scenes:
@@ -963,7 +963,7 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
                 raise GlazeError(f"--{name}: must be {'≥ 0' if name == 'warmup' else '≥ 1'}, got {val}")
             kw[name] = val
     if not quick and n is None and sizes is None and particles is None:
-        from .devices import resolve_device
+        from glaze_core.devices import resolve_device
 
         if not resolve_device(device).is_cuda:
             raise GlazeError("the full-size benchmark (128³ cells, 4 M particles) is meant for a CUDA device and "
@@ -979,12 +979,12 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
 
 
 def main(argv=None) -> int:
-    """``python -m glaze_core.bench``: the same as ``glaze bench`` without typer (for bare GPU machines)."""
+    """``python -m glaze_lab.bench``: the same as ``glaze bench`` without typer (for bare GPU machines)."""
     import argparse
 
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
-    ap = argparse.ArgumentParser(prog="python -m glaze_core.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m glaze_lab.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("glaze-bench"))
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--device", default="auto")
@@ -999,7 +999,7 @@ def main(argv=None) -> int:
     try:
         cli_main(a.out, quick=a.quick, device=a.device, scenes=a.scenes, sizes=a.sizes, particles=a.particles, n=a.n,
                  steps=a.steps, warmup=a.warmup, peer=not a.no_peer,
-                 command="python -m glaze_core.bench " + " ".join(sys.argv[1:] if argv is None else argv))
+                 command="python -m glaze_lab.bench " + " ".join(sys.argv[1:] if argv is None else argv))
     except GlazeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -83,7 +83,7 @@ class Trial:
 
 def _timed_run(doc: dict):
     """Run a scene document with per-stage timing on; return (simulation, summary)."""
-    from .runner import simulate
+    from glaze_core.runner import simulate
 
     doc = copy.deepcopy(doc)
     doc["simulation"]["timing"] = True
@@ -97,7 +97,7 @@ def _timed_run(doc: dict):
 
 
 def disc_trials(device: str, quick: bool) -> list[Trial]:
-    from .config import read_document
+    from glaze_core.config import read_document
 
     val = _load_example("disc/validate.py", "glaze_disc_validate")
     docs = {"grid": read_document(EXAMPLES / "disc" / "grid.toml"),
@@ -157,7 +157,7 @@ def disc_trials(device: str, quick: bool) -> list[Trial]:
 
 
 def _fail(t: Trial, exc: BaseException) -> None:
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
     t.status = "clean_error" if isinstance(exc, GlazeError) else "failure"
     t.message = f"{type(exc).__name__}: {exc}"[:600]
@@ -167,7 +167,7 @@ def _fail(t: Trial, exc: BaseException) -> None:
 
 
 def dam_break_trials(device: str, quick: bool) -> list[Trial]:
-    from .config import read_document
+    from glaze_core.config import read_document
 
     pf = _load_example("dam_break/plot_front.py", "glaze_dam_break_plot_front")
     base_doc = read_document(EXAMPLES / "dam_break" / "dam_break.toml")
@@ -300,7 +300,7 @@ def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, sub
                 time_lapse: float = 1.0) -> tuple[dict, dict]:
     """A small glaze scene with every stage on (the bench's ``paper_branch`` at n³ cells), with the
     weather, dt, κ and laws set; returns the document and the branch geometry (centre, radius)."""
-    from .bench import paper_branch_scene
+    from glaze_lab.bench import paper_branch_scene
 
     sc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device)
     doc = sc.doc
@@ -460,7 +460,7 @@ def extremes_cells(quick: bool) -> list[Cell]:
 
 
 def _cube_doc(n: int, particles: int, steps: int, device: str) -> dict:
-    from .bench import cube_scene
+    from glaze_lab.bench import cube_scene
 
     if particles == 0:
         from glaze_flip.presets import flip_document
@@ -482,8 +482,8 @@ def run_cell(cell: Cell, device: str) -> Cell:
     """Run one matrix cell in this process and classify the outcome."""
     import warp as wp
 
-    from .errors import GlazeError, SimulationError
-    from .runner import simulate
+    from glaze_core.errors import GlazeError, SimulationError
+    from glaze_core.runner import simulate
 
     p = cell.params
     cell.steps = int(p["steps"])
@@ -566,7 +566,7 @@ def _geometry_checks(sim, geo, cell: Cell) -> str:
 
 CELL_SCRIPT = r"""
 import json, sys
-from glaze_core.study import Cell, run_cell
+from glaze_lab.study import Cell, run_cell
 c = Cell(**json.loads(sys.argv[1]))
 run_cell(c, sys.argv[2])
 print("CELL_JSON " + json.dumps(c.__dict__, default=str))
@@ -668,9 +668,9 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
     """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs."""
     import warp as wp
 
-    from .bench import clean_json, device_info
-    from .devices import resolve_device
-    from .errors import GlazeError
+    from glaze_lab.bench import clean_json, device_info
+    from glaze_core.devices import resolve_device
+    from glaze_core.errors import GlazeError
 
     dev = resolve_device(device)
     info = device_info(dev)
@@ -751,12 +751,12 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str
 
 
 def main(argv=None) -> int:
-    """``python -m glaze_core.study``: the same as ``glaze study`` without typer (for bare GPU machines)."""
+    """``python -m glaze_lab.study``: the same as ``glaze study`` without typer (for bare GPU machines)."""
     import argparse
 
-    from .errors import GlazeError
+    from glaze_core.errors import GlazeError
 
-    ap = argparse.ArgumentParser(prog="python -m glaze_core.study", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m glaze_lab.study", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("glaze-study"))
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--device", default="auto")
@@ -770,7 +770,7 @@ def main(argv=None) -> int:
     try:
         cli_main(a.out, quick=a.quick, device=a.device, problems=a.problems, extremes=a.extremes, isolate=a.isolate,
                  max_grid=a.max_grid, max_particles=a.max_particles, resume=a.resume,
-                 command="python -m glaze_core.study " + " ".join(sys.argv[1:] if argv is None else argv))
+                 command="python -m glaze_lab.study " + " ".join(sys.argv[1:] if argv is None else argv))
     except GlazeError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,60 @@
+"""glaze_lab: the tools above the engine and its plugins — ``glaze bench`` and ``glaze study``.
+
+The core knows nothing of this package: it is a plugin (entry point ``lab``) that adds its
+subcommands to the ``glaze`` command line through the ``glaze_commands`` hook.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from glaze_core import hookimpl
+
+
+@hookimpl
+def glaze_commands(app: typer.Typer) -> None:
+    """Add ``bench`` and ``study`` to the ``glaze`` command line."""
+    from glaze_core.cli import user_errors
+
+    @app.command()
+    def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder for bench.json and bench.md"),
+              quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
+              device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
+              scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
+                                                              "scale_grid, particle_order (default: all)"),
+              sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
+              particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
+              n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),
+              steps: Optional[int] = typer.Option(None, help="timed steps per scene (median reported)"),
+              warmup: Optional[int] = typer.Option(None, help="untimed steps first"),
+              no_peer: bool = typer.Option(False, "--no-peer", help="do not time Warp's APIC fluid example")) -> None:
+        """Time the benchmark scenes: ms per step and per stage, throughput, memory, bandwidth, a peer."""
+        from . import bench as bench_mod
+
+        with user_errors():
+            bench_mod.cli_main(out, quick=quick, device=device, scenes=scenes, sizes=sizes, particles=particles, n=n,
+                               steps=steps, warmup=warmup, peer=not no_peer, log=print)
+
+
+    @app.command()
+    def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder for study/extremes JSON, Markdown, PNGs"),
+              quick: bool = typer.Option(False, "--quick", help="tiny versions (a few minutes on a CPU)"),
+              device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
+              problems: Optional[str] = typer.Option(None, help="comma list of disc, dam_break, cylinder, laws "
+                                                                "(default: all)"),
+              extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
+              isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
+                                                     help="run each matrix cell in its own process "
+                                                          "(default: on, off with --quick)"),
+              max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
+              max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
+              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
+        """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
+        from . import study as study_mod
+
+        with user_errors():
+            study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
+                               max_grid=max_grid, max_particles=max_particles, resume=resume)
