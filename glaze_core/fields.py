@@ -11,6 +11,9 @@ Locations and the shape they give (grid ``(nx, ny, nz)``, particle store capacit
 - ``face_x`` / ``face_y`` / ``face_z``: ``(nx+1, ny, nz)`` / ``(nx, ny+1, nz)`` / ``(nx, ny, nz+1)``,
   the faces of a MAC grid normal to that axis.
 - ``global``: ``(1,)``, one value for the whole scene (a counter, an accumulator).
+
+A field that more than one plugin reads or writes (or that the core itself reads) is declared
+here in :data:`CORE_FIELDS`, so that no plugin depends on another one's declarations.
 """
 
 from __future__ import annotations
@@ -71,4 +74,12 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
               "1 where the cell temperature is a held (Dirichlet) boundary value, 0 where it evolves"),
     FieldSpec("cell_phi", "cell", wp.float32, "m",
               "signed distance to the surface where held temperatures apply: < 0 in free cells, > 0 in held ones"),
+    # Shared by several plugins (flip and ice write them; the core's particle store reads them), so declared here.
+    FieldSpec("particle_mass", "particle", wp.float32, "kg",
+              "mass a particle stands for (a rain particle carries a share of its drop; solids: rho*4/3*pi*r^3); "
+              "the particle store adds the mass of removed particles to particles_removed_mass"),
+    FieldSpec("particles_removed", "global", wp.int32, "1",
+              "particles removed from the store since the start of the run (left the domain, ...)"),
+    FieldSpec("particles_removed_mass", "global", wp.float32, "kg",
+              "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
 )

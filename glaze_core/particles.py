@@ -24,8 +24,8 @@ particle was marked (a device flag), so a step without removals costs one flag p
 one scan. Stage-private per-particle scratch arrays are *not* moved: keep per-particle
 data that must survive a step in declared fields.
 
-Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` hook; the
-``glaze_flip`` plugin does) — each shape (1,):
+Fields (declared by the core, ``glaze_core.fields.CORE_FIELDS``; a stage that removes
+particles lists them in its ``writes``) — each shape (1,):
 
 - ``particles_removed`` [1] int32: particles removed from the store since the start.
 - ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).
@@ -37,18 +37,9 @@ from typing import Any
 
 import warp as wp
 
-from .fields import FieldSpec
-
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
 MASS_FIELD = "particle_mass"
-
-STORE_FIELDS: tuple[FieldSpec, ...] = (
-    FieldSpec(REMOVED_COUNT, "global", wp.int32, "1",
-              "particles removed from the store since the start of the run (left the domain, ...)"),
-    FieldSpec(REMOVED_MASS, "global", wp.float32, "kg",
-              "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
-)
 
 
 @wp.func

@@ -156,7 +156,16 @@ class Registry:
 
     # -- lookups -------------------------------------------------------------------------
     def stage_owner(self, slot: str, name: str) -> str:
+        """Name of the plugin providing stage ``slot/name``."""
         return self._stage_owner[(slot, name)]
+
+    def builder_owner(self, name: str) -> str:
+        """Name of the plugin providing scene builder ``name``."""
+        return self._owner[("scene builder", name)]
+
+    def field_owner(self, name: str) -> str:
+        """Name of the plugin declaring field ``name`` (``"core"`` for the core's own)."""
+        return self._field_owner[name]
 
     def slots(self) -> dict[str, list[str]]:
         """slot -> sorted implementation names."""

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from glaze_core.fields import CORE_FIELDS, FieldSpec
+from glaze_core.fields import CORE_FIELDS
 from glaze_core.grid import Grid
-from glaze_core.particles import STORE_FIELDS, ParticleCompactor, remove_particle
+from glaze_core.particles import ParticleCompactor, remove_particle
 from glaze_core.state import State
 
 
@@ -19,10 +19,10 @@ def mark_every_third(count: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.in
 
 
 def make_state(device, capacity=50, with_mass=True):
-    specs = {f.name: f for f in CORE_FIELDS if f.location == "particle"}
-    specs.update({f.name: f for f in STORE_FIELDS})
-    if with_mass:
-        specs["particle_mass"] = FieldSpec("particle_mass", "particle", wp.float32, "kg", "test mass")
+    specs = {f.name: f for f in CORE_FIELDS
+             if f.location == "particle" or f.name.startswith("particles_removed")}
+    if not with_mass:
+        del specs["particle_mass"]
     return State(Grid((2, 2, 2), 1.0), capacity, specs, wp.get_device(device))
 
 

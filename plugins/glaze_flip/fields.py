@@ -12,7 +12,6 @@ from __future__ import annotations
 import warp as wp
 
 from glaze_core import FieldSpec
-from glaze_core.particles import STORE_FIELDS
 
 SOLID_FACE_MASS = wp.constant(-1.0)
 """Mark P2G writes into ``face_mass_*`` on solid faces (velocity 0), so M < 0 means solid, 0 empty, > 0 liquid."""
@@ -55,7 +54,6 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
     *(FieldSpec(f"particle_apic_c{c}", "particle", wp.vec3, "1/s",
                 f"APIC affine velocity: gradient ∇{c} of the {ax}-velocity component carried by each particle")
       for c, (_loc, ax) in _FACE.items()),
-    *STORE_FIELDS,
 )
 
 FACE_FIELDS = ("face_u", "face_v", "face_w")

@@ -7,8 +7,6 @@ import warp as wp
 from glaze_core import FieldSpec
 
 ICE_FIELDS = (
-    FieldSpec("particle_mass", "particle", wp.float32, "kg",
-              "mass a particle stands for (a rain particle carries a share of its drop; solids: rho*4/3*pi*r^3)"),
     FieldSpec("particle_cooling", "particle", wp.float32, "J/m^2",
               "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
               "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
