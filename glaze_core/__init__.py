@@ -2,7 +2,7 @@
 
 Public API for plugin authors and notebooks::
 
-    from glaze_core import hookimpl, Stage, StageParams, FieldSpec, SceneBuilder, Observer
+    from glaze_core import hookimpl, Stage, StageParams, FieldSpec, SceneBuilder, SceneFacts, Observer
     from glaze_core import SceneBuilderAPI, simulate, load_config
 """
 
@@ -13,6 +13,7 @@ quiet_warp()
 from .builder import SceneBuilderAPI  # noqa: E402
 from .config import SceneConfig, load_config  # noqa: E402
 from .errors import ConfigError, GlazeError, PluginError, SimulationError  # noqa: E402
+from .facts import SceneFacts  # noqa: E402
 from .fields import FieldSpec  # noqa: E402
 from .grid import Grid  # noqa: E402
 from .hookspecs import hookimpl, hookspec  # noqa: E402
@@ -26,6 +27,6 @@ from .state import State  # noqa: E402
 
 __all__ = [
     "ConfigError", "FieldSpec", "GlazeError", "Grid", "Material", "Materials", "Observer", "PluginError",
-    "SceneBuilder", "SceneBuilderAPI", "SceneConfig", "SimulationError", "Stage", "StageContext",
+    "SceneBuilder", "SceneBuilderAPI", "SceneConfig", "SceneFacts", "SimulationError", "Stage", "StageContext",
     "StageParams", "State", "StrictModel", "hookimpl", "hookspec", "load_config", "simulate",
 ]

@@ -17,7 +17,8 @@ from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
 from .devices import resolve_device
-from .errors import ConfigError
+from .errors import ConfigError, PluginError
+from .facts import SceneFacts
 from .grid import Grid
 from .observers import Observer
 from .plugins import Registry, default_registry
@@ -82,7 +83,12 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
         bparams = _validate_params(bcls.Params, config.scene.params, ("scene", "params"), problems)
         if bparams is not None:
             builder = bcls(bparams)
-            ctx = replace(ctx, scene=builder.facts())
+            facts = builder.facts()
+            if not isinstance(facts, SceneFacts):
+                raise PluginError(reg.builder_owner(builder.name), type(builder).__module__,
+                                  f"scene builder {builder.name!r}: facts() returned {type(facts).__name__}, "
+                                  "not a glaze_core.facts.SceneFacts")
+            ctx = replace(ctx, scene=facts)
 
     stages: list[Stage] = []
     slots = reg.slots()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+from .facts import SceneFacts
 from .model import StageParams
 from .stage import StageContext
 
@@ -14,7 +15,8 @@ class SceneBuilder:
     ``name`` selects it (``scene.builder``); ``Params`` validates ``scene.params``;
     ``provides`` lists the fields it initialises (they count as written before the first
     stage when the pipeline is checked); ``build`` fills them on the host, once.
-    ``facts(params)`` may publish numbers stages need (``StageContext.scene``).
+    ``facts()`` publishes the numbers stages need as a :class:`~glaze_core.facts.SceneFacts`
+    (``StageContext.scene``).
     """
 
     name: ClassVar[str] = ""
@@ -28,8 +30,9 @@ class SceneBuilder:
         """How many particles ``build`` places (checked against the capacity before allocation)."""
         return 0
 
-    def facts(self) -> dict:
-        return {}
+    def facts(self) -> SceneFacts:
+        """The scene facts of this scene (none by default)."""
+        return SceneFacts()
 
     def build(self, state, ctx: StageContext) -> None:
         raise NotImplementedError

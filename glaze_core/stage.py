@@ -23,10 +23,11 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import warp as wp
 
+from .facts import SceneFacts
 from .grid import Grid
 from .materials import Materials
 from .model import StageParams
@@ -38,8 +39,8 @@ class StageContext:
 
     ``dt``: the substep length [s] (fixed for the run); ``particle_radius`` [m];
     ``capacity``: particle-store slots; ``seed``: the run's base seed (a stage derives
-    its own stream from it and its index); ``scene``: free-form scene facts a builder
-    publishes (e.g. rain rate) for stages that need them.
+    its own stream from it and its index); ``scene``: the :class:`~glaze_core.facts.SceneFacts`
+    the scene builder publishes (rain rate, air temperature...) for stages that need them.
     """
 
     grid: Grid
@@ -50,7 +51,7 @@ class StageContext:
     materials: Materials
     seed: int
     index: int = 0
-    scene: dict[str, Any] = field(default_factory=dict)
+    scene: SceneFacts = field(default_factory=SceneFacts)
 
 
 class Stage:

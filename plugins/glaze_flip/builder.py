@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from glaze_core import SceneBuilder, StageParams
+from glaze_core import SceneBuilder, SceneFacts, StageParams
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 Vec3 = tuple[float, float, float]
@@ -120,8 +120,8 @@ class FlipBlocksScene(SceneBuilder):
         return len(liquid) + len(solid)
 
 
-    def facts(self) -> dict:
-        return {"flip_particles_per_axis": self.params.particles_per_axis}
+    def facts(self) -> SceneFacts:
+        return SceneFacts(particles_per_axis=self.params.particles_per_axis)
 
     def build(self, state, ctx) -> None:
         p = self.params

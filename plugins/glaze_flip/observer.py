@@ -50,7 +50,7 @@ class FlipMonitor(Observer):
         x = st.fields["particle_x"].numpy()[:n][liquid]
         v = st.fields["particle_v"].numpy()[:n][liquid] if st.has("particle_v") else np.zeros_like(x)
         ctx = sim.plan.context
-        ppa = ctx.scene.get("flip_particles_per_axis")
+        ppa = ctx.scene.particles_per_axis
         if ppa:  # the share of a cell each particle stands for, as placed by flip_blocks
             v_p = grid.cell_volume / float(ppa) ** sum(1 for s in grid.shape if s > 1)
         else:

@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from glaze_core import ConfigError, SceneBuilder, StageParams
+from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
 from glaze_core.phases import SOLID
 
 from . import geometry
@@ -60,11 +60,10 @@ class WeatherScene(SceneBuilder):
         super().__init__(params)
         self._cache = None
 
-    def facts(self) -> dict:
+    def facts(self) -> SceneFacts:
         p = self.params
         T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, 273.15 - 2.0)
-        return {"T_air": p.T_air, "T_rain": T_rain, "rain_rate": p.rain_rate, "wind": tuple(p.wind),
-                "up": (0.0, 1.0, 0.0)}
+        return SceneFacts(T_air=p.T_air, T_rain=T_rain, rain_rate=p.rain_rate, wind=tuple(p.wind))
 
     def solid_positions(self, ctx) -> np.ndarray:
         return np.zeros((0, 3))
@@ -120,9 +119,6 @@ class CylinderScene(_ObjectScene):
         z0, z1 = p.z_range if p.z_range is not None else (g.origin[2], g.origin[2] + g.extent[2])
         return geometry.sample_tube((p.centre[0], p.centre[1], z0), (p.centre[0], p.centre[1], z1), p.radius, r,
                                     p.spacing * r, p.layers)
-
-    def facts(self) -> dict:
-        return {**super().facts(), "cylinder_radius": self.params.radius, "cylinder_centre": self.params.centre}
 
 
 class BranchParams(WeatherParams):

@@ -9,12 +9,13 @@ GRAVITY = 9.81  # m/s^2; "up" is +y in every glaze-ice stage (a 2-D scene is x-y
 
 def from_scene(value, ctx, key: str, param: str, default=None):
     """A stage parameter that may be left to the scene: the param if given, else the scene
-    builder's published fact ``key``, else ``default``; raises naming the parameter when
+    builder's published fact ``key`` (a field of ``glaze_core.facts.SceneFacts``), else ``default``; raises naming the parameter when
     none is available."""
     if value is not None:
         return value
-    if key in ctx.scene:
-        return ctx.scene[key]
+    published = getattr(ctx.scene, key)
+    if published is not None:
+        return published
     if default is not None:
         return default
     raise ValueError(f"parameter {param!r} is not given and the scene builder publishes no {key!r}")

@@ -318,7 +318,7 @@ class FreezeStage(Stage):
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
             "liquid_mass_kg": float(m[ph <= 1].sum()),
             "Qi_W_m2": self.Qi,
-            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - float(self.ctx.scene.get("T_air", 273.15))),
+            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - (self.ctx.scene.T_air or 273.15)),
             "Qf_W_m2": self.Qf,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,

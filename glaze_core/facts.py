@@ -1,0 +1,30 @@
+"""Scene facts: the numbers a scene builder publishes for the stages of its run.
+
+A builder's ``facts()`` returns a :class:`SceneFacts`; the pipeline hands it to every stage
+as ``StageContext.scene``. A stage parameter left unset (``rain_rate = None``) then takes
+the scene's value, so that one weather description drives emit, freeze and advect alike.
+Every fact is optional (``None``: this scene does not publish it), typed, bounded and in
+SI units. A plugin whose builder publishes a fact of its own subclasses ``SceneFacts``
+and adds a field (with bounds and a unit), rather than passing free-form keys.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from .model import StrictModel
+
+Vec3 = tuple[float, float, float]
+
+
+class SceneFacts(StrictModel):
+    """What a scene tells its stages. Unknown names and out-of-range values are rejected."""
+
+    T_air: float | None = Field(None, gt=0.0, le=2000.0, description="air temperature of the scene [K]")
+    T_rain: float | None = Field(None, gt=0.0, le=2000.0, description="rain temperature at the emitter [K]")
+    rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4,
+                                    description="rain rate R, as depth of water per time [m/s], 0..1e-4")
+    wind: Vec3 | None = Field(None, description="uniform wind velocity [m/s]")
+    particles_per_axis: int | None = Field(None, ge=1, le=16,
+                                           description="particles per cell and axis a block of liquid was seeded "
+                                                       "with [1] (each stands for cell volume / ppa^dim)")
