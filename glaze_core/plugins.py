@@ -11,6 +11,7 @@ registered explicitly with :meth:`Registry.register`.
 from __future__ import annotations
 
 import os
+import types
 from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
@@ -49,6 +50,8 @@ class Registry:
     def __init__(self) -> None:
         self.pm = pluggy.PluginManager("glaze")
         self.pm.add_hookspecs(hookspecs)
+        # historic: a plugin registered later still gets to add its hook specs (pytest_addhooks)
+        self.pm.hook.glaze_addhooks.call_historic(kwargs={"pluginmanager": self.pm})
         self.plugins: dict[str, PluginInfo] = {}
         self.fields: dict[str, FieldSpec] = {f.name: f for f in CORE_FIELDS}
         self._field_owner: dict[str, str] = {f.name: "core" for f in CORE_FIELDS}
@@ -87,6 +90,11 @@ class Registry:
                               f"a plugin of that name is already registered by {self.plugins[name].distribution}")
         where = f"{distribution} {version}".strip()
         try:
+            hash(obj)
+        except TypeError:
+            raise PluginError(name, where, f"a plugin must be a module or an instance of a hashable class "
+                                           f"(pluggy keys plugins by object), not {type(obj).__name__}") from None
+        try:
             self.pm.register(obj, name=name)
         except pluggy.PluginValidationError as exc:
             raise PluginError(name, where, str(exc)) from exc
@@ -109,50 +117,64 @@ class Registry:
             raise PluginError(name, info.distribution if info else "?", str(exc)) from exc
 
     # -- indexing ------------------------------------------------------------------------
-    def _call(self, obj: Any, hook: str):
-        fn = getattr(obj, hook, None)
-        if fn is None or self.pm.parse_hookimpl_opts(obj, hook) is None:
-            return None
-        return fn()
+    def _hook_of(self, obj: Any, hook: str) -> list:
+        """Results of hook ``hook`` of plugin ``obj`` alone, called through pluggy.
+
+        ``pm.subset_hook_caller`` gives the hook's caller without every other plugin, so the
+        call takes pluggy's path (hookwrappers, ordering, argument checks) while each result
+        stays attributed to the plugin that returned it (for duplicate and type errors).
+        """
+        caller = getattr(self.pm.hook, hook)
+        if not any(impl.plugin is obj for impl in caller.get_hookimpls()):
+            return []
+        others = [p for p in self.pm.get_plugins() if p is not obj]
+        return self.pm.subset_hook_caller(hook, remove_plugins=others)()
 
     def _index(self, obj: Any, info: PluginInfo) -> None:
         where = f"{info.distribution} {info.version}".strip()
-        for spec in self._call(obj, "glaze_fields") or ():
-            if spec.name in self.fields:
-                raise PluginError(info.name, where, f"field {spec.name!r} is already declared by "
-                                                    f"{self._field_owner[spec.name]}")
-            self.fields[spec.name] = spec
-            self._field_owner[spec.name] = info.name
-            info.fields.append(spec.name)
-        for cls in self._call(obj, "glaze_stages") or ():
-            if not (isinstance(cls, type) and issubclass(cls, Stage)) or not cls.slot or not cls.name:
-                raise PluginError(info.name, where, f"glaze_stages returned {cls!r}, not a Stage subclass "
-                                                    "with slot and name")
-            key = (cls.slot, cls.name)
-            if key in self.stages:
-                raise PluginError(info.name, where, f"stage {cls.slot}/{cls.name} is already provided by "
-                                                    f"plugin {self._stage_owner[key]!r}")
-            self.stages[key] = cls
-            self._stage_owner[key] = info.name
-            info.stages.append(f"{cls.slot}/{cls.name}")
+        for specs in self._hook_of(obj, "glaze_fields"):
+            for spec in specs:
+                if not isinstance(spec, FieldSpec):
+                    raise PluginError(info.name, where, f"glaze_fields returned {spec!r}, not a FieldSpec")
+                if spec.name in self.fields:
+                    raise PluginError(info.name, where, f"field {spec.name!r} is already declared by "
+                                                        f"{self._field_owner[spec.name]}")
+                self.fields[spec.name] = spec
+                self._field_owner[spec.name] = info.name
+                info.fields.append(spec.name)
+        for classes in self._hook_of(obj, "glaze_stages"):
+            for cls in classes:
+                if not (isinstance(cls, type) and issubclass(cls, Stage)) or not cls.slot or not cls.name:
+                    raise PluginError(info.name, where, f"glaze_stages returned {cls!r}, not a Stage subclass "
+                                                        "with slot and name")
+                key = (cls.slot, cls.name)
+                if key in self.stages:
+                    raise PluginError(info.name, where, f"stage {cls.slot}/{cls.name} is already provided by "
+                                                        f"plugin {self._stage_owner[key]!r}")
+                self.stages[key] = cls
+                self._stage_owner[key] = info.name
+                info.stages.append(f"{cls.slot}/{cls.name}")
         for kind, hook, table, base in (("scene builder", "glaze_scene_builders", self.builders, SceneBuilder),
                                         ("observer", "glaze_observers", self.observers, Observer)):
-            for cls in self._call(obj, hook) or ():
-                if not (isinstance(cls, type) and issubclass(cls, base)) or not cls.name:
-                    raise PluginError(info.name, where, f"{hook} returned {cls!r}, not a named {base.__name__}")
-                if cls.name in table:
-                    raise PluginError(info.name, where, f"{kind} {cls.name!r} is already provided by plugin "
-                                                        f"{self._owner[(kind, cls.name)]!r}")
-                table[cls.name] = cls
-                self._owner[(kind, cls.name)] = info.name
-                (info.builders if base is SceneBuilder else info.observers).append(cls.name)
-        for scene, path in (self._call(obj, "glaze_scenes") or {}).items():
-            if scene in self.scenes:
-                raise PluginError(info.name, where, f"scene {scene!r} is already shipped by plugin "
-                                                    f"{self._owner[('scene', scene)]!r}")
-            self.scenes[scene] = str(path)
-            self._owner[("scene", scene)] = info.name
-            info.scenes.append(scene)
+            for classes in self._hook_of(obj, hook):
+                for cls in classes:
+                    if not (isinstance(cls, type) and issubclass(cls, base)) or not cls.name:
+                        raise PluginError(info.name, where,
+                                          f"{hook} returned {cls!r}, not a named {base.__name__}")
+                    if cls.name in table:
+                        raise PluginError(info.name, where, f"{kind} {cls.name!r} is already provided by "
+                                                            f"plugin {self._owner[(kind, cls.name)]!r}")
+                    table[cls.name] = cls
+                    self._owner[(kind, cls.name)] = info.name
+                    (info.builders if base is SceneBuilder else info.observers).append(cls.name)
+        for scenes in self._hook_of(obj, "glaze_scenes"):
+            for scene, path in scenes.items():
+                if scene in self.scenes:
+                    raise PluginError(info.name, where, f"scene {scene!r} is already shipped by plugin "
+                                                        f"{self._owner[('scene', scene)]!r}")
+                self.scenes[scene] = str(path)
+                self._owner[("scene", scene)] = info.name
+                info.scenes.append(scene)
 
     # -- lookups -------------------------------------------------------------------------
     def stage_owner(self, slot: str, name: str) -> str:
@@ -173,6 +195,13 @@ class Registry:
         for slot, name in self.stages:
             out.setdefault(slot, []).append(name)
         return {k: sorted(v) for k, v in sorted(out.items())}
+
+
+def plugin_module(name: str = "glaze_plugin", **hooks: Any) -> types.ModuleType:
+    """A plugin made in code: a module holding the given ``@hookimpl`` functions (tests, notebooks)."""
+    mod = types.ModuleType(name)
+    mod.__dict__.update(hooks)
+    return mod
 
 
 _default: Registry | None = None

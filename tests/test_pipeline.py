@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import types
 
 import numpy as np
 import pytest
 import warp as wp
 
 from glaze_core import SceneBuilder, SceneBuilderAPI, SimulationError, Stage, hookimpl, simulate
-from glaze_core.plugins import Registry
+from glaze_core.plugins import Registry, plugin_module
 from glaze_core.progress import Progress
 
 from .conftest import small_disc
@@ -52,7 +51,7 @@ class Dots(SceneBuilder):
 def _registry():
     reg = Registry()
     reg.load_entry_points(autoload=False)
-    reg.register(types.SimpleNamespace(glaze_stages=hookimpl(lambda: [Drift]),
+    reg.register(plugin_module(glaze_stages=hookimpl(lambda: [Drift]),
                                        glaze_scene_builders=hookimpl(lambda: [Dots])), "testplugin")
     return reg
 
@@ -118,7 +117,7 @@ class NanDots(Dots):
 
 def test_nan_in_initial_state_is_named():
     reg = _registry()
-    reg.register(types.SimpleNamespace(glaze_scene_builders=hookimpl(lambda: [NanDots])), "nanplugin")
+    reg.register(plugin_module(glaze_scene_builders=hookimpl(lambda: [NanDots])), "nanplugin")
     api = (SceneBuilderAPI(dt=0.1, steps=3, grid=(8, 8, 1), cell_size=0.01, device="cpu")
            .particles(capacity=16).scene("test_nan_dots").stage("advect", "test_drift"))
     with pytest.raises(SimulationError, match="particle_x.*initial state.*test_nan_dots"):

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import textwrap
-import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from glaze_core import PluginError, Stage, hookimpl, simulate
-from glaze_core.plugins import Registry, default_registry
+from glaze_core.plugins import Registry, default_registry, plugin_module
 
 from .conftest import small_disc
 
@@ -90,7 +89,7 @@ class _Copy(Stage):
 def test_duplicate_stage_names_both_plugins():
     reg = Registry()
     reg.load_entry_points(autoload=False)
-    plugin = types.SimpleNamespace(glaze_stages=hookimpl(lambda: [_Copy]))
+    plugin = plugin_module(glaze_stages=hookimpl(lambda: [_Copy]))
     with pytest.raises(PluginError) as err:
         reg.register(plugin, "copycat", "copycat-dist", "0.1")
     msg = str(err.value)
@@ -101,7 +100,7 @@ def test_duplicate_plugin_name():
     reg = Registry()
     reg.load_entry_points(autoload=False)
     with pytest.raises(PluginError, match="already registered"):
-        reg.register(types.SimpleNamespace(), "thermal", "other-dist")
+        reg.register(plugin_module(), "thermal", "other-dist")
 
 
 def test_registered_from_python_same_path():
@@ -122,7 +121,7 @@ def test_registered_from_python_same_path():
 
             wp.launch(_halve, dim=state.cell_T.shape, inputs=[state.cell_T], device=self.ctx.device)
 
-    reg.register(types.SimpleNamespace(glaze_stages=hookimpl(lambda: [Halve])), "halver")
+    reg.register(plugin_module(glaze_stages=hookimpl(lambda: [Halve])), "halver")
     doc = small_disc(steps=1)
     doc["pipeline"] = [{"slot": "test", "impl": "halve"}]
     sim = simulate(doc, registry=reg)
