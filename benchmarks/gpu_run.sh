@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/gpu_run.sh [OUT] [PART ...]      PART: bench, study, extremes (default: all three)
 #
-# Each part is one python command (python -m glaze_lab.bench / .study: no typer needed) with its own time
+# Each part is one glaze command (python3 -m glaze_core bench / study: the glaze CLI) with its own time
 # limit (GLAZE_PART_TIMEOUT seconds, default 560) and its own log; every part writes its JSON and Markdown
 # after each scene / problem / matrix cell, so a part stopped by its limit keeps what it finished. A machine
 # that allows 10 minutes per command runs one part per command:
@@ -33,9 +33,9 @@ if command -v nvidia-smi >/dev/null 2>&1; then   # the card, driver and clocks b
 fi
 for part in $PARTS; do
   case $part in
-    bench)    cmd=(python3 -m glaze_lab.bench --out "$OUT/bench") ;;
-    study)    cmd=(python3 -m glaze_lab.study --out "$OUT/study") ;;
-    extremes) cmd=(python3 -m glaze_lab.study --extremes --resume --out "$OUT/extremes") ;;
+    bench)    cmd=(python3 -m glaze_core bench --out "$OUT/bench") ;;
+    study)    cmd=(python3 -m glaze_core study --out "$OUT/study") ;;
+    extremes) cmd=(python3 -m glaze_core study --extremes --resume --out "$OUT/extremes") ;;
     *) echo "unknown part $part (bench, study, extremes)"; exit 2 ;;
   esac
   echo "== $part: ${cmd[*]} ${EXTRA[*]} (limit ${LIMIT} s, log $OUT/$part.log)"

@@ -117,7 +117,7 @@ class Registry:
             raise PluginError(name, info.distribution if info else "?", str(exc)) from exc
 
     # -- indexing ------------------------------------------------------------------------
-    def _hook_of(self, obj: Any, hook: str) -> list:
+    def _hook_of(self, obj: Any, hook: str, **kwargs: Any) -> list:
         """Results of hook ``hook`` of plugin ``obj`` alone, called through pluggy.
 
         ``pm.subset_hook_caller`` gives the hook's caller without every other plugin, so the
@@ -128,7 +128,25 @@ class Registry:
         if not any(impl.plugin is obj for impl in caller.get_hookimpls()):
             return []
         others = [p for p in self.pm.get_plugins() if p is not obj]
-        return self.pm.subset_hook_caller(hook, remove_plugins=others)()
+        return self.pm.subset_hook_caller(hook, remove_plugins=others)(**kwargs)
+
+    def call_each(self, hook: str, **kwargs: Any) -> list[tuple[str, Any]]:
+        """``(plugin name, result)`` of every plugin implementing ``hook``, in registration order.
+
+        For hooks that tools call later (``glaze_lab``'s ``glaze_bench_cases``...): a plugin
+        whose implementation raises is named in the :class:`PluginError`.
+        """
+        out = []
+        for impl in reversed(getattr(self.pm.hook, hook).get_hookimpls()):
+            name = impl.plugin_name
+            info = self.plugins.get(name)
+            try:
+                results = self._hook_of(impl.plugin, hook, **kwargs)
+            except Exception as exc:
+                raise PluginError(name, f"{info.distribution} {info.version}".strip() if info else "?",
+                                  f"hook {hook} raised {type(exc).__name__}: {exc}") from exc
+            out.extend((name, r) for r in results)
+        return out
 
     def _index(self, obj: Any, info: PluginInfo) -> None:
         where = f"{info.distribution} {info.version}".strip()

@@ -1,7 +1,9 @@
 """glaze_lab: the tools above the engine and its plugins — ``glaze bench`` and ``glaze study``.
 
 The core knows nothing of this package: it is a plugin (entry point ``lab``) that adds its
-subcommands to the ``glaze`` command line through the ``glaze_commands`` hook.
+hook specs (``glaze_lab.hookspecs``: benchmark scenes, study problems, stability-matrix scenes)
+through ``glaze_addhooks`` and its subcommands through ``glaze_commands``. It knows no plugin
+either: every scene and problem it runs is one a plugin contributed through those hooks.
 """
 
 from __future__ import annotations
@@ -15,6 +17,14 @@ from glaze_core import hookimpl
 
 
 @hookimpl
+def glaze_addhooks(pluginmanager) -> None:
+    """Add the tools' hook specs (``glaze_bench_cases``, ``glaze_study_problems``, ``glaze_stability_scenes``)."""
+    from . import hookspecs
+
+    pluginmanager.add_hookspecs(hookspecs)
+
+
+@hookimpl
 def glaze_commands(app: typer.Typer) -> None:
     """Add ``bench`` and ``study`` to the ``glaze`` command line."""
     from glaze_core.cli import user_errors
@@ -23,8 +33,8 @@ def glaze_commands(app: typer.Typer) -> None:
     def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder for bench.json and bench.md"),
               quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
               device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-              scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
-                                                              "scale_grid, particle_order (default: all)"),
+              scenes: Optional[str] = typer.Option(None, help="comma list of scene groups the plugins provide "
+                                                              "(default: all; an unknown name lists them)"),
               sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
               particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
               n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),
@@ -43,8 +53,8 @@ def glaze_commands(app: typer.Typer) -> None:
     def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder for study/extremes JSON, Markdown, PNGs"),
               quick: bool = typer.Option(False, "--quick", help="tiny versions (a few minutes on a CPU)"),
               device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-              problems: Optional[str] = typer.Option(None, help="comma list of disc, dam_break, cylinder, laws "
-                                                                "(default: all)"),
+              problems: Optional[str] = typer.Option(None, help="comma list of problems the plugins provide "
+                                                                "(default: all; an unknown name lists them)"),
               extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
               isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
                                                      help="run each matrix cell in its own process "

@@ -1,19 +1,12 @@
 """``glaze bench``: named benchmark scenes, timed the way a user runs them.
 
-Scenes (``n`` = cells per axis; ``--quick`` shrinks every one of them so that the whole
-set runs on a CPU in seconds):
-
-- ``paper_branch``: the paper-sized glaze scene, every stage on (rain emission, P2G,
-  forces, particle↔cell exchange, Crank–Nicolson conduction, PCG projection, G2P, RK
-  advection, sticking, heat-balance freezing): a filled branch of SOLID particles along z
-  in an n³ box of h = 2.5 mm cells, its radius chosen so that the branch holds about
-  ``paper_particles`` (20,000) particles, in 360 mm/h supercooled rain at −5 °C.
-- ``dam_break``: a liquid column of ½ × ½ × 1 of an n³ box (h = 1/n m), 2³ particles per
-  cell: 4.19 M particles at n = 128; FLIP stages only.
-- ``scale_particles``: a liquid cube on the floor of an n³ box, of about N particles for
-  each N of the series (FLIP stages).
-- ``scale_grid``: the same ~20,000-particle cube (same cells of h = 1/128 m) in boxes of
-  n³ cells for each n of ``--sizes``: the cost of the empty domain.
+Scenes come from the plugins, through the ``glaze_bench_cases`` hook (``glaze_lab.hookspecs``):
+each plugin builds the documents of its own models, grouped by name (``--scenes``; default:
+every group). The built-in ones: ``paper_branch`` (glaze_ice: the paper-sized glaze scene,
+every stage on), ``dam_break``, ``dam_break_jacobi``, ``scale_particles``, ``scale_grid``,
+``particle_order``, ``falling_block``, ``falling_block_empty`` (glaze_flip: FLIP stages only);
+see those plugins' ``lab.py``. ``--quick`` shrinks every one of them so that the whole set
+runs on a CPU in seconds.
 
 Each scene is assembled twice from the same document. The *synchronised* run has
 ``simulation.timing`` on: every stage is bracketed by device synchronisations; after
@@ -57,202 +50,32 @@ import subprocess
 import sys
 import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
-PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
-PAPER_TIME_LAPSE = 50.0  # rain density factor of the paper-sized scene (emit's time_lapse)
-FLIP_STAGES = ("p2g", "forces", "projection", "g2p", "advect")
+from .cases import BenchOptions, BenchScene, collect
 
 
 # ----------------------------------------------------------------------------- scenes
 
 
-@dataclass
-class BenchScene:
-    """A named benchmark case: a scene document and what it is."""
-
-    name: str
-    description: str
-    doc: dict
-    series: str = ""  # "particles" / "grid" for the scaling series, "" for the named scenes
-    series_value: float = 0.0
-    prepare: Any = None  # optional host function(sim) applied to the built state before timing
+def scene_groups(registry=None) -> dict:
+    """``group name -> make(options, device)`` of every plugin's ``glaze_bench_cases``."""
+    return collect("glaze_bench_cases", registry)
 
 
-def reorder_particles(sim, order: str, seed: int = 0) -> None:
-    """Permute the live particle slots (host, before timing): ``shuffled`` (random) or ``sorted`` by flat cell index.
+def build_scenes(opt: BenchOptions, device: str, registry=None) -> list[BenchScene]:
+    """The scenes of the selected groups (every group when ``opt.scenes`` is None), in the order asked."""
+    groups = scene_groups(registry)
+    names = opt.scenes if opt.scenes is not None else tuple(groups)
+    bad = [s for s in names if s not in groups]
+    if bad:
+        from glaze_core.errors import GlazeError
 
-    Every particle field is permuted alike, so the physics is unchanged; only the memory order differs."""
-    st = sim.state
-    n = int(st.particle_count.numpy()[0])
-    if n < 2:
-        return
-    if order == "shuffled":
-        perm = np.random.default_rng(seed).permutation(n)
-    else:
-        g = st.grid
-        x = st.fields["particle_x"].numpy()[:n]
-        c = np.clip(np.floor((x - np.asarray(g.origin)) / g.cell_size).astype(np.int64), 0, np.asarray(g.shape) - 1)
-        flat = (c[:, 0] * g.shape[1] + c[:, 1]) * g.shape[2] + c[:, 2]
-        perm = np.argsort(flat, kind="stable")
-    for name, arr in st.fields.items():
-        if st.specs[name].location == "particle":
-            host = arr.numpy()
-            host[:n] = host[:n][perm]
-            arr.assign(host)
-
-
-def particle_order_scenes(n: int, device: str) -> list[BenchScene]:
-    """The dam break with its particles shuffled in memory, and sorted by cell: does sorting pay?"""
-    out = []
-    for order in ("shuffled", "sorted"):
-        sc = dam_break_scene(n, device)
-        sc.name = f"dam_break_{order}"
-        sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
-        sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
-        sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
-        out.append(sc)
-    return out
-
-
-def _flip_pipeline(transfer: str = "flip") -> list[dict]:
-    from glaze_flip.presets import flip_pipeline
-
-    return flip_pipeline(transfer, "pcg", advect_params={"max_speed": 5.0})
-
-
-def _flip_doc(n: int, h: float, liquid: list, dt: float, device: str, transfer: str = "flip") -> dict:
-    from glaze_flip.presets import flip_document
-
-    return flip_document(shape=(n, n, n), cell_size=h, dt=dt, steps=1, device=device, liquid=liquid,
-                         particles_per_axis=2, transfer=transfer, projection="pcg",
-                         advect_params={"max_speed": 5.0})
-
-
-def dam_break_scene(n: int, device: str, transfer: str = "flip") -> BenchScene:
-    h = 1.0 / n
-    L = n * h
-    liquid = [((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))]
-    doc = _flip_doc(n, h, liquid, 2.0e-3, device, transfer)
-    return BenchScene("dam_break", f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "
-                                   f"{transfer.upper()} + PCG, dt 2 ms", doc)
-
-
-def cube_scene(n: int, particles: int, device: str, h: float | None = None, name: str = "cube",
-               series: str = "", value: float = 0.0) -> BenchScene:
-    """A liquid cube of k³ cells (8 particles per cell, k³·8 ≈ ``particles``) on the floor of an n³ box."""
-    h = h if h is not None else 1.0 / n
-    k = max(1, min(n, round((particles / 8.0) ** (1.0 / 3.0))))
-    c = 0.5 * n * h
-    lo = (c - 0.5 * k * h, 0.0, c - 0.5 * k * h)
-    # snap to cell faces so the block is exactly k³ cells
-    lo = tuple(round(v / h) * h for v in lo)
-    liquid = [(lo, (lo[0] + k * h, lo[1] + k * h, lo[2] + k * h))]
-    doc = _flip_doc(n, h, liquid, 2.0e-3, device)
-    return BenchScene(name, f"liquid cube {k}³ cells ({8 * k**3} particles) in a {n}³ box, h = {h:.4g} m, "
-                            "FLIP + PCG, dt 2 ms", doc, series, value)
-
-
-def branch_radius_for(particles: int, length: float, r: float = PAPER_RADIUS, spacing: float = 2.0) -> float:
-    """Radius [m] of a filled tube of ``length`` whose samples (spacing·r apart) number about ``particles``."""
-    return math.sqrt(particles * (spacing * r) ** 3 / (math.pi * length))
-
-
-def paper_branch_scene(n: int, particles: int, device: str) -> BenchScene:
-    """The paper-sized scene: n³ cells of 2.5 mm, a branch of ~``particles`` SOLID particles, rain, every stage."""
-    h = PAPER_H
-    L = n * h
-    # ~60 % of the particles in the branch, the rest rain: a time-lapse rain (×50 denser than 360 mm/h) that
-    # falls through the box in ~20 steps keeps a few thousand drops in flight at 128³
-    R = min(branch_radius_for(int(0.6 * particles), L), 0.2 * L)
-    cx, cy = 0.5 * L, 0.45 * L
-    capacity = int(1.5 * particles) + 2048
-    top = L - 2 * h
-    doc = {
-        "title": "paper-sized branch scene",
-        "simulation": {"device": device, "dt": 2.0e-3, "steps": 1, "substeps": 1, "seed": 0},
-        "grid": {"shape": [n, n, n], "cell_size": h},
-        "particles": {"capacity": capacity, "radius": PAPER_RADIUS},
-        "scene": {"builder": "branch", "params": {
-            "T_air": 268.15, "T_solid": 268.15, "rain_rate": 1.0e-4, "hold_air": False, "radius": R,
-            "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
-        "pipeline": [
-            {"slot": "emit", "impl": "marshall_palmer",
-             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop",
-                        "time_lapse": PAPER_TIME_LAPSE}},
-            {"slot": "p2g", "impl": "flip", "params": {"open_walls": ["x-", "x+", "y-", "z-", "z+"]}},
-            {"slot": "forces", "impl": "gravity_wind", "params": {}},
-            {"slot": "exchange", "impl": "fourier", "params": {}},
-            {"slot": "conduction", "impl": "crank_nicolson", "params": {"diffusivity": 1.9e-5}},
-            {"slot": "projection", "impl": "pcg", "params": {}},
-            {"slot": "g2p", "impl": "flip", "params": {}},
-            {"slot": "advect", "impl": "rk", "params": {"max_speed": 12.0}},
-            {"slot": "sticking", "impl": "paper", "params": {}},
-            {"slot": "freeze", "impl": "heat_balance", "params": {"contact_distance": 2.0}},
-        ],
-        "observers": [],
-    }
-    return BenchScene("paper_branch", f"paper-sized branch scene: {n}³ cells of {h * 1e3:g} mm, a branch of "
-                                      f"radius {R * 1e3:.1f} mm (~{int(0.6 * particles)} SOLID particles), "
-                                      f"360 mm/h rain ×{PAPER_TIME_LAPSE:g} time-lapse at −5 °C, every stage on, "
-                                      "dt 2 ms", doc)
-
-
-@dataclass
-class BenchOptions:
-    """What ``glaze bench`` runs; ``quick()`` gives the CPU-sized set."""
-
-    device: str = "auto"
-    scenes: tuple[str, ...] = ("paper_branch", "dam_break", "scale_particles", "scale_grid", "particle_order")
-    n: int = 128  # grid of the named scenes
-    paper_particles: int = 20_000
-    particle_series: tuple[int, ...] = (20_000, 250_000, 1_000_000, 4_000_000)
-    grid_series: tuple[int, ...] = (32, 64, 128, 256)
-    grid_series_particles: int = 20_000
-    warmup: int = 5
-    steps: int = 20
-    peer: bool = True
-    peer_timeout_s: float = 300.0
-    copy_mib: int = 256
-    quick_mode: bool = False
-
-    @classmethod
-    def quick(cls, **kw) -> BenchOptions:
-        base = dict(n=16, paper_particles=1000, particle_series=(500, 2000, 8000), grid_series=(8, 16, 24),
-                    grid_series_particles=500, warmup=2, steps=3, copy_mib=32, quick_mode=True)
-        base.update(kw)
-        return cls(**base)
-
-
-SCENE_GROUPS = ("paper_branch", "dam_break", "scale_particles", "scale_grid", "particle_order")
-
-
-def build_scenes(opt: BenchOptions, device: str) -> list[BenchScene]:
-    out: list[BenchScene] = []
-    for name in opt.scenes:
-        if name == "paper_branch":
-            out.append(paper_branch_scene(opt.n, opt.paper_particles, device))
-        elif name == "dam_break":
-            out.append(dam_break_scene(opt.n, device))
-        elif name == "scale_particles":
-            for N in opt.particle_series:
-                sc = cube_scene(opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
-                out.append(sc)
-        elif name == "particle_order":
-            out.extend(particle_order_scenes(opt.n, device))
-        elif name == "scale_grid":
-            h = 1.0 / max(opt.grid_series)  # the cube's cells are the same in every box
-            for m in opt.grid_series:
-                out.append(cube_scene(m, opt.grid_series_particles, device, h=h, name=f"scale_grid_{m}",
-                                      series="grid", value=m))
-        else:
-            raise ValueError(f"unknown bench scene {name!r}; available: {', '.join(SCENE_GROUPS)}")
-    return out
+        raise GlazeError(f"--scenes: unknown scene(s) {', '.join(bad)}; available: {', '.join(groups)}")
+    return [sc for name in names for sc in groups[name](opt, device)]
 
 
 # ----------------------------------------------------------------------------- measurement helpers
@@ -948,7 +771,7 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
     kw: dict[str, Any] = {"device": device, "peer": peer}
     if scenes:
         names = tuple(s for s in scenes.replace(" ", "").split(",") if s)
-        known = SCENE_GROUPS
+        known = tuple(scene_groups())
         bad = [s for s in names if s not in known]
         if bad:
             raise GlazeError(f"--scenes: unknown scene(s) {', '.join(bad)}; available: {', '.join(known)}")
@@ -976,35 +799,3 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", scenes: str |
     log(f"wrote {Path(out) / 'bench.json'} and {Path(out) / 'bench.md'}")
     log(short_table(result))
     return result
-
-
-def main(argv=None) -> int:
-    """``python -m glaze_lab.bench``: the same as ``glaze bench`` without typer (for bare GPU machines)."""
-    import argparse
-
-    from glaze_core.errors import GlazeError
-
-    ap = argparse.ArgumentParser(prog="python -m glaze_lab.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("glaze-bench"))
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--scenes", default=None)
-    ap.add_argument("--sizes", default=None)
-    ap.add_argument("--particles", default=None)
-    ap.add_argument("--n", type=int, default=None)
-    ap.add_argument("--steps", type=int, default=None)
-    ap.add_argument("--warmup", type=int, default=None)
-    ap.add_argument("--no-peer", action="store_true")
-    a = ap.parse_args(argv)
-    try:
-        cli_main(a.out, quick=a.quick, device=a.device, scenes=a.scenes, sizes=a.sizes, particles=a.particles, n=a.n,
-                 steps=a.steps, warmup=a.warmup, peer=not a.no_peer,
-                 command="python -m glaze_lab.bench " + " ".join(sys.argv[1:] if argv is None else argv))
-    except GlazeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

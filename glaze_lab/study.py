@@ -1,33 +1,22 @@
 """``glaze study``: the speed/accuracy trade on problems with known answers, and the stability matrix.
 
-Problems (each a sweep of the knobs a user trades with, one knob at a time around a
-baseline; every trial reports its cost and its error against the known answer):
-
-- ``disc``: the paper's disc heat validation against the exact Bessel-series solution
-  (``examples/disc/validate.py``: ``refined`` scenes, RMSE at τ = 0.1). Knobs: grid
-  resolution, conduction scheme × dt, CG tolerance, grid-only vs particles + grid.
-  Error: RMSE [K] over the disc's cells (grid method) or its particles.
-- ``dam_break``: the 2-D dam break against Martin & Moyce (1952)
-  (``examples/dam_break/plot_front.py``: ``vary``, ``front_series``, ``deviation``).
-  Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC,
-  projection (PCG tolerance, Jacobi sweeps). Error: mean |relative deviation| of the
-  surge front; also the RMS divergence left by the last projection and the volume error
-  (liquid cells × h³ against the particles' volume).
-- ``cylinder``: rain freezing on a horizontal cylinder against Jones (1998)
-  (``glaze_ice.validation.jones_cylinder``). Knobs: dt, particle radius, cell size,
-  run length (sampling). Error: |ice mass / Jones − 1|.
-- ``laws``: sticking law × freezing law on a small glaze branch scene (every stage on).
-  Known answer: water is conserved, rain emitted = ice + liquid + removed; error: the
-  relative residual of that balance. The ice fraction is reported beside it.
+Problems come from the plugins, through the ``glaze_study_problems`` hook
+(``glaze_lab.hookspecs``): each is a sweep of the knobs a user trades with, one knob at a time
+around a baseline; every trial reports its cost and its error against the known answer. The
+built-in ones: ``disc`` (glaze_disc: the paper's disc heat validation against the exact
+Bessel-series solution), ``dam_break`` (glaze_flip: the 2-D dam break against Martin & Moyce
+1952), ``cylinder`` (glaze_ice: rain freezing on a cylinder against Jones 1998) and ``laws``
+(glaze_ice: sticking × freezing law; known answer: water is conserved); see those plugins'
+``lab.py`` for their knobs and errors.
 
 Cost = synchronised median ms per step × steps to the problem's end time (the time to
 solution; module compilation excluded), or the run's wall time where a helper only
 returns that (cylinder, after a warm-up run). The Pareto front (no other trial both
 cheaper and more accurate) is marked in the table and drawn in ``pareto_<problem>.png``.
 
-``--extremes`` runs the stability matrix instead: one axis at a time around a small
-glaze scene (dt, air temperature, wind, rain rate, κ) and FLIP scenes (grid size,
-particle count); every cell reports ``completed``, ``clean_error`` (a ``GlazeError``, with
+``--extremes`` runs the stability matrix instead: the plugins' ``glaze_stability_scenes``
+give its scenes and axes (glaze_ice: dt, air temperature, wind, rain rate, κ around a small
+glaze scene; glaze_flip: grid size, particle count of FLIP scenes); every cell reports ``completed``, ``clean_error`` (a ``GlazeError``, with
 its message) or ``failure`` (NaN/inf, a crash, a particle inside the solid or outside
 the domain).
 """
@@ -35,7 +24,6 @@ the domain).
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 import math
 import statistics
@@ -43,327 +31,21 @@ import subprocess
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples"
+from .cases import Cell, StabilityScene, Trial, collect
+
+def study_problems(registry=None) -> dict[str, Callable[[str, bool], list[Trial]]]:
+    """``problem name -> trials(device, quick)`` of every plugin's ``glaze_study_problems``."""
+    return collect("glaze_study_problems", registry)
 
 
-def _load_example(rel: str, name: str):
-    path = EXAMPLES / rel
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} (the study reuses the shipped examples; run from a source checkout)")
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@dataclass
-class Trial:
-    """One point of a sweep: which knob, its setting, what it cost and how far from the answer it is."""
-
-    problem: str
-    knob: str
-    setting: str
-    error: float | None = None
-    error_name: str = ""
-    cost_s: float | None = None
-    ms_per_step: float | None = None
-    steps: int | None = None
-    metrics: dict = field(default_factory=dict)
-    status: str = "ok"
-    message: str = ""
-    pareto: bool = False
-
-
-def _timed_run(doc: dict):
-    """Run a scene document with per-stage timing on; return (simulation, summary)."""
-    from glaze_core.runner import simulate
-
-    doc = copy.deepcopy(doc)
-    doc["simulation"]["timing"] = True
-    doc.pop("output", None)
-    sim = simulate(doc)
-    summary = sim.run(progress=False)
-    return sim, summary
-
-
-# ----------------------------------------------------------------------------- disc
-
-
-def disc_trials(device: str, quick: bool) -> list[Trial]:
-    from glaze_core.config import read_document
-
-    val = _load_example("disc/validate.py", "glaze_disc_validate")
-    docs = {"grid": read_document(EXAMPLES / "disc" / "grid.toml"),
-            "particles": read_document(EXAMPLES / "disc" / "particles.toml")}
-    base_n = 25 if quick else 50
-    plan: list[tuple[str, str, str, int, dict]] = []  # knob, setting, method, n, changes
-    for n in ((12, 25) if quick else (25, 50, 100, 200)):
-        plan.append(("resolution", f"{n}² cells", "grid", n, {}))
-    for n in ((12, 25) if quick else (25, 50, 100)):
-        plan.append(("particles+grid", f"{n}² cells", "particles", n, {}))
-    for scheme in ("crank_nicolson", "backward_euler", "explicit_euler"):
-        for f in ((1.0, 4.0) if quick else (0.25, 1.0, 4.0)):
-            ch = {"impl": scheme, "dt_factor": f}
-            label = f"{scheme}, dt×{f:g}"
-            if scheme == "explicit_euler":  # it supports only the staircase (cell-centre) held boundary
-                ch["held_boundary"] = "cell"
-                label += " (cell boundary)"
-            plan.append(("scheme×dt", label, "grid", base_n, ch))
-    for tol in ((1e-2, 1e-6) if quick else (1e-2, 1e-3, 1e-4, 1e-6, 1e-8)):
-        plan.append(("cg tolerance", f"{tol:g}", "grid", base_n, {"tolerance": tol, "absolute_tolerance": 0.0}))
-    plan.append(("held boundary", "cell (staircase)", "grid", base_n, {"held_boundary": "cell"}))
-    out = []
-    for knob, setting, method, n, ch in plan:
-        t = Trial("disc", knob, setting, error_name="RMSE at τ = 0.1 [K]")
-        try:
-            doc = val.refined(docs[method], n)
-            doc["simulation"]["device"] = device
-            f = ch.get("dt_factor", 1.0)
-            if f != 1.0:
-                doc["simulation"]["dt"] *= f
-                doc["simulation"]["steps"] = int(round(val.T_REFINE / doc["simulation"]["dt"]))
-            for st in doc["pipeline"]:
-                if st["slot"] == "conduction":
-                    if "impl" in ch:
-                        st["impl"] = ch["impl"]
-                        if ch["impl"] == "explicit_euler":
-                            st["params"] = {k: v for k, v in st["params"].items()
-                                            if k in ("diffusivity", "walls", "wall_temperature", "held_boundary")}
-                        if ch["impl"] == "backward_euler":
-                            st["params"].pop("rannacher_steps", None)
-                    for k in ("tolerance", "absolute_tolerance", "held_boundary"):
-                        if k in ch:
-                            st["params"][k] = ch[k]
-            summary, table = val.run(doc, device)
-            col = 1 if method == "grid" else 2
-            t.error = float(table[-1, col])
-            t.steps = int(summary["steps"])
-            t.ms_per_step = float(summary["ms_per_step_median"])
-            t.cost_s = t.ms_per_step * t.steps / 1e3
-            t.metrics = {"cells": n * n, "dt_s": doc["simulation"]["dt"], "wall_s": summary["wall_s"],
-                         **{k: v for k, v in summary.items() if k.startswith("conduction/")
-                            and isinstance(v, (int, float))}}
-        except Exception as exc:
-            _fail(t, exc)
-        out.append(t)
-    return out
-
-
-def _fail(t: Trial, exc: BaseException) -> None:
-    from glaze_core.errors import GlazeError
-
-    t.status = "clean_error" if isinstance(exc, GlazeError) else "failure"
-    t.message = f"{type(exc).__name__}: {exc}"[:600]
-
-
-# ----------------------------------------------------------------------------- dam break
-
-
-def dam_break_trials(device: str, quick: bool) -> list[Trial]:
-    from glaze_core.config import read_document
-
-    pf = _load_example("dam_break/plot_front.py", "glaze_dam_break_plot_front")
-    base_doc = read_document(EXAMPLES / "dam_break" / "dam_break.toml")
-    T_exp, Z_exp = pf.load_experiment(2.25)
-    base_cpa = 8 if quick else 16
-    plan: list[tuple[str, str, dict]] = []
-    for cpa in ((6, 8) if quick else (8, 16, 24, 32)):
-        plan.append(("resolution", f"h = a/{cpa}", {"cpa": cpa}))
-    for ppa in ((1, 3) if quick else (1, 2, 3, 4)):
-        plan.append(("particles per cell", f"{ppa}² per cell", {"ppa": ppa}))
-    for name, ch in (("PIC (flip_ratio 0)", {"flip_ratio": 0.0}), ("FLIP 0.95", {"flip_ratio": 0.95}),
-                     ("FLIP 1.0", {"flip_ratio": 1.0}), ("APIC", {"transfer": "apic"})):
-        if quick and name == "FLIP 0.95":
-            continue
-        plan.append(("transfer", name, ch))
-    for tol in ((1e-2,) if quick else (1e-2, 1e-3, 1e-5, 1e-7)):
-        plan.append(("projection", f"pcg tol {tol:g}", {"projection": "pcg", "pparams": {"tolerance": tol}}))
-    for it in ((10,) if quick else (10, 40, 160)):
-        plan.append(("projection", f"jacobi {it} sweeps", {"projection": "jacobi", "pparams": {"iterations": it}}))
-    out = []
-    fronts: dict[int, tuple] = {}
-    for knob, setting, ch in plan:
-        t = Trial("dam_break", knob, setting, error_name="mean |front deviation| vs Martin & Moyce [1]")
-        try:
-            doc = pf.vary(copy.deepcopy(base_doc), cells_per_a=ch.get("cpa", base_cpa), transfer=ch.get("transfer"),
-                          projection=ch.get("projection"), flip_ratio=ch.get("flip_ratio"))
-            cpa = ch.get("cpa", base_cpa)
-            ppa = ch.get("ppa", doc["scene"]["params"].get("particles_per_axis", 2))
-            doc["scene"]["params"]["particles_per_axis"] = ppa
-            doc["particles"]["capacity"] = (cpa * ppa) * (2 * cpa * ppa)
-            doc["particles"]["radius"] = doc["grid"]["cell_size"] / (2 * ppa)
-            for st in doc["pipeline"]:
-                if st["slot"] == "projection" and "pparams" in ch:
-                    st["params"].update(ch["pparams"])
-            doc["simulation"]["device"] = device
-            for ob in doc.get("observers", []):
-                if ob["name"] == "flip_monitor":
-                    ob["params"]["csv"] = None
-            sim, summary = _timed_run(doc)
-            mon = next(o for o in sim.observers if o.name == "flip_monitor")
-            liquid = doc["scene"]["params"]["liquid"][0]
-            a = liquid[1][0] - liquid[0][0]
-            T, Z = pf.front_series(mon.rows, a, doc["grid"]["cell_size"] / (2 * ppa))
-            dev = pf.deviation(T, Z, T_exp, Z_exp, z_max=5.0)
-            t.error = dev["mean_abs_relative"]
-            t.steps = int(summary["steps"])
-            t.ms_per_step = float(summary["ms_per_step_median"])
-            t.cost_s = t.ms_per_step * t.steps / 1e3
-            last = mon.rows[-1]
-            first = mon.rows[0]
-            proj = next(s for s in sim.stages if s.slot == "projection")
-            d = proj.diagnostics(sim.state)
-            t.metrics = {"particles": last["particles"], "cells": int(np.prod(doc["grid"]["shape"])),
-                         "front_max_abs_relative": dev["max_abs_relative"],
-                         "divergence_rms_per_s": d.get("divergence_rms_per_s"),
-                         "divergence_relative": d.get("divergence_relative"),
-                         "volume_error_cells_vs_particles": (last["volume_cells_m3"] / last["volume_particles_m3"] - 1.0)
-                         if last["volume_particles_m3"] else None,
-                         "particle_loss": 1.0 - last["liquid_particles"] / first["liquid_particles"]
-                         if first["liquid_particles"] else None}
-            fronts[id(t)] = (T, Z)
-        except Exception as exc:
-            _fail(t, exc)
-        out.append(t)
-    # self-convergence: the front against the finest resolution's front (the experiment has a gate-release delay the
-    # model lacks, so the deviation from it need not shrink with h; this one must)
-    finest = max((t for t in out if t.knob == "resolution" and id(t) in fronts),
-                 key=lambda t: int(t.setting.split("/")[-1]), default=None)
-    if finest is not None:
-        T_ref, Z_ref = fronts[id(finest)]
-        for t in out:
-            if id(t) in fronts and t is not finest:
-                T, Z = fronts[id(t)]
-                sel = (T_ref > 0) & (T_ref <= T.max()) & (Z_ref <= 5.0)
-                t.metrics["front_vs_finest"] = float(np.mean(np.abs(np.interp(T_ref[sel], T, Z) - Z_ref[sel])
-                                                             / Z_ref[sel])) if sel.any() else None
-    return out
-
-
-# ----------------------------------------------------------------------------- cylinder (Jones 1998)
-
-
-def cylinder_trials(device: str, quick: bool) -> list[Trial]:
-    from glaze_ice.validation import jones_cylinder
-
-    base = dict(time=4.0, length=0.05) if quick else dict(time=40.0, length=0.2)
-    jones_cylinder(device=device, time=0.2, length=0.02)  # warm-up: module loads out of the timings
-    plan: list[tuple[str, str, dict]] = []
-    for dt in ((0.01, 0.04) if quick else (0.005, 0.01, 0.02, 0.04)):
-        plan.append(("dt", f"{dt:g} s", {"dt": dt}))
-    for r in ((5e-4, 1e-3) if quick else (2.5e-4, 5e-4, 1e-3)):
-        # the helper's default capacity counts rain mass in particles of r_d, but a drop smaller than a particle
-        # is one lighter particle: at r_d = 1 mm the store would overflow, so give it room
-        plan.append(("particle radius", f"{r * 1e3:g} mm", {"particle_radius": r, "capacity": 200_000}))
-    for h in ((5e-3, 1e-2) if quick else (2.5e-3, 5e-3, 1e-2)):
-        plan.append(("cell size", f"{h * 1e3:g} mm", {"cell_size": h}))
-    for f in ((0.5,) if quick else (0.25, 0.5, 2.0)):
-        plan.append(("run length", f"{base['time'] * f:g} s simulated", {"time": base["time"] * f}))
-    if not quick:
-        plan.append(("wind", "5 m/s", {"wind": 5.0}))
-    plan.append(("wind", "5 m/s, Marshall–Palmer sizes", {"wind": 5.0, "slope": None}))
-    out = []
-    for knob, setting, ch in plan:
-        t = Trial("cylinder", knob, setting, error_name="|ice mass / Jones 1998 − 1| [1]")
-        try:
-            kw = {**base, **ch}
-            r = jones_cylinder(device=device, **kw)
-            t.error = abs(r["ratio"] - 1.0)
-            dt = kw.get("dt", 0.02)
-            t.steps = int(round(kw["time"] / dt))
-            t.cost_s = float(r["wall_s"])
-            t.ms_per_step = 1e3 * t.cost_s / t.steps
-            t.metrics = {"ratio": r["ratio"], "captured_particles": r["captured_particles"],
-                         "sampling_noise": 1.0 / math.sqrt(r["captured_particles"]) if r["captured_particles"] else None,
-                         "ice_direction_deg": r["ice_direction_deg"], "flux_tilt_deg": r["flux_tilt_deg"],
-                         "particles": r["particles"]}
-        except Exception as exc:
-            _fail(t, exc)
-        out.append(t)
-    return out
-
-
-# ----------------------------------------------------------------------------- sticking × freezing laws
-
-
-def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, substeps: int = 1,
-                T_air: float = 268.15,
-                wind: float = 0.0, rain_rate: float = 1.0e-4, kappa_factor: float = 1.0, sticking: str = "paper",
-                freeze: str = "heat_balance", particles: int | None = None,
-                time_lapse: float = 1.0) -> tuple[dict, dict]:
-    """A small glaze scene with every stage on (the bench's ``paper_branch`` at n³ cells), with the
-    weather, dt, κ and laws set; returns the document and the branch geometry (centre, radius)."""
-    from glaze_lab.bench import paper_branch_scene
-
-    sc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device)
-    doc = sc.doc
-    doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
-    p = doc["scene"]["params"]
-    p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0])
-    for st in doc["pipeline"]:
-        if st["slot"] == "emit":
-            st["params"]["time_lapse"] = time_lapse  # the rain rate as stated (the bench's scene uses ×50)
-        if st["slot"] == "forces":
-            st["params"]["wind"] = [wind, 0.0, 0.0]
-        if st["slot"] == "sticking":
-            st["impl"] = sticking
-            if sticking != "none":
-                st["params"].update(kappa_liquid=0.5 * kappa_factor, kappa_solid=2.0 * kappa_factor)
-        if st["slot"] == "freeze":
-            st["impl"] = freeze
-        if st["slot"] == "advect":
-            st["params"]["max_speed"] = max(12.0, 1.5 * wind + 12.0)
-    geo = {"centre": p["polylines"][0][0][:2], "radius": p["radius"]}
-    return doc, geo
-
-
-def _water_balance(sim) -> dict:
-    st = sim.state
-    ph = st.live_particles("particle_phase")
-    m = st.live_particles("particle_mass").astype(np.float64)
-    emitted = float(st.rain_mass_emitted.numpy()[0]) if st.has("rain_mass_emitted") else 0.0
-    removed = float(st.particles_removed_mass.numpy()[0]) if st.has("particles_removed_mass") else 0.0
-    ice = float(m[ph == 2].sum())
-    liquid = float(m[ph <= 1].sum())
-    resid = emitted - (ice + liquid + removed)
-    return {"emitted_kg": emitted, "ice_kg": ice, "liquid_kg": liquid, "removed_kg": removed,
-            "residual_kg": resid, "relative_residual": abs(resid) / emitted if emitted > 0 else None,
-            "ice_fraction": ice / emitted if emitted > 0 else None}
-
-
-def laws_trials(device: str, quick: bool) -> list[Trial]:
-    n, steps = (12, 60) if quick else (32, 400)
-    out = []
-    for sticking in ("paper", "smooth", "none"):
-        for freeze in ("heat_balance", "threshold"):
-            t = Trial("laws", "sticking×freeze", f"{sticking} × {freeze}",
-                      error_name="|emitted − (ice + liquid + removed)| / emitted [1]")
-            try:
-                doc, _ = glaze_scene(n, device, steps=steps, sticking=sticking, freeze=freeze)
-                sim, summary = _timed_run(doc)
-                bal = _water_balance(sim)
-                t.error = bal["relative_residual"]
-                t.steps = int(summary["steps"])
-                t.ms_per_step = float(summary["ms_per_step_median"])
-                t.cost_s = t.ms_per_step * t.steps / 1e3
-                t.metrics = bal
-                if t.error is None:
-                    t.status, t.message = "no_data", "no rain reached the scene"
-            except Exception as exc:
-                _fail(t, exc)
-            out.append(t)
-    return out
-
-
-PROBLEMS: dict[str, Callable[[str, bool], list[Trial]]] = {
-    "disc": disc_trials, "dam_break": dam_break_trials, "cylinder": cylinder_trials, "laws": laws_trials}
+def stability_scenes(quick: bool, registry=None) -> dict[str, StabilityScene]:
+    """``scene name -> StabilityScene`` of every plugin's ``glaze_stability_scenes``."""
+    return collect("glaze_stability_scenes", registry, quick=quick)
 
 
 def mark_pareto(trials: list[Trial]) -> None:
@@ -411,71 +93,9 @@ def pareto_plot(problem: str, trials: list[Trial], path: Path, device_label: str
 # ----------------------------------------------------------------------------- the stability matrix
 
 
-@dataclass
-class Cell:
-    axis: str
-    value: str
-    scene: str
-    params: dict
-    status: str = ""
-    message: str = ""
-    steps_done: int = 0
-    steps: int = 0
-    ms_per_step: float | None = None
-    particles: int | None = None
-    checks: dict = field(default_factory=dict)
-
-
 def extremes_cells(quick: bool) -> list[Cell]:
-    """The matrix: one axis at a time around a small glaze scene (weather, dt, κ) and FLIP scenes (grid, particles)."""
-    n = 12 if quick else 32
-    steps = 8 if quick else 40
-    base = {"n": n, "steps": steps}
-    cells: list[Cell] = []
-
-    def glaze(axis, value, **kw):
-        cells.append(Cell(axis, value, "glaze", {**base, **kw}))
-
-    for dt in ((1e-4, 1e-2, 1.0) if quick else (1e-4, 1e-3, 1e-2, 0.1, 1.0)):
-        glaze("dt [s]", f"{dt:g}", dt=dt)
-        if dt > 0.01:  # the same step with substeps of ≤ 10 ms, as the advection's refusal suggests
-            sub = int(math.ceil(dt / 0.01 - 1e-9))
-            glaze("dt [s] + substeps", f"{dt:g} / {sub}", dt=dt, substeps=sub, steps=2 if quick else 10)
-    for T in ((-40, 0, 10) if quick else (-40, -20, -5, 0, 5, 10)):
-        glaze("air [°C]", f"{T:+d}", T_air=273.15 + T)
-    for V in ((0, 40) if quick else (0, 5, 10, 20, 40)):
-        glaze("wind [m/s]", f"{V:g}", wind=float(V))
-    for R in ((0, 200) if quick else (0, 1, 25, 100, 200)):
-        glaze("rain [mm/h]", f"{R:g}", rain_rate=R / 3.6e6)
-    for k in ((1, 100) if quick else (1, 10, 100)):
-        glaze("κ [× paper]", f"{k:g}", kappa_factor=float(k))
-    for g in ((8, 16) if quick else (8, 32, 64, 128, 256)):
-        cells.append(Cell("grid [n³]", f"{g}", "flip_cube", {"n": g, "particles": 4000 if quick else 20_000,
-                                                               "steps": steps}))
-        cells.append(Cell("grid [n³] (glaze)", f"{g}", "glaze", {**base, "n": g}))
-    for N in ((0, 1, 1000) if quick else (0, 1, 1000, 100_000, 1_000_000, 4_000_000)):
-        cells.append(Cell("particles", f"{N}", "flip_cube", {"n": 16 if quick else 128, "particles": N,
-                                                             "steps": steps}))
-    return cells
-
-
-def _cube_doc(n: int, particles: int, steps: int, device: str) -> dict:
-    from glaze_lab.bench import cube_scene
-
-    if particles == 0:
-        from glaze_flip.presets import flip_document
-
-        doc = flip_document(shape=(n, n, n), cell_size=1.0 / n, dt=2e-3, steps=steps, device=device, liquid=[],
-                            advect_params={"max_speed": 5.0})
-    elif particles == 1:
-        from glaze_flip.presets import flip_document
-
-        doc = flip_document(shape=(n, n, n), cell_size=1.0 / n, dt=2e-3, steps=steps, device=device,
-                            drops=[(0.5, 0.5, 0.5)], advect_params={"max_speed": 5.0})
-    else:
-        doc = cube_scene(n, particles, device).doc
-    doc["simulation"].update(steps=steps, check_every=max(1, steps))
-    return doc
+    """The matrix: every plugin's cells, one axis at a time around its scene."""
+    return [c for sc in stability_scenes(quick).values() for c in copy.deepcopy(sc.cells)]
 
 
 def run_cell(cell: Cell, device: str) -> Cell:
@@ -489,11 +109,7 @@ def run_cell(cell: Cell, device: str) -> Cell:
     cell.steps = int(p["steps"])
     geo = None
     try:
-        if cell.scene == "glaze":
-            kw = {k: v for k, v in p.items() if k not in ("n", "steps")}
-            doc, geo = glaze_scene(p["n"], device, steps=p["steps"], **kw)
-        else:
-            doc = _cube_doc(p["n"], p["particles"], p["steps"], device)
+        doc, geo = stability_scenes(quick=False)[cell.scene].make(p, device)
         sim = simulate(doc)
         per = []
         for k in range(cell.steps):
@@ -666,8 +282,6 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
               extremes: bool = False, isolate: bool | None = None, log=print, command: str = "",
               max_grid: int | None = None, max_particles: int | None = None, resume: bool = False) -> dict:
     """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs."""
-    import warp as wp
-
     from glaze_lab.bench import clean_json, device_info
     from glaze_core.devices import resolve_device
     from glaze_core.errors import GlazeError
@@ -709,19 +323,20 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
         log(f"wrote {out_dir / 'extremes.json'} and {out_dir / 'extremes.md'}")
         log(md.split("\n")[2])
         return result
-    names = problems or tuple(PROBLEMS)
-    bad = [p for p in names if p not in PROBLEMS]
+    available = study_problems()
+    names = problems or tuple(available)
+    bad = [p for p in names if p not in available]
     if bad:
-        raise GlazeError(f"--problems: unknown problem(s) {', '.join(bad)}; available: {', '.join(PROBLEMS)}")
+        raise GlazeError(f"--problems: unknown problem(s) {', '.join(bad)}; available: {', '.join(available)}")
     trials: list[Trial] = []
     for name in names:
         log(f"  {name} ...")
         t0 = time.perf_counter()
         try:
-            ts = PROBLEMS[name](str(dev), quick)
-        except Exception as exc:  # the problem itself could not be set up (a missing example, a missing stage)
+            ts = available[name](str(dev), quick)
+        except Exception as exc:  # the problem itself could not be set up (a missing stage...)
             t = Trial(name, "setup", "-")
-            _fail(t, exc)
+            t.fail(exc)
             ts = [t]
         mark_pareto(ts)
         for t in ts:
@@ -748,34 +363,3 @@ def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str
         command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
     return run_study(out, device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
                      command=command, max_grid=max_grid, max_particles=max_particles, resume=resume)
-
-
-def main(argv=None) -> int:
-    """``python -m glaze_lab.study``: the same as ``glaze study`` without typer (for bare GPU machines)."""
-    import argparse
-
-    from glaze_core.errors import GlazeError
-
-    ap = argparse.ArgumentParser(prog="python -m glaze_lab.study", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("glaze-study"))
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--problems", default=None)
-    ap.add_argument("--extremes", action="store_true")
-    ap.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=None)
-    ap.add_argument("--max-grid", type=int, default=None)
-    ap.add_argument("--max-particles", type=int, default=None)
-    ap.add_argument("--resume", action="store_true")
-    a = ap.parse_args(argv)
-    try:
-        cli_main(a.out, quick=a.quick, device=a.device, problems=a.problems, extremes=a.extremes, isolate=a.isolate,
-                 max_grid=a.max_grid, max_particles=a.max_particles, resume=a.resume,
-                 command="python -m glaze_lab.study " + " ".join(sys.argv[1:] if argv is None else argv))
-    except GlazeError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -12,6 +12,7 @@ import pytest
 
 from glaze_core.config import read_document
 from glaze_core.devices import available_devices
+from glaze_disc.convergence import SCENE_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -27,7 +28,7 @@ def pytest_generate_tests(metafunc):
 
 def small_disc(n: int = 16, particles: int = 0, steps: int = 5, dt: float = 10.0, **conduction) -> dict:
     """The disc validation on an n×n grid (a few steps), as a config document."""
-    doc = read_document(EXAMPLES / "disc" / ("particles.toml" if particles else "grid.toml"))
+    doc = read_document(SCENE_FILES["disc_particles" if particles else "disc_grid"])
     doc = copy.deepcopy(doc)
     doc["simulation"].update(steps=steps, dt=dt, device="cpu", timing=False)
     doc["grid"] = {"shape": [n, n, 1], "cell_size": 0.1 / n}

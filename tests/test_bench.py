@@ -11,6 +11,7 @@ import pytest
 import warp as wp
 
 from glaze_core import simulate
+from glaze_flip.lab import cube_scene, reorder_particles
 from glaze_lab import bench
 from glaze_core.errors import GlazeError
 
@@ -22,7 +23,9 @@ def _finite_pos(v) -> bool:
 @pytest.fixture(scope="module")
 def quick_result(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    opt = bench.BenchOptions.quick(device="cpu", peer=False, particle_series=(500, 2000), grid_series=(8, 16))
+    opt = bench.BenchOptions.quick(device="cpu", peer=False, particle_series=(500, 2000), grid_series=(8, 16),
+                                   scenes=("paper_branch", "dam_break", "scale_particles", "scale_grid",
+                                           "particle_order"))
     result = bench.run_bench(opt, out, log=lambda *_: None, command="pytest")
     return result, out
 
@@ -83,7 +86,7 @@ def test_quick_bench_is_well_formed(quick_result):
 
 
 def test_allocated_bytes_counts_fields_and_scratch():
-    doc = bench.cube_scene(8, 500, "cpu").doc
+    doc = cube_scene(8, 500, "cpu").doc
     sim = simulate(doc)
     m = bench.allocated_bytes(sim)
     size = lambda a: a.size * wp.types.type_size_in_bytes(a.dtype)  # noqa: E731
@@ -95,15 +98,15 @@ def test_allocated_bytes_counts_fields_and_scratch():
 
 
 def test_reorder_particles_permutes_every_particle_field_alike():
-    sim = simulate(bench.cube_scene(8, 500, "cpu").doc)
+    sim = simulate(cube_scene(8, 500, "cpu").doc)
     n = int(sim.state.particle_count.numpy()[0])
     x0 = sim.state.live_particles("particle_x").copy()
     sim.state.fields["particle_v"].assign(np.concatenate([x0, np.zeros((sim.state.capacity - n, 3))]).astype(np.float32))
-    bench.reorder_particles(sim, "shuffled", seed=1)
+    reorder_particles(sim, "shuffled", seed=1)
     x1, v1 = sim.state.live_particles("particle_x"), sim.state.live_particles("particle_v")
     assert not np.array_equal(x1, x0) and np.array_equal(x1, v1)  # moved, and v moved with x
     assert np.array_equal(np.unique(x1, axis=0), np.unique(x0, axis=0))
-    bench.reorder_particles(sim, "sorted")
+    reorder_particles(sim, "sorted")
     x2 = sim.state.live_particles("particle_x")
     g = sim.state.grid
     c = np.floor(x2 / g.cell_size).astype(int)

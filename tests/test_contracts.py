@@ -49,3 +49,39 @@ def test_weather_scene_publishes_its_facts_to_the_stages():
     facts = sim.plan.context.scene
     assert (facts.T_air, facts.T_rain, facts.rain_rate, facts.wind) == (265.0, 265.0, 2.0e-6, (1.0, 0.0, 0.0))
     assert sim.stages[0].rain_rate == 2.0e-6
+
+
+def _imported_modules(package_dir):
+    import ast
+
+    for path in sorted(package_dir.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                yield path, [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                yield path, [node.module]
+
+
+def test_core_imports_no_plugin_and_no_tool():
+    """The engine knows no plugin: glaze_core imports only itself among glaze packages (AST scan, so an
+    import inside a function counts too)."""
+    from pathlib import Path
+
+    import glaze_core
+
+    bad = [(p.name, m) for p, mods in _imported_modules(Path(glaze_core.__file__).parent) for m in mods
+           if m.split(".")[0].startswith("glaze_") and m.split(".")[0] != "glaze_core"]
+    assert not bad, bad
+
+
+def test_tools_reach_plugins_only_through_the_registry():
+    """glaze_lab imports the core and itself, never a plugin package, and loads no file by path."""
+    from pathlib import Path
+
+    import glaze_lab
+
+    root = Path(glaze_lab.__file__).parent
+    bad = [(p.name, m) for p, mods in _imported_modules(root) for m in mods
+           if m.split(".")[0].startswith("glaze_") and m.split(".")[0] not in ("glaze_core", "glaze_lab")]
+    assert not bad, bad
+    assert not [p.name for p in root.rglob("*.py") if "spec_from_file_location" in p.read_text()]

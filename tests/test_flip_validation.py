@@ -13,6 +13,7 @@ from glaze_core.devices import available_devices
 from glaze_flip.presets import flip_document
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "dam_break"
+SCENE = Path(__file__).resolve().parents[1] / "plugins" / "glaze_flip" / "scenes" / "dam_break.toml"
 
 
 def _plot_front():
@@ -66,29 +67,25 @@ def test_cpu_and_cuda_agree(transfer):
 
 
 def test_dam_break_scene_validates(glaze_cli):
-    res = glaze_cli("validate", str(EXAMPLE / "dam_break.toml"))
+    res = glaze_cli("validate", str(SCENE))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "p2g/flip" in res.stdout and "advect/rk" in res.stdout
 
 
-def test_benchmark_quick_mode_writes_its_table_and_json(tmp_path):
-    """``benchmarks/bench_flip.py --quick`` (what the lead's GPU run exercises at full size) on the CPU."""
-    spec = importlib.util.spec_from_file_location("bench_flip", EXAMPLE.parents[1] / "benchmarks" / "bench_flip.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    out = tmp_path / "quick.json"
-    info = mod.main(["--quick", "--device", "cpu", "--out", str(out), "--cases", "paper,paper_empty",
-                     "--projections", "pcg,jacobi"])
-    import json
+def test_bench_flip_groups_quick(tmp_path):
+    """The former ``benchmarks/bench_flip.py`` cases, now ``glaze bench`` groups of the flip plugin: a block falling
+    onto a bar in an n³ and a (2n)³ box (same cells, same particles), and the dam break with Jacobi sweeps."""
+    from glaze_lab import bench
 
-    saved = json.loads(out.read_text())
-    assert saved["device"] == "cpu" and len(saved["results"]) == 4
-    for row in info["results"]:
-        assert "error" not in row.get("eager", {}) and "error" not in row.get("stages", {})
-        d = row["stages"]["diagnostics"]
-        proj = f"projection/{row['projection']}"
-        assert d[f"{proj}.liquid_cells"] > 0
-        assert row["eager"]["ms_per_step_median"] > 0
-        assert set(row["stages"]["stage_ms"]) == {"p2g/flip", "forces/gravity_wind", proj, "g2p/flip", "advect/rk"}
-    small, big = (r for r in info["results"] if r["projection"] == "pcg")
-    assert big["grid"] == [2 * g for g in small["grid"]] and big["particles"] == small["particles"]
+    opt = bench.BenchOptions.quick(device="cpu", peer=False, steps=2, warmup=1,
+                                   scenes=("falling_block", "falling_block_empty", "dam_break_jacobi"))
+    rows = {r["scene"]: r for r in bench.run_bench(opt, tmp_path, log=lambda *_: None)["scenes"]}
+    assert set(rows) == {"falling_block", "falling_block_empty", "dam_break_jacobi"}
+    for r in rows.values():
+        assert "error" not in r, r.get("traceback")
+        assert r["ms_per_step_plain"] > 0 and r["finite"]
+    small, big = rows["falling_block"], rows["falling_block_empty"]
+    assert big["grid"] == [2 * g for g in small["grid"]] and big["particles_initial"] == small["particles_initial"]
+    assert small["diagnostics"]["projection/pcg.liquid_cells"] > 0
+    assert set(rows["dam_break_jacobi"]["stage_ms"]) == {"p2g/flip", "forces/gravity_wind", "projection/jacobi",
+                                                         "g2p/flip", "advect/rk"}

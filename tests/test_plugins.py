@@ -11,7 +11,7 @@ import pytest
 from glaze_core import PluginError, Stage, hookimpl, simulate
 from glaze_core.plugins import Registry, default_registry, plugin_module
 
-from .conftest import small_disc
+from .conftest import SCENE_FILES, small_disc
 
 
 def fake_distribution(root: Path, dist: str, module: str, source: str, entry: str = "fake") -> Path:
@@ -53,7 +53,7 @@ def test_plugin_failing_on_import_is_named(glaze_cli, tmp_path):
     site = fake_distribution(tmp_path / "site", "broken-plugin", "broken_glaze_plugin",
                              "raise RuntimeError('boom at import')\n", entry="broken")
     scene = tmp_path / "s.toml"
-    scene.write_text((Path(__file__).parents[1] / "examples/disc/grid.toml").read_text())
+    scene.write_text(SCENE_FILES["disc_grid"].read_text())
     for args in (("plugins",), ("validate", str(scene)), ("run", str(scene))):
         result = glaze_cli(*args, cwd=tmp_path, env={"PYTHONPATH": str(site)})
         assert result.returncode == 2, (args, result.stdout, result.stderr)

@@ -32,7 +32,7 @@ def test_mark_pareto():
 
 
 def test_disc_study_converges_and_plots(tmp_path):
-    trials = study.disc_trials("cpu", quick=True)
+    trials = study.study_problems()["disc"]("cpu", quick=True)
     _ok(trials)
     coarse, fine = _by(trials, "resolution", "12² cells"), _by(trials, "resolution", "25² cells")
     assert fine.error < 0.5 * coarse.error  # second order: ~4× smaller at 2× the cells
@@ -50,7 +50,7 @@ def test_disc_study_converges_and_plots(tmp_path):
 
 
 def test_dam_break_study_tracks_the_experiment():
-    trials = study.dam_break_trials("cpu", quick=True)
+    trials = study.study_problems()["dam_break"]("cpu", quick=True)
     _ok(trials)
     for t in trials:
         assert t.error < 0.3, (t.setting, t.error)  # front within 30 % of Martin & Moyce, even this coarse
@@ -64,7 +64,7 @@ def test_dam_break_study_tracks_the_experiment():
 
 
 def test_cylinder_study_against_jones():
-    trials = study.cylinder_trials("cpu", quick=True)
+    trials = study.study_problems()["cylinder"]("cpu", quick=True)
     _ok(trials)
     for t in trials:
         # within 3 sampling standard deviations plus 10 % of Jones's mass
@@ -72,7 +72,7 @@ def test_cylinder_study_against_jones():
 
 
 def test_laws_study_conserves_water():
-    trials = study.laws_trials("cpu", quick=True)
+    trials = study.study_problems()["laws"]("cpu", quick=True)
     _ok(trials)
     assert {t.setting for t in trials} == {f"{s} × {f}" for s in ("paper", "smooth", "none")
                                            for f in ("heat_balance", "threshold")}
@@ -83,8 +83,8 @@ def test_laws_study_conserves_water():
 def test_extremes_matrix_quick():
     cells = study.run_extremes("cpu", quick=True, isolate=False, log=lambda *_: None)
     assert len(cells) >= 15
-    statuses = {c.status for c in cells}
-    assert statuses <= {"completed", "clean_error", "failure"}
+    # the quick matrix completes everywhere except where a stage refuses (dt = 1 s without substeps)
+    assert {c.status for c in cells} == {"completed", "clean_error"}
     failures = [(c.axis, c.value, c.message) for c in cells if c.status == "failure"]
     assert not failures, failures
     by = {(c.axis, c.value): c for c in cells}
@@ -134,7 +134,7 @@ def test_cli_extremes_writes_matrix(glaze_cli, tmp_path, flag):
     res = glaze_cli("study", "--quick", flag, "--device", "cpu", "--out", str(tmp_path / "e"))
     assert res.returncode == 0, res.stderr
     data = json.loads((tmp_path / "e" / "extremes.json").read_text())
-    assert {c["status"] for c in data["cells"]} <= {"completed", "clean_error", "failure"}
+    assert {c["status"] for c in data["cells"]} == {"completed", "clean_error"}
     assert "completed" in res.stdout.strip().splitlines()[-1]
 
 

@@ -1,6 +1,6 @@
 """Dam break: simulated surge front vs Martin & Moyce (1952), plot and deviation.
 
-    python examples/dam_break/plot_front.py [--scene dam_break.toml] [--device cpu] [--out out/]
+    python examples/dam_break/plot_front.py [--scene SCENE.toml] [--device cpu] [--out out/]
         [--cells-per-a 16] [--transfer flip|apic] [--projection pcg|jacobi] [--flip-ratio 0.95]
 
 Runs the scene (its ``flip_monitor`` records the front every 2 steps), converts to the
@@ -15,67 +15,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-G = 9.81
-
-
-def load_experiment(a_inch: float = 2.25) -> tuple[np.ndarray, np.ndarray]:
-    """(T, Z) of Martin & Moyce's Fig. 3 series for column width ``a_inch`` (n² = 2)."""
-    lines = [ln for ln in (HERE / "martin_moyce_1952.csv").read_text().splitlines() if ln and not ln.startswith("#")]
-    data = np.array([[float(c) for c in ln.split(",")] for ln in lines[1:]])  # lines[0]: a_inch,T,Z
-    sel = data[:, 0] == a_inch
-    return data[sel, 1], data[sel, 2]
-
-
-def front_series(rows, a: float, half_spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    t = np.array([r["time_s"] for r in rows])
-    z = np.array([(r["front_m"] + half_spacing) / a for r in rows])
-    return t * math.sqrt(2 * G / a), z
-
-
-def deviation(T_sim, Z_sim, T_exp, Z_exp, z_max: float) -> dict:
-    """Relative deviation (Z_sim − Z_exp)/Z_exp at the measured T inside the simulated range with Z_exp ≤ z_max."""
-    sel = (T_exp <= T_sim.max()) & (Z_exp <= z_max)
-    zs = np.interp(T_exp[sel], T_sim, Z_sim)
-    rel = (zs - Z_exp[sel]) / Z_exp[sel]
-    return {"points": int(sel.sum()), "T": T_exp[sel].tolist(), "Z_exp": Z_exp[sel].tolist(), "Z_sim": zs.tolist(),
-            "mean_relative": float(rel.mean()) if len(rel) else math.nan,
-            "mean_abs_relative": float(np.abs(rel).mean()) if len(rel) else math.nan,
-            "max_abs_relative": float(np.abs(rel).max()) if len(rel) else math.nan}
-
-
-def vary(doc: dict, cells_per_a: int | None, transfer: str | None, projection: str | None,
-         flip_ratio: float | None) -> dict:
-    """The scene with another resolution (same domain in units of a; dt scaled with h) or other stages."""
-    liquid = doc["scene"]["params"]["liquid"][0]
-    a = liquid[1][0] - liquid[0][0]
-    if cells_per_a:
-        h_old = doc["grid"]["cell_size"]
-        h = a / cells_per_a
-        scale = h / h_old
-        doc["grid"]["shape"] = [max(1, round(n / scale)) if n > 1 else 1 for n in doc["grid"]["shape"]]
-        doc["grid"]["cell_size"] = h
-        liquid[1][2] = h  # one cell thick
-        doc["simulation"]["dt"] *= scale
-        doc["simulation"]["steps"] = round(doc["simulation"]["steps"] / scale)
-        doc["particles"]["radius"] *= scale
-        ppa = doc["scene"]["params"].get("particles_per_axis", 2)
-        doc["particles"]["capacity"] = (cells_per_a * ppa) * (2 * cells_per_a * ppa)
-    for st in doc["pipeline"]:
-        if transfer and st["slot"] in ("p2g", "g2p"):
-            st["impl"] = transfer
-            if st["slot"] == "g2p":
-                st["params"] = {}
-        if projection and st["slot"] == "projection":
-            st["impl"], st["params"] = projection, {}
-        if flip_ratio is not None and st["slot"] == "g2p" and st["impl"] == "flip":
-            st["params"]["flip_ratio"] = flip_ratio
-    return doc
+from glaze_flip.dam_break import SCENE, deviation, front_series, load_experiment, vary
 
 
 def run_scene(scene: Path, device: str | None, out: Path, **variant):
@@ -101,7 +45,7 @@ def run_scene(scene: Path, device: str | None, out: Path, **variant):
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", type=Path, default=HERE / "dam_break.toml")
+    ap.add_argument("--scene", type=Path, default=SCENE, help="default: the shipped scene dam_break")
     ap.add_argument("--device", default=None, help="cpu, cuda or auto (default: the scene's)")
     ap.add_argument("--out", type=Path, default=Path("out"))
     ap.add_argument("--no-plot", action="store_true")

@@ -1,11 +1,10 @@
 """The paper's disc validation (§4, Fig. 6, Table 1) and a grid-refinement study.
 
-Runs ``grid.toml`` (grid-only method) and ``particles.toml`` (particles + grid) as
-shipped, then both methods on 25², 50², 100², 200² cells (h = 4, 2, 1, 0.5 mm; the
-particle count grows with the cell count, 1000 at 50², and the particle radius with h,
-so the particles' volume fraction stays 5.2 %; dt = 10 s · 50/n shrinks with h so that the
-time error, O(dt²), does not hide the space error) to t = 1186 s (τ = a t/R0² = 0.1), and
-writes to ``--out`` (default ``out/disc``):
+Runs the shipped scenes ``disc_grid`` (grid-only method) and ``disc_particles`` (particles +
+grid, ``plugins/glaze_disc/scenes/``) as shipped, then both methods on 25², 50², 100², 200²
+cells (``glaze_disc.convergence.refined``: the particle count grows with the cell count, the
+particle radius with h, dt with h) to t = 1186 s (τ = a t/R0² = 0.1), and writes to ``--out``
+(default ``out/disc``):
 
 - ``fig6_rmse.csv`` / ``fig6_rmse.png``: RMSE [K] against the exact solution over time,
 - ``table1.md``: time per step of both methods: the median with every stage
@@ -28,25 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from glaze_core import simulate
-from glaze_core.config import read_document
-
-HERE = Path(__file__).parent
-BOX = 0.1  # domain edge [m]
-T_REFINE = 1186.0  # [s], τ = 0.1 for a = 1.349e-7 m²/s and R0 = 0.04 m
-
-
-def run(doc: dict, device: str, steps: int | None = None):
-    doc = copy.deepcopy(doc)
-    doc["simulation"]["device"] = device
-    if steps is not None:
-        doc["simulation"]["steps"] = steps
-    doc.pop("output", None)
-    for ob in doc.get("observers", []):
-        ob["params"] = {}
-    sim = simulate(doc)
-    summary = sim.run(progress=False)
-    disc = next(ob for ob in sim.observers if ob.name == "disc_error")
-    return summary, disc.table
+from glaze_disc.convergence import BOX, documents, order, refined, run
 
 
 def wall_ms_per_step(doc: dict, device: str, steps: int = 200) -> float:
@@ -60,24 +41,6 @@ def wall_ms_per_step(doc: dict, device: str, steps: int = 200) -> float:
     return 1e3 * sim.run(steps=steps, progress=False)["wall_s"] / steps
 
 
-def refined(doc: dict, n: int) -> dict:
-    doc = copy.deepcopy(doc)
-    h = BOX / n
-    doc["grid"]["shape"] = [n, n, 1]
-    doc["grid"]["cell_size"] = h
-    doc["simulation"]["dt"] = 10.0 * 50 / n
-    doc["simulation"]["steps"] = int(round(T_REFINE / doc["simulation"]["dt"]))
-    if doc["scene"]["params"].get("particles"):
-        count = int(round(1000 * (n / 50) ** 2))
-        doc["scene"]["params"]["particles"] = count
-        doc["particles"] = {"capacity": count, "radius": 0.0005 * 50 / n}
-    return doc
-
-
-def order(h: np.ndarray, err: np.ndarray) -> float:
-    return float(np.polyfit(np.log(h), np.log(err), 1)[0])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="auto")
@@ -86,7 +49,7 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    docs = {"grid": read_document(HERE / "grid.toml"), "particles": read_document(HERE / "particles.toml")}
+    docs = documents()
 
     curves, timing = {}, {}
     for method, doc in docs.items():

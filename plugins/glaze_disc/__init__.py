@@ -19,3 +19,18 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [DiscError]
+
+
+@hookimpl
+def glaze_scenes():
+    from .convergence import SCENE_FILES
+
+    return dict(SCENE_FILES)
+
+
+@hookimpl
+def glaze_study_problems():
+    """The disc problem of ``glaze study`` (a glaze_lab hook; see lab.py)."""
+    from .lab import disc_trials
+
+    return {"disc": disc_trials}

@@ -44,3 +44,32 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [FlipMonitor]
+
+
+@hookimpl
+def glaze_scenes():
+    from .dam_break import SCENE
+
+    return {"dam_break": SCENE}
+
+
+# glaze_lab's hooks (bench scenes, study problem, stability matrix): see lab.py
+@hookimpl
+def glaze_bench_cases():
+    from .lab import bench_cases
+
+    return bench_cases()
+
+
+@hookimpl
+def glaze_study_problems():
+    from .lab import dam_break_trials
+
+    return {"dam_break": dam_break_trials}
+
+
+@hookimpl
+def glaze_stability_scenes(quick):
+    from .lab import stability_scenes
+
+    return stability_scenes(quick)

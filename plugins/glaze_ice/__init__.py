@@ -35,3 +35,25 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [IceLedger, IcePreview]
+
+
+# glaze_lab's hooks (bench scene, study problems, stability matrix): see lab.py
+@hookimpl
+def glaze_bench_cases():
+    from .lab import bench_cases
+
+    return bench_cases()
+
+
+@hookimpl
+def glaze_study_problems():
+    from .lab import cylinder_trials, laws_trials
+
+    return {"cylinder": cylinder_trials, "laws": laws_trials}
+
+
+@hookimpl
+def glaze_stability_scenes(quick):
+    from .lab import stability_scenes
+
+    return stability_scenes(quick)
