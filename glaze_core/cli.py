@@ -1,8 +1,11 @@
 """The ``glaze`` command line: run, validate, schema, plugins (plugins add more: ``glaze_commands``).
 
-User errors (bad config, unknown plugin, failing plugin import) print one message per
-problem, naming the file and field or the plugin, and exit with status 2; nothing is
-written in that case.
+User errors (bad config, unknown plugin, failing plugin import, an output path that
+cannot be written) print one message per problem, naming the file and field or the
+plugin, and exit with status 2; nothing is written in that case. A run that starts and
+then fails (a stage raises, a NaN) names the stage and exits with status 3, keeping the
+snapshots written so far. Every user string is printed as plain text: rich markup in
+it is not interpreted and control characters are shown escaped.
 """
 
 from __future__ import annotations
@@ -16,9 +19,10 @@ from typing import Optional
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from .config import parse_document, read_document
-from .errors import GlazeError
+from .errors import GlazeError, visible
 from .pipeline import plan
 from .plugins import default_registry
 
@@ -27,13 +31,24 @@ err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
 
+def plain(value) -> Text:
+    """A user-supplied value as inert text: no markup, control characters escaped."""
+    return Text(visible(str(value)))
+
+
+def report(exc: GlazeError) -> None:
+    """Print an error, one ``error:`` line per problem, as plain text (messages are data)."""
+    for line in str(exc).split("\n"):  # ConfigError's lines; each problem's own text is escaped
+        err.print(Text.assemble(("error", "bold red"), ": ", visible(line)), soft_wrap=True)
+
+
 @contextmanager
 def user_errors():
     try:
         yield
     except GlazeError as exc:
-        err.print(f"[bold red]error[/]: {exc}", markup=True, soft_wrap=True)
-        raise typer.Exit(2) from None
+        report(exc)
+        raise typer.Exit(exc.exit_code) from None
 
 
 def _plan(scene: Optional[str], overrides: dict):
@@ -45,7 +60,7 @@ def _plan(scene: Optional[str], overrides: dict):
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
-            if isinstance(doc[section], dict):
+            if isinstance(doc[section], dict):  # else validation names the section
                 doc[section][key] = value
     cfg = parse_document(doc, str(path))
     return plan(cfg, reg, source=str(path))
@@ -71,13 +86,13 @@ def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.jso
     if as_json:
         out.print_json(json.dumps(summary, default=str))
         return
-    table = Table(title=f"glaze run: {p.source}", show_header=False)
+    table = Table(title=plain(f"glaze run: {p.source}"), show_header=False)
     for k, v in summary.items():
         if isinstance(v, dict):
             for kk, vv in v.items():
-                table.add_row(f"{k}.{kk}", f"{vv:.4g}" if isinstance(vv, float) else str(vv))
+                table.add_row(plain(f"{k}.{kk}"), plain(f"{vv:.4g}" if isinstance(vv, float) else vv))
         else:
-            table.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
+            table.add_row(plain(k), plain(f"{v:.6g}" if isinstance(v, float) else v))
     out.print(table)
 
 
@@ -86,8 +101,28 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
     """Check a scene file against the installed plugins without running it."""
     with user_errors():
         p = _plan(scene, {})
-    out.print(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stages "
-              f"({', '.join(s.key for s in p.stages)}), fields: {', '.join(p.fields)}")
+    out.print(plain(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stages "
+                    f"({', '.join(s.key for s in p.stages)}), fields: {', '.join(p.fields)}"), soft_wrap=True)
+
+
+@app.command()
+def scenes() -> None:
+    """List the shipped scenes (``glaze run NAME`` runs one): name, title and file."""
+    with user_errors():
+        reg = default_registry()
+        rows = []
+        for name, path in sorted(reg.scenes.items()):
+            try:
+                title = read_document(path).get("title", "")
+            except GlazeError as exc:
+                title = f"(unreadable: {exc})"
+            rows.append((name, title, path))
+    table = Table(title="glaze scenes")
+    for col in ("scene", "title", "file"):
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*(plain(x) for x in row))
+    out.print(table)
 
 
 @app.command()
@@ -121,7 +156,8 @@ def plugins() -> None:
     for name, info in sorted(reg.plugins.items()):
         provides = [*(f"stage {s}" for s in info.stages), *(f"builder {b}" for b in info.builders),
                     *(f"observer {o}" for o in info.observers), *(f"scene {s}" for s in info.scenes)]
-        table.add_row(name, info.distribution, info.version, "\n".join(provides) or "-")
+        table.add_row(plain(name), plain(info.distribution), plain(info.version),
+                      Text("\n").join(plain(x) for x in provides) if provides else Text("-"))
     out.print(table)
 
 
@@ -139,8 +175,8 @@ def main() -> None:
         add_plugin_commands()
         app()
     except GlazeError as exc:  # raised outside a command (registry load in a callback)
-        err.print(f"error: {exc}")
-        sys.exit(2)
+        report(exc)
+        sys.exit(exc.exit_code)
 
 
 if __name__ == "__main__":

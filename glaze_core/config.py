@@ -101,9 +101,15 @@ class StageEntry(StrictModel):
 class OutputConfig(StrictModel):
     """HDF5 snapshots."""
 
-    path: str = Field(min_length=1, description="output index file (.h5); a relative path is relative to the working directory")
+    path: str = Field(min_length=1, max_length=4096,
+                      description="output index file (.h5); '~' is expanded, a relative path is relative to the "
+                                  "working directory; its folder is the run's folder, where observers' relative "
+                                  "paths go too")
     every: int = Field(1, ge=1, le=100_000_000, description="write a snapshot every N steps (and the initial state)")
-    fields: list[str] = Field(default_factory=list, description="fields to store; empty = every allocated field")
+    fields: list[str] = Field(default_factory=list, max_length=256,
+                              description="fields to store; empty = every allocated field")
+    keep_last: int = Field(0, ge=0, le=100_000_000,
+                           description="keep only the newest N snapshots, deleting older ones (0 = keep all) [1]")
     format: Literal["hdf5"] = "hdf5"
 
 
@@ -154,6 +160,8 @@ def parse_document(data: Any, source: str = "<python>") -> SceneConfig:
     """Validate a parsed document (dict) as a :class:`SceneConfig`."""
     if not isinstance(data, dict):
         raise ConfigError(source, [("<root>", "the document must be a table/object")])
+    if _tree_depth(data) > MAX_DEPTH:
+        raise ConfigError(source, [("<root>", f"nested deeper than {MAX_DEPTH} levels")])
     if (loc := _non_finite(data)) is not None:
         raise ConfigError(source, [(format_loc(loc), "NaN and infinity are not allowed")])
     try:
@@ -162,24 +170,94 @@ def parse_document(data: Any, source: str = "<python>") -> SceneConfig:
         raise ConfigError(source, pydantic_problems(exc)) from None
 
 
+MAX_DEPTH = 32  # tables/arrays; the deepest built-in structure (polylines in scene.params) is 6 deep
+MAX_BYTES = 16 * 2**20
+
+
+def _bracket_depth(text: str, toml: bool) -> int:
+    """Deepest nesting of ``[``/``{`` outside strings and comments, scanned without recursion
+    (stops counting past MAX_DEPTH): checked before a parser can recurse on it."""
+    depth = deepest = 0
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            if deepest > MAX_DEPTH:
+                return deepest
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        elif toml and c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif c == '"' or (toml and c == "'"):
+            quote = c * 3 if toml and text.startswith(c * 3, i) else c
+            i += len(quote)
+            while i < n and not text.startswith(quote, i):
+                i += 2 if c == '"' and text[i] == "\\" else 1
+            i += len(quote) - 1
+        i += 1
+    return deepest
+
+
+def _tree_depth(obj: Any) -> int:
+    """Nesting depth of parsed data (dotted TOML keys nest without brackets), without recursion."""
+    deepest, stack = 0, [(obj, 0)]
+    while stack:
+        node, d = stack.pop()
+        if isinstance(node, dict | list):
+            deepest = max(deepest, d)
+            if deepest > MAX_DEPTH:
+                return deepest
+            stack.extend((v, d + 1) for v in (node.values() if isinstance(node, dict) else node))
+    return deepest
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
+    """JSON object hook: a key given twice is an error (TOML refuses it by itself)."""
+    out: dict = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate key {k!r}")
+        out[k] = v
+    return out
+
+
 def read_document(path: str | Path) -> dict:
-    """Parse a TOML (``.toml``) or JSON (``.json``) file into a dict; errors name the file."""
+    """Parse a TOML (``.toml``) or JSON (``.json``) file into a dict; errors name the file.
+
+    Refused before parsing: a file over 16 MiB, nesting deeper than ``MAX_DEPTH``; after:
+    a JSON key given twice, a top level that is not a table/object.
+    """
     p = Path(path)
     source = str(path)
     if not p.is_file():
         raise ConfigError(source, [("<file>", "no such file")])
     try:
+        if p.stat().st_size > MAX_BYTES:
+            raise ConfigError(source, [("<file>", f"larger than {MAX_BYTES >> 20} MiB; not a scene file")])
         raw = p.read_bytes().decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(source, [("<file>", f"cannot read: {exc}")]) from None
+    is_json = p.suffix.lower() == ".json"
+    kind = "<json>" if is_json else "<toml>"
+    if _bracket_depth(raw, toml=not is_json) > MAX_DEPTH:
+        raise ConfigError(source, [(kind, f"tables or arrays nested deeper than {MAX_DEPTH} levels")])
     try:
-        if p.suffix.lower() == ".json":
-            return json.loads(raw, parse_constant=lambda c: float(c))
-        return tomllib.loads(raw)
+        data = (json.loads(raw, parse_constant=lambda c: float(c), object_pairs_hook=_unique_keys) if is_json
+                else tomllib.loads(raw))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, [("<toml>", f"invalid TOML: {exc}")]) from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, ValueError) as exc:
         raise ConfigError(source, [("<json>", f"invalid JSON: {exc}")]) from None
+    except RecursionError:
+        raise ConfigError(source, [(kind, "nested too deeply")]) from None
+    if not isinstance(data, dict):
+        raise ConfigError(source, [("<root>", f"the document must be a table/object, not {type(data).__name__}")])
+    if _tree_depth(data) > MAX_DEPTH:
+        raise ConfigError(source, [(kind, f"keys nested deeper than {MAX_DEPTH} levels")])
+    return data
 
 
 def load_config(path: str | Path) -> SceneConfig:

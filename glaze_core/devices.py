@@ -37,3 +37,21 @@ def available_devices() -> list[str]:
     """Names of every device present ('cpu' always), for tests that run kernels everywhere."""
     init()
     return [d.alias for d in wp.get_devices()]
+
+
+def free_memory(device: wp.context.Device) -> int | None:
+    """Bytes the device can still allocate: CUDA's free memory, or the host's available memory
+    (``MemAvailable``) for the CPU; None when unknown."""
+    if device.is_cuda:
+        return int(device.free_memory)
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return None

@@ -1,18 +1,40 @@
-"""Errors that glaze reports to a user.
+r"""Errors that glaze reports to a user.
 
 Every error a user can cause (a bad config, an unknown stage, a plugin that fails)
-is a :class:`GlazeError`; the CLI prints its message and exits with status 2.
-Messages name the thing at fault: the file and field path, or the plugin and its
-distribution.
+is a :class:`GlazeError`; the CLI prints its message and exits with status 2. A run
+that starts and then fails (a stage raises, a field turns NaN, a store overflows) is a
+:class:`SimulationError`, exit status 3. Messages name the thing at fault: the file
+and field path, the plugin and its distribution, or the stage.
+
+Messages are data: every user-supplied string in them goes through :func:`visible`, so
+control characters (an escape sequence, a newline in a key's name) are shown as
+``\x1b``/``\n`` and never reach a terminal raw.
 """
 
 from __future__ import annotations
 
+import unicodedata
 from collections.abc import Sequence
+
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def visible(text: str) -> str:
+    r"""``text`` with every control, format or separator character written as an escape
+    (``\x1b``, ``\n``, ``\u202e``), so it prints as one line of inert text."""
+    out = []
+    for c in str(text):
+        if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp", "Cs", "Co"):
+            out.append(_ESCAPES.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}"))
+        else:
+            out.append(c)
+    return "".join(out)
 
 
 class GlazeError(Exception):
-    """Base class of user-facing errors (the CLI exits with status 2)."""
+    """Base class of user-facing errors (the CLI exits with ``exit_code``, 2)."""
+
+    exit_code = 2
 
 
 def format_loc(loc: Sequence[str | int]) -> str:
@@ -36,7 +58,7 @@ class ConfigError(GlazeError):
     def __init__(self, source: str, problems: Sequence[tuple[str, str]]):
         self.source = source
         self.problems = list(problems)
-        lines = [f"{source}: {loc}: {msg}" for loc, msg in self.problems]
+        lines = [f"{visible(source)}: {visible(loc)}: {visible(msg)}" for loc, msg in self.problems]
         super().__init__("\n".join(lines))
 
 
@@ -50,4 +72,16 @@ class PluginError(GlazeError):
 
 
 class SimulationError(GlazeError):
-    """A run stopped because its state became invalid (NaN, a particle store overflow...)."""
+    """A run stopped because its state became invalid (NaN, a particle store overflow...);
+    the CLI exits with status 3, and the snapshots written so far are kept."""
+
+    exit_code = 3
+
+
+class StageFault(SimulationError):
+    """A stage (``slot/impl``) or an observer raised during the run; names it and what it raised."""
+
+    def __init__(self, what: str, exc: BaseException):
+        self.what = what
+        self.cause = exc
+        super().__init__(f"{what} raised {type(exc).__name__}: {exc}")

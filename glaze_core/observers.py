@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import ClassVar
 
 from .model import StageParams
@@ -14,17 +15,38 @@ class Observer:
     ``every`` (steps) is how often ``on_step`` runs. Observers may read device arrays
     back (they run between steps, outside any captured graph). ``on_end`` gets the
     run's summary dict and may add to it.
+
+    ``paths`` declares the parameters that name files or folders the observer writes,
+    ``{param: ("file", (".csv",))}`` or ``{param: ("dir", ())}``: they are checked before
+    the run like the output path (writable, right suffix, not a directory, not the scene),
+    and :meth:`path` resolves a relative one inside the run's folder (the folder of
+    ``output.path``; the working directory when the scene has no ``[output]``), so one
+    folder holds everything a run writes.
     """
 
     name: ClassVar[str] = ""
     Params: ClassVar[type[StageParams]] = StageParams
+    paths: ClassVar[dict[str, tuple[str, tuple[str, ...]]]] = {}
 
     def __init__(self, params: StageParams):
         self.params = params
+        self.run_dir = Path.cwd()
+
+    def path(self, param: str) -> Path | None:
+        """The file or folder parameter ``param`` names, resolved in the run's folder (None if unset)."""
+        value = getattr(self.params, param)
+        if not value:
+            return None
+        p = Path(value).expanduser()
+        return p if p.is_absolute() else self.run_dir / p
 
     @property
     def every(self) -> int:
         return int(getattr(self.params, "every", 1))
+
+    def plan_check(self, builder, stages) -> None:  # noqa: B027
+        """Raise ValueError if this observer cannot work with the scene builder and stages
+        (called when the pipeline is planned, so the problem is a config error)."""
 
     def on_start(self, sim) -> None:  # noqa: B027
         """Called once before the first step."""
@@ -34,6 +56,9 @@ class Observer:
 
     def on_end(self, sim, summary: dict) -> None:  # noqa: B027
         """Called once after the last step."""
+
+    def close(self) -> None:  # noqa: B027
+        """Called once when the run ends, whether it finished or failed (release files, locks)."""
 
     @classmethod
     def summary(cls) -> str:

@@ -3,8 +3,11 @@
 Everything that can be wrong with a config is found here, before any array is
 allocated or any file written: unknown builder/slot/implementation/observer (the
 message lists what is available), parameters rejected by the plugin's own model (with
-their path), a stage reading a field that no earlier stage and not the scene writes,
-an output field that the pipeline does not hold, more particles than the capacity.
+their path), a scene builder's geometry errors (it samples its objects here), a stage
+reading a field that no earlier stage and not the scene writes, an output field that
+the pipeline does not hold (or names twice), more particles than the capacity, fields
+that do not fit in the device's free memory, and output paths that a run could not
+write or must not replace (see :func:`glaze_core.output.check_target`).
 """
 
 from __future__ import annotations
@@ -16,8 +19,9 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
-from .devices import resolve_device
+from .devices import free_memory, resolve_device
 from .errors import ConfigError
+from .output import check_output_index, check_target
 from .grid import Grid
 from .observers import Observer
 from .plugins import Registry, default_registry
@@ -49,10 +53,21 @@ class Plan:
     context: StageContext | None = None
 
     def output_path(self) -> Path | None:
-        if self.config.output is None:
-            return None
-        p = Path(self.config.output.path)
-        return p if p.is_absolute() else self.base_dir / p
+        """The index file (``~`` expanded; relative: to ``base_dir``), None without ``[output]``."""
+        return output_path(self.config, self.base_dir)
+
+    @property
+    def run_dir(self) -> Path:
+        """The folder everything of this run goes to: the output's folder, else ``base_dir``."""
+        out = self.output_path()
+        return out.parent if out is not None else self.base_dir
+
+
+def output_path(config: SceneConfig, base_dir: Path) -> Path | None:
+    if config.output is None:
+        return None
+    p = Path(config.output.path).expanduser()
+    return p if p.is_absolute() else base_dir / p
 
 
 def _validate_params(model, params: dict, prefix: tuple, problems: list):
@@ -67,6 +82,7 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
          base_dir: str | Path | None = None) -> Plan:
     """Check a config against the installed plugins and return the assembled (unallocated) plan."""
     reg = registry or default_registry()
+    base = Path(base_dir) if base_dir else Path.cwd()
     problems: list[tuple[str, str]] = []
     device = resolve_device(config.simulation.device)
     grid = Grid(config.grid.shape, config.grid.cell_size, config.grid.origin)
@@ -81,8 +97,15 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
     else:
         bparams = _validate_params(bcls.Params, config.scene.params, ("scene", "params"), problems)
         if bparams is not None:
-            builder = bcls(bparams)
-            ctx = replace(ctx, scene=builder.facts())
+            try:
+                builder = bcls(bparams)
+                ctx = replace(ctx, scene=builder.facts())
+            except ConfigError as exc:
+                problems.extend(exc.problems)  # a plugin's ConfigError: this file's problems
+                builder = None
+            except ValueError as exc:
+                problems.append(("scene.params", f"{bcls.name}: {exc}"))
+                builder = None
 
     stages: list[Stage] = []
     slots = reg.slots()
@@ -96,10 +119,12 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
                              _unknown(f"{entry.slot} implementation", entry.impl, slots[entry.slot])))
             continue
         params = _validate_params(cls.Params, entry.params, ("pipeline", i, "params"), problems)
-        if params is None:
+        if params is None or builder is None:  # without a scene, its facts are unknown: no spurious errors
             continue
         try:
             stages.append(cls(params, replace(ctx, index=i)))
+        except ConfigError as exc:
+            problems.extend(exc.problems)  # a plugin's ConfigError: this file's problems
         except ValueError as exc:  # a stage rejecting a parameter combination
             problems.append((f"pipeline[{i}]", f"{cls.slot}/{cls.name}: {exc}"))
 
@@ -113,8 +138,14 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
         if oparams is not None:
             observers.append(ocls(oparams))
 
+    problems.extend(_path_problems(config, observers, base, source))
     if problems:
         raise ConfigError(source, problems)
+    for i, ob in enumerate(observers):
+        try:
+            ob.plan_check(builder, stages)
+        except ValueError as exc:
+            problems.append((f"observers[{i}]", f"{ob.name}: {exc}"))
 
     # Field flow: each read must be written earlier (or by the scene).
     written = set(builder.provides)
@@ -140,20 +171,78 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
             if name not in fields:
                 problems.append((f"output.fields[{j}]", f"{name!r} is not held by this pipeline; "
                                                         f"held: {', '.join(fields) or 'none'}"))
-    n = builder.particle_count(ctx)
-    if n > config.particles.capacity:
-        problems.append(("particles.capacity", f"the scene places {n} particles but the capacity is "
-                                               f"{config.particles.capacity}"))
+            elif name in config.output.fields[:j]:
+                problems.append((f"output.fields[{j}]", f"{name!r} is listed twice"))
+    problems.extend(_memory_problems(config, {n: reg.fields[n] for n in fields}, device))
+    if not problems:
+        try:
+            n = builder.particle_count(ctx)  # the builder samples its geometry here (bounded by its params)
+        except ConfigError as exc:
+            problems.extend(exc.problems)  # a plugin's ConfigError: this file's problems
+        except ValueError as exc:
+            problems.append(("scene.params", f"{builder.name}: {exc}"))
+        else:
+            if n > config.particles.capacity:
+                problems.append(("particles.capacity", f"the scene places {n} particles but the capacity is "
+                                                       f"{config.particles.capacity}"))
     if problems:
         raise ConfigError(source, problems)
-    return Plan(config, source, Path(base_dir) if base_dir else Path.cwd(), reg, grid, builder, stages,
-                observers, fields, ctx)
+    out = Plan(config, source, base, reg, grid, builder, stages, observers, fields, ctx)
+    for ob in observers:
+        ob.run_dir = out.run_dir
+    return out
+
+
+def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, source: str) -> list:
+    """Every file or folder the run would write: writable, the right kind, not the scene file."""
+    protect = (Path(source),) if source and not source.startswith("<") else ()
+    problems = []
+    index = output_path(config, base)
+    if index is not None:
+        if (why := check_output_index(index, protect)) is not None:
+            problems.append(("output.path", why))
+        protect = (*protect, index)
+    run_dir = index.parent if index is not None else base
+    for i, ob in enumerate(observers):
+        ob.run_dir = run_dir
+        for param, (kind, suffixes) in ob.paths.items():
+            p = ob.path(param)
+            if p is not None and (why := check_target(p, kind, suffixes, protect)) is not None:
+                problems.append((f"observers[{i}].params.{param}", why))
+    return problems
+
+
+def _memory_problems(config: SceneConfig, specs: dict, device) -> list:
+    """The fields' bytes (cells × bytes per cell + capacity × bytes per particle) against the
+    device's free memory, before anything is allocated."""
+    import warp as wp
+
+    grid_shape, cap = tuple(config.grid.shape), config.particles.capacity
+    by_loc = {"particle": 0, "grid": 0}
+    for spec in specs.values():
+        n = 1
+        for k in spec.shape(grid_shape, cap):
+            n *= k
+        by_loc["particle" if spec.location == "particle" else "grid"] += n * wp.types.type_size_in_bytes(spec.dtype)
+    total = sum(by_loc.values())
+    free = free_memory(device)
+    if free is None or total <= free:
+        return []
+    gib = 2.0**30
+    loc = "particles.capacity" if by_loc["particle"] > by_loc["grid"] else "grid.shape"
+    return [(loc, f"the fields of this pipeline need {total / gib:.3g} GiB ({by_loc['grid'] / gib:.3g} GiB for "
+                  f"{list(grid_shape)} cells, {by_loc['particle'] / gib:.3g} GiB for {cap} particle slots) but "
+                  f"{device} has {free / gib:.3g} GiB free")]
 
 
 def allocate(p: Plan) -> State:
     """Allocate the fields the plan needs, build the initial state and set every stage up."""
     specs = {name: p.registry.fields[name] for name in p.fields}
-    state = State(p.grid, p.config.particles.capacity, specs, p.context.device)
+    try:
+        state = State(p.grid, p.config.particles.capacity, specs, p.context.device)
+    except (MemoryError, RuntimeError) as exc:  # what the free-memory check could not foresee
+        raise ConfigError(p.source, [("grid.shape", f"cannot allocate the fields on {p.context.device}: {exc}")]
+                          ) from None
     p.builder.build(state, p.context)
     for st in p.stages:
         st.setup(state)

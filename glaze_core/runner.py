@@ -20,16 +20,18 @@ def glaze_version() -> str:
 
 
 def resolve_scene_path(name_or_path: str | None, registry: Registry | None = None) -> Path:
-    """A file path, or the name of a scene a plugin ships (``None`` = ``default``)."""
+    """The name of a scene a plugin ships (``None`` = ``default``), else a file path.
+
+    A shipped name wins over a file of the same name in the working folder; a local file
+    is used only when given as a path (``./default``, or any name with a folder or a
+    ``.toml``/``.json`` suffix). ``~`` is expanded.
+    """
     reg = registry or default_registry()
     if name_or_path is None:
         name_or_path = "default"
-    p = Path(name_or_path)
-    if p.exists() or p.suffix in (".toml", ".json") or "/" in str(name_or_path):
-        return p
     if name_or_path in reg.scenes:
         return Path(reg.scenes[name_or_path])
-    return p  # missing: load_config reports "no such file" naming it
+    return Path(name_or_path).expanduser()  # missing: read_document reports "no such file" naming it
 
 
 def plan_file(path: str | Path, registry: Registry | None = None) -> Plan:
@@ -43,7 +45,8 @@ def simulation_from_plan(p: Plan) -> Simulation:
     extra = []
     out = p.output_path()
     if out is not None:
-        wparams = HDF5WriterParams(path=str(out), every=p.config.output.every, fields=p.config.output.fields)
+        wparams = HDF5WriterParams(path=str(out), every=p.config.output.every, fields=p.config.output.fields,
+                                   keep_last=p.config.output.keep_last)
         extra.append(HDF5Writer(wparams, p.config.model_dump_json(), glaze_version()))
     return Simulation(p, extra_observers=extra)
 

@@ -1,4 +1,13 @@
-"""The time loop: steps of ``substeps`` substeps, each running every stage in order."""
+"""The time loop: steps of ``substeps`` substeps, each running every stage in order.
+
+Run-time faults are named (:class:`~glaze_core.errors.SimulationError`, exit status 3):
+a stage that raises is reported as ``stage slot/impl raised ...``, an observer likewise;
+a NaN or infinity found by a check names the first stage whose output became
+non-finite (the steps since the last passing check are replayed with a check after
+every stage, see :class:`~glaze_core.health.Rewind`). The state is checked before every
+observer call, so no snapshot holding a NaN is written, and observers are closed on
+any exit, so the snapshots written so far are kept.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +16,8 @@ import time
 
 import warp as wp
 
-from .errors import SimulationError
-from .health import FiniteCheck
+from .errors import GlazeError, SimulationError, StageFault
+from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
 from .progress import Progress
 
@@ -35,6 +44,8 @@ class Simulation:
         self.step_index = 0
         self.health = FiniteCheck(self.state)
         self.health.raise_if_bad(f"of the initial state (scene builder {plan.builder.name!r})")
+        self.rewind = Rewind(self.state)
+        self.rewind.save(0)
         self.stage_seconds: dict[str, list[float]] = {st.key: [] for st in self.stages}
         self.step_seconds: list[float] = []
         self._graph = None
@@ -45,16 +56,24 @@ class Simulation:
         """Simulated time [s]."""
         return self.step_index * self.dt
 
+    def _run_stage(self, st) -> None:
+        try:
+            st.step(self.state)
+        except GlazeError:
+            raise
+        except Exception as exc:
+            raise StageFault(f"stage {st.key}", exc) from exc
+
     def substep(self) -> None:
         """One substep of every stage, Warp launches only (what a CUDA graph captures)."""
         for st in self.stages:
-            st.step(self.state)
+            self._run_stage(st)
 
     def _timed_substep(self) -> None:
         for st in self.stages:
             wp.synchronize_device(self.device)
             t0 = time.perf_counter()
-            st.step(self.state)
+            self._run_stage(st)
             wp.synchronize_device(self.device)
             self.stage_seconds[st.key].append(time.perf_counter() - t0)
 
@@ -79,11 +98,41 @@ class Simulation:
             self.step_seconds.append(time.perf_counter() - t0)
         self.step_index += 1
 
-    def check(self) -> None:
-        """Between steps: every stage's own check, then NaN/inf in any float field."""
+    def check(self, rewind_point: bool = True) -> None:
+        """Between steps: every stage's own check, then NaN/inf in any float field (naming the
+        stage that made it); a passing check at a ``rewind_point`` (every ``check_every``
+        steps) is the new point a NaN is traced back from."""
         for st in self.stages:
             st.check(self.state)
-        self.health.raise_if_bad(f"after step {self.step_index} (t = {self.time:.6g} s)")
+        self.health.raise_if_bad(f"after step {self.step_index} (t = {self.time:.6g} s)", self._culprit)
+        if rewind_point:
+            self.rewind.save(self.step_index)
+
+    def _culprit(self, bad: list[str]) -> str:
+        """Replay from the last passing check with a finite check after every stage: who wrote NaN first."""
+        start, end = self.rewind.step, self.step_index
+        self.rewind.restore()
+        checks = {st.key: FiniteCheck(self.state, st.writes) for st in self.stages}
+        with wp.ScopedDevice(self.device):
+            for step in range(start + 1, end + 1):
+                for _ in range(self.substeps):
+                    for st in self.stages:
+                        try:
+                            st.step(self.state)
+                        except Exception:  # noqa: BLE001 - the replay only looks for the culprit
+                            return f"; the replay from step {start} failed in stage {st.key}"
+                        if checks[st.key].names and (fields := checks[st.key].bad()):
+                            return (f"; first written by stage {st.key} (to {', '.join(fields)}) in step {step}, "
+                                    f"found by replaying from step {start}")
+        return f"; replaying from step {start} did not reproduce it, so the stage is not known"
+
+    def _observe(self, ob, method: str, *args) -> None:
+        try:
+            getattr(ob, method)(self, *args)
+        except GlazeError:
+            raise
+        except Exception as exc:
+            raise StageFault(f"observer {ob.name or type(ob).__name__}", exc) from exc
 
     def run(self, steps: int | None = None, progress: bool | None = None) -> dict:
         """Run ``steps`` steps (default: the config's), calling observers; return a summary dict."""
@@ -91,22 +140,24 @@ class Simulation:
         check_every = self.config.simulation.check_every
         bar = Progress(total, self.dt, enabled=progress)
         t_start = time.perf_counter()
-        for ob in self.observers:
-            ob.on_start(self)
-        for ob in self.observers:
-            ob.on_step(self, 0)
         try:
+            for ob in self.observers:
+                self._observe(ob, "on_start")
+            for ob in self.observers:
+                self._observe(ob, "on_step", 0)
             for k in range(1, total + 1):
                 self.step()
-                if k % check_every == 0 or k == total:
-                    self.check()
-                for ob in self.observers:
-                    if self.step_index % ob.every == 0:
-                        ob.on_step(self, self.step_index)
+                due = [ob for ob in self.observers if self.step_index % ob.every == 0]
+                if due or k % check_every == 0 or k == total:
+                    self.check(rewind_point=k % check_every == 0)  # before observers: no snapshot holds a NaN
+                for ob in due:
+                    self._observe(ob, "on_step", self.step_index)
                 bar.update(k)
+            wp.synchronize_device(self.device)
         finally:
             bar.close()
-        wp.synchronize_device(self.device)
+            for ob in self.observers:
+                ob.close()
         wall = time.perf_counter() - t_start
         summary = {"steps": total, "simulated_time_s": self.time, "wall_s": wall, "device": str(self.device),
                    "stage_ms_per_substep": self.stage_timing_ms()}
@@ -116,7 +167,7 @@ class Simulation:
             for k, v in st.diagnostics(self.state).items():
                 summary[f"{st.key}.{k}"] = v
         for ob in self.observers:
-            ob.on_end(self, summary)
+            self._observe(ob, "on_end", summary)
         return summary
 
     def stage_timing_ms(self) -> dict[str, float]:

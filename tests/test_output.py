@@ -1,20 +1,27 @@
-"""HDF5 snapshots: content, resolved config, and a run killed at any moment leaves a readable file."""
+"""HDF5 snapshots: content, resolved config, keep_last, and that no run loses another's output
+(a failed run keeps the previous one; kill -9 at random moments leaves no temporary file and
+loses no completed snapshot)."""
 
 from __future__ import annotations
 
-import json
+import os
+import random
 import signal
-import subprocess
-import sys
 import time
 
 import h5py
 import numpy as np
+import pytest
 
 from glaze_core import simulate
-from glaze_core.output import read_snapshots
+from glaze_core.errors import GlazeError
+from glaze_core.output import TMP_MARK, atomic_file, read_snapshots
 
 from .conftest import small_disc
+
+
+def _temporaries(folder):
+    return [p for p in folder.rglob("*") if TMP_MARK in p.name]
 
 
 def test_snapshots_hold_fields_config_and_units(tmp_path):
@@ -32,45 +39,126 @@ def test_snapshots_hold_fields_config_and_units(tmp_path):
     with h5py.File(tmp_path / "run.h5") as f:
         ds = f["snapshots/step_000002/cell_T"]
         assert ds.attrs["unit"] == "K" and ds.attrs["location"] == "cell"
+        assert list(f["steps"][()]) == [0, 2, 4, 6]
 
 
-def test_rerun_replaces_earlier_snapshots(tmp_path):
-    for steps in (4, 2):
-        doc = small_disc(n=8, steps=steps)
-        doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1}
-        simulate(doc).run(progress=False)
+def _run(tmp_path, steps, **output):
+    doc = small_disc(n=8, steps=steps)
+    doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1, **output}
+    return simulate(doc).run(progress=False)
+
+
+def test_rerun_replaces_the_earlier_run_once_it_has_a_snapshot(tmp_path):
+    _run(tmp_path, 4)
+    _run(tmp_path, 2)
     _, snaps = read_snapshots(tmp_path / "run.h5")
     assert [s["step"] for s in snaps] == [0, 1, 2]
-    assert sorted(p.name for p in (tmp_path / "run.h5.d").iterdir()) == [f"step_00000{i}.h5" for i in range(3)]
+    (run_dir,) = (tmp_path / "run.h5.d").iterdir()  # the first run's folder is gone
+    assert sorted(p.name for p in run_dir.iterdir()) == [f"step_00000{i}.h5" for i in range(3)]
+    assert not _temporaries(tmp_path)
 
 
-KILL_SCRIPT = """
-import json, sys
-from glaze_core import simulate
-doc = json.loads(sys.argv[1])
-simulate(doc).run(progress=False)
-"""
+def test_a_run_failing_before_its_first_snapshot_keeps_the_previous_run(tmp_path):
+    _run(tmp_path, 3)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    doc = small_disc(n=8, steps=3)
+    doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1, "fields": ["cell_T"]}
+    sim = simulate(doc)
+
+    def boom(*_):
+        raise RuntimeError("disk on fire")
+
+    sim.observers[-1].on_step = boom  # the writer fails on its first snapshot
+    with pytest.raises(GlazeError, match="observer hdf5 raised RuntimeError: disk on fire"):
+        sim.run(progress=False)
+    after = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert after == before and len(list((tmp_path / "run.h5.d").iterdir())) == 1  # its empty folder is gone
 
 
-def test_killed_run_leaves_readable_file(tmp_path):
-    """SIGKILL mid-run: the index is valid and every snapshot it lists is complete."""
-    doc = small_disc(n=48, particles=2000, steps=100000, dt=1.0)
-    doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1}
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, json.dumps(doc)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 120
-        while time.time() < deadline:
-            if len(list((tmp_path / "run.h5.d").glob("step_*.h5"))) >= 5:
-                break
-            time.sleep(0.05)
-        time.sleep(0.137)  # land somewhere inside a later write
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-    config, snaps = read_snapshots(tmp_path / "run.h5")
-    assert len(snaps) >= 5
-    assert [s["step"] for s in snaps] == list(range(len(snaps)))
-    for s in snaps:
-        assert s["cell_T"].shape == (48, 48, 1) and np.isfinite(s["cell_T"]).all()
-        assert s["particle_T"].shape == (2000,)
+def test_keep_last_keeps_the_newest_snapshots(tmp_path):
+    summary = _run(tmp_path, 6, keep_last=2)
+    _, snaps = read_snapshots(tmp_path / "run.h5")
+    assert [s["step"] for s in snaps] == [5, 6] and summary["snapshots"] == 2
+    (run_dir,) = (tmp_path / "run.h5.d").iterdir()
+    assert sorted(p.name for p in run_dir.iterdir()) == ["step_000005.h5", "step_000006.h5"]
+
+
+def test_atomic_file_leaves_nothing_on_error(tmp_path):
+    target = tmp_path / "x.bin"
+    target.write_bytes(b"old")
+    with pytest.raises(ZeroDivisionError), atomic_file(target) as f:
+        f.write(b"new")
+        1 / 0
+    assert target.read_bytes() == b"old" and list(tmp_path.iterdir()) == [target]
+    with atomic_file(target) as f:
+        f.write(b"new")
+    assert target.read_bytes() == b"new" and list(tmp_path.iterdir()) == [target]
+
+
+def test_read_snapshots_refuses_links_out_of_its_folder(tmp_path):
+    _run(tmp_path, 1)
+    secret = tmp_path / "secret.h5"
+    with h5py.File(secret, "w") as f:
+        f["data"] = np.arange(3)
+        f.attrs["time"] = 0.0
+    with h5py.File(tmp_path / "run.h5", "r+") as f:
+        del f["snapshots/step_000001"]
+        f["snapshots/step_000001"] = h5py.ExternalLink(str(secret), "/")
+    with pytest.raises(GlazeError, match="points outside"):
+        read_snapshots(tmp_path / "run.h5")
+    plain = tmp_path / "plain.h5"
+    with h5py.File(plain, "w") as f:
+        f["steps"] = np.arange(3)
+    with pytest.raises(GlazeError, match="not a glaze snapshot index"):
+        read_snapshots(plain)
+
+
+TRIALS = 28
+
+
+def test_kill_9_at_random_moments_loses_nothing(tmp_path):
+    """28 runs to one path, each SIGKILLed at a random moment while writing a snapshot every
+    step: afterwards the index is readable, every snapshot it lists is complete, every
+    snapshot it listed before the kill is still there, and no temporary file is left."""
+    doc = small_disc(n=24, particles=400, steps=100000, dt=1.0)
+    path = tmp_path / "run.h5"
+    doc["output"] = {"path": str(path), "every": 1}
+    rng = random.Random(1)
+    last_run = None
+    for trial in range(TRIALS):
+        pid = os.fork()
+        if pid == 0:  # the child runs until it is killed
+            try:
+                simulate(doc).run(progress=False)
+            finally:
+                os._exit(1)
+        seen: list[int] = []
+        deadline = time.time() + 60
+        while time.time() < deadline and len(seen) < 2:  # wait for this run's own snapshots
+            try:
+                _, snaps = read_snapshots(path)
+                with h5py.File(path, "r") as f:
+                    run = f.attrs["run"]
+                if run != last_run:
+                    seen = [s["step"] for s in snaps]
+            except (GlazeError, OSError, KeyError):
+                pass
+            time.sleep(0.005)
+        time.sleep(rng.uniform(0.0, 0.05))
+        _, snaps = read_snapshots(path)
+        before = [s["step"] for s in snaps]
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        with h5py.File(path, "r") as f:
+            last_run = f.attrs["run"]
+        _, snaps = read_snapshots(path)
+        steps = [s["step"] for s in snaps]
+        assert steps[: len(before)] == before and steps == list(range(len(steps)))
+        for s in snaps:
+            assert s["cell_T"].shape == (24, 24, 1) and np.isfinite(s["cell_T"]).all()
+        run_dir = path.with_name("run.h5.d") / last_run
+        files = sorted(p.name for p in run_dir.iterdir())
+        indexed = [f"step_{k:06d}.h5" for k in steps]
+        assert files[: len(indexed)] == indexed and len(files) - len(indexed) <= 1  # at most one not yet indexed
+        assert [p.name for p in path.with_name("run.h5.d").iterdir()] == [last_run]  # earlier runs are gone
+        assert not _temporaries(tmp_path), _temporaries(tmp_path)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
-
 import numpy as np
 from pydantic import Field
 
@@ -14,9 +12,11 @@ from .exact import disc_temperature
 
 
 class DiscErrorParams(StageParams):
-    every: int = Field(1, ge=1, description="evaluate every N steps")
-    csv: str = Field("", description="CSV file of RMSE over time ('' = none); relative to the working directory")
-    plot: str = Field("", description="PNG of RMSE over time ('' = none)")
+    every: int = Field(1, ge=1, le=100_000_000, description="evaluate every N steps [1]")
+    csv: str = Field("", max_length=4096, description="CSV file of RMSE over time ('' = none); relative to the "
+                                                      "run's folder")
+    plot: str = Field("", max_length=4096, description="PNG of RMSE over time ('' = none); relative to the "
+                                                       "run's folder")
 
 
 class DiscError(Observer):
@@ -24,11 +24,14 @@ class DiscError(Observer):
 
     name = "disc_error"
     Params = DiscErrorParams
+    paths = {"csv": ("file", (".csv",)), "plot": ("file", (".png",))}
+
+    def plan_check(self, builder, stages) -> None:
+        if builder.name != "disc":
+            raise ValueError("disc_error needs the 'disc' scene builder")
 
     def on_start(self, sim) -> None:
         b = sim.plan.builder
-        if b.name != "disc":
-            raise ValueError("disc_error needs the 'disc' scene builder")
         self.params_disc = b.params
         self.centre = b.centre(sim.state.grid)
         self.a = next((st.diffusivity for st in sim.stages if st.slot == "conduction"),
@@ -65,16 +68,16 @@ class DiscError(Observer):
             summary["disc.rmse_particles_final_K"] = float(rows[-1, 2])
             summary["disc.rmse_particles_mean_K"] = float(np.mean(rows[:, 2]))
         self.table = rows
-        if self.params.csv:
-            Path(self.params.csv).parent.mkdir(parents=True, exist_ok=True)
-            with open(self.params.csv, "w", newline="") as f:
+        if (path := self.path("csv")) is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "w", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(["time_s", "rmse_cells_K", "rmse_particles_K"])
                 w.writerows(rows.tolist())
-            summary["disc.csv"] = self.params.csv
-        if self.params.plot:
+            summary["disc.csv"] = str(path)
+        if (path := self.path("plot")) is not None:
             from .plot import plot_rmse
 
             plot_rmse({"cells": rows[:, :2], **({"particles": rows[:, [0, 2]]} if self.params_disc.particles else {})},
-                      self.params.plot, title=sim.plan.source)
-            summary["disc.plot"] = self.params.plot
+                      str(path), title=sim.plan.source)
+            summary["disc.plot"] = str(path)

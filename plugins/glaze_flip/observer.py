@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import math
-from pathlib import Path
 
 import numpy as np
 from pydantic import Field
@@ -29,7 +28,7 @@ COLUMNS = ("step", "time_s", "particles", "liquid_particles", "volume_particles_
 
 class MonitorParams(StageParams):
     every: int = Field(1, ge=1, le=100_000_000, description="record every N steps [1]")
-    csv: str | None = Field(None, description="CSV file to write (relative to the working directory)")
+    csv: str | None = Field(None, max_length=4096, description="CSV file to write (relative to the run's folder)")
 
 
 class FlipMonitor(Observer):
@@ -37,6 +36,7 @@ class FlipMonitor(Observer):
 
     name = "flip_monitor"
     Params = MonitorParams
+    paths = {"csv": ("file", (".csv",))}
 
     def on_start(self, sim) -> None:
         self.rows: list[dict] = []
@@ -69,8 +69,7 @@ class FlipMonitor(Observer):
         self.rows.append(self.record(sim))
 
     def on_end(self, sim, summary: dict) -> None:
-        if self.params.csv:
-            path = Path(self.params.csv)
+        if (path := self.path("csv")) is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             with path.open("w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=COLUMNS)

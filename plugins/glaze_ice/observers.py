@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import numpy as np
 from pydantic import Field
@@ -28,7 +27,8 @@ def mass_ledger(state) -> dict[str, float]:
 
 class LedgerParams(StageParams):
     every: int = Field(1, ge=1, le=100_000_000, description="record every N steps")
-    csv: str = Field("", description="CSV file of the ledger over time ('' = none)")
+    csv: str = Field("", max_length=4096, description="CSV file of the ledger over time ('' = none; relative to "
+                                                      "the run's folder)")
     tolerance: float = Field(1.0e-4, ge=0.0, le=1.0,
                              description="relative mass residual (of the emitted mass) that stops the run [1]; "
                                          "0 disables the check")
@@ -39,6 +39,7 @@ class IceLedger(Observer):
 
     name = "ice_ledger"
     Params = LedgerParams
+    paths = {"csv": ("file", (".csv",))}
 
     def on_start(self, sim) -> None:
         self.rows: list[dict] = []
@@ -71,20 +72,22 @@ class IceLedger(Observer):
         summary["ledger.max_abs_residual_kg"] = max(abs(r["residual_kg"]) for r in self.rows)
         for k in ("emitted_kg", "liquid_kg", "ice_kg", "removed_kg"):
             summary[f"ledger.{k}"] = last[k]
-        if self.params.csv:
-            Path(self.params.csv).parent.mkdir(parents=True, exist_ok=True)
+        if (path := self.path("csv")) is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
             keys = list(dict.fromkeys(k for r in self.rows for k in r))
-            with open(self.params.csv, "w", newline="") as f:
+            with open(path, "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=keys)
                 w.writeheader()
                 w.writerows(self.rows)
-            summary["ledger.csv"] = self.params.csv
+            summary["ledger.csv"] = str(path)
 
 
 class PreviewParams(StageParams):
     every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps")
-    directory: str = Field("glaze-out/preview", min_length=1, description="folder of the PNG files")
-    prefix: str = Field("frame", min_length=1, description="file-name prefix")
+    directory: str = Field(".", min_length=1, max_length=4096,
+                           description="folder of the PNG files (relative to the run's folder)")
+    prefix: str = Field("frame", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$",
+                        description="file-name prefix (letters, digits, _ . -)")
     view: str = Field("xy", pattern=r"^(xy|xz|zy)$", description="projection plane (horizontal, vertical axis)")
     size: float = Field(6.0, gt=1.0, le=40.0, description="figure width [inch]")
     point_size: float = Field(2.0, gt=0.0, le=100.0, description="marker size [pt²]")
@@ -97,10 +100,11 @@ class IcePreview(Observer):
 
     name = "ice_preview"
     Params = PreviewParams
+    paths = {"directory": ("dir", ())}
 
     def on_start(self, sim) -> None:
         self.frames: list[tuple[float, dict]] = []
-        self.dir = Path(self.params.directory)
+        self.dir = self.path("directory")
         self.dir.mkdir(parents=True, exist_ok=True)
         g = sim.state.grid
         self.axes = {"xy": (0, 1), "xz": (0, 2), "zy": (2, 1)}[self.params.view]
