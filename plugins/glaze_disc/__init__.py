@@ -5,6 +5,8 @@ are held at ``T_boundary``; the disc starts at ``T_disc``. ``disc_error`` compar
 run against the exact Bessel-series solution of the heat equation on the disc.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .builder import DiscScene
@@ -19,3 +21,9 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [DiscError]
+
+
+@hookimpl
+def glaze_scenes():
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}

@@ -13,6 +13,8 @@ Scene builder ``flip_blocks`` (liquid/solid boxes, drops); observer ``flip_monit
 See ``docs/flip.md``.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .advect import RungeKuttaAdvection
@@ -44,3 +46,9 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [FlipMonitor]
+
+
+@hookimpl
+def glaze_scenes():
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}

@@ -3,6 +3,8 @@
 Registered through the ``glaze`` entry point ``ice``. See ``docs/ice.md``.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .advect import BallisticAdvect
@@ -35,3 +37,9 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [IceLedger, IcePreview]
+
+
+@hookimpl
+def glaze_scenes():
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}
