@@ -13,20 +13,22 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError, field_validator
 
 from .errors import ConfigError, format_loc
 from .materials import Materials
-from .model import StrictModel
+from .model import Coordinate, StrictModel
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-Vec3 = tuple[float, float, float]
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
+Cells = Annotated[int, Field(ge=1, le=2048)]
+Name = Annotated[str, Field(min_length=1, max_length=128)]
 
 
 class SimulationConfig(StrictModel):
@@ -35,21 +37,21 @@ class SimulationConfig(StrictModel):
     device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$",
                         description="'auto' (CUDA when present, else CPU), 'cpu', 'cuda' or 'cuda:N'")
     dt: float = Field(gt=0.0, le=1.0e6, description="time step [s] (0 < dt ≤ 1e6)")
-    substeps: int = Field(1, ge=1, le=100_000, description="substeps per step; the stages advance by dt/substeps")
-    steps: int = Field(ge=0, le=100_000_000, description="number of steps to run")
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="base seed of every random stream (deterministic runs)")
+    substeps: int = Field(1, ge=1, le=100_000, description="substeps per step; the stages advance by dt/substeps [1]")
+    steps: int = Field(ge=0, le=100_000_000, description="number of steps to run [1]")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="base seed of every random stream (deterministic runs) [1]")
     cuda_graph: bool = Field(True, description="capture the substep as a CUDA graph on CUDA devices")
     timing: bool = Field(False, description="time every stage (device-synchronised; slows the run)")
     check_every: int = Field(10, ge=1, le=100_000_000,
-                             description="check every float field for NaN/inf every N steps (one host sync)")
+                             description="check every float field for NaN/inf every N steps (one host sync) [1]")
 
 
 class GridConfig(StrictModel):
     """The Eulerian grid. A 2-D scene is one cell thick: shape [nx, ny, 1]."""
 
-    shape: tuple[int, int, int] = Field(description="cells per axis [nx, ny, nz], each 1..2048")
-    cell_size: float = Field(gt=0.0, le=100.0, description="cell edge length h [m]")
-    origin: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner of the domain [m]")
+    shape: tuple[Cells, Cells, Cells] = Field(description="cells per axis [nx, ny, nz], each 1..2048 [1]")
+    cell_size: float = Field(ge=1.0e-6, le=100.0, description="cell edge length h [m] (1 µm .. 100 m)")
+    origin: Vec3 = Field((0.0, 0.0, 0.0), description="lower corner of the domain [m], each within ±1e4 m")
 
     @field_validator("shape")
     @classmethod
@@ -60,41 +62,34 @@ class GridConfig(StrictModel):
             raise ValueError("more than 2^31-1 cells")
         return v
 
-    @field_validator("origin")
-    @classmethod
-    def _origin_bounds(cls, v: Vec3) -> Vec3:
-        if any(abs(x) > 1.0e4 for x in v):
-            raise ValueError("origin components must lie within ±1e4 m")
-        return v
-
 
 class ParticlesConfig(StrictModel):
     """The particle store."""
 
     capacity: int = Field(0, ge=0, le=500_000_000,
-                          description="particle slots allocated once; emission beyond it stops with an error")
-    radius: float = Field(1.0e-3, gt=0.0, le=1.0, description="particle radius r_d [m]")
+                          description="particle slots allocated once; emission beyond it stops with an error [1]")
+    radius: float = Field(1.0e-3, ge=1.0e-7, le=1.0, description="particle radius r_d [m] (0.1 µm .. 1 m)")
 
 
 class PluginRef(StrictModel):
     """A scene builder or observer selected by name, with its parameters."""
 
-    name: str = Field(min_length=1, description="registered name")
+    name: Name = Field(description="registered name")
     params: dict[str, Any] = Field(default_factory=dict, description="validated by the plugin's own model")
 
 
 class SceneRef(StrictModel):
     """The scene builder that fills the initial state."""
 
-    builder: str = Field(min_length=1, description="registered scene-builder name")
+    builder: Name = Field(description="registered scene-builder name")
     params: dict[str, Any] = Field(default_factory=dict, description="validated by the builder's own model")
 
 
 class StageEntry(StrictModel):
     """One stage of the pipeline, in execution order."""
 
-    slot: str = Field(min_length=1, description="what the stage does: exchange, conduction, p2g, ...")
-    impl: str = Field(min_length=1, description="registered implementation name within the slot")
+    slot: Name = Field(description="what the stage does: exchange, conduction, p2g, ...")
+    impl: Name = Field(description="registered implementation name within the slot")
     params: dict[str, Any] = Field(default_factory=dict, description="validated by the stage's own model")
 
 
@@ -105,9 +100,9 @@ class OutputConfig(StrictModel):
                       description="output index file (.h5); '~' is expanded, a relative path is relative to the "
                                   "working directory; its folder is the run's folder, where observers' relative "
                                   "paths go too")
-    every: int = Field(1, ge=1, le=100_000_000, description="write a snapshot every N steps (and the initial state)")
-    fields: list[str] = Field(default_factory=list, max_length=256,
-                              description="fields to store; empty = every allocated field")
+    every: int = Field(1, ge=1, le=100_000_000, description="write a snapshot every N steps (and the initial state) [1]")
+    fields: list[Name] = Field(default_factory=list, max_length=256,
+                               description="fields to store; empty = every allocated field")
     keep_last: int = Field(0, ge=0, le=100_000_000,
                            description="keep only the newest N snapshots, deleting older ones (0 = keep all) [1]")
     format: Literal["hdf5"] = "hdf5"
@@ -116,14 +111,14 @@ class OutputConfig(StrictModel):
 class SceneConfig(StrictModel):
     """A whole scene: the document a config file holds."""
 
-    title: str = Field("", description="free text")
+    title: str = Field("", max_length=1000, description="free text")
     simulation: SimulationConfig
     grid: GridConfig
     particles: ParticlesConfig = ParticlesConfig()
     materials: Materials = Materials()
     scene: SceneRef
-    pipeline: list[StageEntry] = Field(default_factory=list, description="stages in execution order")
-    observers: list[PluginRef] = Field(default_factory=list, description="step observers")
+    pipeline: list[StageEntry] = Field(default_factory=list, max_length=256, description="stages in execution order")
+    observers: list[PluginRef] = Field(default_factory=list, max_length=64, description="step observers")
     output: OutputConfig | None = None
 
 

@@ -10,9 +10,9 @@ from .model import StrictModel
 class Material(StrictModel):
     """Thermal properties of one material."""
 
-    density: float = Field(gt=0.0, le=3.0e4, description="mass density ρ [kg/m³]")
-    specific_heat: float = Field(gt=0.0, le=1.0e5, description="specific heat capacity c [J/(kg·K)]")
-    conductivity: float = Field(gt=0.0, le=1.0e4, description="thermal conductivity k [W/(m·K)]")
+    density: float = Field(ge=1.0e-3, le=3.0e4, description="mass density ρ [kg/m³]")
+    specific_heat: float = Field(ge=1.0, le=1.0e5, description="specific heat capacity c [J/(kg·K)]")
+    conductivity: float = Field(ge=1.0e-6, le=1.0e4, description="thermal conductivity k [W/(m·K)]")
 
     @property
     def diffusivity(self) -> float:

@@ -17,11 +17,12 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from glaze_core import SceneBuilder, StageParams
+from glaze_core import ConfigError, SceneBuilder, StageParams
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
-Vec3 = tuple[float, float, float]
-Box = tuple[Vec3, Vec3]
+from glaze_core.model import Position, Velocity
+
+Box = tuple[Position, Position]
 
 
 def _check_boxes(v):
@@ -34,13 +35,13 @@ def _check_boxes(v):
 
 
 class BlocksParams(StageParams):
-    liquid: list[Box] = Field(default_factory=list, description="boxes [[x0,y0,z0],[x1,y1,z1]] filled with liquid [m]")
-    solid: list[Box] = Field(default_factory=list, description="boxes filled with fixed particles [m]")
+    liquid: list[Box] = Field(default_factory=list, max_length=1000, description="boxes [[x0,y0,z0],[x1,y1,z1]] filled with liquid [m]")
+    solid: list[Box] = Field(default_factory=list, max_length=1000, description="boxes filled with fixed particles [m]")
     solid_phase: Literal["solid", "ice"] = Field("solid", description="phase of the fixed particles")
-    drops: list[Vec3] = Field(default_factory=list, description="single liquid particles at these positions [m]")
+    drops: list[Position] = Field(default_factory=list, max_length=100_000, description="single liquid particles at these positions [m]")
     particles_per_axis: int = Field(2, ge=1, le=8, description="particles per cell along each axis [1]")
     jitter: float = Field(0.0, ge=0.0, lt=1.0, description="random displacement, fraction of the particle spacing [1]")
-    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial liquid velocity [m/s]")
+    velocity: Velocity = Field((0.0, 0.0, 0.0), description="initial liquid velocity [m/s]")
     liquid_phase: Literal["water", "supercooled"] = Field("water", description="phase of the liquid particles")
     temperature: float = Field(273.15, gt=0.0, le=2000.0, description="initial particle temperature [K]")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the jitter [1]")
@@ -52,17 +53,19 @@ class BlocksParams(StageParams):
     _sol = field_validator("solid")(classmethod(lambda cls, v: _check_boxes(v)))
 
 
-def lattice_in_boxes(grid, boxes, per_axis: int) -> np.ndarray:
+def lattice_in_boxes(grid, boxes, per_axis: int, what: str = "", limit: int = 2**31) -> np.ndarray:
     """Sub-lattice points [m] of the grid inside any of the boxes, shape (n, 3), float64.
 
     Only the index ranges the boxes cover are generated (a small block in a large grid
-    costs what the block holds); points of overlapping boxes are counted once."""
+    costs what the block holds); points of overlapping boxes are counted once. A box that
+    holds no point (it lies outside the domain) or more than ``limit`` points is refused,
+    naming ``what[i]``."""
     if not boxes:
         return np.zeros((0, 3))
     counts = [grid.shape[d] * (per_axis if grid.shape[d] > 1 else 1) for d in range(3)]
     steps = [grid.cell_size * grid.shape[d] / counts[d] for d in range(3)]
     blocks = []
-    for lo, hi in boxes:
+    for i, (lo, hi) in enumerate(boxes):
         ranges = []
         for d in range(3):
             if grid.shape[d] == 1:  # the one layer of a 2-D scene: any overlap with it counts
@@ -73,6 +76,10 @@ def lattice_in_boxes(grid, boxes, per_axis: int) -> np.ndarray:
             m0 = max(0, int(np.ceil((lo[d] - grid.origin[d]) / steps[d] - 0.5)))
             m1 = min(counts[d], int(np.ceil((hi[d] - grid.origin[d]) / steps[d] - 0.5)))
             ranges.append(np.arange(m0, max(m0, m1)))
+        n = int(np.prod([len(r) for r in ranges], dtype=np.float64))
+        if n == 0 or n > limit:
+            why = "lies outside the domain" if n == 0 else f"holds {n} particles, more than {limit}"
+            raise ConfigError("<scene>", [(f"scene.params.{what}[{i}]", f"the box {list(lo)}..{list(hi)} {why}")])
         idx = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
         blocks.append(idx)
     idx = np.concatenate(blocks)
@@ -93,10 +100,16 @@ class FlipBlocksScene(SceneBuilder):
         if params.particle_mass is not None:
             self.provides = (*type(self).provides, "particle_mass")
 
-    def _points(self, grid):
+    def _points(self, grid, capacity: int = 2**29):
         p = self.params
-        solid = lattice_in_boxes(grid, p.solid, p.particles_per_axis)
-        liquid = lattice_in_boxes(grid, p.liquid, p.particles_per_axis)
+        lo, hi = np.asarray(grid.origin), np.asarray(grid.origin) + np.asarray(grid.extent)
+        for i, d in enumerate(p.drops):
+            if np.any(np.asarray(d) < lo) or np.any(np.asarray(d) > hi):
+                raise ConfigError("<scene>", [(f"scene.params.drops[{i}]", f"{list(d)} lies outside the domain "
+                                                                           f"{lo.tolist()}..{hi.tolist()} [m]")])
+        limit = max(4 * capacity, 50_000)
+        solid = lattice_in_boxes(grid, p.solid, p.particles_per_axis, "solid", limit)
+        liquid = lattice_in_boxes(grid, p.liquid, p.particles_per_axis, "liquid", limit)
         if len(liquid) and p.solid:
             in_solid = np.zeros(len(liquid), dtype=bool)
             axes = [d for d in range(3) if grid.shape[d] > 1]  # a 2-D scene's layer is not tested in z
@@ -116,7 +129,7 @@ class FlipBlocksScene(SceneBuilder):
         return np.concatenate([liquid, drops]), solid
 
     def particle_count(self, ctx) -> int:
-        liquid, solid = self._points(ctx.grid)
+        liquid, solid = self._points(ctx.grid, ctx.capacity)
         return len(liquid) + len(solid)
 
 
@@ -125,13 +138,7 @@ class FlipBlocksScene(SceneBuilder):
 
     def build(self, state, ctx) -> None:
         p = self.params
-        liquid, solid = self._points(ctx.grid)
-        lo = np.asarray(ctx.grid.origin)
-        hi = lo + np.asarray(ctx.grid.extent)
-        for i, d in enumerate(p.drops):
-            if np.any(np.asarray(d) < lo) or np.any(np.asarray(d) > hi):
-                raise ValueError(f"scene.params.drops[{i}] = {list(d)} lies outside the domain "
-                                 f"{lo.tolist()}..{hi.tolist()} [m]")
+        liquid, solid = self._points(ctx.grid, ctx.capacity)
         x = np.concatenate([liquid, solid])
         n = len(x)
         v = np.zeros((n, 3))

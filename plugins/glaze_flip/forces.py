@@ -37,12 +37,12 @@ from . import common
 from .common import AIR, LIQUID, axis_step, kind_at, padded, unflatten
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
-Vec3 = tuple[float, float, float]
+from glaze_core.model import Acceleration, Velocity
 
 
 class ForcesParams(StageParams):
-    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration g [m/s²], each |g_i| ≤ 1000")
-    wind: Vec3 = Field((0.0, 0.0, 0.0), description="wind velocity U (at the reference height for 'power') "
+    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravitational acceleration g [m/s²], each |g_i| ≤ 1000")
+    wind: Velocity = Field((0.0, 0.0, 0.0), description="wind velocity U (at the reference height for 'power') "
                                                       "[m/s], each |U_i| ≤ 200")
     wind_profile: Literal["uniform", "power"] = Field("uniform", description="shape of the wind field")
     wind_ground: float = Field(0.0, ge=-1.0e4, le=1.0e4, description="height y where the power profile is 0 [m]")

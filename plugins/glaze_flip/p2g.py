@@ -40,7 +40,7 @@ Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
 
 class P2GParams(StageParams):
-    open_walls: list[Wall] = Field(default_factory=list,
+    open_walls: list[Wall] = Field(default_factory=list, max_length=6,
                                    description="domain walls that are open (free surface, outflow); the others "
                                                "are solid. Names: x-, x+, y-, y+, z-, z+")
     mass: Literal["radius", "field"] = Field(

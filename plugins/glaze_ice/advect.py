@@ -29,15 +29,15 @@ from glaze_core.phases import is_fixed, is_liquid
 from .common import from_scene
 from .neighbours import CellBins, cube_offset, in_grid
 
-Vec3 = tuple[float, float, float]
+from glaze_core.model import Acceleration, Velocity
 
 
 class BallisticParams(StageParams):
-    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
     drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
                              description="τ of the linear drag toward the wind [s] (0: no drag, no gravity "
                                          "limit); τ·|g| is the terminal fall speed")
-    wind: Vec3 | None = Field(None, description="air velocity U the drag pulls toward [m/s]; default: scene wind")
+    wind: Velocity | None = Field(None, description="air velocity U the drag pulls toward [m/s]; default: scene wind")
     friction: float = Field(0.0, ge=0.0, le=1.0, description="fraction of tangential velocity lost at a contact [1]")
     impact_friction: float = Field(1.0, ge=0.0, le=10.0,
                                    description="Coulomb coefficient μ of an impact: the tangential speed drops by "

@@ -17,18 +17,16 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field
 
 from glaze_core import ConfigError, SceneBuilder, StageParams
+from glaze_core.model import Coordinate, Position, Temperature, Velocity
 from glaze_core.phases import SOLID
 
 from . import geometry
-
-Vec3 = tuple[float, float, float]
-
 
 def bad_param(name: str, message: str) -> ConfigError:
     """A scene parameter the builder rejects, named as in the file (``scene.params.radius``)."""
@@ -43,10 +41,10 @@ class WeatherParams(StageParams):
                                  description="rain temperature at the emitter [K] (default min(T_air, 273.15 − 2))")
     rain_rate: float = Field(6.944e-6, ge=0.0, le=1.0e-4,
                              description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
-    wind: Vec3 = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
+    wind: Velocity = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
     hold_air: bool = Field(True, description="hold every cell's air temperature (an infinite reservoir)")
     spacing: float = Field(2.0, gt=0.5, le=4.0, description="solid sample spacing in particle radii [1]")
-    layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled)")
+    layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled) [1]")
 
 
 class WeatherScene(SceneBuilder):
@@ -69,8 +67,17 @@ class WeatherScene(SceneBuilder):
     def solid_positions(self, ctx) -> np.ndarray:
         return np.zeros((0, 3))
 
+    def sample_estimate(self, ctx) -> tuple[str, int]:
+        """(the parameter that sets it, how many samples the object takes) before sampling it."""
+        return "", 0
+
     def _solids(self, ctx) -> np.ndarray:
         if self._cache is None:
+            param, n = self.sample_estimate(ctx)
+            limit = max(4 * ctx.capacity, 50_000)  # samples outside the domain are dropped, so allow some
+            if n > limit:
+                raise bad_param(param, f"the object would take about {n:.3g} samples (more than "
+                                       f"{limit} = max(4 × particles.capacity, 50000)); shrink it or coarsen it")
             pts = self.solid_positions(ctx)
             lo = np.asarray(ctx.grid.origin)
             hi = lo + np.asarray(ctx.grid.extent)
@@ -102,9 +109,9 @@ class _ObjectScene(WeatherScene):
 
 
 class CylinderParams(WeatherParams):
-    centre: tuple[float, float] = Field(description="axis position (x, y) [m]; the axis runs along z")
+    centre: tuple[Coordinate, Coordinate] = Field(description="axis position (x, y) [m]; the axis runs along z")
     radius: float = Field(gt=0.0, le=10.0, description="cylinder radius [m]")
-    z_range: tuple[float, float] | None = Field(None, description="axial extent [m] (default: the whole domain)")
+    z_range: tuple[Coordinate, Coordinate] | None = Field(None, description="axial extent [m] (default: the whole domain)")
 
 
 class CylinderScene(_ObjectScene):
@@ -113,11 +120,19 @@ class CylinderScene(_ObjectScene):
     name = "cylinder"
     Params = CylinderParams
 
-    def solid_positions(self, ctx) -> np.ndarray:
-        p, g, r = self.params, ctx.grid, ctx.particle_radius
+    def _z(self, g) -> tuple[float, float]:
+        return self.params.z_range if self.params.z_range is not None else (g.origin[2], g.origin[2] + g.extent[2])
+
+    def sample_estimate(self, ctx) -> tuple[str, int]:
+        p, r = self.params, ctx.particle_radius
         if p.radius <= r:
             raise bad_param("radius", f"{p.radius} m must exceed the particle radius {r} m")
-        z0, z1 = p.z_range if p.z_range is not None else (g.origin[2], g.origin[2] + g.extent[2])
+        z0, z1 = self._z(ctx.grid)
+        return "radius", geometry.tube_estimate(abs(z1 - z0), p.radius, r, p.spacing * r, p.layers)
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        p, g, r = self.params, ctx.grid, ctx.particle_radius
+        z0, z1 = self._z(g)
         return geometry.sample_tube((p.centre[0], p.centre[1], z0), (p.centre[0], p.centre[1], z1), p.radius, r,
                                     p.spacing * r, p.layers)
 
@@ -126,7 +141,7 @@ class CylinderScene(_ObjectScene):
 
 
 class BranchParams(WeatherParams):
-    polylines: list[list[Vec3]] = Field(min_length=1, description="branch axes: one or more polylines of "
+    polylines: list[Annotated[list[Position], Field(max_length=1000)]] = Field(min_length=1, max_length=64, description="branch axes: one or more polylines of "
                                                                   "points [m] (a fork: polylines sharing a point)")
     radius: float = Field(gt=0.0, le=10.0, description="branch radius [m]")
 
@@ -137,21 +152,26 @@ class BranchScene(_ObjectScene):
     name = "branch"
     Params = BranchParams
 
-    def solid_positions(self, ctx) -> np.ndarray:
+    def sample_estimate(self, ctx) -> tuple[str, int]:
         p, r = self.params, ctx.particle_radius
         if p.radius <= r:
             raise bad_param("radius", f"{p.radius} m must exceed the particle radius {r} m")
         for k, poly in enumerate(p.polylines):
             if len(poly) < 2:
                 raise bad_param(f"polylines[{k}]", "needs at least 2 points")
+        return "polylines", geometry.polyline_estimate([np.asarray(q) for q in p.polylines], p.radius, r,
+                                                       p.spacing * r, p.layers)
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        p, r = self.params, ctx.particle_radius
         return geometry.sample_polyline([np.asarray(q) for q in p.polylines], p.radius, r, p.spacing * r, p.layers)
 
 
 class MeshParams(WeatherParams):
-    path: str = Field(min_length=1, description="OBJ file (relative paths: to the working directory, then to "
+    path: str = Field(min_length=1, max_length=4096, description="OBJ file (relative paths: to the working directory, then to "
                                                 "this plugin's data folder)")
     scale: float = Field(1.0, gt=0.0, le=1.0e3, description="scale applied to the mesh coordinates [1]")
-    translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+    translate: Position = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
     fill: bool = Field(True, description="also fill the inside of the (closed) mesh")
 
 
@@ -170,22 +190,31 @@ class MeshScene(_ObjectScene):
             return q
         raise bad_param("path", f"no such OBJ file {self.params.path!r}")
 
-    def solid_positions(self, ctx) -> np.ndarray:
+    def _mesh(self) -> tuple[np.ndarray, np.ndarray]:
         try:
             V, F = geometry.read_obj(self._path())
-        except ValueError as exc:
-            raise bad_param("path", str(exc)) from None
-        V = V * self.params.scale + np.asarray(self.params.translate)
+        except (ValueError, IndexError, OSError) as exc:
+            raise bad_param("path", f"not a readable OBJ mesh: {exc}") from None
+        if F.min() < 0 or F.max() >= len(V) or not np.isfinite(V).all():
+            raise bad_param("path", "the OBJ mesh has faces naming missing vertices or non-finite coordinates")
+        return V * self.params.scale + np.asarray(self.params.translate), F
+
+    def sample_estimate(self, ctx) -> tuple[str, int]:
+        V, F = self._mesh()
+        return "scale", geometry.mesh_estimate(V, F, self.params.spacing * ctx.particle_radius, self.params.fill)
+
+    def solid_positions(self, ctx) -> np.ndarray:
+        V, F = self._mesh()
         return geometry.sample_mesh(V, F, self.params.spacing * ctx.particle_radius, self.params.fill)
 
 
 class PlacedParams(WeatherParams):
-    positions: list[Vec3] = Field(default_factory=list, description="particle positions [m]")
+    positions: list[Position] = Field(default_factory=list, max_length=100_000, description="particle positions [m]")
     phases: list[Literal["supercooled", "water", "ice", "solid"]] = Field(
-        default_factory=list, description="phase of each particle (same length as positions)")
-    temperatures: list[float] = Field(default_factory=list, description="temperature of each particle [K] "
+        default_factory=list, max_length=100_000, description="phase of each particle (same length as positions)")
+    temperatures: list[Temperature] = Field(default_factory=list, max_length=100_000, description="temperature of each particle [K] "
                                                                         "(empty: T_air)")
-    velocities: list[Vec3] = Field(default_factory=list, description="velocity of each particle [m/s] (empty: 0)")
+    velocities: list[Velocity] = Field(default_factory=list, max_length=100_000, description="velocity of each particle [m/s] (empty: 0)")
 
 
 class PlacedScene(_ObjectScene):

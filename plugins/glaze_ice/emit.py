@@ -51,7 +51,7 @@ from glaze_core.phases import SUPERCOOLED, WATER
 from .common import T_MELT, from_scene
 from .rain import FluxDistribution, atlas_speed, implied_rain_rate, marshall_palmer_slope
 
-Vec3 = tuple[float, float, float]
+from glaze_core.model import Position, Velocity
 
 # R2 sequence constants (plastic number), as 32-bit fixed point
 _PHI2 = 1.32471795724474602596
@@ -77,9 +77,9 @@ class EmitParams(StageParams):
     D_max: float = Field(6.0e-3, gt=1.1e-4, le=1.0e-2, description="largest drop diameter [m]")
     temperature: float | None = Field(None, gt=150.0, le=400.0,
                                       description="temperature of the rain [K]; default: scene 'T_rain', else 268.15")
-    wind: Vec3 | None = Field(None, description="wind velocity the drops carry [m/s]; default: the scene's 'wind'")
-    emitter_min: Vec3 | None = Field(None, description="lower corner of the emitter box [m]; default: domain top")
-    emitter_max: Vec3 | None = Field(None, description="upper corner of the emitter box [m]; drops enter at its "
+    wind: Velocity | None = Field(None, description="wind velocity the drops carry [m/s]; default: the scene's 'wind'")
+    emitter_min: Position | None = Field(None, description="lower corner of the emitter box [m]; default: domain top")
+    emitter_max: Position | None = Field(None, description="upper corner of the emitter box [m]; drops enter at its "
                                                        "top (y = emitter_max[1])")
     mass_rule: Literal["conserve", "paper"] | None = Field(None, description="particles per drop, see module docs; "
                                                                             "unset: the preset's")

@@ -92,6 +92,37 @@ def sample_polyline(polylines: list[np.ndarray], radius: float, r_d: float, spac
     return merge_close(p, 0.5 * spacing)
 
 
+def tube_estimate(length: float, radius: float, r_d: float, spacing: float, layers: int = 0) -> int:
+    """How many samples :func:`sample_tube` makes for a tube of this length (before sampling it)."""
+    per_ring = sum(max(1, round(2.0 * math.pi * rho / spacing)) if rho > 0 else 1
+                   for rho in ring_radii(radius, r_d, spacing, layers))
+    return max(1, round(length / spacing)) * per_ring
+
+
+def polyline_estimate(polylines: list[np.ndarray], radius: float, r_d: float, spacing: float, layers: int = 0) -> int:
+    """Samples of :func:`sample_polyline` before merging, computed without sampling: plan
+    time stays bounded however long the polylines are."""
+    joint = sum(max(8, round(4.0 * math.pi * rho**2 / spacing**2)) for rho in ring_radii(radius, r_d, spacing, layers)
+                if rho > 0)
+    n = 0
+    for poly in polylines:
+        poly = np.asarray(poly, float)
+        seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+        n += sum(tube_estimate(float(L), radius, r_d, spacing, layers) for L in seg if L > 0) + len(poly) * joint
+    return n
+
+
+def mesh_estimate(V: np.ndarray, F: np.ndarray, spacing: float, fill: bool) -> int:
+    """Samples of :func:`sample_mesh` before merging (surface lattice + filled bounding box), without sampling."""
+    T = V[F]
+    L = np.max(np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2), axis=1)
+    m = np.maximum(1, np.ceil(L / spacing))
+    n = float(np.sum((m + 1) * (m + 2) / 2))
+    if fill:
+        n += float(np.prod(np.ceil((V.max(0) - V.min(0)) / spacing)))
+    return int(min(n, 2**62))
+
+
 def merge_close(p: np.ndarray, tol: float) -> np.ndarray:
     """Drop points closer than tol to an earlier kept point (grid hashing; host, once)."""
     if len(p) == 0:

@@ -26,7 +26,7 @@ def mass_ledger(state) -> dict[str, float]:
 
 
 class LedgerParams(StageParams):
-    every: int = Field(1, ge=1, le=100_000_000, description="record every N steps")
+    every: int = Field(1, ge=1, le=100_000_000, description="record every N steps [1]")
     csv: str = Field("", max_length=4096, description="CSV file of the ledger over time ('' = none; relative to "
                                                       "the run's folder)")
     tolerance: float = Field(1.0e-4, ge=0.0, le=1.0,
@@ -83,7 +83,7 @@ class IceLedger(Observer):
 
 
 class PreviewParams(StageParams):
-    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps")
+    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps [1]")
     directory: str = Field(".", min_length=1, max_length=4096,
                            description="folder of the PNG files (relative to the run's folder)")
     prefix: str = Field("frame", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$",
@@ -92,7 +92,7 @@ class PreviewParams(StageParams):
     size: float = Field(6.0, gt=1.0, le=40.0, description="figure width [inch]")
     point_size: float = Field(2.0, gt=0.0, le=100.0, description="marker size [pt²]")
     montage: int = Field(4, ge=0, le=16, description="panels of the end-of-run montage (several times, as the "
-                                                     "paper's Fig. 8); 0 = none")
+                                                     "paper's Fig. 8); 0 = none [1]")
 
 
 class IcePreview(Observer):

@@ -49,7 +49,7 @@ class ImplicitParams(ConductionParams):
                              description="relative residual (preconditioned norm) at which CG stops [1]")
     absolute_tolerance: float = Field(1.0e-7, ge=0.0, le=1.0,
                                       description="RMS residual per cell at which CG stops regardless [K]")
-    max_iterations: int = Field(200, ge=1, le=100_000, description="CG iterations launched per solve")
+    max_iterations: int = Field(200, ge=1, le=100_000, description="CG iterations launched per solve [1]")
 
 
 class CrankNicolsonParams(ImplicitParams):
@@ -60,7 +60,7 @@ class CrankNicolsonParams(ImplicitParams):
 class ExplicitParams(ConductionParams):
     beyond_limit: Literal["substep", "refuse"] = Field(
         "substep", description="what to do when dt exceeds the stability limit")
-    safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep")
+    safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep [1]")
 
 
 THETA_MIN = wp.constant(0.01)
