@@ -13,6 +13,8 @@ Scene builder ``flip_blocks`` (liquid/solid boxes, drops); observer ``flip_monit
 See ``docs/flip.md``.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .advect import RungeKuttaAdvection
@@ -48,9 +50,8 @@ def glaze_observers():
 
 @hookimpl
 def glaze_scenes():
-    from .dam_break import SCENE
-
-    return {"dam_break": SCENE}
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}
 
 
 # glaze_lab's hooks (bench scenes, study problem, stability matrix): see lab.py
