@@ -3,7 +3,7 @@
 Everything that can be wrong with a config is found here, before any array is
 allocated or any file written: unknown builder/slot/implementation/observer (the
 message lists what is available), parameters rejected by the plugin's own model (with
-their path), a stage reading a field that no earlier stage and not the scene writes,
+their path), a stage without the partner it declares (``Stage.requires``), a stage reading a field that no earlier stage and not the scene writes,
 an output field that the pipeline does not hold, more particles than the capacity.
 """
 
@@ -121,6 +121,16 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
 
     if problems:
         raise ConfigError(source, problems)
+
+    # Pairings: a stage's partners (Stage.requires) must be in the same pipeline.
+    held = {st.key: i for i, st in enumerate(stages)}
+    for i, st in enumerate(stages):
+        for need in st.requires:
+            if need not in held:
+                slot = need.split("/")[0]
+                there = [f"pipeline[{j}] is {s.key}" for j, s in enumerate(stages) if s.slot == slot]
+                problems.append((f"pipeline[{i}].impl", f"stage {st.key} needs {need} in the same pipeline "
+                                                        f"({'; '.join(there) or f'no {slot} stage'})"))
 
     # Field flow: each read must be written earlier (or by the scene).
     written = set(builder.provides)

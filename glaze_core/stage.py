@@ -8,6 +8,9 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - ``Params``: a :class:`~glaze_core.model.StageParams` model of its parameters,
 - ``reads`` and ``writes``: the field names it uses (see ``glaze_core.fields``); an
   instance may narrow or widen them in ``__init__`` from its parameters,
+- ``requires``: ``"slot/name"`` of stages that must be in the same pipeline (a pairing:
+  ``p2g/apic`` needs ``g2p/apic``, whose affine fields it reads back); checked at assembly,
+  the error naming the pipeline entry,
 - ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
   build kernels, precompute constants (host work is allowed here),
 - ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
@@ -62,6 +65,7 @@ class Stage:
     Params: ClassVar[type[StageParams]] = StageParams
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
+    requires: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params: StageParams, ctx: StageContext):
         self.params = params

@@ -85,3 +85,26 @@ def test_tools_reach_plugins_only_through_the_registry():
            if m.split(".")[0].startswith("glaze_") and m.split(".")[0] not in ("glaze_core", "glaze_lab")]
     assert not bad, bad
     assert not [p.name for p in root.rglob("*.py") if "spec_from_file_location" in p.read_text()]
+
+
+def test_stage_pairing_is_checked_at_assembly():
+    """p2g/apic without g2p/apic (and the reverse) is refused before allocation, naming the pipeline entry."""
+    import pytest
+
+    from glaze_core import ConfigError, simulate
+    from glaze_flip.presets import flip_document
+
+    doc = flip_document(shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=1, liquid=[((0, 0, 0), (0.04, 0.04, 0.01))])
+    for slot, other in (("p2g", "g2p"), ("g2p", "p2g")):
+        bad = {**doc, "pipeline": [dict(st) for st in doc["pipeline"]]}
+        i = next(j for j, st in enumerate(bad["pipeline"]) if st["slot"] == slot)
+        bad["pipeline"][i].update(impl="apic", params={})
+        with pytest.raises(ConfigError) as err:
+            simulate(bad)
+        assert f"pipeline[{i}].impl" in str(err.value) and f"needs {other}/apic" in str(err.value)
+        assert f"is {other}/flip" in str(err.value)
+    paired = {**doc, "pipeline": [dict(st) for st in doc["pipeline"]]}
+    for st in paired["pipeline"]:
+        if st["slot"] in ("p2g", "g2p"):
+            st.update(impl="apic", params={})
+    simulate(paired)

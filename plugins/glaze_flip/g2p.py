@@ -122,6 +122,7 @@ class ApicG2P(_G2P):
     """G2P by APIC: PIC velocity plus the affine velocity gradient per particle (pair with p2g/apic)."""
 
     name = "apic"
+    requires = ("p2g/apic",)
     writes = ("particle_v", *APIC_FIELDS)
 
     def step(self, state) -> None:

@@ -251,6 +251,7 @@ class ApicP2G(_P2G):
 
     name = "apic"
     use_apic = 1
+    requires = ("g2p/apic",)
     # The affine fields are read-modify-write state of the pair p2g/apic + g2p/apic: they start at 0 (their
     # fill), so they are declared as written here (no scene has to provide them).
     writes = (*_P2G.writes, *APIC_FIELDS)
