@@ -1,10 +1,24 @@
-"""Step observers: host code run between steps (writers, validators, loggers)."""
+"""Step observers: host code run between steps (writers, validators, loggers).
+
+An observer learns about the stages only through their named diagnostics
+(:func:`stage_diagnostics`: each stage's ``diagnostics(state)`` dict, e.g.
+``latent_released_J`` of a freeze stage, ``diffusivity_m2_s`` of a conduction stage), never
+through a stage's attributes or the layout of its private arrays, so that any implementation
+of a slot (a third-party one included) works with it; a diagnostic a stage does not publish
+is simply absent.
+"""
 
 from __future__ import annotations
 
 from typing import ClassVar
 
 from .model import StageParams
+
+
+def stage_diagnostics(sim, slot: str) -> dict[str, float]:
+    """The named diagnostics of the pipeline's ``slot`` stage (the first, if several); ``{}`` when there is none."""
+    st = next((s for s in sim.stages if s.slot == slot), None)
+    return dict(st.diagnostics(sim.state)) if st is not None else {}
 
 
 class Observer:

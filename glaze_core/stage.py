@@ -16,8 +16,10 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
   allocation, no Python loop over particles), so that a whole substep can be captured
   in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
-- optionally ``diagnostics(state)``: host-side numbers (solver residual, energy...)
-  read between steps by observers, never inside a step,
+- optionally ``diagnostics(state)``: named host-side numbers (solver residual, energy,
+  the diffusivity it conducts with...) read between steps by observers
+  (``glaze_core.observers.stage_diagnostics``), never inside a step; each name carries its
+  unit (``_J``, ``_m2_s``, ``_K``),
 - optionally ``check(state)``: raise :class:`~glaze_core.errors.SimulationError` if the
   stage flagged a problem on the device (store overflow, solver failure); the scheduler
   calls it between steps, every ``simulation.check_every`` steps.

@@ -108,3 +108,41 @@ def test_stage_pairing_is_checked_at_assembly():
         if st["slot"] in ("p2g", "g2p"):
             st.update(impl="apic", params={})
     simulate(paired)
+
+
+def test_disc_error_reads_named_diagnostics_so_a_third_party_conduction_works():
+    """disc_error once read ``stage.diffusivity`` and crashed with conduction/jacobi (which has no such attribute);
+    it now reads the named diagnostic ``diffusivity_m2_s`` and falls back to the medium's."""
+    from glaze_core import simulate
+
+    from .conftest import small_disc
+
+    doc = small_disc(steps=3)
+    doc["pipeline"] = [{"slot": "conduction", "impl": "jacobi", "params": {"sweeps": 20}}]
+    doc["observers"] = [{"name": "disc_error"}]
+    sim = simulate(doc)
+    summary = sim.run(progress=False)
+    assert summary["disc.rmse_cells_final_K"] > 0
+    ob = sim.observers[0]
+    assert ob.a == sim.config.materials.medium.diffusivity
+
+
+def test_disc_reference_diffusivity_is_the_discs_own():
+    """The particles scene: cells (ρ lowered by the particles' 5.2 %) conduct with water's k, and the exact
+    solution uses k over the disc's whole heat capacity, water's 1.349e-7 m²/s; not the cells' k/(ρc)."""
+    import pytest
+
+    from glaze_core import simulate
+    from glaze_disc.observer import reference_diffusivity
+
+    from .conftest import small_disc
+
+    water = 0.569 / (999.8 * 4217.0)
+    doc = small_disc(n=50, particles=1000, steps=1)
+    doc["particles"]["radius"] = 0.0005  # the shipped scene's particles on its 50² grid of 2 mm cells
+    doc["grid"]["cell_size"] = 0.002
+    sim = simulate(doc)
+    assert sim.config.materials.medium.diffusivity == pytest.approx(1.424e-7, rel=1e-3)
+    assert reference_diffusivity(sim) == pytest.approx(water, rel=1e-3)
+    grid = simulate(small_disc(steps=1))
+    assert reference_diffusivity(grid) == pytest.approx(water, rel=1e-6)

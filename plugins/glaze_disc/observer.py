@@ -3,14 +3,35 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
 from pydantic import Field
 
 from glaze_core import Observer, StageParams
+from glaze_core.observers import stage_diagnostics
 
 from .exact import disc_temperature
+
+
+def reference_diffusivity(sim) -> float:
+    """Diffusivity a [m²/s] of the exact solution: the disc's conductivity over its whole heat capacity.
+
+    The cells conduct with k = a_cells·(ρc)_medium, where a_cells is the ``diffusivity_m2_s`` the
+    conduction stage publishes (the medium's k/(ρc) when it publishes none); the disc's heat
+    capacity per volume is the medium's plus the particles' share, φ·(ρc)_solid, with φ the
+    particles' volume fraction of the disc's cells (n·4/3·π·r³ over π·R0²·h). Grid-only (n = 0):
+    a = a_cells.
+    """
+    mats = sim.config.materials
+    a_cells = stage_diagnostics(sim, "conduction").get("diffusivity_m2_s", mats.medium.diffusivity)
+    b = sim.plan.builder
+    g = sim.state.grid
+    n, r = b.params.particles, sim.plan.context.particle_radius
+    phi = n * 4.0 / 3.0 * math.pi * r**3 / (math.pi * b.params.radius**2 * g.cell_size)
+    C_medium = mats.medium.volumetric_heat_capacity
+    return a_cells * C_medium / (C_medium + phi * mats.solid.volumetric_heat_capacity)
 
 
 class DiscErrorParams(StageParams):
@@ -31,8 +52,7 @@ class DiscError(Observer):
             raise ValueError("disc_error needs the 'disc' scene builder")
         self.params_disc = b.params
         self.centre = b.centre(sim.state.grid)
-        self.a = next((st.diffusivity for st in sim.stages if st.slot == "conduction"),
-                      sim.config.materials.medium.diffusivity)
+        self.a = reference_diffusivity(sim)
         xc = sim.state.grid.cell_centres()
         self.r_cells = np.hypot(xc[..., 0] - self.centre[0], xc[..., 1] - self.centre[1])
         self.inside = self.r_cells < b.params.radius

@@ -10,6 +10,7 @@ from pydantic import Field
 
 from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
+from glaze_core.observers import stage_diagnostics
 
 PHASE_COLOURS = ("#8fd3ff", "#b8e6ff", "#1f4fbf", "#7a4a21")  # supercooled, water, ice, solid (paper Fig. 7)
 
@@ -52,11 +53,9 @@ class IceLedger(Observer):
         if self.initial_ice is None:
             self.initial_ice = row["ice_kg"]  # ice placed by the scene, if any
         row["residual_kg"] = row["emitted_kg"] - row["liquid_kg"] - (row["ice_kg"] - self.initial_ice) - row["removed_kg"]
-        for s in sim.stages:
-            if s.slot == "freeze" and hasattr(s, "ledger"):
-                L = s.ledger.numpy()
-                row.update(latent_released_J=float(L[0]), latent_absorbed_J=float(L[1]),
-                           heat_to_free_cells_J=float(L[2]), heat_to_held_cells_J=float(L[3]))
+        freeze = stage_diagnostics(sim, "freeze")
+        row.update({k: freeze[k] for k in ("latent_released_J", "latent_absorbed_J", "heat_to_free_cells_J",
+                                           "heat_to_held_cells_J") if k in freeze})
         self.rows.append(row)
         tol = self.params.tolerance
         if tol > 0 and abs(row["residual_kg"]) > tol * max(row["emitted_kg"], 1e-12) + 1e-12:

@@ -348,7 +348,8 @@ class _ThetaConduction(_Conduction):
     def diagnostics(self, state) -> dict[str, float]:
         rz = float(self.scal.numpy()[0])
         return {"cg_iterations_last": int(self.iters.numpy()[0]),
-                "cg_residual_rms_last_K": math.sqrt(max(rz, 0.0) / self.ctx.grid.cell_count)}
+                "cg_residual_rms_last_K": math.sqrt(max(rz, 0.0) / self.ctx.grid.cell_count),
+                "diffusivity_m2_s": self.diffusivity}
 
 
 class CrankNicolsonConduction(_ThetaConduction):
@@ -402,4 +403,4 @@ class ExplicitEulerConduction(_Conduction):
             wp.copy(state.cell_T, self.tmp)
 
     def diagnostics(self, state) -> dict[str, float]:
-        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit}
+        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit, "diffusivity_m2_s": self.diffusivity}
