@@ -24,8 +24,17 @@ def resolve_device(name: str) -> wp.context.Device:
 
 
 def quiet_warp() -> None:
-    """Silence Warp's start-up and module-load lines (``GLAZE_WARP_VERBOSE=1`` keeps them)."""
-    wp.config.quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+    """Silence Warp's start-up banner and module-load lines (``GLAZE_WARP_VERBOSE=1`` keeps them).
+
+    Warp ≥ 1.20 filters its messages by ``wp.config.log_level`` (``wp.LOG_INFO`` by default: the
+    banner and "Module ... load" lines are INFO); quiet sets ``wp.LOG_WARNING``, so warnings and
+    errors still show. Warp 1.19 has no log level and a ``wp.config.quiet`` switch instead.
+    """
+    quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING if quiet else wp.LOG_INFO
+    else:  # pragma: no cover - Warp 1.19
+        wp.config.quiet = quiet
 
 
 def init() -> None:

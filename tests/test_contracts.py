@@ -146,3 +146,17 @@ def test_disc_reference_diffusivity_is_the_discs_own():
     assert reference_diffusivity(sim) == pytest.approx(water, rel=1e-3)
     grid = simulate(small_disc(steps=1))
     assert reference_diffusivity(grid) == pytest.approx(water, rel=1e-6)
+
+
+def test_run_json_prints_only_json_and_warp_stays_quiet(glaze_cli, tmp_path):
+    """``glaze run --json | python -m json.tool`` works: Warp's banner and module-load lines (INFO on
+    Warp ≥ 1.20, which has no ``wp.config.quiet``) are filtered unless GLAZE_WARP_VERBOSE=1."""
+    import json
+
+    args = ("run", "disc_grid", "--steps", "2", "--device", "cpu", "--json")
+    res = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "0"})
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["steps"] == 2
+    assert "Warp " not in res.stdout + res.stderr.replace("Warp CUDA warning", "")
+    loud = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "1"})
+    assert loud.returncode == 0 and "Warp " in loud.stdout  # the switch is what silences it
