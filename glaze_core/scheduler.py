@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 
 import warp as wp
 
 from .errors import SimulationError
 from .health import FiniteCheck
 from .pipeline import Plan, allocate
-from .progress import Progress
+from .progress import Progress, ProgressInfo
 
 
 class Simulation:
@@ -85,11 +86,16 @@ class Simulation:
             st.check(self.state)
         self.health.raise_if_bad(f"after step {self.step_index} (t = {self.time:.6g} s)")
 
-    def run(self, steps: int | None = None, progress: bool | None = None) -> dict:
-        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict."""
+    def run(self, steps: int | None = None, progress: bool | None = None,
+            on_progress: Callable[[ProgressInfo], None] | None = None) -> dict:
+        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict.
+
+        ``progress``: None prints progress on stderr (refreshed on a terminal, a line every 30 s in a
+        log), False nothing; ``on_progress(info)`` gets a :class:`~glaze_core.progress.ProgressInfo`
+        a few times a second and after the last step."""
         total = self.config.simulation.steps if steps is None else steps
         check_every = self.config.simulation.check_every
-        bar = Progress(total, self.dt, enabled=progress)
+        bar = Progress(total, self.dt, enabled=progress, callback=on_progress)
         t_start = time.perf_counter()
         for ob in self.observers:
             ob.on_start(self)

@@ -133,13 +133,29 @@ def test_nan_during_run_is_named():
         sim.run(progress=False)
 
 
-def test_progress_silent_when_not_a_terminal(capsys):
-    p = Progress(10, 1.0)  # stderr is captured: not a TTY
+def test_progress_in_a_log_file_is_a_periodic_line(capsys):
+    p = Progress(10, 1.0)  # stderr is captured: not a TTY, so a log: a line every log_every_s and at the end
     p.update(5)
     p.close()
+    assert capsys.readouterr().err == ""  # 5 of 10 steps, well within the 30 s period
+    p = Progress(10, 1.0, log_every_s=0.0, hz=1e9)
+    p.update(3)
+    p.update(10)
+    p.close()
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("step 3/10") and lines[-1].startswith("step 10/10") and "\r" not in lines[0]
+    p = Progress(10, 1.0, enabled=False, log_every_s=0.0)
+    p.update(10)
     assert capsys.readouterr().err == ""
     p = Progress(10, 1.0, enabled=True, hz=1e9)
     p.update(5)
     p.close()
     err = capsys.readouterr().err
     assert "step 5/10" in err and "ETA" in err and "t = 5 s" in err
+
+
+def test_run_reports_progress_to_a_callback():
+    seen = []
+    sim = simulate(small_disc(steps=4))
+    sim.run(progress=False, on_progress=seen.append)
+    assert seen and seen[-1].step == 4 and seen[-1].total == 4 and seen[-1].time_s == 40.0
