@@ -160,3 +160,52 @@ def test_run_json_prints_only_json_and_warp_stays_quiet(glaze_cli, tmp_path):
     assert "Warp " not in res.stdout + res.stderr.replace("Warp CUDA warning", "")
     loud = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "1"})
     assert loud.returncode == 0 and "Warp " in loud.stdout  # the switch is what silences it
+
+
+def _hookspecs():
+    import inspect
+
+    import glaze_core.hookspecs as core_specs
+    import glaze_lab.hookspecs as lab_specs
+
+    for mod in (core_specs, lab_specs):
+        for name, fn in vars(mod).items():
+            if name.startswith("glaze_") and inspect.isfunction(fn):
+                yield mod.__name__, name, fn
+
+
+def test_every_hookspec_is_typed_and_documented():
+    """Like pytest's: a summary line, each parameter under ``:param name:``, the result under ``:return:``
+    (``None`` hooks: none), and annotations on every parameter and the return."""
+    import inspect
+
+    for mod, name, fn in _hookspecs():
+        doc = inspect.getdoc(fn) or ""
+        sig = inspect.signature(fn)
+        assert doc.splitlines() and doc.splitlines()[0].endswith("."), (mod, name, "summary line")
+        assert sig.return_annotation is not inspect.Signature.empty, (mod, name, "return annotation")
+        if sig.return_annotation != "None":
+            assert ":return:" in doc, (mod, name)
+        for p in sig.parameters.values():
+            assert p.annotation is not inspect.Parameter.empty, (mod, name, p.name)
+            assert f":param {p.name}:" in doc, (mod, name, p.name)
+
+
+def test_every_hookspec_is_implemented_and_called_through_pluggy():
+    """Each hook has a built-in implementation, and the registry, the CLI or the tools call it through pluggy."""
+    import typer
+
+    from glaze_lab import bench, study
+
+    reg = Registry()
+    called: list[str] = []
+    reg.pm.add_hookcall_monitoring(lambda name, impls, kwargs: called.append(name), lambda *a: None)
+    reg.load_entry_points(autoload=False)
+    reg.pm.hook.glaze_commands(app=typer.Typer())
+    bench.scene_groups(reg)
+    study.study_problems(reg)
+    study.stability_scenes(True, reg)
+    for mod, name, _ in _hookspecs():
+        impls = [i.plugin_name for i in getattr(reg.pm.hook, name).get_hookimpls()]
+        assert impls, f"{mod}.{name}: no built-in plugin implements it"
+        assert name in called, f"{mod}.{name} is never called through the plugin manager"
