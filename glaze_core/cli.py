@@ -15,6 +15,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from .config import parse_document, read_document
@@ -22,7 +23,8 @@ from .errors import GlazeError
 from .pipeline import plan
 from .plugins import default_registry
 
-app = typer.Typer(add_completion=False, no_args_is_help=False, help=__doc__.splitlines()[0])
+app = typer.Typer(add_completion=False, no_args_is_help=False,
+                  help="Glaze-ice simulator: run, validate, schema, plugins (plugins add more commands).")
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
@@ -86,7 +88,7 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
     """Check a scene file against the installed plugins without running it."""
     with user_errors():
         p = _plan(scene, {})
-    out.print(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stages "
+    out.print(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stage{'s' if len(p.stages) != 1 else ''} "
               f"({', '.join(s.key for s in p.stages)}), fields: {', '.join(p.fields)}")
 
 
@@ -123,6 +125,27 @@ def plugins() -> None:
                     *(f"observer {o}" for o in info.observers), *(f"scene {s}" for s in info.scenes)]
         table.add_row(name, info.distribution, info.version, "\n".join(provides) or "-")
     out.print(table)
+    out.print(stage_fields_table(reg))
+
+
+def stage_fields_table(reg) -> Table:
+    """Each stage's declared reads and writes, with unit, location and dtype (an instance may add some
+    from its parameters, e.g. ``particle_mass`` with ``mass = "field"``)."""
+    import warp as wp
+
+    def fmt(names):
+        rows = []
+        for n in names:
+            f = reg.fields.get(n)
+            rows.append(f"{n} [{f.unit}] {f.location} {wp.types.type_repr(f.dtype)}" if f else f"{n} (undeclared)")
+        return escape("\n".join(rows)) or "-"  # "[m]" is a unit, not rich markup
+
+    table = Table(title="fields each stage reads and writes (unit, location, dtype)")
+    for col in ("stage", "reads", "writes"):
+        table.add_column(col)
+    for (slot, name), cls in sorted(reg.stages.items()):
+        table.add_row(f"{slot}/{name}", fmt(cls.reads), fmt(cls.writes))
+    return table
 
 
 def add_plugin_commands(registry=None) -> None:

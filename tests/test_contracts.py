@@ -209,3 +209,17 @@ def test_every_hookspec_is_implemented_and_called_through_pluggy():
         impls = [i.plugin_name for i in getattr(reg.pm.hook, name).get_hookimpls()]
         assert impls, f"{mod}.{name}: no built-in plugin implements it"
         assert name in called, f"{mod}.{name} is never called through the plugin manager"
+
+
+def test_help_and_plugin_listing_read_as_plain_text(glaze_cli, tmp_path):
+    """No raw RST (``double backticks``) in ``glaze --help``, "1 stage" not "1 stages", and ``glaze plugins``
+    lists the fields each stage reads and writes with unit, location and dtype."""
+    from glaze_disc.convergence import SCENE_FILES
+
+    helptext = glaze_cli("--help").stdout
+    assert "``" not in helptext and "Usage" in helptext
+    one = glaze_cli("validate", str(SCENE_FILES["disc_grid"])).stdout
+    assert "1 stage (" in one and "1 stages" not in one
+    listing = glaze_cli("plugins").stdout
+    assert "fields each stage reads and writes" in listing
+    assert "cell_T [K] cell float32" in listing and "particle_x [m] particle vec3f" in listing
