@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 
 import warp as wp
 
 from .errors import GlazeError, SimulationError, StageFault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
-from .progress import Progress
+from .progress import Progress, ProgressInfo
 
 
 class Simulation:
@@ -134,11 +135,16 @@ class Simulation:
         except Exception as exc:
             raise StageFault(f"observer {ob.name or type(ob).__name__}", exc) from exc
 
-    def run(self, steps: int | None = None, progress: bool | None = None) -> dict:
-        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict."""
+    def run(self, steps: int | None = None, progress: bool | None = None,
+            on_progress: Callable[[ProgressInfo], None] | None = None) -> dict:
+        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict.
+
+        ``progress``: None prints progress on stderr (refreshed on a terminal, a line every 30 s in a
+        log), False nothing; ``on_progress(info)`` gets a :class:`~glaze_core.progress.ProgressInfo`
+        a few times a second and after the last step."""
         total = self.config.simulation.steps if steps is None else steps
         check_every = self.config.simulation.check_every
-        bar = Progress(total, self.dt, enabled=progress)
+        bar = Progress(total, self.dt, enabled=progress, callback=on_progress)
         t_start = time.perf_counter()
         try:
             for ob in self.observers:

@@ -8,13 +8,18 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - ``Params``: a :class:`~glaze_core.model.StageParams` model of its parameters,
 - ``reads`` and ``writes``: the field names it uses (see ``glaze_core.fields``); an
   instance may narrow or widen them in ``__init__`` from its parameters,
+- ``requires``: ``"slot/name"`` of stages that must be in the same pipeline (a pairing:
+  ``p2g/apic`` needs ``g2p/apic``, whose affine fields it reads back); checked at assembly,
+  the error naming the pipeline entry,
 - ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
   build kernels, precompute constants (host work is allowed here),
 - ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
   allocation, no Python loop over particles), so that a whole substep can be captured
   in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
-- optionally ``diagnostics(state)``: host-side numbers (solver residual, energy...)
-  read between steps by observers, never inside a step,
+- optionally ``diagnostics(state)``: named host-side numbers (solver residual, energy,
+  the diffusivity it conducts with...) read between steps by observers
+  (``glaze_core.observers.stage_diagnostics``), never inside a step; each name carries its
+  unit (``_J``, ``_m2_s``, ``_K``),
 - optionally ``check(state)``: raise :class:`~glaze_core.errors.SimulationError` if the
   stage flagged a problem on the device (store overflow, solver failure); the scheduler
   calls it between steps, every ``simulation.check_every`` steps.
@@ -62,6 +67,7 @@ class Stage:
     Params: ClassVar[type[StageParams]] = StageParams
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
+    requires: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params: StageParams, ctx: StageContext):
         self.params = params
