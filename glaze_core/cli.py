@@ -109,7 +109,7 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
 
 @app.command()
 def scenes() -> None:
-    """List the shipped scenes (``glaze run NAME`` runs one): name, title and file."""
+    """List the shipped scenes (glaze run NAME runs one): name, title and file."""
     with user_errors():
         reg = default_registry()
         rows = []
