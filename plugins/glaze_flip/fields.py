@@ -41,6 +41,12 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
                 f"liquid mass weight Σ m_p·N(x_f − x_p) gathered by P2G on the {ax}-faces; −1 marks a solid face "
                 f"(touching a solid cell or closed wall), 0 an empty one")
       for c, (loc, ax) in _FACE.items()),
+    *(FieldSpec(f"face_weight_{c}", loc, wp.float32, "1",
+                f"open (non-solid) fraction w_f ∈ [0, 1] of each {ax}-face, from the solid's sub-cell geometry: 1 fully "
+                f"open, 0 solid. The pressure operator of a LIQUID cell is A q_c = Σ_f w_f (q_c − q_n) with q_n = 0 "
+                f"for AIR (Batty, Bertails & Bridson 2007 variational weights); written by the stage that builds the "
+                f"solid geometry, read by projection when allocated (else 1 on every non-solid face)", fill=1.0)
+      for c, (loc, ax) in _FACE.items()),
     FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
     FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),
     FieldSpec("cell_liquid_slot", "cell", wp.int32, "1",
@@ -62,6 +68,7 @@ FACE_FIELDS = ("face_u", "face_v", "face_w")
 FACE_P2G_FIELDS = ("face_u_p2g", "face_v_p2g", "face_w_p2g")
 FACE_MASS_FIELDS = ("face_mass_u", "face_mass_v", "face_mass_w")
 APIC_FIELDS = ("particle_apic_cu", "particle_apic_cv", "particle_apic_cw")
+FACE_WEIGHT_FIELDS = ("face_weight_u", "face_weight_v", "face_weight_w")
 LIST_FIELDS = ("cell_liquid_slot", "cell_liquid_list", "grid_liquid_cells")
 
 
