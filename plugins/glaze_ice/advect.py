@@ -22,12 +22,11 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.gridfuncs import cell_of
 from glaze_core.particles import ParticleCompactor, remove_particle
-from glaze_core.phases import is_fixed, is_liquid
+from glaze_core.phases import is_liquid
 
 from .common import from_scene
-from .neighbours import CellBins, cube_offset, in_grid
+from glaze_core.neighbours import first_contact, shared_bins
 
 Vec3 = tuple[float, float, float]
 
@@ -51,30 +50,6 @@ class BallisticParams(StageParams):
                                              "domain stops moving, so the count is bounded by the domain size)")
 
 
-@wp.func
-def segment_hit(a: wp.vec3, b: wp.vec3, p: wp.vec3, R: float) -> float:
-    """Smallest s in [0, 1] with |a + s(b − a) − p| = R, or 2 when the segment misses the sphere
-    (a start already inside counts as a hit at 0)."""
-    d = b - a
-    f = a - p
-    A = wp.dot(d, d)
-    C = wp.dot(f, f) - R * R
-    if C <= 0.0:
-        return 0.0
-    if A <= 0.0:
-        return 2.0
-    B = wp.dot(f, d)
-    if B >= 0.0:
-        return 2.0
-    disc = B * B - A * C
-    if disc < 0.0:
-        return 2.0
-    s = (-B - wp.sqrt(disc)) / A
-    if s > 1.0:
-        return 2.0
-    return wp.max(s, 0.0)
-
-
 @wp.kernel
 def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                    count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
@@ -86,9 +61,6 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
         return
     if not is_liquid(phase[i]):
         return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     vi = v[i]
     # exact velocity update and mean velocity over the substep for dv/dt = g + (U - v)/tau
     v_mean = vi + 0.5 * g * dt
@@ -108,20 +80,9 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
     while s < n_moves and stopped == 0:
         s += 1
         target = xi + step
-        c = cell_of(xi, origin, inv_h, nx, ny, nz)
-        best = float(2.0)
-        best_j = int(-1)
-        for o in range(27):
-            cc = c + cube_offset(o)
-            if in_grid(cc, nx, ny, nz):
-                j = head[cc[0], cc[1], cc[2]]
-                while j >= 0:
-                    if is_fixed(phase[j]):
-                        sh = segment_hit(xi, target, x[j], contact)
-                        if sh < best:
-                            best = sh
-                            best_j = j
-                    j = nxt[j]
+        hit_j = first_contact(xi, target, contact, i, x, phase, phase, 0, head, nxt, origin, inv_h)
+        best = hit_j[0]
+        best_j = int(hit_j[1])
         if best_j >= 0:
             hit = xi + best * step
             nrm = hit - x[best_j]
@@ -193,15 +154,15 @@ class BallisticAdvect(Stage):
     def setup(self, state) -> None:
         ctx = self.ctx
         g = ctx.grid
-        self.bins = CellBins(g, state.capacity, ctx.device)
+        self.bins = shared_bins(state)
         self.compactor = ParticleCompactor(state)
+        self.bins.maintain(self.key, state)
         self.origin = wp.vec3(*g.origin)
         self.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
         self.wind = wp.vec3(*from_scene(self.params.wind, ctx, "wind", "wind", (0.0, 0.0, 0.0)))
 
     def step(self, state) -> None:
         p, ctx = self.params, self.ctx
-        self.bins.build(state)
         wp.launch(move_ballistic, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           self.bins.head, self.bins.next, self.origin, self.upper, 1.0 / ctx.grid.cell_size,
@@ -211,3 +172,4 @@ class BallisticAdvect(Stage):
                           self.compactor.keep],
                   device=ctx.device)
         self.compactor.compact()
+        self.bins.moved(self.key, state)  # the later stages of this substep and the next advect read them

@@ -55,7 +55,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from .neighbours import CellBins, cube_offset, in_grid
+from glaze_core.neighbours import nearest_fixed, shared_bins
 from .rain import jones_flux
 
 
@@ -158,16 +158,8 @@ def make_freeze_kernel(criterion):
         m = mass[i]
         if is_liquid(ph):
             attached = int(0)
-            for k in range(27):
-                cc = c + cube_offset(k)
-                if in_grid(cc, nx, ny, nz):
-                    j = head[cc[0], cc[1], cc[2]]
-                    while j >= 0:
-                        if j != i and is_fixed(phase[j]):
-                            d = x[j] - xi
-                            if wp.dot(d, d) < contact2:
-                                attached = 1
-                        j = nxt[j]
+            if nearest_fixed(xi, x, phase, head, nxt, origin, inv_h)[3] < contact2:
+                attached = 1
             if attached != 0:
                 # eq. 9-11 with the surface at T_m: Qs + Qi [W/m^2], q_surface = Qi precomputed
                 q = -3.14159265358979 * h_a * (273.15 - T_air) + q_surface
@@ -264,7 +256,7 @@ class FreezeStage(Stage):
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
-        self.bins = CellBins(ctx.grid, state.capacity, dev)
+        self.bins = shared_bins(state)
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
         # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2
@@ -278,7 +270,7 @@ class FreezeStage(Stage):
 
     def step(self, state) -> None:
         dev, p = self.ctx.device, self.params
-        self.bins.build(state)
+        self.bins.refresh(self.key, state)
         k_freeze, k_commit = self.kernels
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,

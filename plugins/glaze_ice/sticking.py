@@ -59,7 +59,7 @@ from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
-from .neighbours import CellBins, cube_offset, face_offset, in_grid
+from glaze_core.neighbours import cube_offset, face_offset, in_grid, nearest_fixed, shared_bins
 
 
 SURFACE_TENSION = 0.0756  # N/m, water at 0 °C
@@ -179,22 +179,10 @@ def hold_wet_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
     a = anchor[i]
     if a[3] < 0.5:
         return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     xi = x[i]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
     wet = int(0)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = xi - x[j]
-                    if wp.dot(d, d) < wet2:
-                        wet = 1
-                j = nxt[j]
+    if nearest_fixed(xi, x, phase, head, nxt, origin, inv_h)[3] < wet2:
+        wet = 1
     if wet != 0:
         prev = wp.vec3(a[0], a[1], a[2])
         x[i] = prev + (1.0 - hold) * (xi - prev)
@@ -211,20 +199,8 @@ def store_anchor(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     xi = x[i]
     wet = float(0.0)
     if is_liquid(phase[i]):
-        nx = head.shape[0]
-        ny = head.shape[1]
-        nz = head.shape[2]
-        c = cell_of(xi, origin, inv_h, nx, ny, nz)
-        for o in range(27):
-            cc = c + cube_offset(o)
-            if in_grid(cc, nx, ny, nz):
-                j = head[cc[0], cc[1], cc[2]]
-                while j >= 0:
-                    if is_fixed(phase[j]):
-                        d = xi - x[j]
-                        if wp.dot(d, d) < wet2:
-                            wet = 1.0
-                    j = nxt[j]
+        if nearest_fixed(xi, x, phase, head, nxt, origin, inv_h)[3] < wet2:
+            wet = 1.0
     anchor[i] = wp.vec4(xi[0], xi[1], xi[2], wet)
 
 
@@ -340,7 +316,7 @@ class StickingStage(Stage):
     def setup(self, state) -> None:
         ctx = self.ctx
         self.kl, self.ks = self.kappas()
-        self.bins = CellBins(ctx.grid, state.capacity, ctx.device)
+        self.bins = shared_bins(state)
         self.kernel = make_sticking_kernel(type(self).law)
         self.force = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
         self.x_tmp = wp.zeros(max(1, state.capacity), dtype=wp.vec3, device=ctx.device)
@@ -350,7 +326,7 @@ class StickingStage(Stage):
 
     def step(self, state) -> None:
         p, dev = self.params, self.ctx.device
-        self.bins.build(state)
+        self.bins.refresh(self.key, state)
         wet2 = (p.wet_distance * 2.0 * self.ctx.particle_radius) ** 2
         if p.hold > 0.0:
             wp.launch(hold_wet_particles, dim=state.capacity,

@@ -1,0 +1,224 @@
+"""Cell-binned neighbour lists of the particles, shared by every stage of a run.
+
+Each live particle is pushed onto a singly linked list of the grid cell it lies in
+(``head[cell]`` -> ``next[i]`` -> ... -> −1), one ``atomic_exch`` per particle: no sort,
+no prefix sum, no allocation after construction, the same code on CPU and CUDA.
+
+One :class:`SharedBins` per state (:func:`shared_bins`) serves every stage, and it is
+built **once per substep**:
+
+- a stage that moves and reorders particles (an advection, which compacts the store)
+  calls ``bins.maintain(key)`` in ``setup`` (the bins are built then, for the first
+  substep) and ``bins.moved(key, state)`` at the end of its ``step``: the later stages of
+  the substep (sticking, freeze) and the next substep's advection read them;
+- any other stage calls ``bins.refresh(key, state)`` where it needs the bins: that
+  builds them only when no stage maintains them and this is the first such caller.
+
+Particles emitted after the build are not in the lists until the next build (they are
+rain at the emitter, far from any surface). Fixed particles (ICE, SOLID) do not move, so
+their entries are exact; a liquid particle moved by a later stage of the substep
+(a contact push of less than 2·r_d) may sit one cell from its entry.
+
+The walks over the lists are written once here: :func:`nearest_fixed` (the nearest ICE
+or SOLID particle in the 3×3×3 cells around a position: "is this particle wet on a
+surface", the contact normal) is the one every stage uses.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .gridfuncs import cell_of
+from .phases import is_fixed, is_liquid
+
+FAR = wp.constant(1.0e30)
+"""Squared distance :func:`nearest_fixed` returns when no fixed particle is near [m²]."""
+
+
+@wp.func
+def face_offset(k: int) -> wp.vec3i:
+    """k = 0: the cell itself; 1..6: the 6 face neighbours (−x, +x, −y, +y, −z, +z): the paper's N_i (§3.2.2)."""
+    if k == 1:
+        return wp.vec3i(-1, 0, 0)
+    if k == 2:
+        return wp.vec3i(1, 0, 0)
+    if k == 3:
+        return wp.vec3i(0, -1, 0)
+    if k == 4:
+        return wp.vec3i(0, 1, 0)
+    if k == 5:
+        return wp.vec3i(0, 0, -1)
+    if k == 6:
+        return wp.vec3i(0, 0, 1)
+    return wp.vec3i(0, 0, 0)
+
+
+@wp.func
+def cube_offset(k: int) -> wp.vec3i:
+    """k = 0..26: the 3×3×3 block of cells around a cell (13 is the cell itself)."""
+    return wp.vec3i(k % 3 - 1, (k / 3) % 3 - 1, k / 9 - 1)
+
+
+@wp.func
+def in_grid(c: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
+    return c[0] >= 0 and c[0] < nx and c[1] >= 0 and c[1] < ny and c[2] >= 0 and c[2] < nz
+
+
+@wp.func
+def nearest_fixed(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                  inv_h: float) -> wp.vec4:
+    """(x_j − xi, |x_j − xi|²) of the nearest ICE or SOLID particle j in the 3×3×3 cells around xi's cell
+    [m, m²]; (0, 0, 0, FAR) when there is none."""
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = wp.vec4(0.0, 0.0, 0.0, FAR)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < best[3]:
+                        best = wp.vec4(d[0], d[1], d[2], dd)
+                j = nxt[j]
+    return best
+
+
+@wp.kernel
+def clear_heads(head: wp.array3d(dtype=wp.int32)):
+    i, j, k = wp.tid()
+    head[i, j, k] = -1
+
+
+@wp.kernel
+def bin_particles(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    c = cell_of(x[i], origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
+    nxt[i] = wp.atomic_exch(head, c[0], c[1], c[2], i)
+
+
+class CellBins:
+    """Per-cell linked lists of the live particles (allocated once, rebuilt by ``build``).
+
+    ``head`` int32 (nx, ny, nz): first particle of each cell, −1 if empty; ``next`` int32
+    (capacity,): the particle after each one in its cell's list, −1 at the end."""
+
+    def __init__(self, grid, capacity: int, device):
+        self.grid = grid
+        self.device = device
+        self.head = wp.full(grid.shape, -1, dtype=wp.int32, device=device)
+        self.next = wp.full(max(1, capacity), -1, dtype=wp.int32, device=device)
+        self.origin = wp.vec3(*grid.origin)
+        self.inv_h = 1.0 / grid.cell_size
+
+    def build(self, state) -> None:
+        """Rebuild the lists from ``state.particle_x`` (two launches)."""
+        wp.launch(clear_heads, dim=self.grid.shape, inputs=[self.head], device=self.device)
+        wp.launch(bin_particles, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_count, self.origin, self.inv_h, self.head, self.next],
+                  device=self.device)
+
+
+class SharedBins(CellBins):
+    """The one :class:`CellBins` of a run, with who builds it (module docstring)."""
+
+    def __init__(self, grid, capacity: int, device):
+        super().__init__(grid, capacity, device)
+        self.maintainer: str | None = None
+        self.first_user: str | None = None
+
+    def maintain(self, key: str, state) -> None:
+        """Stage ``key`` moves and reorders particles: it rebuilds the bins after every move (``moved``)."""
+        if self.maintainer not in (None, key):
+            raise ValueError(f"stages {self.maintainer} and {key} both move particles and maintain the neighbour "
+                             f"bins; a pipeline has one advection")
+        self.maintainer = key
+        self.build(state)
+
+    def moved(self, key: str, state) -> None:
+        """Called by the maintaining stage at the end of its step."""
+        if key == self.maintainer:
+            self.build(state)
+
+    def refresh(self, key: str, state) -> None:
+        """Called by a reading stage where it needs the bins: builds them only if no stage maintains them and
+        ``key`` is the first reader (decided at the first call, after every stage's setup)."""
+        if self.maintainer is not None:
+            return
+        if self.first_user is None:
+            self.first_user = key
+        if key == self.first_user:
+            self.build(state)
+
+
+def shared_bins(state) -> SharedBins:
+    """The neighbour bins of ``state`` (created on first use; one per state)."""
+    bins = state.__dict__.get("_shared_bins")
+    if bins is None:
+        bins = SharedBins(state.grid, state.capacity, state.device)
+        state.__dict__["_shared_bins"] = bins
+    return bins
+
+
+@wp.func
+def segment_hit(a: wp.vec3, b: wp.vec3, p: wp.vec3, R: float) -> float:
+    """Smallest s in [0, 1] with |a + s(b − a) − p| = R, or 2 when the segment misses the sphere
+    (a start already inside counts as a hit at 0)."""
+    d = b - a
+    f = a - p
+    A = wp.dot(d, d)
+    C = wp.dot(f, f) - R * R
+    if C <= 0.0:
+        return 0.0
+    if A <= 0.0:
+        return 2.0
+    B = wp.dot(f, d)
+    if B >= 0.0:
+        return 2.0
+    disc = B * B - A * C
+    if disc < 0.0:
+        return 2.0
+    s = (-B - wp.sqrt(disc)) / A
+    if s > 1.0:
+        return 2.0
+    return wp.max(s, 0.0)
+
+
+@wp.func
+def first_contact(a: wp.vec3, b: wp.vec3, R: float, i: int, x: wp.array(dtype=wp.vec3),
+                  phase: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32), use_film: int,
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                  inv_h: float) -> wp.vec2:
+    """Swept contact of particle i moving from a to b (|b − a| ≤ h − R, so the 3×3×3 cells around a hold every
+    particle it can touch): (s, j) of the first particle j whose centre comes within R, at a + s·(b − a);
+    (2, −1) when none does. Targets: ICE and SOLID particles, and with ``use_film`` also the liquid
+    particles j ≠ i that are not in flight (``in_flight[j] == 0``: the film)."""
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    c = cell_of(a, origin, inv_h, nx, ny, nz)
+    best = float(2.0)
+    best_j = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                target = is_fixed(phase[j])
+                if use_film != 0 and j != i and not target:
+                    target = is_liquid(phase[j]) and in_flight[j] == 0
+                if target:
+                    sh = segment_hit(a, b, x[j], R)
+                    if sh < best:
+                        best = sh
+                        best_j = j
+                j = nxt[j]
+    return wp.vec2(best, float(best_j))
