@@ -1,58 +1,63 @@
 """Pressure projection ∇·u = 0 on the liquid cells only (paper §3.1, incompressibility).
 
-Discretisation (Bridson's free-surface MAC scheme): unknown q = p·dt/ρ [m²/s] in every
-LIQUID cell; AIR cells (and open walls) hold q = 0 (free surface, Dirichlet); SOLID
-cells and closed walls are Neumann (their faces keep the solid velocity 0). For a liquid
-cell with n non-solid neighbours
+Discretisation (Bridson's free-surface MAC scheme, with Batty, Bertails & Bridson's 2007
+face weights): unknown q = p·dt/ρ [m²/s] in every LIQUID cell; AIR cells (and open walls)
+hold q = 0 (free surface, Dirichlet); SOLID cells and closed walls are Neumann (their
+faces keep the solid velocity 0). For a liquid cell c with faces f of open fraction
+w_f ∈ [0, 1] (``face_weight_u/v/w`` when a solid-geometry stage allocates them, else 1;
+always 0 on a face touching a solid cell or closed wall)
 
-    (n + ε)·q_c − Σ_liquid nbrs q_n = −h·Σ_faces u_out                      (A q = b)
+    Σ_f w_f·(q_c − q_n) + ε·q_c = −h·Σ_faces u_out,   q_n = 0 for air        (A q = b)
 
 then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and no solid, and
 the residual is r = −h²·(∇·u). ε = 0 whenever some liquid cell touches air; when none
 does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A definite
 (a device flag set while the system is built, no read-back). A liquid cell with no
-non-solid neighbour is decoupled (q = 0).
+open face is decoupled (q = b). The rows are assembled in the stencil form of
+``glaze_core.solvers.stencil`` (g = +w_f to liquid, −w_f to air, 0 to solid) and solved by
+the core's one CG (``glaze_core.solvers.cg``).
 
 Cost follows the liquid: P2G gathers the liquid cells into a compact list
 (``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
 is launched over min(cells, particle capacity) threads (a liquid cell holds at least one
-particle), padded to 256 and capped at 2^18, and loops over the live entries with that
-stride; the velocity update is
-done from the list too (each liquid cell updates its low faces, and its high faces that
-border air). The empty part of the box costs nothing here but zeroing ``cell_p``.
+particle), capped at 2^18, and loops over the live entries with that stride; the
+velocity update is done from the list too (each liquid cell updates its low faces, and
+its high faces that border air). The empty part of the box costs nothing here but
+zeroing ``cell_p`` (and, with ``preconditioner = "multigrid"``, the coarse levels: at
+most 1/7 of the fine cells).
 
-- ``projection/pcg``: Jacobi-preconditioned conjugate gradients, stopping when
+- ``projection/pcg``: preconditioned conjugate gradients (``preconditioner``: ``"multigrid"``,
+  one V-cycle per iteration, McAdams, Sifakis & Teran 2010; or ``"jacobi"``), stopping when
   ‖r‖₂ ≤ ``tolerance``·‖b‖₂ or the RMS divergence ≤ ``absolute_tolerance`` [1/s], or after
   ``max_iterations``; the loop is a ``wp.capture_while`` on a device flag (a conditional
   node inside a CUDA graph; eager runs read the flag). Warm-started from the last
   pressure by default. After convergence the true residual b − A q is recomputed and CG
   restarted from it (``refinements`` times, default 1; ``max_iterations`` bounds the total),
   because in float32 the recursive residual drifts below the true one on large systems
-  (measured: 128³ dam break, first step, relative divergence 1.3e-4 without, 2.3e-5 with).
+  (measured with the Jacobi-PCG: 128³ dam break, first step, relative divergence 1.3e-4
+  without, 2.3e-5 with).
 - ``projection/jacobi``: a fixed number of weighted-Jacobi sweeps (warm-started), cheaper
   per substep and graph-friendly, leaving more divergence: the trade is reported by
   ``diagnostics()``.
-
-Dot products are block-reduced with Warp tiles and accumulated in float64.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.solvers import ConjugateGradient, StencilSystem, make_solver, stencil
+from glaze_core.solvers.cg import BB, RR
 
 from . import common
 from .common import BLOCK, axis_step, kind_at, padded, unflatten
-from .fields import AIR, FACE_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
+from .fields import AIR, FACE_FIELDS, FACE_WEIGHT_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
-EPS_DIAG = 1.0e-6
-
-# scal slots: 0 rz, 1 pAp, 2 rz_new, 3 rz0, 4 rr, 5 bb, 6 rr_new, 7 div_sq (diagnostics)
-N_SCAL = 8
+EPS_DIAG = wp.constant(1.0e-6)
 
 
 class PCGParams(StageParams):
@@ -65,6 +70,9 @@ class PCGParams(StageParams):
                              description="restarts from the true residual after CG converges (float32 CG's recursive "
                                          "residual drifts from the true one on large systems); each costs one pass "
                                          "when already converged [1]")
+    preconditioner: Literal["jacobi", "multigrid"] = Field(
+        "multigrid", description="Jacobi (diagonal), or one multigrid V-cycle per iteration (MGPCG, McAdams et al. "
+                                 "2010): more work per iteration, an iteration count nearly independent of the grid")
 
 
 class JacobiParams(StageParams):
@@ -89,50 +97,49 @@ def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=
 
 
 @wp.func
-def apply_poisson(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
-                  x: wp.array(dtype=wp.float32), c: wp.vec3i, a: int, diag: float, eps: float) -> float:
-    s = diag * x[a]
-    for axis in range(3):
-        for d in range(2):
-            nb = neighbour(kind, ow, offset, x, c, axis, 2 * d - 1)
-            s -= nb[1]
-    return s + eps * x[a]
-
-
-@wp.func
-def regularisation(dirichlet: wp.array(dtype=wp.int32)) -> float:
-    """ε of the system: 0 when some liquid cell touches air, EPS_DIAG for a pure Neumann system."""
-    if dirichlet[0] != 0:
-        return 0.0
-    return EPS_DIAG
+def open_weight(fw: wp.array3d(dtype=wp.float32), weighted: int, i: int, j: int, k: int) -> float:
+    """Open fraction w_f of a face from ``face_weight_*`` (1 where those fields are not allocated)."""
+    if weighted == 0:
+        return 1.0
+    return fw[i, j, k]
 
 
 @wp.kernel
-def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
-                open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
-                v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32),
-                p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
+def assemble_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                    kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                    u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                    wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                    ww: wp.array3d(dtype=wp.float32), weighted: int, cell_p: wp.array3d(dtype=wp.float32),
+                    p_to_q: float, warm: int, h: float, g: wp.array2d(dtype=wp.float32), q: wp.array(dtype=wp.float32),
+                    b: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
+    """The stencil rows of the liquid cells: g = +w_f to a liquid neighbour, −w_f to air (q = 0), 0 to a solid."""
+    ow = open_walls[0]
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
         i = c[0]
         j = c[1]
         k = c[2]
-        ow = open_walls[0]
         flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
-        n = float(0.0)
-        for axis in range(3):
-            for d in range(2):
-                nn = c + axis_step(axis, 2 * d - 1)
-                kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
-                if kd != SOLID_CELL:
-                    n += 1.0
+        for f in range(6):
+            axis = f // 2
+            side = f % 2
+            nn = c + axis_step(axis, 2 * side - 1)
+            kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
+            gf = float(0.0)
+            if kd != SOLID_CELL:
+                fc = c + axis_step(axis, side)
+                if axis == 0:
+                    gf = open_weight(wu, weighted, fc[0], fc[1], fc[2])
+                elif axis == 1:
+                    gf = open_weight(wv, weighted, fc[0], fc[1], fc[2])
+                else:
+                    gf = open_weight(ww, weighted, fc[0], fc[1], fc[2])
                 if kd == AIR:
-                    dirichlet[0] = 1
+                    gf = -gf
+                    if gf < 0.0:
+                        dirichlet[0] = 1
+            g[a, f] = gf
         b[a] = -h * flux
-        if n == 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
-            n = 1.0
-        diag[a] = n
         q0 = float(0.0)
         if warm != 0:
             q0 = cell_p[i, j, k] * p_to_q
@@ -140,125 +147,12 @@ def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
 
 
 @wp.kernel
-def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                  kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                  offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                  diag: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), z: wp.array(dtype=wp.float32),
-                  p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32),
-                  stride: int):
-    rz = wp.float64(0.0)
-    rr = wp.float64(0.0)
-    bb = wp.float64(0.0)
-    eps = regularisation(dirichlet)
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a], eps)
-        zi = ri / (diag[a] + eps)
-        r[a] = ri
-        z[a] = zi
-        p[a] = zi
-        rz += wp.float64(ri) * wp.float64(zi)
-        rr += wp.float64(ri) * wp.float64(ri)
-        bb += wp.float64(b[a]) * wp.float64(b[a])
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(0,))
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(4,))
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(bb)), offset=(5,))
-
-
-@wp.kernel
-def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-             rel2: float, abs2: float, restart: int, max_iterations: int, count: wp.array(dtype=wp.int32)):
-    scal[3] = scal[0]
-    if restart == 0:
-        iters[0] = 0
-    active[0] = 1
-    if iters[0] >= max_iterations:
-        active[0] = 0
-    if scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(count[0]):
-        active[0] = 0
-
-
-@wp.kernel
-def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
-             open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
-             diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64),
-             dirichlet: wp.array(dtype=wp.int32), stride: int):
-    pap = wp.float64(0.0)
-    eps = regularisation(dirichlet)
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a], eps)
-        Ap[a] = s
-        pap += wp.float64(p[a]) * wp.float64(s)
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(pap)), offset=(1,))
-
-
-@wp.kernel
-def cg_update(count: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32),
-              diag: wp.array(dtype=wp.float32), q: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
-              z: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32),
-              stride: int):
-    rz = wp.float64(0.0)
-    rr = wp.float64(0.0)
-    pap = scal[1]
-    n = count[0]
-    if pap <= wp.float64(0.0):
-        n = 0
-    alpha = wp.float32(0.0)
-    if n > 0:
-        alpha = wp.float32(scal[0] / pap)
-    eps = regularisation(dirichlet)
-    for a in range(wp.tid(), n, stride):
-        q[a] = q[a] + alpha * p[a]
-        ri = r[a] - alpha * Ap[a]
-        r[a] = ri
-        zi = ri / (diag[a] + eps)
-        z[a] = zi
-        rz += wp.float64(ri) * wp.float64(zi)
-        rr += wp.float64(ri) * wp.float64(ri)
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rz)), offset=(2,))
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(rr)), offset=(6,))
-
-
-@wp.kernel
-def cg_direction(count: wp.array(dtype=wp.int32), z: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
-                 scal: wp.array(dtype=wp.float64), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        beta = wp.float32(0.0)
-        if scal[0] > wp.float64(0.0):
-            beta = wp.float32(scal[2] / scal[0])
-        p[a] = z[a] + beta * p[a]
-
-
-@wp.kernel
-def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-            rel2: float, abs2: float, max_iterations: int, count: wp.array(dtype=wp.int32)):
-    iters[0] = iters[0] + 1
-    broke = scal[1] <= wp.float64(0.0)
-    scal[0] = scal[2]
-    scal[4] = scal[6]
-    scal[1] = wp.float64(0.0)
-    scal[2] = wp.float64(0.0)
-    scal[6] = wp.float64(0.0)
-    converged = scal[4] <= wp.float64(rel2) * scal[5] or scal[4] <= wp.float64(abs2) * wp.float64(count[0])
-    if converged or broke or scal[4] != scal[4] or iters[0] >= max_iterations:
-        active[0] = 0
-
-
-@wp.kernel
-def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
-                 open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
-                 q_in: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32),
-                 omega: float, q_out: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
-        s = b[a]
-        for axis in range(3):
-            for d in range(2):
-                nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
-                s += nb[1]
-        q_out[a] = (1.0 - omega) * q_in[a] + omega * s / (diag[a] + regularisation(dirichlet))
+def set_regularisation(dirichlet: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32)):
+    """The diagonal term ε: 0 when some liquid cell touches air, EPS_DIAG for a pure Neumann system."""
+    if dirichlet[0] != 0:
+        mass[0] = 0.0
+    else:
+        mass[0] = EPS_DIAG
 
 
 @wp.kernel
@@ -297,7 +191,7 @@ def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
 def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                        kind: wp.array3d(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), inv_h: float,
-                       div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), stride: int):
+                       div_max: wp.array(dtype=wp.float32), d2_sum: wp.array(dtype=wp.float64), stride: int):
     d2 = wp.float64(0.0)
     dmax = float(0.0)
     for a in range(wp.tid(), count[0], stride):
@@ -309,7 +203,7 @@ def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp
         dmax = wp.max(dmax, wp.abs(d))
         d2 += wp.float64(d) * wp.float64(d)
     wp.atomic_max(div_max, 0, dmax)
-    wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(d2)), offset=(7,))
+    wp.tile_atomic_add(d2_sum, wp.tile_sum(wp.tile(d2)), offset=(0,))
 
 
 class _Projection(Stage):
@@ -324,37 +218,36 @@ class _Projection(Stage):
         self.rho = ctx.materials.liquid.density
         self.q_to_p = self.rho / ctx.dt
         self.cap = max(1, min(g.cell_count, state.capacity))
-        self.size = padded(self.cap)
-        self.dim = min(self.size, common.MAX_LIST_THREADS)  # launch dim of every list kernel (grid-stride loops)
+        self.dim = min(self.cap, common.MAX_LIST_THREADS)  # launch dim of the stage's list kernels (grid-stride)
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
         self.count = state.grid_liquid_cells
-        self.vec = {n: wp.zeros(self.size, dtype=wp.float32, device=dev)
-                    for n in ("q", "b", "diag", "r", "z", "p", "Ap")}
-        self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
+        self.system = StencilSystem.allocate(self.cells, self.count, self.offset, self.cap, g.shape, dev)
+        self.weighted = 1 if state.has(FACE_WEIGHT_FIELDS[0]) else 0
+        self._no_weight = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
 
-    def _system(self, state) -> None:
-        v = self.vec
+    def _weights(self, state) -> list:
+        if self.weighted:
+            return [getattr(state, n) for n in FACE_WEIGHT_FIELDS]
+        return [self._no_weight] * 3
+
+    def _system(self, state, solver) -> None:
+        """Assemble the stencil rows, b and the start q into ``solver`` (launches only)."""
+        sys, dev = self.system, self.ctx.device
         self.dirichlet.zero_()
-        wp.launch(init_system, dim=self.dim,
+        wp.launch(assemble_system, dim=self.dim,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
-                          state.face_w, state.cell_p, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
-                          v["q"], v["b"], v["diag"], self.dirichlet, self.dim], device=self.ctx.device)
+                          state.face_w, *self._weights(state), self.weighted, state.cell_p, 1.0 / self.q_to_p,
+                          1 if self.params.warm_start else 0, self.h, sys.g, solver.x, solver.b, self.dirichlet,
+                          self.dim], device=dev)
+        wp.launch(set_regularisation, dim=1, inputs=[self.dirichlet, sys.mass], device=dev)
 
-    def _residual(self, state) -> None:
-        v = self.vec
-        self.scal.zero_()
-        wp.launch(init_residual, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["q"], v["b"],
-                          v["diag"], v["r"], v["z"], v["p"], self.scal, self.dirichlet, self.dim],
-                  device=self.ctx.device)
-
-    def _apply(self, state) -> None:
+    def _apply(self, state, q) -> None:
         state.cell_p.zero_()
         wp.launch(subtract_gradient, dim=self.dim,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, self.vec["q"],
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, q,
                           1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p, self.dim],
                   device=self.ctx.device)
 
@@ -362,67 +255,44 @@ class _Projection(Stage):
         """Divergence of the face velocity on the liquid cells of the last projection [1/s] (reads back)."""
         dev = self.ctx.device
         self.div_max.zero_()
-        scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
-        wp.launch(measure_divergence, dim=self.dim, block_dim=BLOCK,
+        d2 = wp.zeros(1, dtype=wp.float64, device=dev)
+        wp.launch(measure_divergence, dim=padded(self.dim), block_dim=BLOCK,
                   inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
-                          1.0 / self.h, self.div_max, scal, self.dim], device=dev)
+                          1.0 / self.h, self.div_max, d2, padded(self.dim)], device=dev)
         n = int(self.count.numpy()[0])
-        own = self.scal.numpy()
-        bb = float(own[5])
+        bb = float(self.solver.scal.numpy()[BB])
         rms_before = math.sqrt(bb / n) / self.h**2 if n else 0.0
-        rms = math.sqrt(float(scal.numpy()[7]) / n) if n else 0.0
+        rms = math.sqrt(float(d2.numpy()[0]) / n) if n else 0.0
         return {"liquid_cells": n, "divergence_max_per_s": float(self.div_max.numpy()[0]),
                 "divergence_rms_per_s": rms, "divergence_rms_before_per_s": rms_before,
                 "divergence_relative": rms / rms_before if rms_before > 0 else 0.0}
 
 
 class PCGProjection(_Projection):
-    """Pressure projection on the liquid cells by Jacobi-preconditioned CG with a tolerance (graph-capturable)."""
+    """Pressure projection on the liquid cells by preconditioned CG with a tolerance (graph-capturable)."""
 
     name = "pcg"
     Params = PCGParams
 
     def setup(self, state) -> None:
         super().setup(state)
-        dev = self.ctx.device
-        self.active = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.rel2 = self.params.tolerance**2
-        # RMS divergence d_abs over the n liquid cells ⇔ ‖r‖² = n·(h²·d_abs)² (n is read on the device)
-        self.abs2 = (self.params.absolute_tolerance * self.h**2) ** 2
+        prm = self.params
+        # RMS divergence d_abs over the n liquid cells ⇔ RMS residual h²·d_abs per cell (n is read on the device)
+        self.solver = make_solver(self.system, self.ctx.device, prm.preconditioner, tolerance=prm.tolerance,
+                                  absolute_tolerance=prm.absolute_tolerance * self.h**2,
+                                  max_iterations=prm.max_iterations, refinements=prm.refinements)
 
     def step(self, state) -> None:
-        dev = self.ctx.device
-        self._system(state)
-        self._residual(state)
-        for restart in range(1 + self.params.refinements):
-            if restart:
-                self._residual(state)  # true residual b − A q of the current q (float32 CG drifts from it)
-            wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2, restart,
-                                               self.params.max_iterations, self.count], device=dev)
-            wp.capture_while(self.active, self._iterate, state=state)
-        self._apply(state)
-
-    def _iterate(self, state) -> None:
-        v, dev = self.vec, self.ctx.device
-        wp.launch(cg_apply, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["p"],
-                          v["diag"], v["Ap"], self.scal, self.dirichlet, self.dim], device=dev)
-        wp.launch(cg_update, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal, self.dirichlet,
-                          self.dim],
-                  device=dev)
-        wp.launch(cg_direction, dim=self.dim, inputs=[self.count, v["z"], v["p"], self.scal, self.dim], device=dev)
-        wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
-                                          self.params.max_iterations, self.count], device=dev)
+        self._system(state, self.solver)
+        self.solver.solve()
+        self._apply(state, self.solver.x)
 
     def diagnostics(self, state) -> dict[str, float]:
         out = self.divergence(state)
-        s = self.scal.numpy()
-        out["cg_iterations_last"] = int(self.iters.numpy()[0])
-        out["cg_relative_residual_last"] = math.sqrt(float(s[4]) / float(s[5])) if s[5] > 0 else 0.0
-        n = max(out["liquid_cells"], 1)
-        out["cg_converged_last"] = int(s[4] <= self.rel2 * s[5] or s[4] <= self.abs2 * n)
+        st = self.solver.stats()
+        out["cg_iterations_last"] = st["iterations"]
+        out["cg_relative_residual_last"] = st["relative_residual"]
+        out["cg_converged_last"] = st["converged"]
         return out
 
 
@@ -434,25 +304,26 @@ class JacobiProjection(_Projection):
 
     def setup(self, state) -> None:
         super().setup(state)
-        self.tmp = wp.zeros(self.size, dtype=wp.float32, device=self.ctx.device)
+        self.solver = ConjugateGradient(self.system, self.ctx.device, tolerance=0.5, absolute_tolerance=0.0,
+                                        max_iterations=1)  # its vectors and residual only: no CG is run
+        self.tmp = wp.zeros(self.cap, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
-        dev, v = self.ctx.device, self.vec
-        self._system(state)
-        src, dst = v["q"], self.tmp
+        dev, sol = self.ctx.device, self.solver
+        self._system(state, sol)
+        stencil.launch_prepare(self.system, dev)
+        src, dst = sol.x, self.tmp
         for _ in range(self.params.iterations):
-            wp.launch(jacobi_sweep, dim=self.dim,
-                      inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, src, v["b"],
-                              v["diag"], self.params.omega, dst, self.dirichlet, self.dim], device=dev)
+            stencil.launch_sweep(self.system, sol.b, src, dst, self.params.omega, False, dev)
             src, dst = dst, src
-        if src is not v["q"]:
-            wp.copy(v["q"], src)
-        self._residual(state)  # residual of the result, for the diagnostics (one extra pass)
-        self._apply(state)
+        if src is not sol.x:
+            wp.copy(sol.x, src)
+        sol.residual()  # residual of the result, for the diagnostics (one extra pass)
+        self._apply(state, sol.x)
 
     def diagnostics(self, state) -> dict[str, float]:
         out = self.divergence(state)
-        s = self.scal.numpy()
+        s = self.solver.scal.numpy()
         out["jacobi_iterations"] = self.params.iterations
-        out["jacobi_relative_residual_last"] = math.sqrt(float(s[4]) / float(s[5])) if s[5] > 0 else 0.0
+        out["jacobi_relative_residual_last"] = math.sqrt(float(s[RR]) / float(s[BB])) if s[BB] > 0 else 0.0
         return out

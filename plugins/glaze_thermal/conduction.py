@@ -13,11 +13,16 @@ curved held boundary second-order accurate instead of first-order (staircase).
   ``rannacher_steps`` substeps are backward Euler, Rannacher's start-up, which damps the
   ringing CN otherwise gives on rough initial data when dt·a/h² ≫ 1) and ``backward_euler``
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
-  (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T by Jacobi-preconditioned
-  conjugate gradients, matrix-free. The loop is a ``wp.capture_while`` on a device flag
-  that the solver clears on convergence or after ``max_iterations``: inside a CUDA graph
-  it is a conditional node (no host read-back); run eagerly it reads the flag. Solving for the
-  increment keeps float32 round-off relative to the change, not to 273 K.
+  (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T with the core's one
+  preconditioned CG (``glaze_core.solvers``; ``preconditioner`` Jacobi or a multigrid
+  V-cycle), matrix-free: every cell is a row of its stencil form (a held cell the
+  decoupled row δ = 0; a free cell's faces to held cells and walls are Dirichlet faces,
+  with the weights above). The loop is a ``wp.capture_while`` on a device flag that the
+  solver clears on convergence (‖r‖ ≤ ``tolerance``·‖b‖, or the RMS residual ≤
+  ``absolute_tolerance``) or after ``max_iterations``: inside a CUDA graph it is a
+  conditional node (no host read-back); run eagerly it reads the flag. CG starts from the
+  last increment (``warm_start``) and restarts once from the true residual. Solving for
+  the increment keeps float32 round-off relative to the change, not to 273 K.
 - ``explicit_euler``: T' = T + dt·a·L T, stable only for dt ≤ h²/(a·c_max) with c_max
   the largest diagonal coefficient (2·dims, 3·dims with held walls). Beyond that it
   substeps by default (``beyond_limit = "substep"``) or refuses at assembly
@@ -29,10 +34,12 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import numpy as np
 import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.solvers import StencilSystem, make_solver
 
 
 class ConductionParams(StageParams):
@@ -46,10 +53,14 @@ class ConductionParams(StageParams):
 
 class ImplicitParams(ConductionParams):
     tolerance: float = Field(1.0e-6, gt=0.0, lt=1.0,
-                             description="relative residual (preconditioned norm) at which CG stops [1]")
+                             description="relative residual ‖r‖/‖b‖ at which CG stops [1]")
     absolute_tolerance: float = Field(1.0e-7, ge=0.0, le=1.0,
                                       description="RMS residual per cell at which CG stops regardless [K]")
-    max_iterations: int = Field(200, ge=1, le=100_000, description="CG iterations launched per solve")
+    max_iterations: int = Field(200, ge=1, le=100_000, description="CG iterations at most per solve [1]")
+    refinements: int = Field(1, ge=0, le=10, description="CG restarts from the true residual after convergence [1]")
+    warm_start: bool = Field(True, description="start CG from the last substep's increment (else from 0)")
+    preconditioner: Literal["jacobi", "multigrid"] = Field(
+        "jacobi", description="Jacobi (diagonal), or one multigrid V-cycle per iteration (worth it when dt·a/h² ≫ 1)")
 
 
 class CrankNicolsonParams(ImplicitParams):
@@ -64,114 +75,82 @@ class ExplicitParams(ConductionParams):
 
 
 THETA_MIN = wp.constant(0.01)
-SHARDS = wp.constant(256)
 
 
 @wp.func
-def add_to_shard(part: wp.array2d(dtype=wp.float64), row: int, i: int, j: int, k: int, ny: int, nz: int,
-                 value: wp.float64):
-    """Atomic add of a dot-product term into one of SHARDS partial sums of ``row``.
+def face_link(fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32), subcell: int, held: int,
+              i: int, j: int, k: int, f: int) -> wp.vec2:
+    """(weight, what is across) of face f (= 2·axis + side) of free cell (i, j, k), weight in units of 1/h².
 
-    Neighbouring threads hit different addresses, so a reduction over millions of cells
-    does not serialise on one atomic; ``fold_shards`` adds the partials up afterwards. Zero
-    terms (uniform regions, held cells) issue no atomic at all."""
-    if value != wp.float64(0.0):
-        wp.atomic_add(part, row, ((i * ny + j) * nz + k) % SHARDS, value)
-
-
-@wp.kernel
-def fold_shards(part: wp.array2d(dtype=wp.float64), row: int, scal: wp.array(dtype=wp.float64), slot: int):
-    """scal[slot] += Σ part[row, :], and clear the partials for the next reduction."""
-    s = wp.tid()
-    wp.atomic_add(scal, slot, part[row, s])
-    part[row, s] = wp.float64(0.0)
+    Across: 1 a free cell (weight 1), 0 a held value — a held cell (weight 1, or 1/θ with
+    ``subcell``) or a held wall (weight 2: the wall is h/2 away) — and −1 nothing (an
+    insulated wall, or the missing z-neighbours of a 2-D scene)."""
+    axis = f // 2
+    step = 2 * (f % 2) - 1
+    n = fixed.shape[axis]
+    c = wp.vec3i(i, j, k)
+    c[axis] = c[axis] + step
+    if c[axis] < 0 or c[axis] >= n:
+        if held != 0 and n > 1:
+            return wp.vec2(2.0, 0.0)
+        return wp.vec2(0.0, -1.0)
+    if fixed[c[0], c[1], c[2]] == wp.uint8(0):
+        return wp.vec2(1.0, 1.0)
+    wgt = float(1.0)
+    if subcell != 0:
+        pi = phi[i, j, k]
+        pj = phi[c[0], c[1], c[2]]
+        theta = float(1.0)
+        if pi < 0.0 and pj > 0.0:
+            theta = wp.clamp(pi / (pi - pj), THETA_MIN, 1.0)
+        wgt = 1.0 / theta
+    return wp.vec2(wgt, 0.0)
 
 
 @wp.func
 def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held: int, T_wall: float,
-                  use_fixed_as_zero: int, fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
-                  subcell: int):
-    """Σ over the 6 neighbours of w_ij (T_j − T_i) and Σ w_ij (the diagonal), in units of 1/h².
-
-    w = 1 between cells, 2 to a held wall (the wall is h/2 away), 1/θ to a held cell with
-    ``subcell`` on. With ``use_fixed_as_zero`` the values of held cells and walls are taken
-    as 0 (the operator on increments)."""
-    nx = T.shape[0]
-    ny = T.shape[1]
-    nz = T.shape[2]
+                  fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32), subcell: int) -> float:
+    """Σ over the faces of free cell (i, j, k) of w (T_j − T_i) (``face_link``'s weights), in units of 1/h²."""
     Ti = T[i, j, k]
     s = float(0.0)
-    d = float(0.0)
-    for axis in range(3):
-        n = nx
-        if axis == 1:
-            n = ny
-        if axis == 2:
-            n = nz
-        for side in range(2):
-            step = 2 * side - 1
-            ii = i
-            jj = j
-            kk = k
-            if axis == 0:
-                ii = i + step
-            if axis == 1:
-                jj = j + step
-            if axis == 2:
-                kk = k + step
-            q = ii
-            if axis == 1:
-                q = jj
-            if axis == 2:
-                q = kk
-            if q >= 0 and q < n:
-                Tj = T[ii, jj, kk]
-                wgt = float(1.0)
-                if fixed[ii, jj, kk] != wp.uint8(0):
-                    if use_fixed_as_zero != 0:
-                        Tj = 0.0
-                    if subcell != 0:
-                        pi = phi[i, j, k]
-                        pj = phi[ii, jj, kk]
-                        theta = float(1.0)
-                        if pi < 0.0 and pj > 0.0:
-                            theta = wp.clamp(pi / (pi - pj), THETA_MIN, 1.0)
-                        wgt = 1.0 / theta
-                s += wgt * (Tj - Ti)
-                d += wgt
-            elif held != 0 and n > 1:
-                Tw = T_wall
-                if use_fixed_as_zero != 0:
-                    Tw = 0.0
-                s += 2.0 * (Tw - Ti)
-                d += 2.0
-    return wp.vec2(s, d)
+    for f in range(6):
+        link = face_link(fixed, phi, subcell, held, i, j, k, f)
+        if link[1] >= 0.0:
+            Tj = T_wall
+            c = wp.vec3i(i, j, k)
+            c[f // 2] = c[f // 2] + 2 * (f % 2) - 1
+            if c[0] >= 0 and c[1] >= 0 and c[2] >= 0 and c[0] < T.shape[0] and c[1] < T.shape[1] and c[2] < T.shape[2]:
+                Tj = T[c[0], c[1], c[2]]
+            s += link[0] * (Tj - Ti)
+    return s
 
 
 @wp.kernel
-def cg_init(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
-            subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int, T_wall: float,
-            delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32),
-            z: wp.array3d(dtype=wp.float32), p: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
-            part: wp.array2d(dtype=wp.float64)):
+def assemble_rows(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
+                  phi: wp.array3d(dtype=wp.float32), subcell: int, s: float, theta_now: wp.array(dtype=wp.float32),
+                  held: int, T_wall: float, warm: int, g: wp.array2d(dtype=wp.float32),
+                  delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32)):
+    """Rows of (I − θ·s·L) δ = s·L T in the stencil form (every cell listed; a held cell is the row δ = 0)."""
     i, j, k = wp.tid()
-    theta = theta_now[0]
-    delta[i, j, k] = 0.0
+    a = (i * T.shape[1] + j) * T.shape[2] + k
     if fixed[i, j, k] != wp.uint8(0):
-        r[i, j, k] = 0.0
-        z[i, j, k] = 0.0
-        p[i, j, k] = 0.0
-        diag[i, j, k] = 1.0
+        for f in range(6):
+            g[a, f] = 0.0
+        b[a] = 0.0
+        delta[a] = 0.0
         return
-    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed, phi, subcell)
-    b = s * nd[0]
-    dg = 1.0 + theta * s * nd[1]
-    diag[i, j, k] = dg
-    r[i, j, k] = b
-    zi = b / dg
-    z[i, j, k] = zi
-    p[i, j, k] = zi
-    add_to_shard(part, 0, i, j, k, T.shape[1], T.shape[2], wp.float64(b) * wp.float64(zi))
+    ts = theta_now[0] * s
+    for f in range(6):
+        link = face_link(fixed, phi, subcell, held, i, j, k, f)
+        gf = float(0.0)
+        if link[1] > 0.0:
+            gf = ts * link[0]
+        elif link[1] == 0.0:
+            gf = -ts * link[0]
+        g[a, f] = gf
+    b[a] = s * neighbour_sum(T, i, j, k, held, T_wall, fixed, phi, subcell)
+    if warm == 0:
+        delta[a] = 0.0
 
 
 @wp.kernel
@@ -186,72 +165,9 @@ def select_theta(substep: wp.array(dtype=wp.int32), startup_steps: int, theta_st
 
 
 @wp.kernel
-def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-             stop2: float):
-    scal[3] = scal[0]
-    iters[0] = 0
-    active[0] = 1
-    if scal[0] <= wp.float64(stop2):
-        active[0] = 0
-
-
-@wp.kernel
-def cg_apply(p: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32),
-             subcell: int, s: float, theta_now: wp.array(dtype=wp.float32), held: int,
-             Ap: wp.array3d(dtype=wp.float32), part: wp.array2d(dtype=wp.float64)):
-    i, j, k = wp.tid()
-    theta = theta_now[0]
-    if fixed[i, j, k] != wp.uint8(0):
-        Ap[i, j, k] = 0.0
-        return
-    nd = neighbour_sum(p, i, j, k, held, 0.0, 1, fixed, phi, subcell)
-    v = p[i, j, k] - theta * s * nd[0]
-    Ap[i, j, k] = v
-    add_to_shard(part, 1, i, j, k, p.shape[1], p.shape[2], wp.float64(p[i, j, k]) * wp.float64(v))
-
-
-@wp.kernel
-def cg_update(p: wp.array3d(dtype=wp.float32), Ap: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32),
-              delta: wp.array3d(dtype=wp.float32), r: wp.array3d(dtype=wp.float32), z: wp.array3d(dtype=wp.float32),
-              scal: wp.array(dtype=wp.float64), part: wp.array2d(dtype=wp.float64)):
-    i, j, k = wp.tid()
-    pap = scal[1]
-    if pap <= wp.float64(0.0):
-        return
-    alpha = wp.float32(scal[0] / pap)
-    delta[i, j, k] = delta[i, j, k] + alpha * p[i, j, k]
-    ri = r[i, j, k] - alpha * Ap[i, j, k]
-    r[i, j, k] = ri
-    zi = ri / diag[i, j, k]
-    z[i, j, k] = zi
-    add_to_shard(part, 2, i, j, k, r.shape[1], r.shape[2], wp.float64(ri) * wp.float64(zi))
-
-
-@wp.kernel
-def cg_direction(z: wp.array3d(dtype=wp.float32), p: wp.array3d(dtype=wp.float32), scal: wp.array(dtype=wp.float64)):
-    i, j, k = wp.tid()
-    beta = wp.float32(0.0)
-    if scal[0] > wp.float64(0.0):
-        beta = wp.float32(scal[2] / scal[0])
-    p[i, j, k] = z[i, j, k] + beta * p[i, j, k]
-
-
-@wp.kernel
-def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), iters: wp.array(dtype=wp.int32),
-            rel2: float, abs2: float, max_iterations: int):
-    iters[0] = iters[0] + 1
-    scal[0] = scal[2]
-    scal[1] = wp.float64(0.0)
-    scal[2] = wp.float64(0.0)
-    converged = scal[0] <= wp.float64(rel2) * scal[3] or scal[0] <= wp.float64(abs2)
-    if converged or scal[0] != scal[0] or iters[0] >= max_iterations:
-        active[0] = 0
-
-
-@wp.kernel
-def add_increment(T: wp.array3d(dtype=wp.float32), delta: wp.array3d(dtype=wp.float32)):
-    i, j, k = wp.tid()
-    T[i, j, k] = T[i, j, k] + delta[i, j, k]
+def add_increment(T: wp.array(dtype=wp.float32), delta: wp.array(dtype=wp.float32)):
+    a = wp.tid()
+    T[a] = T[a] + delta[a]
 
 
 @wp.kernel
@@ -261,8 +177,7 @@ def explicit_step(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.ui
     if fixed[i, j, k] != wp.uint8(0):
         T_out[i, j, k] = T[i, j, k]
         return
-    nd = neighbour_sum(T, i, j, k, held, T_wall, 0, fixed, phi, subcell)
-    T_out[i, j, k] = T[i, j, k] + s * nd[0]
+    T_out[i, j, k] = T[i, j, k] + s * neighbour_sum(T, i, j, k, held, T_wall, fixed, phi, subcell)
 
 
 class _Conduction(Stage):
@@ -306,49 +221,33 @@ class _ThetaConduction(_Conduction):
 
     def setup(self, state) -> None:
         super().setup(state)
-        dev, shape = self.ctx.device, self.ctx.grid.shape
-        self._work = {n: wp.zeros(shape, dtype=wp.float32, device=dev) for n in ("delta", "r", "z", "p", "Ap", "diag")}
-        self.scal = wp.zeros(4, dtype=wp.float64, device=dev)
-        self.part = wp.zeros((3, int(SHARDS)), dtype=wp.float64, device=dev)
-        self.active = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.iters = wp.zeros(1, dtype=wp.int32, device=dev)
+        dev, g, prm = self.ctx.device, self.ctx.grid, self.params
+        n = g.cell_count
+        every = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)  # every cell is a row
+        self.system = StencilSystem.allocate(every, wp.array([n], dtype=wp.int32, device=dev), every, n, g.shape, dev)
+        self.system.mass.fill_(1.0)
+        self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
+                                  absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
+                                  refinements=prm.refinements)
         self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
         self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
-        self.s = self.ctx.dt * self.diffusivity / self.ctx.grid.cell_size**2
-        n = self.ctx.grid.cell_count
-        self.rel2 = self.params.tolerance**2
-        self.abs2 = (self.params.absolute_tolerance**2) * n
+        self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
 
     def step(self, state) -> None:
-        w, dev, shape = self._work, self.ctx.device, self.ctx.grid.shape
-        T, fixed, th = state.cell_T, state.cell_T_fixed, self.theta_now
+        dev, sol = self.ctx.device, self.solver
         wp.launch(select_theta, dim=1, inputs=[self.substep, self.startup_steps, 1.0, self.theta, self.theta_now],
                   device=dev)
-        self.scal.zero_()
-        wp.launch(cg_init, dim=shape, inputs=[T, fixed, self.phi(state), self.subcell, self.s, th, self.held, self.params.wall_temperature,
-                                              w["delta"], w["r"], w["z"], w["p"], w["diag"], self.part], device=dev)
-        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 0, self.scal, 0], device=dev)
-        wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.abs2], device=dev)
-        wp.capture_while(self.active, self._iterate, fixed=fixed, phi=self.phi(state))
-        wp.launch(add_increment, dim=shape, inputs=[T, w["delta"]], device=dev)
-
-    def _iterate(self, fixed, phi) -> None:
-        """One preconditioned CG iteration (6 launches; each dot product is a sharded atomic sum and a fold)."""
-        w, dev, shape, th = self._work, self.ctx.device, self.ctx.grid.shape, self.theta_now
-        wp.launch(cg_apply, dim=shape, inputs=[w["p"], fixed, phi, self.subcell, self.s, th, self.held, w["Ap"],
-                                               self.part], device=dev)
-        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 1, self.scal, 1], device=dev)
-        wp.launch(cg_update, dim=shape, inputs=[w["p"], w["Ap"], w["diag"], w["delta"], w["r"], w["z"], self.scal,
-                                                self.part], device=dev)
-        wp.launch(fold_shards, dim=int(SHARDS), inputs=[self.part, 2, self.scal, 2], device=dev)
-        wp.launch(cg_direction, dim=shape, inputs=[w["z"], w["p"], self.scal], device=dev)
-        wp.launch(cg_swap, dim=1, inputs=[self.scal, self.active, self.iters, self.rel2, self.abs2,
-                                          self.params.max_iterations], device=dev)
+        wp.launch(assemble_rows, dim=self.ctx.grid.shape,
+                  inputs=[state.cell_T, state.cell_T_fixed, self.phi(state), self.subcell, self.s, self.theta_now,
+                          self.held, self.params.wall_temperature, 1 if self.params.warm_start else 0,
+                          self.system.g, sol.x, sol.b], device=dev)
+        sol.solve()
+        wp.launch(add_increment, dim=self.ctx.grid.cell_count, inputs=[state.cell_T.flatten(), sol.x], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
-        rz = float(self.scal.numpy()[0])
-        return {"cg_iterations_last": int(self.iters.numpy()[0]),
-                "cg_residual_rms_last_K": math.sqrt(max(rz, 0.0) / self.ctx.grid.cell_count)}
+        st = self.solver.stats()
+        return {"cg_iterations_last": st["iterations"], "cg_residual_rms_last_K": st["residual_rms"],
+                "cg_relative_residual_last": st["relative_residual"]}
 
 
 class CrankNicolsonConduction(_ThetaConduction):

@@ -1,0 +1,20 @@
+"""Linear solvers of the core: one capturable PCG (``cg``) on one operator form (``stencil``), preconditioned by
+Jacobi or by a multigrid V-cycle (``multigrid``). Pressure projection and implicit conduction both assemble a
+:class:`StencilSystem` and solve it with :class:`ConjugateGradient`."""
+
+from .cg import ConjugateGradient
+from .multigrid import Multigrid
+from .stencil import StencilSystem
+
+PRECONDITIONERS = ("jacobi", "multigrid")
+
+
+def make_solver(system: StencilSystem, device, preconditioner: str, **cg) -> ConjugateGradient:
+    """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``)."""
+    if preconditioner not in PRECONDITIONERS:
+        raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
+    pre = Multigrid(system, device) if preconditioner == "multigrid" else None
+    return ConjugateGradient(system, device, preconditioner=pre, **cg)
+
+
+__all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "StencilSystem", "make_solver"]

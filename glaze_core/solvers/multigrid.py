@@ -1,0 +1,410 @@
+"""Multigrid V-cycle preconditioner for the stencil systems (MGPCG, McAdams, Sifakis & Teran 2010).
+
+McAdams A., Sifakis E., Teran J. (2010), "A parallel multigrid Poisson solver for fluids
+simulation on large grids", Proc. ACM SIGGRAPH/Eurographics Symposium on Computer
+Animation (SCA), 65–74: a geometric V-cycle used as the preconditioner of CG keeps the
+iteration count nearly independent of the grid size on free-surface Poisson problems.
+
+Hierarchy. Level 0 is the caller's compact system (the liquid list, or every cell). Level
+ℓ ≥ 1 is a dense grid with half the cells of level ℓ−1 along every axis longer than one
+cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most 4 cells
+per axis. Per level: ``kind`` (1 where some child is an unknown: the coarse unknowns; 0
+elsewhere, which holds 0 like a Dirichlet cell) and the face conductances ``gx, gy, gz``.
+A coarse face's conductance is the mean of the child faces that lie on it, times
+(h/H)² = ¼ along a coarsened axis: it re-discretises the same continuous operator, so
+the sub-cell solid weights and the Dirichlet (air, held) conductances coarsen with it.
+A child face is counted once: from its unknown side, or from its high side when both
+sides are unknowns. The uniform diagonal term m (conduction's identity, the pressure's
+regularisation) is the same on every level.
+
+Cycle (symmetric, so CG's theory holds): at each level 2 weighted-Jacobi sweeps (ω = 2/3)
+from zero, the residual restricted by R = Pᵀ/2^d (trilinear full weighting, d coarsened
+axes; the fine-to-coarse stencil is clamped at the domain edge), the coarse correction
+prolonged by trilinear P and added, then 2 more sweeps; on the coarsest level
+``COARSEST_SWEEPS`` sweeps from zero. Every step is a Warp launch over the list (level 0)
+or the level's dense grid, so the cycle is graph-capturable. Cost and memory of the
+coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import warp as wp
+
+from . import stencil
+from .stencil import StencilSystem
+
+OMEGA = 2.0 / 3.0
+"""Jacobi weight of the smoother (the optimal damping of the 3-D 7-point Laplacian's high modes)."""
+
+COARSEST_SWEEPS = 15
+"""Jacobi sweeps on the coarsest level (≤ 4 cells per axis); odd, so the ping-pong ends in x."""
+
+COARSEST_CELLS = 4
+
+
+@dataclass
+class Level:
+    """One dense coarse level (all arrays on the level's grid; faces per axis)."""
+
+    shape: tuple[int, int, int]
+    coarsened: wp.vec3i  # axes halved from the finer level
+    kind: wp.array
+    gx: wp.array
+    gy: wp.array
+    gz: wp.array
+    diag: wp.array
+    x: wp.array
+    t: wp.array
+    b: wp.array
+
+    @classmethod
+    def allocate(cls, shape, coarsened, device) -> Level:
+        nx, ny, nz = shape
+
+        def z(s, dt=wp.float32):
+            return wp.zeros(s, dtype=dt, device=device)
+
+        return cls(shape=tuple(shape), coarsened=wp.vec3i(*coarsened), kind=z(shape, wp.int32), gx=z((nx + 1, ny, nz)),
+                   gy=z((nx, ny + 1, nz)), gz=z((nx, ny, nz + 1)), diag=z(shape), x=z(shape), t=z(shape), b=z(shape))
+
+
+def hierarchy_shapes(shape) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """(shape, coarsened axes) of each coarse level below a fine grid ``shape``."""
+    out = []
+    cur = tuple(shape)
+    while max(cur) > COARSEST_CELLS or not out:
+        flags = tuple(1 if n > 1 else 0 for n in cur)
+        if not any(flags):
+            break
+        cur = tuple((n + 1) // 2 if c else n for n, c in zip(cur, flags, strict=True))
+        out.append((cur, flags))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- dense levels
+
+
+@wp.func
+def face_g(gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
+           c: wp.vec3i, f: int) -> float:
+    """Conductance of face f (= 2·axis + side) of cell c."""
+    axis = f // 2
+    side = f % 2
+    if axis == 0:
+        return gx[c[0] + side, c[1], c[2]]
+    if axis == 1:
+        return gy[c[0], c[1] + side, c[2]]
+    return gz[c[0], c[1], c[2] + side]
+
+
+@wp.func
+def across(c: wp.vec3i, f: int) -> wp.vec3i:
+    n = c
+    n[f // 2] = n[f // 2] + 2 * (f % 2) - 1
+    return n
+
+
+@wp.func
+def is_unknown(kind: wp.array3d(dtype=wp.int32), n: wp.vec3i) -> bool:
+    if n[0] < 0 or n[1] < 0 or n[2] < 0:
+        return False
+    if n[0] >= kind.shape[0] or n[1] >= kind.shape[1] or n[2] >= kind.shape[2]:
+        return False
+    return kind[n[0], n[1], n[2]] != 0
+
+
+@wp.func
+def dense_apply(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+                gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
+                x: wp.array3d(dtype=wp.float32), c: wp.vec3i, d: float) -> float:
+    s = d * x[c[0], c[1], c[2]]
+    for f in range(6):
+        n = across(c, f)
+        if is_unknown(kind, n):
+            s -= face_g(gx, gy, gz, c, f) * x[n[0], n[1], n[2]]
+    return s
+
+
+@wp.kernel
+def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+                   gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
+                   mass: wp.array(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    d = float(1.0)
+    if kind[i, j, k] != 0:
+        d = mass[0]
+        for f in range(6):
+            d += face_g(gx, gy, gz, wp.vec3i(i, j, k), f)
+        if d <= 0.0:
+            d = 1.0
+    diag[i, j, k] = d
+
+
+@wp.kernel
+def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32),
+                gz: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
+                x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int):
+    """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0."""
+    i, j, k = wp.tid()
+    if kind[i, j, k] == 0:
+        x_out[i, j, k] = 0.0
+        return
+    d = diag[i, j, k]
+    if from_zero != 0:
+        x_out[i, j, k] = omega * b[i, j, k] / d
+    else:
+        c = wp.vec3i(i, j, k)
+        x_out[i, j, k] = x_in[i, j, k] + omega * (b[i, j, k] - dense_apply(kind, gx, gy, gz, x_in, c, d)) / d
+
+
+# ------------------------------------------------------------------------------------- transfer between levels
+
+
+@wp.func
+def parent_pair(i: int, coarsened: int, n_coarse: int) -> wp.vec4:
+    """(parent index, its weight, the other coarse neighbour's index, its weight) of fine index i along one axis for
+    trilinear prolongation (cell-centred: ¾ and ¼); an axis not coarsened maps i to itself with weight 1."""
+    if coarsened == 0:
+        return wp.vec4(float(i), 1.0, float(i), 0.0)
+    p = i // 2
+    o = p + 1
+    if i % 2 == 0:
+        o = p - 1
+    o = wp.clamp(o, 0, n_coarse - 1)
+    return wp.vec4(float(p), 0.75, float(o), 0.25)
+
+
+@wp.func
+def corner(c: wp.vec3i, coarsened: wp.vec3i, coarse: wp.vec3i, n: int) -> wp.vec4:
+    """(trilinear weight, coarse i, j, k) of corner n ∈ [0, 8) of fine cell c's prolongation stencil (weight 0 for
+    the second corner along an axis not coarsened)."""
+    px = parent_pair(c[0], coarsened[0], coarse[0])
+    py = parent_pair(c[1], coarsened[1], coarse[1])
+    pz = parent_pair(c[2], coarsened[2], coarse[2])
+    a = n // 4
+    b = (n // 2) % 2
+    e = n % 2
+    return wp.vec4(px[1 + 2 * a] * py[1 + 2 * b] * pz[1 + 2 * e], px[2 * a], py[2 * b], pz[2 * e])
+
+
+@wp.func
+def scatter_restrict(bc: wp.array3d(dtype=wp.float32), c: wp.vec3i, coarsened: wp.vec3i, value: float):
+    """bc += value·Pᵀ/2^d at the 8 (or 4, 2) coarse cells of fine cell c."""
+    shape = wp.vec3i(bc.shape[0], bc.shape[1], bc.shape[2])
+    scale = value / float(1 << (coarsened[0] + coarsened[1] + coarsened[2]))
+    for n in range(8):
+        cw = corner(c, coarsened, shape, n)
+        if cw[0] > 0.0:
+            wp.atomic_add(bc, int(cw[1]), int(cw[2]), int(cw[3]), cw[0] * scale)
+
+
+@wp.func
+def gather_prolong(xc: wp.array3d(dtype=wp.float32), c: wp.vec3i, coarsened: wp.vec3i) -> float:
+    """(P x_c) at fine cell c: trilinear from the 8 (or 4, 2) nearest coarse cells."""
+    shape = wp.vec3i(xc.shape[0], xc.shape[1], xc.shape[2])
+    s = float(0.0)
+    for n in range(8):
+        cw = corner(c, coarsened, shape, n)
+        if cw[0] > 0.0:
+            s += cw[0] * xc[int(cw[1]), int(cw[2]), int(cw[3])]
+    return s
+
+
+@wp.func
+def coarsen_face(c: wp.vec3i, f: int, g: float, fine_shape: wp.vec3i, coarsened: wp.vec3i,
+                 kind_c: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+                 gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32)):
+    """Add fine face f of cell c (conductance g ≥ 0) to the coarse face it lies on, if any."""
+    axis = f // 2
+    fi = c[axis] + f % 2
+    pc = c
+    for d in range(3):
+        if coarsened[d] != 0:
+            pc[d] = c[d] // 2
+    scale = float(1.0)
+    if coarsened[axis] != 0:
+        if fi % 2 != 0 and fi != fine_shape[axis]:
+            return  # interior to a coarse cell
+        pc[axis] = (fi + 1) // 2
+        scale = 0.25
+    else:
+        pc[axis] = fi
+    children = 1
+    for d in range(3):
+        if d != axis and coarsened[d] != 0:
+            children = children * 2
+    v = g * scale / float(children)
+    if axis == 0:
+        wp.atomic_add(gx, pc[0], pc[1], pc[2], v)
+    elif axis == 1:
+        wp.atomic_add(gy, pc[0], pc[1], pc[2], v)
+    else:
+        wp.atomic_add(gz, pc[0], pc[1], pc[2], v)
+
+
+@wp.func
+def mark_parent(kind_c: wp.array3d(dtype=wp.int32), c: wp.vec3i, coarsened: wp.vec3i):
+    pc = c
+    for d in range(3):
+        if coarsened[d] != 0:
+            pc[d] = c[d] // 2
+    kind_c[pc[0], pc[1], pc[2]] = 1
+
+
+@wp.kernel
+def dense_coarsen(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+                  gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32), coarsened: wp.vec3i,
+                  kind_c: wp.array3d(dtype=wp.int32), gxc: wp.array3d(dtype=wp.float32),
+                  gyc: wp.array3d(dtype=wp.float32), gzc: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    if kind[i, j, k] == 0:
+        return
+    c = wp.vec3i(i, j, k)
+    mark_parent(kind_c, c, coarsened)
+    shape = wp.vec3i(kind.shape[0], kind.shape[1], kind.shape[2])
+    for f in range(6):
+        g = face_g(gx, gy, gz, c, f)
+        if g != 0.0:
+            if f % 2 == 0 or not is_unknown(kind, across(c, f)):
+                coarsen_face(c, f, g, shape, coarsened, kind_c, gxc, gyc, gzc)
+
+
+@wp.kernel
+def dense_residual_restrict(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+                            gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
+                            diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
+                            x: wp.array3d(dtype=wp.float32), coarsened: wp.vec3i, bc: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    if kind[i, j, k] == 0:
+        return
+    c = wp.vec3i(i, j, k)
+    res = b[i, j, k] - dense_apply(kind, gx, gy, gz, x, c, diag[i, j, k])
+    if res != 0.0:
+        scatter_restrict(bc, c, coarsened, res)
+
+
+@wp.kernel
+def dense_prolong(kind: wp.array3d(dtype=wp.int32), x: wp.array3d(dtype=wp.float32), coarsened: wp.vec3i,
+                  xc: wp.array3d(dtype=wp.float32)):
+    i, j, k = wp.tid()
+    if kind[i, j, k] != 0:
+        x[i, j, k] = x[i, j, k] + gather_prolong(xc, wp.vec3i(i, j, k), coarsened)
+
+
+# ------------------------------------------------------------------------------- level 0: the compact list
+
+
+@wp.func
+def cell_of(flat: int, ny: int, nz: int) -> wp.vec3i:
+    return wp.vec3i(flat // (ny * nz), (flat // nz) % ny, flat % nz)
+
+
+@wp.kernel
+def list_coarsen(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), g: wp.array2d(dtype=wp.float32),
+                 fine_shape: wp.vec3i, coarsened: wp.vec3i, kind_c: wp.array3d(dtype=wp.int32),
+                 gxc: wp.array3d(dtype=wp.float32), gyc: wp.array3d(dtype=wp.float32),
+                 gzc: wp.array3d(dtype=wp.float32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        c = cell_of(cells[a], fine_shape[1], fine_shape[2])
+        mark_parent(kind_c, c, coarsened)
+        for f in range(6):
+            gf = g[a, f]
+            if gf < 0.0 or (gf > 0.0 and f % 2 == 0):  # a linked face is counted from its high cell
+                coarsen_face(c, f, wp.abs(gf), fine_shape, coarsened, kind_c, gxc, gyc, gzc)
+
+
+@wp.kernel
+def list_residual_restrict(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                           slot: wp.array(dtype=wp.int32), g: wp.array2d(dtype=wp.float32),
+                           diag: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
+                           x: wp.array(dtype=wp.float32), ny: int, nz: int, coarsened: wp.vec3i,
+                           bc: wp.array3d(dtype=wp.float32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        flat = cells[a]
+        res = b[a] - stencil.row_apply(g, slot, x, a, flat, ny, nz, diag[a])
+        if res != 0.0:
+            scatter_restrict(bc, cell_of(flat, ny, nz), coarsened, res)
+
+
+@wp.kernel
+def list_prolong(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32),
+                 ny: int, nz: int, coarsened: wp.vec3i, xc: wp.array3d(dtype=wp.float32), stride: int):
+    for a in range(wp.tid(), count[0], stride):
+        x[a] = x[a] + gather_prolong(xc, cell_of(cells[a], ny, nz), coarsened)
+
+
+class Multigrid:
+    """V-cycle preconditioner of a :class:`StencilSystem` (the ``prepare``/``apply`` protocol of ``cg``)."""
+
+    def __init__(self, system: StencilSystem, device):
+        self.sys = system
+        self.device = device
+        self.t0 = wp.zeros(system.size, dtype=wp.float32, device=device)
+        self.levels = [Level.allocate(s, c, device) for s, c in hierarchy_shapes(system.shape)]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the coarse levels and the level-0 scratch."""
+        arrays = [self.t0] + [getattr(lv, n) for lv in self.levels for n in ("kind", "gx", "gy", "gz", "diag", "x",
+                                                                              "t", "b")]
+        return sum(a.capacity for a in arrays)
+
+    def prepare(self) -> None:
+        """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""
+        s, dev = self.sys, self.device
+        for lv in self.levels:
+            for a in (lv.kind, lv.gx, lv.gy, lv.gz):
+                a.zero_()
+        if not self.levels:
+            return
+        first = self.levels[0]
+        wp.launch(list_coarsen, dim=s.dim, inputs=[s.cells, s.count, s.g, wp.vec3i(*s.shape), first.coarsened,
+                                                   first.kind, first.gx, first.gy, first.gz, s.dim], device=dev)
+        for fine, coarse in zip(self.levels[:-1], self.levels[1:], strict=True):
+            wp.launch(dense_coarsen, dim=fine.shape, inputs=[fine.kind, fine.gx, fine.gy, fine.gz, coarse.coarsened,
+                                                             coarse.kind, coarse.gx, coarse.gy, coarse.gz], device=dev)
+        for lv in self.levels:
+            wp.launch(dense_diagonal, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, s.mass, lv.diag], device=dev)
+
+    def apply(self, r: wp.array, z: wp.array) -> None:
+        """z = M⁻¹ r by one V-cycle (launches only)."""
+        s, dev = self.sys, self.device
+        ny, nz = s.shape[1], s.shape[2]
+        stencil.launch_sweep(s, r, self.t0, self.t0, OMEGA, True, dev)
+        stencil.launch_sweep(s, r, self.t0, z, OMEGA, False, dev)
+        if self.levels:
+            first = self.levels[0]
+            first.b.zero_()
+            wp.launch(list_residual_restrict, dim=s.dim, inputs=[s.cells, s.count, s.slot, s.g, s.diag, r, z, ny, nz,
+                                                                 first.coarsened, first.b, s.dim], device=dev)
+            self._cycle(0)
+            wp.launch(list_prolong, dim=s.dim, inputs=[s.cells, s.count, z, ny, nz, first.coarsened, first.x, s.dim],
+                      device=dev)
+        stencil.launch_sweep(s, r, z, self.t0, OMEGA, False, dev)
+        stencil.launch_sweep(s, r, self.t0, z, OMEGA, False, dev)
+
+    def _sweep(self, lv: Level, x_in, x_out, from_zero: bool) -> None:
+        wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out, OMEGA,
+                                                     1 if from_zero else 0], device=self.device)
+
+    def _cycle(self, n: int) -> None:
+        """Approximate solve on coarse level n (b given, result in x)."""
+        lv = self.levels[n]
+        if n == len(self.levels) - 1:
+            self._sweep(lv, lv.t, lv.x, True)
+            for _ in range((COARSEST_SWEEPS - 1) // 2):
+                self._sweep(lv, lv.x, lv.t, False)
+                self._sweep(lv, lv.t, lv.x, False)
+            return
+        coarse = self.levels[n + 1]
+        self._sweep(lv, lv.t, lv.t, True)
+        self._sweep(lv, lv.t, lv.x, False)
+        coarse.b.zero_()
+        wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
+                                                                 coarse.coarsened, coarse.b], device=self.device)
+        self._cycle(n + 1)
+        wp.launch(dense_prolong, dim=lv.shape, inputs=[lv.kind, lv.x, coarse.coarsened, coarse.x], device=self.device)
+        self._sweep(lv, lv.x, lv.t, False)
+        self._sweep(lv, lv.t, lv.x, False)

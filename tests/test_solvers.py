@@ -1,0 +1,130 @@
+"""The core solver (glaze_core.solvers) against a sparse direct solve (scipy) on small random layouts.
+
+Layouts mix unknown, Dirichlet (air / held) and solid cells with fractional face weights, as the pressure
+projection (free surface, sub-cell solids) and implicit conduction (held cells and walls) assemble them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import warp as wp
+
+from glaze_core.solvers import PRECONDITIONERS, StencilSystem, make_solver
+from glaze_core.solvers.multigrid import hierarchy_shapes
+
+UNKNOWN, DIRICHLET, SOLID = 1, 0, 2
+
+
+def random_layout(shape, seed, fractional=True, p_dirichlet=0.15, p_solid=0.1, walls_dirichlet=True):
+    """(kind per cell, face weights per axis): kinds drawn at random, weights in (0, 1] or 1, 0 at solid cells;
+    outside the box is Dirichlet when ``walls_dirichlet``, else solid."""
+    rng = np.random.default_rng(seed)
+    u = rng.random(shape)
+    kind = np.where(u < p_dirichlet, DIRICHLET, np.where(u < p_dirichlet + p_solid, SOLID, UNKNOWN))
+    weights = []
+    for axis in range(3):
+        s = list(shape)
+        s[axis] += 1
+        w = rng.uniform(0.05, 1.0, s) if fractional else np.ones(s)
+        weights.append(w)
+    return kind, weights, walls_dirichlet
+
+
+def assemble(kind, weights, walls_dirichlet, mass, inert=False):
+    """Host reference: the list, g rows and the scipy matrix of the stencil form. With ``inert`` every cell is in the
+    list and the non-unknowns are decoupled rows (diagonal m, b = 0), as conduction lists its held cells."""
+    shape = kind.shape
+    cells = np.flatnonzero(kind.ravel() == UNKNOWN).astype(np.int32)
+    if inert:
+        cells = np.arange(kind.size, dtype=np.int32)
+    slot = np.full(kind.size, -1, np.int32)
+    slot[cells] = np.arange(len(cells), dtype=np.int32)
+    g = np.zeros((len(cells), 6), np.float32)
+    rows, cols, vals = [], [], []
+    for a, flat in enumerate(cells):
+        c = np.unravel_index(flat, shape)
+        d = mass
+        if kind[c] != UNKNOWN:
+            rows.append(a)
+            cols.append(a)
+            vals.append(mass)
+            continue
+        for f in range(6):
+            axis, side = divmod(f, 2)
+            fi = list(c)
+            fi[axis] += side
+            w = weights[axis][tuple(fi)]
+            n = list(c)
+            n[axis] += 2 * side - 1
+            inside = 0 <= n[axis] < shape[axis]
+            nk = kind[tuple(n)] if inside else (DIRICHLET if walls_dirichlet else SOLID)
+            if nk == SOLID:
+                continue
+            d += w
+            if nk == UNKNOWN:
+                g[a, f] = w
+                rows.append(a)
+                cols.append(slot[np.ravel_multi_index(n, shape)])
+                vals.append(-w)
+            else:
+                g[a, f] = -w
+        rows.append(a)
+        cols.append(a)
+        vals.append(d if d > 0 else 1.0)
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(len(cells), len(cells)))
+    return cells, slot, g, A
+
+
+def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=None, **cg):
+    n = len(cells)
+    size = max(n, 1)
+    sys = StencilSystem.allocate(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
+                                 wp.array([n], dtype=wp.int32, device=device),
+                                 wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device), size, shape, device)
+    sys.g.assign(np.pad(g, ((0, size - n), (0, 0))))
+    sys.mass.assign(np.array([mass], np.float32))
+    opts = {"tolerance": 1e-6, "absolute_tolerance": 0.0, "max_iterations": 500, "refinements": 1} | cg
+    solver = make_solver(sys, device, preconditioner, **opts)
+    solver.b.assign(np.pad(b, (0, size - n)).astype(np.float32))
+    if x0 is not None:
+        solver.x.assign(np.pad(x0, (0, size - n)).astype(np.float32))
+    solver.solve()
+    return solver.x.numpy()[:n], solver.stats()
+
+
+CASES = {
+    "pressure, staircase": dict(shape=(7, 6, 5), fractional=False, mass=0.0),
+    "pressure, sub-cell weights": dict(shape=(8, 5, 6), fractional=True, mass=0.0),
+    "pressure, 2-D": dict(shape=(9, 7, 1), fractional=True, mass=0.0),
+    "conduction (held cells)": dict(shape=(6, 7, 5), fractional=True, mass=1.0),
+    "conduction (every cell listed)": dict(shape=(6, 7, 5), fractional=True, mass=1.0, inert=True),
+}
+
+
+@pytest.mark.parametrize("preconditioner", PRECONDITIONERS)
+@pytest.mark.parametrize("case", list(CASES))
+def test_cg_matches_direct_solve(device, case, preconditioner):
+    c = CASES[case]
+    for seed in range(2):
+        kind, weights, walls = random_layout(c["shape"], seed, fractional=c["fractional"])
+        cells, slot, g, A = assemble(kind, weights, walls, c["mass"], inert=c.get("inert", False))
+        b = np.random.default_rng(10 + seed).standard_normal(len(cells))
+        if c.get("inert"):
+            b[kind.ravel() != UNKNOWN] = 0.0
+        exact = spla.spsolve(A.tocsc(), b)
+        x, st = solve_on_device(device, c["shape"], cells, slot, g, c["mass"], b, preconditioner)
+        err = np.linalg.norm(x - exact) / np.linalg.norm(exact)
+        print(f"\n{case}, {preconditioner}, seed {seed}: {len(cells)} unknowns, {st['iterations']} iterations, "
+              f"relative residual {st['relative_residual']:.2e}, error vs scipy {err:.2e}")
+        assert st["converged"] == 1
+        assert st["relative_residual"] <= 1e-6
+        assert err < 1e-4
+
+
+def test_hierarchy_halves_long_axes_only():
+    assert [s for s, _ in hierarchy_shapes((32, 16, 1))] == [(16, 8, 1), (8, 4, 1), (4, 2, 1)]
+    assert hierarchy_shapes((5, 3, 2)) == [((3, 2, 1), (1, 1, 1))]
+    assert [s for s, _ in hierarchy_shapes((9, 9, 9))] == [(5, 5, 5), (3, 3, 3)]
