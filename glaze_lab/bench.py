@@ -253,6 +253,49 @@ def _json_safe(v):
     return v
 
 
+def solver_metrics(sim, repeats: int = 3) -> dict:
+    """Per stage that solves with the core's CG (``stage.solver``): the preconditioner, unknowns, the last solve's
+    iterations and residual, and a cold re-solve of the same system (x = 0; median of ``repeats`` runs, each
+    synchronised; captured as a CUDA graph on CUDA): its iterations and ms. The stage's x is restored after."""
+    import warp as wp
+
+    from glaze_core.solvers import ConjugateGradient
+
+    out = {}
+    for stage in sim.stages:
+        sol = getattr(stage, "solver", None)
+        if not isinstance(sol, ConjugateGradient):
+            continue
+        last = sol.stats()
+        keep = wp.clone(sol.x)
+        dev = sim.device
+
+        def cold(sol=sol):
+            sol.x.zero_()
+            sol.solve()
+
+        graph = None
+        if dev.is_cuda:
+            with wp.ScopedCapture(device=dev) as cap:
+                cold()
+            graph = cap.graph
+        times = []
+        for _ in range(repeats):
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            wp.capture_launch(graph) if graph is not None else cold()
+            wp.synchronize_device(dev)
+            times.append(time.perf_counter() - t0)
+        st = sol.stats()
+        wp.copy(sol.x, keep)
+        out[stage.key] = {"preconditioner": "jacobi" if sol.pre is None else type(sol.pre).__name__.lower(),
+                          "unknowns": int(sol.sys.count.numpy()[0]), "iterations_last": last["iterations"],
+                          "relative_residual_last": last["relative_residual"], "cold_iterations": st["iterations"],
+                          "cold_relative_residual": st["relative_residual"],
+                          "cold_solve_ms": 1e3 * statistics.median(times), "cuda_graph": graph is not None}
+    return out
+
+
 def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None) -> dict:
     """Time one scene (synchronised per stage, then plain) and measure its memory and particle bandwidth."""
     import warp as wp
@@ -325,6 +368,7 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
         except Exception as exc:  # a stage's diagnostics failing is reported, not fatal
             diag[f"{stage.key}.diagnostics_error"] = f"{type(exc).__name__}: {exc}"
     row["diagnostics"] = diag
+    row["solvers"] = solver_metrics(sim)
     del sim
     gc.collect()
 
@@ -641,6 +685,15 @@ def markdown(result: dict) -> str:
         if "error" in r:
             continue
         lines.append(f"- **{r['scene']}**: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
+    lines += ["", "## linear solves", "",
+              "Per CG-solving stage after the timed steps: the last substep's solve, then a cold re-solve of the same "
+              "system from x = 0 (synchronised median of 3; a CUDA graph on CUDA).", "",
+              "| scene | stage | preconditioner | unknowns | iterations (last) | cold iterations | cold ‖r‖/‖b‖ "
+              "| cold solve ms |", "|---|---|---|---|---|---|---|---|"]
+    for r in result["scenes"]:
+        for k, v in r.get("solvers", {}).items():
+            lines.append(f"| {r['scene']} | {k} | {v['preconditioner']} | {v['unknowns']} | {v['iterations_last']} | "
+                         f"{v['cold_iterations']} | {v['cold_relative_residual']:.2e} | {v['cold_solve_ms']:.3f} |")
     lines += ["", "## particle-kernel bandwidth", "",
               "Compulsory particle-field bytes (live particles × bytes of each particle field the stage reads, plus "
               "each it writes) per synchronised stage median; a lower bound of the traffic (the grid side of the "

@@ -128,3 +128,51 @@ def test_hierarchy_halves_long_axes_only():
     assert [s for s, _ in hierarchy_shapes((32, 16, 1))] == [(16, 8, 1), (8, 4, 1), (4, 2, 1)]
     assert hierarchy_shapes((5, 3, 2)) == [((3, 2, 1), (1, 1, 1))]
     assert [s for s, _ in hierarchy_shapes((9, 9, 9))] == [(5, 5, 5), (3, 3, 3)]
+
+
+def _dam_break_iterations(n: int, preconditioner: str) -> int:
+    """Projection iterations of the first (cold) solve of an n³ dam break (a ½×½×1 column), to ‖r‖/‖b‖ ≤ 1e-6."""
+    from glaze_core import simulate
+    from glaze_flip.presets import flip_document
+
+    doc = flip_document(shape=(n, n, n), cell_size=1.0 / n, dt=2e-3, steps=1, device="cpu",
+                        liquid=[((0.0, 0.0, 0.0), (0.5, 0.5, 1.0))], particles_per_axis=1,
+                        projection_params={"preconditioner": preconditioner, "tolerance": 1e-6,
+                                           "absolute_tolerance": 0.0, "refinements": 0, "max_iterations": 1000})
+    sim = simulate(doc)
+    sim.step()
+    return next(s for s in sim.stages if s.slot == "projection").solver.stats()["iterations"]
+
+
+def test_multigrid_iterations_stay_flat_while_jacobis_grow():
+    """MGPCG's count barely moves from 8³ to 24³ cells while Jacobi-PCG's grows about with n (CPU)."""
+    mg = [_dam_break_iterations(n, "multigrid") for n in (8, 24)]
+    jac = [_dam_break_iterations(n, "jacobi") for n in (8, 24)]
+    print(f"\ndam break 8³ → 24³, iterations to 1e-6: multigrid {mg}, jacobi {jac}")
+    assert jac[1] >= 2 * jac[0]
+    assert mg[1] / mg[0] < 0.5 * jac[1] / jac[0]
+    assert mg[1] <= 12
+
+
+def test_projection_reads_sub_cell_face_weights(device):
+    """With face_weight_* allocated, the projection's rows carry them: half-open faces halve the coupling."""
+    from glaze_core import simulate
+    from glaze_flip.fields import FACE_WEIGHT_FIELDS
+    from glaze_flip.presets import flip_document
+
+    doc = flip_document(shape=(6, 6, 1), cell_size=0.01, dt=2e-3, steps=1, device=device,
+                        liquid=[((0.0, 0.0, 0.0), (0.06, 0.03, 0.01))])
+    sim = simulate(doc)
+    proj = next(s for s in sim.stages if s.slot == "projection")
+    shape = sim.state.grid.shape
+    weights = [wp.full((shape[0] + (a == 0), shape[1] + (a == 1), shape[2] + (a == 2)), 0.5, dtype=wp.float32,
+                       device=device) for a in range(3)]
+    for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
+        sim.state.fields[name] = w
+    proj.weighted = 1  # as if a solid-geometry stage had allocated the fields before assembly
+    sim.step()
+    n = int(proj.count.numpy()[0])
+    g = proj.system.g.numpy()[:n]
+    assert n > 0
+    assert set(np.unique(np.abs(g[g != 0]))) == {0.5}
+    assert proj.solver.stats()["converged"] == 1

@@ -3,7 +3,8 @@
 Bench groups (``n`` = cells per axis of the options, h = 1/n m, dt = 2 ms, FLIP stages only):
 
 - ``dam_break``: a liquid column of ½ × ½ × 1 of an n³ box, 2³ particles per cell
-  (4.19 M particles at n = 128), FLIP + PCG; ``dam_break_jacobi``: the same with Jacobi sweeps.
+  (4.19 M particles at n = 128), FLIP + PCG (multigrid-preconditioned); ``dam_break_jacobi_pcg``: the
+  same with the Jacobi-preconditioned CG; ``dam_break_jacobi``: the same with Jacobi sweeps.
 - ``scale_particles``: a liquid cube on the floor of an n³ box, of about N particles for each
   N of the particle series.
 - ``scale_grid``: the same ~``grid_series_particles`` cube (cells of h = 1/max(series) m) in
@@ -34,15 +35,20 @@ def _doc(n_box: int, h: float, device: str, transfer: str = "flip", projection: 
                          advect_params=dict(ADVECT), **kw)
 
 
-def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str = "pcg"):
+def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str = "pcg",
+                    preconditioner: str | None = None):
+    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid)."""
     from glaze_lab.cases import BenchScene
 
     h = 1.0 / n
     L = n * h
-    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))])
-    return BenchScene("dam_break" if projection == "pcg" else f"dam_break_{projection}",
+    extra = {"projection_params": {"preconditioner": preconditioner}} if preconditioner else {}
+    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))], **extra)
+    name = "dam_break" if projection == "pcg" else f"dam_break_{projection}"
+    return BenchScene(name + (f"_{preconditioner}_pcg" if preconditioner else ""),
                       f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "
-                      f"{transfer.upper()} + {projection.upper()}, dt 2 ms", doc)
+                      f"{transfer.upper()} + {projection.upper()}"
+                      f"{f' ({preconditioner} preconditioner)' if preconditioner else ''}, dt 2 ms", doc)
 
 
 def cube_scene(n: int, particles: int, device: str, h: float | None = None, name: str = "cube",
@@ -123,6 +129,7 @@ def bench_cases() -> dict:
     return {
         "dam_break": lambda opt, device: [dam_break_scene(opt.n, device)],
         "dam_break_jacobi": lambda opt, device: [dam_break_scene(opt.n, device, projection="jacobi")],
+        "dam_break_jacobi_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="jacobi")],
         "scale_particles": lambda opt, device: [
             cube_scene(opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
             for N in opt.particle_series],
@@ -162,11 +169,12 @@ def stability_scenes(quick: bool) -> dict:
 # ----------------------------------------------------------------------------- study: dam break
 
 
-def dam_break_trials(device: str, quick: bool) -> list:
-    """Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC, projection (PCG tolerance,
-    Jacobi sweeps). Error: mean |relative deviation| of the surge front from Martin & Moyce's; also the RMS
+def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None = None) -> list:
+    """Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC, projection (PCG tolerance with the
+    multigrid preconditioner, the same with Jacobi's, Jacobi sweeps). Error: mean |relative deviation| of the surge front from Martin & Moyce's; also the RMS
     divergence left by the last projection, the volume error (liquid cells × h³ against the particles' volume)
-    and the front against the finest resolution's (self-convergence)."""
+    and the front against the finest resolution's (self-convergence). ``settings``: run only the trials of these
+    setting names (e.g. ``("pcg tol 1e-05", "jacobi-pcg tol 1e-05")``)."""
     from glaze_core.config import read_document
     from glaze_lab.cases import Trial, timed_run
 
@@ -187,8 +195,13 @@ def dam_break_trials(device: str, quick: bool) -> list:
         plan.append(("transfer", name, ch))
     for tol in ((1e-2,) if quick else (1e-2, 1e-3, 1e-5, 1e-7)):
         plan.append(("projection", f"pcg tol {tol:g}", {"projection": "pcg", "pparams": {"tolerance": tol}}))
+    for tol in (() if quick else (1e-3, 1e-5, 1e-7)):  # the multigrid's cost and iterations against Jacobi-PCG's
+        plan.append(("projection", f"jacobi-pcg tol {tol:g}",
+                     {"projection": "pcg", "pparams": {"tolerance": tol, "preconditioner": "jacobi"}}))
     for it in ((10,) if quick else (10, 40, 160)):
         plan.append(("projection", f"jacobi {it} sweeps", {"projection": "jacobi", "pparams": {"iterations": it}}))
+    if settings is not None:
+        plan = [row for row in plan if row[1] in settings]
     out = []
     fronts: dict[int, tuple] = {}
     for knob, setting, ch in plan:
@@ -222,6 +235,7 @@ def dam_break_trials(device: str, quick: bool) -> list:
                          "front_max_abs_relative": dev["max_abs_relative"],
                          "divergence_rms_per_s": d.get("divergence_rms_per_s"),
                          "divergence_relative": d.get("divergence_relative"),
+                         "cg_iterations_last": d.get("cg_iterations_last"),
                          "volume_error_cells_vs_particles": (last["volume_cells_m3"] / last["volume_particles_m3"] - 1.0)
                          if last["volume_particles_m3"] else None,
                          "particle_loss": 1.0 - last["liquid_particles"] / first["liquid_particles"]
