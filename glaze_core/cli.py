@@ -58,15 +58,24 @@ def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.jso
         device: Optional[str] = typer.Option(None, help="override simulation.device (auto, cpu, cuda:0)"),
         output: Optional[str] = typer.Option(None, help="override output.path"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
-        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON")) -> None:
-    """Run a scene and write its output."""
+        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
+        resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
+                                             help="continue the run with output index OUT (or checkpoint folder or "
+                                                  "file OUT) from its newest complete checkpoint"),
+        checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
+                                                       help="write a checkpoint every N steps (checkpoint.every)")
+        ) -> None:
+    """Run a scene and write its output (or resume it from a checkpoint)."""
+    from .runner import resume as resume_run
     from .runner import simulation_from_plan
 
+    if resume and output is None and resume.endswith(".h5") and not Path(resume).name.startswith("ckpt_"):
+        output = resume  # --resume OUT: the run's output index
     with user_errors():
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
-                          ("output", "path"): output})
-        sim = simulation_from_plan(p)
+                          ("output", "path"): output, ("checkpoint", "every"): checkpoint_every})
+        sim = resume_run(p, resume) if resume else simulation_from_plan(p)
         summary = sim.run()
     if as_json:
         out.print_json(json.dumps(summary, default=str))

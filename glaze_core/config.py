@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from .errors import ConfigError, format_loc
 from .materials import Materials
@@ -107,6 +107,14 @@ class OutputConfig(StrictModel):
     format: Literal["hdf5"] = "hdf5"
 
 
+class CheckpointConfig(StrictModel):
+    """Checkpoints: the whole state, every N steps, for ``glaze run --resume`` (glaze_core.checkpoint)."""
+
+    every: int = Field(ge=1, le=100_000_000, description="write a checkpoint every N steps (and after the last)")
+    keep: int = Field(2, ge=1, le=10_000, description="keep the newest K checkpoints, delete older ones")
+    path: str = Field("", description="folder of the checkpoint files; '' = the output index path + '.ckpt'")
+
+
 class SceneConfig(StrictModel):
     """A whole scene: the document a config file holds."""
 
@@ -119,6 +127,13 @@ class SceneConfig(StrictModel):
     pipeline: list[StageEntry] = Field(default_factory=list, description="stages in execution order")
     observers: list[PluginRef] = Field(default_factory=list, description="step observers")
     output: OutputConfig | None = None
+    checkpoint: CheckpointConfig | None = None
+
+    @model_validator(mode="after")
+    def _checkpoint_folder(self):
+        if self.checkpoint is not None and not self.checkpoint.path and self.output is None:
+            raise ValueError("checkpoint.path: give a folder, or an [output] whose path the checkpoints sit beside")
+        return self
 
 
 def _non_finite(obj: Any, loc: tuple = ()) -> tuple | None:

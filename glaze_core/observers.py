@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from .model import StageParams
+from .statedict import plain_attributes
 
 
 class Observer:
@@ -14,6 +15,13 @@ class Observer:
     ``every`` (steps) is how often ``on_step`` runs. Observers may read device arrays
     back (they run between steps, outside any captured graph). ``on_end`` gets the
     run's summary dict and may add to it.
+
+    Checkpoints: ``state_dict()`` returns what the observer has gathered so far (default:
+    every attribute that is plain data — numbers, strings, NumPy arrays, lists/dicts of
+    them — such as recorded rows and running sums); a resumed run calls
+    ``on_resume(sim, data)`` instead of ``on_start`` and the step-0 ``on_step``: by default
+    ``on_start`` (which rebuilds what is derived from the scene) then ``load_state_dict``.
+    An observer keeping other values (an open file, an object) overrides these.
     """
 
     name: ClassVar[str] = ""
@@ -34,6 +42,20 @@ class Observer:
 
     def on_end(self, sim, summary: dict) -> None:  # noqa: B027
         """Called once after the last step."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """What the observer has gathered so far, as plain data (for a checkpoint)."""
+        return plain_attributes(self)
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        """Put back what :meth:`state_dict` returned."""
+        for k, v in data.items():
+            setattr(self, k, v)
+
+    def on_resume(self, sim, data: dict[str, Any]) -> None:
+        """Called instead of ``on_start`` (and the step-0 ``on_step``) when a run resumes from a checkpoint."""
+        self.on_start(sim)
+        self.load_state_dict(data)
 
     @classmethod
     def summary(cls) -> str:

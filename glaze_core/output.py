@@ -64,6 +64,17 @@ class HDF5Writer(Observer):
         for old in self.snap_dir.glob("step_*.h5"):  # ... then that run's snapshots go
             old.unlink()
 
+    def on_resume(self, sim, data: dict) -> None:
+        """Continue a checkpointed run: keep the snapshots up to its step, drop any written after it."""
+        self.steps = [s for s in data.get("steps", []) if s <= sim.step_index]
+        self.device = str(sim.device)
+        self.fields = list(self.params.fields) or list(sim.state.fields)
+        self.snap_dir.mkdir(parents=True, exist_ok=True)
+        self._write_index()
+        for old in self.snap_dir.glob("step_*.h5"):
+            if int(old.stem.split("_")[1]) > sim.step_index:
+                old.unlink()
+
     def on_step(self, sim, step: int) -> None:
         st = sim.state
         target = self.snap_dir / f"step_{step:06d}.h5"

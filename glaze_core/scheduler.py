@@ -19,7 +19,9 @@ class Simulation:
     ``step()`` advances by ``simulation.dt`` as ``substeps`` substeps; on CUDA with
     ``cuda_graph`` on (and timing off) the substep is captured once as a CUDA graph and
     replayed. With ``timing`` on, every stage is timed between device synchronisations.
-    Observers run after step 0 (the initial state) and then every ``every`` steps.
+    Observers run after step 0 (the initial state) and then every ``every`` steps. A run
+    restored from a checkpoint (``glaze_core.checkpoint.restore``) continues after the
+    checkpoint's step, its observers resumed with ``on_resume``.
     """
 
     def __init__(self, plan: Plan, extra_observers=()):
@@ -33,6 +35,7 @@ class Simulation:
         self.device = plan.context.device
         self.state = allocate(plan)
         self.step_index = 0
+        self.resume_states: dict[int, dict] | None = None  # set by glaze_core.checkpoint.restore
         self.health = FiniteCheck(self.state)
         self.health.raise_if_bad(f"of the initial state (scene builder {plan.builder.name!r})")
         self.stage_seconds: dict[str, list[float]] = {st.key: [] for st in self.stages}
@@ -91,12 +94,16 @@ class Simulation:
         check_every = self.config.simulation.check_every
         bar = Progress(total, self.dt, enabled=progress)
         t_start = time.perf_counter()
-        for ob in self.observers:
-            ob.on_start(self)
-        for ob in self.observers:
-            ob.on_step(self, 0)
+        if self.resume_states is None:
+            for ob in self.observers:
+                ob.on_start(self)
+            for ob in self.observers:
+                ob.on_step(self, 0)
+        else:  # resumed from a checkpoint after step self.step_index
+            for i, ob in enumerate(self.observers):
+                ob.on_resume(self, self.resume_states.get(i, {}))
         try:
-            for k in range(1, total + 1):
+            for k in range(self.step_index + 1, total + 1):
                 self.step()
                 if k % check_every == 0 or k == total:
                     self.check()

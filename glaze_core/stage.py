@@ -18,6 +18,14 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - optionally ``check(state)``: raise :class:`~glaze_core.errors.SimulationError` if the
   stage flagged a problem on the device (store overflow, solver failure); the scheduler
   calls it between steps, every ``simulation.check_every`` steps.
+- ``state_dict(state)`` / ``load_state_dict(data, state)``: what the stage carries from one
+  substep to the next beyond the state's fields, for exact checkpoints. The default saves
+  and restores every Warp array the stage owns (attributes, and arrays inside the helper
+  objects, dicts and lists it keeps; see ``glaze_core.statedict``): RNG counters, mass
+  accounts, solver warm starts. A stage that also keeps *host* values that change during
+  a run overrides both, adding its plain values (numbers, strings, NumPy arrays, lists or
+  dicts of them) to ``super().state_dict(state)`` and popping them before
+  ``super().load_state_dict``.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import warp as wp
 from .grid import Grid
 from .materials import Materials
 from .model import StageParams
+from .statedict import arrays_to_host, assign_arrays, owned_arrays
 
 
 @dataclass(frozen=True)
@@ -79,6 +88,14 @@ class Stage:
 
     def check(self, state) -> None:  # noqa: B027
         """Raise SimulationError for a problem the stage flagged on the device (between steps)."""
+
+    def state_dict(self, state) -> dict[str, Any]:
+        """Host copy of what the stage carries across substeps beyond ``state``'s fields (between steps)."""
+        return arrays_to_host(owned_arrays(self, state))
+
+    def load_state_dict(self, data: dict[str, Any], state) -> None:
+        """Put back what :meth:`state_dict` returned (after ``setup``, before the next step)."""
+        assign_arrays(owned_arrays(self, state), data, f"stage {self.key}")
 
     @classmethod
     def summary(cls) -> str:

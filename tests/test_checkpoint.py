@@ -1,0 +1,130 @@
+"""Checkpoint and resume: a run killed (SIGKILL) at random steps and resumed ends bitwise identical.
+
+Two tiny scenes cover the state beyond the fields: the branch (rain emitter's RNG counter
+and mass account, particle compaction, cell bins, the freeze ledger, the mass-ledger
+observer's rows) and the disc with particles (the Crank–Nicolson CG solver's vectors and
+its substep counter, the disc-error observer's rows).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from glaze_core.output import read_snapshots
+
+from .conftest import small_disc
+from .test_ice_validation import small_branch
+
+STEPS = 30
+
+# A run that kills itself with SIGKILL right after step KILL (its checkpoint, if that step
+# has one, is written first: the killer is the last observer), resuming first if asked.
+KILLER = textwrap.dedent("""
+    import os, signal, sys
+    from glaze_core.cli import _plan
+    from glaze_core.observers import Observer
+    from glaze_core.runner import resume, simulation_from_plan
+
+    class Kill(Observer):
+        name = "kill"
+        def on_step(self, sim, step):
+            if step == int(sys.argv[2]):
+                os.kill(os.getpid(), signal.SIGKILL)
+
+    p = _plan(sys.argv[1], {})
+    sim = resume(p, sys.argv[3]) if len(sys.argv) > 3 else simulation_from_plan(p)
+    sim.observers.append(Kill(None))
+    sim.run(progress=False)
+""")
+
+
+def scene_file(tmp_path, kind: str, out: str) -> str:
+    if kind == "branch":
+        doc = small_branch(steps=STEPS)
+        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": f"{out}/ledger.csv"}}]
+    else:
+        doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
+        doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": f"{out}/rmse.csv"}}]
+    doc["simulation"]["device"] = "cpu"
+    doc["output"] = {"path": f"{out}/run.h5", "every": 4}
+    doc["checkpoint"] = {"every": 4, "keep": 2}
+    path = tmp_path / f"{kind}_{out}.json"
+    path.write_text(json.dumps(doc))
+    return str(path)
+
+
+def datasets(path) -> dict:
+    """Every dataset of a checkpoint file and every group's ``data`` attribute (a stage's or observer's state)."""
+    out = {}
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            out[name] = obj[()]
+        elif "data" in obj.attrs:
+            out[name + "@data"] = obj.attrs["data"]
+
+    with h5py.File(path, "r") as f:
+        f.visititems(visit)
+    return out
+
+
+def killed(scene: str, step: int, cwd, resume_from: str | None = None) -> None:
+    args = [sys.executable, "-c", KILLER, scene, str(step), *([resume_from] if resume_from else [])]
+    proc = subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+
+
+@pytest.mark.parametrize("kind", ["branch", "disc"])
+def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
+    rng = np.random.default_rng(11 if kind == "branch" else 12)
+    k1 = int(rng.integers(4, STEPS // 2))  # a random step after the first checkpoint (4), then another
+    k2 = int(rng.integers(k1 + 5, STEPS - 1))
+    ref = scene_file(tmp_path, kind, "ref")
+    assert glaze_cli("run", ref, cwd=tmp_path).returncode == 0
+    scene = scene_file(tmp_path, kind, "cut")
+    killed(scene, k1, tmp_path)
+    (tmp_path / "cut/run.h5.ckpt/.ckpt_000099.h5.tmp-1").write_bytes(b"half a checkpoint")  # a kill mid-write
+    killed(scene, k2, tmp_path, resume_from="cut/run.h5")
+    res = glaze_cli("run", scene, "--resume", "cut/run.h5", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+
+    final = f"run.h5.ckpt/ckpt_{STEPS:06d}.h5"
+    a, b = datasets(tmp_path / "ref" / final), datasets(tmp_path / "cut" / final)
+    assert set(a) == set(b) and any(k.startswith("fields/") for k in a) and any(k.startswith("stages/") for k in a)
+    differ = [k for k in a if not np.array_equal(a[k], b[k]) and not k.endswith("hdf5@data")]
+    assert differ == []
+    (_, a), (_, b) = read_snapshots(tmp_path / "ref/run.h5"), read_snapshots(tmp_path / "cut/run.h5")
+    assert [s["step"] for s in a] == [s["step"] for s in b] == list(range(0, STEPS + 1, 4))
+    assert all(set(sa) == set(sb) and all(np.array_equal(sa[k], sb[k]) for k in sa) for sa, sb in zip(a, b))
+    csv = "ledger.csv" if kind == "branch" else "rmse.csv"
+    assert (tmp_path / "ref" / csv).read_text() == (tmp_path / "cut" / csv).read_text()
+    kept = sorted(p.name for p in (tmp_path / "cut/run.h5.ckpt").glob("ckpt_*.h5"))
+    assert kept == [f"ckpt_{STEPS - 2:06d}.h5", f"ckpt_{STEPS:06d}.h5"]  # keep = 2 (28 = 4·7, 30 the end)
+
+
+def test_resume_refuses_another_scene_another_version_and_no_checkpoint(tmp_path, glaze_cli):
+    scene = scene_file(tmp_path, "branch", "a")
+    doc = json.loads(open(scene).read())
+    doc["simulation"]["steps"] = 8
+    (tmp_path / "short.json").write_text(json.dumps(doc))
+    assert glaze_cli("run", "short.json", cwd=tmp_path).returncode == 0
+    doc["scene"]["params"]["T_air"] = 265.15
+    (tmp_path / "warmer.json").write_text(json.dumps(doc))
+    res = glaze_cli("run", "warmer.json", "--resume", "a/run.h5", cwd=tmp_path)
+    assert res.returncode == 2 and "another scene" in res.stderr and "differs in: scene" in res.stderr
+
+    with h5py.File(tmp_path / "a/run.h5.ckpt/ckpt_000008.h5", "r+") as f:
+        f.attrs["glaze_version"] = "0.0.1"
+    res = glaze_cli("run", scene, "--resume", "a/run.h5", cwd=tmp_path)
+    assert res.returncode == 2 and "written by glaze 0.0.1" in res.stderr
+
+    res = glaze_cli("run", scene, "--resume", "nowhere/run.h5", cwd=tmp_path)
+    assert res.returncode == 2 and "no complete checkpoint" in res.stderr
