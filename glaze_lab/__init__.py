@@ -1,4 +1,4 @@
-"""glaze_lab: the tools above the engine and its plugins — ``glaze bench`` and ``glaze study``.
+"""glaze_lab: the tools above the engine and its plugins — ``glaze bench``, ``glaze study``, ``glaze sweep``.
 
 The core knows nothing of this package: it is a plugin (entry point ``lab``) that adds its
 subcommands to the ``glaze`` command line through the ``glaze_commands`` hook.
@@ -16,7 +16,7 @@ from glaze_core import hookimpl
 
 @hookimpl
 def glaze_commands(app: typer.Typer) -> None:
-    """Add ``bench`` and ``study`` to the ``glaze`` command line."""
+    """Add ``bench``, ``study`` and ``sweep`` to the ``glaze`` command line."""
     from glaze_core.cli import user_errors
 
     @app.command()
@@ -58,3 +58,19 @@ def glaze_commands(app: typer.Typer) -> None:
         with user_errors():
             study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
                                max_grid=max_grid, max_particles=max_particles, resume=resume)
+
+    @app.command()
+    def sweep(sweep_file: Path = typer.Argument(..., help="sweep file (.toml/.json), see glaze_lab/sweep.py"),
+              scheduler: Optional[str] = typer.Option(None, help="address of an existing Dask scheduler "
+                                                                 "(tcp://HOST:8786); default: a LocalCluster"),
+              workers: Optional[int] = typer.Option(None, help="LocalCluster workers (default: one per GPU, "
+                                                               "else one per CPU core)"),
+              sequential: bool = typer.Option(False, "--sequential",
+                                              help="run the trials one after another, without Dask")) -> None:
+        """Run a scene many times with parameters varied (product, zip, random) on Dask; table, plots, Pareto."""
+        from . import sweep as sweep_mod
+
+        with user_errors():
+            rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential)
+        if any(r["status"] != "ok" for r in rows):
+            raise typer.Exit(1)
