@@ -61,13 +61,18 @@ def glaze_commands(app: typer.Typer) -> None:
                                                           "(default: on, off with --quick)"),
               max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
               max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
-              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
+              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved"),
+              workers: Optional[int] = typer.Option(None, help="run the problems (or matrix cells) in parallel on a "
+                                                               "Dask LocalCluster of N workers (one per GPU)"),
+              scheduler: Optional[str] = typer.Option(None, help="... or on the existing Dask cluster at this "
+                                                                 "address (tcp://HOST:8786)")) -> None:
         """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
         from . import study as study_mod
 
         with user_errors():
             study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
-                               max_grid=max_grid, max_particles=max_particles, resume=resume)
+                               max_grid=max_grid, max_particles=max_particles, resume=resume, workers=workers,
+                               scheduler=scheduler)
 
     @app.command()
     def sweep(sweep_file: Path = typer.Argument(..., help="sweep file (.toml/.json), see glaze_lab/sweep.py"),

@@ -43,6 +43,23 @@ def cuda_count() -> int:
         return 0
 
 
+def worker_device(device: str) -> str:
+    """The device a job on this Dask worker uses: ``cuda:<worker index mod GPUs>`` for CUDA, else ``device``.
+
+    The LocalCluster glaze starts names its workers 0, 1, ...: one per GPU, each on its own.
+    """
+    n = cuda_count() if device != "cpu" else 0
+    if n == 0 or device not in ("auto", "cuda") and not device.startswith("cuda"):
+        return device
+    try:
+        from distributed import get_worker
+
+        name = str(get_worker().name)
+    except ValueError:  # not on a worker (a sequential run)
+        return device
+    return f"cuda:{int(name) % n}" if name.isdigit() else device
+
+
 def default_workers(device: str) -> int:
     """One worker per GPU for a CUDA device (or ``auto`` with GPUs present), else one per CPU core."""
     import os

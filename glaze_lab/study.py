@@ -37,6 +37,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .cases import Cell, StabilityScene, Trial, collect
+from .engine import Job, run_jobs, worker_device
 
 def study_problems(registry=None) -> dict[str, Callable[[str, bool], list[Trial]]]:
     """``problem name -> trials(device, quick)`` of every plugin's ``glaze_study_problems``."""
@@ -207,27 +208,68 @@ def run_cell_isolated(cell: Cell, device: str, timeout_s: float) -> Cell:
 
 def run_extremes(device: str, quick: bool, isolate: bool, timeout_s: float = 600.0, log=print,
                  on_cell: Callable[[list[Cell]], None] | None = None, max_grid: int | None = None,
-                 max_particles: int | None = None, done: list[Cell] | None = None) -> list[Cell]:
+                 max_particles: int | None = None, done: list[Cell] | None = None, client=None) -> list[Cell]:
     """Every cell of the matrix in turn (``on_cell(cells_so_far)`` after each, e.g. to save partial results);
     cells beyond ``max_grid`` cells per axis or ``max_particles`` particles are left out (a CPU run); cells
-    in ``done`` (an earlier, interrupted run of the same matrix) are kept and not run again."""
+    in ``done`` (an earlier, interrupted run of the same matrix) are kept and not run again. With a Dask
+    ``client`` the cells run in parallel, each in its own process (``isolate`` is implied)."""
     cells = []
     previous = {(c.axis, c.value, c.scene): c for c in (done or [])}
+    order, todo = {}, []
     for c in extremes_cells(quick):
         if (max_grid is not None and c.params.get("n", 0) > max_grid) or \
                 (max_particles is not None and c.params.get("particles", 0) > max_particles):
             continue
         key = (c.axis, c.value, c.scene)
+        order[key] = len(order)
         if key in previous and previous[key].params == c.params and previous[key].status:
             cells.append(previous[key])
             continue
+        if client is not None:
+            todo.append(c)
+            continue
         c = run_cell_isolated(c, device, timeout_s) if isolate else run_cell(c, device)
-        ms = f"{c.ms_per_step:.2f} ms/step" if c.ms_per_step is not None else ""
-        log(f"  {c.axis:18s} {c.value:>8s} ({c.scene}): {c.status} {ms} {c.message[:140]}")
+        _log_cell(c, log)
         cells.append(c)
         if on_cell is not None:
             on_cell(cells)
+    if todo:  # on Dask: every cell in its own process, as many at once as there are workers
+        def finished(job: Job, res: dict) -> None:
+            c = Cell(**(res["cell"] if "cell" in res else job.payload["cell"]))
+            if "cell" not in res:
+                c.status, c.message = "failure", f"job: {res.get('error', '')}"[:600]
+            _log_cell(c, log)
+            cells.append(c)
+            cells.sort(key=lambda x: order.get((x.axis, x.value, x.scene), len(order)))
+            if on_cell is not None:
+                on_cell(cells)
+
+        run_jobs(client, _cell_job, [Job(f"cell-{order[(c.axis, c.value, c.scene)]:03d}",
+                                         {"cell": dict(c.__dict__), "device": device,
+                                          "timeout_s": timeout_s}) for c in todo], finished, log=log)
     return cells
+
+
+def _log_cell(c: Cell, log) -> None:
+    ms = f"{c.ms_per_step:.2f} ms/step" if c.ms_per_step is not None else ""
+    log(f"  {c.axis:18s} {c.value:>8s} ({c.scene}): {c.status} {ms} {c.message[:140]}")
+
+
+def _cell_job(payload: dict) -> dict:
+    """A matrix cell as a Dask job (glaze_lab.engine): in its own process, on this worker's device."""
+    c = run_cell_isolated(Cell(**payload["cell"]), worker_device(payload["device"]), payload["timeout_s"])
+    return {"status": "ok", "cell": c.__dict__}
+
+
+def _problem_job(payload: dict) -> dict:
+    """A study problem as a Dask job: all its trials, on this worker's device."""
+    try:
+        ts = study_problems()[payload["name"]](worker_device(payload["device"]), payload["quick"])
+    except Exception as exc:  # the problem could not be set up: reported as its one failed trial
+        t = Trial(payload["name"], "setup", "-")
+        t.fail(exc)
+        ts = [t]
+    return {"status": "ok", "trials": [dict(t.__dict__) for t in ts]}
 
 
 def extremes_markdown(cells: list[Cell], header: str) -> str:
@@ -280,8 +322,14 @@ def _f(v, spec=".4g"):
 
 def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems: tuple[str, ...] | None = None,
               extremes: bool = False, isolate: bool | None = None, log=print, command: str = "",
-              max_grid: int | None = None, max_particles: int | None = None, resume: bool = False) -> dict:
-    """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs."""
+              max_grid: int | None = None, max_particles: int | None = None, resume: bool = False,
+              client=None) -> dict:
+    """Run the sweeps (or, with ``extremes``, the stability matrix) and write JSON, Markdown and PNGs.
+
+    With a Dask ``client`` (``glaze study --workers N`` or ``--scheduler``) the problems, or the
+    matrix cells, run in parallel on its workers (glaze_lab.engine); timings taken while jobs
+    share a device include that contention: one worker per GPU keeps them apart.
+    """
     from glaze_lab.bench import clean_json, device_info
     from glaze_core.devices import resolve_device
     from glaze_core.errors import GlazeError
@@ -318,7 +366,7 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
             except (ValueError, TypeError) as exc:
                 log(f"  not resuming ({exc})")
         cells = run_extremes(str(dev), quick, iso, log=log, on_cell=save, max_grid=max_grid,
-                             max_particles=max_particles, done=done)
+                             max_particles=max_particles, done=done, client=client)
         md = save(cells)
         log(f"wrote {out_dir / 'extremes.json'} and {out_dir / 'extremes.md'}")
         log(md.split("\n")[2])
@@ -329,11 +377,19 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
     if bad:
         raise GlazeError(f"--problems: unknown problem(s) {', '.join(bad)}; available: {', '.join(available)}")
     trials: list[Trial] = []
+    ran: dict[str, list[Trial]] = {}
+    if client is not None:  # every problem as a job on the cluster; reported below in the usual order
+        def finished(job: Job, res: dict) -> None:
+            ran[job.payload["name"]] = [Trial(**d) for d in res.get("trials", [])] or \
+                [Trial(job.payload["name"], "setup", "-", status="failure", message=f"job: {res.get('error')}")]
+
+        run_jobs(client, _problem_job, [Job(f"problem-{n}", {"name": n, "device": str(dev), "quick": quick})
+                                        for n in names], finished, log=log)
     for name in names:
         log(f"  {name} ...")
         t0 = time.perf_counter()
         try:
-            ts = available[name](str(dev), quick)
+            ts = ran[name] if name in ran else available[name](str(dev), quick)
         except Exception as exc:  # the problem itself could not be set up (a missing stage...)
             t = Trial(name, "setup", "-")
             t.fail(exc)
@@ -357,9 +413,16 @@ def run_study(out_dir: Path, device: str = "auto", quick: bool = False, problems
 
 def cli_main(out: Path, quick: bool = False, device: str = "auto", problems: str | None = None,
              extremes: bool = False, isolate: bool | None = None, log=print, command: str | None = None,
-             max_grid: int | None = None, max_particles: int | None = None, resume: bool = False) -> dict:
+             max_grid: int | None = None, max_particles: int | None = None, resume: bool = False,
+             workers: int | None = None, scheduler: str | None = None) -> dict:
     names = tuple(p for p in problems.replace(" ", "").split(",") if p) if problems else None
     if command is None:
         command = "glaze " + " ".join(sys.argv[1:]) if len(sys.argv) > 1 and sys.argv[1] == "study" else ""
-    return run_study(out, device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
-                     command=command, max_grid=max_grid, max_particles=max_particles, resume=resume)
+    kw = dict(device=device, quick=quick, problems=names, extremes=extremes, isolate=isolate, log=log,
+              command=command, max_grid=max_grid, max_particles=max_particles, resume=resume)
+    if not scheduler and (workers or 1) <= 1:
+        return run_study(out, **kw)
+    from .engine import dask_client
+
+    with dask_client(scheduler, workers, device, log=log) as client:
+        return run_study(out, **kw, client=client)

@@ -58,7 +58,7 @@ from glaze_core.config import parse_document, pydantic_problems, read_document, 
 from glaze_core.errors import ConfigError
 from glaze_core.model import StrictModel
 
-from .engine import Job, cuda_count, dask_client, run_jobs
+from .engine import Job, cuda_count, dask_client, run_jobs, worker_device
 
 Scalar = float | int | str | bool
 
@@ -311,11 +311,8 @@ def run_trial(spec: dict) -> dict:
     (folder / "worker.pid").write_text(str(os.getpid()))
     _write_json(folder / "scene.json", spec["document"])
     args = [sys.executable, "-m", "glaze_core.cli", "run", "scene.json", "--json", "--output", "run.h5"]
-    if spec.get("device") in ("cuda", "auto") and cuda_count() > 0:
-        from distributed import get_worker
-
-        name = get_worker().name
-        args += ["--device", f"cuda:{int(name) % cuda_count() if str(name).isdigit() else 0}"]
+    if spec.get("device") != "cpu" and cuda_count() > 0:
+        args += ["--device", worker_device("cuda")]
     if spec.get("checkpoint_every"):
         args += ["--checkpoint-every", str(spec["checkpoint_every"])]
         if any((folder / "run.h5.ckpt").glob("ckpt_*.h5")):

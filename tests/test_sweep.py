@@ -130,3 +130,13 @@ def test_bad_sweep_file_exits_2(tmp_path, glaze_cli):
     res = glaze_cli("sweep", str(path))
     assert res.returncode == 2 and "steps: Input should be greater than or equal to 0" in res.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_extremes_cells_run_in_parallel_on_the_cluster(client):
+    """glaze study on the same engine: matrix cells as Dask jobs, each in its own process, in matrix order."""
+    from glaze_lab import study
+
+    cells = study.run_extremes("cpu", quick=True, isolate=True, max_grid=8, client=client, log=lambda *_: None)
+    assert [(c.scene, c.axis, c.value) for c in cells] == [("glaze", "grid [n³] (glaze)", "8"),
+                                                           ("flip_cube", "grid [n³]", "8")]
+    assert [c.status for c in cells] == ["completed", "completed"] and all(c.steps_done == c.steps for c in cells)
