@@ -207,10 +207,10 @@ def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect:
     must be creatable and writable; a folder must not be a file.
     """
     if kind == "file":
-        if suffixes and path.suffix.lower() not in suffixes:
-            return f"{str(path)!r} must end in {' or '.join(suffixes)}"
         if path.is_dir():
             return f"{str(path)!r} is a directory"
+        if suffixes and path.suffix.lower() not in suffixes:
+            return f"{str(path)!r} must end in {' or '.join(suffixes)}"
         if os.path.lexists(path) and not path.is_file():
             return f"{str(path)!r} exists and is not a regular file"
     elif os.path.lexists(path) and not path.is_dir():

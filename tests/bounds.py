@@ -1,0 +1,54 @@
+"""Schema walk for the bounds test: every number bounded with a unit, every list bounded."""
+
+from __future__ import annotations
+
+import re
+
+from glaze_core.config import SceneConfig
+
+UNIT = re.compile(r"\[[^\]]+\]")
+
+
+def _walk(schema: dict, defs: dict, path: str, out: list, desc: str | None = None) -> None:
+    if "$ref" in schema:
+        _walk(defs[schema["$ref"].split("/")[-1]], defs, path, out, schema.get("description", desc))
+        return
+    desc = schema.get("description", desc)
+    for key in ("anyOf", "oneOf", "allOf"):
+        for sub in schema.get(key, []):
+            _walk(sub, defs, path, out, desc)
+    kind = schema.get("type")
+    if kind == "object":
+        for key, sub in schema.get("properties", {}).items():
+            _walk(sub, defs, f"{path}.{key}", out)
+    elif kind == "array":
+        if "prefixItems" in schema:
+            for i, sub in enumerate(schema["prefixItems"]):
+                _walk(sub, defs, f"{path}[{i}]", out, desc)
+        else:
+            if "maxItems" not in schema:
+                out.append(f"{path}: a list without a maximum length")
+            if "items" in schema:
+                _walk(schema["items"], defs, f"{path}[]", out, desc)
+    elif kind in ("number", "integer"):
+        if not ({"minimum", "exclusiveMinimum"} & set(schema) and {"maximum", "exclusiveMaximum"} & set(schema)):
+            out.append(f"{path}: a {kind} without both bounds")
+        if not desc or not UNIT.search(desc):
+            out.append(f"{path}: no [unit] in its description {desc!r}")
+    elif kind == "string" and not {"maxLength", "enum", "const", "pattern"} & set(schema):
+        out.append(f"{path}: a string without a maximum length")
+
+
+def unbounded(registry) -> list[str]:
+    """Every unbounded number, list or string of the scene model and every built-in plugin's model."""
+    models = {"scene": SceneConfig}
+    models.update({f"stage {s}/{n}": c.Params for (s, n), c in registry.stages.items()})
+    models.update({f"builder {n}": c.Params for n, c in registry.builders.items()})
+    models.update({f"observer {n}": c.Params for n, c in registry.observers.items()})
+    out = []
+    for name, model in models.items():
+        schema = model.model_json_schema()
+        found: list = []
+        _walk(schema, schema.get("$defs", {}), "", found)
+        out.extend(f"{name}: {p}" for p in found)
+    return out
