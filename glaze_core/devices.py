@@ -15,12 +15,11 @@ def resolve_device(name: str) -> wp.context.Device:
     if name == "auto":
         return wp.get_device("cuda:0" if wp.is_cuda_available() else "cpu")
     if name.startswith("cuda") and not wp.is_cuda_available():
-        raise GlazeError(f"simulation.device: {name!r} requested but no CUDA device is available "
-                         "(use 'cpu' or 'auto')")
+        raise GlazeError(f"{name!r} requested but no CUDA device is available (use 'cpu' or 'auto')")
     try:
         return wp.get_device(name)
     except (RuntimeError, ValueError) as exc:
-        raise GlazeError(f"simulation.device: {name!r}: {exc}") from None
+        raise GlazeError(f"{name!r}: {exc}") from None
 
 
 def quiet_warp() -> None:

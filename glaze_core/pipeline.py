@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
 from .devices import free_memory, resolve_device
-from .errors import ConfigError
+from .errors import ConfigError, GlazeError
 from .output import check_output_index, check_target
 from .grid import Grid
 from .observers import Observer
@@ -84,7 +84,10 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
     reg = registry or default_registry()
     base = Path(base_dir) if base_dir else Path.cwd()
     problems: list[tuple[str, str]] = []
-    device = resolve_device(config.simulation.device)
+    try:
+        device = resolve_device(config.simulation.device)
+    except GlazeError as exc:
+        raise ConfigError(source, [("simulation.device", str(exc))]) from None
     grid = Grid(config.grid.shape, config.grid.cell_size, config.grid.origin)
     ctx = StageContext(grid=grid, device=device, dt=config.simulation.dt / config.simulation.substeps,
                        capacity=config.particles.capacity, particle_radius=config.particles.radius,

@@ -124,25 +124,27 @@ def mesh_estimate(V: np.ndarray, F: np.ndarray, spacing: float, fill: bool) -> i
 
 
 def merge_close(p: np.ndarray, tol: float) -> np.ndarray:
-    """Drop points closer than tol to an earlier kept point (grid hashing; host, once)."""
+    """Drop points closer than tol to an earlier kept point (host, once).
+
+    The close pairs come from a k-d tree; the sequential rule is then settled in rounds:
+    a point with a kept earlier neighbour goes, one whose earlier neighbours have all gone
+    stays (each round settles at least the first open point, so the result is the
+    sequential one)."""
     if len(p) == 0:
         return p
-    keys = np.floor(p / tol).astype(np.int64)
-    seen: dict[tuple, list[int]] = {}
-    keep = []
-    for i, k in enumerate(map(tuple, keys)):
-        ok = True
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
-                    for j in seen.get((k[0] + dx, k[1] + dy, k[2] + dz), ()):
-                        if np.sum((p[i] - p[j]) ** 2) < tol * tol:
-                            ok = False
-                            break
-        if ok:
-            seen.setdefault(k, []).append(i)
-            keep.append(i)
-    return p[keep]
+    from scipy.spatial import cKDTree
+
+    pairs = np.sort(cKDTree(p).query_pairs(tol, output_type="ndarray"), axis=1).reshape(-1, 2)
+    pairs = pairs[np.sum((p[pairs[:, 0]] - p[pairs[:, 1]]) ** 2, axis=1) < tol * tol]
+    earlier, later = pairs[:, 0], pairs[:, 1]
+    state = np.full(len(p), -1, dtype=np.int8)  # -1 open, 0 gone, 1 kept
+    while (state < 0).any():
+        kept_before = np.bincount(later[state[earlier] == 1], minlength=len(p)) > 0
+        open_before = np.bincount(later[state[earlier] < 0], minlength=len(p)) > 0
+        undecided = state < 0
+        state[undecided & kept_before] = 0
+        state[undecided & ~kept_before & ~open_before] = 1
+    return p[state == 1]
 
 
 def read_obj(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,114 @@
+"""Property-based fuzzing of every shipped scene: mutants (a value replaced by a hostile one
+or scaled, a key removed or added, a value nested deep) go through ``glaze validate`` in-process.
+Each must either pass or be refused the way bad input is promised to be (exit 2, error
+lines naming the file, no traceback, no raw control characters), and an earlier run's
+output beside it stays byte-identical. Validation only: nothing is simulated."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from glaze_core.config import read_document
+from glaze_core.plugins import default_registry
+
+from .bad_inputs import CONTROL, Previous, invoke, make_template
+
+SCENES = {name: read_document(path) for name, path in sorted(default_registry().scenes.items())}
+
+HOSTILE_TEXT = ["[/x]", "[bold red]X", "\u001b[2J", "a\nerror: forged", "\u202e", "../../etc/passwd", "", " ",
+                "~/x.h5", "/", ".", "nan", "1e308", "\x00"]
+HOSTILE_NUMBERS = [0, -1, 1, 2**31, 2**63, -(2**63), 0.0, -0.0, 1e-320, -1e-320, 1e308, -1e308, math.nan,
+                   math.inf, -math.inf, 0.5, 3.0e4, 1e-7]
+
+leaf = st.one_of(
+    st.sampled_from(HOSTILE_NUMBERS),
+    st.sampled_from(HOSTILE_TEXT),
+    st.text(max_size=8),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.booleans(),
+    st.none(),
+)
+value = st.recursive(leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                   st.dictionaries(st.text(max_size=6), inner, max_size=3)),
+                     max_leaves=6)
+
+
+def _paths(node, prefix=()):
+    """Every (container path, key) in a document, containers included."""
+    out = []
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for k, v in items:
+        out.append((prefix, k))
+        out.extend(_paths(v, prefix + (k,)))
+    return out
+
+
+def _at(doc, path):
+    for k in path:
+        doc = doc[k]
+    return doc
+
+
+@st.composite
+def mutants(draw):
+    name = draw(st.sampled_from(sorted(SCENES)))
+    doc = copy.deepcopy(SCENES[name])
+    for _ in range(draw(st.integers(1, 3))):
+        paths = _paths(doc)
+        if not paths:
+            break
+        where, key = draw(st.sampled_from(paths))
+        parent = _at(doc, where)
+        op = draw(st.sampled_from(["replace", "replace", "scale", "scale", "delete", "add", "nest"]))
+        if op == "scale" and isinstance(parent[key], int | float) and not isinstance(parent[key], bool):
+            parent[key] = parent[key] * draw(st.sampled_from([-1, 0, 1e-3, 0.5, 2, 10, 1e3, 1e6]))
+        elif op in ("replace", "scale"):
+            parent[key] = draw(value)
+        elif op == "delete":
+            del parent[key]
+        elif op == "add" and isinstance(parent, dict):
+            parent[draw(st.sampled_from(HOSTILE_TEXT) | st.text(max_size=6))] = draw(value)
+        elif op == "nest":
+            inner = parent[key]
+            for _ in range(draw(st.integers(1, 80))):
+                inner = [inner]
+            parent[key] = inner
+    return name, doc
+
+
+@pytest.fixture(scope="module")
+def previous(tmp_path_factory):
+    root = tmp_path_factory.mktemp("fuzz")
+    return Previous(root / "out", lambda: make_template(tmp_path_factory.mktemp("template")))
+
+
+EXAMPLES = int(os.environ.get("GLAZE_FUZZ_EXAMPLES", "300"))  # CI: 300 (about 10 s on one CPU core)
+
+
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow])
+@given(case=mutants())
+def test_mutants_of_shipped_scenes_are_accepted_or_refused_cleanly(case, previous, tmp_path_factory):
+    name, doc = case
+    if isinstance(doc.get("output"), dict):
+        doc["output"]["path"] = str(previous.index)  # a mutant that validates would replace this run
+    path = tmp_path_factory.getbasetemp() / f"mutant_{name}.json"
+    path.write_text(json.dumps(doc))
+    result = invoke("validate", path)
+    event(f"exit {result.exit_code}")
+    out = result.output
+    assert result.exit_code in (0, 2), out
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in out and not CONTROL.search(out), repr(out)
+    if result.exit_code == 2:
+        errors = [line for line in out.splitlines() if line.startswith("error: ")]
+        assert errors and all(line.startswith(f"error: {path}: ") for line in errors), out
+    assert previous.intact()
