@@ -278,7 +278,7 @@ def test_viscosity_decays_a_shear_mode_at_the_viscous_rate(device, viscosity):
 def test_builder_errors_and_2d_layer():
     bad = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.01, steps=1, device="cpu", drops=[(0.5, 0.02, 0.005)],
                         capacity=4)
-    with pytest.raises(ValueError, match=r"drops\[0\]"):
+    with pytest.raises(ConfigError, match=r"scene.params.drops\[0\]"):
         simulate(bad)
     thin = flip_document(shape=(8, 8, 1), cell_size=H, dt=0.01, steps=1, device="cpu",
                          liquid=[((0, 0, 0.002), (0.04, 0.04, 0.003))])  # z extent inside the layer only
