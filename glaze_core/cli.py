@@ -67,11 +67,12 @@ def _plan(scene: Optional[str], overrides: dict):
 
 
 @app.command()
-def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.json) or shipped scene name; "
-                                                          "default: the built-in default scene"),
+def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (glaze scenes) or scene file "
+                                                          "(.toml/.json); default: the shipped 'default'"),
         steps: Optional[int] = typer.Option(None, help="override simulation.steps"),
         device: Optional[str] = typer.Option(None, help="override simulation.device (auto, cpu, cuda:0)"),
-        output: Optional[str] = typer.Option(None, help="override output.path"),
+        output: Optional[str] = typer.Option(None, help="override output.path (.h5); its folder holds the "
+                                                                "whole run"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
         as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON")) -> None:
     """Run a scene and write its output."""
@@ -82,7 +83,11 @@ def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.jso
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output})
         sim = simulation_from_plan(p)
-        summary = sim.run()
+        try:
+            summary = sim.run()
+        except KeyboardInterrupt:
+            err.print(Text(f"interrupted at step {sim.step_index}; the snapshots written so far are kept"))
+            raise typer.Exit(130) from None
     if as_json:
         out.print_json(json.dumps(summary, default=str))
         return
