@@ -17,6 +17,9 @@ class Observer:
     """
 
     name: ClassVar[str] = ""
+    #: also called after the last step when that step is not a multiple of ``every``
+    #: (writers: the final state is always saved)
+    final: ClassVar[bool] = False
     Params: ClassVar[type[StageParams]] = StageParams
 
     def __init__(self, params: StageParams):
@@ -30,7 +33,8 @@ class Observer:
         """Called once before the first step."""
 
     def on_step(self, sim, step: int) -> None:  # noqa: B027
-        """Called after steps that are multiples of ``every`` (and after step 0 = the initial state)."""
+        """Called after steps that are multiples of ``every`` (and after step 0 = the initial state,
+        and after the last step when ``final`` is set)."""
 
     def on_end(self, sim, summary: dict) -> None:  # noqa: B027
         """Called once after the last step."""

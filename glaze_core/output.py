@@ -45,6 +45,7 @@ class HDF5Writer(Observer):
 
     name = "hdf5"
     Params = HDF5WriterParams
+    final = True
 
     def __init__(self, params: HDF5WriterParams, config_json: str = "{}", version: str = ""):
         super().__init__(params)
@@ -58,6 +59,9 @@ class HDF5Writer(Observer):
     def on_start(self, sim) -> None:
         self.device = str(sim.device)
         self.fields = list(self.params.fields) or list(sim.state.fields)
+        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
+            if sim.state.has(name) and name not in self.fields:
+                self.fields.append(name)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.snap_dir.mkdir(exist_ok=True)
         self._write_index()  # the new (empty) index replaces any earlier run's first ...

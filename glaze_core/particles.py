@@ -24,6 +24,13 @@ particle was marked (a device flag), so a step without removals costs one flag p
 one scan. Stage-private per-particle scratch arrays are *not* moved: keep per-particle
 data that must survive a step in declared fields.
 
+Persistent ids: every pipeline with particles holds the core fields ``particle_id``
+(int32, one per slot) and ``particle_next_id`` (int32, shape (1,)). A scene builder's
+``State.set_particles`` numbers the initial particles ``0..n-1``; a stage that appends
+particles (emission) calls :func:`assign_new_ids` with the count before it appended, which
+numbers the new slots on the device from ``particle_next_id``. Compaction moves ids with
+every other particle field, so an id names one particle for the whole run.
+
 Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` hook; the
 ``glaze_flip`` plugin does) — each shape (1,):
 
@@ -112,6 +119,34 @@ def reset_keep(keep: wp.array(dtype=wp.int32), any_removed: wp.array(dtype=wp.in
     keep[i] = 1
     if i == 0:
         any_removed[0] = 0
+
+
+@wp.kernel
+def number_new_particles(ids: wp.array(dtype=wp.int32), next_id: wp.array(dtype=wp.int32),
+                         old: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if i >= old[0] and i < count[0]:
+        ids[i] = next_id[0] + (i - old[0])
+
+
+@wp.kernel
+def advance_next_id(next_id: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32),
+                    count: wp.array(dtype=wp.int32)):
+    next_id[0] = next_id[0] + wp.max(count[0] - old[0], 0)
+
+
+def assign_new_ids(state, old_count: wp.array) -> None:
+    """Give the particles in slots ``[old_count[0], particle_count[0])`` fresh persistent ids.
+
+    ``old_count`` (int32, shape (1,), on the device) is the live count before the stage
+    appended particles. Warp launches only (capturable); a no-op when ids are not held.
+    """
+    if not state.has("particle_id") or state.capacity == 0:
+        return
+    dev = state.device
+    wp.launch(number_new_particles, dim=state.capacity,
+              inputs=[state.particle_id, state.particle_next_id, old_count, state.particle_count], device=dev)
+    wp.launch(advance_next_id, dim=1, inputs=[state.particle_next_id, old_count, state.particle_count], device=dev)
 
 
 class ParticleCompactor:

@@ -134,6 +134,8 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
                                                    f"and not the scene builder {builder.name!r} writes"))
         written.update(st.writes)
         needed.extend((*st.reads, *st.writes))
+    if "particle_x" in needed:  # every pipeline with particles carries their persistent ids
+        needed.extend(("particle_id", "particle_next_id"))
     fields = list(dict.fromkeys(n for n in needed if n in reg.fields))
     if config.output is not None:
         for j, name in enumerate(config.output.fields):

@@ -19,7 +19,8 @@ class Simulation:
     ``step()`` advances by ``simulation.dt`` as ``substeps`` substeps; on CUDA with
     ``cuda_graph`` on (and timing off) the substep is captured once as a CUDA graph and
     replayed. With ``timing`` on, every stage is timed between device synchronisations.
-    Observers run after step 0 (the initial state) and then every ``every`` steps.
+    Observers run after step 0 (the initial state) and then every ``every`` steps; those
+    marked ``final`` (the HDF5 writer) also after the last step.
     """
 
     def __init__(self, plan: Plan, extra_observers=()):
@@ -104,6 +105,9 @@ class Simulation:
                     if self.step_index % ob.every == 0:
                         ob.on_step(self, self.step_index)
                 bar.update(k)
+            for ob in self.observers:
+                if ob.final and self.step_index % ob.every != 0:
+                    ob.on_step(self, self.step_index)  # the last state, off the observer's period
         finally:
             bar.close()
         wp.synchronize_device(self.device)

@@ -37,7 +37,7 @@ class State:
             shape = spec.shape(grid.shape, capacity)
             arr = wp.zeros(shape, dtype=spec.dtype, device=device)
             if spec.fill != 0.0:
-                arr.fill_(spec.fill)
+                arr.fill_(int(spec.fill) if spec.dtype in (wp.int32, wp.uint8) else spec.fill)
             self.fields[name] = arr
 
     def __getattr__(self, name: str) -> wp.array:
@@ -54,7 +54,9 @@ class State:
         """Host helper for scene builders: put ``n`` particles in slots ``[0, n)``.
 
         Every keyword is a particle field name with an array of length ``n``; fields
-        not given keep their fill value. Raises if ``n`` exceeds the capacity.
+        not given keep their fill value. Raises if ``n`` exceeds the capacity. When the
+        pipeline holds ``particle_id`` and none is given, the particles get ids ``0..n-1``
+        and ``particle_next_id`` becomes ``n``.
         """
         lengths = {len(a) for a in arrays.values()}
         if len(lengths) > 1:
@@ -70,6 +72,9 @@ class State:
             host[:n] = np.asarray(values).reshape(host[:n].shape)
             arr.assign(host)
         self.particle_count.assign(np.array([n], dtype=np.int32))
+        if "particle_id" in self.fields and "particle_id" not in arrays:  # ids 0..n-1, the next one n
+            self.set_field("particle_id", np.concatenate([np.arange(n), np.full(self.capacity - n, -1)]))
+            self.set_field("particle_next_id", np.array([n]))
 
     def set_field(self, name: str, values: np.ndarray) -> None:
         """Host helper for scene builders: copy a whole field (shape of the field)."""

@@ -46,6 +46,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.errors import SimulationError
+from glaze_core.particles import assign_new_ids
 from glaze_core.phases import SUPERCOOLED, WATER
 
 from .common import T_MELT, from_scene
@@ -304,7 +305,7 @@ class MarshallPalmerRain(Stage):
         self.old_count = wp.zeros(1, dtype=wp.int32, device=dev)
         # every other particle field (APIC matrices, cooling integrals, ...) is reset to its fill
         # value in the new slots: a slot freed by compaction may hold a removed particle's data
-        mine = set(self.writes)
+        mine = {*self.writes, "particle_id"}  # ids: numbered by assign_new_ids in step()
         self.resets = []
         for name, arr in state.fields.items():
             spec = state.specs[name]
@@ -339,6 +340,7 @@ class MarshallPalmerRain(Stage):
         for arr, value in self.resets:
             wp.launch(reset_new_slots, dim=state.capacity, inputs=[arr, self.old_count, state.particle_count, value],
                       device=dev)
+        assign_new_ids(state, self.old_count)
 
     def check(self, state=None) -> None:
         """Raise if the particle store overflowed and ``on_overflow = "error"`` (host; between steps)."""
