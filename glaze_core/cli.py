@@ -36,12 +36,14 @@ def user_errors():
         raise typer.Exit(2) from None
 
 
-def _plan(scene: Optional[str], overrides: dict):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
     from .runner import resolve_scene_path
 
     reg = default_registry()
     path = resolve_scene_path(scene, reg)
     doc = read_document(path)
+    if skip_observers and isinstance(doc.get("observers"), list):
+        doc["observers"] = [o for o in doc["observers"] if not (isinstance(o, dict) and o.get("name") in skip_observers)]
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
@@ -58,6 +60,9 @@ def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.jso
         device: Optional[str] = typer.Option(None, help="override simulation.device (auto, cpu, cuda:0)"),
         output: Optional[str] = typer.Option(None, help="override output.path"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
+        skip: list[str] = typer.Option([], "--skip-observer",
+                                       help="leave out the scene's observers of this name (repeatable; e.g. "
+                                            "surface: no meshes, no rendered still)"),
         as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON")) -> None:
     """Run a scene and write its output."""
     from .runner import simulation_from_plan
@@ -65,7 +70,7 @@ def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.jso
     with user_errors():
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
-                          ("output", "path"): output})
+                          ("output", "path"): output}, skip_observers=skip)
         sim = simulation_from_plan(p)
         summary = sim.run()
     if as_json:

@@ -1,0 +1,144 @@
+"""``glaze mesh``, ``glaze export`` and ``glaze render`` over a run's saved snapshots."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from glaze_core.errors import GlazeError
+
+from .meshing import Frame, load_meshed, particle_radius_of, run_paths
+from .writers import combined, write_obj, write_ply_mesh, write_ply_particles
+
+FORMATS = ("usd", "vtkhdf", "ply", "obj")
+
+
+def parse_frames(text: str | None) -> list[int] | None:
+    """``"0,1500,last"`` -> steps (``last`` is resolved by the caller), ``None`` = every frame."""
+    if not text:
+        return None
+    out = []
+    for tok in text.split(","):
+        tok = tok.strip()
+        if tok == "last":
+            out.append(-1)
+            continue
+        try:
+            out.append(int(tok))
+        except ValueError:
+            raise GlazeError(f"--frames: {tok!r} is not a step number (give e.g. 0,1500,last)") from None
+    return out
+
+
+def _resolve_last(run: Path, frames: list[int] | None) -> list[int] | None:
+    if frames is None or -1 not in frames:
+        return frames
+    import h5py
+
+    from .meshing import read_run
+
+    read_run(run, [])  # checks the file
+    with h5py.File(run, "r") as f:
+        last = int(f["steps"][()][-1])
+    return [last if s == -1 else s for s in frames]
+
+
+def default_out(run: Path, suffix: str) -> Path:
+    return run.with_name(run.stem + suffix)
+
+
+def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | None = None, device: str = "cpu",
+               log=print) -> Path:
+    """Write a run's particles and surfaces in one format (``usd``, ``vtkhdf``, ``ply``, ``obj``)."""
+    if to not in FORMATS:
+        raise GlazeError(f"--to: unknown format {to!r}; choose one of {', '.join(FORMATS)}")
+    config, fr = load_meshed(run, _resolve_last(run, frames), device=device, log=log)
+    r = particle_radius_of(config)
+    if to == "usd":
+        from .usd import validation_errors, write_usd
+
+        path = write_usd(out or default_out(run, ".usdc"), fr, r)
+        errors = validation_errors(path)
+        if errors:
+            raise GlazeError(f"{path}: USD validation failed: " + "; ".join(errors))
+        log(f"wrote {path} ({len(fr)} frames; USD validation: no errors)")
+        return path
+    if to == "vtkhdf":
+        from .vtkhdf import write_vtkhdf
+
+        path = write_vtkhdf(out or default_out(run, ".vtkhdf"), fr)
+        log(f"wrote {path} ({len(fr)} time steps)")
+        return path
+    folder = out or default_out(run, f"_{to}")
+    for f in fr:
+        if to == "ply":
+            V, F, P = combined(f.surfaces)
+            write_ply_mesh(folder / f"surfaces_{f.step:06d}.ply", V, F, P)
+            write_ply_particles(folder / f"particles_{f.step:06d}.ply", f)
+        else:
+            write_obj(folder / f"surfaces_{f.step:06d}.obj", f.surfaces, f"step {f.step}, t = {f.time} s")
+    log(f"wrote {len(fr)} frames to {folder}/")
+    return folder
+
+
+def mesh_run(run: Path, device: str = "cpu", log=print) -> Path:
+    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass."""
+    t0 = time.perf_counter()
+    _, fr = load_meshed(run, None, device=device, remesh=True, log=None)
+    for f in fr:
+        parts = [f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ (particles' {s.target_volume:.4g} m³)"
+                 for k, s in f.surfaces.items() if s.particles]
+        log(f"step {f.step}: " + ("; ".join(parts) or "no particles"))
+    path = run_paths(run)[1]
+    log(f"wrote {path} ({len(fr)} frames, {time.perf_counter() - t0:.2f} s)")
+    return path
+
+
+def render_run(run: Path, out: Path | None = None, frames: list[int] | None = None, width: int = 640,
+               height: int = 400, spp: int = 64, gif: bool = True, device: str = "auto", variant: str | None = None,
+               eye=None, target=None, log=print) -> list[Path]:
+    """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame."""
+    from .render import Camera, choose_variant, frame_camera, render_frame, write_animation, write_png
+
+    config, fr = load_meshed(run, _resolve_last(run, frames), device=mesh_device(device), log=log)
+    fr = [f for f in fr if any(len(s.faces) for s in f.surfaces.values())]
+    if not fr:
+        raise GlazeError(f"{run}: no frame has a surface to render")
+    variant = variant or choose_variant(device)
+    lo, hi = _union_bounds(fr)
+    if eye is not None:
+        cam = Camera(np.asarray(eye, float), np.asarray(target, float) if target is not None else 0.5 * (lo + hi),
+                     np.array([0.0, 1.0, 0.0]), 30.0)
+    else:
+        cam = frame_camera(lo, hi, width, height)
+    folder = out or default_out(run, "_render")
+    paths, images = [], []
+    for f in fr:
+        t0 = time.perf_counter()
+        img = render_frame(f.surfaces, width=width, height=height, spp=spp, camera=cam, variant=variant)
+        paths.append(write_png(folder / f"render_{f.step:06d}.png", img))
+        images.append(img)
+        log(f"rendered step {f.step} ({variant}, {width}×{height}, {spp} spp) in {time.perf_counter() - t0:.2f} s "
+            f"-> {paths[-1]}")
+    if gif and len(images) > 1:
+        paths.append(write_animation(folder / "render.gif", images))
+        log(f"wrote {paths[-1]}")
+    return paths
+
+
+def mesh_device(device: str) -> str:
+    """The Warp device to mesh on for a ``--device`` of auto, cpu or cuda[:N]."""
+    import warp as wp
+
+    if device == "cpu" or not wp.is_cuda_available():
+        return "cpu"
+    return "cuda:0" if device in ("auto", "cuda") else device
+
+
+def _union_bounds(frames: list[Frame]):
+    from .render import bounds
+
+    b = [bounds(f.surfaces) for f in frames]
+    return np.min([x[0] for x in b], axis=0), np.max([x[1] for x in b], axis=0)

@@ -1,0 +1,203 @@
+"""One surface per phase for each snapshot of a run, and the surface file that keeps them.
+
+Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED and WATER),
+``solid`` (SOLID, the branch). Each surface encloses its particles' volume: m/ρ per ice
+or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
+over ρ_ice), d³ per solid sample (:func:`solid_volumes`).
+
+Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
+name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
+``voxel`` [m]; one group per snapshot ``step_NNNNNN`` (attributes ``step``, ``time`` [s]) holding
+one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32,
+and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+from pydantic import Field
+
+from glaze_core import Materials, StageParams
+from glaze_core.errors import GlazeError
+
+from .reconstruct import Reconstructor, Surface
+
+PHASE_GROUPS = {"ice": (2,), "liquid": (0, 1), "solid": (3,)}
+
+
+class SurfaceParams(StageParams):
+    radius: float = Field(6.0, gt=0.5, le=20.0, description="kernel support h in particle radii [1]: three particle "
+                                                            "spacings (Yu & Turk use two; a wider support bridges "
+                                                            "the gaps of a porous ice cloud)")
+    voxel: float = Field(1.0, gt=0.05, le=10.0, description="grid spacing in particle radii [1]")
+    max_nodes: int = Field(384, ge=16, le=2048, description="most grid nodes along an axis (the voxel grows "
+                                                            "for larger clouds)")
+    phases: list[str] = Field(default_factory=lambda: list(PHASE_GROUPS), description="phases to mesh: ice, "
+                                                                                      "liquid, solid")
+
+
+@dataclass
+class Frame:
+    """One snapshot's particles (host arrays) and, once meshed, its surfaces by phase."""
+
+    step: int
+    time: float
+    x: np.ndarray
+    phase: np.ndarray
+    mass: np.ndarray | None = None
+    T: np.ndarray | None = None
+    v: np.ndarray | None = None
+    ids: np.ndarray | None = None
+    surfaces: dict[str, Surface] = field(default_factory=dict)
+
+
+def check_phases(phases) -> None:
+    bad = [p for p in phases if p not in PHASE_GROUPS]
+    if bad:
+        raise GlazeError(f"surface phases: unknown {', '.join(map(repr, bad))}; known: {', '.join(PHASE_GROUPS)}")
+
+
+def solid_volumes(x: np.ndarray) -> np.ndarray:
+    """Volume [m³] each sample of a solid stands for: d³, d the median nearest-neighbour distance [m]."""
+    if len(x) < 2:
+        return np.zeros(len(x))
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(x).query(x, k=2)
+    return np.full(len(x), float(np.median(d[:, 1])) ** 3)
+
+
+def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, materials: Materials,
+               device="cpu") -> dict[str, Surface]:
+    """The closed surface of each phase in ``params.phases`` (an empty one where there is none)."""
+    check_phases(params.phases)
+    rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
+                        max_nodes=params.max_nodes)
+    rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
+    out = {}
+    for name in params.phases:
+        sel = np.isin(frame.phase, PHASE_GROUPS[name])
+        if name == "solid":
+            vol = solid_volumes(frame.x[sel])
+        elif frame.mass is not None:
+            vol = frame.mass[sel].astype(np.float64) / rho[name]
+        else:  # no masses stored: a particle stands for a sphere of the particle radius
+            vol = np.full(int(sel.sum()), 4.0 / 3.0 * np.pi * particle_radius**3)
+        out[name] = rec.surface(frame.x[sel], vol)
+    frame.surfaces = out
+    return out
+
+
+def run_paths(run: str | Path) -> tuple[Path, Path]:
+    """``(index, surface file)`` of a run given its index path."""
+    run = Path(run)
+    return run, run.with_name(run.stem + ".surface.h5")
+
+
+def read_run(run: str | Path, frames: list[int] | None = None) -> tuple[dict, list[Frame]]:
+    """The config and the chosen snapshots (steps; all when ``None``) of a run's index file."""
+    path = Path(run)
+    if not path.is_file():
+        raise GlazeError(f"{path}: no such run file (the index a `glaze run` writes, e.g. glaze-out/default.h5)")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise GlazeError(f"{path}: not an HDF5 run index ({exc})") from None
+    with f:
+        if "steps" not in f or "config" not in f.attrs:
+            raise GlazeError(f"{path}: not a glaze run index (no 'steps' dataset or 'config' attribute)")
+        config = json.loads(f.attrs["config"])
+        steps = [int(s) for s in f["steps"][()]]
+        if frames is not None:
+            missing = [s for s in frames if s not in steps]
+            if missing:
+                raise GlazeError(f"{path}: no snapshot of step(s) {', '.join(map(str, missing))}; "
+                                 f"saved: {', '.join(map(str, steps))}")
+            steps = [s for s in steps if s in frames]
+        out = []
+        for s in steps:
+            g = f[f"snapshots/step_{s:06d}"]
+            if "particle_x" not in g or "particle_phase" not in g:
+                raise GlazeError(f"{path}: snapshot {s} lacks particle_x or particle_phase (add them to "
+                                 "output.fields)")
+
+            def opt(name, g=g):
+                return g[name][()] if name in g else None
+
+            out.append(Frame(int(g.attrs["step"]), float(g.attrs["time"]), g["particle_x"][()],
+                             g["particle_phase"][()], opt("particle_mass"), opt("particle_T"), opt("particle_v"),
+                             opt("particle_id")))
+    return config, out
+
+
+def materials_of(config: dict) -> Materials:
+    return Materials.model_validate(config.get("materials") or {})
+
+
+def particle_radius_of(config: dict) -> float:
+    return float((config.get("particles") or {}).get("radius", 0.001))
+
+
+def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, particle_radius: float) -> Path:
+    """Write (replace) the surface file with every frame's surfaces (kill-safe: temporary name, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = "glaze-surfaces-1"
+        f.attrs["radius"] = params.radius * particle_radius
+        f.attrs["voxel"] = params.voxel * particle_radius
+        for fr in frames:
+            g = f.create_group(f"step_{fr.step:06d}")
+            g.attrs["step"] = fr.step
+            g.attrs["time"] = fr.time
+            for name, s in fr.surfaces.items():
+                h = g.create_group(name)
+                h.create_dataset("vertices", data=s.vertices.astype(np.float32), compression="gzip",
+                                 compression_opts=1)
+                h.create_dataset("faces", data=s.faces.astype(np.int32), compression="gzip", compression_opts=1)
+                for k in ("level", "volume", "target_volume", "particles", "voxel"):
+                    h.attrs[k] = getattr(s, k)
+    os.replace(tmp, path)
+    return path
+
+
+def read_surfaces(path: Path, frames: list[Frame]) -> bool:
+    """Fill ``frames[*].surfaces`` from a surface file; False when it lacks one of them."""
+    if not path.is_file():
+        return False
+    with h5py.File(path, "r") as f:
+        if any(f"step_{fr.step:06d}" not in f for fr in frames):
+            return False
+        for fr in frames:
+            g = f[f"step_{fr.step:06d}"]
+            fr.surfaces = {name: Surface(g[name]["vertices"][()], g[name]["faces"][()],
+                                         *(type_(g[name].attrs[k]) for k, type_ in
+                                           (("level", float), ("volume", float), ("target_volume", float),
+                                            ("particles", int), ("voxel", float))))
+                           for name in g}
+    return True
+
+
+def load_meshed(run: str | Path, frames: list[int] | None = None, params: SurfaceParams | None = None,
+                device: str = "cpu", remesh: bool = False, log=None) -> tuple[dict, list[Frame]]:
+    """The chosen snapshots with their surfaces: from the surface file when it is newer than the run and
+    holds them all, else meshed now (and the surface file rewritten with them)."""
+    index, spath = run_paths(run)
+    config, fr = read_run(index, frames)
+    if not remesh and spath.is_file() and spath.stat().st_mtime >= index.stat().st_mtime and read_surfaces(spath, fr):
+        return config, fr
+    params = params or SurfaceParams()
+    r, mats = particle_radius_of(config), materials_of(config)
+    for f in fr:
+        mesh_frame(f, params, r, mats, device)
+        if log:
+            log(f"meshed step {f.step}: " + ", ".join(f"{k} {len(s.faces)} triangles" for k, s in f.surfaces.items()))
+    if frames is None:
+        write_surfaces(spath, fr, params, r)
+    return config, fr

@@ -1,0 +1,64 @@
+"""The ``surface`` observer: phase surfaces every N steps during a run, and a rendered still at its end."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from glaze_core import Observer
+
+from .meshing import Frame, SurfaceParams, mesh_frame
+from .writers import combined, write_ply_mesh
+
+
+class SurfaceObserverParams(SurfaceParams):
+    every: int = Field(2500, ge=1, le=100_000_000, description="mesh every N steps (and the last step)")
+    directory: str = Field("glaze-out/surfaces", min_length=1, description="folder of the PLY files and the still")
+    ply: bool = Field(True, description="write surfaces_NNNNNN.ply (every phase, per-face phase) per meshed step")
+    render: bool = Field(True, description="render the last meshed step to render.png (Mitsuba 3)")
+    width: int = Field(640, ge=16, le=8192, description="still width [px]")
+    height: int = Field(400, ge=16, le=8192, description="still height [px]")
+    spp: int = Field(32, ge=1, le=65536, description="samples per pixel of the still")
+
+
+class SurfaceObserver(Observer):
+    """Surfaces of ice, liquid and branch (anisotropic kernels + marching cubes) every N steps; a still at the end."""
+
+    name = "surface"
+    Params = SurfaceObserverParams
+    final = True
+
+    def on_start(self, sim) -> None:
+        self.dir = Path(self.params.directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.last: Frame | None = None
+        self.meshed = 0
+
+    def on_step(self, sim, step: int) -> None:
+        st = sim.state
+        get = st.live_particles
+        frame = Frame(step, sim.time, get("particle_x"), get("particle_phase"),
+                      get("particle_mass") if st.has("particle_mass") else None)
+        cfg = sim.config
+        mesh_frame(frame, self.params, cfg.particles.radius, cfg.materials, device=sim.device)
+        if self.params.ply:
+            V, F, P = combined(frame.surfaces)
+            write_ply_mesh(self.dir / f"surfaces_{step:06d}.ply", V, F, P)
+        self.last = frame
+        self.meshed += 1
+
+    def on_end(self, sim, summary: dict) -> None:
+        summary["surface.frames"] = self.meshed
+        if self.last is None:
+            return
+        for name, s in self.last.surfaces.items():
+            if s.target_volume > 0:
+                summary[f"surface.{name}_volume_ratio"] = s.volume / s.target_volume
+        if self.params.render and any(len(s.faces) for s in self.last.surfaces.values()):
+            from .render import render_frame, write_png
+
+            p = self.params
+            device = "cpu" if not sim.device.is_cuda else "auto"
+            img = render_frame(self.last.surfaces, width=p.width, height=p.height, spp=p.spp, device=device)
+            summary["surface.render"] = str(write_png(self.dir / "render.png", img))

@@ -1,0 +1,298 @@
+"""Surfaces from particles: anisotropic kernels (Yu & Turk 2013) splatted on a grid, then marching cubes.
+
+Method (Yu, J. and Turk, G., 2013, "Reconstructing surfaces of particle-based fluids using
+anisotropic kernels", ACM Trans. Graph. 32(1), 5), on the device, the same kernels on CPU
+and CUDA:
+
+1. **Neighbourhoods** (``wp.HashGrid``, support radius ``h``): the isotropic weight
+   w(r) = 1 − (r/h)³ (their eq. 11) gives each particle a weighted mean x̄ʷ and a weighted
+   covariance C (eq. 10); the kernel centre is smoothed, x̄ = (1 − λ)x + λx̄ʷ, λ = 0.9 (eq. 6).
+2. **Anisotropy**: C = R Σ Rᵀ (``wp.svd3``). A particle with more than N_ε = 25 neighbours
+   gets the ellipsoid of semi-axes ∝ σ_k, each clamped to at least σ_max / k_r (k_r = 4,
+   eq. 15); fewer neighbours: a sphere. Where Yu & Turk scale Σ by a constant k_s = 1400
+   fitted to their scene units, the semi-axes here are normalised to a product of 1 — the
+   kernel is stretched, never inflated —, so that every particle's kernel keeps the volume
+   of the isotropic one and the field below integrates to the particles' volume exactly.
+3. **Splat**: the field φ(x) = Σ_j V_j det(G_j) W(|G_j(x − x̄_j)|) on the grid nodes,
+   G_j = R diag(1/a) Rᵀ / h, W the poly6 kernel 315/(64π)(1 − q²)³ normalised over the
+   unit ball, V_j = m_j / ρ_j the particle's material volume. φ is the local volume
+   fraction of material (dimensionless; ∫φ dV = Σ V_j).
+4. **Iso-level** and **marching cubes** (Warp's ``wp.geometry.IsoSurfaceMarchingCubes``,
+   vertices shared along grid edges). The grid is padded past every kernel's reach, so φ is
+   zero on its border and every surface is closed.
+
+**Porosity.** Rain particles freeze where they stop, with gaps between them: on the
+default branch the ice cloud stands about three times thicker than the solid ice its mass
+makes. A fixed iso-level would show that porous cloud. The reconstruction instead solves
+the iso-level c so that the enclosed volume equals the material volume Σ m_j/ρ_j (mass
+conservation): the surface is drawn around the densest part of the cloud, which holds as
+much volume as the mass of ice (or water) it represents. The level comes from a
+histogram of φ on the device (the volume of the nodes above c), then is corrected with the
+mesh's own enclosed volume (``refine`` marching-cubes passes at most: the node count's bias
+removed, then regula falsi once the target is bracketed; the closest mesh is kept). The branch's particles are samples of a
+solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
+median nearest-neighbour distance), so the branch's surface encloses the volume its
+samples fill (``meshing.solid_volumes``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+from warp.geometry import IsoSurfaceMarchingCubes
+
+KERNEL_NORM = 315.0 / (64.0 * math.pi)  # poly6 over the unit ball
+HIST_BINS = 4096
+
+
+@wp.func
+def covariance_weight(r: float, h: float) -> float:
+    """Yu & Turk eq. 11: 1 − (r/h)³ inside the support, 0 outside."""
+    q = r / h
+    if q >= 1.0:
+        return 0.0
+    return 1.0 - q * q * q
+
+
+@wp.kernel
+def anisotropy(grid: wp.uint64, x: wp.array(dtype=wp.vec3), h: float, lam: float, n_eps: int, k_r: float,
+               centre: wp.array(dtype=wp.vec3), G: wp.array(dtype=wp.mat33), reach: wp.array(dtype=wp.vec3),
+               neighbours: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    xi = x[i]
+    wsum = float(0.0)
+    xw = wp.vec3(0.0)
+    n = int(0)
+    j = int(0)
+    query = wp.hash_grid_query(grid, xi, h)
+    while wp.hash_grid_query_next(query, j):
+        d = wp.length(x[j] - xi)
+        if d < h:
+            w = covariance_weight(d, h)
+            wsum += w
+            xw += w * x[j]
+            n += 1
+    xw = xw / wsum  # wsum >= 1: the particle itself
+    C = wp.mat33(0.0)
+    query = wp.hash_grid_query(grid, xi, h)
+    while wp.hash_grid_query_next(query, j):
+        d = wp.length(x[j] - xi)
+        if d < h:
+            e = x[j] - xw
+            C += covariance_weight(d, h) * wp.outer(e, e)
+    C = C / wsum
+    centre[i] = (1.0 - lam) * xi + lam * xw
+    neighbours[i] = n
+    U = wp.mat33()
+    s = wp.vec3()
+    V = wp.mat33()
+    wp.svd3(C, U, s, V)
+    a = wp.vec3(1.0)
+    smax = wp.max(s[0], wp.max(s[1], s[2]))
+    if n > n_eps and smax > 0.0:
+        floor = smax / k_r
+        a = wp.vec3(wp.max(s[0], floor), wp.max(s[1], floor), wp.max(s[2], floor))
+        a = a / wp.pow(a[0] * a[1] * a[2], 1.0 / 3.0)  # volume-preserving stretch (module docs)
+    D = wp.mat33(1.0 / a[0], 0.0, 0.0, 0.0, 1.0 / a[1], 0.0, 0.0, 0.0, 1.0 / a[2])
+    G[i] = U * D * wp.transpose(U) / h
+    # half-extent along each grid axis of the support ellipsoid {r : |G r| < 1}
+    ext = wp.vec3(0.0)
+    for ax in range(3):
+        e2 = float(0.0)
+        for k in range(3):
+            e2 += (U[ax, k] * a[k]) * (U[ax, k] * a[k])
+        ext[ax] = h * wp.sqrt(e2)
+    reach[i] = ext
+
+
+@wp.kernel
+def splat(centre: wp.array(dtype=wp.vec3), G: wp.array(dtype=wp.mat33), reach: wp.array(dtype=wp.vec3),
+          vol: wp.array(dtype=float), lower: wp.vec3, dx: float, field: wp.array3d(dtype=float)):
+    i = wp.tid()
+    c = centre[i]
+    r = reach[i]
+    g = G[i]
+    amp = vol[i] * wp.determinant(g) * KERNEL_NORM
+    inv = 1.0 / dx
+    lo = wp.vec3i(wp.max(int(wp.ceil((c[0] - r[0] - lower[0]) * inv)), 0),
+                  wp.max(int(wp.ceil((c[1] - r[1] - lower[1]) * inv)), 0),
+                  wp.max(int(wp.ceil((c[2] - r[2] - lower[2]) * inv)), 0))
+    hi = wp.vec3i(wp.min(int(wp.floor((c[0] + r[0] - lower[0]) * inv)), field.shape[0] - 1),
+                  wp.min(int(wp.floor((c[1] + r[1] - lower[1]) * inv)), field.shape[1] - 1),
+                  wp.min(int(wp.floor((c[2] + r[2] - lower[2]) * inv)), field.shape[2] - 1))
+    for a in range(lo[0], hi[0] + 1):
+        for b in range(lo[1], hi[1] + 1):
+            for k in range(lo[2], hi[2] + 1):
+                p = lower + wp.vec3(float(a), float(b), float(k)) * dx
+                q = g * (p - c)
+                q2 = wp.dot(q, q)
+                if q2 < 1.0:
+                    t = 1.0 - q2
+                    wp.atomic_add(field, a, b, k, amp * t * t * t)
+
+
+@wp.kernel
+def field_max(field: wp.array3d(dtype=float), out: wp.array(dtype=float)):
+    i, j, k = wp.tid()
+    wp.atomic_max(out, 0, field[i, j, k])
+
+
+@wp.kernel
+def histogram(field: wp.array3d(dtype=float), fmax: wp.array(dtype=float), hist: wp.array(dtype=wp.int32)):
+    i, j, k = wp.tid()
+    v = field[i, j, k]
+    if v > 0.0 and fmax[0] > 0.0:
+        nb = hist.shape[0]
+        b = wp.min(int(v / fmax[0] * float(nb)), nb - 1)
+        wp.atomic_add(hist, b, 1)
+
+
+@wp.kernel
+def enclosed_volume(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), origin: wp.vec3,
+                    out: wp.array(dtype=wp.float64)):
+    """Signed volume of a closed triangle mesh: Σ (a·(b×c))/6, relative to ``origin`` (less cancellation)."""
+    t = wp.tid()
+    a = verts[tris[3 * t]] - origin
+    b = verts[tris[3 * t + 1]] - origin
+    c = verts[tris[3 * t + 2]] - origin
+    wp.atomic_add(out, 0, wp.float64(wp.dot(a, wp.cross(b, c)) / 6.0))
+
+
+@dataclass
+class Surface:
+    """A reconstructed surface: triangle mesh [m] and how its level was chosen.
+
+    ``vertices`` (V, 3) float32 [m], ``faces`` (F, 3) int32 (counter-clockwise seen from
+    outside: the enclosed volume is positive), ``level`` the iso-value of φ [1],
+    ``volume`` the enclosed volume [m³], ``target_volume`` Σ m/ρ of the particles [m³].
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    level: float
+    volume: float
+    target_volume: float
+    particles: int
+    voxel: float
+
+
+def empty_surface(target_volume: float = 0.0, voxel: float = 0.0) -> Surface:
+    return Surface(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32), 0.0, 0.0, target_volume, 0, voxel)
+
+
+class Reconstructor:
+    #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
+    #: level (its enclosed volume comes out negative): faces are reversed to face outwards
+    _winding = -1.0
+
+    """Anisotropic-kernel surface of one particle set (module docs).
+
+    ``radius`` h [m]: the neighbourhood and kernel support (twice the particle spacing
+    is Yu & Turk's choice); ``voxel`` [m]: the grid spacing; ``max_nodes``: the most grid
+    nodes along an axis (the voxel grows when a cloud is larger); ``refine``: mesh-volume
+    corrections of the level.
+    """
+
+    def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
+                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8):
+        if radius <= 0 or voxel <= 0:
+            raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
+        self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
+        self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
+
+    def kernels(self, x: wp.array):
+        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
+        n, dev = x.shape[0], self.device
+        cells = max(8, min(128, int(round(n ** (1 / 3))) + 1))
+        grid = wp.HashGrid(cells, cells, cells, device=dev)
+        grid.build(x, self.h)
+        centre = wp.empty(n, dtype=wp.vec3, device=dev)
+        G = wp.empty(n, dtype=wp.mat33, device=dev)
+        reach = wp.empty(n, dtype=wp.vec3, device=dev)
+        nb = wp.empty(n, dtype=wp.int32, device=dev)
+        wp.launch(anisotropy, dim=n, inputs=[grid.id, x, self.h, self.lam, self.n_eps, self.k_r, centre, G, reach, nb],
+                  device=dev)
+        return centre, G, reach, nb
+
+    def field(self, points: np.ndarray, volumes: np.ndarray):
+        """φ on a padded node grid around the points: ``(field, lower [m], voxel [m], kernels)``."""
+        dev = self.device
+        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
+        vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=dev)
+        centre, G, reach, nb = self.kernels(x)
+        pad = self.h * self.k_r ** (2.0 / 3.0)  # the longest semi-axis a stretched kernel can have
+        lo = points.min(axis=0) - pad
+        hi = points.max(axis=0) + pad
+        dx = max(self.voxel, float((hi - lo).max()) / (self.max_nodes - 3))
+        lower = lo - dx
+        shape = tuple(int(v) for v in np.ceil((hi - lo) / dx).astype(int) + 3)
+        field = wp.zeros(shape, dtype=float, device=dev)
+        wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field], device=dev)
+        return field, lower, dx, (x, centre, nb)
+
+    def _mesh(self, field, lower, dx, level):
+        hi = lower + dx * (np.asarray(field.shape) - 1)
+        verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower),
+                                                                  upper=wp.vec3(*hi))
+        vol = wp.zeros(1, dtype=wp.float64, device=self.device)
+        if tris.shape[0]:
+            wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
+                      inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
+        return verts, tris, float(vol.numpy()[0]) * self._winding
+
+    def _histogram(self, field):
+        fmax = wp.zeros(1, dtype=float, device=self.device)
+        wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
+        hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
+        wp.launch(histogram, dim=field.shape, inputs=[field, fmax, hist], device=self.device)
+        return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
+
+    @staticmethod
+    def _level_for(volume, fmax, hist, dx):
+        """The φ at which the nodes above it hold ``volume`` (linear inside a histogram bin)."""
+        width = fmax / len(hist)
+        above = np.cumsum(hist[::-1])[::-1] * dx**3  # above[b]: volume of the nodes with φ >= b·width
+        b = int(np.searchsorted(-above, -volume, side="left"))  # first bin whose lower edge holds less
+        b = min(max(b, 1), len(hist) - 1)
+        inside = above[b - 1] - above[b]
+        frac = 0.0 if inside <= 0 else (above[b - 1] - volume) / inside
+        return max(width * (b - 1 + min(max(frac, 0.0), 1.0)), 1e-6 * fmax)
+
+    def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
+        """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
+        target = float(volumes.sum())
+        if len(points) == 0:
+            return empty_surface(target, self.voxel)
+        field, lower, dx, _ = self.field(points, volumes)
+        fmax, hist = self._histogram(field)
+        c = self._level_for(target, fmax, hist, dx)
+        best = (c, *self._mesh(field, lower, dx, c))
+        want, vol = target, best[3]
+        below, above = (None, None)  # (level, volume) with the volume above / below the target
+        for _ in range(self.refine):
+            if abs(best[3] - target) <= 1e-3 * target:
+                break
+            if vol > target:
+                below = (c, vol) if below is None or c > below[0] else below
+            else:
+                above = (c, vol) if above is None or c < above[0] else above
+            if below is not None and above is not None:  # bracketed: regula falsi on the mesh volume
+                c = below[0] + (above[0] - below[0]) * (below[1] - target) / max(below[1] - above[1], 1e-30)
+            else:  # the node count's bias, seen on the mesh, corrected
+                want = max(want + (target - vol), 1e-3 * target)
+                c = self._level_for(want, fmax, hist, dx)
+            trial = (c, *self._mesh(field, lower, dx, c))
+            vol = trial[3]
+            if abs(vol - target) < abs(best[3] - target):
+                best = trial
+        c, verts, tris, vol = best
+        faces = tris.numpy().reshape(-1, 3)
+        if self._winding < 0:
+            faces = faces[:, ::-1].copy()
+        return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
+                       len(points), dx)
