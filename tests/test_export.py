@@ -113,9 +113,10 @@ def test_ply_and_obj_one_file_per_frame(tiny_run):
         assert trimesh.Trimesh(v, ice, process=False).is_watertight
         parts = PlyData.read(str(tiny_run.with_name("tiny_ply") / f"particles_{step:06d}.ply"))["vertex"]
         assert {"x", "phase", "temperature", "mass", "id"} <= set(parts.data.dtype.names)
-        obj = trimesh.load(tiny_run.with_name("tiny_obj") / f"surfaces_{step:06d}.obj", force="scene",
-                           process=False)
-        assert len(obj.geometry) == 3
+        obj_path = tiny_run.with_name("tiny_obj") / f"surfaces_{step:06d}.obj"
+        obj = trimesh.load(obj_path, force="mesh", process=False)
+        assert len(obj.faces) == len(faces) and len(obj.vertices) == len(v)
+        assert [ln[2:] for ln in obj_path.read_text().splitlines() if ln.startswith("o ")] == ["ice", "liquid", "solid"]
 
 
 def test_export_errors_name_the_thing_at_fault(tmp_path, tiny_run):

@@ -101,7 +101,7 @@ def test_preview_and_ledger_observers_write_files(tmp_path):
     sim = simulate(doc)
     summary = sim.run(progress=False)
     pngs = sorted(p.name for p in (tmp_path / "png").glob("*.png"))
-    assert pngs == ["b_000000.png", "b_000020.png", "b_000040.png", "b_montage.png"]
+    assert pngs == ["b_000000.png", "b_000020.png", "b_000040.png", "b_ledger.png", "b_montage.png"]
     assert all((tmp_path / "png" / p).stat().st_size > 5000 for p in pngs)
     rows = (tmp_path / "ledger.csv").read_text().splitlines()
     assert rows[0].startswith("step,time_s,emitted_kg,liquid_kg,ice_kg,removed_kg,residual_kg") and len(rows) == 6

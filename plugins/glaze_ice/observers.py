@@ -1,4 +1,4 @@
-"""Observers of the glaze scenes: mass/energy ledger (CSV) and phase-coloured previews (PNG)."""
+"""Observers of the glaze scenes: mass/energy ledger (CSV) and phase- and temperature-coloured previews (PNG)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 
 PHASE_COLOURS = ("#8fd3ff", "#b8e6ff", "#1f4fbf", "#7a4a21")  # supercooled, water, ice, solid (paper Fig. 7)
+PHASE_NAMES = ("supercooled", "water", "ice", "solid")
 
 
 def mass_ledger(state) -> dict[str, float]:
@@ -82,24 +83,46 @@ class IceLedger(Observer):
 
 
 class PreviewParams(StageParams):
-    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps")
+    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps (and the last step)")
     directory: str = Field("glaze-out/preview", min_length=1, description="folder of the PNG files")
     prefix: str = Field("frame", min_length=1, description="file-name prefix")
     view: str = Field("xy", pattern=r"^(xy|xz|zy)$", description="projection plane (horizontal, vertical axis)")
     size: float = Field(6.0, gt=1.0, le=40.0, description="figure width [inch]")
     point_size: float = Field(2.0, gt=0.0, le=100.0, description="marker size [pt²]")
-    montage: int = Field(4, ge=0, le=16, description="panels of the end-of-run montage (several times, as the "
-                                                     "paper's Fig. 8); 0 = none")
+    montage: int = Field(6, ge=0, le=16, description="most panels of the end-of-run montage (several times, as the "
+                                                     "paper's Fig. 8; evenly chosen when there are more frames); "
+                                                     "0 = none")
+
+
+def _mm_axes(ax, a: int, b: int) -> None:
+    """Axis labels in millimetres with at most 5 ticks a side, so that the labels never collide."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    for axis, k in ((ax.xaxis, a), (ax.yaxis, b)):
+        axis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 2.5, 5, 10]))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{1e3 * v:.0f}"))
+    ax.set_xlabel("xyz"[a] + " [mm]", fontsize=8)
+    ax.set_ylabel("xyz"[b] + " [mm]", fontsize=8)
+    ax.tick_params(labelsize=7)
 
 
 class IcePreview(Observer):
-    """PNG previews of the particles coloured by phase (solid brown, liquid light blue, ice dark blue)."""
+    """PNG previews of the particles by phase (solid brown, liquid light blue, ice dark blue) and temperature.
+
+    Every N steps (and the last step) ``PREFIX_NNNNNN.png``: the particles coloured by phase,
+    with a legend. At the end ``PREFIX_montage.png``: one column per frame (every frame up
+    to ``montage`` of them), phase above and temperature [°C] below with a colour bar, and
+    ``PREFIX_ledger.png``: liquid, ice and removed water mass over time (from the run's
+    ``ice_ledger`` when it has one, else from the frames).
+    """
 
     name = "ice_preview"
     Params = PreviewParams
+    final = True
 
     def on_start(self, sim) -> None:
         self.frames: list[tuple[float, dict]] = []
+        self.ledger: list[dict] = []
         self.dir = Path(self.params.directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         g = sim.state.grid
@@ -112,23 +135,32 @@ class IcePreview(Observer):
         st = sim.state
         x = st.live_particles("particle_x")
         ph = st.live_particles("particle_phase")
-        return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy()}
+        T = st.live_particles("particle_T") if st.has("particle_T") else None
+        return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy(), "T": None if T is None else T.copy()}
 
-    def _draw(self, ax, snap, title) -> None:
+    def _frame(self, ax, title) -> None:
         a, b = self.axes
         lo, hi = self.box
-        for code in (3, 2, 1, 0):
-            sel = snap["phase"] == code
-            if sel.any():
-                ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=self.params.point_size, c=PHASE_COLOURS[code],
-                           linewidths=0, label=("supercooled", "water", "ice", "solid")[code])
         ax.set_xlim(lo[a], hi[a])
         ax.set_ylim(lo[b], hi[b])
         ax.set_aspect("equal")
         ax.set_title(title, fontsize=9)
-        ax.set_xlabel("xyz"[a] + " [m]", fontsize=8)
-        ax.set_ylabel("xyz"[b] + " [m]", fontsize=8)
-        ax.tick_params(labelsize=7)
+        _mm_axes(ax, a, b)
+
+    def _draw(self, ax, snap, title) -> None:
+        for code in (3, 2, 1, 0):
+            sel = snap["phase"] == code
+            if sel.any():
+                ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=self.params.point_size, c=PHASE_COLOURS[code],
+                           linewidths=0, label=PHASE_NAMES[code])
+        self._frame(ax, title)
+
+    def _draw_T(self, ax, snap, title, norm):
+        order = np.argsort(snap["phase"] == 3)[::-1]  # branch first, rain on top
+        art = ax.scatter(snap["x"][order, 0], snap["x"][order, 1], s=self.params.point_size,
+                         c=snap["T"][order] - 273.15, cmap="coolwarm", norm=norm, linewidths=0)
+        self._frame(ax, title)
+        return art
 
     def on_step(self, sim, step: int) -> None:
         import matplotlib
@@ -138,6 +170,8 @@ class IcePreview(Observer):
 
         snap = self._snapshot(sim)
         self.frames.append((sim.time, snap))
+        if sim.state.has("particle_mass"):
+            self.ledger.append({"time_s": sim.time, **mass_ledger(sim.state)})
         lo, hi = self.box
         a, b = self.axes
         aspect = (hi[b] - lo[b]) / max(hi[a] - lo[a], 1e-12)
@@ -149,22 +183,66 @@ class IcePreview(Observer):
         plt.close(fig)
 
     def on_end(self, sim, summary: dict) -> None:
-        if not self.frames or self.params.montage == 0:
+        if not self.frames:
             return
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        if self.params.montage:
+            summary["preview.montage"] = str(self._montage(plt))
+        rows = next((ob.rows for ob in sim.observers if isinstance(ob, IceLedger) and ob.rows), self.ledger)
+        if rows:
+            summary["preview.ledger"] = str(self._ledger_plot(plt, rows))
+        summary["preview.frames"] = len(self.frames)
+
+    def _montage(self, plt) -> Path:
+        from matplotlib.colors import TwoSlopeNorm
+        from matplotlib.lines import Line2D
+
         k = min(self.params.montage, len(self.frames))
         pick = np.unique(np.linspace(0, len(self.frames) - 1, k).round().astype(int))
-        fig, axes = plt.subplots(1, len(pick), figsize=(3.2 * len(pick), 3.4), squeeze=False)
+        with_T = all(self.frames[i][1]["T"] is not None for i in pick)
+        lo, hi = self.box
+        a, b = self.axes
+        aspect = min(max((hi[b] - lo[b]) / max(hi[a] - lo[a], 1e-12), 0.3), 3.0)
+        nrow = 2 if with_T else 1
+        fig, axes = plt.subplots(nrow, len(pick), figsize=(2.9 * len(pick) + 1.0, (2.9 * aspect + 0.8) * nrow + 0.4),
+                                 squeeze=False, layout="constrained")
         for ax, idx in zip(axes[0], pick):
             t, snap = self.frames[idx]
             self._draw(ax, snap, f"t = {t:.3g} s")
-        fig.tight_layout()
+        handles = [Line2D([], [], ls="", marker="o", color=PHASE_COLOURS[c], label=PHASE_NAMES[c]) for c in range(4)]
+        fig.legend(handles=handles, loc="outside upper center", ncol=4, fontsize=8, frameon=False)
+        if with_T:
+            Ts = np.concatenate([self.frames[i][1]["T"] for i in pick]) - 273.15
+            # blue below the melting point, red above, whatever the range
+            norm = TwoSlopeNorm(0.0, min(float(Ts.min()), -1.0), max(float(Ts.max()), 1.0))
+            for ax, idx in zip(axes[1], pick):
+                t, snap = self.frames[idx]
+                art = self._draw_T(ax, snap, f"temperature, t = {t:.3g} s", norm)
+            fig.colorbar(art, ax=axes[1, :], shrink=0.9, label="T [°C]")
         path = self.dir / f"{self.params.prefix}_montage.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
-        summary["preview.montage"] = str(path)
-        summary["preview.frames"] = len(self.frames)
+        return path
+
+    def _ledger_plot(self, plt, rows: list[dict]) -> Path:
+        t = np.array([r["time_s"] for r in rows])
+        fig, ax = plt.subplots(figsize=(5.5, 3.2))
+        for key, label, colour in (("liquid_kg", "liquid", "#3a9ad9"), ("ice_kg", "ice", PHASE_COLOURS[2]),
+                                   ("removed_kg", "removed (left the domain)", "0.5")):
+            ax.plot(t, 1e3 * np.array([r[key] for r in rows]), label=label, color=colour, lw=2)
+        if any(r.get("emitted_kg") for r in rows):
+            ax.plot(t, 1e3 * np.array([r["emitted_kg"] for r in rows]), "k--", lw=1, label="emitted (rain)")
+        ax.set_xlabel("simulated time [s]")
+        ax.set_ylabel("water mass [g]")
+        ax.set_title("mass ledger", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        path = self.dir / f"{self.params.prefix}_ledger.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
