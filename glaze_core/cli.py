@@ -53,12 +53,14 @@ def user_errors():
         raise typer.Exit(exc.exit_code) from None
 
 
-def _plan(scene: Optional[str], overrides: dict):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
     from .runner import resolve_scene_path
 
     reg = default_registry()
     path = resolve_scene_path(scene, reg)
     doc = read_document(path)
+    if skip_observers and isinstance(doc.get("observers"), list):
+        doc["observers"] = [o for o in doc["observers"] if not (isinstance(o, dict) and o.get("name") in skip_observers)]
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
@@ -76,6 +78,9 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         output: Optional[str] = typer.Option(None, help="override output.path (.h5); its folder holds the "
                                                                 "whole run"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
+        skip: list[str] = typer.Option([], "--skip-observer",
+                                       help="leave out the scene's observers of this name (repeatable; e.g. "
+                                            "surface: no meshes, no rendered still)"),
         as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
         resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
                                              help="continue the run with output index OUT (or checkpoint folder or "
@@ -92,7 +97,8 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
     with user_errors():
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
-                          ("output", "path"): output, ("checkpoint", "every"): checkpoint_every})
+                          ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
+                  skip_observers=skip)
         sim = resume_run(p, resume) if resume else simulation_from_plan(p)
         try:
             summary = sim.run()

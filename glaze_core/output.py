@@ -255,6 +255,7 @@ class HDF5Writer(Observer):
 
     name = "hdf5"
     Params = HDF5WriterParams
+    final = True
 
     def __init__(self, params: HDF5WriterParams, config_json: str = "{}", version: str = ""):
         super().__init__(params)
@@ -273,6 +274,9 @@ class HDF5Writer(Observer):
     def on_start(self, sim) -> None:
         self.device = str(sim.device)
         self.fields = list(self.params.fields) or list(sim.state.fields)
+        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
+            if sim.state.has(name) and name not in self.fields:
+                self.fields.append(name)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         remove_stale_temporaries(self.path.parent)

@@ -32,6 +32,7 @@ class Simulation:
     Observers run after step 0 (the initial state) and then every ``every`` steps. A run
     restored from a checkpoint (``glaze_core.checkpoint.restore``) continues after the
     checkpoint's step, its observers resumed with ``on_resume``.
+    Observers marked ``final`` (the HDF5 writer) also after the last step.
     """
 
     def __init__(self, plan: Plan, extra_observers=()):
@@ -166,6 +167,9 @@ class Simulation:
                 for ob in due:
                     self._observe(ob, "on_step", self.step_index)
                 bar.update(k)
+            for ob in self.observers:
+                if ob.final and self.step_index % ob.every != 0:
+                    self._observe(ob, "on_step", self.step_index)  # the last state, off the observer's period
             wp.synchronize_device(self.device)
         finally:
             bar.close()

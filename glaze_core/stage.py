@@ -36,7 +36,7 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import warp as wp
 
