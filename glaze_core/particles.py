@@ -29,6 +29,9 @@ Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` h
 
 - ``particles_removed`` [1] int32: particles removed from the store since the start.
 - ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).
+- ``particles_removed_heat`` (vec4d, declared by ``glaze_ice``): float64 (m [kg], m·T [kg·K])
+  of the removed liquid, then of the removed ice, when that field, ``particle_mass``,
+  ``particle_T`` and ``particle_phase`` are allocated (an energy ledger's outflow term).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from .fields import FieldSpec
 
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
+REMOVED_HEAT = "particles_removed_heat"  # declared by a plugin that keeps an energy ledger (glaze_ice)
 MASS_FIELD = "particle_mass"
 
 STORE_FIELDS: tuple[FieldSpec, ...] = (
@@ -76,6 +80,21 @@ def accumulate_removed_mass(flag: wp.array(dtype=wp.int32), count: wp.array(dtyp
     i = wp.tid()
     if i < count[0] and flag[i] == 0:
         wp.atomic_add(removed_mass, 0, mass[i])
+
+
+@wp.kernel
+def accumulate_removed_heat(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                            mass: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+                            phase: wp.array(dtype=wp.int32), removed: wp.array(dtype=wp.vec4d)):
+    """(m, m·T) of removed liquid (phases 0, 1) and of removed ice/solid, in float64."""
+    i = wp.tid()
+    if i < count[0] and flag[i] == 0:
+        m = wp.float64(mass[i])
+        mT = m * wp.float64(T[i])
+        if phase[i] <= 1:
+            wp.atomic_add(removed, 0, wp.vec4d(m, mT, wp.float64(0.0), wp.float64(0.0)))
+        else:
+            wp.atomic_add(removed, 0, wp.vec4d(wp.float64(0.0), wp.float64(0.0), m, mT))
 
 
 @wp.kernel
@@ -137,6 +156,8 @@ class ParticleCompactor:
                               else wp.zeros(1, dtype=wp.int32, device=self.device))
         self.removed_mass = state.fields[REMOVED_MASS] if state.has(REMOVED_MASS) else None
         self.mass = state.fields[MASS_FIELD] if state.has(MASS_FIELD) else None
+        self.removed_heat = (state.fields[REMOVED_HEAT] if state.has(REMOVED_HEAT) and self.mass is not None
+                             else None)
         self.particle_fields = [arr for name, arr in state.fields.items()
                                 if state.specs[name].location == "particle"]
         self._scratch: dict[Any, wp.array] = {}
@@ -159,6 +180,10 @@ class ParticleCompactor:
         if self.mass is not None and self.removed_mass is not None:
             wp.launch(accumulate_removed_mass, dim=cap,
                       inputs=[self.flag, st.particle_count, self.mass, self.removed_mass], device=dev)
+        if self.removed_heat is not None:
+            wp.launch(accumulate_removed_heat, dim=cap,
+                      inputs=[self.flag, st.particle_count, self.mass, st.particle_T, st.particle_phase,
+                              self.removed_heat], device=dev)
         wp.launch(finish_compaction, dim=1,
                   inputs=[self.flag, self.offset, st.particle_count, self.removed_total, cap - 1], device=dev)
         for arr in self.particle_fields:

@@ -65,7 +65,7 @@ import numpy as np
 
 PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
 PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
-PAPER_TIME_LAPSE = 50.0  # rain density factor of the paper-sized scene (emit's time_lapse)
+PAPER_TIME_LAPSE = 50.0  # storm time-lapse of the paper-sized scene (scene.params.time_lapse)
 FLIP_STAGES = ("p2g", "forces", "projection", "g2p", "advect")
 
 
@@ -180,11 +180,11 @@ def paper_branch_scene(n: int, particles: int, device: str) -> BenchScene:
         "particles": {"capacity": capacity, "radius": PAPER_RADIUS},
         "scene": {"builder": "branch", "params": {
             "T_air": 268.15, "T_solid": 268.15, "rain_rate": 1.0e-4, "hold_air": False, "radius": R,
+            "time_lapse": PAPER_TIME_LAPSE,
             "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
         "pipeline": [
             {"slot": "emit", "impl": "marshall_palmer",
-             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop",
-                        "time_lapse": PAPER_TIME_LAPSE}},
+             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop"}},
             {"slot": "p2g", "impl": "flip", "params": {"open_walls": ["x-", "x+", "y-", "z-", "z+"]}},
             {"slot": "forces", "impl": "gravity_wind", "params": {}},
             {"slot": "exchange", "impl": "fourier", "params": {}},

@@ -306,10 +306,8 @@ def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, sub
     doc = sc.doc
     doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
     p = doc["scene"]["params"]
-    p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0])
+    p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0], time_lapse=time_lapse)
     for st in doc["pipeline"]:
-        if st["slot"] == "emit":
-            st["params"]["time_lapse"] = time_lapse  # the rain rate as stated (the bench's scene uses ×50)
         if st["slot"] == "forces":
             st["params"]["wind"] = [wind, 0.0, 0.0]
         if st["slot"] == "sticking":

@@ -77,12 +77,12 @@ def test_third_party_law_package_is_selected_from_a_config(glaze_cli):
     freeze/nucleation; selected by name they run and change the result."""
     r = glaze_cli("plugins")
     assert "glaze-example-law" in r.stdout and "sticking/capillary" in r.stdout and "freeze/nucleation" in r.stdout
-    changes = {"pipeline.3.params.H_f": 20.0}
+    changes = {"pipeline.3.params.H_f": 1200.0}  # ~0.1 s attached at the time-lapse x60
     base = simulate(small_branch(steps=300, **changes))
     base.run(progress=False)
     sim = simulate(small_branch(steps=300, **{"pipeline.2.impl": "capillary", "pipeline.2.params": {},
                                               "pipeline.3.impl": "nucleation",
-                                              "pipeline.3.params": {"preset": "paper", "H_f": 20.0,
+                                              "pipeline.3.params": {"preset": "paper", "H_f": 1200.0,
                                                                     "contact_distance": 3.0}}))
     sim.run(progress=False)
     assert type(sim.stages[2]).__module__ == "glaze_example_law"

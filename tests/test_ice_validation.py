@@ -54,9 +54,7 @@ def scene(name: str, **simulation) -> dict:
 
 def small_branch(steps=400, **changes) -> dict:
     doc = scene("branch/branch.toml", steps=steps, check_every=50)
-    for st in doc["pipeline"]:
-        if st["slot"] == "emit":
-            st["params"]["time_lapse"] = 60.0
+    doc["scene"]["params"]["time_lapse"] = 60.0
     for key, value in changes.items():
         target = doc
         *path, last = key.split(".")
@@ -173,7 +171,7 @@ def test_extremes_stay_finite_and_outside_solids(case):
 
 
 def run_variant(**changes):
-    changes = {"pipeline.3.params.H_f": 20.0, **changes}  # freezes after ~0.1 s attached
+    changes = {"pipeline.3.params.H_f": 1200.0, **changes}  # freezes after ~0.1 s attached (heat x60)
     sim = simulate(small_branch(steps=300, **changes))
     sim.run(progress=False)
     x, m = ice_positions(sim)

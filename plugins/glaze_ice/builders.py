@@ -45,6 +45,9 @@ class WeatherParams(StageParams):
                              description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
     wind: Vec3 = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
     hold_air: bool = Field(True, description="hold every cell's air temperature (an infinite reservoir)")
+    time_lapse: float = Field(1.0, ge=1.0, le=1.0e6,
+                              description="storm compression k: rain flux and every heat flux run k times faster, "
+                                          "so the freezing fraction is the storm's (docs/ice.md, Time-lapse) [1]")
     spacing: float = Field(2.0, gt=0.5, le=4.0, description="solid sample spacing in particle radii [1]")
     layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled)")
 
@@ -64,7 +67,7 @@ class WeatherScene(SceneBuilder):
         p = self.params
         T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, 273.15 - 2.0)
         return {"T_air": p.T_air, "T_rain": T_rain, "rain_rate": p.rain_rate, "wind": tuple(p.wind),
-                "up": (0.0, 1.0, 0.0)}
+                "up": (0.0, 1.0, 0.0), "time_lapse": p.time_lapse}
 
     def solid_positions(self, ctx) -> np.ndarray:
         return np.zeros((0, 3))

@@ -50,6 +50,7 @@ from glaze_core.phases import SUPERCOOLED, WATER
 
 from .common import T_MELT, from_scene
 from .rain import FluxDistribution, atlas_speed, implied_rain_rate, marshall_palmer_slope
+from .timelapse import storm_time_lapse
 
 Vec3 = tuple[float, float, float]
 
@@ -86,9 +87,6 @@ class EmitParams(StageParams):
     particle_mass: float | None = Field(None, gt=0.0, le=1.0,
                                         description="mass of one particle under mass_rule='paper' [kg]; "
                                                     "default ρ_w·4/3·π·r_d³")
-    time_lapse: float = Field(1.0, ge=1.0, le=1.0e5,
-                              description="rain k times denser than R (drop sizes still those of R): one simulated "
-                                          "second stands for k seconds of rain [1]")
     max_particles_per_drop: int = Field(64, ge=1, le=4096, description="cap on particles per drop [1]")
     sampling: Literal["quasi", "random"] = Field("quasi", description="drop position/size sampling")
     max_drops: int | None = Field(None, ge=1, le=10_000_000,
@@ -135,7 +133,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
                serial: wp.array(dtype=wp.int32), seed: int, max_drops: int, quasi: int,
                table: wp.array(dtype=wp.float32), emin: wp.vec3, emax: wp.vec3, wind: wp.vec3, dt: float,
                rho: float, r_d: float, paper_rule: int, paper_mass: float, max_per_drop: int, T_rain: float,
-               capacity: int, max_offset: float, count: wp.array(dtype=wp.int32),
+               c_liq: float, capacity: int, max_offset: float, count: wp.array(dtype=wp.int32),
                x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                account: wp.array(dtype=wp.float64), tallies: wp.array(dtype=wp.float64),
@@ -206,6 +204,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
             phase[s] = phase_code
             mass[s] = m_p
             wp.atomic_add(tallies, 2, wp.float64(m_p))
+            wp.atomic_add(tallies, 5, wp.float64(m_p) * wp.float64(c_liq * (T_rain - 273.15)))
 
 
 @wp.kernel
@@ -241,9 +240,10 @@ class MarshallPalmerRain(Stage):
     reads = ()
     # particles_removed_mass is declared here so that it is allocated whenever rain falls: the
     # core's ParticleCompactor (used by every advect stage that removes particles) then adds the
-    # mass of what leaves the domain to it, which the mass ledger needs.
+    # mass of what leaves the domain to it, which the mass ledger needs (and, in particles_removed_heat,
+    # the float64 mass and heat the energy ledger needs).
     writes = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "rain_mass_emitted",
-              "particles_removed_mass")
+              "particles_removed_mass", "particles_removed_heat")
 
     def __init__(self, params: EmitParams, ctx):
         super().__init__(params, ctx)
@@ -279,7 +279,10 @@ class MarshallPalmerRain(Stage):
         self.rho = ctx.materials.liquid.density
         self.dist = FluxDistribution(self.slope, p.D_min, p.D_max)
         self.mean_mass = self.dist.mean_drop_mass(self.rho)
-        self.mass_rate = self.rho * self.rain_rate * self.area * p.time_lapse  # kg/s
+        # the storm's time-lapse k (the scene's fact, shared with freeze, exchange, conduction): rain k
+        # times denser than R, drop sizes still those of R
+        self.time_lapse = storm_time_lapse(ctx)
+        self.mass_rate = self.rho * self.rain_rate * self.area * self.time_lapse  # kg/s
         r = ctx.particle_radius
         self.paper_mass = p.particle_mass if p.particle_mass is not None else self.rho * 4.0 / 3.0 * math.pi * r**3
         lam = self.mass_rate * ctx.dt / self.mean_mass
@@ -298,7 +301,8 @@ class MarshallPalmerRain(Stage):
         self.serial = wp.zeros(1, dtype=wp.int32, device=dev)
         self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
         # tallies: 0 rain mass crossing the emitter, 1 discarded (paper rule), 2 put in the store,
-        # 3 lost to overflow, 4 drops represented
+        # 3 lost to overflow, 4 drops represented, 5 sensible heat put in the store, m·c_liq·(T − T_m) [J]
+        # (the energy ledger's rain term, with L_f times the mass)
         self.tallies = wp.zeros(8, dtype=wp.float64, device=dev)
         self.seed = (self.ctx.seed * 1000003 + 7919 * (self.ctx.index + 1)) % (2**31 - 1)
         self.old_count = wp.zeros(1, dtype=wp.int32, device=dev)
@@ -330,7 +334,8 @@ class MarshallPalmerRain(Stage):
                   inputs=[self.n_drops, self.counter, self.serial, self.seed, self.max_drops,
                           int(p.sampling == "quasi"), self.table, wp.vec3(*self.emin), wp.vec3(*self.emax),
                           wp.vec3(*self.wind), dt, self.rho, self.ctx.particle_radius, int(self.mass_rule == "paper"),
-                          self.paper_mass, p.max_particles_per_drop, self.T_rain, state.capacity, self.ctx.grid.cell_size,
+                          self.paper_mass, p.max_particles_per_drop, self.T_rain,
+                          self.ctx.materials.liquid.specific_heat, state.capacity, self.ctx.grid.cell_size,
                           state.particle_count, state.particle_x, state.particle_v, state.particle_T,
                           state.particle_phase, state.particle_mass, self.account, self.tallies, self.overflow],
                   device=dev)
@@ -359,6 +364,8 @@ class MarshallPalmerRain(Stage):
             "discarded_mass_kg": float(t[1]),
             "overflow_mass_kg": float(t[3]),
             "drops": float(t[4]),
+            "emitted_sensible_heat_J": float(t[5]),
+            "time_lapse": self.time_lapse,
             "throttled": float(self.throttled.numpy()[0]),
             "slope_per_m": self.slope,
             "emitter_area_m2": self.area,

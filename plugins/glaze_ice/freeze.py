@@ -57,6 +57,7 @@ from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liqui
 from .common import L_FUSION, T_MELT, from_scene
 from .neighbours import CellBins, cube_offset, in_grid
 from .rain import jones_flux
+from .timelapse import storm_time_lapse
 
 
 PRESETS = {
@@ -190,6 +191,8 @@ def make_freeze_kernel(criterion):
                         else:
                             wp.atomic_add(ledger, 2, e)  # into free cells
                             wp.atomic_add(cell_T, c[0], c[1], c[2], float(e) / C_cell)
+                    else:
+                        wp.atomic_add(ledger, 8, e)  # carried away by the surface flux Qs + Qi
                     return
             else:
                 cooling[i] = 0.0
@@ -255,10 +258,13 @@ class FreezeStage(Stage):
         self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
         wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
-        self.h_a = p.coefficient("h_a")
+        # the storm's time-lapse k: every surface heat flux and the impinging water flux run k times
+        # faster (docs/ice.md, Time-lapse), so the freezing fraction n = -(Qs+Qi)/Qf is the storm's
+        self.time_lapse = k = storm_time_lapse(ctx)
+        self.h_a = k * p.coefficient("h_a")
         self.L_f = p.coefficient("L_f")
-        self.Qi = -math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
-        self.Qf = self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
+        self.Qi = -k * math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
+        self.Qf = k * self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
 
@@ -267,8 +273,9 @@ class FreezeStage(Stage):
         self.bins = CellBins(ctx.grid, state.capacity, dev)
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
-        # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2
-        self.ledger = wp.zeros(8, dtype=wp.float64, device=dev)
+        # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
+        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J]
+        self.ledger = wp.zeros(9, dtype=wp.float64, device=dev)
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -290,18 +297,26 @@ class FreezeStage(Stage):
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
 
-    def enthalpy(self, state) -> float:
-        """Σ particles m·(c·(T − T_m) + L_f·[liquid]) + Σ free cells ρc·h³·(T − T_m) [J], relative to ice and
-        air at T_m (host, between steps)."""
+    def particle_enthalpy(self, state) -> tuple[float, float]:
+        """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
+        Σ L_f·m over liquid particles + the heat partly melted ice has stored (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
-        H = float(np.sum(m * (c * (T - T_MELT) + self.L_f * (ph <= 1))))
+        stored = state.live_particles("particle_cooling").astype(np.float64)[ph == int(ICE)] * self.area
+        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum())
+
+    def cell_enthalpy(self, state) -> float:
+        """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
         cells = state.cell_T.numpy().astype(np.float64)
         free = state.cell_T_fixed.numpy() == 0
-        return H + float(np.sum(cells[free] - T_MELT) * self.C_cell)
+        return float(np.sum(cells[free] - T_MELT) * self.C_cell)
+
+    def enthalpy(self, state) -> float:
+        """Particles + free cells [J], relative to ice and air at T_m (host, between steps)."""
+        return sum(self.particle_enthalpy(state)) + self.cell_enthalpy(state)
 
     def diagnostics(self, state) -> dict[str, float]:
         L = self.ledger.numpy()
@@ -320,6 +335,7 @@ class FreezeStage(Stage):
             "Qi_W_m2": self.Qi,
             "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - float(self.ctx.scene.get("T_air", 273.15))),
             "Qf_W_m2": self.Qf,
+            "time_lapse": self.time_lapse,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
             "enthalpy_J": self.enthalpy(state),

@@ -11,19 +11,78 @@ from pydantic import Field
 from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 
+from .common import T_MELT
+
 PHASE_COLOURS = ("#8fd3ff", "#b8e6ff", "#1f4fbf", "#7a4a21")  # supercooled, water, ice, solid (paper Fig. 7)
 
 
 def mass_ledger(state) -> dict[str, float]:
-    """Water masses [kg] of a state: emitted, liquid, ice, removed (left the domain), and the residual."""
+    """Water masses [kg] of a state: emitted, liquid, ice, removed (left the domain), and the residual.
+
+    The removed mass is the float64 tally of ``particles_removed_heat`` when it is allocated (the
+    float32 ``particles_removed_mass`` otherwise)."""
     ph = state.live_particles("particle_phase")
     m = state.live_particles("particle_mass").astype(np.float64)
     emitted = float(state.rain_mass_emitted.numpy()[0]) if state.has("rain_mass_emitted") else 0.0
-    removed = float(state.particles_removed_mass.numpy()[0]) if state.has("particles_removed_mass") else 0.0
+    if state.has("particles_removed_heat"):
+        r = state.particles_removed_heat.numpy()[0]
+        removed = float(r[0] + r[2])
+    else:
+        removed = float(state.particles_removed_mass.numpy()[0]) if state.has("particles_removed_mass") else 0.0
     liquid = float(m[ph <= 1].sum())
     ice = float(m[ph == 2].sum())
     return {"emitted_kg": emitted, "liquid_kg": liquid, "ice_kg": ice, "removed_kg": removed,
             "residual_kg": emitted - liquid - ice - removed}
+
+
+def energy_ledger(sim) -> dict[str, float] | None:
+    """The energy terms [J] of a glaze run (relative to ice and air at T_m = 273.15 K), or None
+    without a freeze stage. Stocks: sensible heat of the particles Σ m·c·(T − T_m) and of the free
+    cells Σ ρc·h³·(T − T_m), latent heat Σ L_f·m of the liquid (+ heat stored by partly melted ice).
+    Flows since the start: the rain brought in (sensible + L_f·m), the removed particles took out,
+    the held cells (a reservoir) gave through exchange and conduction and took from freezing and
+    melting, the surface flux carried away (``latent_heat_to = "surface_flux"``)."""
+    st = sim.state
+    by_slot = {s.slot: s for s in sim.stages}
+    freeze = by_slot.get("freeze")
+    if freeze is None or not hasattr(freeze, "particle_enthalpy"):
+        return None
+    mats = freeze.ctx.materials
+    L_f = freeze.L_f
+    sensible, latent = freeze.particle_enthalpy(st)
+    cells = freeze.cell_enthalpy(st)
+    L = freeze.ledger.numpy()
+    rain = 0.0
+    emit = by_slot.get("emit")
+    if emit is not None and hasattr(emit, "tallies"):
+        t = emit.tallies.numpy()
+        rain = float(t[5] + L_f * t[2])
+    removed = 0.0
+    if st.has("particles_removed_heat"):
+        m_l, mT_l, m_i, mT_i = (float(v) for v in st.particles_removed_heat.numpy()[0])
+        removed = (mats.liquid.specific_heat * (mT_l - T_MELT * m_l) + L_f * m_l
+                   + mats.ice.specific_heat * (mT_i - T_MELT * m_i))
+    held_exchange = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
+                        if s.slot == "exchange" and hasattr(s, "reservoir"))
+    held_conduction = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
+                          if s.slot == "conduction" and hasattr(s, "reservoir"))
+    return {"sensible_particles_J": sensible, "sensible_cells_J": cells, "latent_J": latent,
+            "rain_in_J": rain, "removed_out_J": removed, "held_exchange_in_J": held_exchange,
+            "held_conduction_in_J": held_conduction, "held_freeze_out_J": float(L[3]),
+            "surface_out_J": float(L[8]), "latent_released_J": float(L[0]), "latent_absorbed_J": float(L[1]),
+            "heat_to_free_cells_J": float(L[2])}
+
+
+def energy_residual(row: dict, start: dict) -> tuple[float, float]:
+    """(residual [J], its scale [J]): the change of the stocks since ``start`` minus the net flows."""
+    stock = ("sensible_particles_J", "sensible_cells_J", "latent_J")
+    change = sum(row[k] - start[k] for k in stock)
+    flows = [row["rain_in_J"] - start["rain_in_J"], -(row["removed_out_J"] - start["removed_out_J"]),
+             row["held_exchange_in_J"] - start["held_exchange_in_J"],
+             row["held_conduction_in_J"] - start["held_conduction_in_J"],
+             -(row["held_freeze_out_J"] - start["held_freeze_out_J"]), -(row["surface_out_J"] - start["surface_out_J"])]
+    scale = sum(abs(f) for f in flows) + abs(row["latent_released_J"] - start["latent_released_J"])
+    return change - sum(flows), scale
 
 
 class LedgerParams(StageParams):
@@ -35,7 +94,12 @@ class LedgerParams(StageParams):
 
 
 class IceLedger(Observer):
-    """Mass accounting (emitted = liquid + ice + removed) and energy ledger, every N steps; checks overflow."""
+    """Mass (emitted = liquid + ice + removed) and energy ledger every N steps; checks overflow.
+
+    Energy (with a freeze stage): the stocks and flows of ``energy_ledger`` per row, and
+    ``energy_residual_J`` = change of the stocks − net flows since the first row, with
+    ``energy_residual_rel`` relative to the sum of the absolute flows and the latent heat
+    released; it closes to float32 round-off when every heat path is accounted for (tested)."""
 
     name = "ice_ledger"
     Params = LedgerParams
@@ -43,6 +107,7 @@ class IceLedger(Observer):
     def on_start(self, sim) -> None:
         self.rows: list[dict] = []
         self.initial_ice = None
+        self.energy_start = None
 
     def on_step(self, sim, step: int) -> None:
         st = sim.state
@@ -52,11 +117,14 @@ class IceLedger(Observer):
         if self.initial_ice is None:
             self.initial_ice = row["ice_kg"]  # ice placed by the scene, if any
         row["residual_kg"] = row["emitted_kg"] - row["liquid_kg"] - (row["ice_kg"] - self.initial_ice) - row["removed_kg"]
-        for s in sim.stages:
-            if s.slot == "freeze" and hasattr(s, "ledger"):
-                L = s.ledger.numpy()
-                row.update(latent_released_J=float(L[0]), latent_absorbed_J=float(L[1]),
-                           heat_to_free_cells_J=float(L[2]), heat_to_held_cells_J=float(L[3]))
+        energy = energy_ledger(sim)
+        if energy is not None:
+            row.update(energy)
+            if self.energy_start is None:
+                self.energy_start = dict(energy)
+            res, scale = energy_residual(energy, self.energy_start)
+            row["energy_residual_J"] = res
+            row["energy_residual_rel"] = res / scale if scale > 0 else 0.0
         self.rows.append(row)
         tol = self.params.tolerance
         if tol > 0 and abs(row["residual_kg"]) > tol * max(row["emitted_kg"], 1e-12) + 1e-12:
@@ -71,6 +139,9 @@ class IceLedger(Observer):
         summary["ledger.max_abs_residual_kg"] = max(abs(r["residual_kg"]) for r in self.rows)
         for k in ("emitted_kg", "liquid_kg", "ice_kg", "removed_kg"):
             summary[f"ledger.{k}"] = last[k]
+        if "energy_residual_J" in last:
+            summary["ledger.max_abs_energy_residual_J"] = max(abs(r["energy_residual_J"]) for r in self.rows)
+            summary["ledger.max_abs_energy_residual_rel"] = max(abs(r["energy_residual_rel"]) for r in self.rows)
         if self.params.csv:
             Path(self.params.csv).parent.mkdir(parents=True, exist_ok=True)
             keys = list(dict.fromkeys(k for r in self.rows for k in r))

@@ -282,10 +282,22 @@ class _Conduction(Stage):
 
     def setup(self, state) -> None:
         self._no_phi = wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
+        self.reservoir = wp.zeros(1, dtype=wp.float64, device=self.ctx.device)  # heat from held cells/walls [J]
+
+    def record_reservoir_heat(self, state, delta, theta) -> None:
+        """Add the heat the free cells received through held links this substep (energy ledger)."""
+        from .boundary_heat import held_link_heat
+
+        C_s = self.ctx.materials.medium.volumetric_heat_capacity * self.ctx.grid.cell_volume * self.s
+        wp.launch(held_link_heat, dim=self.ctx.grid.shape,
+                  inputs=[state.cell_T, delta, theta, state.cell_T_fixed, self.phi(state), self.subcell, self.held,
+                          self.params.wall_temperature, C_s, self.reservoir], device=self.ctx.device)
 
     @property
     def diffusivity(self) -> float:
-        return self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        """a [m²/s], times the storm's time-lapse k (the scene's ``time_lapse``; docs/ice.md)."""
+        a = self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        return a * float(self.ctx.scene.get("time_lapse", 1.0))
 
     @property
     def held(self) -> int:
@@ -331,6 +343,7 @@ class _ThetaConduction(_Conduction):
         wp.launch(cg_start, dim=1, inputs=[self.scal, self.active, self.iters, self.abs2], device=dev)
         wp.capture_while(self.active, self._iterate, fixed=fixed, phi=self.phi(state))
         wp.launch(add_increment, dim=shape, inputs=[T, w["delta"]], device=dev)
+        self.record_reservoir_heat(state, w["delta"], th)
 
     def _iterate(self, fixed, phi) -> None:
         """One preconditioned CG iteration (6 launches; each dot product is a sharded atomic sum and a fold)."""
@@ -348,7 +361,8 @@ class _ThetaConduction(_Conduction):
     def diagnostics(self, state) -> dict[str, float]:
         rz = float(self.scal.numpy()[0])
         return {"cg_iterations_last": int(self.iters.numpy()[0]),
-                "cg_residual_rms_last_K": math.sqrt(max(rz, 0.0) / self.ctx.grid.cell_count)}
+                "cg_residual_rms_last_K": math.sqrt(max(rz, 0.0) / self.ctx.grid.cell_count),
+                "reservoir_heat_J": float(self.reservoir.numpy()[0])}
 
 
 class CrankNicolsonConduction(_ThetaConduction):
@@ -393,13 +407,17 @@ class ExplicitEulerConduction(_Conduction):
         super().setup(state)
         self.tmp = wp.zeros(self.ctx.grid.shape, dtype=wp.float32, device=self.ctx.device)
         self.s = (self.ctx.dt / self.substeps) * self.diffusivity / self.ctx.grid.cell_size**2
+        # the ledger evaluates explicit fluxes at the current T: weight 1 on the "new" value, δ unused
+        self._at_current_T = wp.ones(1, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
         for _ in range(self.substeps):
+            self.record_reservoir_heat(state, self.tmp, self._at_current_T)
             wp.launch(explicit_step, dim=self.ctx.grid.shape,
                       inputs=[state.cell_T, state.cell_T_fixed, self._no_phi, 0, self.s, self.held,
                               self.params.wall_temperature, self.tmp], device=self.ctx.device)
             wp.copy(state.cell_T, self.tmp)
 
     def diagnostics(self, state) -> dict[str, float]:
-        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit}
+        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit,
+                "reservoir_heat_J": float(self.reservoir.numpy()[0])}
