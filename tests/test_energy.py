@@ -65,3 +65,24 @@ def test_energy_ledger_sees_a_missing_heat_path(device):
     led.on_step(sim, 21)
     C = sim.stages[0].ctx.materials.medium.volumetric_heat_capacity * 0.004**3
     assert led.rows[-1]["energy_residual_J"] == pytest.approx(C, rel=1e-3)
+
+
+def test_cold_ice_warms_before_it_melts(device):
+    """Ice at -5 degC in +2 degC air takes up heat, warms to T_m, then melts: the ledger closes
+    (melting that skipped the warming would create m·c_ice·5 K per particle, 3 % of m·L_f)."""
+    c, r = 0.008, 5e-4
+    b = (SceneBuilderAPI(dt=0.002, steps=3000, grid=(4, 4, 4), cell_size=0.004, device=device, seed=0,
+                         check_every=1000)
+         .particles(3, r)
+         .scene("placed", positions=[(c, c, c), (c, c + 2 * r, c), (c + 2 * r, c, c)],
+                phases=["solid", "ice", "ice"], temperatures=[268.15, 268.15, 268.15], T_air=275.15,
+                time_lapse=1000.0)
+         .stage("freeze", "heat_balance", preset="physical")
+         .observer("ice_ledger", every=500))
+    sim = b.build()
+    sim.run(progress=False)
+    rows = next(o for o in sim.observers if o.name == "ice_ledger").rows
+    assert (sim.state.live_particles("particle_phase")[1:] == 1).all()  # both melted
+    assert rows[-1]["latent_absorbed_J"] > 0.0
+    for row in rows:
+        assert abs(row["energy_residual_rel"]) < 1e-4, row

@@ -25,7 +25,8 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   (raised by a particle–air exchange stage such as ``exchange/fourier``; the particle
   is then held at T_m) and (b), with ``convective_melting``, the flux h_a·(T_air − T_m)
   through its surface 4π r_d² from a cell warmer than T_m (taken from the cell). The heat
-  taken up is stored in ``particle_cooling`` [J/m²]; when it reaches m·L_f the particle
+  taken up first warms ice below T_m to T_m, the rest is stored in ``particle_cooling``
+  [J/m²]; when it reaches m·L_f the particle
   becomes WATER at T_m. In air below T_m the stored heat flows back to the air at the
   same rate (partly melted ice refreezes).
 - **latent heat** (``latent_heat_to``): freezing at temperature T releases
@@ -218,6 +219,11 @@ def make_freeze_kernel(criterion):
                 else:
                     wp.atomic_add(ledger, 2, wp.float64(-flux))
                     wp.atomic_sub(cell_T, c[0], c[1], c[2], flux / C_cell)
+        if T[i] < 273.15 and store > 0.0:
+            # ice below T_m first warms to T_m with the heat it takes up, then melts
+            warm = wp.min(store, m * c_ice * (273.15 - T[i]))
+            T[i] = T[i] + warm / (m * c_ice)
+            store -= warm
         if store >= m * L_f:
             new_phase[i] = WATER
             store = store - m * L_f

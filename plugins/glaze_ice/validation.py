@@ -1,9 +1,14 @@
 """Validation scenes assembled in code (used by the tests and ``examples/cylinder/jones.py``).
 
 ``jones_cylinder`` rains on a horizontal cylinder (axis z) with every impinging drop
-frozen (``freeze/threshold`` at T_m, ``advect/ballistic`` without gravity: drops keep
-their entry velocity, Atlas fall speed plus wind, and stop at the first contact) and
-returns the accreted ice mass per metre and hour next to Jones (1998).
+frozen (``freeze/threshold`` at T_m) and returns the accreted ice mass per metre and hour
+next to Jones (1998). Two pipelines:
+
+- ``"particles"``: ``advect/ballistic`` without gravity: drops keep their entry velocity
+  (Atlas fall speed plus wind) and stop at the first contact;
+- ``"flip"``: the paper's pipeline, emit → p2g → forces (gravity, drag toward the wind) →
+  exchange/fourier → conduction/crank_nicolson → projection → g2p → advect/rk → freeze,
+  with the air held (the open sky) and the storm unscaled (k = 1).
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
                    length: float = 0.6, time: float = 14.0, dt: float = 0.02, particle_radius: float = 5e-4,
                    cell_size: float = 5e-3, slope: float | None = 4000.0, D_max: float = 3e-3,
                    device: str = "cpu", seed: int = 0, capacity: int | None = None,
-                   max_upwind: float = 0.3, v_min: float = 1.0) -> dict:
+                   max_upwind: float = 0.3, v_min: float = 1.0, pipeline: str = "particles",
+                   contact_distance: float = 1.25) -> dict:
     """Run the cylinder-in-rain scene and compare with Jones (1998). Lengths in m, times in s.
 
     With wind the emitter reaches upwind by V/v_min·(fall height) so that drops down to
@@ -65,9 +71,20 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
          .materials(liquid={"density": rho, "specific_heat": 4217.0, "conductivity": 0.569})
          .scene("cylinder", T_air=268.15, rain_rate=rain_rate, wind=(wind, 0.0, 0.0), centre=(0.0, 0.0),
                 radius=radius, layers=1)
-         .stage("emit", "marshall_palmer", **emit)
-         .stage("advect", "ballistic", gravity=(0.0, 0.0, 0.0), drag_time=0.0, on_contact="stop")
-         .stage("freeze", "threshold"))
+         .stage("emit", "marshall_palmer", **emit))
+    if pipeline == "particles":
+        b = b.stage("advect", "ballistic", gravity=(0.0, 0.0, 0.0), drag_time=0.0, on_contact="stop")
+    elif pipeline == "flip":
+        b = (b.stage("p2g", "flip", open_walls=["x-", "x+", "y-"])
+             .stage("forces", "gravity_wind", wind=(wind, 0.0, 0.0), wind_applies_to="all")
+             .stage("exchange", "fourier")
+             .stage("conduction", "crank_nicolson")
+             .stage("projection", "pcg")
+             .stage("g2p", "flip")
+             .stage("advect", "rk", max_speed=12.0))
+    else:
+        raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
+    b = b.stage("freeze", "threshold", contact_distance=contact_distance)
     sim = b.build()
     summary = sim.run(progress=False)
     st = sim.state
