@@ -25,6 +25,10 @@ class SceneFacts(StrictModel):
     rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4,
                                     description="rain rate R, as depth of water per time [m/s], 0..1e-4")
     wind: Vec3 | None = Field(None, description="uniform wind velocity [m/s]")
+    time_lapse: float | None = Field(None, ge=1.0, le=1.0e6,
+                                     description="storm time-lapse factor k [1]: one simulated second stands for k "
+                                                 "seconds of the storm (rain flux and surface heat fluxes scaled "
+                                                 "together, so the freezing fraction is the storm's)")
     particles_per_axis: int | None = Field(None, ge=1, le=16,
                                            description="particles per cell and axis a block of liquid was seeded "
                                                        "with [1] (each stands for cell volume / ppa^dim)")

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import warp as wp
 
-from .errors import GlazeError, SimulationError, StageFault
+from .errors import GlazeError, StageFault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo

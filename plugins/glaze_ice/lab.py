@@ -20,7 +20,7 @@ import math
 
 PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
 PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
-PAPER_TIME_LAPSE = 50.0  # rain density factor of the paper-sized scene (emit's time_lapse)
+PAPER_TIME_LAPSE = 50.0  # storm time-lapse of the paper-sized scene (scene.params.time_lapse)
 
 
 def branch_radius_for(particles: int, length: float, r: float = PAPER_RADIUS, spacing: float = 2.0) -> float:
@@ -46,11 +46,10 @@ def paper_branch_scene(n: int, particles: int, device: str):
         "particles": {"capacity": int(1.5 * particles) + 2048, "radius": PAPER_RADIUS},
         "scene": {"builder": "branch", "params": {
             "T_air": 268.15, "T_solid": 268.15, "rain_rate": 1.0e-4, "hold_air": False, "radius": R,
-            "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
+            "time_lapse": PAPER_TIME_LAPSE, "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
         "pipeline": [
             {"slot": "emit", "impl": "marshall_palmer",
-             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop",
-                        "time_lapse": PAPER_TIME_LAPSE}},
+             "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop"}},
             {"slot": "p2g", "impl": "flip", "params": {"open_walls": ["x-", "x+", "y-", "z-", "z+"]}},
             {"slot": "forces", "impl": "gravity_wind", "params": {}},
             {"slot": "exchange", "impl": "fourier", "params": {}},
@@ -82,10 +81,8 @@ def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, sub
     doc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device).doc
     doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
     p = doc["scene"]["params"]
-    p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0])
+    p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0], time_lapse=time_lapse)
     for st in doc["pipeline"]:
-        if st["slot"] == "emit":
-            st["params"]["time_lapse"] = time_lapse  # the rain rate as stated (the bench's scene uses ×50)
         if st["slot"] == "forces":
             st["params"]["wind"] = [wind, 0.0, 0.0]
         if st["slot"] == "sticking":

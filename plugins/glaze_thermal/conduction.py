@@ -197,10 +197,22 @@ class _Conduction(Stage):
 
     def setup(self, state) -> None:
         self._no_phi = wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
+        self.reservoir = wp.zeros(1, dtype=wp.float64, device=self.ctx.device)  # heat from held cells/walls [J]
+
+    def record_reservoir_heat(self, state, delta, theta) -> None:
+        """Add the heat the free cells received through held links this substep (energy ledger)."""
+        from .boundary_heat import held_link_heat
+
+        C_s = self.ctx.materials.medium.volumetric_heat_capacity * self.ctx.grid.cell_volume * self.s
+        wp.launch(held_link_heat, dim=self.ctx.grid.shape,
+                  inputs=[state.cell_T, delta, theta, state.cell_T_fixed, self.phi(state), self.subcell, self.held,
+                          self.params.wall_temperature, C_s, self.reservoir], device=self.ctx.device)
 
     @property
     def diffusivity(self) -> float:
-        return self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        """a [m²/s], times the storm's time-lapse k (the scene's ``time_lapse``; docs/ice.md)."""
+        a = self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        return a * float(self.ctx.scene.time_lapse or 1.0)
 
     @property
     def held(self) -> int:
@@ -229,6 +241,7 @@ class _ThetaConduction(_Conduction):
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
                                   refinements=prm.refinements)
+        self.increment = self.solver.x.reshape(g.shape)  # a 3-D view of the solution ΔT [K] (energy ledger)
         self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
         self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
         self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
@@ -243,6 +256,7 @@ class _ThetaConduction(_Conduction):
                           self.system.g, sol.x, sol.b], device=dev)
         sol.solve()
         wp.launch(add_increment, dim=self.ctx.grid.cell_count, inputs=[state.cell_T.flatten(), sol.x], device=dev)
+        self.record_reservoir_heat(state, self.increment, self.theta_now)
 
     def diagnostics(self, state) -> dict[str, float]:
         st = self.solver.stats()
@@ -293,13 +307,17 @@ class ExplicitEulerConduction(_Conduction):
         super().setup(state)
         self.tmp = wp.zeros(self.ctx.grid.shape, dtype=wp.float32, device=self.ctx.device)
         self.s = (self.ctx.dt / self.substeps) * self.diffusivity / self.ctx.grid.cell_size**2
+        # the ledger evaluates explicit fluxes at the current T: weight 1 on the "new" value, δ unused
+        self._at_current_T = wp.ones(1, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
         for _ in range(self.substeps):
+            self.record_reservoir_heat(state, self.tmp, self._at_current_T)
             wp.launch(explicit_step, dim=self.ctx.grid.shape,
                       inputs=[state.cell_T, state.cell_T_fixed, self._no_phi, 0, self.s, self.held,
                               self.params.wall_temperature, self.tmp], device=self.ctx.device)
             wp.copy(state.cell_T, self.tmp)
 
     def diagnostics(self, state) -> dict[str, float]:
-        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit, "diffusivity_m2_s": self.diffusivity}
+        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit, "diffusivity_m2_s": self.diffusivity,
+                "reservoir_heat_J": float(self.reservoir.numpy()[0])}
