@@ -31,8 +31,8 @@ particles (emission) calls :func:`assign_new_ids` with the count before it appen
 numbers the new slots on the device from ``particle_next_id``. Compaction moves ids with
 every other particle field, so an id names one particle for the whole run.
 
-Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` hook; the
-``glaze_flip`` plugin does) — each shape (1,):
+Fields (declared by the core, ``glaze_core.fields.CORE_FIELDS``; a stage that removes
+particles lists them in its ``writes``) — each shape (1,):
 
 - ``particles_removed`` [1] int32: particles removed from the store since the start.
 - ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).

@@ -10,7 +10,7 @@ from glaze_core import simulate
 from glaze_core.config import read_document
 from glaze_core.fields import CORE_FIELDS
 from glaze_core.grid import Grid
-from glaze_core.particles import STORE_FIELDS, ParticleCompactor, assign_new_ids, remove_particle
+from glaze_core.particles import ParticleCompactor, assign_new_ids, remove_particle
 from glaze_core.state import State
 
 from .conftest import ROOT
@@ -24,8 +24,8 @@ def mark_odd(count: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32)):
 
 
 def test_ids_survive_compaction_and_new_particles_get_fresh_ones(device):
-    specs = {f.name: f for f in CORE_FIELDS if f.location == "particle" or f.name == "particle_next_id"}
-    specs.update({f.name: f for f in STORE_FIELDS})
+    specs = {f.name: f for f in CORE_FIELDS if f.location == "particle" or f.name.startswith(("particle_next_id",
+                                                                                                "particles_removed"))}
     st = State(Grid((2, 2, 2), 1.0), 32, specs, wp.get_device(device))
     n = 10
     st.set_particles(particle_x=np.arange(3 * n, dtype=np.float32).reshape(n, 3))
