@@ -1,4 +1,7 @@
-"""Exact solution of the heat equation on a disc with a held boundary (DESIGN.md §2.1).
+"""Exact solution of the heat equation on a disc with a held boundary.
+
+Carslaw & Jaeger (1959), *Conduction of Heat in Solids*, 2nd ed., Oxford, ch. VII (the
+infinite circular cylinder, initially at T0, its surface held at T_b); the paper's §4 uses it.
 
 Disc of radius R0, boundary held at T_b, uniform start T0, τ = a·t/R0²:
 

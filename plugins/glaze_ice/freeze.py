@@ -62,8 +62,9 @@ from .rain import jones_flux
 PRESETS = {
     # the paper's Table 2 as printed (L_e = 2.498 J/kg, h_v = 0.05 m/s, H_f = 333.4 "J/m³" read as J/m²)
     "paper": {"h_a": 5.69, "h_v": 0.05, "L_e": 2.498, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": 333.4},
-    # corrected units (DESIGN.md §2.2): L_e = 2.498e6 J/kg, Chilton–Colburn h_v ≈ 4.9e-3 m/s, and H_f
-    # the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
+    # corrected units: L_e = 2.498e6 J/kg (latent heat of vaporisation at 0 °C; the table's 2.498 is a typo),
+    # h_v = h_a/(ρ_a·c_a·Le^(2/3)) ≈ 4.9e-3 m/s (Chilton & Colburn 1934, Ind. Eng. Chem. 26, 1183, Le ≈ 0.86 for
+    # water vapour in air), and H_f the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
     "physical": {"h_a": 5.69, "h_v": 4.9e-3, "L_e": 2.498e6, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": None},
 }
 

@@ -7,8 +7,10 @@ converted), speeds in m/s, rain rate R in m/s of water depth (25 mm/h = 6.944e-6
   N0 = 8000 mm⁻¹ m⁻³ = 8.0e6 m⁻⁴.
 - Atlas, Srivastava & Sekhon (1973): v(D) = 9.65 − 10.3·exp(−0.6·D[mm]) m/s (zero below
   D = 0.109 mm).
-- Drops crossing a horizontal plane follow the *flux* distribution p(D) ∝ N(D)·v(D)
-  (DESIGN.md §2.3); drawing sizes from N(D) alone would over-represent small, slow drops.
+- Drops crossing a horizontal plane follow the *flux* distribution p(D) ∝ N(D)·v(D): a drop
+  of speed v(D) crosses it v(D) times as often per unit time as its concentration N(D) says
+  (the integrand of the rain rate, R = π/6·∫D³·N(D)·v(D)dD); drawing sizes from N(D) alone
+  would over-represent small, slow drops.
 """
 
 from __future__ import annotations
