@@ -223,3 +223,58 @@ def test_help_and_plugin_listing_read_as_plain_text(glaze_cli, tmp_path):
     listing = glaze_cli("plugins").stdout
     assert "fields each stage reads and writes" in listing
     assert "cell_T [K] cell float32" in listing and "particle_x [m] particle vec3f" in listing
+
+
+def test_nothing_cites_notes_outside_the_repository():
+    """Facts are stated with their primary sources, not by pointing at design notes that do not ship."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True).stdout.split()
+    notes = ("DESIGN" + ".md", "LAYOUT" + ".md")
+    hits = [f for f in files if f.endswith((".py", ".md", ".toml")) and not f.startswith("docs/results/")
+            and (root / f).is_file() and any(n in (root / f).read_text(errors="ignore") for n in notes)]
+    assert not hits, hits
+
+
+def test_readme_plugin_snippet_installs_as_written(glaze_cli, tmp_path):
+    """The README's pyproject.toml, copied as printed with a one-law module, pip-installs and registers."""
+    import re
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = re.search(r"<!-- plugin-pyproject -->\s*```toml\n(.*?)```", readme, re.S)
+    assert block, "README: the plugin pyproject snippet is missing its marker"
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "pyproject.toml").write_text(textwrap.dedent(block.group(1)))
+    (src / "my_glaze_law.py").write_text(textwrap.dedent('''
+        import warp as wp
+        from glaze_core import hookimpl
+        from glaze_ice import StickingStage
+
+        @wp.func
+        def spring(d: wp.vec3, kappa: float, length: float) -> wp.vec3:
+            return kappa * d / (length * length)
+
+        class SpringSticking(StickingStage):
+            """Linear spring toward each neighbour (README example)."""
+            name = "spring"
+            law = spring
+
+        @hookimpl
+        def glaze_stages():
+            return [SpringSticking]
+    '''))
+    site = tmp_path / "site"
+    # as a user would: pip builds it in an isolated environment with the [build-system] it declares
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(src)],
+                         capture_output=True, text=True)
+    assert pip.returncode == 0, pip.stdout + pip.stderr
+    listing = glaze_cli("plugins", env={"PYTHONPATH": str(site)})
+    assert listing.returncode == 0, listing.stderr
+    assert "my-glaze-law" in listing.stdout and "sticking/spring" in listing.stdout
