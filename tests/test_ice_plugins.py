@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from glaze_core import ConfigError, SceneBuilderAPI, simulate
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 from glaze_ice import geometry
 
 from .test_ice_validation import ice_positions, small_branch
@@ -15,7 +16,7 @@ from .test_ice_validation import ice_positions, small_branch
 
 def solids(sim):
     st = sim.state
-    return st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    return st.live_particles("particle_x")[st.live_particles("particle_phase") == SOLID]
 
 
 def test_cylinder_surface_is_at_the_nominal_radius(device):
@@ -123,6 +124,6 @@ def test_rain_warms_into_water_with_the_thermal_exchange(device):
         seen.append(sim.state.live_particles("particle_phase").copy())
     seen = np.asarray(seen)
     T = sim.state.live_particles("particle_T")
-    assert seen[0, 0] == 0 and seen[-1, 0] == 1 and T[0] > 273.15  # supercooled -> water
-    assert seen[-1, 1] == 1  # the ice warmed to T_m, took up m·L_f and melted
-    assert (seen[:, 1] == 2).sum() > 10  # ... but only after holding at T_m for a while
+    assert seen[0, 0] == SUPERCOOLED and seen[-1, 0] == WATER and T[0] > 273.15  # supercooled -> water
+    assert seen[-1, 1] == WATER  # the ice warmed to T_m, took up m·L_f and melted
+    assert (seen[:, 1] == ICE).sum() > 10  # ... but only after holding at T_m for a while

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from glaze_core import ConfigError, SceneBuilderAPI, SimulationError
+from glaze_core.phases import ICE, SUPERCOOLED, WATER
 from glaze_ice.rain import MM_PER_H, FluxDistribution, atlas_speed, marshall_palmer_slope
 
 R25 = 25 * MM_PER_H
@@ -43,7 +44,7 @@ def test_emitted_mass_follows_rain_rate(device):
     single = m < 0.5 * 999.8 * 4 / 3 * math.pi * R_D**3 * 1.5
     D_single = np.cbrt(6 * m[single] / (999.8 * math.pi))
     assert np.allclose(-v[single, 1], atlas_speed(D_single), rtol=2e-3, atol=2e-3)
-    assert np.all(sim.state.live_particles("particle_phase") == 0)  # supercooled at 268.15 K
+    assert np.all(sim.state.live_particles("particle_phase") == SUPERCOOLED)  # supercooled at 268.15 K
     assert np.allclose(sim.state.live_particles("particle_T"), 268.15)  # rain_box: min(T_air, T_m - 2 K)
 
 
@@ -118,9 +119,9 @@ def test_heat_balance_freezes_after_H_f_while_attached(device):
         ph = sim.state.live_particles("particle_phase")
         cool = sim.state.live_particles("particle_cooling")
         if k < n_expected:
-            assert ph[1] == 0 and cool[1] == pytest.approx(q * 0.05 * k, rel=1e-4)
-        assert ph[2] == 0 and cool[2] == 0.0
-    assert ph[1] == 2
+            assert ph[1] == SUPERCOOLED and cool[1] == pytest.approx(q * 0.05 * k, rel=1e-4)
+        assert ph[2] == SUPERCOOLED and cool[2] == 0.0
+    assert ph[1] == ICE
     d = fr.diagnostics(sim.state)
     m = 999.8 * 4 / 3 * math.pi * R_D**3
     L = 333.4e3 + (4217.0 - 2050.0) * (268.15 - 273.15)  # latent heat at -5 °C
@@ -140,7 +141,7 @@ def test_cooling_restarts_when_detached(device):
     sim.state.particle_x.assign(x)
     sim.step()
     assert sim.state.live_particles("particle_cooling")[1] == 0.0
-    assert sim.state.live_particles("particle_phase")[1] == 0
+    assert sim.state.live_particles("particle_phase")[1] == SUPERCOOLED
 
 
 def test_threshold_and_liquid_phases(device):
@@ -163,9 +164,9 @@ def test_melting_conserves_energy(device):
     H0 = fr.enthalpy(sim.state)
     for k in range(400):
         sim.step()
-        if sim.state.live_particles("particle_phase")[0] != 2:
+        if sim.state.live_particles("particle_phase")[0] != ICE:
             break
-    assert sim.state.live_particles("particle_phase")[0] == 1  # WATER
+    assert sim.state.live_particles("particle_phase")[0] == WATER
     d = fr.diagnostics(sim.state)
     m = 917.0 * 4 / 3 * math.pi * R_D**3
     assert d["latent_absorbed_J"] == pytest.approx(m * 333.4e3, rel=1e-5)
@@ -182,7 +183,7 @@ def test_latent_heat_warms_a_free_cell(device):
     T0 = sim.state.cell_T.numpy().copy()
     H0 = sim.stages[0].enthalpy(sim.state)
     sim.step()
-    assert sim.state.live_particles("particle_phase")[1] == 2
+    assert sim.state.live_particles("particle_phase")[1] == ICE
     assert sim.stages[0].enthalpy(sim.state) == pytest.approx(H0, abs=1e-6 * 999.8 * 4 / 3 * math.pi * R_D**3 * 333.4e3)
     m = 999.8 * 4 / 3 * math.pi * R_D**3
     C = 1.292 * 1005.0 * 0.004**3
@@ -227,5 +228,7 @@ def test_sticking_is_stable_at_huge_kappa_and_dt(device):
     x = sim.state.live_particles("particle_x")
     assert np.all(np.isfinite(x))
     d = np.linalg.norm(x[len(solid):, None, :] - x[None, :len(solid), :], axis=2)
-    assert d.min() >= 2 * R_D * (1 - 1e-3) or d.min() > R_D  # no liquid centre inside a solid particle
+    # contact removes the whole overlap: no liquid particle overlaps a solid one (measured 2.0000 R_D; with
+    # contact_push = 0 the same run ends at 0.42 R_D, so this fails when contact stops working)
+    assert d.min() >= 2 * R_D * (1 - 1e-3)
     assert np.all(np.abs(x - c) < 0.02)

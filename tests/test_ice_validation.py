@@ -4,15 +4,15 @@ swappable laws."""
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 import pytest
 
-from glaze_core import SceneBuilderAPI, SimulationError, simulate
+from glaze_core import SimulationError, simulate
 from glaze_core.config import read_document
 from glaze_core.errors import ConfigError
 from glaze_core.output import read_snapshots
+from glaze_core.phases import ICE, SOLID, WATER
 from glaze_ice.validation import jones_cylinder
 
 from .conftest import EXAMPLES
@@ -80,18 +80,18 @@ def test_mass_accounting_at_every_snapshot(tmp_path):
         ph, m = s["particle_phase"], s["particle_mass"].astype(np.float64)
         emitted = float(s["rain_mass_emitted"][0])
         removed = float(s["particles_removed_mass"][0])
-        liquid, ice = m[ph <= 1].sum(), m[ph == 2].sum()
-        solid = m[ph == 3].sum()
+        liquid, ice = m[ph <= WATER].sum(), m[ph == ICE].sum()
+        solid = m[ph == SOLID].sum()
         solid_mass = solid if solid_mass is None else solid_mass
         assert solid == pytest.approx(solid_mass, rel=1e-6)
         assert emitted - liquid - ice - removed == pytest.approx(0.0, abs=1e-5 * max(emitted, 1e-9) + 1e-12)
-    assert float(snaps[-1]["rain_mass_emitted"][0]) > 0 and snaps[-1]["particle_phase"].tolist().count(2) > 0
+    assert float(snaps[-1]["rain_mass_emitted"][0]) > 0 and snaps[-1]["particle_phase"].tolist().count(ICE) > 0
 
 
 def ice_positions(sim):
     st = sim.state
     ph = st.live_particles("particle_phase")
-    return st.live_particles("particle_x")[ph == 2], st.live_particles("particle_mass")[ph == 2]
+    return st.live_particles("particle_x")[ph == ICE], st.live_particles("particle_mass")[ph == ICE]
 
 
 def test_wind_scene_puts_more_ice_windward():
@@ -112,7 +112,7 @@ def test_icicles_hang_below_the_twig_in_warm_air():
     sim.run(progress=False)
     x, m = ice_positions(sim)
     st = sim.state
-    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == SOLID]
     length = float(solid[:, 1].min() - x[:, 1].min())
     below = m[x[:, 1] < solid[:, 1].min()].sum()
     print(f"icicle scene: ice reaches {1e3 * length:.1f} mm below the twig's lowest particle, "
@@ -128,7 +128,7 @@ def test_warm_air_water_freezes_downslope():
     sim.run(progress=False)
     x, m = ice_positions(sim)
     st = sim.state
-    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    solid = st.live_particles("particle_x")[st.live_particles("particle_phase") == SOLID]
     emitter = next(s for s in sim.stages if s.slot == "emit")
     rain_centre = 0.5 * (emitter.emin[0] + emitter.emax[0])
     assert m.sum() > 0
@@ -164,8 +164,8 @@ def test_extremes_stay_finite_and_outside_solids(case):
     x = st.live_particles("particle_x")
     ph = st.live_particles("particle_phase")
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(st.live_particles("particle_v")))
-    solid = x[ph == 3]
-    liquid = x[ph <= 1]
+    solid = x[ph == SOLID]
+    liquid = x[ph <= WATER]
     if len(liquid):
         r = doc["particles"]["radius"]
         d = np.min(np.linalg.norm(liquid[:, None, :2] - solid[None, :, :2], axis=2), axis=1)
@@ -180,14 +180,21 @@ def run_variant(**changes):
     return float(m.sum()), sim
 
 
+def _liquid_centre(sim) -> np.ndarray:
+    st = sim.state
+    return st.live_particles("particle_x")[st.live_particles("particle_phase") <= WATER].mean(axis=0)
+
+
 def test_each_swappable_law_changes_the_result():
     base_ice, base = run_variant()
     assert base_ice > 0
-    liquid_x = base.state.live_particles("particle_x")[base.state.live_particles("particle_phase") <= 1]
+    r = base.plan.context.particle_radius
     for impl in ("none", "smooth"):
-        ice, sim = run_variant(**{"pipeline.2.impl": impl, "pipeline.2.params": {"wall_friction": 1.0}})
-        lx = sim.state.live_particles("particle_x")[sim.state.live_particles("particle_phase") <= 1]
-        assert ice != pytest.approx(base_ice, rel=0.02) or lx.shape != liquid_x.shape, impl
+        _, sim = run_variant(**{"pipeline.2.impl": impl, "pipeline.2.params": {"wall_friction": 1.0}})
+        # the sticking law moves the liquid: its centre of mass shifts (measured 2.6 mm for none, 2.5 mm for
+        # smooth, r_d = 1 mm; the same law reproduces the run: 0 shift)
+        shift = np.linalg.norm(_liquid_centre(sim) - _liquid_centre(base))
+        assert shift > 0.5 * r, (impl, shift)
     ice_thr, _ = run_variant(**{"pipeline.3.impl": "threshold", "pipeline.3.params": {"contact_distance": 3.0}})
     assert ice_thr > 1.1 * base_ice  # freezing on contact: more ice than the heat balance
     ice_phys, _ = run_variant(**{"pipeline.3.params": {"preset": "physical", "contact_distance": 3.0, "H_f": None}})

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -45,32 +46,44 @@ def test_rerun_replaces_earlier_snapshots(tmp_path):
 
 
 KILL_SCRIPT = """
-import json, sys
+import json, pathlib, sys, time
+import h5py
 from glaze_core import simulate
-doc = json.loads(sys.argv[1])
+doc, marker, pause_at = json.loads(sys.argv[1]), pathlib.Path(sys.argv[2]), int(sys.argv[3])
+create = h5py.Group.create_dataset
+def create_then_pause(self, name, *args, **kwargs):
+    # inside the write of snapshot pause_at, after its first dataset: say so, then wait to be killed
+    ds = create(self, name, *args, **kwargs)
+    if self.file.attrs.get("step", -1) == pause_at:
+        self.file.flush()
+        marker.write_text(self.file.filename)
+        time.sleep(600)
+    return ds
+h5py.Group.create_dataset = create_then_pause
 simulate(doc).run(progress=False)
 """
 
 
 def test_killed_run_leaves_readable_file(tmp_path):
-    """SIGKILL mid-run: the index is valid and every snapshot it lists is complete."""
+    """SIGKILL inside a snapshot write (the child pauses there and says so): the index is valid, lists every
+    snapshot written before, each complete, and not the one being written (its temporary file is left)."""
     doc = small_disc(n=48, particles=2000, steps=100000, dt=1.0)
-    doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1}
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, json.dumps(doc)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    doc["output"] = {"path": str(tmp_path / "run.h5"), "every": 1, "fields": ["cell_T", "particle_T"]}
+    marker = tmp_path / "paused"
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, json.dumps(doc), str(marker), "5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 120
-        while time.time() < deadline:
-            if len(list((tmp_path / "run.h5.d").glob("step_*.h5"))) >= 5:
-                break
+        while time.time() < deadline and not marker.exists() and proc.poll() is None:
             time.sleep(0.05)
-        time.sleep(0.137)  # land somewhere inside a later write
+        assert marker.exists(), "the run never reached the write of snapshot 5"
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+    partial = Path(marker.read_text())
+    assert partial.exists() and partial.name.startswith(".step_000005.h5.tmp-")  # killed mid-write
     config, snaps = read_snapshots(tmp_path / "run.h5")
-    assert len(snaps) >= 5
-    assert [s["step"] for s in snaps] == list(range(len(snaps)))
+    assert [s["step"] for s in snaps] == [0, 1, 2, 3, 4]
     for s in snaps:
         assert s["cell_T"].shape == (48, 48, 1) and np.isfinite(s["cell_T"]).all()
         assert s["particle_T"].shape == (2000,)
