@@ -28,7 +28,7 @@ from .pipeline import plan
 from .plugins import default_registry
 
 app = typer.Typer(add_completion=False, no_args_is_help=False,
-                  help="Glaze-ice simulator: run, validate, schema, plugins (plugins add more commands).")
+                  help="Glaze-ice simulator: run, validate, scenes, schema, plugins (plugins add more commands).")
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
@@ -109,7 +109,7 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
 
 @app.command()
 def scenes() -> None:
-    """List the shipped scenes (``glaze run NAME`` runs one): name, title and file."""
+    """List the shipped scenes ('glaze run NAME' runs one): name, title and file."""
     with user_errors():
         reg = default_registry()
         rows = []

@@ -216,8 +216,16 @@ def test_help_and_plugin_listing_read_as_plain_text(glaze_cli, tmp_path):
     lists the fields each stage reads and writes with unit, location and dtype."""
     from glaze_disc.convergence import SCENE_FILES
 
+    from typer.testing import CliRunner
+
+    from glaze_core.cli import add_plugin_commands, app
+
     helptext = glaze_cli("--help").stdout
     assert "``" not in helptext and "Usage" in helptext
+    add_plugin_commands()
+    for cmd in ("run", "validate", "scenes", "schema", "plugins", "bench", "study"):
+        sub = CliRunner().invoke(app, [cmd, "--help"]).output
+        assert "Usage" in sub and "``" not in sub, cmd
     one = glaze_cli("validate", str(SCENE_FILES["disc_grid"])).stdout
     assert "1 stage (" in one and "1 stages" not in one
     listing = glaze_cli("plugins").stdout
