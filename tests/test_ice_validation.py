@@ -186,15 +186,19 @@ def _liquid_centre(sim) -> np.ndarray:
 
 
 def test_each_swappable_law_changes_the_result():
-    base_ice, base = run_variant()
+    def law(impl):
+        return run_variant(**{"pipeline.2.impl": impl, "pipeline.2.params": {"wall_friction": 1.0}})
+
+    base_ice, base = law("paper")
     assert base_ice > 0
     r = base.plan.context.particle_radius
     for impl in ("none", "smooth"):
-        _, sim = run_variant(**{"pipeline.2.impl": impl, "pipeline.2.params": {"wall_friction": 1.0}})
-        # the sticking law moves the liquid: its centre of mass shifts (measured 2.6 mm for none, 2.5 mm for
-        # smooth, r_d = 1 mm; the same law reproduces the run: 0 shift)
+        _, sim = law(impl)
+        # only the sticking law differs, and it moves the liquid: its centre of mass shifts (measured 2.8 mm for
+        # none, 2.5 mm for smooth, r_d = 1 mm; the same law reproduces the run exactly: 0 shift; wall_friction
+        # 1.0 instead of the default moves it 0.67 mm)
         shift = np.linalg.norm(_liquid_centre(sim) - _liquid_centre(base))
-        assert shift > 0.5 * r, (impl, shift)
+        assert shift > r, (impl, shift)
     ice_thr, _ = run_variant(**{"pipeline.3.impl": "threshold", "pipeline.3.params": {"contact_distance": 3.0}})
     assert ice_thr > 1.1 * base_ice  # freezing on contact: more ice than the heat balance
     ice_phys, _ = run_variant(**{"pipeline.3.params": {"preset": "physical", "contact_distance": 3.0, "H_f": None}})
