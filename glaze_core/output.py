@@ -207,10 +207,10 @@ def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect:
     must be creatable and writable; a folder must not be a file.
     """
     if kind == "file":
-        if suffixes and path.suffix.lower() not in suffixes:
-            return f"{str(path)!r} must end in {' or '.join(suffixes)}"
         if path.is_dir():
             return f"{str(path)!r} is a directory"
+        if suffixes and path.suffix.lower() not in suffixes:
+            return f"{str(path)!r} must end in {' or '.join(suffixes)}"
         if os.path.lexists(path) and not path.is_file():
             return f"{str(path)!r} exists and is not a regular file"
     elif os.path.lexists(path) and not path.is_dir():
@@ -255,6 +255,7 @@ class HDF5Writer(Observer):
 
     name = "hdf5"
     Params = HDF5WriterParams
+    final = True
 
     def __init__(self, params: HDF5WriterParams, config_json: str = "{}", version: str = ""):
         super().__init__(params)
@@ -273,6 +274,9 @@ class HDF5Writer(Observer):
     def on_start(self, sim) -> None:
         self.device = str(sim.device)
         self.fields = list(self.params.fields) or list(sim.state.fields)
+        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
+            if sim.state.has(name) and name not in self.fields:
+                self.fields.append(name)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         remove_stale_temporaries(self.path.parent)
@@ -282,6 +286,17 @@ class HDF5Writer(Observer):
             if p.is_dir() and p.name.startswith(RUN_PREFIX) and p.name != keep:
                 shutil.rmtree(p, ignore_errors=True)
         self.run_dir.mkdir()
+
+    def on_resume(self, sim, data: dict) -> None:
+        """Continue a checkpointed run: keep the snapshots up to its step, drop any written after it."""
+        self.steps = [s for s in data.get("steps", []) if s <= sim.step_index]
+        self.device = str(sim.device)
+        self.fields = list(self.params.fields) or list(sim.state.fields)
+        self.snap_dir.mkdir(parents=True, exist_ok=True)
+        self._write_index()
+        for old in self.snap_dir.glob("step_*.h5"):
+            if int(old.stem.split("_")[1]) > sim.step_index:
+                old.unlink()
 
     def on_step(self, sim, step: int) -> None:
         st = sim.state
