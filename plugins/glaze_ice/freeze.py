@@ -322,11 +322,14 @@ class FreezeStage(Stage):
         ph = state.live_particles("particle_phase")
         m = state.live_particles("particle_mass").astype(np.float64)
         cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
+        sensible, latent = self.particle_enthalpy(state)
+        cells = self.cell_enthalpy(state)
         return {
             "latent_released_J": float(L[0]),
             "latent_absorbed_J": float(L[1]),
             "heat_to_free_cells_J": float(L[2]),
             "heat_to_held_cells_J": float(L[3]),
+            "surface_out_J": float(L[8]),
             "freeze_events": float(L[4]),
             "melt_events": float(L[5]),
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
@@ -337,7 +340,11 @@ class FreezeStage(Stage):
             "time_lapse": self.time_lapse,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
-            "enthalpy_J": self.enthalpy(state),
+            "sensible_particles_J": sensible,
+            "latent_J": latent,
+            "sensible_cells_J": cells,
+            "enthalpy_J": sensible + latent + cells,
+            "L_f_J_per_kg": self.L_f,
         }
 
 

@@ -37,42 +37,35 @@ def mass_ledger(state) -> dict[str, float]:
             "residual_kg": emitted - liquid - ice - removed}
 
 
-def energy_ledger(sim) -> dict[str, float] | None:
+def energy_ledger(sim, freeze: dict | None = None) -> dict[str, float] | None:
     """The energy terms [J] of a glaze run (relative to ice and air at T_m = 273.15 K), or None
-    without a freeze stage. Stocks: sensible heat of the particles Σ m·c·(T − T_m) and of the free
-    cells Σ ρc·h³·(T − T_m), latent heat Σ L_f·m of the liquid (+ heat stored by partly melted ice).
-    Flows since the start: the rain brought in (sensible + L_f·m), the removed particles took out,
-    the held cells (a reservoir) gave through exchange and conduction and took from freezing and
-    melting, the surface flux carried away (``latent_heat_to = "surface_flux"``)."""
+    without a freeze stage publishing its enthalpy. Stocks: sensible heat of the particles
+    Σ m·c·(T − T_m) and of the free cells Σ ρc·h³·(T − T_m), latent heat Σ L_f·m of the liquid
+    (+ heat stored by partly melted ice). Flows since the start: the rain brought in (sensible +
+    L_f·m), the removed particles took out, the held cells (a reservoir) gave through exchange and
+    conduction and took from freezing and melting, the surface flux carried away
+    (``latent_heat_to = "surface_flux"``). Read from the stages' named diagnostics
+    (``freeze``: may be passed when already read)."""
     st = sim.state
-    by_slot = {s.slot: s for s in sim.stages}
-    freeze = by_slot.get("freeze")
-    if freeze is None or not hasattr(freeze, "particle_enthalpy"):
+    freeze = stage_diagnostics(sim, "freeze") if freeze is None else freeze
+    if "sensible_particles_J" not in freeze:
         return None
-    mats = freeze.ctx.materials
-    L_f = freeze.L_f
-    sensible, latent = freeze.particle_enthalpy(st)
-    cells = freeze.cell_enthalpy(st)
-    L = freeze.ledger.numpy()
-    rain = 0.0
-    emit = by_slot.get("emit")
-    if emit is not None and hasattr(emit, "tallies"):
-        t = emit.tallies.numpy()
-        rain = float(t[5] + L_f * t[2])
+    mats = sim.config.materials
+    L_f = freeze["L_f_J_per_kg"]
+    emit = stage_diagnostics(sim, "emit")
+    rain = emit.get("emitted_sensible_heat_J", 0.0) + L_f * emit.get("emitted_mass_kg", 0.0)
     removed = 0.0
     if st.has("particles_removed_heat"):
         m_l, mT_l, m_i, mT_i = (float(v) for v in st.particles_removed_heat.numpy()[0])
         removed = (mats.liquid.specific_heat * (mT_l - T_MELT * m_l) + L_f * m_l
                    + mats.ice.specific_heat * (mT_i - T_MELT * m_i))
-    held_exchange = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
-                        if s.slot == "exchange" and hasattr(s, "reservoir"))
-    held_conduction = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
-                          if s.slot == "conduction" and hasattr(s, "reservoir"))
-    return {"sensible_particles_J": sensible, "sensible_cells_J": cells, "latent_J": latent,
-            "rain_in_J": rain, "removed_out_J": removed, "held_exchange_in_J": held_exchange,
-            "held_conduction_in_J": held_conduction, "held_freeze_out_J": float(L[3]),
-            "surface_out_J": float(L[8]), "latent_released_J": float(L[0]), "latent_absorbed_J": float(L[1]),
-            "heat_to_free_cells_J": float(L[2])}
+    return {"sensible_particles_J": freeze["sensible_particles_J"], "sensible_cells_J": freeze["sensible_cells_J"],
+            "latent_J": freeze["latent_J"], "rain_in_J": rain, "removed_out_J": removed,
+            "held_exchange_in_J": stage_diagnostics(sim, "exchange").get("reservoir_heat_J", 0.0),
+            "held_conduction_in_J": stage_diagnostics(sim, "conduction").get("reservoir_heat_J", 0.0),
+            "held_freeze_out_J": freeze["heat_to_held_cells_J"], "surface_out_J": freeze["surface_out_J"],
+            "latent_released_J": freeze["latent_released_J"], "latent_absorbed_J": freeze["latent_absorbed_J"],
+            "heat_to_free_cells_J": freeze["heat_to_free_cells_J"]}
 
 
 def energy_residual(row: dict, start: dict) -> tuple[float, float]:
@@ -124,7 +117,7 @@ class IceLedger(Observer):
         freeze = stage_diagnostics(sim, "freeze")
         row.update({k: freeze[k] for k in ("latent_released_J", "latent_absorbed_J", "heat_to_free_cells_J",
                                            "heat_to_held_cells_J") if k in freeze})
-        energy = energy_ledger(sim)
+        energy = energy_ledger(sim, freeze)
         if energy is not None:
             row.update(energy)
             if self.energy_start is None:

@@ -262,7 +262,7 @@ class _ThetaConduction(_Conduction):
         st = self.solver.stats()
         return {"cg_iterations_last": st["iterations"], "cg_residual_rms_last_K": st["residual_rms"],
                 "cg_relative_residual_last": st["relative_residual"],
-                "diffusivity_m2_s": self.diffusivity}
+                "diffusivity_m2_s": self.diffusivity, "reservoir_heat_J": float(self.reservoir.numpy()[0])}
 
 
 class CrankNicolsonConduction(_ThetaConduction):
