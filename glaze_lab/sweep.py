@@ -6,7 +6,7 @@ A sweep file (strict: unknown keys, wrong types and bad paths are errors naming 
     mode = "product"                  # product | zip | random (``samples`` draws, ``seed``)
     steps = 2000                      # optional: override simulation.steps
     device = "cpu"                    # cpu | cuda | auto (CUDA: one worker per GPU, trial on cuda:<worker>)
-    out = "sweep-out"                 # results folder (relative to the sweep file)
+    out = "sweep-out"                 # results folder (relative to the working directory)
 
     [[parameters]]
     path = "scene.params.T_air"       # a path in the scene document
@@ -95,7 +95,7 @@ class SweepConfig(StrictModel):
     seed: int = Field(0, ge=0, le=2**31 - 1, description="random: sampling seed")
     steps: int | None = Field(None, ge=0, le=100_000_000, description="override simulation.steps")
     device: str = Field("cpu", pattern=r"^(auto|cpu|cuda)$", description="cpu, cuda (one worker per GPU) or auto")
-    out: str = Field("sweep-out", min_length=1, description="results folder (relative to the sweep file)")
+    out: str = Field("sweep-out", min_length=1, description="results folder (relative to the working directory)")
     retries: int = Field(1, ge=0, le=10, description="attempts after a failed trial or a dead worker")
     checkpoint_every: int | None = Field(None, ge=1, description="trials checkpoint every N steps; a retry resumes")
     timeout_s: float | None = Field(None, gt=0.0, description="a trial running longer fails (then is retried)")
@@ -244,7 +244,7 @@ def plan_trials(cfg: SweepConfig, base_dir: Path, source: str) -> tuple[list[dic
     scene_path = resolve_scene_path(str(base_dir / scene) if (base_dir / scene).exists() else cfg.scene, reg)
     base = read_document(scene_path)
     parse_document(base, str(scene_path))  # the base scene itself first: its own errors name its file
-    out = Path(cfg.out) if Path(cfg.out).is_absolute() else base_dir / cfg.out
+    out = Path(cfg.out).resolve()
     trials = []
     for i, values in enumerate(trial_values(cfg)):
         doc = copy.deepcopy(base)
@@ -331,12 +331,16 @@ def run_trial(spec: dict) -> dict:
         return {**record, "status": "failed", "error": f"glaze run exited {proc.returncode}: {tail}"[:800]}
     text = proc.stdout[proc.stdout.find("{"):]
     summary = json.loads(text)
-    metrics = {name: _metric(summary, m, folder) for name, m in spec["metrics"].items()}
-    missing = [k for k, v in metrics.items() if v is None]
-    record.update(status="ok", error=f"metrics not found: {', '.join(missing)}" if missing else "",
-                  metrics=metrics, wall_s=wall, run_wall_s=summary.get("wall_s"))
+    record.update(status="ok", wall_s=wall, summary=summary, **collect_metrics(summary, spec["metrics"], folder))
     _write_json(folder / "result.json", record)
     return record
+
+
+def collect_metrics(summary: dict, specs: dict, folder: Path) -> dict:
+    """``{"metrics": {name: value}, "error": note of the metrics not found}`` of a finished trial."""
+    metrics = {name: _metric(summary, m, folder) for name, m in specs.items()}
+    missing = [k for k, v in metrics.items() if v is None]
+    return {"metrics": metrics, "error": f"metrics not found: {', '.join(missing)}" if missing else ""}
 
 
 # ------------------------------------------------------------------------------------------- the table
@@ -473,16 +477,19 @@ def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | Non
     out.mkdir(parents=True, exist_ok=True)
     records: dict[int, dict] = {}
     jobs = []
+    specs = {k: (v if isinstance(v, str) else v.model_dump()) for k, v in cfg.metrics.items()}
     for t in trials:
         res = Path(t["folder"]) / "result.json"
         if res.is_file():
             old = json.loads(res.read_text())
             if old.get("status") == "ok" and old.get("id") == t["id"]:
-                records[t["index"]] = {**old, "index": t["index"], "values": t["values"]}
+                # done before: its metrics are read again from its summary, so a metric added since counts
+                records[t["index"]] = {**old, "index": t["index"], "values": t["values"],
+                                       **collect_metrics(old.get("summary", {}), specs, res.parent)}
                 continue
         payload = {k: t[k] for k in ("index", "id", "values", "document", "folder")}
-        payload.update(metrics={k: (v if isinstance(v, str) else v.model_dump()) for k, v in cfg.metrics.items()},
-                       device=cfg.device, checkpoint_every=cfg.checkpoint_every, timeout_s=cfg.timeout_s)
+        payload.update(metrics=specs, device=cfg.device, checkpoint_every=cfg.checkpoint_every,
+                       timeout_s=cfg.timeout_s)
         jobs.append(Job(f"trial-{t['index']:03d}-{t['id']}", payload))
     log(f"sweep {path}: {len(trials)} trials, {len(records)} done before, {len(jobs)} to run -> {out}")
 

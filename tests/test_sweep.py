@@ -58,7 +58,8 @@ def client():
         yield c
 
 
-def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client):
+def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     path = sweep_dir(tmp_path)
     log: list[str] = []
     result: dict = {}
@@ -89,10 +90,13 @@ def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client):
     assert (tmp_path / "out/metrics.png").stat().st_size > 10_000 and (tmp_path / "out/pareto.png").is_file()
     assert sum(r["pareto"] for r in rows) >= 1
 
+    # the same sweep again, with one more metric: every trial is skipped and the new metric read from its files
+    path.write_text(SWEEP.replace("[metrics]", '[metrics]\nremoved_kg = "ledger.removed_kg"'))
     again: list[str] = []
     rows2 = run_sweep(path, client=client, log=again.append)
     assert "6 done before, 0 to run" in again[0]
     assert [r["emitted_kg"] for r in rows2] == [r["emitted_kg"] for r in rows]
+    assert all(r["removed_kg"] is not None and r["removed_kg"] >= 0 for r in rows2)
 
 
 def test_scene_paths():
@@ -127,7 +131,7 @@ def test_bad_sweep_files_name_the_field(tmp_path, change, where):
 
 def test_bad_sweep_file_exits_2(tmp_path, glaze_cli):
     path = sweep_dir(tmp_path, SWEEP.replace("steps = 30", "steps = -1"))
-    res = glaze_cli("sweep", str(path))
+    res = glaze_cli("sweep", str(path), cwd=tmp_path)
     assert res.returncode == 2 and "steps: Input should be greater than or equal to 0" in res.stderr
     assert not (tmp_path / "out").exists()
 
