@@ -165,6 +165,15 @@ def locate(resume: str | Path, folder: Path | None) -> Path:
                           f"(a run writes them when its scene has a [checkpoint] section or --checkpoint-every)")
 
 
+def saved_settings(path: Path) -> dict | None:
+    """The ``[checkpoint]`` settings of the run that wrote checkpoint ``path`` (None if unreadable)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return json.loads(f.attrs["config"]).get("checkpoint")
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def restore(sim, path: Path, config_json: str, version: str) -> int:
     """Load checkpoint ``path`` into a freshly allocated ``sim``; return its step.
 

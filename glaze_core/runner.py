@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from .checkpoint import CheckpointWriter, default_folder, locate, restore
-from .config import SceneConfig, load_config, parse_document
+from .checkpoint import CheckpointWriter, default_folder, locate, restore, saved_settings
+from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
 from .plugins import Registry, default_registry
@@ -64,8 +65,12 @@ def checkpoint_folder(p: Plan) -> Path | None:
 
 def resume(p: Plan, resume_from: str | Path) -> Simulation:
     """A simulation of plan ``p`` restored from the newest complete checkpoint at ``resume_from``."""
-    sim = simulation_from_plan(p)
     path = locate(resume_from, checkpoint_folder(p))
+    if p.config.checkpoint is None:  # go on checkpointing as the interrupted run did (--checkpoint-every)
+        saved = saved_settings(path)
+        if saved is not None:
+            p = replace(p, config=p.config.model_copy(update={"checkpoint": CheckpointConfig(**saved)}))
+    sim = simulation_from_plan(p)
     restore(sim, path, p.config.model_dump_json(), glaze_version())
     return sim
 

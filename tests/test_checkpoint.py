@@ -128,3 +128,19 @@ def test_resume_refuses_another_scene_another_version_and_no_checkpoint(tmp_path
 
     res = glaze_cli("run", scene, "--resume", "nowhere/run.h5", cwd=tmp_path)
     assert res.returncode == 2 and "no complete checkpoint" in res.stderr
+
+
+def test_checkpoint_every_from_the_command_line_and_a_resume_extends_the_run(tmp_path, glaze_cli):
+    scene = scene_file(tmp_path, "branch", "e")
+    doc = json.loads(open(scene).read())
+    doc.pop("checkpoint")
+    (tmp_path / "plain.json").write_text(json.dumps(doc))
+    res = glaze_cli("run", "plain.json", "--steps", "6", "--checkpoint-every", "3", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    # resumed without the flag, to more steps: it goes on checkpointing as the first run did (keep = 2)
+    res = glaze_cli("run", "plain.json", "--steps", "12", "--resume", "e/run.h5", "--json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert sorted(p.name for p in (tmp_path / "e/run.h5.ckpt").glob("ckpt_*.h5")) == ["ckpt_000009.h5",
+                                                                                      "ckpt_000012.h5"]
+    _, snaps = read_snapshots(tmp_path / "e/run.h5")
+    assert [s["step"] for s in snaps] == [0, 4, 8, 12]
