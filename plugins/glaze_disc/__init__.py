@@ -5,6 +5,8 @@ are held at ``T_boundary``; the disc starts at ``T_disc``. ``disc_error`` compar
 run against the exact Bessel-series solution of the heat equation on the disc.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .builder import DiscScene
@@ -23,9 +25,8 @@ def glaze_observers():
 
 @hookimpl
 def glaze_scenes():
-    from .convergence import SCENE_FILES
-
-    return dict(SCENE_FILES)
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}
 
 
 @hookimpl
