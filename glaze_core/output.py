@@ -272,11 +272,7 @@ class HDF5Writer(Observer):
 
     # lifecycle
     def on_start(self, sim) -> None:
-        self.device = str(sim.device)
-        self.fields = list(self.params.fields) or list(sim.state.fields)
-        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
-            if sim.state.has(name) and name not in self.fields:
-                self.fields.append(name)
+        self._choose_fields(sim)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         remove_stale_temporaries(self.path.parent)
@@ -287,16 +283,33 @@ class HDF5Writer(Observer):
                 shutil.rmtree(p, ignore_errors=True)
         self.run_dir.mkdir()
 
-    def on_resume(self, sim, data: dict) -> None:
-        """Continue a checkpointed run: keep the snapshots up to its step, drop any written after it."""
-        self.steps = [s for s in data.get("steps", []) if s <= sim.step_index]
+    def _choose_fields(self, sim) -> None:
         self.device = str(sim.device)
         self.fields = list(self.params.fields) or list(sim.state.fields)
-        self.snap_dir.mkdir(parents=True, exist_ok=True)
-        self._write_index()
-        for old in self.snap_dir.glob("step_*.h5"):
-            if int(old.stem.split("_")[1]) > sim.step_index:
-                old.unlink()
+        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
+            if sim.state.has(name) and name not in self.fields:
+                self.fields.append(name)
+
+    def on_resume(self, sim, data: dict) -> None:
+        """Continue a checkpointed run in its run folder: keep its snapshots up to the checkpoint's step,
+        drop those written after it, and rebuild the index from the ones kept."""
+        run = data.get("run_id")
+        if not run or not (self.snap_dir / str(run)).is_dir():  # its snapshots are gone: a new run folder
+            self.on_start(sim)
+            return
+        self._choose_fields(sim)
+        self._lock()
+        remove_stale_temporaries(self.path.parent)
+        self.run_id, self.run_dir = str(run), self.snap_dir / str(run)
+        remove_stale_temporaries(self.run_dir)
+        for p in self.run_dir.glob("step_*.h5"):
+            if int(p.stem.split("_")[1]) > sim.step_index:
+                p.unlink()
+        kept = [s for s in data.get("steps", []) if s <= sim.step_index and (self.run_dir / f"step_{s:06d}.h5").is_file()]
+        self._index, self.steps = None, []
+        for s in kept:
+            self._append_index(s, [])
+            self.steps.append(s)
 
     def on_step(self, sim, step: int) -> None:
         st = sim.state

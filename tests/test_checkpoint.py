@@ -49,10 +49,10 @@ KILLER = textwrap.dedent("""
 def scene_file(tmp_path, kind: str, out: str) -> str:
     if kind == "branch":
         doc = small_branch(steps=STEPS)
-        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": f"{out}/ledger.csv"}}]
+        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]  # in the run folder
     else:
         doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
-        doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": f"{out}/rmse.csv"}}]
+        doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": "rmse.csv"}}]
     doc["simulation"]["device"] = "cpu"
     doc["output"] = {"path": f"{out}/run.h5", "every": 4}
     doc["checkpoint"] = {"every": 4, "keep": 2}
@@ -102,7 +102,7 @@ def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
     differ = [k for k in a if not np.array_equal(a[k], b[k]) and not k.endswith("hdf5@data")]
     assert differ == []
     (_, a), (_, b) = read_snapshots(tmp_path / "ref/run.h5"), read_snapshots(tmp_path / "cut/run.h5")
-    assert [s["step"] for s in a] == [s["step"] for s in b] == list(range(0, STEPS + 1, 4))
+    assert [s["step"] for s in a] == [s["step"] for s in b] == [*range(0, STEPS + 1, 4), STEPS]  # + the final state
     assert all(set(sa) == set(sb) and all(np.array_equal(sa[k], sb[k]) for k in sa) for sa, sb in zip(a, b))
     csv = "ledger.csv" if kind == "branch" else "rmse.csv"
     assert (tmp_path / "ref" / csv).read_text() == (tmp_path / "cut" / csv).read_text()
