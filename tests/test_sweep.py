@@ -30,8 +30,8 @@ path = "scene.params.T_air"
 values = [263.15, 268.15, 271.15]
 
 [[parameters]]
-path = "pipeline[emit].params.time_lapse"
-values = [40.0, 60.0]
+path = "pipeline[emit].params.rain_rate"
+values = [2.5e-5, 5.0e-5]
 
 [metrics]
 emitted_kg = "ledger.emitted_kg"
@@ -81,9 +81,9 @@ def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client, 
     hit = next(r for r in rows if r["id"] == killed)
     assert hit["attempts"] == 2 and "worker running it died" in hit["error"]
     assert all(r["emitted_kg"] > 0 and r["liquid_peak_kg"] >= r["liquid_kg"] for r in rows)
-    # more rain (time lapse 60 against 40) means more water, at every air temperature
-    by = {(r["scene.params.T_air"], r["pipeline[emit].params.time_lapse"]): r["emitted_kg"] for r in rows}
-    assert all(by[(T, 60.0)] > by[(T, 40.0)] for T in (263.15, 268.15, 271.15))
+    # twice the rain rate, twice the water, at every air temperature
+    by = {(r["scene.params.T_air"], r["pipeline[emit].params.rain_rate"]): r["emitted_kg"] for r in rows}
+    assert all(1.9 < by[(T, 5.0e-5)] / by[(T, 2.5e-5)] < 2.1 for T in (263.15, 268.15, 271.15))
     table = pq.read_table(tmp_path / "out/results.parquet")
     assert table.num_rows == 6 and "liquid_peak_kg" in table.column_names
     assert (tmp_path / "out/results.csv").read_text().count("\n") == 7
