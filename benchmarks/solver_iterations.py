@@ -7,6 +7,10 @@ read. Tolerance 1e-6 on ‖r‖/‖b‖ (issue 10's target) and no absolute stop
 (``warm_start = false``) so the count measures the solver, not the warm start.
 
     python benchmarks/solver_iterations.py --sizes 16,32,64 --steps 3 --device cpu
+
+With ``--study``: instead, the projection trials of ``glaze study``'s 2-D dam break (Martin
+& Moyce 1952) with the Jacobi and the multigrid preconditioner forced, at ``--tolerances``:
+cost (wall s, ms/step), front deviation, divergence left and CG iterations.
 """
 
 from __future__ import annotations
@@ -49,7 +53,20 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--warm", action="store_true", help="warm-start from the last pressure")
+    ap.add_argument("--study", action="store_true", help="the study's dam-break projection trials instead")
+    ap.add_argument("--tolerances", default="1e-3,1e-5,1e-7")
     a = ap.parse_args()
+    if a.study:
+        from glaze_flip.lab import dam_break_trials
+
+        tols = [float(t) for t in a.tolerances.split(",")]
+        for t in dam_break_trials(a.device, False, tuple(f"{p}-pcg tol {tol:g}" for tol in tols
+                                                          for p in ("jacobi", "multigrid"))):
+            m = t.metrics or {}
+            print(json.dumps({"setting": t.setting, "cost_s": t.cost_s, "ms_per_step": t.ms_per_step,
+                              "front_deviation": t.error, "divergence_relative": m.get("divergence_relative"),
+                              "cg_iterations_last": m.get("cg_iterations_last")}), flush=True)
+        return
     for n in (int(s) for s in a.sizes.split(",")):
         for pre in ("jacobi", "multigrid"):
             r = measure(n, a.device, pre, a.steps, a.warm)

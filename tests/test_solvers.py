@@ -12,7 +12,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
-from glaze_core.solvers import PRECONDITIONERS, StencilSystem, make_solver
+from glaze_core.solvers import PRECONDITIONERS, make_solver, rows_operator
 from glaze_core.solvers.multigrid import hierarchy_shapes
 
 UNKNOWN, DIRICHLET, SOLID = 1, 0, 2
@@ -81,10 +81,10 @@ def assemble(kind, weights, walls_dirichlet, mass, inert=False):
 def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=None, **cg):
     n = len(cells)
     size = max(n, 1)
-    sys = StencilSystem.allocate(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
-                                 wp.array([n], dtype=wp.int32, device=device),
-                                 wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device), size, shape, device)
-    sys.g.assign(np.pad(g, ((0, size - n), (0, 0))))
+    sys = rows_operator(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
+                        wp.array([n], dtype=wp.int32, device=device),
+                        wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device),
+                        wp.array(np.pad(g, ((0, size - n), (0, 0))), dtype=wp.float32, device=device), shape, device)
     sys.mass.assign(np.array([mass], np.float32))
     opts = {"tolerance": 1e-6, "absolute_tolerance": 0.0, "max_iterations": 500, "refinements": 1} | cg
     solver = make_solver(sys, device, preconditioner, **opts)
@@ -169,10 +169,16 @@ def test_projection_reads_sub_cell_face_weights(device):
                        device=device) for a in range(3)]
     for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
         sim.state.fields[name] = w
-    proj.weighted = 1  # as if a solid-geometry stage had allocated the fields before assembly
-    sim.step()
-    n = int(proj.count.numpy()[0])
-    g = proj.system.g.numpy()[:n]
-    assert n > 0
-    assert set(np.unique(np.abs(g[g != 0]))) == {0.5}
+    proj.op.wu, proj.op.wv, proj.op.ww = weights  # as if a solid-geometry stage had allocated the fields
+    diag_open = _diagonal_after_step(sim, proj)
+    proj.op.weighted = 1
+    diag_half = _diagonal_after_step(sim, proj)
+    live = diag_open > 0
+    assert live.any()
+    np.testing.assert_allclose(diag_half[live], 0.5 * diag_open[live], rtol=1e-6)
     assert proj.solver.stats()["converged"] == 1
+
+
+def _diagonal_after_step(sim, proj):
+    sim.step()
+    return proj.system.diag.numpy()[:int(proj.count.numpy()[0])].copy()

@@ -1,15 +1,16 @@
 """Linear solvers of the core: one capturable PCG (``cg``) on one operator form (``stencil``), preconditioned by
 Jacobi or by a multigrid V-cycle (``multigrid``). Pressure projection and implicit conduction both assemble a
-:class:`StencilSystem` and solve it with :class:`ConjugateGradient`."""
+:class:`Operator` (matrix-free: Warp functions of their own arrays) and solve it with
+:class:`ConjugateGradient`."""
 
 from .cg import ConjugateGradient
 from .multigrid import Multigrid
-from .stencil import StencilSystem
+from .stencil import Operator, OperatorFuncs, rows_operator
 
 PRECONDITIONERS = ("jacobi", "multigrid")
 
 
-def make_solver(system: StencilSystem, device, preconditioner: str, **cg) -> ConjugateGradient:
+def make_solver(system: Operator, device, preconditioner: str, **cg) -> ConjugateGradient:
     """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``)."""
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
@@ -17,4 +18,5 @@ def make_solver(system: StencilSystem, device, preconditioner: str, **cg) -> Con
     return ConjugateGradient(system, device, preconditioner=pre, **cg)
 
 
-__all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "StencilSystem", "make_solver"]
+__all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "Operator", "OperatorFuncs", "make_solver",
+           "rows_operator"]

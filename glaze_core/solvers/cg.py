@@ -1,6 +1,6 @@
 """One capturable preconditioned conjugate-gradient solver for the stencil systems of ``stencil``.
 
-Solves A x = b for the unknowns of a :class:`~glaze_core.solvers.stencil.StencilSystem`
+Solves A x = b for the unknowns of a :class:`~glaze_core.solvers.stencil.Operator`
 (pressure projection, implicit conduction), matrix-free, with Warp kernels only:
 
 - **warm start**: CG starts from whatever the caller left in ``x`` (the last solution, or 0);
@@ -24,9 +24,8 @@ import math
 
 import warp as wp
 
-from . import stencil
 from .reduce import SHARDS, add_to_shard, fold
-from .stencil import StencilSystem, row_apply
+from .stencil import Operator
 
 # slots of ``scal`` (and rows of the shards): current r·z, p·Ap, new r·z, current r·r, b·b, new r·r
 RZ, PAP, RZ_NEW, RR, BB, RR_NEW = 0, 1, 2, 3, 4, 5
@@ -59,20 +58,6 @@ def cg_dot(count: wp.array(dtype=wp.int32), r: wp.array(dtype=wp.float32), z: wp
         if set_p != 0:
             p[a] = z[a]
     add_to_shard(part, row, tid, rz)
-
-
-@wp.kernel
-def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
-             g: wp.array2d(dtype=wp.float32), diag: wp.array(dtype=wp.float32), p: wp.array(dtype=wp.float32),
-             Ap: wp.array(dtype=wp.float32), ny: int, nz: int, part: wp.array2d(dtype=wp.float64), stride: int):
-    """Ap = A p, Σ p·Ap into row PAP."""
-    tid = wp.tid()
-    pap = wp.float64(0.0)
-    for a in range(tid, count[0], stride):
-        s = row_apply(g, slot, p, a, cells[a], ny, nz, diag[a])
-        Ap[a] = s
-        pap += wp.float64(p[a]) * wp.float64(s)
-    add_to_shard(part, 1, tid, pap)
 
 
 @wp.kernel
@@ -147,13 +132,13 @@ def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), 
 
 
 class ConjugateGradient:
-    """PCG on one :class:`StencilSystem`; the caller fills ``system.g``, ``system.mass``, ``b`` and ``x`` (the start).
+    """PCG on one :class:`Operator`; the caller fills the operator's arrays and ``mass``, ``b`` and ``x`` (the start).
 
     ``absolute_tolerance`` is an RMS residual per unknown in the unit of b. ``preconditioner``:
     None for Jacobi, else an object with ``prepare()`` and ``apply(r, z)``.
     """
 
-    def __init__(self, system: StencilSystem, device, *, tolerance: float, absolute_tolerance: float,
+    def __init__(self, system: Operator, device, *, tolerance: float, absolute_tolerance: float,
                  max_iterations: int, refinements: int = 1, preconditioner=None):
         self.sys = system
         self.device = device
@@ -172,7 +157,7 @@ class ConjugateGradient:
 
     def solve(self) -> None:
         """Launch the whole solve (capturable): diagonal, preconditioner set-up, CG with restarts."""
-        stencil.launch_prepare(self.sys, self.device)
+        self.sys.prepare()
         if self.pre is not None:
             self.pre.prepare()
         for restart in range(1 + self.refinements):
@@ -182,7 +167,7 @@ class ConjugateGradient:
     def residual(self) -> None:
         """r = b − A x with ‖r‖², ‖b‖² into ``scal`` (the diagonal must be prepared)."""
         self.scal.zero_()
-        stencil.launch_residual(self.sys, self.x, self.b, self.r, self.part, RR, BB, self.device)
+        self.sys.residual(self.x, self.b, self.r, self.part, RR, BB)
         fold(self.part, RR, 2, self.scal, self.device)
 
     def _start(self, restart: int) -> None:
@@ -200,8 +185,7 @@ class ConjugateGradient:
 
     def _iterate(self) -> None:
         s, dev, dim = self.sys, self.device, self.sys.dim
-        wp.launch(cg_apply, dim=dim, inputs=[s.cells, s.count, s.slot, s.g, s.diag, self.p, self.Ap, s.shape[1],
-                                             s.shape[2], self.part, dim], device=dev)
+        s.launch(s.k.apply_dot, s.diag, self.p, self.Ap, self.part, PAP)
         fold(self.part, PAP, 1, self.scal, dev)
         jac = 1 if self.pre is None else 0
         wp.launch(cg_update, dim=dim, inputs=[s.count, self.p, self.Ap, s.diag, self.x, self.r, self.z, jac,

@@ -32,8 +32,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from . import stencil
-from .stencil import StencilSystem
+from .stencil import Operator
 
 OMEGA = 2.0 / 3.0
 """Jacobi weight of the smoother (the optimal damping of the 3-D 7-point Laplacian's high modes)."""
@@ -213,8 +212,7 @@ def gather_prolong(xc: wp.array3d(dtype=wp.float32), c: wp.vec3i, coarsened: wp.
 
 
 @wp.func
-def coarsen_face(c: wp.vec3i, f: int, g: float, fine_shape: wp.vec3i, coarsened: wp.vec3i,
-                 kind_c: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
+def coarsen_face(c: wp.vec3i, f: int, g: float, fine_shape: wp.vec3i, coarsened: wp.vec3i, gx: wp.array3d(dtype=wp.float32),
                  gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32)):
     """Add fine face f of cell c (conductance g ≥ 0) to the coarse face it lies on, if any."""
     axis = f // 2
@@ -268,7 +266,7 @@ def dense_coarsen(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.floa
         g = face_g(gx, gy, gz, c, f)
         if g != 0.0:
             if f % 2 == 0 or not is_unknown(kind, across(c, f)):
-                coarsen_face(c, f, g, shape, coarsened, kind_c, gxc, gyc, gzc)
+                coarsen_face(c, f, g, shape, coarsened, gxc, gyc, gzc)
 
 
 @wp.kernel
@@ -293,97 +291,47 @@ def dense_prolong(kind: wp.array3d(dtype=wp.int32), x: wp.array3d(dtype=wp.float
         x[i, j, k] = x[i, j, k] + gather_prolong(xc, wp.vec3i(i, j, k), coarsened)
 
 
-# ------------------------------------------------------------------------------- level 0: the compact list
-
-
-@wp.func
-def cell_of(flat: int, ny: int, nz: int) -> wp.vec3i:
-    return wp.vec3i(flat // (ny * nz), (flat // nz) % ny, flat % nz)
-
-
-@wp.kernel
-def list_coarsen(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), g: wp.array2d(dtype=wp.float32),
-                 fine_shape: wp.vec3i, coarsened: wp.vec3i, kind_c: wp.array3d(dtype=wp.int32),
-                 gxc: wp.array3d(dtype=wp.float32), gyc: wp.array3d(dtype=wp.float32),
-                 gzc: wp.array3d(dtype=wp.float32), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        c = cell_of(cells[a], fine_shape[1], fine_shape[2])
-        mark_parent(kind_c, c, coarsened)
-        for f in range(6):
-            gf = g[a, f]
-            if gf < 0.0 or (gf > 0.0 and f % 2 == 0):  # a linked face is counted from its high cell
-                coarsen_face(c, f, wp.abs(gf), fine_shape, coarsened, kind_c, gxc, gyc, gzc)
-
-
-@wp.kernel
-def list_residual_restrict(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                           slot: wp.array(dtype=wp.int32), g: wp.array2d(dtype=wp.float32),
-                           diag: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                           x: wp.array(dtype=wp.float32), ny: int, nz: int, coarsened: wp.vec3i,
-                           bc: wp.array3d(dtype=wp.float32), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        flat = cells[a]
-        res = b[a] - stencil.row_apply(g, slot, x, a, flat, ny, nz, diag[a])
-        if res != 0.0:
-            scatter_restrict(bc, cell_of(flat, ny, nz), coarsened, res)
-
-
-@wp.kernel
-def list_prolong(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32),
-                 ny: int, nz: int, coarsened: wp.vec3i, xc: wp.array3d(dtype=wp.float32), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        x[a] = x[a] + gather_prolong(xc, cell_of(cells[a], ny, nz), coarsened)
-
-
 class Multigrid:
-    """V-cycle preconditioner of a :class:`StencilSystem` (the ``prepare``/``apply`` protocol of ``cg``)."""
+    """V-cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
+    protocol of ``cg``)."""
 
-    def __init__(self, system: StencilSystem, device):
-        self.sys = system
+    def __init__(self, op: Operator, device):
+        self.op = op
         self.device = device
-        self.t0 = wp.zeros(system.size, dtype=wp.float32, device=device)
-        self.levels = [Level.allocate(s, c, device) for s, c in hierarchy_shapes(system.shape)]
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the coarse levels and the level-0 scratch."""
-        arrays = [self.t0] + [getattr(lv, n) for lv in self.levels for n in ("kind", "gx", "gy", "gz", "diag", "x",
-                                                                              "t", "b")]
-        return sum(a.capacity for a in arrays)
+        self.t0 = wp.zeros(op.size, dtype=wp.float32, device=device)
+        self.levels = [Level.allocate(s, c, device) for s, c in hierarchy_shapes(op.shape)]
 
     def prepare(self) -> None:
         """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""
-        s, dev = self.sys, self.device
+        op, dev = self.op, self.device
         for lv in self.levels:
             for a in (lv.kind, lv.gx, lv.gy, lv.gz):
                 a.zero_()
         if not self.levels:
             return
         first = self.levels[0]
-        wp.launch(list_coarsen, dim=s.dim, inputs=[s.cells, s.count, s.g, wp.vec3i(*s.shape), first.coarsened,
-                                                   first.kind, first.gx, first.gy, first.gz, s.dim], device=dev)
+        op.launch(op.k.coarsen, wp.vec3i(*op.shape), first.coarsened, first.kind, first.gx, first.gy, first.gz)
         for fine, coarse in zip(self.levels[:-1], self.levels[1:], strict=True):
             wp.launch(dense_coarsen, dim=fine.shape, inputs=[fine.kind, fine.gx, fine.gy, fine.gz, coarse.coarsened,
                                                              coarse.kind, coarse.gx, coarse.gy, coarse.gz], device=dev)
         for lv in self.levels:
-            wp.launch(dense_diagonal, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, s.mass, lv.diag], device=dev)
+            wp.launch(dense_diagonal, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, op.mass, lv.diag],
+                      device=dev)
 
     def apply(self, r: wp.array, z: wp.array) -> None:
         """z = M⁻¹ r by one V-cycle (launches only)."""
-        s, dev = self.sys, self.device
-        ny, nz = s.shape[1], s.shape[2]
-        stencil.launch_sweep(s, r, self.t0, self.t0, OMEGA, True, dev)
-        stencil.launch_sweep(s, r, self.t0, z, OMEGA, False, dev)
+        op = self.op
+        ny, nz = op.shape[1], op.shape[2]
+        op.sweep(r, self.t0, self.t0, OMEGA, True)
+        op.sweep(r, self.t0, z, OMEGA, False)
         if self.levels:
             first = self.levels[0]
             first.b.zero_()
-            wp.launch(list_residual_restrict, dim=s.dim, inputs=[s.cells, s.count, s.slot, s.g, s.diag, r, z, ny, nz,
-                                                                 first.coarsened, first.b, s.dim], device=dev)
+            op.launch(op.k.residual_restrict, op.diag, r, z, ny, nz, first.coarsened, first.b)
             self._cycle(0)
-            wp.launch(list_prolong, dim=s.dim, inputs=[s.cells, s.count, z, ny, nz, first.coarsened, first.x, s.dim],
-                      device=dev)
-        stencil.launch_sweep(s, r, z, self.t0, OMEGA, False, dev)
-        stencil.launch_sweep(s, r, self.t0, z, OMEGA, False, dev)
+            op.launch(op.k.prolong, z, ny, nz, first.coarsened, first.x)
+        op.sweep(r, z, self.t0, OMEGA, False)
+        op.sweep(r, self.t0, z, OMEGA, False)
 
     def _sweep(self, lv: Level, x_in, x_out, from_zero: bool) -> None:
         wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out, OMEGA,

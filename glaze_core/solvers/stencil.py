@@ -1,33 +1,41 @@
-"""The operator the solvers take: a symmetric 7-point stencil on a list of grid cells.
+"""The operator the solvers take: a symmetric 7-point stencil on a list of grid cells, matrix-free.
 
-Unknowns are the cells of a compact list (entry a holds the flat C-order index
-``cells[a]`` of its cell; ``slot[cell]`` gives a back for the cells in the list; the live
-length ``count[0]`` is on the device). The equation of unknown a at cell c is
+Unknowns are the rows a ∈ [0, count[0]) of a list of grid cells (``count`` on the device).
+The equation of row a at cell c is
 
-    (m + Σ_f |g_af|)·x_a − Σ_{f: g_af > 0} g_af·x_{n(f)} = b_a
+    (m + Σ_f g_f)·x_a − Σ_{f linked} g_f·x_{n(f)} = b_a
 
-with f the six faces of c (order x−, x+, y−, y+, z−, z+), n(f) the cell across f, and
-``g[a, f]`` the face conductance:
+with f the six faces of c (order x−, x+, y−, y+, z−, z+ : f = 2·axis + side), n(f) the cell
+across f and g_f ≥ 0 the face's conductance, of one of three sorts:
 
-- g > 0: n(f) is an unknown (it is in the list), coupled with weight g;
-- g < 0: n(f) holds the value 0 (a Dirichlet neighbour: free-surface air, a held cell or
-  wall), at conductance −g, which enters the diagonal only;
-- g = 0: no flux through f (a solid face, an insulated wall).
+- *linked*: n(f) is a row too, coupled with weight g_f;
+- *Dirichlet*: n(f) holds the value 0 (free-surface air, a held cell or wall); g_f enters
+  the diagonal only;
+- *none*: no flux through f (a solid face, an insulated wall), g_f = 0.
 
 ``m = mass[0] ≥ 0`` is a uniform diagonal term on the device (1 for implicit conduction,
 the pure-Neumann regularisation or 0 for the pressure). A row whose diagonal is 0 (no
-open face, m = 0) is decoupled and solved as x_a = b_a. With g symmetric (the two cells
-of a face give it the same weight) the matrix is symmetric positive (semi-)definite. The
-pressure's sub-cell solid weights and conduction's 1/θ boundary weights are both just
-values of g, so one solver and one multigrid coarsening serve both.
+open face, m = 0) is decoupled and solved as x_a = b_a. With g_f the same from both cells
+of a face the matrix is symmetric positive (semi-)definite. The pressure's sub-cell
+solid weights and conduction's 1/θ boundary weights are both just values of g, so one
+solver and one multigrid coarsening serve both.
 
-Arrays (length ``size`` ≥ the largest count): ``g`` (size, 6) float32 [unit of the
-equation], ``diag`` (size,) float32 (written by :func:`prepare_diagonal`).
+An operator is three Warp functions of a ``wp.struct`` of its own arrays, read on the fly
+(nothing is assembled, so the solver costs the memory of its vectors only):
+
+- ``cell(op, a) -> int``: the flat C-order cell index of row a;
+- ``face(op, a, flat, f) -> vec2``: (g_f, sort) with sort 1 linked, 0 Dirichlet, −1 none;
+- ``across(op, flat, f) -> int``: the row of the cell across a linked face f.
+
+:func:`kernels` builds the solver kernels of one operator (a Warp module of its own,
+cached). :data:`ROWS` is an operator with explicit rows (``g[a, f]`` > 0 linked, < 0
+Dirichlet, 0 none), used by the tests against a sparse direct solve.
 """
 
-from __future__ import annotations
+# (no ``from __future__ import annotations``: Warp reads the factory kernels' annotations, which name a local struct)
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -38,32 +46,14 @@ MAX_THREADS = 1 << 18
 H100: 132 SMs × 2048 threads ≈ 2.7e5), so a large list does not launch millions of idle threads per iteration."""
 
 
-@dataclass
-class StencilSystem:
-    """The arrays of one operator (see the module docstring); ``shape`` is the grid's (nx, ny, nz)."""
+@dataclass(frozen=True)
+class OperatorFuncs:
+    """The Warp functions of one operator kind (see the module docstring) and the struct type they read."""
 
-    cells: wp.array
-    count: wp.array
-    slot: wp.array
-    g: wp.array
-    mass: wp.array
-    diag: wp.array
-    shape: tuple[int, int, int]
-
-    @property
-    def size(self) -> int:
-        return self.g.shape[0]
-
-    @property
-    def dim(self) -> int:
-        """Launch dim of the list kernels (grid-stride loops)."""
-        return max(1, min(self.size, MAX_THREADS))
-
-    @classmethod
-    def allocate(cls, cells: wp.array, count: wp.array, slot: wp.array, size: int, shape, device) -> StencilSystem:
-        return cls(cells=cells, count=count, slot=slot, g=wp.zeros((size, 6), dtype=wp.float32, device=device),
-                   mass=wp.zeros(1, dtype=wp.float32, device=device),
-                   diag=wp.zeros(size, dtype=wp.float32, device=device), shape=tuple(shape))
+    data: object
+    cell: object
+    face: object
+    across: object
 
 
 @wp.func
@@ -83,71 +73,198 @@ def neighbour_flat(flat: int, f: int, ny: int, nz: int) -> int:
 
 
 @wp.func
-def row_apply(g: wp.array2d(dtype=wp.float32), slot: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32),
-              a: int, flat: int, ny: int, nz: int, diag_a: float) -> float:
-    """(A x)_a."""
-    s = diag_a * x[a]
-    for f in range(6):
-        gf = g[a, f]
-        if gf > 0.0:
-            s -= gf * x[slot[neighbour_flat(flat, f, ny, nz)]]
-    return s
+def cell_of_flat(flat: int, ny: int, nz: int) -> wp.vec3i:
+    """(i, j, k) of the C-order flat cell index."""
+    return wp.vec3i(flat // (ny * nz), (flat // nz) % ny, flat % nz)
 
 
-@wp.kernel
-def prepare_diagonal(count: wp.array(dtype=wp.int32), g: wp.array2d(dtype=wp.float32),
-                     mass: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32), stride: int):
-    """diag_a = m + Σ_f |g_af|, or 1 for a decoupled row."""
-    for a in range(wp.tid(), count[0], stride):
-        d = mass[0]
+_KERNELS: dict[OperatorFuncs, SimpleNamespace] = {}
+
+
+def kernels(fn: OperatorFuncs) -> SimpleNamespace:
+    """The list kernels of an operator kind (built once per kind, in a module of their own)."""
+    if fn in _KERNELS:
+        return _KERNELS[fn]
+    from . import multigrid  # the coarsening and transfer helpers (multigrid imports this module)
+
+    Data, cell, face, across = fn.data, fn.cell, fn.face, fn.across
+
+    @wp.func
+    def row_apply(op: Data, x: wp.array(dtype=wp.float32), a: int, flat: int, diag_a: float) -> float:
+        s = diag_a * x[a]
         for f in range(6):
-            d += wp.abs(g[a, f])
-        if d <= 0.0:
-            d = 1.0
-        diag[a] = d
+            gs = face(op, a, flat, f)
+            if gs[1] > 0.0:
+                s -= gs[0] * x[across(op, flat, f)]
+        return s
+
+    @wp.kernel(module="unique")
+    def prepare_diagonal(op: Data, count: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
+                         diag: wp.array(dtype=wp.float32), stride: int):
+        """diag_a = m + Σ_f g_f (linked and Dirichlet faces), or 1 for a decoupled row."""
+        for a in range(wp.tid(), count[0], stride):
+            flat = cell(op, a)
+            d = mass[0]
+            for f in range(6):
+                gs = face(op, a, flat, f)
+                if gs[1] >= 0.0:
+                    d += gs[0]
+            if d <= 0.0:
+                d = 1.0
+            diag[a] = d
+
+    @wp.kernel(module="unique")
+    def residual(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
+                 x: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
+                 part: wp.array2d(dtype=wp.float64), rr_row: int, bb_row: int, stride: int):
+        """r = b − A x, with Σ r² and Σ b² into rows ``rr_row`` and ``bb_row`` of the shards."""
+        tid = wp.tid()
+        rr = wp.float64(0.0)
+        bb = wp.float64(0.0)
+        for a in range(tid, count[0], stride):
+            ri = b[a] - row_apply(op, x, a, cell(op, a), diag[a])
+            r[a] = ri
+            rr += wp.float64(ri) * wp.float64(ri)
+            bb += wp.float64(b[a]) * wp.float64(b[a])
+        add_to_shard(part, rr_row, tid, rr)
+        add_to_shard(part, bb_row, tid, bb)
+
+    @wp.kernel(module="unique")
+    def apply_dot(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
+                  p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), part: wp.array2d(dtype=wp.float64),
+                  row: int, stride: int):
+        """Ap = A p, Σ p·Ap into ``row``."""
+        tid = wp.tid()
+        pap = wp.float64(0.0)
+        for a in range(tid, count[0], stride):
+            s = row_apply(op, p, a, cell(op, a), diag[a])
+            Ap[a] = s
+            pap += wp.float64(p[a]) * wp.float64(s)
+        add_to_shard(part, row, tid, pap)
+
+    @wp.kernel(module="unique")
+    def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
+              b: wp.array(dtype=wp.float32), x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32),
+              omega: float, from_zero: int, stride: int):
+        """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (unread)."""
+        for a in range(wp.tid(), count[0], stride):
+            if from_zero != 0:
+                x_out[a] = omega * b[a] / diag[a]
+            else:
+                x_out[a] = x_in[a] + omega * (b[a] - row_apply(op, x_in, a, cell(op, a), diag[a])) / diag[a]
+
+    @wp.kernel(module="unique")
+    def coarsen(op: Data, count: wp.array(dtype=wp.int32), fine_shape: wp.vec3i, coarsened: wp.vec3i,
+                kind_c: wp.array3d(dtype=wp.int32), gxc: wp.array3d(dtype=wp.float32),
+                gyc: wp.array3d(dtype=wp.float32), gzc: wp.array3d(dtype=wp.float32), stride: int):
+        """Mark the coarse unknowns and add each face once (a linked face from its high cell) to the coarse level."""
+        for a in range(wp.tid(), count[0], stride):
+            flat = cell(op, a)
+            c = cell_of_flat(flat, fine_shape[1], fine_shape[2])
+            multigrid.mark_parent(kind_c, c, coarsened)
+            for f in range(6):
+                gs = face(op, a, flat, f)
+                if gs[0] > 0.0 and (gs[1] == 0.0 or (gs[1] > 0.0 and f % 2 == 0)):
+                    multigrid.coarsen_face(c, f, gs[0], fine_shape, coarsened, gxc, gyc, gzc)
+
+    @wp.kernel(module="unique")
+    def residual_restrict(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
+                          b: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
+                          coarsened: wp.vec3i, bc: wp.array3d(dtype=wp.float32), stride: int):
+        """bc += R (b − A x)."""
+        for a in range(wp.tid(), count[0], stride):
+            flat = cell(op, a)
+            res = b[a] - row_apply(op, x, a, flat, diag[a])
+            if res != 0.0:
+                multigrid.scatter_restrict(bc, cell_of_flat(flat, ny, nz), coarsened, res)
+
+    @wp.kernel(module="unique")
+    def prolong(op: Data, count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
+                coarsened: wp.vec3i, xc: wp.array3d(dtype=wp.float32), stride: int):
+        """x += P x_c."""
+        for a in range(wp.tid(), count[0], stride):
+            x[a] = x[a] + multigrid.gather_prolong(xc, cell_of_flat(cell(op, a), ny, nz), coarsened)
+
+    k = SimpleNamespace(prepare_diagonal=prepare_diagonal, residual=residual, apply_dot=apply_dot, sweep=sweep,
+                        coarsen=coarsen, residual_restrict=residual_restrict, prolong=prolong)
+    _KERNELS[fn] = k
+    return k
 
 
-@wp.kernel
-def residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
-             g: wp.array2d(dtype=wp.float32), diag: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.float32),
-             b: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), ny: int, nz: int,
-             part: wp.array2d(dtype=wp.float64), rr_row: int, bb_row: int, stride: int):
-    """r = b − A x, with Σ r² and Σ b² into rows ``rr_row`` and ``bb_row`` of the shards."""
-    tid = wp.tid()
-    rr = wp.float64(0.0)
-    bb = wp.float64(0.0)
-    for a in range(tid, count[0], stride):
-        ri = b[a] - row_apply(g, slot, x, a, cells[a], ny, nz, diag[a])
-        r[a] = ri
-        rr += wp.float64(ri) * wp.float64(ri)
-        bb += wp.float64(b[a]) * wp.float64(b[a])
-    add_to_shard(part, rr_row, tid, rr)
-    add_to_shard(part, bb_row, tid, bb)
+class Operator:
+    """One operator instance: its struct value ``data`` and functions ``fn``, the live row count (device), the
+    row capacity ``size`` and the grid ``shape``; it owns ``mass`` (1 float) and ``diag`` (size floats)."""
+
+    def __init__(self, fn: "OperatorFuncs", data, count: wp.array, size: int, shape, device):
+        self.fn = fn
+        self.data = data
+        self.count = count
+        self.size = max(1, int(size))
+        self.shape = tuple(shape)
+        self.device = device
+        self.mass = wp.zeros(1, dtype=wp.float32, device=device)
+        self.diag = wp.zeros(self.size, dtype=wp.float32, device=device)
+        self.k = kernels(fn)
+
+    @property
+    def dim(self) -> int:
+        """Launch dim of the list kernels (grid-stride loops)."""
+        return max(1, min(self.size, MAX_THREADS))
+
+    def launch(self, kernel, *args) -> None:
+        """Launch one of this operator's list kernels: (data, count, *args, stride)."""
+        wp.launch(kernel, dim=self.dim, inputs=[self.data, self.count, *args, self.dim], device=self.device)
+
+    def prepare(self) -> None:
+        self.launch(self.k.prepare_diagonal, self.mass, self.diag)
+
+    def residual(self, x, b, r, part, rr_row: int, bb_row: int) -> None:
+        self.launch(self.k.residual, self.diag, x, b, r, part, rr_row, bb_row)
+
+    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool) -> None:
+        self.launch(self.k.sweep, self.diag, b, x_in, x_out, omega, 1 if from_zero else 0)
 
 
-@wp.kernel
-def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
-                 g: wp.array2d(dtype=wp.float32), diag: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                 x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32), omega: float, from_zero: int,
-                 ny: int, nz: int, stride: int):
-    """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (x_in unread)."""
-    for a in range(wp.tid(), count[0], stride):
-        if from_zero != 0:
-            x_out[a] = omega * b[a] / diag[a]
-        else:
-            x_out[a] = x_in[a] + omega * (b[a] - row_apply(g, slot, x_in, a, cells[a], ny, nz, diag[a])) / diag[a]
+# ----------------------------------------------------------------------------- explicit rows
 
 
-def launch_residual(sys: StencilSystem, x, b, r, part, rr_row: int, bb_row: int, device) -> None:
-    wp.launch(residual, dim=sys.dim, inputs=[sys.cells, sys.count, sys.slot, sys.g, sys.diag, x, b, r, sys.shape[1],
-                                             sys.shape[2], part, rr_row, bb_row, sys.dim], device=device)
+@wp.struct
+class Rows:
+    """Explicit rows: ``g[a, f]`` > 0 linked, < 0 Dirichlet (conductance −g), 0 none; ``slot[flat]`` the row of a
+    listed cell; ny, nz of the grid."""
+
+    cells: wp.array(dtype=wp.int32)
+    slot: wp.array(dtype=wp.int32)
+    g: wp.array2d(dtype=wp.float32)
+    ny: int
+    nz: int
 
 
-def launch_sweep(sys: StencilSystem, b, x_in, x_out, omega: float, from_zero: bool, device) -> None:
-    wp.launch(jacobi_sweep, dim=sys.dim, inputs=[sys.cells, sys.count, sys.slot, sys.g, sys.diag, b, x_in, x_out,
-                                                 omega, 1 if from_zero else 0, sys.shape[1], sys.shape[2], sys.dim],
-              device=device)
+@wp.func
+def rows_cell(op: Rows, a: int) -> int:
+    return op.cells[a]
 
 
-def launch_prepare(sys: StencilSystem, device) -> None:
-    wp.launch(prepare_diagonal, dim=sys.dim, inputs=[sys.count, sys.g, sys.mass, sys.diag, sys.dim], device=device)
+@wp.func
+def rows_face(op: Rows, a: int, flat: int, f: int) -> wp.vec2:
+    gf = op.g[a, f]
+    if gf > 0.0:
+        return wp.vec2(gf, 1.0)
+    if gf < 0.0:
+        return wp.vec2(-gf, 0.0)
+    return wp.vec2(0.0, -1.0)
+
+
+@wp.func
+def rows_across(op: Rows, flat: int, f: int) -> int:
+    return op.slot[neighbour_flat(flat, f, op.ny, op.nz)]
+
+
+ROWS = OperatorFuncs(Rows, rows_cell, rows_face, rows_across)
+
+
+def rows_operator(cells: wp.array, count: wp.array, slot: wp.array, g: wp.array, shape, device) -> Operator:
+    """An :class:`Operator` of explicit rows ``g`` (size, 6) on the cells ``cells`` (see :class:`Rows`)."""
+    d = Rows()
+    d.cells, d.slot, d.g, d.ny, d.nz = cells, slot, g, int(shape[1]), int(shape[2])
+    return Operator(ROWS, d, count, g.shape[0], shape, device)

@@ -3,8 +3,9 @@
 Bench groups (``n`` = cells per axis of the options, h = 1/n m, dt = 2 ms, FLIP stages only):
 
 - ``dam_break``: a liquid column of ½ × ½ × 1 of an n³ box, 2³ particles per cell
-  (4.19 M particles at n = 128), FLIP + PCG (multigrid-preconditioned); ``dam_break_jacobi_pcg``: the
-  same with the Jacobi-preconditioned CG; ``dam_break_jacobi``: the same with Jacobi sweeps.
+  (4.19 M particles at n = 128), FLIP + PCG (preconditioner ``auto``: the multigrid at n = 128);
+  ``dam_break_jacobi_pcg`` / ``dam_break_multigrid_pcg``: the same with the Jacobi- / multigrid-
+  preconditioned CG forced; ``dam_break_jacobi``: the same with Jacobi sweeps.
 - ``scale_particles``: a liquid cube on the floor of an n³ box, of about N particles for each
   N of the particle series.
 - ``scale_grid``: the same ~``grid_series_particles`` cube (cells of h = 1/max(series) m) in
@@ -130,6 +131,7 @@ def bench_cases() -> dict:
         "dam_break": lambda opt, device: [dam_break_scene(opt.n, device)],
         "dam_break_jacobi": lambda opt, device: [dam_break_scene(opt.n, device, projection="jacobi")],
         "dam_break_jacobi_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="jacobi")],
+        "dam_break_multigrid_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="multigrid")],
         "scale_particles": lambda opt, device: [
             cube_scene(opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
             for N in opt.particle_series],
@@ -170,8 +172,8 @@ def stability_scenes(quick: bool) -> dict:
 
 
 def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None = None) -> list:
-    """Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC, projection (PCG tolerance with the
-    multigrid preconditioner, the same with Jacobi's, Jacobi sweeps). Error: mean |relative deviation| of the surge front from Martin & Moyce's; also the RMS
+    """Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC, projection (PCG tolerance, the same
+    with the Jacobi and the multigrid preconditioner forced, Jacobi sweeps). Error: mean |relative deviation| of the surge front from Martin & Moyce's; also the RMS
     divergence left by the last projection, the volume error (liquid cells × h³ against the particles' volume)
     and the front against the finest resolution's (self-convergence). ``settings``: run only the trials of these
     setting names (e.g. ``("pcg tol 1e-05", "jacobi-pcg tol 1e-05")``)."""
@@ -196,8 +198,9 @@ def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None 
     for tol in ((1e-2,) if quick else (1e-2, 1e-3, 1e-5, 1e-7)):
         plan.append(("projection", f"pcg tol {tol:g}", {"projection": "pcg", "pparams": {"tolerance": tol}}))
     for tol in (() if quick else (1e-3, 1e-5, 1e-7)):  # the multigrid's cost and iterations against Jacobi-PCG's
-        plan.append(("projection", f"jacobi-pcg tol {tol:g}",
-                     {"projection": "pcg", "pparams": {"tolerance": tol, "preconditioner": "jacobi"}}))
+        for pre in ("jacobi", "multigrid"):
+            plan.append(("projection", f"{pre}-pcg tol {tol:g}",
+                         {"projection": "pcg", "pparams": {"tolerance": tol, "preconditioner": pre}}))
     for it in ((10,) if quick else (10, 40, 160)):
         plan.append(("projection", f"jacobi {it} sweeps", {"projection": "jacobi", "pparams": {"iterations": it}}))
     if settings is not None:

@@ -13,9 +13,10 @@ then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and 
 the residual is r = −h²·(∇·u). ε = 0 whenever some liquid cell touches air; when none
 does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A definite
 (a device flag set while the system is built, no read-back). A liquid cell with no
-open face is decoupled (q = b). The rows are assembled in the stencil form of
-``glaze_core.solvers.stencil`` (g = +w_f to liquid, −w_f to air, 0 to solid) and solved by
-the core's one CG (``glaze_core.solvers.cg``).
+open face is decoupled (q = b). The operator is given matrix-free in the form of
+``glaze_core.solvers.stencil`` (``PressureOperator``: each face's w_f, linked to liquid,
+Dirichlet to air, none to solid, read from the kinds and weights on the fly) and solved
+by the core's one CG (``glaze_core.solvers.cg``).
 
 Cost follows the liquid: P2G gathers the liquid cells into a compact list
 (``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
@@ -27,7 +28,8 @@ zeroing ``cell_p`` (and, with ``preconditioner = "multigrid"``, the coarse level
 most 1/7 of the fine cells).
 
 - ``projection/pcg``: preconditioned conjugate gradients (``preconditioner``: ``"multigrid"``,
-  one V-cycle per iteration, McAdams, Sifakis & Teran 2010; or ``"jacobi"``), stopping when
+  one V-cycle per iteration, McAdams, Sifakis & Teran 2010; ``"jacobi"``; or ``"auto"``, the
+  multigrid for systems that can be large), stopping when
   ‖r‖₂ ≤ ``tolerance``·‖b‖₂ or the RMS divergence ≤ ``absolute_tolerance`` [1/s], or after
   ``max_iterations``; the loop is a ``wp.capture_while`` on a device flag (a conditional
   node inside a CUDA graph; eager runs read the flag). Warm-started from the last
@@ -50,7 +52,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.solvers import ConjugateGradient, StencilSystem, make_solver, stencil
+from glaze_core.solvers import ConjugateGradient, Operator, OperatorFuncs, make_solver, stencil
 from glaze_core.solvers.cg import BB, RR
 
 from . import common
@@ -58,6 +60,13 @@ from .common import BLOCK, axis_step, kind_at, padded, unflatten
 from .fields import AIR, FACE_FIELDS, FACE_WEIGHT_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
 EPS_DIAG = wp.constant(1.0e-6)
+
+
+AUTO_MULTIGRID_ROWS = 1 << 17
+"""Unknowns (the bound min(cells, particle capacity)) from which ``preconditioner = "auto"`` takes the multigrid:
+Jacobi-PCG's iterations grow with the liquid's extent (measured on CPU, cold dam break to 1e-6: 46, 95, 222 at
+16³, 32³, 64³ cells; multigrid 8, 10, 11), while a V-cycle costs a fixed ~50 launches, which small systems do not
+repay. A heuristic; the GPU crossover is measured by ``glaze bench`` (dam_break against dam_break_jacobi_pcg)."""
 
 
 class PCGParams(StageParams):
@@ -70,9 +79,11 @@ class PCGParams(StageParams):
                              description="restarts from the true residual after CG converges (float32 CG's recursive "
                                          "residual drifts from the true one on large systems); each costs one pass "
                                          "when already converged [1]")
-    preconditioner: Literal["jacobi", "multigrid"] = Field(
-        "multigrid", description="Jacobi (diagonal), or one multigrid V-cycle per iteration (MGPCG, McAdams et al. "
-                                 "2010): more work per iteration, an iteration count nearly independent of the grid")
+    preconditioner: Literal["auto", "jacobi", "multigrid"] = Field(
+        "auto", description="Jacobi (diagonal), or one multigrid V-cycle per iteration (MGPCG, McAdams et al. 2010: "
+                            "~50 launches per iteration, an iteration count nearly independent of the grid); auto: "
+                            f"multigrid where the system can exceed {AUTO_MULTIGRID_ROWS} unknowns "
+                            "(min(cells, particle capacity)), else Jacobi")
 
 
 class JacobiParams(StageParams):
@@ -96,49 +107,79 @@ def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=
     return wp.vec2(1.0, 0.0)
 
 
+@wp.struct
+class PressureOperator:
+    """The arrays the pressure operator reads (matrix-free): the liquid list and slots, the cell kinds with the open
+    walls, and the face weights (``weighted`` 0: every non-solid face open, the arrays unread)."""
+
+    cells: wp.array(dtype=wp.int32)
+    slot: wp.array(dtype=wp.int32)
+    kind: wp.array3d(dtype=wp.int32)
+    open_walls: wp.array(dtype=wp.int32)
+    wu: wp.array3d(dtype=wp.float32)
+    wv: wp.array3d(dtype=wp.float32)
+    ww: wp.array3d(dtype=wp.float32)
+    weighted: int
+
+
 @wp.func
-def open_weight(fw: wp.array3d(dtype=wp.float32), weighted: int, i: int, j: int, k: int) -> float:
-    """Open fraction w_f of a face from ``face_weight_*`` (1 where those fields are not allocated)."""
-    if weighted == 0:
-        return 1.0
-    return fw[i, j, k]
+def pressure_cell(op: PressureOperator, a: int) -> int:
+    return op.cells[a]
+
+
+@wp.func
+def pressure_face(op: PressureOperator, a: int, flat: int, f: int) -> wp.vec2:
+    """(w_f, sort) of face f of liquid cell ``flat``: linked to a liquid cell, Dirichlet to air, none to a solid."""
+    ny = op.kind.shape[1]
+    nz = op.kind.shape[2]
+    c = unflatten(flat, ny, nz)
+    axis = f // 2
+    side = f % 2
+    nn = c + axis_step(axis, 2 * side - 1)
+    kd = kind_at(op.kind, op.open_walls[0], nn[0], nn[1], nn[2])
+    if kd == SOLID_CELL:
+        return wp.vec2(0.0, -1.0)
+    w = float(1.0)
+    if op.weighted != 0:
+        fc = c + axis_step(axis, side)
+        if axis == 0:
+            w = op.wu[fc[0], fc[1], fc[2]]
+        elif axis == 1:
+            w = op.wv[fc[0], fc[1], fc[2]]
+        else:
+            w = op.ww[fc[0], fc[1], fc[2]]
+    if w <= 0.0:
+        return wp.vec2(0.0, -1.0)
+    if kd == LIQUID:
+        return wp.vec2(w, 1.0)
+    return wp.vec2(w, 0.0)
+
+
+@wp.func
+def pressure_across(op: PressureOperator, flat: int, f: int) -> int:
+    return op.slot[stencil.neighbour_flat(flat, f, op.kind.shape[1], op.kind.shape[2])]
+
+
+PRESSURE = OperatorFuncs(PressureOperator, pressure_cell, pressure_face, pressure_across)
 
 
 @wp.kernel
-def assemble_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                    kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                    u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                    wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
-                    ww: wp.array3d(dtype=wp.float32), weighted: int, cell_p: wp.array3d(dtype=wp.float32),
-                    p_to_q: float, warm: int, h: float, g: wp.array2d(dtype=wp.float32), q: wp.array(dtype=wp.float32),
-                    b: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
-    """The stencil rows of the liquid cells: g = +w_f to a liquid neighbour, −w_f to air (q = 0), 0 to a solid."""
-    ow = open_walls[0]
+def assemble_system(op: PressureOperator, count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
+                    v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                    cell_p: wp.array3d(dtype=wp.float32), p_to_q: float, warm: int, h: float,
+                    q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32),
+                    stride: int):
+    """b = −h·Σ u_out and the start q of each liquid cell; raise ``dirichlet`` where a liquid cell sees air."""
     for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        flat = op.cells[a]
+        c = unflatten(flat, op.kind.shape[1], op.kind.shape[2])
         i = c[0]
         j = c[1]
         k = c[2]
         flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
         for f in range(6):
-            axis = f // 2
-            side = f % 2
-            nn = c + axis_step(axis, 2 * side - 1)
-            kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
-            gf = float(0.0)
-            if kd != SOLID_CELL:
-                fc = c + axis_step(axis, side)
-                if axis == 0:
-                    gf = open_weight(wu, weighted, fc[0], fc[1], fc[2])
-                elif axis == 1:
-                    gf = open_weight(wv, weighted, fc[0], fc[1], fc[2])
-                else:
-                    gf = open_weight(ww, weighted, fc[0], fc[1], fc[2])
-                if kd == AIR:
-                    gf = -gf
-                    if gf < 0.0:
-                        dirichlet[0] = 1
-            g[a, f] = gf
+            if pressure_face(op, a, flat, f)[1] == 0.0:
+                dirichlet[0] = 1
         b[a] = -h * flux
         q0 = float(0.0)
         if warm != 0:
@@ -222,9 +263,14 @@ class _Projection(Stage):
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
         self.count = state.grid_liquid_cells
-        self.system = StencilSystem.allocate(self.cells, self.count, self.offset, self.cap, g.shape, dev)
         self.weighted = 1 if state.has(FACE_WEIGHT_FIELDS[0]) else 0
         self._no_weight = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.op = PressureOperator()
+        self.op.cells, self.op.slot, self.op.kind, self.op.open_walls = (self.cells, self.offset, state.cell_kind,
+                                                                         state.grid_open_walls)
+        self.op.wu, self.op.wv, self.op.ww = self._weights(state)
+        self.op.weighted = self.weighted
+        self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
 
@@ -238,10 +284,9 @@ class _Projection(Stage):
         sys, dev = self.system, self.ctx.device
         self.dirichlet.zero_()
         wp.launch(assemble_system, dim=self.dim,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
-                          state.face_w, *self._weights(state), self.weighted, state.cell_p, 1.0 / self.q_to_p,
-                          1 if self.params.warm_start else 0, self.h, sys.g, solver.x, solver.b, self.dirichlet,
-                          self.dim], device=dev)
+                  inputs=[self.op, self.count, state.face_u, state.face_v, state.face_w, state.cell_p,
+                          1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h, solver.x, solver.b,
+                          self.dirichlet, self.dim], device=dev)
         wp.launch(set_regularisation, dim=1, inputs=[self.dirichlet, sys.mass], device=dev)
 
     def _apply(self, state, q) -> None:
@@ -278,7 +323,10 @@ class PCGProjection(_Projection):
         super().setup(state)
         prm = self.params
         # RMS divergence d_abs over the n liquid cells ⇔ RMS residual h²·d_abs per cell (n is read on the device)
-        self.solver = make_solver(self.system, self.ctx.device, prm.preconditioner, tolerance=prm.tolerance,
+        pre = prm.preconditioner
+        if pre == "auto":
+            pre = "multigrid" if self.cap >= AUTO_MULTIGRID_ROWS else "jacobi"
+        self.solver = make_solver(self.system, self.ctx.device, pre, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance * self.h**2,
                                   max_iterations=prm.max_iterations, refinements=prm.refinements)
 
@@ -311,10 +359,10 @@ class JacobiProjection(_Projection):
     def step(self, state) -> None:
         dev, sol = self.ctx.device, self.solver
         self._system(state, sol)
-        stencil.launch_prepare(self.system, dev)
+        self.system.prepare()
         src, dst = sol.x, self.tmp
         for _ in range(self.params.iterations):
-            stencil.launch_sweep(self.system, sol.b, src, dst, self.params.omega, False, dev)
+            self.system.sweep(sol.b, src, dst, self.params.omega, False)
             src, dst = dst, src
         if src is not sol.x:
             wp.copy(sol.x, src)

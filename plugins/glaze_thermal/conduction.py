@@ -15,9 +15,9 @@ curved held boundary second-order accurate instead of first-order (staircase).
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
   (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T with the core's one
   preconditioned CG (``glaze_core.solvers``; ``preconditioner`` Jacobi or a multigrid
-  V-cycle), matrix-free: every cell is a row of its stencil form (a held cell the
-  decoupled row δ = 0; a free cell's faces to held cells and walls are Dirichlet faces,
-  with the weights above). The loop is a ``wp.capture_while`` on a device flag that the
+  V-cycle), matrix-free (``HeatOperator``: every cell is a row of the stencil form, a held
+  cell the decoupled row δ = 0, a free cell's faces to held cells and walls Dirichlet
+  faces with the weights above, read on the fly). The loop is a ``wp.capture_while`` on a device flag that the
   solver clears on convergence (‖r‖ ≤ ``tolerance``·‖b‖, or the RMS residual ≤
   ``absolute_tolerance``) or after ``max_iterations``: inside a CUDA graph it is a
   conditional node (no host read-back); run eagerly it reads the flag. CG starts from the
@@ -34,12 +34,12 @@ from __future__ import annotations
 import math
 from typing import Literal
 
-import numpy as np
 import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.solvers import StencilSystem, make_solver
+from glaze_core.solvers import Operator, OperatorFuncs, make_solver
+from glaze_core.solvers.stencil import neighbour_flat
 
 
 class ConductionParams(StageParams):
@@ -125,29 +125,57 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
     return s
 
 
+@wp.struct
+class HeatOperator:
+    """The arrays I − θ·s·L reads (matrix-free): every cell is a row (row = flat cell index); a held cell is the
+    decoupled row δ = 0; θ of the substep on the device, s = dt·a/h²."""
+
+    fixed: wp.array3d(dtype=wp.uint8)
+    phi: wp.array3d(dtype=wp.float32)
+    subcell: int
+    held: int
+    theta_now: wp.array(dtype=wp.float32)
+    s: float
+
+
+@wp.func
+def heat_cell(op: HeatOperator, a: int) -> int:
+    return a
+
+
+@wp.func
+def heat_face(op: HeatOperator, a: int, flat: int, f: int) -> wp.vec2:
+    """(θ·s·w, sort) of face f: linked to a free cell, Dirichlet to a held cell or wall, none otherwise."""
+    ny = op.fixed.shape[1]
+    nz = op.fixed.shape[2]
+    i = flat // (ny * nz)
+    j = (flat // nz) % ny
+    k = flat % nz
+    if op.fixed[i, j, k] != wp.uint8(0):
+        return wp.vec2(0.0, -1.0)
+    link = face_link(op.fixed, op.phi, op.subcell, op.held, i, j, k, f)
+    return wp.vec2(op.theta_now[0] * op.s * link[0], link[1])
+
+
+@wp.func
+def heat_across(op: HeatOperator, flat: int, f: int) -> int:
+    return neighbour_flat(flat, f, op.fixed.shape[1], op.fixed.shape[2])
+
+
+HEAT = OperatorFuncs(HeatOperator, heat_cell, heat_face, heat_across)
+
+
 @wp.kernel
-def assemble_rows(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
-                  phi: wp.array3d(dtype=wp.float32), subcell: int, s: float, theta_now: wp.array(dtype=wp.float32),
-                  held: int, T_wall: float, warm: int, g: wp.array2d(dtype=wp.float32),
-                  delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32)):
-    """Rows of (I − θ·s·L) δ = s·L T in the stencil form (every cell listed; a held cell is the row δ = 0)."""
+def assemble_rhs(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
+                 phi: wp.array3d(dtype=wp.float32), subcell: int, s: float, held: int, T_wall: float, warm: int,
+                 delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32)):
+    """b = s·L T and the start δ of each cell (0 in held cells, and everywhere without ``warm``)."""
     i, j, k = wp.tid()
     a = (i * T.shape[1] + j) * T.shape[2] + k
     if fixed[i, j, k] != wp.uint8(0):
-        for f in range(6):
-            g[a, f] = 0.0
         b[a] = 0.0
         delta[a] = 0.0
         return
-    ts = theta_now[0] * s
-    for f in range(6):
-        link = face_link(fixed, phi, subcell, held, i, j, k, f)
-        gf = float(0.0)
-        if link[1] > 0.0:
-            gf = ts * link[0]
-        elif link[1] == 0.0:
-            gf = -ts * link[0]
-        g[a, f] = gf
     b[a] = s * neighbour_sum(T, i, j, k, held, T_wall, fixed, phi, subcell)
     if warm == 0:
         delta[a] = 0.0
@@ -223,24 +251,26 @@ class _ThetaConduction(_Conduction):
         super().setup(state)
         dev, g, prm = self.ctx.device, self.ctx.grid, self.params
         n = g.cell_count
-        every = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)  # every cell is a row
-        self.system = StencilSystem.allocate(every, wp.array([n], dtype=wp.int32, device=dev), every, n, g.shape, dev)
+        self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
+        self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
+        self.op = HeatOperator()
+        self.op.fixed, self.op.phi, self.op.subcell, self.op.held = (state.cell_T_fixed, self.phi(state),
+                                                                     self.subcell, self.held)
+        self.op.theta_now, self.op.s = self.theta_now, self.s
+        self.system = Operator(HEAT, self.op, wp.array([n], dtype=wp.int32, device=dev), n, g.shape, dev)
         self.system.mass.fill_(1.0)
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
                                   refinements=prm.refinements)
-        self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
-        self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
 
     def step(self, state) -> None:
         dev, sol = self.ctx.device, self.solver
         wp.launch(select_theta, dim=1, inputs=[self.substep, self.startup_steps, 1.0, self.theta, self.theta_now],
                   device=dev)
-        wp.launch(assemble_rows, dim=self.ctx.grid.shape,
-                  inputs=[state.cell_T, state.cell_T_fixed, self.phi(state), self.subcell, self.s, self.theta_now,
-                          self.held, self.params.wall_temperature, 1 if self.params.warm_start else 0,
-                          self.system.g, sol.x, sol.b], device=dev)
+        wp.launch(assemble_rhs, dim=self.ctx.grid.shape,
+                  inputs=[state.cell_T, state.cell_T_fixed, self.phi(state), self.subcell, self.s, self.held,
+                          self.params.wall_temperature, 1 if self.params.warm_start else 0, sol.x, sol.b], device=dev)
         sol.solve()
         wp.launch(add_increment, dim=self.ctx.grid.cell_count, inputs=[state.cell_T.flatten(), sol.x], device=dev)
 
