@@ -111,3 +111,15 @@ def test_particles_follow_exact_solution(device):
     # K on a 10 K contrast; measured 0.32 K (CPU, 32², 400 particles), largest near the held boundary
     assert summary["disc.rmse_particles_final_K"] < 0.6
     assert summary["disc.rmse_cells_final_K"] < 0.3  # measured 0.14 K (CPU, 32², 400 particles)
+
+
+def test_multigrid_preconditioner_gives_the_same_disc_in_fewer_iterations(device):
+    """Backward Euler at dt·a/h² ≈ 14 (dt = 1000 s on 32²): the multigrid-preconditioned CG reaches the same
+    temperatures as the Jacobi one (both to ‖r‖/‖b‖ ≤ 1e-6) in fewer iterations."""
+    runs = {pre: _disc_rmse(32, "backward_euler", device, dt=1000.0, steps=3, preconditioner=pre)
+            for pre in ("jacobi", "multigrid")}
+    its = {pre: s["conduction/backward_euler.cg_iterations_last"] for pre, (_, s) in runs.items()}
+    print(f"\nbackward Euler, 32², dt·a/h² large: rmse {runs['jacobi'][0]:.4g} / {runs['multigrid'][0]:.4g} K, "
+          f"iterations {its}")
+    assert runs["multigrid"][0] == pytest.approx(runs["jacobi"][0], rel=1e-3, abs=1e-4)
+    assert its["multigrid"] < its["jacobi"] / 2

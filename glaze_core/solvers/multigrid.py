@@ -127,6 +127,13 @@ def dense_apply(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
 
 
 @wp.kernel
+def dense_zero(x: wp.array3d(dtype=wp.float32)):
+    """x = 0 (a kernel, not a memset, so that it may sit in the body of a graph's conditional loop)."""
+    i, j, k = wp.tid()
+    x[i, j, k] = 0.0
+
+
+@wp.kernel
 def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
                    gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
                    mass: wp.array(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32)):
@@ -326,7 +333,7 @@ class Multigrid:
         op.sweep(r, self.t0, z, OMEGA, False)
         if self.levels:
             first = self.levels[0]
-            first.b.zero_()
+            wp.launch(dense_zero, dim=first.shape, inputs=[first.b], device=self.device)
             op.launch(op.k.residual_restrict, op.diag, r, z, ny, nz, first.coarsened, first.b)
             self._cycle(0)
             op.launch(op.k.prolong, z, ny, nz, first.coarsened, first.x)
@@ -349,7 +356,7 @@ class Multigrid:
         coarse = self.levels[n + 1]
         self._sweep(lv, lv.t, lv.t, True)
         self._sweep(lv, lv.t, lv.x, False)
-        coarse.b.zero_()
+        wp.launch(dense_zero, dim=coarse.shape, inputs=[coarse.b], device=self.device)
         wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
                                                                  coarse.coarsened, coarse.b], device=self.device)
         self._cycle(n + 1)
