@@ -161,7 +161,8 @@ def test_projection_reads_sub_cell_face_weights(device):
     from glaze_flip.presets import flip_document
 
     doc = flip_document(shape=(6, 6, 1), cell_size=0.01, dt=2e-3, steps=1, device=device,
-                        liquid=[((0.0, 0.0, 0.0), (0.06, 0.03, 0.01))])
+                        liquid=[((0.0, 0.0, 0.0), (0.06, 0.03, 0.01))],
+                        cuda_graph=False)  # the operator is changed between steps: no captured graph to replay
     sim = simulate(doc)
     proj = next(s for s in sim.stages if s.slot == "projection")
     shape = sim.state.grid.shape

@@ -123,3 +123,17 @@ def test_multigrid_preconditioner_gives_the_same_disc_in_fewer_iterations(device
           f"iterations {its}")
     assert runs["multigrid"][0] == pytest.approx(runs["jacobi"][0], rel=1e-3, abs=1e-4)
     assert its["multigrid"] < its["jacobi"] / 2
+
+
+def test_conduction_in_held_air_has_no_rows(device):
+    """Every cell held (a scene's ``hold_air``): conduction lists no rows, solves nothing and leaves T as it was."""
+    from .test_ice_stages import placed
+
+    sim = placed(device, [(0.008, 0.008, 0.008)], ["supercooled"], hold_air=True,
+                 stages=[("conduction", "crank_nicolson", {"preconditioner": "multigrid"})])
+    T0 = sim.state.cell_T.numpy().copy()
+    sim.run(progress=False)
+    cond = sim.stages[0]
+    assert int(cond.system.count.numpy()[0]) == 0
+    assert cond.diagnostics(sim.state)["cg_iterations_last"] == 0
+    np.testing.assert_array_equal(sim.state.cell_T.numpy(), T0)

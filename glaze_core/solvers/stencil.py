@@ -88,8 +88,9 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     from . import multigrid  # the coarsening and transfer helpers (multigrid imports this module)
 
     Data, cell, face, across = fn.data, fn.cell, fn.face, fn.across
+    module = f"glaze_solver_{Data.key}_{face.key}"  # one Warp module per operator kind (one compile), stable name
 
-    @wp.func
+    @wp.func(module=module)
     def row_apply(op: Data, x: wp.array(dtype=wp.float32), a: int, flat: int, diag_a: float) -> float:
         s = diag_a * x[a]
         for f in range(6):
@@ -98,7 +99,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
                 s -= gs[0] * x[across(op, flat, f)]
         return s
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def prepare_diagonal(op: Data, count: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                          diag: wp.array(dtype=wp.float32), stride: int):
         """diag_a = m + Σ_f g_f (linked and Dirichlet faces), or 1 for a decoupled row."""
@@ -113,7 +114,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
                 d = 1.0
             diag[a] = d
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def residual(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
                  x: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
                  part: wp.array2d(dtype=wp.float64), rr_row: int, bb_row: int, stride: int):
@@ -129,7 +130,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
         add_to_shard(part, rr_row, tid, rr)
         add_to_shard(part, bb_row, tid, bb)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def apply_dot(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
                   p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), part: wp.array2d(dtype=wp.float64),
                   row: int, stride: int):
@@ -142,7 +143,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
             pap += wp.float64(p[a]) * wp.float64(s)
         add_to_shard(part, row, tid, pap)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
               b: wp.array(dtype=wp.float32), x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32),
               omega: float, from_zero: int, stride: int):
@@ -153,7 +154,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
             else:
                 x_out[a] = x_in[a] + omega * (b[a] - row_apply(op, x_in, a, cell(op, a), diag[a])) / diag[a]
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def coarsen(op: Data, count: wp.array(dtype=wp.int32), fine_shape: wp.vec3i, coarsened: wp.vec3i,
                 kind_c: wp.array3d(dtype=wp.int32), gxc: wp.array3d(dtype=wp.float32),
                 gyc: wp.array3d(dtype=wp.float32), gzc: wp.array3d(dtype=wp.float32), stride: int):
@@ -167,7 +168,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
                 if gs[0] > 0.0 and (gs[1] == 0.0 or (gs[1] > 0.0 and f % 2 == 0)):
                     multigrid.coarsen_face(c, f, gs[0], fine_shape, coarsened, gxc, gyc, gzc)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def residual_restrict(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
                           b: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
                           coarsened: wp.vec3i, bc: wp.array3d(dtype=wp.float32), stride: int):
@@ -178,7 +179,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
             if res != 0.0:
                 multigrid.scatter_restrict(bc, cell_of_flat(flat, ny, nz), coarsened, res)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module=module)
     def prolong(op: Data, count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
                 coarsened: wp.vec3i, xc: wp.array3d(dtype=wp.float32), stride: int):
         """x += P x_c."""

@@ -15,8 +15,8 @@ curved held boundary second-order accurate instead of first-order (staircase).
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
   (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T with the core's one
   preconditioned CG (``glaze_core.solvers``; ``preconditioner`` Jacobi or a multigrid
-  V-cycle), matrix-free (``HeatOperator``: every cell is a row of the stencil form, a held
-  cell the decoupled row δ = 0, a free cell's faces to held cells and walls Dirichlet
+  V-cycle), matrix-free (``HeatOperator``: the rows are the cells not held at assembly,
+  so held air costs nothing; a free cell's faces to held cells and walls are Dirichlet
   faces with the weights above, read on the fly). The loop is a ``wp.capture_while`` on a device flag that the
   solver clears on convergence (‖r‖ ≤ ``tolerance``·‖b‖, or the RMS residual ≤
   ``absolute_tolerance``) or after ``max_iterations``: inside a CUDA graph it is a
@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import numpy as np
 import warp as wp
 from pydantic import Field
 
@@ -127,9 +128,13 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
 
 @wp.struct
 class HeatOperator:
-    """The arrays I − θ·s·L reads (matrix-free): every cell is a row (row = flat cell index); a held cell is the
-    decoupled row δ = 0; θ of the substep on the device, s = dt·a/h²."""
+    """The arrays I − θ·s·L reads (matrix-free). Rows: the cells held nowhere at assembly — with ``listed`` the
+    list ``cells`` (flat indices) and ``slot`` (cell → row), else every cell (row = flat index); a cell held later
+    is the decoupled row δ = 0. θ of the substep on the device, s = dt·a/h²."""
 
+    cells: wp.array(dtype=wp.int32)
+    slot: wp.array(dtype=wp.int32)
+    listed: int
     fixed: wp.array3d(dtype=wp.uint8)
     phi: wp.array3d(dtype=wp.float32)
     subcell: int
@@ -140,6 +145,8 @@ class HeatOperator:
 
 @wp.func
 def heat_cell(op: HeatOperator, a: int) -> int:
+    if op.listed != 0:
+        return op.cells[a]
     return a
 
 
@@ -159,26 +166,33 @@ def heat_face(op: HeatOperator, a: int, flat: int, f: int) -> wp.vec2:
 
 @wp.func
 def heat_across(op: HeatOperator, flat: int, f: int) -> int:
-    return neighbour_flat(flat, f, op.fixed.shape[1], op.fixed.shape[2])
+    n = neighbour_flat(flat, f, op.fixed.shape[1], op.fixed.shape[2])
+    if op.listed != 0:
+        return op.slot[n]
+    return n
 
 
 HEAT = OperatorFuncs(HeatOperator, heat_cell, heat_face, heat_across)
 
 
 @wp.kernel
-def assemble_rhs(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
-                 phi: wp.array3d(dtype=wp.float32), subcell: int, s: float, held: int, T_wall: float, warm: int,
-                 delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32)):
-    """b = s·L T and the start δ of each cell (0 in held cells, and everywhere without ``warm``)."""
-    i, j, k = wp.tid()
-    a = (i * T.shape[1] + j) * T.shape[2] + k
-    if fixed[i, j, k] != wp.uint8(0):
-        b[a] = 0.0
-        delta[a] = 0.0
-        return
-    b[a] = s * neighbour_sum(T, i, j, k, held, T_wall, fixed, phi, subcell)
-    if warm == 0:
-        delta[a] = 0.0
+def assemble_rhs(op: HeatOperator, count: wp.array(dtype=wp.int32), T: wp.array3d(dtype=wp.float32), T_wall: float,
+                 warm: int, delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), stride: int):
+    """b = s·L T and the start δ of each row (0 in held cells, and everywhere without ``warm``)."""
+    ny = T.shape[1]
+    nz = T.shape[2]
+    for a in range(wp.tid(), count[0], stride):
+        flat = heat_cell(op, a)
+        i = flat // (ny * nz)
+        j = (flat // nz) % ny
+        k = flat % nz
+        if op.fixed[i, j, k] != wp.uint8(0):
+            b[a] = 0.0
+            delta[a] = 0.0
+        else:
+            b[a] = op.s * neighbour_sum(T, i, j, k, op.held, T_wall, op.fixed, op.phi, op.subcell)
+            if warm == 0:
+                delta[a] = 0.0
 
 
 @wp.kernel
@@ -193,9 +207,12 @@ def select_theta(substep: wp.array(dtype=wp.int32), startup_steps: int, theta_st
 
 
 @wp.kernel
-def add_increment(T: wp.array(dtype=wp.float32), delta: wp.array(dtype=wp.float32)):
-    a = wp.tid()
-    T[a] = T[a] + delta[a]
+def add_increment(op: HeatOperator, count: wp.array(dtype=wp.int32), T: wp.array(dtype=wp.float32),
+                  delta: wp.array(dtype=wp.float32), stride: int):
+    """T += δ on the rows (T flattened)."""
+    for a in range(wp.tid(), count[0], stride):
+        c = heat_cell(op, a)
+        T[c] = T[c] + delta[a]
 
 
 @wp.kernel
@@ -258,7 +275,17 @@ class _ThetaConduction(_Conduction):
         self.op.fixed, self.op.phi, self.op.subcell, self.op.held = (state.cell_T_fixed, self.phi(state),
                                                                      self.subcell, self.held)
         self.op.theta_now, self.op.s = self.theta_now, self.s
-        self.system = Operator(HEAT, self.op, wp.array([n], dtype=wp.int32, device=dev), n, g.shape, dev)
+        free = np.flatnonzero(state.cell_T_fixed.numpy().ravel() == 0).astype(np.int32)
+        self.op.listed = 1 if len(free) < n else 0  # held cells present: solve on the free ones only
+        if self.op.listed:
+            slot = np.zeros(n, dtype=np.int32)
+            slot[free] = np.arange(len(free), dtype=np.int32)
+            self.op.cells = wp.array(np.pad(free, (0, 1 if len(free) == 0 else 0)), dtype=wp.int32, device=dev)
+            self.op.slot = wp.array(slot, dtype=wp.int32, device=dev)
+        else:
+            self.op.cells = self.op.slot = wp.zeros(1, dtype=wp.int32, device=dev)
+        rows = len(free)
+        self.system = Operator(HEAT, self.op, wp.array([rows], dtype=wp.int32, device=dev), rows, g.shape, dev)
         self.system.mass.fill_(1.0)
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
@@ -268,11 +295,10 @@ class _ThetaConduction(_Conduction):
         dev, sol = self.ctx.device, self.solver
         wp.launch(select_theta, dim=1, inputs=[self.substep, self.startup_steps, 1.0, self.theta, self.theta_now],
                   device=dev)
-        wp.launch(assemble_rhs, dim=self.ctx.grid.shape,
-                  inputs=[state.cell_T, state.cell_T_fixed, self.phi(state), self.subcell, self.s, self.held,
-                          self.params.wall_temperature, 1 if self.params.warm_start else 0, sol.x, sol.b], device=dev)
+        self.system.launch(assemble_rhs, state.cell_T, self.params.wall_temperature,
+                           1 if self.params.warm_start else 0, sol.x, sol.b)
         sol.solve()
-        wp.launch(add_increment, dim=self.ctx.grid.cell_count, inputs=[state.cell_T.flatten(), sol.x], device=dev)
+        self.system.launch(add_increment, state.cell_T.flatten(), sol.x)
 
     def diagnostics(self, state) -> dict[str, float]:
         st = self.solver.stats()
