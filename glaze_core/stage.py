@@ -8,22 +8,35 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - ``Params``: a :class:`~glaze_core.model.StageParams` model of its parameters,
 - ``reads`` and ``writes``: the field names it uses (see ``glaze_core.fields``); an
   instance may narrow or widen them in ``__init__`` from its parameters,
+- ``requires``: ``"slot/name"`` of stages that must be in the same pipeline (a pairing:
+  ``p2g/apic`` needs ``g2p/apic``, whose affine fields it reads back); checked at assembly,
+  the error naming the pipeline entry,
 - ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
   build kernels, precompute constants (host work is allowed here),
 - ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
   allocation, no Python loop over particles), so that a whole substep can be captured
   in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
-- optionally ``diagnostics(state)``: host-side numbers (solver residual, energy...)
-  read between steps by observers, never inside a step,
+- optionally ``diagnostics(state)``: named host-side numbers (solver residual, energy,
+  the diffusivity it conducts with...) read between steps by observers
+  (``glaze_core.observers.stage_diagnostics``), never inside a step; each name carries its
+  unit (``_J``, ``_m2_s``, ``_K``),
 - optionally ``check(state)``: raise :class:`~glaze_core.errors.SimulationError` if the
   stage flagged a problem on the device (store overflow, solver failure); the scheduler
   calls it between steps, every ``simulation.check_every`` steps.
+- ``state_dict(state)`` / ``load_state_dict(data, state)``: what the stage carries from one
+  substep to the next beyond the state's fields, for exact checkpoints. The default saves
+  and restores every Warp array the stage owns (attributes, and arrays inside the helper
+  objects, dicts and lists it keeps; see ``glaze_core.statedict``): RNG counters, mass
+  accounts, solver warm starts. A stage that also keeps *host* values that change during
+  a run overrides both, adding its plain values (numbers, strings, NumPy arrays, lists or
+  dicts of them) to ``super().state_dict(state)`` and popping them before
+  ``super().load_state_dict``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import warp as wp
 
@@ -31,6 +44,7 @@ from .facts import SceneFacts
 from .grid import Grid
 from .materials import Materials
 from .model import StageParams
+from .statedict import arrays_to_host, assign_arrays, owned_arrays
 
 
 @dataclass(frozen=True)
@@ -62,6 +76,7 @@ class Stage:
     Params: ClassVar[type[StageParams]] = StageParams
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
+    requires: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params: StageParams, ctx: StageContext):
         self.params = params
@@ -80,6 +95,14 @@ class Stage:
 
     def check(self, state) -> None:  # noqa: B027
         """Raise SimulationError for a problem the stage flagged on the device (between steps)."""
+
+    def state_dict(self, state) -> dict[str, Any]:
+        """Host copy of what the stage carries across substeps beyond ``state``'s fields (between steps)."""
+        return arrays_to_host(owned_arrays(self, state))
+
+    def load_state_dict(self, data: dict[str, Any], state) -> None:
+        """Put back what :meth:`state_dict` returned (after ``setup``, before the next step)."""
+        assign_arrays(owned_arrays(self, state), data, f"stage {self.key}")
 
     @classmethod
     def summary(cls) -> str:

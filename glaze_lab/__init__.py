@@ -1,4 +1,4 @@
-"""glaze_lab: the tools above the engine and its plugins — ``glaze bench`` and ``glaze study``.
+"""glaze_lab: the tools above the engine and its plugins — ``glaze bench``, ``glaze study``, ``glaze sweep``.
 
 The core knows nothing of this package: it is a plugin (entry point ``lab``) that adds its
 hook specs (``glaze_lab.hookspecs``: benchmark scenes, study problems, stability-matrix scenes)
@@ -26,7 +26,7 @@ def glaze_addhooks(pluginmanager) -> None:
 
 @hookimpl
 def glaze_commands(app: typer.Typer) -> None:
-    """Add ``bench`` and ``study`` to the ``glaze`` command line."""
+    """Add ``bench``, ``study`` and ``sweep`` to the ``glaze`` command line."""
     from glaze_core.cli import user_errors
 
     @app.command()
@@ -61,10 +61,31 @@ def glaze_commands(app: typer.Typer) -> None:
                                                           "(default: on, off with --quick)"),
               max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
               max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
-              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
+              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved"),
+              workers: Optional[int] = typer.Option(None, help="run the problems (or matrix cells) in parallel on a "
+                                                               "Dask LocalCluster of N workers (one per GPU)"),
+              scheduler: Optional[str] = typer.Option(None, help="... or on the existing Dask cluster at this "
+                                                                 "address (tcp://HOST:8786)")) -> None:
         """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
         from . import study as study_mod
 
         with user_errors():
             study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
-                               max_grid=max_grid, max_particles=max_particles, resume=resume)
+                               max_grid=max_grid, max_particles=max_particles, resume=resume, workers=workers,
+                               scheduler=scheduler)
+
+    @app.command()
+    def sweep(sweep_file: Path = typer.Argument(..., help="sweep file (.toml/.json), see glaze_lab/sweep.py"),
+              scheduler: Optional[str] = typer.Option(None, help="address of an existing Dask scheduler "
+                                                                 "(tcp://HOST:8786); default: a LocalCluster"),
+              workers: Optional[int] = typer.Option(None, help="LocalCluster workers (default: one per GPU, "
+                                                               "else one per CPU core)"),
+              sequential: bool = typer.Option(False, "--sequential",
+                                              help="run the trials one after another, without Dask")) -> None:
+        """Run a scene many times with parameters varied (product, zip, random) on Dask; table, plots, Pareto."""
+        from . import sweep as sweep_mod
+
+        with user_errors():
+            rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential)
+        if any(r["status"] != "ok" for r in rows):
+            raise typer.Exit(1)

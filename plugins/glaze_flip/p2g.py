@@ -40,7 +40,7 @@ Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
 
 class P2GParams(StageParams):
-    open_walls: list[Wall] = Field(default_factory=list,
+    open_walls: list[Wall] = Field(default_factory=list, max_length=6,
                                    description="domain walls that are open (free surface, outflow); the others "
                                                "are solid. Names: x-, x+, y-, y+, z-, z+")
     mass: Literal["radius", "field"] = Field(
@@ -251,6 +251,7 @@ class ApicP2G(_P2G):
 
     name = "apic"
     use_apic = 1
+    requires = ("g2p/apic",)
     # The affine fields are read-modify-write state of the pair p2g/apic + g2p/apic: they start at 0 (their
     # fill), so they are declared as written here (no scene has to provide them).
     writes = (*_P2G.writes, *APIC_FIELDS)

@@ -305,7 +305,7 @@ class _Projection(Stage):
                   inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
                           1.0 / self.h, self.div_max, d2, padded(self.dim)], device=dev)
         n = int(self.count.numpy()[0])
-        bb = float(self.solver.scal.numpy()[BB])
+        bb = float(self.cg.scal.numpy()[BB])
         rms_before = math.sqrt(bb / n) / self.h**2 if n else 0.0
         rms = math.sqrt(float(d2.numpy()[0]) / n) if n else 0.0
         return {"liquid_cells": n, "divergence_max_per_s": float(self.div_max.numpy()[0]),
@@ -326,9 +326,9 @@ class PCGProjection(_Projection):
         pre = prm.preconditioner
         if pre == "auto":
             pre = "multigrid" if self.cap >= AUTO_MULTIGRID_ROWS else "jacobi"
-        self.solver = make_solver(self.system, self.ctx.device, pre, tolerance=prm.tolerance,
-                                  absolute_tolerance=prm.absolute_tolerance * self.h**2,
-                                  max_iterations=prm.max_iterations, refinements=prm.refinements)
+        self.solver = self.cg = make_solver(self.system, self.ctx.device, pre, tolerance=prm.tolerance,
+                                            absolute_tolerance=prm.absolute_tolerance * self.h**2,
+                                            max_iterations=prm.max_iterations, refinements=prm.refinements)
 
     def step(self, state) -> None:
         self._system(state, self.solver)
@@ -352,12 +352,13 @@ class JacobiProjection(_Projection):
 
     def setup(self, state) -> None:
         super().setup(state)
-        self.solver = ConjugateGradient(self.system, self.ctx.device, tolerance=0.5, absolute_tolerance=0.0,
-                                        max_iterations=1)  # its vectors and residual only: no CG is run
+        # the CG's vectors and residual only (no CG is run, so no ``solver`` attribute: the bench reports none)
+        self.cg = ConjugateGradient(self.system, self.ctx.device, tolerance=0.5, absolute_tolerance=0.0,
+                                    max_iterations=1)
         self.tmp = wp.zeros(self.cap, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
-        dev, sol = self.ctx.device, self.solver
+        sol = self.cg
         self._system(state, sol)
         self.system.prepare()
         src, dst = sol.x, self.tmp
@@ -371,7 +372,7 @@ class JacobiProjection(_Projection):
 
     def diagnostics(self, state) -> dict[str, float]:
         out = self.divergence(state)
-        s = self.solver.scal.numpy()
+        s = self.cg.scal.numpy()
         out["jacobi_iterations"] = self.params.iterations
         out["jacobi_relative_residual_last"] = math.sqrt(float(s[RR]) / float(s[BB])) if s[BB] > 0 else 0.0
         return out

@@ -72,7 +72,7 @@ class CrankNicolsonParams(ImplicitParams):
 class ExplicitParams(ConductionParams):
     beyond_limit: Literal["substep", "refuse"] = Field(
         "substep", description="what to do when dt exceeds the stability limit")
-    safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep")
+    safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep [1]")
 
 
 THETA_MIN = wp.constant(0.01)
@@ -208,11 +208,13 @@ def select_theta(substep: wp.array(dtype=wp.int32), startup_steps: int, theta_st
 
 @wp.kernel
 def add_increment(op: HeatOperator, count: wp.array(dtype=wp.int32), T: wp.array(dtype=wp.float32),
-                  delta: wp.array(dtype=wp.float32), stride: int):
-    """T += δ on the rows (T flattened)."""
+                  delta: wp.array(dtype=wp.float32), dense: wp.array(dtype=wp.float32), stride: int):
+    """T += δ on the rows (T flattened); with listed rows also copy δ onto the grid (``dense``, flattened)."""
     for a in range(wp.tid(), count[0], stride):
         c = heat_cell(op, a)
         T[c] = T[c] + delta[a]
+        if op.listed != 0:
+            dense[c] = delta[a]
 
 
 @wp.kernel
@@ -242,10 +244,22 @@ class _Conduction(Stage):
 
     def setup(self, state) -> None:
         self._no_phi = wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
+        self.reservoir = wp.zeros(1, dtype=wp.float64, device=self.ctx.device)  # heat from held cells/walls [J]
+
+    def record_reservoir_heat(self, state, delta, theta) -> None:
+        """Add the heat the free cells received through held links this substep (energy ledger)."""
+        from .boundary_heat import held_link_heat
+
+        C_s = self.ctx.materials.medium.volumetric_heat_capacity * self.ctx.grid.cell_volume * self.s
+        wp.launch(held_link_heat, dim=self.ctx.grid.shape,
+                  inputs=[state.cell_T, delta, theta, state.cell_T_fixed, self.phi(state), self.subcell, self.held,
+                          self.params.wall_temperature, C_s, self.reservoir], device=self.ctx.device)
 
     @property
     def diffusivity(self) -> float:
-        return self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        """a [m²/s], times the storm's time-lapse k (the scene's ``time_lapse``; docs/ice.md)."""
+        a = self.params.diffusivity or self.ctx.materials.medium.diffusivity
+        return a * float(self.ctx.scene.time_lapse or 1.0)
 
     @property
     def held(self) -> int:
@@ -290,6 +304,14 @@ class _ThetaConduction(_Conduction):
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
                                   refinements=prm.refinements)
+        # ΔT [K] on the grid for the energy ledger: a 3-D view of the solution when every cell is a row, else its
+        # own array (0 in held cells) that add_increment fills; no free cell at all: no held link, no ledger term
+        self.increment = None
+        if not self.op.listed:
+            self.increment = self.solver.x.reshape(g.shape)
+        elif rows:
+            self.increment = wp.zeros(g.shape, dtype=wp.float32, device=dev)
+        self._dense = self.increment.flatten() if self.op.listed and rows else self.solver.x
 
     def step(self, state) -> None:
         dev, sol = self.ctx.device, self.solver
@@ -298,12 +320,15 @@ class _ThetaConduction(_Conduction):
         self.system.launch(assemble_rhs, state.cell_T, self.params.wall_temperature,
                            1 if self.params.warm_start else 0, sol.x, sol.b)
         sol.solve()
-        self.system.launch(add_increment, state.cell_T.flatten(), sol.x)
+        self.system.launch(add_increment, state.cell_T.flatten(), sol.x, self._dense)
+        if self.increment is not None:
+            self.record_reservoir_heat(state, self.increment, self.theta_now)
 
     def diagnostics(self, state) -> dict[str, float]:
         st = self.solver.stats()
         return {"cg_iterations_last": st["iterations"], "cg_residual_rms_last_K": st["residual_rms"],
-                "cg_relative_residual_last": st["relative_residual"]}
+                "cg_relative_residual_last": st["relative_residual"],
+                "diffusivity_m2_s": self.diffusivity}
 
 
 class CrankNicolsonConduction(_ThetaConduction):
@@ -348,13 +373,17 @@ class ExplicitEulerConduction(_Conduction):
         super().setup(state)
         self.tmp = wp.zeros(self.ctx.grid.shape, dtype=wp.float32, device=self.ctx.device)
         self.s = (self.ctx.dt / self.substeps) * self.diffusivity / self.ctx.grid.cell_size**2
+        # the ledger evaluates explicit fluxes at the current T: weight 1 on the "new" value, δ unused
+        self._at_current_T = wp.ones(1, dtype=wp.float32, device=self.ctx.device)
 
     def step(self, state) -> None:
         for _ in range(self.substeps):
+            self.record_reservoir_heat(state, self.tmp, self._at_current_T)
             wp.launch(explicit_step, dim=self.ctx.grid.shape,
                       inputs=[state.cell_T, state.cell_T_fixed, self._no_phi, 0, self.s, self.held,
                               self.params.wall_temperature, self.tmp], device=self.ctx.device)
             wp.copy(state.cell_T, self.tmp)
 
     def diagnostics(self, state) -> dict[str, float]:
-        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit}
+        return {"substeps": self.substeps, "dt_limit_s": self.dt_limit, "diffusivity_m2_s": self.diffusivity,
+                "reservoir_heat_J": float(self.reservoir.numpy()[0])}
