@@ -155,7 +155,8 @@ def test_multigrid_iterations_stay_flat_while_jacobis_grow():
 
 
 def test_projection_reads_sub_cell_face_weights(device):
-    """With face_weight_* allocated, the projection's rows carry them: half-open faces halve the coupling."""
+    """With face_weight_* allocated, the projection's operator takes its weights from them: the staircase weights
+    (0 on the closed walls, 1 inside) reproduce the unweighted operator, and halving them halves the diagonal."""
     from glaze_core import simulate
     from glaze_flip.fields import FACE_WEIGHT_FIELDS
     from glaze_flip.presets import flip_document
@@ -166,17 +167,30 @@ def test_projection_reads_sub_cell_face_weights(device):
     sim = simulate(doc)
     proj = next(s for s in sim.stages if s.slot == "projection")
     shape = sim.state.grid.shape
-    weights = [wp.full((shape[0] + (a == 0), shape[1] + (a == 1), shape[2] + (a == 2)), 0.5, dtype=wp.float32,
-                       device=device) for a in range(3)]
-    for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
-        sim.state.fields[name] = w
-    proj.op.wu, proj.op.wv, proj.op.ww = weights  # as if a solid-geometry stage had allocated the fields
-    diag_open = _diagonal_after_step(sim, proj)
-    proj.op.weighted = 1
-    diag_half = _diagonal_after_step(sim, proj)
-    live = diag_open > 0
+    stair = []
+    for a in range(3):
+        fs = tuple(n + (a == d) for d, n in enumerate(shape))
+        w = np.ones(fs, np.float32)
+        lo = [slice(None)] * 3
+        lo[a] = 0
+        hi = [slice(None)] * 3
+        hi[a] = -1
+        w[tuple(lo)] = 0.0  # the closed walls of the box
+        w[tuple(hi)] = 0.0
+        stair.append(w)
+    diag_plain = _diagonal_after_step(sim, proj)
+    diags = []
+    for scale in (1.0, 0.5):
+        weights = [wp.array(scale * w, dtype=wp.float32, device=device) for w in stair]
+        for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
+            sim.state.fields[name] = w
+        proj.op.wu, proj.op.wv, proj.op.ww = weights  # as if a solid-geometry stage had allocated the fields
+        proj.op.weighted = 1
+        diags.append(_diagonal_after_step(sim, proj))
+    live = diag_plain > 0
     assert live.any()
-    np.testing.assert_allclose(diag_half[live], 0.5 * diag_open[live], rtol=1e-6)
+    np.testing.assert_allclose(diags[0], diag_plain, rtol=1e-6)
+    np.testing.assert_allclose(diags[1][live], 0.5 * diag_plain[live], rtol=1e-6)
     assert proj.solver.stats()["converged"] == 1
 
 

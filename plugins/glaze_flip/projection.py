@@ -1,29 +1,32 @@
 """Pressure projection ∇·u = 0 on the liquid cells only (paper §3.1, incompressibility).
 
-Discretisation (Bridson's free-surface MAC scheme, with Batty, Bertails & Bridson's 2007
-face weights): unknown q = p·dt/ρ [m²/s] in every LIQUID cell; AIR cells (and open walls)
-hold q = 0 (free surface, Dirichlet); SOLID cells and closed walls are Neumann (their
-faces keep the solid velocity 0). For a liquid cell c with faces f of open fraction
-w_f ∈ [0, 1] (``face_weight_u/v/w`` when a solid-geometry stage allocates them, else 1;
-always 0 on a face touching a solid cell or closed wall)
+Discretisation (Bridson's free-surface MAC scheme with the face weights of Batty, Bertails &
+Bridson 2007): unknown q = p·dt/ρ [m²/s] in every LIQUID cell; every other cell (air, an open
+wall, the open part of a solid cell's face) holds q = 0 (free surface, Dirichlet). Each face f
+of a liquid cell has an open fraction w_f ∈ [0, 1] (``face_weight_u/v/w`` when a solid-geometry
+stage allocates them; otherwise 0 beside a solid cell or closed wall and 1 elsewhere: the
+staircase). With W_c = Σ_f w_f
 
-    Σ_f w_f·(q_c − q_n) + ε·q_c = −h·Σ_faces u_out,   q_n = 0 for air        (A q = b)
+    (W_c + ε)·q_c − Σ_liquid nbrs w_f·q_n = −h·Σ_f w_f·u_f,out             (A q = b)
 
-then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and no solid, and
-the residual is r = −h²·(∇·u). ε = 0 whenever some liquid cell touches air; when none
-does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A definite
-(a device flag set while the system is built, no read-back). A liquid cell with no
-open face is decoupled (q = b). The operator is given matrix-free in the form of
-``glaze_core.solvers.stencil`` (``PressureOperator``: each face's w_f, linked to liquid,
-Dirichlet to air, none to solid, read from the kinds and weights on the fly) and solved
-by the core's one CG (``glaze_core.solvers.cg``).
+(the solid part of a face moves with the solid, 0), then u_f ← u_f − (q_hi − q_lo)/h on every
+face of a liquid cell with w_f > 0, and the residual is r = −h²·(∇·u)_w. ε = 0 whenever some
+liquid cell has an open face to a q = 0 cell; when none does (a closed box full of liquid:
+pure Neumann, A singular) ε = 1e-6 makes A definite (a device flag set while the system is
+built, no read-back). A liquid cell with no open face is decoupled (q = b = 0).
+
+The operator is given matrix-free in the form of ``glaze_core.solvers.stencil``
+(``PressureOperator``: each face's w_f, linked to a liquid cell, Dirichlet to a q = 0 cell,
+none where w_f = 0, read from the kinds and weights on the fly; the right-hand side, the
+velocity update and the divergence read the same weights) and solved by the core's one CG
+(``glaze_core.solvers.cg``).
 
 Cost follows the liquid: P2G gathers the liquid cells into a compact list
 (``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
 is launched over min(cells, particle capacity) threads (a liquid cell holds at least one
 particle), capped at 2^18, and loops over the live entries with that stride; the
-velocity update is done from the list too (each liquid cell updates its low faces, and
-its high faces that border air). The empty part of the box costs nothing here but
+velocity update is done from the list too (each liquid cell updates its open low faces,
+and its open high faces that border a q = 0 cell). The empty part of the box costs nothing here but
 zeroing ``cell_p`` (and, with ``preconditioner = "multigrid"``, the coarse levels: at
 most 1/7 of the fine cells).
 
@@ -57,7 +60,7 @@ from glaze_core.solvers.cg import BB, RR
 
 from . import common
 from .common import BLOCK, axis_step, kind_at, padded, unflatten
-from .fields import AIR, FACE_FIELDS, FACE_WEIGHT_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
+from .fields import FACE_FIELDS, FACE_WEIGHT_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
 EPS_DIAG = wp.constant(1.0e-6)
 
@@ -92,21 +95,6 @@ class JacobiParams(StageParams):
     warm_start: bool = Field(True, description="start from the previous substep's pressure")
 
 
-@wp.func
-def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
-              q: wp.array(dtype=wp.float32),
-              c: wp.vec3i, axis: int, d: int) -> wp.vec2:
-    """(is non-solid, q of the neighbour: its unknown if liquid, 0 for air) of cell c's neighbour c + d·e_axis."""
-    n = c + axis_step(axis, d)
-    kd = kind_at(kind, ow, n[0], n[1], n[2])
-    if kd == SOLID_CELL:
-        return wp.vec2(0.0, 0.0)
-    if kd == LIQUID:
-        flat = (n[0] * kind.shape[1] + n[1]) * kind.shape[2] + n[2]
-        return wp.vec2(1.0, q[offset[flat]])
-    return wp.vec2(1.0, 0.0)
-
-
 @wp.struct
 class PressureOperator:
     """The arrays the pressure operator reads (matrix-free): the liquid list and slots, the cell kinds with the open
@@ -128,31 +116,64 @@ def pressure_cell(op: PressureOperator, a: int) -> int:
 
 
 @wp.func
+def open_weight(op: PressureOperator, c: wp.vec3i, axis: int, d: int) -> float:
+    """w_f of the face between cell c and c + d·e_axis: ``face_weight_*`` where allocated (``op.weighted``), else 0
+    beside a solid cell or closed wall and 1 elsewhere (the staircase)."""
+    n = c + axis_step(axis, d)
+    if op.weighted == 0:
+        if kind_at(op.kind, op.open_walls[0], n[0], n[1], n[2]) == SOLID_CELL:
+            return 0.0
+        return 1.0
+    f = c
+    if d > 0:
+        f = n
+    if axis == 0:
+        return op.wu[f[0], f[1], f[2]]
+    if axis == 1:
+        return op.wv[f[0], f[1], f[2]]
+    return op.ww[f[0], f[1], f[2]]
+
+
+@wp.func
+def is_liquid(op: PressureOperator, n: wp.vec3i) -> bool:
+    return kind_at(op.kind, op.open_walls[0], n[0], n[1], n[2]) == LIQUID
+
+
+@wp.func
 def pressure_face(op: PressureOperator, a: int, flat: int, f: int) -> wp.vec2:
-    """(w_f, sort) of face f of liquid cell ``flat``: linked to a liquid cell, Dirichlet to air, none to a solid."""
-    ny = op.kind.shape[1]
-    nz = op.kind.shape[2]
-    c = unflatten(flat, ny, nz)
+    """(w_f, sort) of face f of liquid cell ``flat``: none where w_f = 0, linked to a liquid cell, else Dirichlet
+    (air, an open wall, or the open part of a solid cell's face: q = 0)."""
+    c = unflatten(flat, op.kind.shape[1], op.kind.shape[2])
     axis = f // 2
-    side = f % 2
-    nn = c + axis_step(axis, 2 * side - 1)
-    kd = kind_at(op.kind, op.open_walls[0], nn[0], nn[1], nn[2])
-    if kd == SOLID_CELL:
-        return wp.vec2(0.0, -1.0)
-    w = float(1.0)
-    if op.weighted != 0:
-        fc = c + axis_step(axis, side)
-        if axis == 0:
-            w = op.wu[fc[0], fc[1], fc[2]]
-        elif axis == 1:
-            w = op.wv[fc[0], fc[1], fc[2]]
-        else:
-            w = op.ww[fc[0], fc[1], fc[2]]
+    d = 2 * (f % 2) - 1
+    w = open_weight(op, c, axis, d)
     if w <= 0.0:
         return wp.vec2(0.0, -1.0)
-    if kd == LIQUID:
+    if is_liquid(op, c + axis_step(axis, d)):
         return wp.vec2(w, 1.0)
     return wp.vec2(w, 0.0)
+
+
+@wp.func
+def open_flux(op: PressureOperator, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+              w: wp.array3d(dtype=wp.float32), c: wp.vec3i) -> float:
+    """Σ_f ±w_f·u_f: the outward flux of cell c through the open part of its faces, per unit face area [m/s]
+    (the solid's part moves with the solid, 0)."""
+    flux = float(0.0)
+    for axis in range(3):
+        for d in range(2):
+            wf = open_weight(op, c, axis, 2 * d - 1)
+            if wf > 0.0:
+                f = c + axis_step(axis, d)
+                uf = float(0.0)
+                if axis == 0:
+                    uf = u[f[0], f[1], f[2]]
+                elif axis == 1:
+                    uf = v[f[0], f[1], f[2]]
+                else:
+                    uf = w[f[0], f[1], f[2]]
+                flux += float(2 * d - 1) * wf * uf
+    return flux
 
 
 @wp.func
@@ -169,18 +190,18 @@ def assemble_system(op: PressureOperator, count: wp.array(dtype=wp.int32), u: wp
                     cell_p: wp.array3d(dtype=wp.float32), p_to_q: float, warm: int, h: float,
                     q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32),
                     stride: int):
-    """b = −h·Σ u_out and the start q of each liquid cell; raise ``dirichlet`` where a liquid cell sees air."""
+    """b = −h·Σ_f w_f·u_out and the start q of each liquid cell; raise ``dirichlet`` where a liquid cell has an open
+    face to a q = 0 cell."""
     for a in range(wp.tid(), count[0], stride):
         flat = op.cells[a]
         c = unflatten(flat, op.kind.shape[1], op.kind.shape[2])
         i = c[0]
         j = c[1]
         k = c[2]
-        flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
         for f in range(6):
             if pressure_face(op, a, flat, f)[1] == 0.0:
                 dirichlet[0] = 1
-        b[a] = -h * flux
+        b[a] = -h * open_flux(op, u, v, w, c)
         q0 = float(0.0)
         if warm != 0:
             q0 = cell_p[i, j, k] * p_to_q
@@ -196,51 +217,51 @@ def set_regularisation(dirichlet: wp.array(dtype=wp.int32), mass: wp.array(dtype
         mass[0] = EPS_DIAG
 
 
+@wp.func
+def add_to_face(u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                axis: int, f: wp.vec3i, value: float):
+    if axis == 0:
+        u[f[0], f[1], f[2]] = u[f[0], f[1], f[2]] + value
+    elif axis == 1:
+        v[f[0], f[1], f[2]] = v[f[0], f[1], f[2]] + value
+    else:
+        w[f[0], f[1], f[2]] = w[f[0], f[1], f[2]] + value
+
+
 @wp.kernel
-def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                      offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), inv_h: float,
-                      q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+def subtract_gradient(op: PressureOperator, count: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32),
+                      inv_h: float, q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
                       w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32), stride: int):
+    """u_f −= (q_hi − q_lo)/h on every open face (w_f > 0) of a liquid cell: each cell its low faces, and its high
+    faces that border a q = 0 cell; q is 0 outside the liquid."""
+    ny = op.kind.shape[1]
+    nz = op.kind.shape[2]
     for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
+        c = unflatten(op.cells[a], ny, nz)
         qc = q[a]
         cell_p[c[0], c[1], c[2]] = qc * q_to_p
         for axis in range(3):
-            lo = neighbour(kind, ow, offset, q, c, axis, -1)
-            if lo[0] > 0.0:  # face between c − e and c: not solid
-                g = (qc - lo[1]) * inv_h
-                if axis == 0:
-                    u[c[0], c[1], c[2]] = u[c[0], c[1], c[2]] - g
-                elif axis == 1:
-                    v[c[0], c[1], c[2]] = v[c[0], c[1], c[2]] - g
-                else:
-                    w[c[0], c[1], c[2]] = w[c[0], c[1], c[2]] - g
-            n = c + axis_step(axis, 1)
-            if kind_at(kind, ow, n[0], n[1], n[2]) == AIR:  # high face borders air: q_air = 0
-                g = (0.0 - qc) * inv_h
-                if axis == 0:
-                    u[n[0], n[1], n[2]] = u[n[0], n[1], n[2]] - g
-                elif axis == 1:
-                    v[n[0], n[1], n[2]] = v[n[0], n[1], n[2]] - g
-                else:
-                    w[n[0], n[1], n[2]] = w[n[0], n[1], n[2]] - g
+            if open_weight(op, c, axis, -1) > 0.0:  # face between c − e and c: (partly) open
+                lo = c + axis_step(axis, -1)
+                q_lo = float(0.0)
+                if is_liquid(op, lo):
+                    q_lo = q[op.slot[(lo[0] * ny + lo[1]) * nz + lo[2]]]
+                add_to_face(u, v, w, axis, c, -(qc - q_lo) * inv_h)
+            hi = c + axis_step(axis, 1)
+            if open_weight(op, c, axis, 1) > 0.0 and not is_liquid(op, hi):  # high face borders q = 0
+                add_to_face(u, v, w, axis, hi, qc * inv_h)
 
 
 @wp.kernel
-def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                       kind: wp.array3d(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
+def measure_divergence(op: PressureOperator, count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), inv_h: float,
                        div_max: wp.array(dtype=wp.float32), d2_sum: wp.array(dtype=wp.float64), stride: int):
+    """Largest |∇·u|_w and Σ (∇·u)_w² over the liquid cells (the weighted divergence the projection removes)."""
     d2 = wp.float64(0.0)
     dmax = float(0.0)
     for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        i = c[0]
-        j = c[1]
-        k = c[2]
-        d = ((u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])) * inv_h
+        c = unflatten(op.cells[a], op.kind.shape[1], op.kind.shape[2])
+        d = open_flux(op, u, v, w, c) * inv_h
         dmax = wp.max(dmax, wp.abs(d))
         d2 += wp.float64(d) * wp.float64(d)
     wp.atomic_max(div_max, 0, dmax)
@@ -263,7 +284,7 @@ class _Projection(Stage):
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
         self.count = state.grid_liquid_cells
-        self.weighted = 1 if state.has(FACE_WEIGHT_FIELDS[0]) else 0
+        self.weighted = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
         self._no_weight = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.op = PressureOperator()
         self.op.cells, self.op.slot, self.op.kind, self.op.open_walls = (self.cells, self.offset, state.cell_kind,
@@ -292,9 +313,8 @@ class _Projection(Stage):
     def _apply(self, state, q) -> None:
         state.cell_p.zero_()
         wp.launch(subtract_gradient, dim=self.dim,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, q,
-                          1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p, self.dim],
-                  device=self.ctx.device)
+                  inputs=[self.op, self.count, q, 1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w,
+                          state.cell_p, self.dim], device=self.ctx.device)
 
     def divergence(self, state) -> dict[str, float]:
         """Divergence of the face velocity on the liquid cells of the last projection [1/s] (reads back)."""
@@ -302,8 +322,8 @@ class _Projection(Stage):
         self.div_max.zero_()
         d2 = wp.zeros(1, dtype=wp.float64, device=dev)
         wp.launch(measure_divergence, dim=padded(self.dim), block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
-                          1.0 / self.h, self.div_max, d2, padded(self.dim)], device=dev)
+                  inputs=[self.op, self.count, state.face_u, state.face_v, state.face_w, 1.0 / self.h, self.div_max,
+                          d2, padded(self.dim)], device=dev)
         n = int(self.count.numpy()[0])
         bb = float(self.cg.scal.numpy()[BB])
         rms_before = math.sqrt(bb / n) / self.h**2 if n else 0.0
