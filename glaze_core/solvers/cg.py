@@ -13,7 +13,7 @@ Solves A x = b for the unknowns of a :class:`~glaze_core.solvers.stencil.Operato
   from it ``refinements`` times (the float32 recursive residual drifts below the true one
   on large systems; ``max_iterations`` bounds the total);
 - **reductions**: float64 dot products through sharded partial sums (``reduce``);
-- **preconditioner**: Jacobi (fused into the update kernel: 5 launches per iteration) or
+- **preconditioner**: Jacobi (fused into the update kernel: 6 launches per iteration) or
   any object with ``prepare()`` and ``apply(r, z)`` launching z ≈ A⁻¹ r symmetrically and
   positively (the multigrid V-cycle of ``multigrid``).
 """
