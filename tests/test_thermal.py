@@ -111,3 +111,29 @@ def test_particles_follow_exact_solution(device):
     # K on a 10 K contrast; measured 0.32 K (CPU, 32², 400 particles), largest near the held boundary
     assert summary["disc.rmse_particles_final_K"] < 0.6
     assert summary["disc.rmse_cells_final_K"] < 0.3  # measured 0.14 K (CPU, 32², 400 particles)
+
+
+def test_multigrid_preconditioner_gives_the_same_disc_in_fewer_iterations(device):
+    """Backward Euler at dt·a/h² ≈ 14 (dt = 1000 s on 32²): the multigrid-preconditioned CG reaches the same
+    temperatures as the Jacobi one (both to ‖r‖/‖b‖ ≤ 1e-6) in fewer iterations."""
+    runs = {pre: _disc_rmse(32, "backward_euler", device, dt=1000.0, steps=3, preconditioner=pre)
+            for pre in ("jacobi", "multigrid")}
+    its = {pre: s["conduction/backward_euler.cg_iterations_last"] for pre, (_, s) in runs.items()}
+    print(f"\nbackward Euler, 32², dt·a/h² large: rmse {runs['jacobi'][0]:.4g} / {runs['multigrid'][0]:.4g} K, "
+          f"iterations {its}")
+    assert runs["multigrid"][0] == pytest.approx(runs["jacobi"][0], rel=1e-3, abs=1e-4)
+    assert its["multigrid"] < its["jacobi"] / 2
+
+
+def test_conduction_in_held_air_has_no_rows(device):
+    """Every cell held (a scene's ``hold_air``): conduction lists no rows, solves nothing and leaves T as it was."""
+    from .test_ice_stages import placed
+
+    sim = placed(device, [(0.008, 0.008, 0.008)], ["supercooled"], hold_air=True,
+                 stages=[("conduction", "crank_nicolson", {"preconditioner": "multigrid"})])
+    T0 = sim.state.cell_T.numpy().copy()
+    sim.run(progress=False)
+    cond = sim.stages[0]
+    assert int(cond.system.count.numpy()[0]) == 0
+    assert cond.diagnostics(sim.state)["cg_iterations_last"] == 0
+    np.testing.assert_array_equal(sim.state.cell_T.numpy(), T0)
