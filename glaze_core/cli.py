@@ -18,6 +18,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
@@ -26,7 +27,8 @@ from .errors import GlazeError, visible
 from .pipeline import plan
 from .plugins import default_registry
 
-app = typer.Typer(add_completion=False, no_args_is_help=False, help=__doc__.splitlines()[0])
+app = typer.Typer(add_completion=False, no_args_is_help=False,
+                  help="Glaze-ice simulator: run, validate, schema, plugins (plugins add more commands).")
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
@@ -74,15 +76,24 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         output: Optional[str] = typer.Option(None, help="override output.path (.h5); its folder holds the "
                                                                 "whole run"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
-        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON")) -> None:
-    """Run a scene and write its output."""
+        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
+        resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
+                                             help="continue the run with output index OUT (or checkpoint folder or "
+                                                  "file OUT) from its newest complete checkpoint"),
+        checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
+                                                       help="write a checkpoint every N steps (checkpoint.every)")
+        ) -> None:
+    """Run a scene and write its output (or resume it from a checkpoint)."""
+    from .runner import resume as resume_run
     from .runner import simulation_from_plan
 
+    if resume and output is None and resume.endswith(".h5") and not Path(resume).name.startswith("ckpt_"):
+        output = resume  # --resume OUT: the run's output index
     with user_errors():
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
-                          ("output", "path"): output})
-        sim = simulation_from_plan(p)
+                          ("output", "path"): output, ("checkpoint", "every"): checkpoint_every})
+        sim = resume_run(p, resume) if resume else simulation_from_plan(p)
         try:
             summary = sim.run()
         except KeyboardInterrupt:
@@ -106,13 +117,13 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
     """Check a scene file against the installed plugins without running it."""
     with user_errors():
         p = _plan(scene, {})
-    out.print(plain(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stages "
+    out.print(plain(f"{p.source}: ok — builder {p.builder.name!r}, {len(p.stages)} stage{'s' if len(p.stages) != 1 else ''} "
                     f"({', '.join(s.key for s in p.stages)}), fields: {', '.join(p.fields)}"), soft_wrap=True)
 
 
 @app.command()
 def scenes() -> None:
-    """List the shipped scenes (``glaze run NAME`` runs one): name, title and file."""
+    """List the shipped scenes (glaze run NAME runs one): name, title and file."""
     with user_errors():
         reg = default_registry()
         rows = []
@@ -164,6 +175,27 @@ def plugins() -> None:
         table.add_row(plain(name), plain(info.distribution), plain(info.version),
                       Text("\n").join(plain(x) for x in provides) if provides else Text("-"))
     out.print(table)
+    out.print(stage_fields_table(reg))
+
+
+def stage_fields_table(reg) -> Table:
+    """Each stage's declared reads and writes, with unit, location and dtype (an instance may add some
+    from its parameters, e.g. ``particle_mass`` with ``mass = "field"``)."""
+    import warp as wp
+
+    def fmt(names):
+        rows = []
+        for n in names:
+            f = reg.fields.get(n)
+            rows.append(f"{n} [{f.unit}] {f.location} {wp.types.type_repr(f.dtype)}" if f else f"{n} (undeclared)")
+        return escape("\n".join(rows)) or "-"  # "[m]" is a unit, not rich markup
+
+    table = Table(title="fields each stage reads and writes (unit, location, dtype)")
+    for col in ("stage", "reads", "writes"):
+        table.add_column(col)
+    for (slot, name), cls in sorted(reg.stages.items()):
+        table.add_row(f"{slot}/{name}", fmt(cls.reads), fmt(cls.writes))
+    return table
 
 
 def add_plugin_commands(registry=None) -> None:

@@ -283,6 +283,17 @@ class HDF5Writer(Observer):
                 shutil.rmtree(p, ignore_errors=True)
         self.run_dir.mkdir()
 
+    def on_resume(self, sim, data: dict) -> None:
+        """Continue a checkpointed run: keep the snapshots up to its step, drop any written after it."""
+        self.steps = [s for s in data.get("steps", []) if s <= sim.step_index]
+        self.device = str(sim.device)
+        self.fields = list(self.params.fields) or list(sim.state.fields)
+        self.snap_dir.mkdir(parents=True, exist_ok=True)
+        self._write_index()
+        for old in self.snap_dir.glob("step_*.h5"):
+            if int(old.stem.split("_")[1]) > sim.step_index:
+                old.unlink()
+
     def on_step(self, sim, step: int) -> None:
         st = sim.state
         with atomic_file(self.run_dir / f"step_{step:06d}.h5", replace=False) as raw, h5py.File(raw, "w") as f:

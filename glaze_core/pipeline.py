@@ -3,7 +3,7 @@
 Everything that can be wrong with a config is found here, before any array is
 allocated or any file written: unknown builder/slot/implementation/observer (the
 message lists what is available), parameters rejected by the plugin's own model (with
-their path), a scene builder's geometry errors (it samples its objects here), a stage
+their path), a stage without the partner it declares (``Stage.requires``), a scene builder's geometry errors (it samples its objects here), a stage
 reading a field that no earlier stage and not the scene writes, an output field that
 the pipeline does not hold (or names twice), more particles than the capacity, fields
 that do not fit in the device's free memory, and output paths that a run could not
@@ -20,7 +20,8 @@ from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
 from .devices import free_memory, resolve_device
-from .errors import ConfigError, GlazeError
+from .errors import ConfigError, GlazeError, PluginError
+from .facts import SceneFacts
 from .output import check_output_index, check_target
 from .grid import Grid
 from .observers import Observer
@@ -102,13 +103,19 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
         if bparams is not None:
             try:
                 builder = bcls(bparams)
-                ctx = replace(ctx, scene=builder.facts())
+                facts = builder.facts()
             except ConfigError as exc:
                 problems.extend(exc.problems)  # a plugin's ConfigError: this file's problems
                 builder = None
             except ValueError as exc:
                 problems.append(("scene.params", f"{bcls.name}: {exc}"))
                 builder = None
+            else:
+                if not isinstance(facts, SceneFacts):
+                    raise PluginError(reg.builder_owner(builder.name), type(builder).__module__,
+                                      f"scene builder {builder.name!r}: facts() returned {type(facts).__name__}, "
+                                      "not a glaze_core.facts.SceneFacts")
+                ctx = replace(ctx, scene=facts)
 
     stages: list[Stage] = []
     slots = reg.slots()
@@ -149,6 +156,16 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
             ob.plan_check(builder, stages)
         except ValueError as exc:
             problems.append((f"observers[{i}]", f"{ob.name}: {exc}"))
+
+    # Pairings: a stage's partners (Stage.requires) must be in the same pipeline.
+    held = {st.key: i for i, st in enumerate(stages)}
+    for i, st in enumerate(stages):
+        for need in st.requires:
+            if need not in held:
+                slot = need.split("/")[0]
+                there = [f"pipeline[{j}] is {s.key}" for j, s in enumerate(stages) if s.slot == slot]
+                problems.append((f"pipeline[{i}].impl", f"stage {st.key} needs {need} in the same pipeline "
+                                                        f"({'; '.join(there) or f'no {slot} stage'})"))
 
     # Field flow: each read must be written earlier (or by the scene).
     written = set(builder.provides)

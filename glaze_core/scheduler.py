@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 
 import warp as wp
 
 from .errors import GlazeError, SimulationError, StageFault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
-from .progress import Progress
+from .progress import Progress, ProgressInfo
 
 
 class Simulation:
@@ -28,7 +29,9 @@ class Simulation:
     ``step()`` advances by ``simulation.dt`` as ``substeps`` substeps; on CUDA with
     ``cuda_graph`` on (and timing off) the substep is captured once as a CUDA graph and
     replayed. With ``timing`` on, every stage is timed between device synchronisations.
-    Observers run after step 0 (the initial state) and then every ``every`` steps.
+    Observers run after step 0 (the initial state) and then every ``every`` steps. A run
+    restored from a checkpoint (``glaze_core.checkpoint.restore``) continues after the
+    checkpoint's step, its observers resumed with ``on_resume``.
     """
 
     def __init__(self, plan: Plan, extra_observers=()):
@@ -42,6 +45,7 @@ class Simulation:
         self.device = plan.context.device
         self.state = allocate(plan)
         self.step_index = 0
+        self.resume_states: dict[int, dict] | None = None  # set by glaze_core.checkpoint.restore
         self.health = FiniteCheck(self.state)
         self.health.raise_if_bad(f"of the initial state (scene builder {plan.builder.name!r})")
         self.rewind = Rewind(self.state)
@@ -134,18 +138,27 @@ class Simulation:
         except Exception as exc:
             raise StageFault(f"observer {ob.name or type(ob).__name__}", exc) from exc
 
-    def run(self, steps: int | None = None, progress: bool | None = None) -> dict:
-        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict."""
+    def run(self, steps: int | None = None, progress: bool | None = None,
+            on_progress: Callable[[ProgressInfo], None] | None = None) -> dict:
+        """Run ``steps`` steps (default: the config's), calling observers; return a summary dict.
+
+        ``progress``: None prints progress on stderr (refreshed on a terminal, a line every 30 s in a
+        log), False nothing; ``on_progress(info)`` gets a :class:`~glaze_core.progress.ProgressInfo`
+        a few times a second and after the last step."""
         total = self.config.simulation.steps if steps is None else steps
         check_every = self.config.simulation.check_every
-        bar = Progress(total, self.dt, enabled=progress)
+        bar = Progress(total, self.dt, enabled=progress, callback=on_progress)
         t_start = time.perf_counter()
         try:
-            for ob in self.observers:
-                self._observe(ob, "on_start")
-            for ob in self.observers:
-                self._observe(ob, "on_step", 0)
-            for k in range(1, total + 1):
+            if self.resume_states is None:
+                for ob in self.observers:
+                    self._observe(ob, "on_start")
+                for ob in self.observers:
+                    self._observe(ob, "on_step", 0)
+            else:  # resumed from a checkpoint after step self.step_index
+                for i, ob in enumerate(self.observers):
+                    self._observe(ob, "on_resume", self.resume_states.get(i, {}))
+            for k in range(self.step_index + 1, total + 1):
                 self.step()
                 due = [ob for ob in self.observers if self.step_index % ob.every == 0]
                 if due or k % check_every == 0 or k == total:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import types
 
 import numpy as np
 import pytest
 import warp as wp
 
 from glaze_core import SceneBuilder, SceneBuilderAPI, SimulationError, Stage, hookimpl, simulate
-from glaze_core.plugins import Registry
+from glaze_core.plugins import Registry, plugin_module
 from glaze_core.progress import Progress
 
 from .conftest import small_disc
@@ -52,7 +51,7 @@ class Dots(SceneBuilder):
 def _registry():
     reg = Registry()
     reg.load_entry_points(autoload=False)
-    reg.register(types.SimpleNamespace(glaze_stages=hookimpl(lambda: [Drift]),
+    reg.register(plugin_module(glaze_stages=hookimpl(lambda: [Drift]),
                                        glaze_scene_builders=hookimpl(lambda: [Dots])), "testplugin")
     return reg
 
@@ -118,7 +117,7 @@ class NanDots(Dots):
 
 def test_nan_in_initial_state_is_named():
     reg = _registry()
-    reg.register(types.SimpleNamespace(glaze_scene_builders=hookimpl(lambda: [NanDots])), "nanplugin")
+    reg.register(plugin_module(glaze_scene_builders=hookimpl(lambda: [NanDots])), "nanplugin")
     api = (SceneBuilderAPI(dt=0.1, steps=3, grid=(8, 8, 1), cell_size=0.01, device="cpu")
            .particles(capacity=16).scene("test_nan_dots").stage("advect", "test_drift"))
     with pytest.raises(SimulationError, match="particle_x.*initial state.*test_nan_dots"):
@@ -134,13 +133,29 @@ def test_nan_during_run_is_named():
         sim.run(progress=False)
 
 
-def test_progress_silent_when_not_a_terminal(capsys):
-    p = Progress(10, 1.0)  # stderr is captured: not a TTY
+def test_progress_in_a_log_file_is_a_periodic_line(capsys):
+    p = Progress(10, 1.0)  # stderr is captured: not a TTY, so a log: a line every log_every_s and at the end
     p.update(5)
     p.close()
+    assert capsys.readouterr().err == ""  # 5 of 10 steps, well within the 30 s period
+    p = Progress(10, 1.0, log_every_s=0.0, hz=1e9)
+    p.update(3)
+    p.update(10)
+    p.close()
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("step 3/10") and lines[-1].startswith("step 10/10") and "\r" not in lines[0]
+    p = Progress(10, 1.0, enabled=False, log_every_s=0.0)
+    p.update(10)
     assert capsys.readouterr().err == ""
     p = Progress(10, 1.0, enabled=True, hz=1e9)
     p.update(5)
     p.close()
     err = capsys.readouterr().err
     assert "step 5/10" in err and "ETA" in err and "t = 5 s" in err
+
+
+def test_run_reports_progress_to_a_callback():
+    seen = []
+    sim = simulate(small_disc(steps=4))
+    sim.run(progress=False, on_progress=seen.append)
+    assert seen and seen[-1].step == 4 and seen[-1].total == 4 and seen[-1].time_s == 40.0

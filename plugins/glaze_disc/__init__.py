@@ -27,3 +27,11 @@ def glaze_observers():
 def glaze_scenes():
     """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
     return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}
+
+
+@hookimpl
+def glaze_study_problems():
+    """The disc problem of ``glaze study`` (a glaze_lab hook; see lab.py)."""
+    from .lab import disc_trials
+
+    return {"disc": disc_trials}

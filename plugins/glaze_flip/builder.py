@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from glaze_core import ConfigError, SceneBuilder, StageParams
+from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 from glaze_core.model import Position, Velocity
@@ -133,8 +133,8 @@ class FlipBlocksScene(SceneBuilder):
         return len(liquid) + len(solid)
 
 
-    def facts(self) -> dict:
-        return {"flip_particles_per_axis": self.params.particles_per_axis}
+    def facts(self) -> SceneFacts:
+        return SceneFacts(particles_per_axis=self.params.particles_per_axis)
 
     def build(self, state, ctx) -> None:
         p = self.params

@@ -1,0 +1,225 @@
+"""Declared contracts between the core and its plugins, checked on the installed registry."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+from glaze_core.plugins import Registry
+
+
+def builtin_registry() -> Registry:
+    reg = Registry()
+    reg.load_entry_points(autoload=False)
+    return reg
+
+
+def test_fields_shared_by_plugins_are_declared_by_the_core():
+    """A field two built-in plugins use (or that one plugin uses but another declares) belongs to the core."""
+    reg = builtin_registry()
+    users: dict[str, set[str]] = defaultdict(set)
+    for (slot, name), cls in reg.stages.items():
+        for f in (*cls.reads, *cls.writes):
+            users[f].add(reg.stage_owner(slot, name))
+    for name, cls in reg.builders.items():
+        for f in cls.provides:
+            users[f].add(reg.builder_owner(name))
+    for f, who in users.items():
+        owner = reg.field_owner(f)
+        assert owner == "core" or who == {owner}, f"field {f!r} declared by {owner!r} is used by {sorted(who)}"
+
+
+def test_scene_facts_are_typed_and_validated():
+    import pytest
+    from pydantic import ValidationError
+
+    from glaze_core import SceneFacts
+
+    assert SceneFacts(rain_rate=1e-5).rain_rate == 1e-5 and SceneFacts().T_air is None
+    for bad in ({"rain_rate": -1.0}, {"T_air": "cold"}, {"rain_mm_per_h": 25.0}):
+        with pytest.raises(ValidationError):
+            SceneFacts(**bad)
+
+
+def test_weather_scene_publishes_its_facts_to_the_stages():
+    from glaze_core import SceneBuilderAPI
+
+    sim = (SceneBuilderAPI(dt=0.01, steps=1, grid=(4, 4, 4), cell_size=0.002, device="cpu")
+           .particles(64, 1.0e-4).scene("rain_box", T_air=265.0, rain_rate=2.0e-6, wind=(1.0, 0.0, 0.0))
+           .stage("emit", "marshall_palmer").build())
+    facts = sim.plan.context.scene
+    assert (facts.T_air, facts.T_rain, facts.rain_rate, facts.wind) == (265.0, 265.0, 2.0e-6, (1.0, 0.0, 0.0))
+    assert sim.stages[0].rain_rate == 2.0e-6
+
+
+def _imported_modules(package_dir):
+    import ast
+
+    for path in sorted(package_dir.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                yield path, [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                yield path, [node.module]
+
+
+def test_core_imports_no_plugin_and_no_tool():
+    """The engine knows no plugin: glaze_core imports only itself among glaze packages (AST scan, so an
+    import inside a function counts too)."""
+    from pathlib import Path
+
+    import glaze_core
+
+    bad = [(p.name, m) for p, mods in _imported_modules(Path(glaze_core.__file__).parent) for m in mods
+           if m.split(".")[0].startswith("glaze_") and m.split(".")[0] != "glaze_core"]
+    assert not bad, bad
+
+
+def test_tools_reach_plugins_only_through_the_registry():
+    """glaze_lab imports the core and itself, never a plugin package, and loads no file by path."""
+    from pathlib import Path
+
+    import glaze_lab
+
+    root = Path(glaze_lab.__file__).parent
+    bad = [(p.name, m) for p, mods in _imported_modules(root) for m in mods
+           if m.split(".")[0].startswith("glaze_") and m.split(".")[0] not in ("glaze_core", "glaze_lab")]
+    assert not bad, bad
+    assert not [p.name for p in root.rglob("*.py") if "spec_from_file_location" in p.read_text()]
+
+
+def test_stage_pairing_is_checked_at_assembly():
+    """p2g/apic without g2p/apic (and the reverse) is refused before allocation, naming the pipeline entry."""
+    import pytest
+
+    from glaze_core import ConfigError, simulate
+    from glaze_flip.presets import flip_document
+
+    doc = flip_document(shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=1, liquid=[((0, 0, 0), (0.04, 0.04, 0.01))])
+    for slot, other in (("p2g", "g2p"), ("g2p", "p2g")):
+        bad = {**doc, "pipeline": [dict(st) for st in doc["pipeline"]]}
+        i = next(j for j, st in enumerate(bad["pipeline"]) if st["slot"] == slot)
+        bad["pipeline"][i].update(impl="apic", params={})
+        with pytest.raises(ConfigError) as err:
+            simulate(bad)
+        assert f"pipeline[{i}].impl" in str(err.value) and f"needs {other}/apic" in str(err.value)
+        assert f"is {other}/flip" in str(err.value)
+    paired = {**doc, "pipeline": [dict(st) for st in doc["pipeline"]]}
+    for st in paired["pipeline"]:
+        if st["slot"] in ("p2g", "g2p"):
+            st.update(impl="apic", params={})
+    simulate(paired)
+
+
+def test_disc_error_reads_named_diagnostics_so_a_third_party_conduction_works():
+    """disc_error once read ``stage.diffusivity`` and crashed with conduction/jacobi (which has no such attribute);
+    it now reads the named diagnostic ``diffusivity_m2_s`` and falls back to the medium's."""
+    from glaze_core import simulate
+
+    from .conftest import small_disc
+
+    doc = small_disc(steps=3)
+    doc["pipeline"] = [{"slot": "conduction", "impl": "jacobi", "params": {"sweeps": 20}}]
+    doc["observers"] = [{"name": "disc_error"}]
+    sim = simulate(doc)
+    summary = sim.run(progress=False)
+    assert summary["disc.rmse_cells_final_K"] > 0
+    ob = sim.observers[0]
+    assert ob.a == sim.config.materials.medium.diffusivity
+
+
+def test_disc_reference_diffusivity_is_the_discs_own():
+    """The particles scene: cells (ρ lowered by the particles' 5.2 %) conduct with water's k, and the exact
+    solution uses k over the disc's whole heat capacity, water's 1.349e-7 m²/s; not the cells' k/(ρc)."""
+    import pytest
+
+    from glaze_core import simulate
+    from glaze_disc.observer import reference_diffusivity
+
+    from .conftest import small_disc
+
+    water = 0.569 / (999.8 * 4217.0)
+    doc = small_disc(n=50, particles=1000, steps=1)
+    doc["particles"]["radius"] = 0.0005  # the shipped scene's particles on its 50² grid of 2 mm cells
+    doc["grid"]["cell_size"] = 0.002
+    sim = simulate(doc)
+    assert sim.config.materials.medium.diffusivity == pytest.approx(1.424e-7, rel=1e-3)
+    assert reference_diffusivity(sim) == pytest.approx(water, rel=1e-3)
+    grid = simulate(small_disc(steps=1))
+    assert reference_diffusivity(grid) == pytest.approx(water, rel=1e-6)
+
+
+def test_run_json_prints_only_json_and_warp_stays_quiet(glaze_cli, tmp_path):
+    """``glaze run --json | python -m json.tool`` works: Warp's banner and module-load lines (INFO on
+    Warp ≥ 1.20, which has no ``wp.config.quiet``) are filtered unless GLAZE_WARP_VERBOSE=1."""
+    import json
+
+    args = ("run", "disc_grid", "--steps", "2", "--device", "cpu", "--json")
+    res = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "0"})
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["steps"] == 2
+    assert "Warp " not in res.stdout + res.stderr.replace("Warp CUDA warning", "")
+    loud = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "1"})
+    assert loud.returncode == 0 and "Warp " in loud.stdout  # the switch is what silences it
+
+
+def _hookspecs():
+    import inspect
+
+    import glaze_core.hookspecs as core_specs
+    import glaze_lab.hookspecs as lab_specs
+
+    for mod in (core_specs, lab_specs):
+        for name, fn in vars(mod).items():
+            if name.startswith("glaze_") and inspect.isfunction(fn):
+                yield mod.__name__, name, fn
+
+
+def test_every_hookspec_is_typed_and_documented():
+    """Like pytest's: a summary line, each parameter under ``:param name:``, the result under ``:return:``
+    (``None`` hooks: none), and annotations on every parameter and the return."""
+    import inspect
+
+    for mod, name, fn in _hookspecs():
+        doc = inspect.getdoc(fn) or ""
+        sig = inspect.signature(fn)
+        assert doc.splitlines() and doc.splitlines()[0].endswith("."), (mod, name, "summary line")
+        assert sig.return_annotation is not inspect.Signature.empty, (mod, name, "return annotation")
+        if sig.return_annotation != "None":
+            assert ":return:" in doc, (mod, name)
+        for p in sig.parameters.values():
+            assert p.annotation is not inspect.Parameter.empty, (mod, name, p.name)
+            assert f":param {p.name}:" in doc, (mod, name, p.name)
+
+
+def test_every_hookspec_is_implemented_and_called_through_pluggy():
+    """Each hook has a built-in implementation, and the registry, the CLI or the tools call it through pluggy."""
+    import typer
+
+    from glaze_lab import bench, study
+
+    reg = Registry()
+    called: list[str] = []
+    reg.pm.add_hookcall_monitoring(lambda name, impls, kwargs: called.append(name), lambda *a: None)
+    reg.load_entry_points(autoload=False)
+    reg.pm.hook.glaze_commands(app=typer.Typer())
+    bench.scene_groups(reg)
+    study.study_problems(reg)
+    study.stability_scenes(True, reg)
+    for mod, name, _ in _hookspecs():
+        impls = [i.plugin_name for i in getattr(reg.pm.hook, name).get_hookimpls()]
+        assert impls, f"{mod}.{name}: no built-in plugin implements it"
+        assert name in called, f"{mod}.{name} is never called through the plugin manager"
+
+
+def test_help_and_plugin_listing_read_as_plain_text(glaze_cli, tmp_path):
+    """No raw RST (``double backticks``) in ``glaze --help``, "1 stage" not "1 stages", and ``glaze plugins``
+    lists the fields each stage reads and writes with unit, location and dtype."""
+    from glaze_disc.convergence import SCENE_FILES
+
+    helptext = glaze_cli("--help").stdout
+    assert "``" not in helptext and "Usage" in helptext
+    one = glaze_cli("validate", str(SCENE_FILES["disc_grid"])).stdout
+    assert "1 stage (" in one and "1 stages" not in one
+    listing = glaze_cli("plugins").stdout
+    assert "fields each stage reads and writes" in listing
+    assert "cell_T [K] cell float32" in listing and "particle_x [m] particle vec3f" in listing
