@@ -15,8 +15,9 @@ state of the run after step NNNNNN:
   observers' rows and running sums), stored by ``glaze_core.statedict.encode`` as a JSON
   attribute ``data`` plus datasets ``a0, a1, ...``.
 
-The file is written under a temporary name, flushed to disk and renamed into place
-(atomic on POSIX), so a kill at any moment leaves only complete checkpoints; the newest
+The file is written with ``glaze_core.output.atomic_file`` (unnamed until complete,
+fsynced, then named), so a kill at any moment leaves only complete checkpoints and no
+temporary file; the newest
 ``checkpoint.keep`` are kept. A resumed run on the CPU is bitwise identical to the
 uninterrupted one (tests/test_checkpoint.py kills runs with SIGKILL and compares every
 dataset); a checkpoint from another scene or another glaze version is refused.
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
 from pathlib import Path
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from .errors import GlazeError
 from .observers import Observer
+from .output import atomic_file, remove_stale_temporaries
 from .statedict import decode, encode
 
 FORMAT = "glaze-checkpoint-1"
@@ -94,22 +95,14 @@ def _read_group(g: h5py.Group):
     return decode(g.attrs["data"], [g[f"a{i}"][()] for i in range(n)])
 
 
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def write_checkpoint(sim, folder: Path, config_json: str, version: str) -> Path:
     """Write the whole state of ``sim`` after its current step to ``folder/ckpt_NNNNNN.h5`` (atomic)."""
     folder.mkdir(parents=True, exist_ok=True)
     step = sim.step_index
     target = folder / f"ckpt_{step:06d}.h5"
-    tmp = folder / f".{target.name}.tmp-{os.getpid()}"
     st = sim.state
-    with h5py.File(tmp, "w") as f:
+    remove_stale_temporaries(folder)  # a named fallback temporary of a killed run
+    with atomic_file(target, durable=True) as raw, h5py.File(raw, "w") as f:
         f.attrs.update(format=FORMAT, glaze_version=version, scene_digest=scene_digest(config_json),
                        config=config_json, step=step, time=sim.time, device=str(sim.device))
         fg = f.create_group("fields")
@@ -123,9 +116,6 @@ def write_checkpoint(sim, folder: Path, config_json: str, version: str) -> Path:
         for i, ob in enumerate(sim.observers):
             if not isinstance(ob, CheckpointWriter):
                 _write_group(og.create_group(f"{i:03d}_{ob.name}"), ob.state_dict())
-    _fsync(tmp)
-    os.replace(tmp, target)
-    _fsync(folder)
     return target
 
 

@@ -16,8 +16,9 @@ What is guaranteed:
 - Every file is first written as an unnamed file in its target folder (``O_TMPFILE``;
   where the file system lacks it, an ``O_EXCL`` file with a random name) and given its
   name only when complete, so a reader always sees a valid index whose links all point
-  at complete files, and a killed run leaves no temporary file behind (a named fallback
-  left by a killed run is removed by the next run to the same path).
+  at complete files, and a killed run leaves no temporary file behind. Two exceptions,
+  both removed by the next run to the same path: a named fallback, and a kill in the
+  instant between naming a new index and renaming it over the old one (two system calls).
 - A new run writes beside the previous one (its own ``<run>`` folder) and replaces the
   previous index only when its first snapshot is complete; only then is the previous
   run's folder removed. A run that fails before its first snapshot leaves the previous
@@ -113,11 +114,12 @@ def _open_unnamed(folder: Path) -> tuple[int, Path | None]:
 
 
 @contextlib.contextmanager
-def atomic_file(target: str | Path, replace: bool = True) -> Iterator[io.BufferedRandom]:
+def atomic_file(target: str | Path, replace: bool = True, durable: bool = False) -> Iterator[io.BufferedRandom]:
     """Write ``target`` all at once: yields a binary file in the target's folder that gets the
     target's name only when the block ends without an exception (an existing target is
     replaced atomically when ``replace``; else it must not exist). On any exception the
-    unfinished file is gone. Checkpoints and observers use the same helper.
+    unfinished file is gone. ``durable`` also fsyncs the file and then its folder (survives
+    a power cut, not only a kill). Snapshots, the index and checkpoints use it.
     """
     target = Path(target)
     fd, named = _open_unnamed(target.parent)
@@ -125,6 +127,8 @@ def atomic_file(target: str | Path, replace: bool = True) -> Iterator[io.Buffere
     try:
         yield f
         f.flush()
+        if durable:
+            os.fsync(fd)
         if named is None:  # give the unnamed file a name: straight to a new target, else beside it and rename
             if not replace:
                 _link_unnamed(fd, target)
@@ -138,6 +142,12 @@ def atomic_file(target: str | Path, replace: bool = True) -> Iterator[io.Buffere
                 os.link(named, target)  # fails if the target exists
                 os.unlink(named)
             named = None
+        if durable:
+            dfd = os.open(target.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
     finally:
         f.close()
         if named is not None:
@@ -283,16 +293,32 @@ class HDF5Writer(Observer):
                 shutil.rmtree(p, ignore_errors=True)
         self.run_dir.mkdir()
 
+    def state_dict(self) -> dict:
+        """For a checkpoint: this run's id and the steps its index lists."""
+        return {"run_id": self.run_id, "steps": list(self.steps)}
+
     def on_resume(self, sim, data: dict) -> None:
-        """Continue a checkpointed run: keep the snapshots up to its step, drop any written after it."""
-        self.steps = [s for s in data.get("steps", []) if s <= sim.step_index]
+        """Continue a checkpointed run in its own folder: the index again lists the snapshots up
+        to the checkpoint's step (those that exist), and any written after it are deleted."""
         self.device = str(sim.device)
         self.fields = list(self.params.fields) or list(sim.state.fields)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
-        self._write_index()
-        for old in self.snap_dir.glob("step_*.h5"):
+        self._lock()
+        remove_stale_temporaries(self.path.parent)
+        remove_stale_temporaries(self.snap_dir)
+        self.run_id = str(data.get("run_id", self.run_id))
+        self.run_dir = self.snap_dir / self.run_id
+        self.run_dir.mkdir(exist_ok=True)
+        for old in self.run_dir.glob("step_*.h5"):
             if int(old.stem.split("_")[1]) > sim.step_index:
                 old.unlink()
+        kept = [int(s) for s in data.get("steps", [])
+                if s <= sim.step_index and (self.run_dir / f"step_{int(s):06d}.h5").is_file()]
+        self.steps, self._index = [], None
+        if kept:
+            self.steps = kept
+            self._append_index(kept, [])
+            self._drop_other_runs()
 
     def on_step(self, sim, step: int) -> None:
         st = sim.state
@@ -308,18 +334,16 @@ class HDF5Writer(Observer):
                 ds.attrs["unit"] = spec.unit
                 ds.attrs["location"] = spec.location
                 ds.attrs["description"] = spec.description
-        first = not self.steps
+        first = self._index is None
         self.steps.append(step)
         dropped = self.steps[: -self.params.keep_last] if self.params.keep_last else []
-        self._append_index(step, dropped)
+        self._append_index([step], dropped)
         for s in dropped:
             self.steps.remove(s)
             with contextlib.suppress(FileNotFoundError):
                 (self.run_dir / f"step_{s:06d}.h5").unlink()
         if first:  # this run now owns the index: the previous run goes
-            for p in self.snap_dir.iterdir():
-                if p.name != self.run_id:
-                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+            self._drop_other_runs()
 
     def on_end(self, sim, summary: dict) -> None:
         summary["output"] = str(self.path)
@@ -350,7 +374,14 @@ class HDF5Writer(Observer):
             run = f.attrs.get("run", None)
         return run if isinstance(run, str) else None
 
-    def _append_index(self, step: int, dropped: list[int]) -> None:
+    def _drop_other_runs(self) -> None:
+        for p in self.snap_dir.iterdir():
+            if p.name != self.run_id:
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+
+    def _append_index(self, new: list[int], dropped: list[int]) -> None:
+        """Add links to the snapshots of ``new`` (and unlink ``dropped``) in a copy of the index,
+        which then replaces it; the first call creates the index."""
         with atomic_file(self.path) as raw:
             if self._index is None:
                 with h5py.File(raw, "w") as f:
@@ -366,18 +397,19 @@ class HDF5Writer(Observer):
                 raw.seek(0)
             with h5py.File(raw, "r+") as f:
                 g = f["snapshots"]
-                g[f"step_{step:06d}"] = h5py.ExternalLink(f"{self.snap_dir.name}/{self.run_id}/step_{step:06d}.h5",
-                                                          "/")
+                for step in new:
+                    g[f"step_{step:06d}"] = h5py.ExternalLink(
+                        f"{self.snap_dir.name}/{self.run_id}/step_{step:06d}.h5", "/")
                 for s in dropped:
                     del g[f"step_{s:06d}"]
                 steps = f["steps"]
-                kept = [s for s in steps[()] if s not in dropped] if dropped else None
-                if kept is not None:
-                    steps.resize((len(kept) + 1,))
-                    steps[:] = [*kept, step]
+                if dropped:
+                    kept = [*(s for s in steps[()] if s not in dropped), *new]
+                    steps.resize((len(kept),))
+                    steps[:] = kept
                 else:
-                    steps.resize((steps.shape[0] + 1,))
-                    steps[-1] = step
+                    steps.resize((steps.shape[0] + len(new),))
+                    steps[-len(new):] = new
             raw.seek(0)
             self._index = raw.read()
 

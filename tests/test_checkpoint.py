@@ -49,10 +49,10 @@ KILLER = textwrap.dedent("""
 def scene_file(tmp_path, kind: str, out: str) -> str:
     if kind == "branch":
         doc = small_branch(steps=STEPS)
-        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": f"{out}/ledger.csv"}}]
+        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]
     else:
         doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
-        doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": f"{out}/rmse.csv"}}]
+        doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": "rmse.csv"}}]
     doc["simulation"]["device"] = "cpu"
     doc["output"] = {"path": f"{out}/run.h5", "every": 4}
     doc["checkpoint"] = {"every": 4, "keep": 2}

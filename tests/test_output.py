@@ -119,12 +119,13 @@ TRIALS = 28
 def test_kill_9_at_random_moments_loses_nothing(tmp_path):
     """28 runs to one path, each SIGKILLed at a random moment while writing a snapshot every
     step: afterwards the index is readable, every snapshot it lists is complete, every
-    snapshot it listed before the kill is still there, and no temporary file is left."""
+    snapshot it listed before the kill is still there, and no temporary file is left (but
+    for a kill between naming a new index and renaming it, which the next run clears)."""
     doc = small_disc(n=24, particles=400, steps=100000, dt=1.0)
     path = tmp_path / "run.h5"
     doc["output"] = {"path": str(path), "every": 1}
     rng = random.Random(1)
-    last_run = None
+    last_run, stale = None, []
     for trial in range(TRIALS):
         pid = os.fork()
         if pid == 0:  # the child runs until it is killed
@@ -143,7 +144,8 @@ def test_kill_9_at_random_moments_loses_nothing(tmp_path):
                     seen = [s["step"] for s in snaps]
             except (GlazeError, OSError, KeyError):
                 pass
-            time.sleep(0.005)
+            time.sleep(0.02)
+        assert not [p for p in stale if p.exists()]  # the new run has removed what the last kill left
         time.sleep(rng.uniform(0.0, 0.05))
         _, snaps = read_snapshots(path)
         before = [s["step"] for s in snaps]
@@ -161,4 +163,8 @@ def test_kill_9_at_random_moments_loses_nothing(tmp_path):
         indexed = [f"step_{k:06d}.h5" for k in steps]
         assert files[: len(indexed)] == indexed and len(files) - len(indexed) <= 1  # at most one not yet indexed
         assert [p.name for p in path.with_name("run.h5.d").iterdir()] == [last_run]  # earlier runs are gone
-        assert not _temporaries(tmp_path), _temporaries(tmp_path)
+        # The one moment a kill leaves a named file: between naming a new index and renaming
+        # it over the old (two system calls); the next run to this path removes it.
+        left = _temporaries(tmp_path)
+        assert len(left) <= 1 and all(p.name.startswith(".run.h5.tmp-") for p in left), left
+        stale = left
