@@ -127,12 +127,6 @@ def checkpoints(folder: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
-def default_folder(output_path: Path | None, checkpoint_path: str) -> Path | None:
-    if checkpoint_path:
-        return Path(checkpoint_path)
-    return None if output_path is None else output_path.with_name(output_path.name + ".ckpt")
-
-
 def locate(resume: str | Path, folder: Path | None) -> Path:
     """The newest complete checkpoint for ``--resume RESUME``.
 

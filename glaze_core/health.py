@@ -55,28 +55,50 @@ class FiniteCheck:
 
 
 class Rewind:
-    """A host copy of the state at the last passing check, so that a NaN found later can be
-    traced to the stage that made it: the steps since are replayed with a finite check after
-    every stage. The replay restores the fields and the particle count, not a stage's private
+    """A copy of the state at the last passing check, so that a NaN found later can be traced
+    to the stage that made it: the steps since are replayed with a finite check after every
+    stage. The replay restores the fields and the particle count, not a stage's private
     scratch or counters, so it names the stage that made the NaN when the NaN follows from
-    the state (the usual case) and says so when the replay does not reproduce it."""
+    the state (the usual case) and says so when the replay does not reproduce it.
+
+    On a CUDA device with room for a second set of fields (and 1 GiB to spare) the copy
+    stays on the device (a device-to-device copy per check, well under a millisecond per
+    GiB); otherwise, and on the CPU, it is a host copy in buffers allocated once.
+    """
 
     def __init__(self, state):
         self.state = state
-        self.host: dict[str, np.ndarray | None] = {n: None for n in state.fields}
-        self.count = 0
+        nbytes = sum(a.capacity for a in state.fields.values())
+        dev = state.device
+        self.on_device = bool(dev.is_cuda and dev.free_memory > 2 * nbytes + 2**30)
+        if self.on_device:
+            self.copies = {n: wp.empty_like(a) for n, a in state.fields.items()}
+            self.count = wp.empty_like(state.particle_count)
+        else:
+            self.copies = {n: a.numpy().copy() for n, a in state.fields.items()}
+            self.count = np.zeros(1, dtype=np.int32)
         self.step = -1
 
     def save(self, step: int) -> None:
-        for name, arr in self.state.fields.items():
-            if self.host[name] is None:
-                self.host[name] = arr.numpy().copy()
-            else:
-                np.copyto(self.host[name], arr.numpy())
-        self.count = int(self.state.particle_count.numpy()[0])
+        st = self.state
+        if self.on_device:
+            for name, arr in st.fields.items():
+                wp.copy(self.copies[name], arr)
+            wp.copy(self.count, st.particle_count)
+        else:
+            for name, arr in st.fields.items():
+                np.copyto(self.copies[name], arr.numpy())
+            self.count[:] = st.particle_count.numpy()
         self.step = step
 
     def restore(self) -> None:
-        for name, arr in self.state.fields.items():
-            arr.assign(self.host[name])
-        self.state.particle_count.assign(np.array([self.count], dtype=np.int32))
+        st = self.state
+        for name, arr in st.fields.items():
+            if self.on_device:
+                wp.copy(arr, self.copies[name])
+            else:
+                arr.assign(self.copies[name])
+        if self.on_device:
+            wp.copy(st.particle_count, self.count)
+        else:
+            st.particle_count.assign(self.count)

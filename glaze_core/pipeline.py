@@ -57,6 +57,10 @@ class Plan:
         """The index file (``~`` expanded; relative: to ``base_dir``), None without ``[output]``."""
         return output_path(self.config, self.base_dir)
 
+    def checkpoint_folder(self) -> Path | None:
+        """The folder of the checkpoints, None without ``[checkpoint]``."""
+        return checkpoint_folder(self.config, self.base_dir)
+
     @property
     def run_dir(self) -> Path:
         """The folder everything of this run goes to: the output's folder, else ``base_dir``."""
@@ -69,6 +73,18 @@ def output_path(config: SceneConfig, base_dir: Path) -> Path | None:
         return None
     p = Path(config.output.path).expanduser()
     return p if p.is_absolute() else base_dir / p
+
+
+def checkpoint_folder(config: SceneConfig, base_dir: Path) -> Path | None:
+    """Where checkpoints go: ``checkpoint.path`` (``~`` expanded; relative: to ``base_dir``), else
+    beside the output index (``run.h5.ckpt``); None without ``[checkpoint]``."""
+    if config.checkpoint is None:
+        return None
+    if config.checkpoint.path:
+        p = Path(config.checkpoint.path).expanduser()
+        return p if p.is_absolute() else base_dir / p
+    index = output_path(config, base_dir)
+    return index.with_name(index.name + ".ckpt")
 
 
 def _validate_params(model, params: dict, prefix: tuple, problems: list):
@@ -222,6 +238,9 @@ def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, s
         if (why := check_output_index(index, protect)) is not None:
             problems.append(("output.path", why))
         protect = (*protect, index)
+    folder = checkpoint_folder(config, base)
+    if folder is not None and (why := check_target(folder, "dir", (), protect)) is not None:
+        problems.append(("checkpoint.path", why))
     run_dir = index.parent if index is not None else base
     for i, ob in enumerate(observers):
         ob.run_dir = run_dir

@@ -5,7 +5,7 @@ from __future__ import annotations
 from importlib import metadata
 from pathlib import Path
 
-from .checkpoint import CheckpointWriter, default_folder, locate, restore
+from .checkpoint import CheckpointWriter, locate, restore
 from .config import SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
@@ -51,24 +51,15 @@ def simulation_from_plan(p: Plan) -> Simulation:
         extra.append(HDF5Writer(wparams, p.config.model_dump_json(), glaze_version()))
     ck = p.config.checkpoint
     if ck is not None:  # last: a checkpoint holds the other observers' state after the same step
-        extra.append(CheckpointWriter(ck.every, ck.keep, checkpoint_folder(p), p.config.model_dump_json(),
+        extra.append(CheckpointWriter(ck.every, ck.keep, p.checkpoint_folder(), p.config.model_dump_json(),
                                       glaze_version()))
     return Simulation(p, extra_observers=extra)
-
-
-def checkpoint_folder(p: Plan) -> Path | None:
-    """Where the plan's checkpoints go: ``checkpoint.path``, else beside the output index."""
-    ck = p.config.checkpoint
-    path = ck.path if ck is not None else ""
-    if path and not Path(path).is_absolute():
-        path = str(p.base_dir / path)
-    return default_folder(p.output_path(), path)
 
 
 def resume(p: Plan, resume_from: str | Path) -> Simulation:
     """A simulation of plan ``p`` restored from the newest complete checkpoint at ``resume_from``."""
     sim = simulation_from_plan(p)
-    path = locate(resume_from, checkpoint_folder(p))
+    path = locate(resume_from, p.checkpoint_folder())
     restore(sim, path, p.config.model_dump_json(), glaze_version())
     return sim
 

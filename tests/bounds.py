@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 from glaze_core.config import SceneConfig
+from glaze_core.plugins import BUILTIN_DISTRIBUTION
 
 UNIT = re.compile(r"\[[^\]]+\]")
 
@@ -40,11 +41,15 @@ def _walk(schema: dict, defs: dict, path: str, out: list, desc: str | None = Non
 
 
 def unbounded(registry) -> list[str]:
-    """Every unbounded number, list or string of the scene model and every built-in plugin's model."""
+    """Every unbounded number, list or string of the scene model and every built-in plugin's model
+    (those of the ``glaze`` distribution)."""
     models = {"scene": SceneConfig}
-    models.update({f"stage {s}/{n}": c.Params for (s, n), c in registry.stages.items()})
-    models.update({f"builder {n}": c.Params for n, c in registry.builders.items()})
-    models.update({f"observer {n}": c.Params for n, c in registry.observers.items()})
+    for info in registry.plugins.values():
+        if info.distribution != BUILTIN_DISTRIBUTION:
+            continue
+        models.update({f"stage {k}": registry.stages[tuple(k.split("/"))].Params for k in info.stages})
+        models.update({f"builder {n}": registry.builders[n].Params for n in info.builders})
+        models.update({f"observer {n}": registry.observers[n].Params for n in info.observers})
     out = []
     for name, model in models.items():
         schema = model.model_json_schema()
