@@ -6,7 +6,7 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from .checkpoint import CheckpointWriter, default_folder, locate, restore, saved_settings
+from .checkpoint import CheckpointWriter, locate, restore, saved_settings
 from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
@@ -52,23 +52,14 @@ def simulation_from_plan(p: Plan) -> Simulation:
         extra.append(HDF5Writer(wparams, p.config.model_dump_json(), glaze_version()))
     ck = p.config.checkpoint
     if ck is not None:  # last: a checkpoint holds the other observers' state after the same step
-        extra.append(CheckpointWriter(ck.every, ck.keep, checkpoint_folder(p), p.config.model_dump_json(),
+        extra.append(CheckpointWriter(ck.every, ck.keep, p.checkpoint_folder(), p.config.model_dump_json(),
                                       glaze_version()))
     return Simulation(p, extra_observers=extra)
 
 
-def checkpoint_folder(p: Plan) -> Path | None:
-    """Where the plan's checkpoints go: ``checkpoint.path``, else beside the output index."""
-    ck = p.config.checkpoint
-    path = ck.path if ck is not None else ""
-    if path and not Path(path).is_absolute():
-        path = str(p.base_dir / path)
-    return default_folder(p.output_path(), path)
-
-
 def resume(p: Plan, resume_from: str | Path) -> Simulation:
     """A simulation of plan ``p`` restored from the newest complete checkpoint at ``resume_from``."""
-    path = locate(resume_from, checkpoint_folder(p))
+    path = locate(resume_from, p.checkpoint_folder())
     if p.config.checkpoint is None:  # go on checkpointing as the interrupted run did (--checkpoint-every)
         saved = saved_settings(path)
         if saved is not None:
