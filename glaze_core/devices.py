@@ -24,8 +24,17 @@ def resolve_device(name: str) -> wp.context.Device:
 
 
 def quiet_warp() -> None:
-    """Silence Warp's start-up and module-load lines (``GLAZE_WARP_VERBOSE=1`` keeps them)."""
-    wp.config.quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+    """Silence Warp's start-up banner and module-load lines (``GLAZE_WARP_VERBOSE=1`` keeps them).
+
+    Warp ≥ 1.20 filters its messages by ``wp.config.log_level`` (``wp.LOG_INFO`` by default: the
+    banner and "Module ... load" lines are INFO); quiet sets ``wp.LOG_WARNING``, so warnings and
+    errors still show. Warp 1.19 has no log level and a ``wp.config.quiet`` switch instead.
+    """
+    quiet = os.environ.get("GLAZE_WARP_VERBOSE", "") in ("", "0")
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING if quiet else wp.LOG_INFO
+    else:  # pragma: no cover - Warp 1.19
+        wp.config.quiet = quiet
 
 
 def init() -> None:
@@ -37,3 +46,21 @@ def available_devices() -> list[str]:
     """Names of every device present ('cpu' always), for tests that run kernels everywhere."""
     init()
     return [d.alias for d in wp.get_devices()]
+
+
+def free_memory(device: wp.context.Device) -> int | None:
+    """Bytes the device can still allocate: CUDA's free memory, or the host's available memory
+    (``MemAvailable``) for the CPU; None when unknown."""
+    if device.is_cuda:
+        return int(device.free_memory)
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return None

@@ -56,7 +56,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from .neighbours import CellBins, cube_offset, in_grid
+from glaze_core.neighbours import nearest_fixed, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -160,16 +160,8 @@ def make_freeze_kernel(criterion):
         m = mass[i]
         if is_liquid(ph):
             attached = int(0)
-            for k in range(27):
-                cc = c + cube_offset(k)
-                if in_grid(cc, nx, ny, nz):
-                    j = head[cc[0], cc[1], cc[2]]
-                    while j >= 0:
-                        if j != i and is_fixed(phase[j]):
-                            d = x[j] - xi
-                            if wp.dot(d, d) < contact2:
-                                attached = 1
-                        j = nxt[j]
+            if nearest_fixed(xi, x, phase, head, nxt, origin, inv_h)[3] < contact2:
+                attached = 1
             if attached != 0:
                 # eq. 9-11 with the surface at T_m: Qs + Qi [W/m^2], q_surface = Qi precomputed
                 q = -3.14159265358979 * h_a * (273.15 - T_air) + q_surface
@@ -276,7 +268,7 @@ class FreezeStage(Stage):
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
-        self.bins = CellBins(ctx.grid, state.capacity, dev)
+        self.bins = shared_bins(state)
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
         # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
@@ -291,7 +283,7 @@ class FreezeStage(Stage):
 
     def step(self, state) -> None:
         dev, p = self.ctx.device, self.params
-        self.bins.build(state)
+        self.bins.refresh(self.key, state)
         k_freeze, k_commit = self.kernels
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
@@ -329,6 +321,7 @@ class FreezeStage(Stage):
         ph = state.live_particles("particle_phase")
         m = state.live_particles("particle_mass").astype(np.float64)
         cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
+        sensible, latent = self.particle_enthalpy(state)
         return {
             "latent_released_J": float(L[0]),
             "latent_absorbed_J": float(L[1]),
@@ -339,12 +332,17 @@ class FreezeStage(Stage):
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
             "liquid_mass_kg": float(m[ph <= 1].sum()),
             "Qi_W_m2": self.Qi,
-            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - float(self.ctx.scene.get("T_air", 273.15))),
+            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - (self.ctx.scene.T_air or 273.15)),
             "Qf_W_m2": self.Qf,
             "time_lapse": self.time_lapse,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
             "enthalpy_J": self.enthalpy(state),
+            "sensible_particles_J": sensible,
+            "sensible_cells_J": self.cell_enthalpy(state),
+            "latent_heat_J": latent,
+            "heat_to_surface_flux_J": float(L[8]),
+            "L_f_J_kg": self.L_f,
         }
 
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import numpy as np
 from pydantic import Field
 
 from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
+from glaze_core.observers import stage_diagnostics
 
 from .common import T_MELT
 
@@ -37,40 +37,32 @@ def mass_ledger(state) -> dict[str, float]:
 
 def energy_ledger(sim) -> dict[str, float] | None:
     """The energy terms [J] of a glaze run (relative to ice and air at T_m = 273.15 K), or None
-    without a freeze stage. Stocks: sensible heat of the particles Σ m·c·(T − T_m) and of the free
-    cells Σ ρc·h³·(T − T_m), latent heat Σ L_f·m of the liquid (+ heat stored by partly melted ice).
-    Flows since the start: the rain brought in (sensible + L_f·m), the removed particles took out,
-    the held cells (a reservoir) gave through exchange and conduction and took from freezing and
-    melting, the surface flux carried away (``latent_heat_to = "surface_flux"``)."""
+    without a freeze stage that reports them. Stocks: sensible heat of the particles Σ m·c·(T − T_m)
+    and of the free cells Σ ρc·h³·(T − T_m), latent heat Σ L_f·m of the liquid (+ heat stored by
+    partly melted ice). Flows since the start: the rain brought in (sensible + L_f·m), the removed
+    particles took out, the held cells (a reservoir) gave through exchange and conduction and took
+    from freezing and melting, the surface flux carried away (``latent_heat_to = "surface_flux"``).
+    Read from the stages' named diagnostics."""
     st = sim.state
-    by_slot = {s.slot: s for s in sim.stages}
-    freeze = by_slot.get("freeze")
-    if freeze is None or not hasattr(freeze, "particle_enthalpy"):
+    freeze = stage_diagnostics(sim, "freeze")
+    if "sensible_particles_J" not in freeze:
         return None
-    mats = freeze.ctx.materials
-    L_f = freeze.L_f
-    sensible, latent = freeze.particle_enthalpy(st)
-    cells = freeze.cell_enthalpy(st)
-    L = freeze.ledger.numpy()
-    rain = 0.0
-    emit = by_slot.get("emit")
-    if emit is not None and hasattr(emit, "tallies"):
-        t = emit.tallies.numpy()
-        rain = float(t[5] + L_f * t[2])
+    L_f = freeze["L_f_J_kg"]
+    emit = stage_diagnostics(sim, "emit")
+    rain = emit.get("emitted_sensible_heat_J", 0.0) + L_f * emit.get("emitted_mass_kg", 0.0)
     removed = 0.0
     if st.has("particles_removed_heat"):
+        mats = next(s for s in sim.stages if s.slot == "freeze").ctx.materials
         m_l, mT_l, m_i, mT_i = (float(v) for v in st.particles_removed_heat.numpy()[0])
         removed = (mats.liquid.specific_heat * (mT_l - T_MELT * m_l) + L_f * m_l
                    + mats.ice.specific_heat * (mT_i - T_MELT * m_i))
-    held_exchange = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
-                        if s.slot == "exchange" and hasattr(s, "reservoir"))
-    held_conduction = sum(float(s.reservoir.numpy()[0]) for s in sim.stages
-                          if s.slot == "conduction" and hasattr(s, "reservoir"))
-    return {"sensible_particles_J": sensible, "sensible_cells_J": cells, "latent_J": latent,
-            "rain_in_J": rain, "removed_out_J": removed, "held_exchange_in_J": held_exchange,
-            "held_conduction_in_J": held_conduction, "held_freeze_out_J": float(L[3]),
-            "surface_out_J": float(L[8]), "latent_released_J": float(L[0]), "latent_absorbed_J": float(L[1]),
-            "heat_to_free_cells_J": float(L[2])}
+    return {"sensible_particles_J": freeze["sensible_particles_J"], "sensible_cells_J": freeze["sensible_cells_J"],
+            "latent_J": freeze["latent_heat_J"], "rain_in_J": rain, "removed_out_J": removed,
+            "held_exchange_in_J": stage_diagnostics(sim, "exchange").get("reservoir_heat_J", 0.0),
+            "held_conduction_in_J": stage_diagnostics(sim, "conduction").get("reservoir_heat_J", 0.0),
+            "held_freeze_out_J": freeze["heat_to_held_cells_J"], "surface_out_J": freeze["heat_to_surface_flux_J"],
+            "latent_released_J": freeze["latent_released_J"], "latent_absorbed_J": freeze["latent_absorbed_J"],
+            "heat_to_free_cells_J": freeze["heat_to_free_cells_J"]}
 
 
 def energy_residual(row: dict, start: dict) -> tuple[float, float]:
@@ -86,8 +78,9 @@ def energy_residual(row: dict, start: dict) -> tuple[float, float]:
 
 
 class LedgerParams(StageParams):
-    every: int = Field(1, ge=1, le=100_000_000, description="record every N steps")
-    csv: str = Field("", description="CSV file of the ledger over time ('' = none)")
+    every: int = Field(1, ge=1, le=100_000_000, description="record every N steps [1]")
+    csv: str = Field("", max_length=4096, description="CSV file of the ledger over time ('' = none; relative to "
+                                                      "the run's folder)")
     tolerance: float = Field(1.0e-4, ge=0.0, le=1.0,
                              description="relative mass residual (of the emitted mass) that stops the run [1]; "
                                          "0 disables the check")
@@ -103,6 +96,7 @@ class IceLedger(Observer):
 
     name = "ice_ledger"
     Params = LedgerParams
+    paths = {"csv": ("file", (".csv",))}
 
     def on_start(self, sim) -> None:
         self.rows: list[dict] = []
@@ -142,25 +136,27 @@ class IceLedger(Observer):
         if "energy_residual_J" in last:
             summary["ledger.max_abs_energy_residual_J"] = max(abs(r["energy_residual_J"]) for r in self.rows)
             summary["ledger.max_abs_energy_residual_rel"] = max(abs(r["energy_residual_rel"]) for r in self.rows)
-        if self.params.csv:
-            Path(self.params.csv).parent.mkdir(parents=True, exist_ok=True)
+        if (path := self.path("csv")) is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
             keys = list(dict.fromkeys(k for r in self.rows for k in r))
-            with open(self.params.csv, "w", newline="") as f:
+            with open(path, "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=keys)
                 w.writeheader()
                 w.writerows(self.rows)
-            summary["ledger.csv"] = self.params.csv
+            summary["ledger.csv"] = str(path)
 
 
 class PreviewParams(StageParams):
-    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps")
-    directory: str = Field("glaze-out/preview", min_length=1, description="folder of the PNG files")
-    prefix: str = Field("frame", min_length=1, description="file-name prefix")
+    every: int = Field(10, ge=1, le=100_000_000, description="draw every N steps [1]")
+    directory: str = Field(".", min_length=1, max_length=4096,
+                           description="folder of the PNG files (relative to the run's folder)")
+    prefix: str = Field("frame", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$",
+                        description="file-name prefix (letters, digits, _ . -)")
     view: str = Field("xy", pattern=r"^(xy|xz|zy)$", description="projection plane (horizontal, vertical axis)")
     size: float = Field(6.0, gt=1.0, le=40.0, description="figure width [inch]")
     point_size: float = Field(2.0, gt=0.0, le=100.0, description="marker size [pt²]")
     montage: int = Field(4, ge=0, le=16, description="panels of the end-of-run montage (several times, as the "
-                                                     "paper's Fig. 8); 0 = none")
+                                                     "paper's Fig. 8); 0 = none [1]")
 
 
 class IcePreview(Observer):
@@ -168,10 +164,11 @@ class IcePreview(Observer):
 
     name = "ice_preview"
     Params = PreviewParams
+    paths = {"directory": ("dir", ())}
 
     def on_start(self, sim) -> None:
         self.frames: list[tuple[float, dict]] = []
-        self.dir = Path(self.params.directory)
+        self.dir = self.path("directory")
         self.dir.mkdir(parents=True, exist_ok=True)
         g = sim.state.grid
         self.axes = {"xy": (0, 1), "xz": (0, 2), "zy": (2, 1)}[self.params.view]
