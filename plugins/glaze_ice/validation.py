@@ -117,3 +117,63 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
         "liquid_kg": liquid, "particles": int(len(ph)), "wall_s": summary["wall_s"], "length_m": L,
         "captured_particles": int(ice.sum()),
     }
+
+
+def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
+                        time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
+                        particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
+                        seed: int = 0) -> dict:
+    """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1), particle-only pipeline with the
+    physical heat balance, and the ice rate next to the heat-limited one.
+
+    Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
+    are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
+    dm/dt = k·q·2π(R + r_d)/L_f = n · (k·w·2(R + r_d)); the rest of the impinging water runs off.
+    The first half of ``time`` wets the cylinder (the attached integral needs H_f/(k·q) to reach
+    its first freeze); the rate is measured over the second half."""
+    from .common import L_FUSION
+    from .timelapse import freezing_fraction, surface_heat_flux
+
+    h = cell_size
+    top = radius + 0.03
+    nx = int(math.ceil(2 * (radius + 3 * h) / h))
+    ny = int(math.ceil((top + h + radius + 4 * h) / h))
+    nz = max(1, int(round(length / h)))
+    L = nz * h
+    origin = (-0.5 * nx * h, -radius - 4 * h, 0.0)
+    steps = int(round(time / dt))
+    half = radius + 2 * particle_radius
+    b = (SceneBuilderAPI(dt=dt, steps=steps // 2, grid=(nx, ny, nz), cell_size=h, origin=origin, device=device,
+                         seed=seed, check_every=max(1, steps // 4))
+         .particles(60000, particle_radius)
+         .scene("cylinder", T_air=T_air, rain_rate=rain_rate, centre=(0.0, 0.0), radius=radius, layers=1,
+                time_lapse=time_lapse)
+         .stage("emit", "marshall_palmer", emitter_min=(-half, top, 0.0), emitter_max=(half, top, L), slope=4000.0,
+                D_max=3e-3)
+         .stage("advect", "ballistic")
+         .stage("sticking", "paper", preset="physical", wall_friction=1.0, liquid_push=0.5)
+         .stage("freeze", "heat_balance", preset="physical"))
+    sim = b.build()
+    sim.run(progress=False)
+
+    def ice(st):
+        ph = st.live_particles("particle_phase")
+        return float(st.live_particles("particle_mass").astype(np.float64)[ph == 2].sum())
+
+    m0 = ice(sim.state)
+    for _ in range(steps - steps // 2):
+        sim.step()
+    m1 = ice(sim.state)
+    span = (steps - steps // 2) * dt
+    rate = (m1 - m0) / L / span  # kg/(m s), simulated
+    freeze = next(s for s in sim.stages if s.slot == "freeze")
+    r_eff = radius + particle_radius
+    w_sim = time_lapse * jones_flux(rain_rate, 0.0)
+    q = -surface_heat_flux(T_air, 5.69, 2.498e6, 4.9e-3, 1.61e-3) / math.pi  # W/m² of surface
+    heat_limited = time_lapse * q * 2 * math.pi * r_eff / L_FUSION
+    n = freezing_fraction(T_air, rain_rate, 0.0, 5.69, 2.498e6, 4.9e-3, 1.61e-3, L_FUSION)
+    st = sim.state
+    return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
+            "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
+            "removed_kg": float(st.particles_removed_heat.numpy()[0][0]),
+            "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1}
