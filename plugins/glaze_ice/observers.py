@@ -56,6 +56,7 @@ def energy_ledger(sim, freeze: dict | None = None) -> dict[str, float] | None:
     rain = emit.get("emitted_sensible_heat_J", 0.0) + L_f * emit.get("emitted_mass_kg", 0.0)
     removed = 0.0
     if st.has("particles_removed_heat"):
+        mats = next(s for s in sim.stages if s.slot == "freeze").ctx.materials
         m_l, mT_l, m_i, mT_i = (float(v) for v in st.particles_removed_heat.numpy()[0])
         removed = (mats.liquid.specific_heat * (mT_l - T_MELT * m_l) + L_f * m_l
                    + mats.ice.specific_heat * (mT_i - T_MELT * m_i))
