@@ -17,8 +17,8 @@ class SurfaceObserverParams(SurfaceParams):
     directory: str = Field("glaze-out/surfaces", min_length=1, description="folder of the PLY files and the still")
     ply: bool = Field(True, description="write surfaces_NNNNNN.ply (every phase, per-face phase) per meshed step")
     render: bool = Field(True, description="render the last meshed step to render.png (Mitsuba 3)")
-    width: int = Field(640, ge=16, le=8192, description="still width [px]")
-    height: int = Field(400, ge=16, le=8192, description="still height [px]")
+    width: int = Field(480, ge=16, le=8192, description="still width [px]")
+    height: int = Field(300, ge=16, le=8192, description="still height [px]")
     spp: int = Field(32, ge=1, le=65536, description="samples per pixel of the still")
 
 

@@ -11,8 +11,10 @@ bounces (dielectrics need many).
 
 Camera: given (``eye``, ``target``) or framed automatically on the bounding box of every
 surface: a scene thin along z (a 2-D x–y section, one cell thick) is seen nearly
-face-on, a 3-D scene obliquely from above; the distance fits the box's projection into
-the field of view, whatever the scene's size.
+face-on, a 3-D scene obliquely from the front, a little from above and to the side (the
+underside, where icicles hang, in view); the box is the branch's and its ice's (rain drops
+falling elsewhere are left out of the framing); the distance fits the box's projection
+into the field of view, whatever the scene's size.
 
 Variant: ``cuda_ad_rgb`` when Warp sees a GPU, else ``llvm_ad_rgb`` if a test render in a
 subprocess succeeds (it can abort the process: Mitsuba 3.9.1's LLVM back end against an
@@ -93,7 +95,7 @@ def frame_camera(lo: np.ndarray, hi: np.ndarray, width: int, height: int, fov: f
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     centre, size = 0.5 * (lo + hi), np.maximum(hi - lo, 1e-9)
     thin = size[2] < 0.25 * max(size[0], size[1])
-    view = np.array([0.12, 0.22, 1.0]) if thin else np.array([0.55, 0.6, 1.0])  # from the target to the eye
+    view = np.array([0.12, 0.22, 1.0]) if thin else np.array([0.45, 0.3, 1.0])  # from the target to the eye
     view /= np.linalg.norm(view)
     up = np.asarray(up, float)
     right = np.cross(up, view)
@@ -170,8 +172,10 @@ def _uv_scale(k: float):
 
 
 def bounds(surfaces: dict[str, Surface]) -> tuple[np.ndarray, np.ndarray]:
-    """Bounding box [m] of every surface (the branch and the ice first decide the framing)."""
-    pts = [s.vertices for s in surfaces.values() if len(s.vertices)]
+    """Bounding box [m] of the branch and its ice (of the liquid only when there is neither: falling rain
+    anywhere in the domain would otherwise shrink the branch in the frame)."""
+    pts = [s.vertices for k, s in surfaces.items() if len(s.vertices) and k != "liquid"]
+    pts = pts or [s.vertices for s in surfaces.values() if len(s.vertices)]
     if not pts:
         raise GlazeError("nothing to render: the frame has no surface (no particles of the meshed phases)")
     allp = np.concatenate(pts)
