@@ -61,7 +61,7 @@ def test_scene_without_thermal_stage_allocates_no_temperature(device):
     sim = (SceneBuilderAPI(dt=0.1, steps=3, grid=(8, 8, 1), cell_size=0.01, device=device)
            .particles(capacity=16).scene("test_dots").stage("advect", "test_drift").build(registry=_registry()))
     sim.run(progress=False)
-    assert set(sim.state.fields) == {"particle_x"}
+    assert set(sim.state.fields) == {"particle_x", "particle_id", "particle_next_id"}  # ids come with particles
     with pytest.raises(AttributeError, match="'cell_T' is not allocated"):
         _ = sim.state.cell_T
     x = sim.state.live_particles("particle_x")

@@ -58,3 +58,25 @@ def test_surface_observer_meshes_and_renders_the_last_step(tmp_path):
                      "surfaces_000005.ply"]
     assert summary["surface.frames"] == 4
     assert summary["surface.ice_volume_ratio"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_render_and_skip_observer_from_the_command_line(tmp_path):
+    """``glaze run --skip-observer surface`` writes no surface files; ``glaze render`` writes PNGs and a GIF."""
+    import json
+
+    from .conftest import run_glaze
+    from .test_export import tiny_run_doc
+
+    doc = tiny_run_doc(tmp_path / "r.h5")
+    doc["observers"] = [{"name": "surface", "params": {"directory": str(tmp_path / "s")}}]
+    (tmp_path / "scene.json").write_text(json.dumps(doc))
+    r = run_glaze("run", str(tmp_path / "scene.json"), "--skip-observer", "surface")
+    assert r.returncode == 0, r.stderr
+    assert not (tmp_path / "s").exists()
+    r = run_glaze("render", str(tmp_path / "r.h5"), "--frames", "0,last", "--width", "40", "--height", "24",
+                  "--spp", "2", "--device", "cpu")
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in (tmp_path / "r_render").iterdir())
+    assert names == ["render.gif", "render_000000.png", "render_000003.png"]
+    r = run_glaze("render", str(tmp_path / "r.h5"), "--frames", "7")
+    assert r.returncode == 2 and "step(s) 7" in r.stderr

@@ -193,15 +193,17 @@ class Reconstructor:
     ``radius`` h [m]: the neighbourhood and kernel support (twice the particle spacing
     is Yu & Turk's choice); ``voxel`` [m]: the grid spacing; ``max_nodes``: the most grid
     nodes along an axis (the voxel grows when a cloud is larger); ``refine``: mesh-volume
-    corrections of the level.
+    corrections of the level at most, stopping once the enclosed volume is within
+    ``tolerance`` (relative) of the particles'.
     """
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
-                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8):
+                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
+        self.tolerance = tolerance
 
     def kernels(self, x: wp.array):
         """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
@@ -275,7 +277,7 @@ class Reconstructor:
         want, vol = target, best[3]
         below, above = (None, None)  # (level, volume) with the volume above / below the target
         for _ in range(self.refine):
-            if abs(best[3] - target) <= 1e-3 * target:
+            if abs(best[3] - target) <= self.tolerance * target:
                 break
             if vol > target:
                 below = (c, vol) if below is None or c > below[0] else below
