@@ -3,6 +3,8 @@
 Registered through the ``glaze`` entry point ``ice``. See ``docs/ice.md``.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .advect import BallisticAdvect
@@ -35,3 +37,31 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [IceLedger, IcePreview]
+
+
+# glaze_lab's hooks (bench scene, study problems, stability matrix): see lab.py
+@hookimpl
+def glaze_bench_cases():
+    from .lab import bench_cases
+
+    return bench_cases()
+
+
+@hookimpl
+def glaze_study_problems():
+    from .lab import cylinder_trials, laws_trials
+
+    return {"cylinder": cylinder_trials, "laws": laws_trials}
+
+
+@hookimpl
+def glaze_stability_scenes(quick):
+    from .lab import stability_scenes
+
+    return stability_scenes(quick)
+
+
+@hookimpl
+def glaze_scenes():
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from pydantic import Field
 
 from glaze_core import Observer
@@ -14,7 +12,8 @@ from .writers import combined, write_ply_mesh
 
 class SurfaceObserverParams(SurfaceParams):
     every: int = Field(2500, ge=1, le=100_000_000, description="mesh every N steps (and the last step)")
-    directory: str = Field("glaze-out/surfaces", min_length=1, description="folder of the PLY files and the still")
+    directory: str = Field(".", min_length=1, max_length=4096,
+                           description="folder of the PLY files and the still (relative to the run's folder)")
     ply: bool = Field(True, description="write surfaces_NNNNNN.ply (every phase, per-face phase) per meshed step")
     render: bool = Field(True, description="render the last meshed step to render.png (Mitsuba 3)")
     width: int = Field(480, ge=16, le=8192, description="still width [px]")
@@ -28,9 +27,10 @@ class SurfaceObserver(Observer):
     name = "surface"
     Params = SurfaceObserverParams
     final = True
+    paths = {"directory": ("dir", ())}
 
     def on_start(self, sim) -> None:
-        self.dir = Path(self.params.directory)
+        self.dir = self.path("directory")
         self.dir.mkdir(parents=True, exist_ok=True)
         self.last: Frame | None = None
         self.meshed = 0
