@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from pydantic import Field
 
 from glaze_core import Observer
@@ -17,8 +16,8 @@ class SurfaceObserverParams(SurfaceParams):
                            description="folder of the PLY files and the still (relative to the run's folder)")
     ply: bool = Field(True, description="write surfaces_NNNNNN.ply (every phase, per-face phase) per meshed step")
     render: bool = Field(True, description="render the last meshed step to render.png (Mitsuba 3)")
-    width: int = Field(640, ge=16, le=8192, description="still width [px]")
-    height: int = Field(400, ge=16, le=8192, description="still height [px]")
+    width: int = Field(480, ge=16, le=8192, description="still width [px]")
+    height: int = Field(300, ge=16, le=8192, description="still height [px]")
     spp: int = Field(32, ge=1, le=65536, description="samples per pixel of the still")
 
 
