@@ -1,25 +1,36 @@
-"""Advection of the liquid particles through the grid velocity, with collisions and outflow.
+"""Advection of the liquid particles: the film through the grid velocity, the rain in flight ballistically.
 
-Each liquid particle moves through the (frozen) grid velocity of the substep with an
-explicit Runge–Kutta scheme (``rk2``: midpoint; ``rk3``: Ralston's third order), in
-``n`` inner steps fixed at assembly from a stated velocity bound: every sampled velocity
-and the particle velocity are clamped to ``max_speed`` on the device, so an inner step
-moves a particle at most ``cfl`` cells, with n = ⌈max_speed·dt/(cfl·h)⌉. No host
-read-back is needed; if n exceeds ``max_substeps`` the stage refuses at assembly and
-names the ``simulation.substeps`` that would do.
+**Rain in flight is not fluid** (``rain = "ballistic"``, the default). A drop the emitter
+puts into a free slot starts in flight (``particle_in_flight`` = 1, the field's fill, to which
+the emitter resets new slots; scene builders place their liquid at 0): P2G and G2P skip it, so the grid holds the film, not the rain, and their cost
+follows the film. In flight it obeys dv/dt = g + (U − v)/τ (gravity, linear drag toward the
+scene's wind U, integrated exactly over the substep), and its path is swept in micro-moves
+of at most min(h/2, h − 2·r_d) against the ICE and SOLID particles and the film's particles
+(``glaze_core.neighbours.first_contact``), so it cannot tunnel at any dt. At the first
+contact (centre distance 2·r_d) it stops there and joins the liquid (flag 0) with its mass
+and momentum (the velocity into a solid it hit is lost, inelastic); from the next substep
+on it is on the grid.
 
-After every inner step:
+**The film** (flag 0) moves through the (frozen) grid velocity of the substep with an
+explicit Runge–Kutta scheme (``rk2``: midpoint; ``rk3``: Ralston's third order), in ``n``
+inner steps fixed at assembly from a stated velocity bound: every sampled velocity and the
+particle velocity are clamped to ``max_speed`` on the device, so an inner step moves a
+particle at most ``cfl`` cells, with n = ⌈max_speed·dt/(cfl·h)⌉. No host read-back; if n
+exceeds ``max_substeps`` the stage refuses at assembly and names the ``simulation.substeps``
+that would do. After every inner step:
 
-- a particle beyond a closed domain wall is put back inside (10⁻³·h from the wall) and
-  its velocity component into the wall is zeroed; beyond an open wall it is removed
-  (``ParticleCompactor``: the store is compacted on the device and ``particles_removed``
-  counts it);
-- a particle inside a SOLID cell (a cell holding ICE or SOLID particles, see P2G) is
-  pushed through the nearest face of that cell into a non-solid neighbour (10⁻³·h past
-  the face), its velocity component into the solid zeroed; with no such neighbour it
-  returns to where the inner step started. A particle that ends in a solid anyway
-  (only possible when a solid appeared around it this substep) is counted in
-  ``diagnostics()["stuck_in_solid"]``.
+- beyond a closed domain wall a particle is put back inside (10⁻³·h from the wall) and its
+  velocity into the wall zeroed; beyond an open wall it is removed (``ParticleCompactor``:
+  the store is compacted on the device and ``particles_removed`` counts it);
+- the solid: with the level set of P2G's ``solid = "levelset"`` (``cell_solid_phi``, sampled
+  trilinearly), a particle whose centre is closer than r_d to the solid's surface is moved
+  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase);
+  with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
+  through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
+  A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
+
+The stage maintains the run's shared neighbour bins (``glaze_core.neighbours``): it rebuilds
+them after its compaction, once per substep, for sticking and freeze and its own next sweep.
 """
 
 from __future__ import annotations
@@ -33,10 +44,13 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
-from glaze_core.phases import is_liquid
+from glaze_core.neighbours import first_contact, shared_bins
+from glaze_core.phases import is_fixed, is_liquid
 
-from .common import axis_step, kind_at, sample_velocity, wall_open
+from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, SOLID_CELL
+
+Vec3 = tuple[float, float, float]
 
 
 class AdvectParams(StageParams):
@@ -45,6 +59,16 @@ class AdvectParams(StageParams):
                              description="velocity bound: particle and sampled grid speeds are clamped to it [m/s]")
     cfl: float = Field(1.0, gt=0.0, le=5.0, description="most cells a particle crosses per inner step [1]")
     max_substeps: int = Field(64, ge=1, le=10_000, description="most inner steps per substep before refusing [1]")
+    rain: Literal["ballistic", "fluid"] = Field(
+        "ballistic", description="emitted drops: 'ballistic' = in flight (gravity, drag to the wind, swept contact) "
+                                 "until they touch a solid, the ice or the film, then liquid on the grid; 'fluid' = "
+                                 "on the grid from the start")
+    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravity on drops in flight [m/s²], each |g_i| ≤ 1000")
+    drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
+                             description="τ of the linear drag of a drop in flight toward the wind [s] (0: none); "
+                                         "τ·|g| is its terminal fall speed (0.7 s: 6.9 m/s, a 2 mm raindrop)")
+    max_flight_moves: int = Field(10_000, ge=1, le=10_000_000,
+                                  description="swept micro-moves of a drop in flight per substep at most [1]")
 
 
 @wp.func
@@ -55,26 +79,119 @@ def clamp_speed(v: wp.vec3, vmax: float) -> wp.vec3:
     return v
 
 
+@wp.func
+def sample_phi(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, inv_h: float) -> wp.vec4:
+    """(φ, ∇φ) at x from the cell-centred level set, trilinear (clamped at the grid's edge) [m, 1]."""
+    q = (x - origin) * inv_h - wp.vec3(0.5, 0.5, 0.5)
+    nx = phi.shape[0]
+    ny = phi.shape[1]
+    nz = phi.shape[2]
+    b0 = wp.clamp(int(wp.floor(q[0])), 0, wp.max(nx - 2, 0))
+    b1 = wp.clamp(int(wp.floor(q[1])), 0, wp.max(ny - 2, 0))
+    b2 = wp.clamp(int(wp.floor(q[2])), 0, wp.max(nz - 2, 0))
+    f = wp.vec3(wp.clamp(q[0] - float(b0), 0.0, 1.0), wp.clamp(q[1] - float(b1), 0.0, 1.0),
+                wp.clamp(q[2] - float(b2), 0.0, 1.0))
+    val = float(0.0)
+    g = wp.vec3(0.0)
+    for a in range(2):
+        for b in range(2):
+            for c in range(2):
+                ii = wp.min(b0 + a, nx - 1)
+                jj = wp.min(b1 + b, ny - 1)
+                kk = wp.min(b2 + c, nz - 1)
+                val += tri_weight(f, a, b, c) * phi[ii, jj, kk]
+                g += tri_gradient(f, a, b, c, inv_h) * phi[ii, jj, kk]
+    return wp.vec4(val, g[0], g[1], g[2])
+
+
+@wp.func
+def leaves_domain(p: wp.vec3, origin: wp.vec3, hi: wp.vec3, ow: int) -> bool:
+    """True when p lies beyond an open domain wall."""
+    out = False
+    for axis in range(3):
+        if p[axis] < origin[axis] and wall_open(ow, axis, 0):
+            out = True
+        if p[axis] > hi[axis] and wall_open(ow, axis, 1):
+            out = True
+    return out
+
+
+@wp.func
+def into_box(p: wp.vec3, origin: wp.vec3, hi: wp.vec3, eps: float) -> wp.vec3:
+    """p put back inside the domain, eps from a (closed) wall it crossed."""
+    q = p
+    for axis in range(3):
+        q[axis] = wp.clamp(q[axis], origin[axis] + eps, hi[axis] - eps)
+    return q
+
+
+@wp.func
+def stop_at_walls(v: wp.vec3, p: wp.vec3, inside: wp.vec3) -> wp.vec3:
+    """v without its components into the walls that moved p back to ``inside``."""
+    out = v
+    for axis in range(3):
+        if inside[axis] > p[axis] and out[axis] < 0.0:
+            out[axis] = 0.0
+        if inside[axis] < p[axis] and out[axis] > 0.0:
+            out[axis] = 0.0
+    return out
+
+
+@wp.func
+def push_out_of_cells(p: wp.vec3, pn: wp.vec3, vel: wp.vec3, kind: wp.array3d(dtype=wp.int32), ow: int,
+                      origin: wp.vec3, inv_h: float, eps: float) -> wp.vec3:
+    """Staircase solids: pn moved out of a SOLID cell through its nearest non-solid face (or back to p);
+    returns the new position (the caller zeroes the velocity into the solid)."""
+    h = 1.0 / inv_h
+    nx = kind.shape[0]
+    ny = kind.shape[1]
+    nz = kind.shape[2]
+    qn = (pn - origin) * inv_h
+    c = wp.vec3i(wp.clamp(int(wp.floor(qn[0])), 0, nx - 1), wp.clamp(int(wp.floor(qn[1])), 0, ny - 1),
+                 wp.clamp(int(wp.floor(qn[2])), 0, nz - 1))
+    if kind[c[0], c[1], c[2]] != SOLID_CELL:
+        return pn
+    best_axis = int(-1)
+    best_side = int(0)
+    best_d = float(1.0e30)
+    for axis in range(3):
+        for side in range(2):
+            n = c + axis_step(axis, 2 * side - 1)
+            inside = n[0] >= 0 and n[0] < nx and n[1] >= 0 and n[1] < ny and n[2] >= 0 and n[2] < nz
+            if inside:
+                if kind_at(kind, ow, n[0], n[1], n[2]) != SOLID_CELL:
+                    dist = wp.abs(pn[axis] - (origin[axis] + float(c[axis] + side) * h))
+                    if dist < best_d:
+                        best_d = dist
+                        best_axis = axis
+                        best_side = side
+    if best_axis < 0:
+        return p
+    out = pn
+    out[best_axis] = origin[best_axis] + float(c[best_axis] + best_side) * h + float(2 * best_side - 1) * eps
+    return out
+
+
 @wp.kernel
 def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                      vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
                      mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
                      mw: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
+                     phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
-                     vmax: float, rk3: int, keep: wp.array(dtype=wp.int32), stuck: wp.array(dtype=wp.int32)):
+                     vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
+                     stuck: wp.array(dtype=wp.int32)):
+    """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells)."""
     i = wp.tid()
     if i >= count[0]:
         return
-    if not is_liquid(phase[i]):
+    if not is_liquid(phase[i]) or in_flight[i] != 0:
         return
     ow = open_walls[0]
     h = 1.0 / inv_h
     eps = 1.0e-3 * h
-    nx = kind.shape[0]
-    ny = kind.shape[1]
-    nz = kind.shape[2]
-    hi = origin + wp.vec3(float(nx), float(ny), float(nz)) * h
+    hi = origin + wp.vec3(float(kind.shape[0]), float(kind.shape[1]), float(kind.shape[2])) * h
     p = x[i]
     vel = clamp_speed(v[i], vmax)
     for _s in range(inner):
@@ -90,76 +207,125 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
             k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, origin, inv_h),
                              vmax)
             pn = p + dt * k2
-        # domain walls
-        leaves = False
-        for axis in range(3):
-            if pn[axis] < origin[axis]:
-                if wall_open(ow, axis, 0):
-                    leaves = True
-                else:
-                    pn[axis] = origin[axis] + eps
-                    if vel[axis] < 0.0:
-                        vel[axis] = 0.0
-            elif pn[axis] > hi[axis]:
-                if wall_open(ow, axis, 1):
-                    leaves = True
-                else:
-                    pn[axis] = hi[axis] - eps
-                    if vel[axis] > 0.0:
-                        vel[axis] = 0.0
-        if leaves:
+        if leaves_domain(pn, origin, hi, ow):
             x[i] = pn
             v[i] = vel
             keep[i] = 0
             return
-        # solid cells: push out through the nearest face into a non-solid neighbour
-        qn = (pn - origin) * inv_h
-        c = wp.vec3i(wp.clamp(int(wp.floor(qn[0])), 0, nx - 1), wp.clamp(int(wp.floor(qn[1])), 0, ny - 1),
-                     wp.clamp(int(wp.floor(qn[2])), 0, nz - 1))
-        if kind[c[0], c[1], c[2]] == SOLID_CELL:
-            best_axis = int(-1)
-            best_side = int(0)
-            best_d = float(1.0e30)
-            for axis in range(3):
-                for side in range(2):
-                    d = 2 * side - 1
-                    n = c + axis_step(axis, d)
-                    inside = n[0] >= 0 and n[0] < nx and n[1] >= 0 and n[1] < ny and n[2] >= 0 and n[2] < nz
-                    if inside:
-                        if kind_at(kind, ow, n[0], n[1], n[2]) != SOLID_CELL:
-                            face = origin[axis] + float(c[axis] + side) * h
-                            dist = wp.abs(pn[axis] - face)
-                            if dist < best_d:
-                                best_d = dist
-                                best_axis = axis
-                                best_side = side
-            if best_axis >= 0:
-                face = origin[best_axis] + float(c[best_axis] + best_side) * h
-                dd = float(2 * best_side - 1)
-                pn[best_axis] = face + dd * eps
-                if vel[best_axis] * dd < 0.0:
-                    vel[best_axis] = 0.0
-            else:
-                pn = p
+        inside = into_box(pn, origin, hi, eps)
+        vel = stop_at_walls(vel, pn, inside)
+        pn = inside
+        if use_phi != 0:
+            # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along ∇φ
+            s = sample_phi(phi, pn, origin, inv_h)
+            if s[0] < r_d:
+                g = wp.vec3(s[1], s[2], s[3])
+                lg = wp.length(g)
+                if lg > 1.0e-6:
+                    n = g / lg
+                    pn = pn + (r_d - s[0]) / lg * n
+                    vn = wp.dot(vel, n)
+                    if vn < 0.0:
+                        vel = vel - vn * n
+                else:
+                    pn = p
+        else:
+            moved = push_out_of_cells(p, pn, vel, kind, ow, origin, inv_h, eps)
+            vel = stop_at_walls(vel, pn, moved)
+            pn = moved
         p = pn
-    qe = (p - origin) * inv_h
-    ce = wp.vec3i(wp.clamp(int(wp.floor(qe[0])), 0, nx - 1), wp.clamp(int(wp.floor(qe[1])), 0, ny - 1),
-                  wp.clamp(int(wp.floor(qe[2])), 0, nz - 1))
-    if kind[ce[0], ce[1], ce[2]] == SOLID_CELL:
-        wp.atomic_add(stuck, 0, 1)
+    if use_phi != 0:
+        if sample_phi(phi, p, origin, inv_h)[0] < 0.0:
+            wp.atomic_add(stuck, 0, 1)
+    else:
+        qe = (p - origin) * inv_h
+        ce = wp.vec3i(wp.clamp(int(wp.floor(qe[0])), 0, kind.shape[0] - 1),
+                      wp.clamp(int(wp.floor(qe[1])), 0, kind.shape[1] - 1),
+                      wp.clamp(int(wp.floor(qe[2])), 0, kind.shape[2] - 1))
+        if kind[ce[0], ce[1], ce[2]] == SOLID_CELL:
+            wp.atomic_add(stuck, 0, 1)
     x[i] = p
     v[i] = vel
 
 
+@wp.kernel
+def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+             count: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+             nxt: wp.array(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, hi: wp.vec3,
+             inv_h: float, dt: float, g: wp.vec3, wind: wp.vec3, tau: float, contact: float, step_max: float,
+             max_moves: int, planar: int, landed: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32)):
+    """Drops in flight: dv/dt = g + (U − v)/τ integrated exactly; the path is swept in micro-moves against the
+    ICE/SOLID particles and the film; at the first contact the drop stops there and joins the liquid with its
+    momentum (its velocity into a solid it hit is lost). ``landed[i]`` = 1 marks it for the flag update."""
+    i = wp.tid()
+    landed[i] = 0
+    if i >= count[0]:
+        return
+    if not is_liquid(phase[i]) or in_flight[i] == 0:
+        return
+    vi = v[i]
+    v_mean = vi + 0.5 * g * dt
+    v_end = vi + g * dt
+    if tau > 0.0:
+        v_inf = wind + g * tau
+        e = wp.exp(-dt / tau)
+        v_end = v_inf + (vi - v_inf) * e
+        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    if planar != 0:
+        v_mean = wp.vec3(v_mean[0], v_mean[1], 0.0)
+        v_end = wp.vec3(v_end[0], v_end[1], 0.0)
+    xi = x[i]
+    n_moves = wp.clamp(int(wp.ceil(wp.length(v_mean) * dt / step_max)), 1, max_moves)
+    step = v_mean * (dt / float(n_moves))
+    s = int(0)
+    done = int(0)
+    while s < n_moves and done == 0:
+        s += 1
+        hit = first_contact(xi, xi + step, contact, i, x, phase, in_flight, 1, head, nxt, origin, inv_h)
+        j = int(hit[1])
+        if j >= 0:
+            xi = xi + hit[0] * step
+            done = 1
+            landed[i] = 1
+            if is_fixed(phase[j]):
+                nrm = xi - x[j]
+                ln = wp.length(nrm)
+                if ln > 1.0e-12:
+                    nrm = nrm / ln
+                    vn = wp.dot(v_end, nrm)
+                    if vn < 0.0:
+                        v_end = v_end - vn * nrm
+        else:
+            xi = xi + step
+        if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] > hi[0] or xi[1] > hi[1] or \
+                xi[2] > hi[2]:
+            done = 1
+    ow = open_walls[0]
+    if leaves_domain(xi, origin, hi, ow):
+        keep[i] = 0
+    inside = into_box(xi, origin, hi, 1.0e-3 / inv_h)
+    v[i] = stop_at_walls(v_end, xi, inside)
+    x[i] = inside
+
+
+@wp.kernel
+def join_landed(landed: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                in_flight: wp.array(dtype=wp.int32)):
+    """Landed drops join the liquid (before compaction, so the flag moves with the particle)."""
+    i = wp.tid()
+    if i < count[0] and landed[i] != 0:
+        in_flight[i] = 0
+
+
 class RungeKuttaAdvection(Stage):
-    """RK2/RK3 particle advection with wall and solid-cell collisions, outflow removal, CFL inner steps."""
+    """RK2/RK3 advection of the film through the grid, ballistic rain in flight, solid and wall collisions."""
 
     slot = "advect"
     name = "rk"
     Params = AdvectParams
-    reads = ("particle_x", "particle_v", "particle_phase", "cell_kind", "grid_open_walls", *FACE_FIELDS,
-             *FACE_MASS_FIELDS)
-    writes = ("particle_x", "particle_v", REMOVED_COUNT, REMOVED_MASS)
+    reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", "cell_kind", "grid_open_walls",
+             *FACE_FIELDS, *FACE_MASS_FIELDS)
+    writes = ("particle_x", "particle_v", "particle_in_flight", REMOVED_COUNT, REMOVED_MASS)
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
@@ -172,26 +338,55 @@ class RungeKuttaAdvection(Stage):
                 f"{params.max_speed * ctx.dt / h:.4g} cells: {self.inner} inner steps at cfl = {params.cfl:g} exceed "
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
+        self.contact = 2.0 * ctx.particle_radius
+        if params.rain == "ballistic" and h <= self.contact:
+            raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
+                             f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
+                             f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")
 
     def setup(self, state) -> None:
-        self.origin = wp.vec3(*self.ctx.grid.origin)
-        self.inv_h = 1.0 / self.ctx.grid.cell_size
+        ctx, dev = self.ctx, self.ctx.device
+        g = ctx.grid
+        self.origin = wp.vec3(*g.origin)
+        self.hi = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
+        self.inv_h = 1.0 / g.cell_size
         self.compactor = ParticleCompactor(state)
-        self.stuck = wp.zeros(1, dtype=wp.int32, device=self.ctx.device)
+        self.stuck = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.landed = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
+        self.use_phi = int(state.has("cell_solid_phi"))
+        self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.ballistic = self.params.rain == "ballistic"
+        self.wind = wp.vec3(*ctx.scene.get("wind", (0.0, 0.0, 0.0)))
+        self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
+        self.bins = shared_bins(state)
+        self.bins.maintain(self.key, state)
 
     def step(self, state) -> None:
+        p, ctx, dev = self.params, self.ctx, self.ctx.device
         self.stuck.zero_()
+        if self.ballistic:
+            wp.launch(fly_rain, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                              state.particle_in_flight, self.bins.head, self.bins.next, state.grid_open_walls,
+                              self.origin, self.hi, self.inv_h, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
+                              self.contact, self.step_max, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
+                              self.landed, self.compactor.keep], device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
-                          state.face_mass_w, state.cell_kind, state.grid_open_walls, self.origin, self.inv_h,
-                          self.ctx.dt / self.inner, self.inner, self.params.max_speed,
-                          1 if self.params.scheme == "rk3" else 0, self.compactor.keep, self.stuck],
-                  device=self.ctx.device)
+                          state.face_mass_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
+                          state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
+                          p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
+                          self.stuck], device=dev)
+        if self.ballistic:
+            wp.launch(join_landed, dim=state.capacity,
+                      inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)
         self.compactor.compact()
+        self.bins.moved(self.key, state)  # the later stages of this substep and the next advect read them
 
     def diagnostics(self, state) -> dict[str, float]:
         v = state.live_particles("particle_v")
+        fl = state.live_particles("particle_in_flight")
         return {"inner_steps": self.inner, "particles_removed": int(state.particles_removed.numpy()[0]),
-                "stuck_in_solid": int(self.stuck.numpy()[0]),
+                "stuck_in_solid": int(self.stuck.numpy()[0]), "particles_in_flight": int(fl.sum()),
                 "max_particle_speed_m_per_s": float(np.linalg.norm(v, axis=1).max()) if len(v) else 0.0}

@@ -142,4 +142,5 @@ class FlipBlocksScene(SceneBuilder):
         if p.particle_mass is not None:
             extra["particle_mass"] = np.full(n, p.particle_mass, dtype=np.float32)
         state.set_particles(particle_x=x.astype(np.float32), particle_v=v.astype(np.float32),
-                            particle_phase=phase, particle_T=np.full(n, p.temperature, dtype=np.float32), **extra)
+                            particle_phase=phase, particle_T=np.full(n, p.temperature, dtype=np.float32),
+                            particle_in_flight=np.zeros(n, dtype=np.int32), **extra)

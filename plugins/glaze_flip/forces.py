@@ -16,7 +16,9 @@ cost follows the liquid, not the box:
   k ≈ (3/8)·C_d·(ρ_air/ρ_liquid)·|U − u|/r (≈ 2.4 s⁻¹ for r = 1 mm, C_d = 0.5, 10 m/s).
 - viscosity μ: u ← u + ν·dt·∇²u on faces between two liquid cells (ν = μ/ρ_liquid; the
   neighbour faces that hold no liquid are left out, which is a zero-stress free surface;
-  solid faces enter with their velocity 0, no-slip). Explicit, stable for
+  solid faces are no-slip: with P2G's level set (``cell_solid_phi``) the wall is placed at its
+  sub-cell distance by a ghost value (a film's speed depends on where the wall is: Nusselt's
+  ū ∝ δ²), with staircase solids the solid face holds 0). Explicit, stable for
   ν·dt_v/h² ≤ 1/(2·D) with D the grid's dimensions (2 or 3): the stage splits the substep
   into n = ⌈ν·dt·2D/(0.9·h²)⌉ sweeps, fixed at assembly, and refuses more than
   ``viscosity_max_sweeps`` (then use more substeps). For water at 0 °C (μ = 1.79e-3 Pa·s)
@@ -142,16 +144,42 @@ def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
 
 
 @wp.func
-def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), f: wp.vec3i,
-                 s: float, face_out: wp.array3d(dtype=wp.float32)):
+def face_phi(phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i) -> float:
+    """Level set at face f of ``axis``: the mean of the cells on its two sides (one at the domain's edge)."""
+    lo = f - axis_step(axis, 1)
+    s = float(0.0)
+    n = float(0.0)
+    if lo[axis] >= 0:
+        s += phi[lo[0], lo[1], lo[2]]
+        n += 1.0
+    if f[axis] < phi.shape[axis]:
+        s += phi[f[0], f[1], f[2]]
+        n += 1.0
+    return s / n
+
+
+@wp.func
+def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i,
+                 s: float, phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
+                 face_out: wp.array3d(dtype=wp.float32)):
+    """One explicit sweep of u_f += s·Σ_n (u_n − u_f) over the 6 neighbour faces n of the same axis. A neighbour
+    with no liquid is left out (zero-stress free surface); a solid one gives no-slip: with the level set, the
+    wall lies θ = φ_f/h of the way to it and the ghost value u_f·(1 − 1/θ) vanishes there (ghost fluid, θ ≥ ¼);
+    with staircase solids the solid face holds 0."""
     u = face_in[f[0], f[1], f[2]]
     lap = float(0.0)
+    theta = float(1.0)
+    if use_phi != 0:
+        theta = wp.clamp(face_phi(phi, axis, f) / h, 0.25, 1.0)
     for a in range(3):
         for d in range(2):
             n = f + axis_step(a, 2 * d - 1)
             if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
                     n[2] >= 0 and n[2] < face_in.shape[2]:
-                if mass[n[0], n[1], n[2]] != 0.0:  # liquid, or solid (velocity 0)
+                m = mass[n[0], n[1], n[2]]
+                if use_phi != 0 and m <= 0.0 and face_phi(phi, axis, n) < 0.0:
+                    lap -= u / theta  # ghost u·(1 − 1/θ) minus u
+                elif m != 0.0:  # liquid, or solid (velocity 0)
                     lap += face_in[n[0], n[1], n[2]] - u
     face_out[f[0], f[1], f[2]] = u + s * lap
 
@@ -161,6 +189,7 @@ def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
                   open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                   v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
                   mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), s: float,
+                  phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
                   tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
                   tw: wp.array3d(dtype=wp.float32), stride: int):
     """One explicit sweep on the faces between two liquid cells (the low face of a liquid cell whose low
@@ -172,11 +201,11 @@ def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
             lo = c - axis_step(axis, 1)
             if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
                 if axis == 0:
-                    diffuse_face(u, mu, c, s, tu)
+                    diffuse_face(u, mu, 0, c, s, phi, use_phi, h, tu)
                 elif axis == 1:
-                    diffuse_face(v, mv, c, s, tv)
+                    diffuse_face(v, mv, 1, c, s, phi, use_phi, h, tv)
                 else:
-                    diffuse_face(w, mw, c, s, tw)
+                    diffuse_face(w, mw, 2, c, s, phi, use_phi, h, tw)
 
 
 @wp.kernel
@@ -229,6 +258,8 @@ class GravityWindViscosity(Stage):
         # a liquid cell holds at least one particle; grid-stride loops over the list beyond MAX_LIST_THREADS
         self.dim = min(padded(max(1, min(g.cell_count, state.capacity))), common.MAX_LIST_THREADS)
         self.cells = state.cell_liquid_list.flatten()
+        self.use_phi = int(state.has("cell_solid_phi"))
+        self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
         self.tmp = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=self.ctx.device)
                     for n in FACE_FIELDS] if self.sweeps else []
 
@@ -243,7 +274,8 @@ class GravityWindViscosity(Stage):
                           p.wind_exponent, self.relax, 1 if p.wind_applies_to == "surface" else 0, self.origin_y,
                           self.h, self.dim], device=dev)
         for _ in range(self.sweeps):
-            wp.launch(diffuse_faces, dim=self.dim, inputs=[*common, *faces, *masses, self.s, *self.tmp, self.dim],
+            wp.launch(diffuse_faces, dim=self.dim,
+                      inputs=[*common, *faces, *masses, self.s, self.phi, self.use_phi, self.h, *self.tmp, self.dim],
                       device=dev)
             wp.launch(copy_interior_faces, dim=self.dim, inputs=[*common, *self.tmp, *faces, self.dim], device=dev)
 

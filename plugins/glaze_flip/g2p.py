@@ -3,7 +3,8 @@
 Sampling is trilinear over the *valid* faces only (faces that received liquid mass in
 P2G, and solid faces holding 0), renormalised by the weight found, so particles near
 the free surface are not dragged toward the zero velocity of empty faces; a component
-with no valid face around a particle keeps its value (ballistic).
+with no valid face around a particle keeps its value (ballistic). Rain in flight
+(``particle_in_flight``) is not on the grid and keeps its velocity.
 
 - ``g2p/flip``: v_p ← α·(v_p + u_new(x_p) − u_p2g(x_p)) + (1 − α)·u_new(x_p), α =
   ``flip_ratio`` (1 = pure FLIP, noisy and energy-keeping; 0 = PIC, dissipative).
@@ -40,6 +41,7 @@ def blend_component(vp: float, face: wp.array3d(dtype=wp.float32), face_old: wp.
 
 @wp.kernel
 def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                in_flight: wp.array(dtype=wp.int32),
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
                 w: wp.array3d(dtype=wp.float32), u0: wp.array3d(dtype=wp.float32), v0: wp.array3d(dtype=wp.float32),
                 w0: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
@@ -47,7 +49,7 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
     i = wp.tid()
     if i >= count[0]:
         return
-    if not is_liquid(phase[i]):
+    if not is_liquid(phase[i]) or in_flight[i] != 0:  # rain in flight keeps its own velocity
         return
     p = x[i]
     vel = v[i]
@@ -71,6 +73,7 @@ def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array
 
 @wp.kernel
 def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                in_flight: wp.array(dtype=wp.int32),
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
                 w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
                 mw: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, cu: wp.array(dtype=wp.vec3),
@@ -79,7 +82,7 @@ def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
     i = wp.tid()
     if i >= count[0]:
         return
-    if not is_liquid(phase[i]):
+    if not is_liquid(phase[i]) or in_flight[i] != 0:  # rain in flight keeps its own velocity
         return
     p = x[i]
     vel = v[i]
@@ -94,7 +97,7 @@ def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
 
 class _G2P(Stage):
     slot = "g2p"
-    reads = ("particle_x", "particle_v", "particle_phase", *FACE_FIELDS, *FACE_MASS_FIELDS)
+    reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", *FACE_FIELDS, *FACE_MASS_FIELDS)
     writes = ("particle_v",)
 
     def setup(self, state) -> None:
@@ -111,7 +114,7 @@ class FlipG2P(_G2P):
 
     def step(self, state) -> None:
         wp.launch(gather_flip, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_in_flight, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_u_p2g, state.face_v_p2g,
                           state.face_w_p2g, state.face_mass_u, state.face_mass_v, state.face_mass_w, self.origin,
                           self.inv_h, self.params.flip_ratio],
@@ -126,7 +129,7 @@ class ApicG2P(_G2P):
 
     def step(self, state) -> None:
         wp.launch(gather_apic, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_in_flight, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
                           state.face_mass_w, self.origin, self.inv_h, state.particle_apic_cu,
                           state.particle_apic_cv, state.particle_apic_cw],

@@ -33,8 +33,9 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, face_is_solid, face_touches_liquid, kind_at
-from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, LIST_FIELDS, LIQUID, SOLID_CELL,
-                     SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
+from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, FACE_WEIGHT_FIELDS, LIST_FIELDS,
+                     LIQUID, SOLID_CELL, SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
+from .solid import SolidGeometry
 
 Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
@@ -43,6 +44,10 @@ class P2GParams(StageParams):
     open_walls: list[Wall] = Field(default_factory=list,
                                    description="domain walls that are open (free surface, outflow); the others "
                                                "are solid. Names: x-, x+, y-, y+, z-, z+")
+    solid: Literal["cells", "levelset"] = Field(
+        "cells", description="solid boundary: 'cells' = every cell holding an ICE or SOLID particle is solid (a "
+                             "staircase); 'levelset' = sub-cell geometry: the signed distance to the particles' "
+                             "spheres (cell_solid_phi) and the open fraction of every face (face_weight_*)")
     mass: Literal["radius", "field"] = Field(
         "radius", description="particle mass of the weights: 'radius' = ρ_liquid·(4/3)π r_d³ for every particle, "
                               "'field' = the particle_mass field [kg] (a scene or emitter must provide it)")
@@ -84,8 +89,8 @@ def splat_component(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
 def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                        count: wp.array(dtype=wp.int32), cu: wp.array(dtype=wp.vec3), cv: wp.array(dtype=wp.vec3),
                        cw: wp.array(dtype=wp.vec3), use_apic: int, m_p: float, mass_p: wp.array(dtype=wp.float32),
-                       use_mass_field: int, origin: wp.vec3, inv_h: float,
-                       kind: wp.array3d(dtype=wp.int32),
+                       use_mass_field: int, in_flight: wp.array(dtype=wp.int32), solid_cells: int,
+                       origin: wp.vec3, inv_h: float, kind: wp.array3d(dtype=wp.int32),
                        mom_u: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
                        mom_v: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
                        mom_w: wp.array3d(dtype=wp.float32), mass_w: wp.array3d(dtype=wp.float32)):
@@ -96,9 +101,10 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
     ph = phase[i]
     c = cell_of(p, origin, inv_h, kind.shape[0], kind.shape[1], kind.shape[2])
     if is_fixed(ph):
-        wp.atomic_max(kind, c[0], c[1], c[2], SOLID_CELL)
+        if solid_cells != 0:
+            wp.atomic_max(kind, c[0], c[1], c[2], SOLID_CELL)
         return
-    if not is_liquid(ph):
+    if not is_liquid(ph) or in_flight[i] != 0:  # rain in flight is not on the grid
         return
     wp.atomic_max(kind, c[0], c[1], c[2], LIQUID)
     m = m_p
@@ -119,9 +125,19 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
     splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m, h)
 
 
+@wp.func
+def face_blocked(kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j: int, k: int,
+                 weight: wp.array3d(dtype=wp.float32), use_weight: int) -> bool:
+    """The face holds the solid's velocity 0: no open part (level set), or it touches a solid cell (cells)."""
+    if use_weight != 0:
+        return weight[i, j, k] <= 0.0
+    return face_is_solid(kind, ow, axis, i, j, k)
+
+
 @wp.kernel
 def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
                     kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int,
+                    weight: wp.array3d(dtype=wp.float32), use_weight: int,
                     face: wp.array3d(dtype=wp.float32), face_p2g: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
     m = mass[i, j, k]
@@ -129,7 +145,7 @@ def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
     if m > 0.0:
         u = mom[i, j, k] / m
     ow = open_walls[0]
-    if face_is_solid(kind, ow, axis, i, j, k):
+    if face_blocked(kind, ow, axis, i, j, k, weight, use_weight):
         u = 0.0
         mass[i, j, k] = SOLID_FACE_MASS
     elif not face_touches_liquid(kind, ow, axis, i, j, k):
@@ -152,7 +168,7 @@ def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
                 other = f + e
             if not found and kind_at(kind, ow, cell[0], cell[1], cell[2]) == LIQUID:
                 if other[axis] >= 0 and other[axis] < mass.shape[axis]:
-                    if not face_is_solid(kind, ow, axis, other[0], other[1], other[2]):
+                    if not face_blocked(kind, ow, axis, other[0], other[1], other[2], weight, use_weight):
                         mo = mass[other[0], other[1], other[2]]
                         if mo > 0.0:
                             u = mom[other[0], other[1], other[2]] / mo
@@ -188,12 +204,18 @@ class _P2G(Stage):
     Params = P2GParams
     use_apic = 0
     reads = ("particle_x", "particle_v", "particle_phase")
-    writes = ("cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS, *FACE_MASS_FIELDS, *LIST_FIELDS)
+    # particle_in_flight is state of the substep loop (emitted drops start at its fill 1, advect/rk clears it when
+    # they land, P2G skips drops in flight); builders place their liquid at 0 when the field is allocated, so it
+    # is declared as written here and no scene has to provide it
+    writes = ("particle_in_flight", "cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS,
+              *FACE_MASS_FIELDS, *LIST_FIELDS)
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
         if params.mass == "field":
             self.reads = (*self.reads, "particle_mass")
+        if params.solid == "levelset":
+            self.writes = (*self.writes, "cell_solid_phi", *FACE_WEIGHT_FIELDS)
 
     def setup(self, state) -> None:
         ctx = self.ctx
@@ -216,6 +238,10 @@ class _P2G(Stage):
             self.affine = [dummy, dummy, dummy]
         self.use_mass_field = 1 if self.params.mass == "field" else 0
         self.mass_p = state.particle_mass if self.use_mass_field else wp.zeros(1, dtype=wp.float32, device=dev)
+        self.levelset = self.params.solid == "levelset"
+        self.geometry = SolidGeometry(state, ctx) if self.levelset else None
+        none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.weights = [getattr(state, n) for n in FACE_WEIGHT_FIELDS] if self.levelset else [none] * 3
 
     def step(self, state) -> None:
         dev = self.ctx.device
@@ -225,14 +251,17 @@ class _P2G(Stage):
             m.zero_()
         wp.launch(transfer_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          *self.affine, self.use_apic, self.m_p, self.mass_p, self.use_mass_field, self.origin,
-                          self.inv_h, state.cell_kind,
+                          *self.affine, self.use_apic, self.m_p, self.mass_p, self.use_mass_field,
+                          state.particle_in_flight, 0 if self.levelset else 1, self.origin, self.inv_h, state.cell_kind,
                           self.mom[0], masses[0], self.mom[1], masses[1], self.mom[2], masses[2]], device=dev)
+        if self.geometry is not None:
+            self.geometry.update(state)
         for axis in range(3):
             face = getattr(state, FACE_FIELDS[axis])
             wp.launch(normalise_faces, dim=face.shape,
-                      inputs=[self.mom[axis], masses[axis], state.cell_kind, state.grid_open_walls, axis, face,
-                              getattr(state, FACE_P2G_FIELDS[axis])], device=dev)
+                      inputs=[self.mom[axis], masses[axis], state.cell_kind, state.grid_open_walls, axis,
+                              self.weights[axis], int(self.levelset), face, getattr(state, FACE_P2G_FIELDS[axis])],
+                      device=dev)
         n = self.ctx.grid.cell_count
         wp.launch(flag_liquid_cells, dim=n, inputs=[self.kind_flat, self.flag], device=dev)
         wp.utils.array_scan(self.flag, self.slot_flat, inclusive=False)

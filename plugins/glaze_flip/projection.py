@@ -1,17 +1,19 @@
 """Pressure projection ∇·u = 0 on the liquid cells only (paper §3.1, incompressibility).
 
-Discretisation (Bridson's free-surface MAC scheme): unknown q = p·dt/ρ [m²/s] in every
-LIQUID cell; AIR cells (and open walls) hold q = 0 (free surface, Dirichlet); SOLID
-cells and closed walls are Neumann (their faces keep the solid velocity 0). For a liquid
-cell with n non-solid neighbours
+Discretisation (Bridson's free-surface MAC scheme with the face weights of Batty, Bertails &
+Bridson 2007): unknown q = p·dt/ρ [m²/s] in every LIQUID cell; every other cell (air, an open
+wall, the open part of a solid cell's face) holds q = 0 (free surface, Dirichlet). Each face f
+of a liquid cell has an open fraction w_f ∈ [0, 1] (``face_weight_u/v/w`` when P2G computes the
+solid's sub-cell geometry, ``solid = "levelset"``; otherwise 0 beside a solid cell or closed wall
+and 1 elsewhere: the staircase). With W_c = Σ_f w_f
 
-    (n + ε)·q_c − Σ_liquid nbrs q_n = −h·Σ_faces u_out                      (A q = b)
+    (W_c + ε)·q_c − Σ_liquid nbrs w_f·q_n = −h·Σ_f w_f·u_f,out             (A q = b)
 
-then u_f ← u_f − (q_hi − q_lo)/h on every face touching a liquid cell and no solid, and
-the residual is r = −h²·(∇·u). ε = 0 whenever some liquid cell touches air; when none
-does (a closed box full of liquid: pure Neumann, A singular) ε = 1e-6 makes A definite
-(a device flag set while the system is built, no read-back). A liquid cell with no
-non-solid neighbour is decoupled (q = 0).
+(the solid part of a face moves with the solid, 0), then u_f ← u_f − (q_hi − q_lo)/h on every
+face of a liquid cell with w_f > 0, and the residual is r = −h²·(∇·u)_w. ε = 0 whenever some
+liquid cell has an open face to a q = 0 cell; when none does (a closed box full of liquid:
+pure Neumann, A singular) ε = 1e-6 makes A definite (a device flag set while the system is
+built, no read-back). A liquid cell with no open face is decoupled (q = 0).
 
 Cost follows the liquid: P2G gathers the liquid cells into a compact list
 (``cell_liquid_list``, ``cell_liquid_slot``, ``grid_liquid_cells``); every solver kernel
@@ -47,7 +49,7 @@ from glaze_core import Stage, StageParams
 
 from . import common
 from .common import BLOCK, axis_step, kind_at, padded, unflatten
-from .fields import AIR, FACE_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
+from .fields import FACE_FIELDS, FACE_WEIGHT_FIELDS, LIQUID, LIST_FIELDS, SOLID_CELL
 
 EPS_DIAG = 1.0e-6
 
@@ -74,29 +76,81 @@ class JacobiParams(StageParams):
 
 
 @wp.func
+def open_weight(kind: wp.array3d(dtype=wp.int32), ow: int, wu: wp.array3d(dtype=wp.float32),
+                wv: wp.array3d(dtype=wp.float32), ww: wp.array3d(dtype=wp.float32), use_w: int, c: wp.vec3i,
+                axis: int, d: int) -> float:
+    """w_f of the face between cell c and its neighbour c + d·e_axis: the open fraction ``face_weight_*`` when
+    the solid geometry is given (use_w), else 0 beside a solid cell or closed wall and 1 elsewhere."""
+    n = c + axis_step(axis, d)
+    if use_w == 0:
+        if kind_at(kind, ow, n[0], n[1], n[2]) == SOLID_CELL:
+            return 0.0
+        return 1.0
+    f = c
+    if d > 0:
+        f = n
+    if f[axis] < 0 or f[axis] > kind.shape[axis]:
+        return 0.0
+    if axis == 0:
+        return wu[f[0], f[1], f[2]]
+    if axis == 1:
+        return wv[f[0], f[1], f[2]]
+    return ww[f[0], f[1], f[2]]
+
+
+@wp.func
 def neighbour(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
               q: wp.array(dtype=wp.float32),
+              wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+              ww: wp.array3d(dtype=wp.float32), use_w: int,
               c: wp.vec3i, axis: int, d: int) -> wp.vec2:
-    """(is non-solid, q of the neighbour: its unknown if liquid, 0 for air) of cell c's neighbour c + d·e_axis."""
-    n = c + axis_step(axis, d)
-    kd = kind_at(kind, ow, n[0], n[1], n[2])
-    if kd == SOLID_CELL:
+    """(w_f, q_n) of cell c's neighbour c + d·e_axis: the open fraction of the face between them and the
+    neighbour's unknown if it is liquid, 0 otherwise (air, or the open part of a solid cell's face)."""
+    w = open_weight(kind, ow, wu, wv, ww, use_w, c, axis, d)
+    if w <= 0.0:
         return wp.vec2(0.0, 0.0)
-    if kd == LIQUID:
+    n = c + axis_step(axis, d)
+    if kind_at(kind, ow, n[0], n[1], n[2]) == LIQUID:
         flat = (n[0] * kind.shape[1] + n[1]) * kind.shape[2] + n[2]
-        return wp.vec2(1.0, q[offset[flat]])
-    return wp.vec2(1.0, 0.0)
+        return wp.vec2(w, q[offset[flat]])
+    return wp.vec2(w, 0.0)
 
 
 @wp.func
 def apply_poisson(kind: wp.array3d(dtype=wp.int32), ow: int, offset: wp.array(dtype=wp.int32),
-                  x: wp.array(dtype=wp.float32), c: wp.vec3i, a: int, diag: float, eps: float) -> float:
+                  x: wp.array(dtype=wp.float32), wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                  ww: wp.array3d(dtype=wp.float32), use_w: int, c: wp.vec3i, a: int, diag: float,
+                  eps: float) -> float:
+    """(A x)_a = (W_c + ε)·x_a − Σ_f w_f·x_n (diag = W_c)."""
     s = diag * x[a]
     for axis in range(3):
         for d in range(2):
-            nb = neighbour(kind, ow, offset, x, c, axis, 2 * d - 1)
-            s -= nb[1]
+            nb = neighbour(kind, ow, offset, x, wu, wv, ww, use_w, c, axis, 2 * d - 1)
+            s -= nb[0] * nb[1]
     return s + eps * x[a]
+
+
+@wp.func
+def open_flux(kind: wp.array3d(dtype=wp.int32), ow: int,
+              wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+              ww: wp.array3d(dtype=wp.float32), use_w: int, u: wp.array3d(dtype=wp.float32),
+              v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), c: wp.vec3i) -> float:
+    """Σ_f ±w_f·u_f: the outward flux of cell c through the open part of its faces, per unit face area [m/s]
+    (the solid's part moves with the solid, 0)."""
+    flux = float(0.0)
+    for axis in range(3):
+        for d in range(2):
+            wf = open_weight(kind, ow, wu, wv, ww, use_w, c, axis, 2 * d - 1)
+            f = c + axis_step(axis, d)
+            uf = float(0.0)
+            if axis == 0:
+                uf = u[f[0], f[1], f[2]]
+            elif axis == 1:
+                uf = v[f[0], f[1], f[2]]
+            else:
+                uf = w[f[0], f[1], f[2]]
+            flux += float(2 * d - 1) * wf * uf
+    return flux
 
 
 @wp.func
@@ -111,26 +165,27 @@ def regularisation(dirichlet: wp.array(dtype=wp.int32)) -> float:
 def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                 open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                 v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32),
-                p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
-                diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
+                wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32), ww: wp.array3d(dtype=wp.float32),
+                use_w: int, p_to_q: float, warm: int, h: float, q: wp.array(dtype=wp.float32),
+                b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32),
+                stride: int):
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
         i = c[0]
         j = c[1]
         k = c[2]
         ow = open_walls[0]
-        flux = (u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])
+        flux = open_flux(kind, ow, wu, wv, ww, use_w, u, v, w, c)
         n = float(0.0)
         for axis in range(3):
             for d in range(2):
+                wf = open_weight(kind, ow, wu, wv, ww, use_w, c, axis, 2 * d - 1)
+                n += wf
                 nn = c + axis_step(axis, 2 * d - 1)
-                kd = kind_at(kind, ow, nn[0], nn[1], nn[2])
-                if kd != SOLID_CELL:
-                    n += 1.0
-                if kd == AIR:
+                if wf > 0.0 and kind_at(kind, ow, nn[0], nn[1], nn[2]) != LIQUID:
                     dirichlet[0] = 1
         b[a] = -h * flux
-        if n == 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
+        if n <= 0.0:  # enclosed by solids: decoupled, q = 0 (its flux is 0)
             n = 1.0
         diag[a] = n
         q0 = float(0.0)
@@ -142,7 +197,10 @@ def init_system(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
 @wp.kernel
 def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                   kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                  offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32),
+                  offset: wp.array(dtype=wp.int32),
+              wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+              ww: wp.array3d(dtype=wp.float32), use_w: int, q: wp.array(dtype=wp.float32),
+                  b: wp.array(dtype=wp.float32),
                   diag: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), z: wp.array(dtype=wp.float32),
                   p: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), dirichlet: wp.array(dtype=wp.int32),
                   stride: int):
@@ -152,7 +210,7 @@ def init_residual(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int3
     eps = regularisation(dirichlet)
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, c, a, diag[a], eps)
+        ri = b[a] - apply_poisson(kind, open_walls[0], offset, q, wu, wv, ww, use_w, c, a, diag[a], eps)
         zi = ri / (diag[a] + eps)
         r[a] = ri
         z[a] = zi
@@ -180,14 +238,17 @@ def cg_start(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32),
 
 @wp.kernel
 def cg_apply(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
-             open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32), p: wp.array(dtype=wp.float32),
+             open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                ww: wp.array3d(dtype=wp.float32), use_w: int,
+             p: wp.array(dtype=wp.float32),
              diag: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64),
              dirichlet: wp.array(dtype=wp.int32), stride: int):
     pap = wp.float64(0.0)
     eps = regularisation(dirichlet)
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        s = apply_poisson(kind, open_walls[0], offset, p, c, a, diag[a], eps)
+        s = apply_poisson(kind, open_walls[0], offset, p, wu, wv, ww, use_w, c, a, diag[a], eps)
         Ap[a] = s
         pap += wp.float64(p[a]) * wp.float64(s)
     wp.tile_atomic_add(scal, wp.tile_sum(wp.tile(pap)), offset=(1,))
@@ -248,6 +309,8 @@ def cg_swap(scal: wp.array(dtype=wp.float64), active: wp.array(dtype=wp.int32), 
 @wp.kernel
 def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                  open_walls: wp.array(dtype=wp.int32), offset: wp.array(dtype=wp.int32),
+                wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                ww: wp.array3d(dtype=wp.float32), use_w: int,
                  q_in: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), diag: wp.array(dtype=wp.float32),
                  omega: float, q_out: wp.array(dtype=wp.float32), dirichlet: wp.array(dtype=wp.int32), stride: int):
     for a in range(wp.tid(), count[0], stride):
@@ -256,16 +319,18 @@ def jacobi_sweep(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32
         s = b[a]
         for axis in range(3):
             for d in range(2):
-                nb = neighbour(kind, ow, offset, q_in, c, axis, 2 * d - 1)
-                s += nb[1]
+                nb = neighbour(kind, ow, offset, q_in, wu, wv, ww, use_w, c, axis, 2 * d - 1)
+                s += nb[0] * nb[1]
         q_out[a] = (1.0 - omega) * q_in[a] + omega * s / (diag[a] + regularisation(dirichlet))
 
 
 @wp.kernel
 def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                       kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                      offset: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float32), inv_h: float,
-                      q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+                      offset: wp.array(dtype=wp.int32),
+              wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+              ww: wp.array3d(dtype=wp.float32), use_w: int, q: wp.array(dtype=wp.float32),
+                      inv_h: float, q_to_p: float, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
                       w: wp.array3d(dtype=wp.float32), cell_p: wp.array3d(dtype=wp.float32), stride: int):
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
@@ -273,8 +338,8 @@ def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
         qc = q[a]
         cell_p[c[0], c[1], c[2]] = qc * q_to_p
         for axis in range(3):
-            lo = neighbour(kind, ow, offset, q, c, axis, -1)
-            if lo[0] > 0.0:  # face between c − e and c: not solid
+            lo = neighbour(kind, ow, offset, q, wu, wv, ww, use_w, c, axis, -1)
+            if lo[0] > 0.0:  # face between c − e and c: (partly) open
                 g = (qc - lo[1]) * inv_h
                 if axis == 0:
                     u[c[0], c[1], c[2]] = u[c[0], c[1], c[2]] - g
@@ -283,7 +348,8 @@ def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
                 else:
                     w[c[0], c[1], c[2]] = w[c[0], c[1], c[2]] - g
             n = c + axis_step(axis, 1)
-            if kind_at(kind, ow, n[0], n[1], n[2]) == AIR:  # high face borders air: q_air = 0
+            hi = open_weight(kind, ow, wu, wv, ww, use_w, c, axis, 1)
+            if hi > 0.0 and kind_at(kind, ow, n[0], n[1], n[2]) != LIQUID:  # high face borders q = 0 (air)
                 g = (0.0 - qc) * inv_h
                 if axis == 0:
                     u[n[0], n[1], n[2]] = u[n[0], n[1], n[2]] - g
@@ -295,17 +361,16 @@ def subtract_gradient(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
 
 @wp.kernel
 def measure_divergence(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                       kind: wp.array3d(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
-                       v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), inv_h: float,
-                       div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), stride: int):
+                       kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+              wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+              ww: wp.array3d(dtype=wp.float32), use_w: int,
+                       u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
+                       w: wp.array3d(dtype=wp.float32), inv_h: float, div_max: wp.array(dtype=wp.float32), scal: wp.array(dtype=wp.float64), stride: int):
     d2 = wp.float64(0.0)
     dmax = float(0.0)
     for a in range(wp.tid(), count[0], stride):
         c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        i = c[0]
-        j = c[1]
-        k = c[2]
-        d = ((u[i + 1, j, k] - u[i, j, k]) + (v[i, j + 1, k] - v[i, j, k]) + (w[i, j, k + 1] - w[i, j, k])) * inv_h
+        d = open_flux(kind, open_walls[0], wu, wv, ww, use_w, u, v, w, c) * inv_h
         dmax = wp.max(dmax, wp.abs(d))
         d2 += wp.float64(d) * wp.float64(d)
     wp.atomic_max(div_max, 0, dmax)
@@ -334,28 +399,32 @@ class _Projection(Stage):
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.use_w = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
+        none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.weights = [getattr(state, n) if self.use_w else none for n in FACE_WEIGHT_FIELDS]
 
     def _system(self, state) -> None:
         v = self.vec
         self.dirichlet.zero_()
         wp.launch(init_system, dim=self.dim,
                   inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, state.face_u, state.face_v,
-                          state.face_w, state.cell_p, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
+                          state.face_w, state.cell_p, *self.weights, self.use_w, 1.0 / self.q_to_p, 1 if self.params.warm_start else 0, self.h,
                           v["q"], v["b"], v["diag"], self.dirichlet, self.dim], device=self.ctx.device)
 
     def _residual(self, state) -> None:
         v = self.vec
         self.scal.zero_()
         wp.launch(init_residual, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["q"], v["b"],
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, *self.weights,
+                          self.use_w, v["q"], v["b"],
                           v["diag"], v["r"], v["z"], v["p"], self.scal, self.dirichlet, self.dim],
                   device=self.ctx.device)
 
     def _apply(self, state) -> None:
         state.cell_p.zero_()
         wp.launch(subtract_gradient, dim=self.dim,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, self.vec["q"],
-                          1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p, self.dim],
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, *self.weights,
+                          self.use_w, self.vec["q"], 1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w, state.cell_p, self.dim],
                   device=self.ctx.device)
 
     def divergence(self, state) -> dict[str, float]:
@@ -364,8 +433,8 @@ class _Projection(Stage):
         self.div_max.zero_()
         scal = wp.zeros(N_SCAL, dtype=wp.float64, device=dev)
         wp.launch(measure_divergence, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.face_u, state.face_v, state.face_w,
-                          1.0 / self.h, self.div_max, scal, self.dim], device=dev)
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, *self.weights, self.use_w,
+                          state.face_u, state.face_v, state.face_w, 1.0 / self.h, self.div_max, scal, self.dim], device=dev)
         n = int(self.count.numpy()[0])
         own = self.scal.numpy()
         bb = float(own[5])
@@ -406,8 +475,8 @@ class PCGProjection(_Projection):
     def _iterate(self, state) -> None:
         v, dev = self.vec, self.ctx.device
         wp.launch(cg_apply, dim=self.dim, block_dim=BLOCK,
-                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, v["p"],
-                          v["diag"], v["Ap"], self.scal, self.dirichlet, self.dim], device=dev)
+                  inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, *self.weights,
+                          self.use_w, v["p"], v["diag"], v["Ap"], self.scal, self.dirichlet, self.dim], device=dev)
         wp.launch(cg_update, dim=self.dim, block_dim=BLOCK,
                   inputs=[self.count, v["p"], v["Ap"], v["diag"], v["q"], v["r"], v["z"], self.scal, self.dirichlet,
                           self.dim],
@@ -442,7 +511,8 @@ class JacobiProjection(_Projection):
         src, dst = v["q"], self.tmp
         for _ in range(self.params.iterations):
             wp.launch(jacobi_sweep, dim=self.dim,
-                      inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset, src, v["b"],
+                      inputs=[self.cells, self.count, state.cell_kind, state.grid_open_walls, self.offset,
+                              *self.weights, self.use_w, src, v["b"],
                               v["diag"], self.params.omega, dst, self.dirichlet, self.dim], device=dev)
             src, dst = dst, src
         if src is not v["q"]:

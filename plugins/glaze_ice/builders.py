@@ -93,7 +93,7 @@ class WeatherScene(SceneBuilder):
             state.set_particles(particle_x=pts, particle_v=np.zeros((n, 3)),
                                 particle_T=np.full(n, p.T_solid if p.T_solid is not None else p.T_air),
                                 particle_phase=np.full(n, int(SOLID)), particle_mass=np.full(n, m),
-                                particle_cooling=np.zeros(n))
+                                particle_cooling=np.zeros(n), particle_in_flight=np.zeros(n, dtype=np.int32))
 
 
 class _ObjectScene(WeatherScene):
@@ -220,7 +220,7 @@ class PlacedScene(_ObjectScene):
                             particle_v=np.asarray(p.velocities, float) if p.velocities else np.zeros((n, 3)),
                             particle_T=np.asarray(p.temperatures, float) if p.temperatures else np.full(n, p.T_air),
                             particle_phase=codes, particle_mass=dens * 4.0 / 3.0 * math.pi * r**3,
-                            particle_cooling=np.zeros(n))
+                            particle_cooling=np.zeros(n), particle_in_flight=np.zeros(n, dtype=np.int32))
 
 
 BUILDERS = [WeatherScene, CylinderScene, BranchScene, MeshScene, PlacedScene]

@@ -310,7 +310,9 @@ class MarshallPalmerRain(Stage):
             spec = state.specs[name]
             if spec.location != "particle" or name in mine:
                 continue
-            value = arr.dtype(spec.fill) if arr.dtype in (wp.float32, wp.int32, wp.float64) else arr.dtype()
+            value = arr.dtype(spec.fill) if arr.dtype in (wp.float32, wp.float64) else arr.dtype()
+            if arr.dtype == wp.int32:
+                value = wp.int32(int(spec.fill))
             if arr.dtype not in (wp.float32, wp.int32, wp.float64, wp.uint8):
                 value = arr.dtype(*([spec.fill] * arr.dtype._length_))
             elif arr.dtype == wp.uint8:

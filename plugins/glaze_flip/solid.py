@@ -1,0 +1,181 @@
+"""Sub-cell solid geometry from the fixed particles: a level set and the open fraction of every MAC face.
+
+The solid is the union of the ICE and SOLID particles' spheres of radius r_d (the branch and its
+ice are particles; paper §3.2.2). Every substep (P2G with ``solid = "levelset"``):
+
+1. ``cell_solid_phi`` at the cell centres and a node-centred copy φ_n at the cell corners:
+   φ(x) = min_j |x − x_j| − r_d over the fixed particles j within 2 cells (one scatter pass over the
+   fixed particles with ``atomic_min``, so the cost follows the solid), capped at 2·h. Outside the
+   solid this is the exact distance to the union of spheres; inside it is a bounded negative value.
+2. ``face_weight_u/v/w``: the open fraction w_f ∈ [0, 1] of each face, the part of the face's area
+   where φ > 0, from φ at its 4 corners (the face split into two triangles, each with the linear
+   interface through its corners: the area fractions of Batty, Bertails & Bridson 2007, "A fast
+   variational framework for accurate solid-fluid coupling", SIGGRAPH; their 2-D edge fractions in a
+   one-cell-thick scene).
+3. A cell whose centre lies in the solid (φ < 0) and that holds no liquid is SOLID (not every
+   cell a fixed particle touches: the solid cells follow the surface, not the particles' cells).
+   Its faces, and closed domain walls, have w = 0: behind them is solid, so the pressure is
+   Neumann there (no flux), the velocity the solid's (0).
+
+The pressure operator of a LIQUID cell is then A q_c = Σ_f w_f (q_c − q_n) (``projection``), with
+w_f < 1 where the solid cuts a face between two non-solid cells; the viscosity puts its no-slip
+wall at the level set's distance (``forces``) and the advection keeps particles outside φ = r_d
+(``advect``): a film sees the solid's surface at sub-cell resolution instead of a staircase.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from glaze_core.phases import is_fixed
+
+from .common import face_is_solid
+from .fields import LIQUID, SOLID_CELL
+
+
+@wp.kernel
+def scatter_distance(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                     origin: wp.vec3, inv_h: float, h: float, r: float, reach: int,
+                     cell_phi: wp.array3d(dtype=wp.float32), node_phi: wp.array3d(dtype=wp.float32)):
+    """φ = min_j |x − x_j| − r at the cell centres and cell corners within ``reach`` cells of each fixed
+    particle (a runtime bound: the loops are not unrolled)."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]):
+        return
+    p = x[i]
+    q = (p - origin) * inv_h
+    b0 = int(wp.floor(q[0]))
+    b1 = int(wp.floor(q[1]))
+    b2 = int(wp.floor(q[2]))
+    for a in range(-reach, reach + 2):
+        for b in range(-reach, reach + 2):
+            for c in range(-reach, reach + 2):
+                ii = b0 + a
+                jj = b1 + b
+                kk = b2 + c
+                node = origin + wp.vec3(float(ii), float(jj), float(kk)) * h
+                if ii >= 0 and ii < node_phi.shape[0] and jj >= 0 and jj < node_phi.shape[1] and kk >= 0 and \
+                        kk < node_phi.shape[2]:
+                    wp.atomic_min(node_phi, ii, jj, kk, wp.length(node - p) - r)
+                if ii >= 0 and ii < cell_phi.shape[0] and jj >= 0 and jj < cell_phi.shape[1] and kk >= 0 and \
+                        kk < cell_phi.shape[2]:
+                    centre = node + wp.vec3(0.5, 0.5, 0.5) * h
+                    wp.atomic_min(cell_phi, ii, jj, kk, wp.length(centre - p) - r)
+
+
+@wp.func
+def open_fraction_edge(a: float, b: float) -> float:
+    """Fraction of a segment where the linear φ through end values a, b is > 0."""
+    if a > 0.0 and b > 0.0:
+        return 1.0
+    if a <= 0.0 and b <= 0.0:
+        return 0.0
+    if a > 0.0:
+        return a / (a - b)
+    return b / (b - a)
+
+
+@wp.func
+def open_fraction_triangle(a: float, b: float, c: float) -> float:
+    """Fraction of a triangle's area where the linear φ through corner values a, b, c is > 0."""
+    n = int(0)
+    if a > 0.0:
+        n += 1
+    if b > 0.0:
+        n += 1
+    if c > 0.0:
+        n += 1
+    if n == 3:
+        return 1.0
+    if n == 0:
+        return 0.0
+    # sort so that p is the corner alone on its side
+    p = a
+    s = b
+    t = c
+    if (n == 1 and b > 0.0) or (n == 2 and b <= 0.0):
+        p = b
+        s = a
+        t = c
+    elif (n == 1 and c > 0.0) or (n == 2 and c <= 0.0):
+        p = c
+        s = a
+        t = b
+    lone = (p / (p - s)) * (p / (p - t))  # area fraction of the corner triangle on p's side
+    if n == 1:
+        return lone
+    return 1.0 - lone
+
+
+@wp.func
+def face_open_fraction(node_phi: wp.array3d(dtype=wp.float32), axis: int, i: int, j: int, k: int,
+                       planar: int) -> float:
+    """Open fraction of face (i, j, k) of ``axis`` from φ at its 4 corners (2 in a one-cell-thick scene)."""
+    e1 = wp.vec3i(0, 1, 0)
+    e2 = wp.vec3i(0, 0, 1)
+    if axis == 1:
+        e1 = wp.vec3i(1, 0, 0)
+    elif axis == 2:
+        e1 = wp.vec3i(1, 0, 0)
+        e2 = wp.vec3i(0, 1, 0)
+    c00 = wp.vec3i(i, j, k)
+    c10 = c00 + e1
+    c01 = c00 + e2
+    c11 = c10 + e2
+    p00 = node_phi[c00[0], c00[1], c00[2]]
+    p10 = node_phi[c10[0], c10[1], c10[2]]
+    if planar != 0 and axis != 2:  # x-y scene: the face is an edge in the plane (its z-extent is uniform)
+        return open_fraction_edge(p00, p10)
+    p01 = node_phi[c01[0], c01[1], c01[2]]
+    p11 = node_phi[c11[0], c11[1], c11[2]]
+    return 0.5 * (open_fraction_triangle(p00, p10, p11) + open_fraction_triangle(p00, p11, p01))
+
+
+@wp.kernel
+def face_weights(node_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
+                 open_walls: wp.array(dtype=wp.int32), axis: int, planar: int, weight: wp.array3d(dtype=wp.float32)):
+    """Open fraction of each face; 0 on a closed wall and beside a SOLID cell (the solid behind it is Neumann)."""
+    i, j, k = wp.tid()
+    w = face_open_fraction(node_phi, axis, i, j, k, planar)
+    if face_is_solid(kind, open_walls[0], axis, i, j, k):
+        w = 0.0
+    weight[i, j, k] = w
+
+
+@wp.kernel
+def classify_solid_cells(cell_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32)):
+    """A cell whose centre is inside the solid and that holds no liquid is SOLID."""
+    i, j, k = wp.tid()
+    if kind[i, j, k] != LIQUID and cell_phi[i, j, k] < 0.0:
+        kind[i, j, k] = SOLID_CELL
+
+
+class SolidGeometry:
+    """The level set and face weights of one state (scratch allocated once; ``update`` = Warp launches)."""
+
+    def __init__(self, state, ctx):
+        g = ctx.grid
+        self.ctx = ctx
+        nx, ny, nz = g.shape
+        self.node_phi = wp.zeros((nx + 1, ny + 1, nz + 1), dtype=wp.float32, device=ctx.device)
+        self.origin = wp.vec3(*g.origin)
+        self.h = g.cell_size
+        self.cap = 2.0 * g.cell_size
+        self.planar = int(nz == 1)
+        self.weights = [state.face_weight_u, state.face_weight_v, state.face_weight_w]
+
+    def update(self, state) -> None:
+        """Level set, then SOLID cells (after P2G marked the LIQUID ones), then face weights."""
+        dev = self.ctx.device
+        state.cell_solid_phi.fill_(self.cap)
+        self.node_phi.fill_(self.cap)
+        wp.launch(scatter_distance, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, state.particle_count, self.origin, 1.0 / self.h,
+                          self.h, self.ctx.particle_radius, 2, state.cell_solid_phi, self.node_phi], device=dev)
+        wp.launch(classify_solid_cells, dim=state.cell_kind.shape, inputs=[state.cell_solid_phi, state.cell_kind],
+                  device=dev)
+        for axis, w in enumerate(self.weights):
+            wp.launch(face_weights, dim=w.shape,
+                      inputs=[self.node_phi, state.cell_kind, state.grid_open_walls, axis, self.planar, w], device=dev)

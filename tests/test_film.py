@@ -1,0 +1,79 @@
+"""The FLIP water film on a solid made of particles: Nusselt's falling film on an inclined plate.
+
+A film of thickness δ on a plate inclined at θ, with no slip at the plate and no stress at its
+free surface, reaches Nusselt's steady profile u(y) = (g sinθ/ν)(δy − y²/2), whose mean is
+ū = ρ g sinθ δ² / (3 μ) (Nusselt 1916; e.g. Bird, Stewart & Lightfoot, Transport Phenomena, §2.2).
+The plate lies along the grid's x-axis and gravity is tilted by θ instead (the same problem,
+rotated); the plate is a layer of SOLID particles, so the test exercises the level set from the
+particles (the wall's sub-cell position), the face weights in the pressure solve, the ghost-fluid
+no-slip of the viscosity and the free surface. μ is large (1 Pa·s) so that the film reaches
+steady state (time constant 4δ²/(π²ν) = 6.5 ms) long before its ends, 12 δ away, disturb the
+middle where the speed is measured.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from glaze_core import SceneBuilderAPI
+
+H = 1.0e-3  # cell [m]
+R_D = 0.25e-3  # particle radius [m]: 2 x 2 film particles per cell
+NX, NY = 48, 8
+PLATE_CELLS = 2  # the plate fills the 2 lowest cell rows; its surface is y = 0
+FILM_CELLS = 4  # δ = 4 cells
+MU = 1.0  # Pa s
+RHO = 999.8  # materials.liquid.density
+
+
+def plate_and_film() -> tuple[list, list]:
+    """SOLID particles at spacing r_d (overlapping, so the surface is flat within 0.134·r_d) with their tops at
+    y = 0, and a film of liquid particles, 2 per cell and axis, on y ∈ (0, δ)."""
+    pos, phases = [], []
+    z = 0.5 * H
+    for row in range(int(PLATE_CELLS * H / R_D)):
+        y = -R_D - row * R_D
+        for i in range(int(NX * H / R_D)):
+            pos.append((i * R_D + 0.5 * R_D, y, z))
+            phases.append("solid")
+    for j in range(2 * FILM_CELLS):
+        for i in range(2 * NX):
+            pos.append(((i + 0.5) * 0.5 * H, (j + 0.5) * 0.5 * H, z))
+            phases.append("water")
+    return pos, phases
+
+
+def film_speed(theta_deg: float, device: str) -> tuple[float, float, float]:
+    """(measured mean speed, Nusselt's ū, thickness in cells) of the film in the middle third after 40 ms."""
+    theta = math.radians(theta_deg)
+    g = 9.81
+    pos, phases = plate_and_film()
+    sim = (SceneBuilderAPI(dt=5.0e-4, steps=80, grid=(NX, NY, 1), cell_size=H, origin=(0.0, -PLATE_CELLS * H, 0.0),
+                           device=device, check_every=20)
+           .particles(len(pos) + 10, R_D)
+           .scene("placed", positions=pos, phases=phases, T_air=283.15, hold_air=True)
+           .stage("p2g", "flip", solid="levelset")
+           .stage("forces", "gravity_wind", gravity=(g * math.sin(theta), -g * math.cos(theta), 0.0), viscosity=MU)
+           .stage("projection", "pcg", tolerance=1e-6)
+           .stage("g2p", "flip")
+           .stage("advect", "rk", max_speed=1.0)
+           .build())
+    sim.run(progress=False)
+    x = sim.state.live_particles("particle_x")
+    v = sim.state.live_particles("particle_v")
+    ph = sim.state.live_particles("particle_phase")
+    liquid = ph <= 1
+    middle = liquid & (x[:, 0] > NX * H / 3) & (x[:, 0] < 2 * NX * H / 3)
+    delta = FILM_CELLS * H  # the film's volume over its length (4 particles per cell, 2-D)
+    nusselt = RHO * g * math.sin(theta) * delta**2 / (3.0 * MU)
+    return float(v[middle, 0].mean()), nusselt, float(x[middle, 1].max() / H)
+
+
+@pytest.mark.parametrize("theta", [30.0, 60.0])
+def test_nusselt_film_on_inclined_plate(theta):
+    measured, nusselt, top = film_speed(theta, "cpu")
+    assert top > FILM_CELLS - 1  # the film stays ≥ 4 cells thick (top particle row in the 4th cell)
+    assert measured == pytest.approx(nusselt, rel=0.10), (measured, nusselt)
