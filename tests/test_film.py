@@ -77,3 +77,48 @@ def test_nusselt_film_on_inclined_plate(theta):
     measured, nusselt, top = film_speed(theta, "cpu")
     assert top > FILM_CELLS - 1  # the film stays ≥ 4 cells thick (top particle row in the 4th cell)
     assert measured == pytest.approx(nusselt, rel=0.10), (measured, nusselt)
+
+
+R_CYL = 5.0e-3  # drainage cylinder radius [m]
+
+
+def drainage(device: str, steps: int = 10):
+    """Warm rain (10 °C, no freezing) on a horizontal cylinder in a 2-D x-y scene, the FLIP pipeline with the
+    sticking force; returns the simulation after ``steps`` substeps of 2 ms."""
+    h, r_d = 1.25e-3, 0.5e-3
+    return (SceneBuilderAPI(dt=2.0e-3, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
+                            device=device, check_every=50)
+            .particles(8000, r_d)
+            .scene("cylinder", centre=(0.0, 0.0), radius=R_CYL, T_air=283.15, rain_rate=1.0e-4)
+            .stage("emit", "marshall_palmer", emitter_min=(-0.004, 0.012, 0.0), emitter_max=(0.004, 0.012, h),
+                   time_lapse=200.0, on_overflow="error")
+            .stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
+            .stage("forces", "gravity_wind")
+            .stage("projection", "pcg")
+            .stage("g2p", "flip")
+            .stage("advect", "rk", max_speed=12.0)
+            .stage("sticking", "paper", preset="physical")
+            .build())
+
+
+def test_drainage_from_a_warm_cylinder():
+    """Water that lands on the top runs round to the underside and drips: every drop that has left the cylinder
+    (film particles below it) left within ±15° of the bottom, and emitted = liquid + removed."""
+    sim = drainage("cpu")
+    st = sim.state
+    below = []  # x of film water seen below the cylinder, every 20 ms
+    for _ in range(50):
+        sim.run(10, progress=False)
+        x = st.live_particles("particle_x")
+        joined = st.live_particles("particle_in_flight") == 0
+        liquid = st.live_particles("particle_phase") <= 1
+        below.append(x[liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3), 0])
+    dripped = np.concatenate(below)
+    assert len(dripped) >= 20, len(dripped)  # it drips
+    half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # a drop falls straight from where it left
+    assert np.abs(dripped).max() <= half_width, np.abs(dripped).max()
+    liquid = st.live_particles("particle_phase") <= 1
+    emitted = float(st.rain_mass_emitted.numpy()[0])
+    m = st.live_particles("particle_mass")
+    held = float(m[liquid].sum()) + float(st.particles_removed_mass.numpy()[0])
+    assert held == pytest.approx(emitted, rel=1e-5)

@@ -8,7 +8,8 @@ scene's wind U, integrated exactly over the substep), and its path is swept in m
 of at most min(h/2, h − 2·r_d) against the ICE and SOLID particles and the film's particles
 (``glaze_core.neighbours.first_contact``), so it cannot tunnel at any dt. At the first
 contact (centre distance 2·r_d) it stops there and joins the liquid (flag 0) with its mass
-and momentum (the velocity into a solid it hit is lost, inelastic); from the next substep
+and momentum (the velocity into a solid it hit is lost, inelastic, and its tangential speed
+drops by ``impact_friction``·(normal speed lost), Coulomb); from the next substep
 on it is on the grid.
 
 **The film** (flag 0) moves through the (frozen) grid velocity of the substep with an
@@ -67,6 +68,10 @@ class AdvectParams(StageParams):
     drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
                              description="τ of the linear drag of a drop in flight toward the wind [s] (0: none); "
                                          "τ·|g| is its terminal fall speed (0.7 s: 6.9 m/s, a 2 mm raindrop)")
+    impact_friction: float = Field(1.0, ge=0.0, le=10.0,
+                                   description="Coulomb coefficient μ of a drop's impact on a solid: its tangential "
+                                               "speed drops by μ·(normal speed lost), so a drop is not flung "
+                                               "sideways off a bumpy particle surface (as advect/ballistic) [1]")
     max_flight_moves: int = Field(10_000, ge=1, le=10_000_000,
                                   description="swept micro-moves of a drop in flight per substep at most [1]")
 
@@ -253,10 +258,12 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
              count: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
              nxt: wp.array(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, hi: wp.vec3,
              inv_h: float, dt: float, g: wp.vec3, wind: wp.vec3, tau: float, contact: float, step_max: float,
-             max_moves: int, planar: int, landed: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32)):
+             mu: float, max_moves: int, planar: int, mass: wp.array(dtype=wp.float32), use_mass: int,
+             landed: wp.array(dtype=wp.int32), landed_mass: wp.array(dtype=wp.float64),
+             keep: wp.array(dtype=wp.int32)):
     """Drops in flight: dv/dt = g + (U − v)/τ integrated exactly; the path is swept in micro-moves against the
     ICE/SOLID particles and the film; at the first contact the drop stops there and joins the liquid with its
-    momentum (its velocity into a solid it hit is lost). ``landed[i]`` = 1 marks it for the flag update."""
+    momentum (its velocity into a solid it hit is lost, and Coulomb friction μ acts). ``landed[i]`` = 1 marks it for the flag update."""
     i = wp.tid()
     landed[i] = 0
     if i >= count[0]:
@@ -287,14 +294,22 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
             xi = xi + hit[0] * step
             done = 1
             landed[i] = 1
+            if use_mass != 0:
+                wp.atomic_add(landed_mass, 0, wp.float64(mass[i]))  # rain intercepted by the branch, ice or film
             if is_fixed(phase[j]):
                 nrm = xi - x[j]
+                if planar != 0:
+                    nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                 ln = wp.length(nrm)
                 if ln > 1.0e-12:
                     nrm = nrm / ln
                     vn = wp.dot(v_end, nrm)
                     if vn < 0.0:
-                        v_end = v_end - vn * nrm
+                        vt = v_end - vn * nrm
+                        lt = wp.length(vt)
+                        if lt > 0.0:  # Coulomb friction of the impact
+                            vt = vt * wp.max(0.0, 1.0 - mu * (-vn) / lt)
+                        v_end = vt
         else:
             xi = xi + step
         if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] > hi[0] or xi[1] > hi[1] or \
@@ -353,6 +368,9 @@ class RungeKuttaAdvection(Stage):
         self.compactor = ParticleCompactor(state)
         self.stuck = wp.zeros(1, dtype=wp.int32, device=dev)
         self.landed = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
+        self.landed_mass = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.use_mass = int(state.has("particle_mass"))
+        self.mass = state.particle_mass if self.use_mass else wp.zeros(1, dtype=wp.float32, device=dev)
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
@@ -369,8 +387,9 @@ class RungeKuttaAdvection(Stage):
                       inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                               state.particle_in_flight, self.bins.head, self.bins.next, state.grid_open_walls,
                               self.origin, self.hi, self.inv_h, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
-                              self.contact, self.step_max, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
-                              self.landed, self.compactor.keep], device=dev)
+                              self.contact, self.step_max, p.impact_friction, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
+                              self.mass, self.use_mass, self.landed, self.landed_mass, self.compactor.keep],
+                      device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
@@ -389,4 +408,5 @@ class RungeKuttaAdvection(Stage):
         fl = state.live_particles("particle_in_flight")
         return {"inner_steps": self.inner, "particles_removed": int(state.particles_removed.numpy()[0]),
                 "stuck_in_solid": int(self.stuck.numpy()[0]), "particles_in_flight": int(fl.sum()),
+                "rain_landed_kg": float(self.landed_mass.numpy()[0]),
                 "max_particle_speed_m_per_s": float(np.linalg.norm(v, axis=1).max()) if len(v) else 0.0}
