@@ -3,9 +3,9 @@
 Discretisation (Bridson's free-surface MAC scheme with the face weights of Batty, Bertails &
 Bridson 2007): unknown q = p·dt/ρ [m²/s] in every LIQUID cell; every other cell (air, an open
 wall, the open part of a solid cell's face) holds q = 0 (free surface, Dirichlet). Each face f
-of a liquid cell has an open fraction w_f ∈ [0, 1] (``face_weight_u/v/w`` when a solid-geometry
-stage allocates them; otherwise 0 beside a solid cell or closed wall and 1 elsewhere: the
-staircase). With W_c = Σ_f w_f
+of a liquid cell has an open fraction w_f ∈ [0, 1] (``face_weight_u/v/w`` when P2G computes the
+solid's sub-cell geometry, ``solid = "levelset"``; otherwise 0 beside a solid cell or closed wall
+and 1 elsewhere: the staircase). With W_c = Σ_f w_f
 
     (W_c + ε)·q_c − Σ_liquid nbrs w_f·q_n = −h·Σ_f w_f·u_f,out             (A q = b)
 
@@ -294,6 +294,9 @@ class _Projection(Stage):
         self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev)
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.use_w = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
+        none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.weights = [getattr(state, n) if self.use_w else none for n in FACE_WEIGHT_FIELDS]
 
     def _weights(self, state) -> list:
         if self.weighted:
