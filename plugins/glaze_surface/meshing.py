@@ -18,6 +18,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import h5py
 import numpy as np
@@ -37,9 +38,9 @@ class SurfaceParams(StageParams):
                                                             "the gaps of a porous ice cloud)")
     voxel: float = Field(1.0, gt=0.05, le=10.0, description="grid spacing in particle radii [1]")
     max_nodes: int = Field(384, ge=16, le=2048, description="most grid nodes along an axis (the voxel grows "
-                                                            "for larger clouds)")
-    phases: list[str] = Field(default_factory=lambda: list(PHASE_GROUPS), description="phases to mesh: ice, "
-                                                                                      "liquid, solid")
+                                                            "for larger clouds) [1]")
+    phases: list[Literal["ice", "liquid", "solid"]] = Field(default_factory=lambda: list(PHASE_GROUPS), max_length=3,
+                                                          description="phases to mesh: ice, liquid, solid")
 
 
 @dataclass

@@ -11,14 +11,14 @@ from .writers import combined, write_ply_mesh
 
 
 class SurfaceObserverParams(SurfaceParams):
-    every: int = Field(2500, ge=1, le=100_000_000, description="mesh every N steps (and the last step)")
+    every: int = Field(2500, ge=1, le=100_000_000, description="mesh every N steps (and the last step) [1]")
     directory: str = Field(".", min_length=1, max_length=4096,
                            description="folder of the PLY files and the still (relative to the run's folder)")
     ply: bool = Field(True, description="write surfaces_NNNNNN.ply (every phase, per-face phase) per meshed step")
     render: bool = Field(True, description="render the last meshed step to render.png (Mitsuba 3)")
     width: int = Field(480, ge=16, le=8192, description="still width [px]")
     height: int = Field(300, ge=16, le=8192, description="still height [px]")
-    spp: int = Field(32, ge=1, le=65536, description="samples per pixel of the still")
+    spp: int = Field(32, ge=1, le=65536, description="samples per pixel of the still [1]")
 
 
 class SurfaceObserver(Observer):
