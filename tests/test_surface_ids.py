@@ -43,8 +43,8 @@ def test_ids_survive_compaction_and_new_particles_get_fresh_ones(device):
 
 
 def test_final_state_is_saved_and_ids_are_unique(tmp_path):
-    """A rain run of 7 steps with output every 5 steps saves steps 0, 5 and 7; ids stay unique and stable."""
-    doc = copy.deepcopy(read_document(ROOT / "glaze_core" / "scenes" / "default.toml"))
+    """A rain run (the particle-only branch) of 7 steps with output every 5 steps saves steps 0, 5 and 7; ids stay unique and stable."""
+    doc = copy.deepcopy(read_document(ROOT / "examples" / "branch" / "branch.toml"))
     doc["simulation"].update(steps=7, device="cpu", dt=0.02)
     doc["observers"] = []
     doc["output"] = {"path": str(tmp_path / "r.h5"), "every": 5,

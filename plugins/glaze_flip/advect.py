@@ -354,7 +354,7 @@ class RungeKuttaAdvection(Stage):
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
         self.contact = 2.0 * ctx.particle_radius
-        if params.rain == "ballistic" and h <= self.contact:
+        if params.rain == "ballistic" and ctx.scene.rain_rate and h <= self.contact:  # only a scene with rain flies
             raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
                              f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
                              f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")
@@ -374,7 +374,7 @@ class RungeKuttaAdvection(Stage):
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
-        self.wind = wp.vec3(*ctx.scene.get("wind", (0.0, 0.0, 0.0)))
+        self.wind = wp.vec3(*(ctx.scene.wind or (0.0, 0.0, 0.0)))
         self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
         self.bins = shared_bins(state)
         self.bins.maintain(self.key, state)
