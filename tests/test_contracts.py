@@ -286,3 +286,16 @@ def test_readme_plugin_snippet_installs_as_written(glaze_cli, tmp_path):
     listing = glaze_cli("plugins", env={"PYTHONPATH": str(site)})
     assert listing.returncode == 0, listing.stderr
     assert "my-glaze-law" in listing.stdout and "sticking/spring" in listing.stdout
+
+
+def test_scene_facts_are_read_as_attributes():
+    """SceneFacts is a model, not a dict: ``ctx.scene.get(...)`` / ``ctx.scene[...]`` would crash at setup
+    (it once did, in advect/rk, for every FLIP scene)."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    pattern = re.compile(r"\.scene\.get\(|\.scene\[|scene\.items\(\)")
+    hits = [str(p.relative_to(root)) for d in ("glaze_core", "glaze_lab", "plugins", "examples")
+            for p in (root / d).rglob("*.py") if pattern.search(p.read_text())]
+    assert not hits, hits
