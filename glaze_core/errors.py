@@ -14,7 +14,8 @@ control characters (an escape sequence, a newline in a key's name) are shown as
 from __future__ import annotations
 
 import unicodedata
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 _ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
 
@@ -85,3 +86,14 @@ class StageFault(SimulationError):
         self.what = what
         self.cause = exc
         super().__init__(f"{what} raised {type(exc).__name__}: {exc}")
+
+
+@contextmanager
+def named_fault(what: str) -> Iterator[None]:
+    """Re-raise anything but a GlazeError from the block as a :class:`StageFault` naming ``what``."""
+    try:
+        yield
+    except GlazeError:
+        raise
+    except Exception as exc:
+        raise StageFault(what, exc) from exc

@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
 from .devices import free_memory, resolve_device
-from .errors import ConfigError, GlazeError, PluginError
+from .errors import ConfigError, GlazeError, PluginError, named_fault
 from .facts import SceneFacts
 from .output import check_output_index, check_target
 from .grid import Grid
@@ -282,7 +282,9 @@ def allocate(p: Plan) -> State:
     except (MemoryError, RuntimeError) as exc:  # what the free-memory check could not foresee
         raise ConfigError(p.source, [("grid.shape", f"cannot allocate the fields on {p.context.device}: {exc}")]
                           ) from None
-    p.builder.build(state, p.context)
+    with named_fault(f"scene builder {p.builder.name}"):
+        p.builder.build(state, p.context)
     for st in p.stages:
-        st.setup(state)
+        with named_fault(f"stage {st.key} (setup)"):
+            st.setup(state)
     return state

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import warp as wp
 
-from .errors import GlazeError, SimulationError, StageFault
+from .errors import GlazeError, StageFault, named_fault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
@@ -131,12 +131,8 @@ class Simulation:
         return f"; replaying from step {start} did not reproduce it, so the stage is not known"
 
     def _observe(self, ob, method: str, *args) -> None:
-        try:
+        with named_fault(f"observer {ob.name or type(ob).__name__}"):
             getattr(ob, method)(self, *args)
-        except GlazeError:
-            raise
-        except Exception as exc:
-            raise StageFault(f"observer {ob.name or type(ob).__name__}", exc) from exc
 
     def run(self, steps: int | None = None, progress: bool | None = None,
             on_progress: Callable[[ProgressInfo], None] | None = None) -> dict:

@@ -270,10 +270,20 @@ class WritesNaN(Stage):
             state.cell_T.fill_(float("nan"))
 
 
+class SetupRaises(Stage):
+    """Fails while setting up (after allocation, before anything is written)."""
+
+    slot, name = "conduction", "setup_raises_test"
+    reads = writes = ("cell_T",)
+
+    def setup(self, state):
+        raise KeyError("no such table")
+
+
 class _Plugin:
     @hookimpl
     def glaze_stages(self):
-        return [Raises, WritesNaN]
+        return [Raises, WritesNaN, SetupRaises]
 
 
 @pytest.fixture
@@ -282,7 +292,7 @@ def fault_stages():
     reg.register(_Plugin(), "bad_inputs_faults")
     yield
     reg.pm.unregister(name="bad_inputs_faults")
-    for key in (("conduction", "raises_test"), ("conduction", "nan_test")):
+    for key in (("conduction", "raises_test"), ("conduction", "nan_test"), ("conduction", "setup_raises_test")):
         reg.stages.pop(key, None)
     reg.plugins.pop("bad_inputs_faults", None)
 
@@ -299,6 +309,14 @@ def test_run_time_faults_exit_3_naming_the_stage_and_keep_the_snapshots(tmp_path
     _, snaps = read_snapshots(tmp_path / "out" / "run.h5")
     assert [s["step"] for s in snaps] == [0, 1, 2]  # the snapshots before the fault, none after
     assert all(np.isfinite(s["cell_T"]).all() for s in snaps)
+
+
+def test_a_stage_failing_in_setup_exits_3_and_writes_nothing(tmp_path, prev, fault_stages):
+    doc = scene(TINY_DISC, prev.index)
+    doc["pipeline"].append({"slot": "conduction", "impl": "setup_raises_test"})
+    path = write_json(tmp_path / "scene.json", doc)
+    check_refused(invoke("run", path), "stage conduction/setup_raises_test (setup) raised KeyError", code=3,
+                  previous=prev)
 
 
 # -- temp files, shipped scenes ----------------------------------------------------------------------
