@@ -265,6 +265,7 @@ class HDF5Writer(Observer):
 
     name = "hdf5"
     Params = HDF5WriterParams
+    final = True
 
     def __init__(self, params: HDF5WriterParams, config_json: str = "{}", version: str = ""):
         super().__init__(params)
@@ -281,8 +282,7 @@ class HDF5Writer(Observer):
 
     # lifecycle
     def on_start(self, sim) -> None:
-        self.device = str(sim.device)
-        self.fields = list(self.params.fields) or list(sim.state.fields)
+        self._choose_fields(sim)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         remove_stale_temporaries(self.path.parent)
@@ -293,6 +293,13 @@ class HDF5Writer(Observer):
                 shutil.rmtree(p, ignore_errors=True)
         self.run_dir.mkdir()
 
+    def _choose_fields(self, sim) -> None:
+        self.device = str(sim.device)
+        self.fields = list(self.params.fields) or list(sim.state.fields)
+        for name in ("particle_id", "particle_next_id"):  # ids always travel with the particles (exports, resume)
+            if sim.state.has(name) and name not in self.fields:
+                self.fields.append(name)
+
     def state_dict(self) -> dict:
         """For a checkpoint: this run's id and the steps its index lists."""
         return {"run_id": self.run_id, "steps": list(self.steps)}
@@ -300,8 +307,7 @@ class HDF5Writer(Observer):
     def on_resume(self, sim, data: dict) -> None:
         """Continue a checkpointed run in its own folder: the index again lists the snapshots up
         to the checkpoint's step (those that exist), and any written after it are deleted."""
-        self.device = str(sim.device)
-        self.fields = list(self.params.fields) or list(sim.state.fields)
+        self._choose_fields(sim)
         self.snap_dir.mkdir(parents=True, exist_ok=True)
         self._lock()
         remove_stale_temporaries(self.path.parent)

@@ -49,7 +49,7 @@ KILLER = textwrap.dedent("""
 def scene_file(tmp_path, kind: str, out: str) -> str:
     if kind == "branch":
         doc = small_branch(steps=STEPS)
-        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]
+        doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]  # in the run folder
     else:
         doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
         doc["observers"] = [{"name": "disc_error", "params": {"every": 3, "csv": "rmse.csv"}}]
@@ -102,7 +102,7 @@ def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
     differ = [k for k in a if not np.array_equal(a[k], b[k]) and not k.endswith("hdf5@data")]
     assert differ == []
     (_, a), (_, b) = read_snapshots(tmp_path / "ref/run.h5"), read_snapshots(tmp_path / "cut/run.h5")
-    assert [s["step"] for s in a] == [s["step"] for s in b] == list(range(0, STEPS + 1, 4))
+    assert [s["step"] for s in a] == [s["step"] for s in b] == [*range(0, STEPS + 1, 4), STEPS]  # + the final state
     assert all(set(sa) == set(sb) and all(np.array_equal(sa[k], sb[k]) for k in sa) for sa, sb in zip(a, b))
     csv = "ledger.csv" if kind == "branch" else "rmse.csv"
     assert (tmp_path / "ref" / csv).read_text() == (tmp_path / "cut" / csv).read_text()
@@ -128,3 +128,19 @@ def test_resume_refuses_another_scene_another_version_and_no_checkpoint(tmp_path
 
     res = glaze_cli("run", scene, "--resume", "nowhere/run.h5", cwd=tmp_path)
     assert res.returncode == 2 and "no complete checkpoint" in res.stderr
+
+
+def test_checkpoint_every_from_the_command_line_and_a_resume_extends_the_run(tmp_path, glaze_cli):
+    scene = scene_file(tmp_path, "branch", "e")
+    doc = json.loads(open(scene).read())
+    doc.pop("checkpoint")
+    (tmp_path / "plain.json").write_text(json.dumps(doc))
+    res = glaze_cli("run", "plain.json", "--steps", "6", "--checkpoint-every", "3", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    # resumed without the flag, to more steps: it goes on checkpointing as the first run did (keep = 2)
+    res = glaze_cli("run", "plain.json", "--steps", "12", "--resume", "e/run.h5", "--json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert sorted(p.name for p in (tmp_path / "e/run.h5.ckpt").glob("ckpt_*.h5")) == ["ckpt_000009.h5",
+                                                                                      "ckpt_000012.h5"]
+    _, snaps = read_snapshots(tmp_path / "e/run.h5")
+    assert [s["step"] for s in snaps] == [0, 4, 8, 12]

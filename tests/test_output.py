@@ -4,9 +4,12 @@ loses no completed snapshot)."""
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
+import subprocess
+import sys
 import time
 
 import h5py
@@ -168,3 +171,49 @@ def test_kill_9_at_random_moments_loses_nothing(tmp_path):
         left = _temporaries(tmp_path)
         assert len(left) <= 1 and all(p.name.startswith(".run.h5.tmp-") for p in left), left
         stale = left
+
+
+PAUSE_SCRIPT = """
+import json, pathlib, sys, time
+import h5py
+from glaze_core import simulate
+doc, marker, pause_at = json.loads(sys.argv[1]), pathlib.Path(sys.argv[2]), int(sys.argv[3])
+create = h5py.Group.create_dataset
+def create_then_pause(self, name, *args, **kwargs):
+    # inside the write of snapshot pause_at, after its first dataset: say so, then wait to be killed
+    ds = create(self, name, *args, **kwargs)
+    if self.file.attrs.get("step", -1) == pause_at:
+        self.file.flush()
+        marker.write_text(str(pause_at))
+        time.sleep(600)
+    return ds
+h5py.Group.create_dataset = create_then_pause
+simulate(doc).run(progress=False)
+"""
+
+
+def test_kill_9_inside_a_snapshot_write_loses_only_that_snapshot(tmp_path):
+    """Deterministic: the child pauses inside the write of snapshot 5 (a dataset already written) and says so,
+    and is SIGKILLed there. The index lists snapshots 0-4, each complete; the half-written one has no name."""
+    doc = small_disc(n=24, particles=400, steps=100000, dt=1.0)
+    path = tmp_path / "run.h5"
+    doc["output"] = {"path": str(path), "every": 1, "fields": ["cell_T", "particle_T"]}
+    marker = tmp_path / "paused"
+    proc = subprocess.Popen([sys.executable, "-c", PAUSE_SCRIPT, json.dumps(doc), str(marker), "5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not marker.exists() and proc.poll() is None:
+            time.sleep(0.05)
+        assert marker.read_text() == "5", "the run never reached the write of snapshot 5"  # killed mid-write
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    _, snaps = read_snapshots(path)
+    assert [s["step"] for s in snaps] == [0, 1, 2, 3, 4]
+    for s in snaps:
+        assert s["cell_T"].shape == (24, 24, 1) and np.isfinite(s["cell_T"]).all()
+        assert s["particle_T"].shape == (400,)
+    (run_dir,) = path.with_name("run.h5.d").iterdir()
+    assert sorted(p.name for p in run_dir.iterdir()) == [f"step_00000{k}.h5" for k in range(5)]
+    assert not _temporaries(tmp_path)

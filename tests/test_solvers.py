@@ -12,7 +12,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
-from glaze_core.solvers import PRECONDITIONERS, StencilSystem, make_solver
+from glaze_core.solvers import PRECONDITIONERS, make_solver, rows_operator
 from glaze_core.solvers.multigrid import hierarchy_shapes
 
 UNKNOWN, DIRICHLET, SOLID = 1, 0, 2
@@ -81,10 +81,10 @@ def assemble(kind, weights, walls_dirichlet, mass, inert=False):
 def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=None, **cg):
     n = len(cells)
     size = max(n, 1)
-    sys = StencilSystem.allocate(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
-                                 wp.array([n], dtype=wp.int32, device=device),
-                                 wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device), size, shape, device)
-    sys.g.assign(np.pad(g, ((0, size - n), (0, 0))))
+    sys = rows_operator(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
+                        wp.array([n], dtype=wp.int32, device=device),
+                        wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device),
+                        wp.array(np.pad(g, ((0, size - n), (0, 0))), dtype=wp.float32, device=device), shape, device)
     sys.mass.assign(np.array([mass], np.float32))
     opts = {"tolerance": 1e-6, "absolute_tolerance": 0.0, "max_iterations": 500, "refinements": 1} | cg
     solver = make_solver(sys, device, preconditioner, **opts)
@@ -155,24 +155,45 @@ def test_multigrid_iterations_stay_flat_while_jacobis_grow():
 
 
 def test_projection_reads_sub_cell_face_weights(device):
-    """With face_weight_* allocated, the projection's rows carry them: half-open faces halve the coupling."""
+    """With face_weight_* allocated, the projection's operator takes its weights from them: the staircase weights
+    (0 on the closed walls, 1 inside) reproduce the unweighted operator, and halving them halves the diagonal."""
     from glaze_core import simulate
     from glaze_flip.fields import FACE_WEIGHT_FIELDS
     from glaze_flip.presets import flip_document
 
     doc = flip_document(shape=(6, 6, 1), cell_size=0.01, dt=2e-3, steps=1, device=device,
-                        liquid=[((0.0, 0.0, 0.0), (0.06, 0.03, 0.01))])
+                        liquid=[((0.0, 0.0, 0.0), (0.06, 0.03, 0.01))],
+                        cuda_graph=False)  # the operator is changed between steps: no captured graph to replay
     sim = simulate(doc)
     proj = next(s for s in sim.stages if s.slot == "projection")
     shape = sim.state.grid.shape
-    weights = [wp.full((shape[0] + (a == 0), shape[1] + (a == 1), shape[2] + (a == 2)), 0.5, dtype=wp.float32,
-                       device=device) for a in range(3)]
-    for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
-        sim.state.fields[name] = w
-    proj.weighted = 1  # as if a solid-geometry stage had allocated the fields before assembly
-    sim.step()
-    n = int(proj.count.numpy()[0])
-    g = proj.system.g.numpy()[:n]
-    assert n > 0
-    assert set(np.unique(np.abs(g[g != 0]))) == {0.5}
+    stair = []
+    for a in range(3):
+        fs = tuple(n + (a == d) for d, n in enumerate(shape))
+        w = np.ones(fs, np.float32)
+        lo = [slice(None)] * 3
+        lo[a] = 0
+        hi = [slice(None)] * 3
+        hi[a] = -1
+        w[tuple(lo)] = 0.0  # the closed walls of the box
+        w[tuple(hi)] = 0.0
+        stair.append(w)
+    diag_plain = _diagonal_after_step(sim, proj)
+    diags = []
+    for scale in (1.0, 0.5):
+        weights = [wp.array(scale * w, dtype=wp.float32, device=device) for w in stair]
+        for name, w in zip(FACE_WEIGHT_FIELDS, weights, strict=True):
+            sim.state.fields[name] = w
+        proj.op.wu, proj.op.wv, proj.op.ww = weights  # as if a solid-geometry stage had allocated the fields
+        proj.op.weighted = 1
+        diags.append(_diagonal_after_step(sim, proj))
+    live = diag_plain > 0
+    assert live.any()
+    np.testing.assert_allclose(diags[0], diag_plain, rtol=1e-6)
+    np.testing.assert_allclose(diags[1][live], 0.5 * diag_plain[live], rtol=1e-6)
     assert proj.solver.stats()["converged"] == 1
+
+
+def _diagonal_after_step(sim, proj):
+    sim.step()
+    return proj.system.diag.numpy()[:int(proj.count.numpy()[0])].copy()

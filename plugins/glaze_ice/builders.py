@@ -43,6 +43,9 @@ class WeatherParams(StageParams):
                              description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
     wind: Velocity = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
     hold_air: bool = Field(True, description="hold every cell's air temperature (an infinite reservoir)")
+    time_lapse: float = Field(1.0, ge=1.0, le=1.0e6,
+                              description="storm compression k: rain flux and every heat flux run k times faster, "
+                                          "so the freezing fraction is the storm's (docs/ice.md, Time-lapse) [1]")
     spacing: float = Field(2.0, gt=0.5, le=4.0, description="solid sample spacing in particle radii [1]")
     layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled) [1]")
 
@@ -61,7 +64,8 @@ class WeatherScene(SceneBuilder):
     def facts(self) -> SceneFacts:
         p = self.params
         T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, 273.15 - 2.0)
-        return SceneFacts(T_air=p.T_air, T_rain=T_rain, rain_rate=p.rain_rate, wind=tuple(p.wind))
+        return SceneFacts(T_air=p.T_air, T_rain=T_rain, rain_rate=p.rain_rate, wind=tuple(p.wind),
+                          time_lapse=p.time_lapse)
 
     def solid_positions(self, ctx) -> np.ndarray:
         return np.zeros((0, 3))
@@ -99,7 +103,7 @@ class WeatherScene(SceneBuilder):
             state.set_particles(particle_x=pts, particle_v=np.zeros((n, 3)),
                                 particle_T=np.full(n, p.T_solid if p.T_solid is not None else p.T_air),
                                 particle_phase=np.full(n, int(SOLID)), particle_mass=np.full(n, m),
-                                particle_cooling=np.zeros(n))
+                                particle_cooling=np.zeros(n), particle_in_flight=np.zeros(n, dtype=np.int32))
 
 
 class _ObjectScene(WeatherScene):
@@ -245,7 +249,7 @@ class PlacedScene(_ObjectScene):
                             particle_v=np.asarray(p.velocities, float) if p.velocities else np.zeros((n, 3)),
                             particle_T=np.asarray(p.temperatures, float) if p.temperatures else np.full(n, p.T_air),
                             particle_phase=codes, particle_mass=dens * 4.0 / 3.0 * math.pi * r**3,
-                            particle_cooling=np.zeros(n))
+                            particle_cooling=np.zeros(n), particle_in_flight=np.zeros(n, dtype=np.int32))
 
 
 BUILDERS = [WeatherScene, CylinderScene, BranchScene, MeshScene, PlacedScene]
