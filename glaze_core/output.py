@@ -276,7 +276,7 @@ class HDF5Writer(Observer):
         self.steps: list[int] = []
         self.device = ""
         self.run_id = f"{RUN_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}-{secrets.token_hex(3)}"
-        self.run_dir = self.snap_dir / self.run_id
+        self.run_folder = self.snap_dir / self.run_id
         self._index: bytes | None = None
         self._lock_fd: int | None = None
 
@@ -287,11 +287,11 @@ class HDF5Writer(Observer):
         self._lock()
         remove_stale_temporaries(self.path.parent)
         remove_stale_temporaries(self.snap_dir)
-        keep = self._current_run_folder()
+        keep = self._indexed_run()
         for p in self.snap_dir.iterdir():  # runs killed before their first snapshot
             if p.is_dir() and p.name.startswith(RUN_PREFIX) and p.name != keep:
                 shutil.rmtree(p, ignore_errors=True)
-        self.run_dir.mkdir()
+        self.run_folder.mkdir()
 
     def _choose_fields(self, sim) -> None:
         self.device = str(sim.device)
@@ -313,13 +313,13 @@ class HDF5Writer(Observer):
         remove_stale_temporaries(self.path.parent)
         remove_stale_temporaries(self.snap_dir)
         self.run_id = str(data.get("run_id", self.run_id))
-        self.run_dir = self.snap_dir / self.run_id
-        self.run_dir.mkdir(exist_ok=True)
-        for old in self.run_dir.glob("step_*.h5"):
+        self.run_folder = self.snap_dir / self.run_id
+        self.run_folder.mkdir(exist_ok=True)
+        for old in self.run_folder.glob("step_*.h5"):
             if int(old.stem.split("_")[1]) > sim.step_index:
                 old.unlink()
         kept = [int(s) for s in data.get("steps", [])
-                if s <= sim.step_index and (self.run_dir / f"step_{int(s):06d}.h5").is_file()]
+                if s <= sim.step_index and (self.run_folder / f"step_{int(s):06d}.h5").is_file()]
         self.steps, self._index = [], None
         if kept:
             self.steps = kept
@@ -328,7 +328,7 @@ class HDF5Writer(Observer):
 
     def on_step(self, sim, step: int) -> None:
         st = sim.state
-        with atomic_file(self.run_dir / f"step_{step:06d}.h5", replace=False) as raw, h5py.File(raw, "w") as f:
+        with atomic_file(self.run_folder / f"step_{step:06d}.h5", replace=False) as raw, h5py.File(raw, "w") as f:
             f.attrs["step"] = step
             f.attrs["time"] = sim.time
             f.attrs["particle_count"] = int(st.particle_count.numpy()[0])
@@ -347,7 +347,7 @@ class HDF5Writer(Observer):
         for s in dropped:
             self.steps.remove(s)
             with contextlib.suppress(FileNotFoundError):
-                (self.run_dir / f"step_{s:06d}.h5").unlink()
+                (self.run_folder / f"step_{s:06d}.h5").unlink()
         if first:  # this run now owns the index: the previous run goes
             self._drop_other_runs()
 
@@ -357,8 +357,8 @@ class HDF5Writer(Observer):
 
     def close(self) -> None:
         """Release the lock; an empty run folder (no snapshot written) is removed."""
-        if not self.steps and self.run_dir.is_dir():
-            shutil.rmtree(self.run_dir, ignore_errors=True)
+        if not self.steps and self.run_folder.is_dir():
+            shutil.rmtree(self.run_folder, ignore_errors=True)
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
@@ -373,7 +373,7 @@ class HDF5Writer(Observer):
             raise GlazeError(f"output.path: another glaze run is writing to {str(self.path)!r}") from None
         self._lock_fd = fd
 
-    def _current_run_folder(self) -> str | None:
+    def _indexed_run(self) -> str | None:
         if not self.path.is_file() or not is_glaze_index(self.path):
             return None
         with h5py.File(self.path, "r") as f:
