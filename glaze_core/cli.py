@@ -28,7 +28,7 @@ from .pipeline import plan
 from .plugins import default_registry
 
 app = typer.Typer(add_completion=False, no_args_is_help=False,
-                  help="Glaze-ice simulator: run, validate, schema, plugins (plugins add more commands).")
+                  help="Glaze-ice simulator: run, validate, scenes, schema, plugins (plugins add more commands).")
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 
@@ -53,12 +53,14 @@ def user_errors():
         raise typer.Exit(exc.exit_code) from None
 
 
-def _plan(scene: Optional[str], overrides: dict):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
     from .runner import resolve_scene_path
 
     reg = default_registry()
     path = resolve_scene_path(scene, reg)
     doc = read_document(path)
+    if skip_observers and isinstance(doc.get("observers"), list):
+        doc["observers"] = [o for o in doc["observers"] if not (isinstance(o, dict) and o.get("name") in skip_observers)]
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
@@ -69,22 +71,40 @@ def _plan(scene: Optional[str], overrides: dict):
 
 
 @app.command()
-def run(scene: Optional[str] = typer.Argument(None, help="scene file (.toml/.json) or shipped scene name; "
-                                                          "default: the built-in default scene"),
+def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (glaze scenes) or scene file "
+                                                          "(.toml/.json); default: the shipped 'default'"),
         steps: Optional[int] = typer.Option(None, help="override simulation.steps"),
         device: Optional[str] = typer.Option(None, help="override simulation.device (auto, cpu, cuda:0)"),
-        output: Optional[str] = typer.Option(None, help="override output.path"),
+        output: Optional[str] = typer.Option(None, help="override output.path (.h5); its folder holds the "
+                                                                "whole run"),
         timing: bool = typer.Option(False, "--timing", help="time every stage (device-synchronised)"),
-        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON")) -> None:
-    """Run a scene and write its output."""
+        skip: list[str] = typer.Option([], "--skip-observer",
+                                       help="leave out the scene's observers of this name (repeatable; e.g. "
+                                            "surface: no meshes, no rendered still)"),
+        as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
+        resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
+                                             help="continue the run with output index OUT (or checkpoint folder or "
+                                                  "file OUT) from its newest complete checkpoint"),
+        checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
+                                                       help="write a checkpoint every N steps (checkpoint.every)")
+        ) -> None:
+    """Run a scene and write its output (or resume it from a checkpoint)."""
+    from .runner import resume as resume_run
     from .runner import simulation_from_plan
 
+    if resume and output is None and resume.endswith(".h5") and not Path(resume).name.startswith("ckpt_"):
+        output = resume  # --resume OUT: the run's output index
     with user_errors():
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
-                          ("output", "path"): output})
-        sim = simulation_from_plan(p)
-        summary = sim.run()
+                          ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
+                  skip_observers=skip)
+        sim = resume_run(p, resume) if resume else simulation_from_plan(p)
+        try:
+            summary = sim.run()
+        except KeyboardInterrupt:
+            err.print(Text(f"interrupted at step {sim.step_index}; the snapshots written so far are kept"))
+            raise typer.Exit(130) from None
     if as_json:
         out.print_json(json.dumps(summary, default=str))
         return

@@ -11,9 +11,10 @@ is simply absent.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from .model import StageParams
+from .statedict import plain_attributes
 
 
 def stage_diagnostics(sim, slot: str) -> dict[str, float]:
@@ -36,9 +37,19 @@ class Observer:
     and :meth:`path` resolves a relative one inside the run's folder (the folder of
     ``output.path``; the working directory when the scene has no ``[output]``), so one
     folder holds everything a run writes.
+
+    Checkpoints: ``state_dict()`` returns what the observer has gathered so far (default:
+    every attribute that is plain data — numbers, strings, NumPy arrays, lists/dicts of
+    them — such as recorded rows and running sums); a resumed run calls
+    ``on_resume(sim, data)`` instead of ``on_start`` and the step-0 ``on_step``: by default
+    ``on_start`` (which rebuilds what is derived from the scene) then ``load_state_dict``.
+    An observer keeping other values (an open file, an object) overrides these.
     """
 
     name: ClassVar[str] = ""
+    #: also called after the last step when that step is not a multiple of ``every``
+    #: (writers: the final state is always saved)
+    final: ClassVar[bool] = False
     Params: ClassVar[type[StageParams]] = StageParams
     paths: ClassVar[dict[str, tuple[str, tuple[str, ...]]]] = {}
 
@@ -66,13 +77,28 @@ class Observer:
         """Called once before the first step."""
 
     def on_step(self, sim, step: int) -> None:  # noqa: B027
-        """Called after steps that are multiples of ``every`` (and after step 0 = the initial state)."""
+        """Called after steps that are multiples of ``every`` (and after step 0 = the initial state,
+        and after the last step when ``final`` is set)."""
 
     def on_end(self, sim, summary: dict) -> None:  # noqa: B027
         """Called once after the last step."""
 
     def close(self) -> None:  # noqa: B027
         """Called once when the run ends, whether it finished or failed (release files, locks)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """What the observer has gathered so far, as plain data (for a checkpoint)."""
+        return plain_attributes(self)
+
+    def load_state_dict(self, data: dict[str, Any]) -> None:
+        """Put back what :meth:`state_dict` returned."""
+        for k, v in data.items():
+            setattr(self, k, v)
+
+    def on_resume(self, sim, data: dict[str, Any]) -> None:
+        """Called instead of ``on_start`` (and the step-0 ``on_step``) when a run resumes from a checkpoint."""
+        self.on_start(sim)
+        self.load_state_dict(data)
 
     @classmethod
     def summary(cls) -> str:

@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from .config import SceneConfig, pydantic_problems, validate_strict
 from .devices import free_memory, resolve_device
-from .errors import ConfigError, PluginError
+from .errors import ConfigError, GlazeError, PluginError
 from .facts import SceneFacts
 from .output import check_output_index, check_target
 from .grid import Grid
@@ -57,6 +57,10 @@ class Plan:
         """The index file (``~`` expanded; relative: to ``base_dir``), None without ``[output]``."""
         return output_path(self.config, self.base_dir)
 
+    def checkpoint_folder(self) -> Path | None:
+        """The folder of the checkpoints, None without ``[checkpoint]``."""
+        return checkpoint_folder(self.config, self.base_dir)
+
     @property
     def run_dir(self) -> Path:
         """The folder everything of this run goes to: the output's folder, else ``base_dir``."""
@@ -69,6 +73,18 @@ def output_path(config: SceneConfig, base_dir: Path) -> Path | None:
         return None
     p = Path(config.output.path).expanduser()
     return p if p.is_absolute() else base_dir / p
+
+
+def checkpoint_folder(config: SceneConfig, base_dir: Path) -> Path | None:
+    """Where checkpoints go: ``checkpoint.path`` (``~`` expanded; relative: to ``base_dir``), else
+    beside the output index (``run.h5.ckpt``); None without ``[checkpoint]``."""
+    if config.checkpoint is None:
+        return None
+    if config.checkpoint.path:
+        p = Path(config.checkpoint.path).expanduser()
+        return p if p.is_absolute() else base_dir / p
+    index = output_path(config, base_dir)
+    return index.with_name(index.name + ".ckpt")
 
 
 def _validate_params(model, params: dict, prefix: tuple, problems: list):
@@ -85,7 +101,10 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
     reg = registry or default_registry()
     base = Path(base_dir) if base_dir else Path.cwd()
     problems: list[tuple[str, str]] = []
-    device = resolve_device(config.simulation.device)
+    try:
+        device = resolve_device(config.simulation.device)
+    except GlazeError as exc:
+        raise ConfigError(source, [("simulation.device", str(exc))]) from None
     grid = Grid(config.grid.shape, config.grid.cell_size, config.grid.origin)
     ctx = StageContext(grid=grid, device=device, dt=config.simulation.dt / config.simulation.substeps,
                        capacity=config.particles.capacity, particle_radius=config.particles.radius,
@@ -182,6 +201,8 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
                                                    f"and not the scene builder {builder.name!r} writes"))
         written.update(st.writes)
         needed.extend((*st.reads, *st.writes))
+    if "particle_x" in needed:  # every pipeline with particles carries their persistent ids
+        needed.extend(("particle_id", "particle_next_id"))
     fields = list(dict.fromkeys(n for n in needed if n in reg.fields))
     if config.output is not None:
         for j, name in enumerate(config.output.fields):
@@ -219,6 +240,9 @@ def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, s
         if (why := check_output_index(index, protect)) is not None:
             problems.append(("output.path", why))
         protect = (*protect, index)
+    folder = checkpoint_folder(config, base)
+    if folder is not None and (why := check_target(folder, "dir", (), protect)) is not None:
+        problems.append(("checkpoint.path", why))
     run_dir = index.parent if index is not None else base
     for i, ob in enumerate(observers):
         ob.run_dir = run_dir

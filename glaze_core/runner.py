@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from .config import SceneConfig, load_config, parse_document
+from .checkpoint import CheckpointWriter, locate, restore, saved_settings
+from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
 from .plugins import Registry, default_registry
@@ -48,7 +50,23 @@ def simulation_from_plan(p: Plan) -> Simulation:
         wparams = HDF5WriterParams(path=str(out), every=p.config.output.every, fields=p.config.output.fields,
                                    keep_last=p.config.output.keep_last)
         extra.append(HDF5Writer(wparams, p.config.model_dump_json(), glaze_version()))
+    ck = p.config.checkpoint
+    if ck is not None:  # last: a checkpoint holds the other observers' state after the same step
+        extra.append(CheckpointWriter(ck.every, ck.keep, p.checkpoint_folder(), p.config.model_dump_json(),
+                                      glaze_version()))
     return Simulation(p, extra_observers=extra)
+
+
+def resume(p: Plan, resume_from: str | Path) -> Simulation:
+    """A simulation of plan ``p`` restored from the newest complete checkpoint at ``resume_from``."""
+    path = locate(resume_from, p.checkpoint_folder())
+    if p.config.checkpoint is None:  # go on checkpointing as the interrupted run did (--checkpoint-every)
+        saved = saved_settings(path)
+        if saved is not None:
+            p = replace(p, config=p.config.model_copy(update={"checkpoint": CheckpointConfig(**saved)}))
+    sim = simulation_from_plan(p)
+    restore(sim, path, p.config.model_dump_json(), glaze_version())
+    return sim
 
 
 def simulate(config: SceneConfig | dict, registry: Registry | None = None, base_dir: str | Path | None = None

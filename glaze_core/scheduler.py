@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import warp as wp
 
-from .errors import GlazeError, SimulationError, StageFault
+from .errors import GlazeError, StageFault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
@@ -29,7 +29,10 @@ class Simulation:
     ``step()`` advances by ``simulation.dt`` as ``substeps`` substeps; on CUDA with
     ``cuda_graph`` on (and timing off) the substep is captured once as a CUDA graph and
     replayed. With ``timing`` on, every stage is timed between device synchronisations.
-    Observers run after step 0 (the initial state) and then every ``every`` steps.
+    Observers run after step 0 (the initial state) and then every ``every`` steps. A run
+    restored from a checkpoint (``glaze_core.checkpoint.restore``) continues after the
+    checkpoint's step, its observers resumed with ``on_resume``.
+    Observers marked ``final`` (the HDF5 writer) also after the last step.
     """
 
     def __init__(self, plan: Plan, extra_observers=()):
@@ -43,6 +46,7 @@ class Simulation:
         self.device = plan.context.device
         self.state = allocate(plan)
         self.step_index = 0
+        self.resume_states: dict[int, dict] | None = None  # set by glaze_core.checkpoint.restore
         self.health = FiniteCheck(self.state)
         self.health.raise_if_bad(f"of the initial state (scene builder {plan.builder.name!r})")
         self.rewind = Rewind(self.state)
@@ -147,11 +151,17 @@ class Simulation:
         bar = Progress(total, self.dt, enabled=progress, callback=on_progress)
         t_start = time.perf_counter()
         try:
-            for ob in self.observers:
-                self._observe(ob, "on_start")
-            for ob in self.observers:
-                self._observe(ob, "on_step", 0)
-            for k in range(1, total + 1):
+            if self.resume_states is None:
+                for ob in self.observers:
+                    self._observe(ob, "on_start")
+                for ob in self.observers:
+                    self._observe(ob, "on_step", 0)
+            else:  # resumed from a checkpoint after step self.step_index
+                for i, ob in enumerate(self.observers):
+                    self._observe(ob, "on_resume", self.resume_states.get(i, {}))
+            if self.rewind.step != self.step_index:  # resumed: trace NaN back from here, not step 0
+                self.rewind.save(self.step_index)
+            for k in range(self.step_index + 1, total + 1):
                 self.step()
                 due = [ob for ob in self.observers if self.step_index % ob.every == 0]
                 if due or k % check_every == 0 or k == total:
@@ -159,6 +169,9 @@ class Simulation:
                 for ob in due:
                     self._observe(ob, "on_step", self.step_index)
                 bar.update(k)
+            for ob in self.observers:
+                if ob.final and self.step_index % ob.every != 0:
+                    self._observe(ob, "on_step", self.step_index)  # the last state, off the observer's period
             wp.synchronize_device(self.device)
         finally:
             bar.close()

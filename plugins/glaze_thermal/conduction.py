@@ -15,9 +15,9 @@ curved held boundary second-order accurate instead of first-order (staircase).
   (θ = 1, first order, L-stable: no oscillation at very large dt·a/h²) solve
   (I − θ·dt·a·L) δ = dt·a·L T for the increment δ = T' − T with the core's one
   preconditioned CG (``glaze_core.solvers``; ``preconditioner`` Jacobi or a multigrid
-  V-cycle), matrix-free: every cell is a row of its stencil form (a held cell the
-  decoupled row δ = 0; a free cell's faces to held cells and walls are Dirichlet faces,
-  with the weights above). The loop is a ``wp.capture_while`` on a device flag that the
+  V-cycle), matrix-free (``HeatOperator``: the rows are the cells not held at assembly,
+  so held air costs nothing; a free cell's faces to held cells and walls are Dirichlet
+  faces with the weights above, read on the fly). The loop is a ``wp.capture_while`` on a device flag that the
   solver clears on convergence (‖r‖ ≤ ``tolerance``·‖b‖, or the RMS residual ≤
   ``absolute_tolerance``) or after ``max_iterations``: inside a CUDA graph it is a
   conditional node (no host read-back); run eagerly it reads the flag. CG starts from the
@@ -39,7 +39,8 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.solvers import StencilSystem, make_solver
+from glaze_core.solvers import Operator, OperatorFuncs, make_solver
+from glaze_core.solvers.stencil import neighbour_flat
 
 
 class ConductionParams(StageParams):
@@ -125,32 +126,73 @@ def neighbour_sum(T: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, held:
     return s
 
 
+@wp.struct
+class HeatOperator:
+    """The arrays I − θ·s·L reads (matrix-free). Rows: the cells held nowhere at assembly — with ``listed`` the
+    list ``cells`` (flat indices) and ``slot`` (cell → row), else every cell (row = flat index); a cell held later
+    is the decoupled row δ = 0. θ of the substep on the device, s = dt·a/h²."""
+
+    cells: wp.array(dtype=wp.int32)
+    slot: wp.array(dtype=wp.int32)
+    listed: int
+    fixed: wp.array3d(dtype=wp.uint8)
+    phi: wp.array3d(dtype=wp.float32)
+    subcell: int
+    held: int
+    theta_now: wp.array(dtype=wp.float32)
+    s: float
+
+
+@wp.func
+def heat_cell(op: HeatOperator, a: int) -> int:
+    if op.listed != 0:
+        return op.cells[a]
+    return a
+
+
+@wp.func
+def heat_face(op: HeatOperator, a: int, flat: int, f: int) -> wp.vec2:
+    """(θ·s·w, sort) of face f: linked to a free cell, Dirichlet to a held cell or wall, none otherwise."""
+    ny = op.fixed.shape[1]
+    nz = op.fixed.shape[2]
+    i = flat // (ny * nz)
+    j = (flat // nz) % ny
+    k = flat % nz
+    if op.fixed[i, j, k] != wp.uint8(0):
+        return wp.vec2(0.0, -1.0)
+    link = face_link(op.fixed, op.phi, op.subcell, op.held, i, j, k, f)
+    return wp.vec2(op.theta_now[0] * op.s * link[0], link[1])
+
+
+@wp.func
+def heat_across(op: HeatOperator, flat: int, f: int) -> int:
+    n = neighbour_flat(flat, f, op.fixed.shape[1], op.fixed.shape[2])
+    if op.listed != 0:
+        return op.slot[n]
+    return n
+
+
+HEAT = OperatorFuncs(HeatOperator, heat_cell, heat_face, heat_across)
+
+
 @wp.kernel
-def assemble_rows(T: wp.array3d(dtype=wp.float32), fixed: wp.array3d(dtype=wp.uint8),
-                  phi: wp.array3d(dtype=wp.float32), subcell: int, s: float, theta_now: wp.array(dtype=wp.float32),
-                  held: int, T_wall: float, warm: int, g: wp.array2d(dtype=wp.float32),
-                  delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32)):
-    """Rows of (I − θ·s·L) δ = s·L T in the stencil form (every cell listed; a held cell is the row δ = 0)."""
-    i, j, k = wp.tid()
-    a = (i * T.shape[1] + j) * T.shape[2] + k
-    if fixed[i, j, k] != wp.uint8(0):
-        for f in range(6):
-            g[a, f] = 0.0
-        b[a] = 0.0
-        delta[a] = 0.0
-        return
-    ts = theta_now[0] * s
-    for f in range(6):
-        link = face_link(fixed, phi, subcell, held, i, j, k, f)
-        gf = float(0.0)
-        if link[1] > 0.0:
-            gf = ts * link[0]
-        elif link[1] == 0.0:
-            gf = -ts * link[0]
-        g[a, f] = gf
-    b[a] = s * neighbour_sum(T, i, j, k, held, T_wall, fixed, phi, subcell)
-    if warm == 0:
-        delta[a] = 0.0
+def assemble_rhs(op: HeatOperator, count: wp.array(dtype=wp.int32), T: wp.array3d(dtype=wp.float32), T_wall: float,
+                 warm: int, delta: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), stride: int):
+    """b = s·L T and the start δ of each row (0 in held cells, and everywhere without ``warm``)."""
+    ny = T.shape[1]
+    nz = T.shape[2]
+    for a in range(wp.tid(), count[0], stride):
+        flat = heat_cell(op, a)
+        i = flat // (ny * nz)
+        j = (flat // nz) % ny
+        k = flat % nz
+        if op.fixed[i, j, k] != wp.uint8(0):
+            b[a] = 0.0
+            delta[a] = 0.0
+        else:
+            b[a] = op.s * neighbour_sum(T, i, j, k, op.held, T_wall, op.fixed, op.phi, op.subcell)
+            if warm == 0:
+                delta[a] = 0.0
 
 
 @wp.kernel
@@ -165,9 +207,14 @@ def select_theta(substep: wp.array(dtype=wp.int32), startup_steps: int, theta_st
 
 
 @wp.kernel
-def add_increment(T: wp.array(dtype=wp.float32), delta: wp.array(dtype=wp.float32)):
-    a = wp.tid()
-    T[a] = T[a] + delta[a]
+def add_increment(op: HeatOperator, count: wp.array(dtype=wp.int32), T: wp.array(dtype=wp.float32),
+                  delta: wp.array(dtype=wp.float32), dense: wp.array(dtype=wp.float32), stride: int):
+    """T += δ on the rows (T flattened); with listed rows also copy δ onto the grid (``dense``, flattened)."""
+    for a in range(wp.tid(), count[0], stride):
+        c = heat_cell(op, a)
+        T[c] = T[c] + delta[a]
+        if op.listed != 0:
+            dense[c] = delta[a]
 
 
 @wp.kernel
@@ -235,28 +282,47 @@ class _ThetaConduction(_Conduction):
         super().setup(state)
         dev, g, prm = self.ctx.device, self.ctx.grid, self.params
         n = g.cell_count
-        every = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)  # every cell is a row
-        self.system = StencilSystem.allocate(every, wp.array([n], dtype=wp.int32, device=dev), every, n, g.shape, dev)
+        self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
+        self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
+        self.op = HeatOperator()
+        self.op.fixed, self.op.phi, self.op.subcell, self.op.held = (state.cell_T_fixed, self.phi(state),
+                                                                     self.subcell, self.held)
+        self.op.theta_now, self.op.s = self.theta_now, self.s
+        free = np.flatnonzero(state.cell_T_fixed.numpy().ravel() == 0).astype(np.int32)
+        self.op.listed = 1 if len(free) < n else 0  # held cells present: solve on the free ones only
+        if self.op.listed:
+            slot = np.zeros(n, dtype=np.int32)
+            slot[free] = np.arange(len(free), dtype=np.int32)
+            self.op.cells = wp.array(np.pad(free, (0, 1 if len(free) == 0 else 0)), dtype=wp.int32, device=dev)
+            self.op.slot = wp.array(slot, dtype=wp.int32, device=dev)
+        else:
+            self.op.cells = self.op.slot = wp.zeros(1, dtype=wp.int32, device=dev)
+        rows = len(free)
+        self.system = Operator(HEAT, self.op, wp.array([rows], dtype=wp.int32, device=dev), rows, g.shape, dev)
         self.system.mass.fill_(1.0)
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
                                   refinements=prm.refinements)
-        self.substep = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.theta_now = wp.zeros(1, dtype=wp.float32, device=dev)
-        self.s = self.ctx.dt * self.diffusivity / g.cell_size**2
-        self._delta = self.solver.x.reshape(g.shape)  # a view of the increment, for the energy ledger
+        # ΔT [K] on the grid for the energy ledger: a 3-D view of the solution when every cell is a row, else its
+        # own array (0 in held cells) that add_increment fills; no free cell at all: no held link, no ledger term
+        self.increment = None
+        if not self.op.listed:
+            self.increment = self.solver.x.reshape(g.shape)
+        elif rows:
+            self.increment = wp.zeros(g.shape, dtype=wp.float32, device=dev)
+        self._dense = self.increment.flatten() if self.op.listed and rows else self.solver.x
 
     def step(self, state) -> None:
         dev, sol = self.ctx.device, self.solver
         wp.launch(select_theta, dim=1, inputs=[self.substep, self.startup_steps, 1.0, self.theta, self.theta_now],
                   device=dev)
-        wp.launch(assemble_rows, dim=self.ctx.grid.shape,
-                  inputs=[state.cell_T, state.cell_T_fixed, self.phi(state), self.subcell, self.s, self.theta_now,
-                          self.held, self.params.wall_temperature, 1 if self.params.warm_start else 0,
-                          self.system.g, sol.x, sol.b], device=dev)
+        self.system.launch(assemble_rhs, state.cell_T, self.params.wall_temperature,
+                           1 if self.params.warm_start else 0, sol.x, sol.b)
         sol.solve()
-        wp.launch(add_increment, dim=self.ctx.grid.cell_count, inputs=[state.cell_T.flatten(), sol.x], device=dev)
-        self.record_reservoir_heat(state, self._delta, self.theta_now)
+        self.system.launch(add_increment, state.cell_T.flatten(), sol.x, self._dense)
+        if self.increment is not None:
+            self.record_reservoir_heat(state, self.increment, self.theta_now)
 
     def diagnostics(self, state) -> dict[str, float]:
         st = self.solver.stats()
