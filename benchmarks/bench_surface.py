@@ -50,7 +50,7 @@ def main() -> None:
     for _ in range(a.repeats):
         wp.synchronize_device(a.device)
         t0 = time.perf_counter()
-        field, lower, dx, _ = rec.field(P, V)
+        field, lower, dx = rec.field(P, V)
         wp.synchronize_device(a.device)
         split.append(time.perf_counter() - t0)
         t0 = time.perf_counter()

@@ -79,3 +79,26 @@ def test_phases_of_a_frame(device):
 def test_empty_phase_gives_an_empty_surface():
     s = Reconstructor(0.004, 0.001).surface(np.zeros((0, 3)), np.zeros(0))
     assert len(s.faces) == 0 and s.volume == 0.0
+
+
+def test_porous_layer_sits_on_its_base(device):
+    """A random ice cloud above a solid slab: the ice mesh holds m/ρ and rests on the slab (no gap)."""
+    rng = np.random.default_rng(3)
+    g = np.arange(0.0, 0.04, 0.002)
+    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.008, 0.002), g[:5], indexing="ij"), -1).reshape(-1, 3)
+    n = 1500
+    cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.008, 0.02, n), rng.uniform(0, 0.008, n)])
+    mats = Materials()
+    mass = np.full(n, mats.ice.density * 0.038 * 0.004 * 0.008 / n)  # 4 mm of ice spread over 12 mm
+    x = np.concatenate([slab, cloud])
+    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
+    m = np.concatenate([np.full(len(slab), 1e-6), mass])
+    out = mesh_frame(Frame(0, 0.0, x, phase, m), SurfaceParams(phases=["ice", "solid"]), 0.001, mats, device)
+    ice, solid = out["ice"], out["solid"]
+    check_closed(ice)
+    check_closed(solid)
+    assert ice.volume == pytest.approx(mass.sum() / mats.ice.density, rel=0.05)
+    top = solid.vertices[:, 1].max()
+    low = ice.vertices[ice.vertices[:, 1] < top + 0.001]  # its inner face is the slab's top (within a voxel)
+    assert np.ptp(low[:, 0]) > 0.03  # ... along most of the slab: the ice rests on it
+    assert ice.vertices[:, 1].max() < 0.02 + 0.006  # thinner than the cloud plus a kernel

@@ -3,7 +3,8 @@
 Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED and WATER),
 ``solid`` (SOLID, the branch). Each surface encloses its particles' volume: m/ρ per ice
 or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
-over ρ_ice), d³ per solid sample (:func:`solid_volumes`).
+over ρ_ice), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
+the branch (``Reconstructor.surface_on``): its inner face is the branch's surface.
 
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
@@ -80,7 +81,7 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
     rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
                         max_nodes=params.max_nodes)
     rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
-    out = {}
+    parts = {}
     for name in params.phases:
         sel = np.isin(frame.phase, PHASE_GROUPS[name])
         if name == "solid":
@@ -89,9 +90,15 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
             vol = frame.mass[sel].astype(np.float64) / rho[name]
         else:  # no masses stored: a particle stands for a sphere of the particle radius
             vol = np.full(int(sel.sum()), 4.0 / 3.0 * np.pi * particle_radius**3)
-        out[name] = rec.surface(frame.x[sel], vol)
-    frame.surfaces = out
-    return out
+        parts[name] = (frame.x[sel], vol)
+    out = {}
+    if "ice" in parts and "solid" in parts:  # the ice grows on the branch (reconstruct.Reconstructor.surface_on)
+        out["ice"], out["solid"] = rec.surface_on(*parts["ice"], *parts["solid"])
+    for name, (x, vol) in parts.items():
+        if name not in out:
+            out[name] = rec.surface(x, vol)
+    frame.surfaces = {name: out[name] for name in params.phases}
+    return frame.surfaces
 
 
 def run_paths(run: str | Path) -> tuple[Path, Path]:

@@ -29,7 +29,12 @@ conservation): the surface is drawn around the densest part of the cloud, which 
 much volume as the mass of ice (or water) it represents. The level comes from a
 histogram of φ on the device (the volume of the nodes above c), then is corrected with the
 mesh's own enclosed volume (``refine`` marching-cubes passes at most: the node count's bias
-removed, then regula falsi once the target is bracketed; the closest mesh is kept). The branch's particles are samples of a
+removed, then regula falsi once the target is bracketed; the closest mesh is kept).
+Alone, the densest part of a porous cloud can lie anywhere in it, and such a surface would
+float above the branch in pieces. Ice grown on a branch is therefore meshed as a layer on
+its base (``surface_on``): the part of the level set of φ_ice + φ_branch that lies outside
+the branch, the level again solved for the ice volume. The branch's field reaches a kernel
+width past its surface, so the ice that lies on it joins it; the volume stays the ice's. The branch's particles are samples of a
 solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
 median nearest-neighbour distance), so the branch's surface encloses the volume its
 samples fill (``meshing.solid_volumes``).
@@ -141,13 +146,30 @@ def field_max(field: wp.array3d(dtype=float), out: wp.array(dtype=float)):
 
 
 @wp.kernel
-def histogram(field: wp.array3d(dtype=float), fmax: wp.array(dtype=float), hist: wp.array(dtype=wp.int32)):
+def histogram(field: wp.array3d(dtype=float), fmax: wp.array(dtype=float), mask: wp.array3d(dtype=float),
+              mask_level: float, masked: int, hist: wp.array(dtype=wp.int32)):
     i, j, k = wp.tid()
     v = field[i, j, k]
+    if masked != 0 and mask[i, j, k] >= mask_level:
+        return
     if v > 0.0 and fmax[0] > 0.0:
         nb = hist.shape[0]
         b = wp.min(int(v / fmax[0] * float(nb)), nb - 1)
         wp.atomic_add(hist, b, 1)
+
+
+@wp.kernel
+def add_fields(a: wp.array3d(dtype=float), b: wp.array3d(dtype=float)):
+    i, j, k = wp.tid()
+    a[i, j, k] = a[i, j, k] + b[i, j, k]
+
+
+@wp.kernel
+def outside_base(total: wp.array3d(dtype=float), base: wp.array3d(dtype=float), level: float, base_level: float,
+                 psi: wp.array3d(dtype=float)):
+    """ψ = min(φ_total − c, c_b − φ_base): ≥ 0 in the layer's union with the base, outside the base."""
+    i, j, k = wp.tid()
+    psi[i, j, k] = wp.min(total[i, j, k] - level, base_level - base[i, j, k])
 
 
 @wp.kernel
@@ -184,11 +206,7 @@ def empty_surface(target_volume: float = 0.0, voxel: float = 0.0) -> Surface:
 
 
 class Reconstructor:
-    #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
-    #: level (its enclosed volume comes out negative): faces are reversed to face outwards
-    _winding = -1.0
-
-    """Anisotropic-kernel surface of one particle set (module docs).
+    """Anisotropic-kernel surfaces of particle sets (module docs).
 
     ``radius`` h [m]: the neighbourhood and kernel support (twice the particle spacing
     is Yu & Turk's choice); ``voxel`` [m]: the grid spacing; ``max_nodes``: the most grid
@@ -196,6 +214,10 @@ class Reconstructor:
     corrections of the level at most, stopping once the enclosed volume is within
     ``tolerance`` (relative) of the particles'.
     """
+
+    #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
+    #: level (its enclosed volume comes out negative): faces are reversed to face outwards
+    _winding = -1.0
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
                  k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3):
@@ -219,37 +241,49 @@ class Reconstructor:
                   device=dev)
         return centre, G, reach, nb
 
-    def field(self, points: np.ndarray, volumes: np.ndarray):
-        """φ on a padded node grid around the points: ``(field, lower [m], voxel [m], kernels)``."""
-        dev = self.device
-        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
-        vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=dev)
-        centre, G, reach, nb = self.kernels(x)
+    def grid(self, *point_sets: np.ndarray):
+        """``(lower [m], voxel [m], shape)`` of a node grid padded past every kernel around the points."""
+        pts = np.concatenate([p for p in point_sets if len(p)])
         pad = self.h * self.k_r ** (2.0 / 3.0)  # the longest semi-axis a stretched kernel can have
-        lo = points.min(axis=0) - pad
-        hi = points.max(axis=0) + pad
+        lo = pts.min(axis=0) - pad
+        hi = pts.max(axis=0) + pad
         dx = max(self.voxel, float((hi - lo).max()) / (self.max_nodes - 3))
-        lower = lo - dx
         shape = tuple(int(v) for v in np.ceil((hi - lo) / dx).astype(int) + 3)
-        field = wp.zeros(shape, dtype=float, device=dev)
-        wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field], device=dev)
-        return field, lower, dx, (x, centre, nb)
+        return lo - dx, dx, shape
+
+    def splat_field(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape) -> wp.array:
+        """φ of the points on the node grid ``(lower, dx, shape)`` (zero without points)."""
+        field = wp.zeros(shape, dtype=float, device=self.device)
+        if len(points):
+            x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
+            vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
+            centre, G, reach, _ = self.kernels(x)
+            wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
+                      device=self.device)
+        return field
+
+    def field(self, points: np.ndarray, volumes: np.ndarray):
+        """φ on a padded node grid around the points: ``(field, lower [m], voxel [m])``."""
+        lower, dx, shape = self.grid(points)
+        return self.splat_field(points, volumes, lower, dx, shape), lower, dx
 
     def _mesh(self, field, lower, dx, level):
         hi = lower + dx * (np.asarray(field.shape) - 1)
-        verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower),
-                                                                  upper=wp.vec3(*hi))
+        verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower), upper=wp.vec3(*hi))
         vol = wp.zeros(1, dtype=wp.float64, device=self.device)
         if tris.shape[0]:
             wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
                       inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
         return verts, tris, float(vol.numpy()[0]) * self._winding
 
-    def _histogram(self, field):
+    def _histogram(self, field, mask=None, mask_level: float = 0.0):
+        """``(max, counts)`` of φ over the nodes (those where ``mask`` < ``mask_level`` when given)."""
         fmax = wp.zeros(1, dtype=float, device=self.device)
         wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
         hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
-        wp.launch(histogram, dim=field.shape, inputs=[field, fmax, hist], device=self.device)
+        wp.launch(histogram, dim=field.shape, inputs=[field, fmax, mask if mask is not None else field,
+                                                      float(mask_level), int(mask is not None), hist],
+                  device=self.device)
         return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
 
     @staticmethod
@@ -263,17 +297,11 @@ class Reconstructor:
         frac = 0.0 if inside <= 0 else (above[b - 1] - volume) / inside
         return max(width * (b - 1 + min(max(frac, 0.0), 1.0)), 1e-6 * fmax)
 
-    def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
-        """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
-        target = float(volumes.sum())
-        if len(points) == 0:
-            return empty_surface(target, self.voxel)
-        field, lower, dx, _ = self.field(points, volumes)
-        fmax, hist = self._histogram(field)
+    def _solve(self, target: float, fmax: float, hist, dx: float, mesh_at) -> tuple:
+        """The level whose mesh (``mesh_at(level) -> (verts, tris, volume)``) encloses ``target`` [m³]:
+        from the histogram, then the node count's bias removed and regula falsi once bracketed."""
         c = self._level_for(target, fmax, hist, dx)
-        best = (c, *self._mesh(field, lower, dx, c))
+        best = (c, *mesh_at(c))
         want, vol = target, best[3]
         below, above = (None, None)  # (level, volume) with the volume above / below the target
         for _ in range(self.refine):
@@ -288,13 +316,63 @@ class Reconstructor:
             else:  # the node count's bias, seen on the mesh, corrected
                 want = max(want + (target - vol), 1e-3 * target)
                 c = self._level_for(want, fmax, hist, dx)
-            trial = (c, *self._mesh(field, lower, dx, c))
+            trial = (c, *mesh_at(c))
             vol = trial[3]
             if abs(vol - target) < abs(best[3] - target):
                 best = trial
+        return best
+
+    def _finish(self, best, target, particles, dx) -> Surface:
         c, verts, tris, vol = best
         faces = tris.numpy().reshape(-1, 3)
         if self._winding < 0:
             faces = faces[:, ::-1].copy()
         return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
-                       len(points), dx)
+                       particles, dx)
+
+    def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
+        """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
+        target = float(volumes.sum())
+        if len(points) == 0:
+            return empty_surface(target, self.voxel)
+        field, lower, dx = self.field(points, volumes)
+        fmax, hist = self._histogram(field)
+        best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
+        return self._finish(best, target, len(points), dx)
+
+    def surface_on(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray,
+                   base_volumes: np.ndarray) -> tuple[Surface, Surface]:
+        """Surfaces of a layer grown on a base (ice on the branch): ``(layer, base)``.
+
+        The base is meshed alone, at the level c_b that encloses Σ ``base_volumes``. The
+        layer is the part of {φ_layer + φ_base ≥ c} outside the base {φ_base ≥ c_b}, c solved
+        so that it encloses Σ ``volumes``: the field ψ = min(φ_layer + φ_base − c, c_b − φ_base)
+        at level 0 (module docs, porosity). Its inner face is the base's surface, so the layer
+        sits on the base instead of floating where the porous cloud happens to be densest.
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
+        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
+        base_volumes = np.asarray(base_volumes, dtype=np.float64).reshape(-1)
+        if len(points) == 0 or len(base) == 0:
+            return self.surface(points, volumes), self.surface(base, base_volumes)
+        lower, dx, shape = self.grid(points, base)
+        phi_b = self.splat_field(base, base_volumes, lower, dx, shape)
+        fmax, hist = self._histogram(phi_b)
+        target_b = float(base_volumes.sum())
+        best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
+        c_b = best_b[0]
+        total = self.splat_field(points, volumes, lower, dx, shape)
+        wp.launch(add_fields, dim=shape, inputs=[total, phi_b], device=self.device)  # φ_layer + φ_base
+        fmax, hist = self._histogram(total, phi_b, c_b)
+        psi = wp.empty(shape, dtype=float, device=self.device)
+
+        def mesh_at(c):
+            wp.launch(outside_base, dim=shape, inputs=[total, phi_b, float(c), float(c_b), psi], device=self.device)
+            return self._mesh(psi, lower, dx, 0.0)
+
+        target = float(volumes.sum())
+        best = self._solve(target, fmax, hist, dx, mesh_at)
+        return self._finish(best, target, len(points), dx), self._finish(best_b, target_b, len(base), dx)
