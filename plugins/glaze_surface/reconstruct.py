@@ -22,7 +22,7 @@ and CUDA:
    zero on its border and every surface is closed.
 
 **Porosity.** Rain particles freeze where they stop, with gaps between them: on the
-default branch the ice cloud stands about three times thicker than the solid ice its mass
+default branch the ice cloud stands four to five times thicker than the solid ice its mass
 makes. A fixed iso-level would show that porous cloud. The reconstruction instead solves
 the iso-level c so that the enclosed volume equals the material volume Σ m_j/ρ_j (mass
 conservation): the surface is drawn around the densest part of the cloud, which holds as
