@@ -102,3 +102,5 @@ def test_porous_layer_sits_on_its_base(device):
     low = ice.vertices[ice.vertices[:, 1] < top + 0.001]  # its inner face is the slab's top (within a voxel)
     assert np.ptp(low[:, 0]) > 0.03  # ... along most of the slab: the ice rests on it
     assert ice.vertices[:, 1].max() < 0.02 + 0.006  # thinner than the cloud plus a kernel
+    inner = ice.vertices[ice.faces[ice.on_base]].reshape(-1, 3)  # the faces a renderer leaves to the bark
+    assert len(inner) and np.all(np.abs(inner[:, 1] - top) < 0.001)

@@ -9,8 +9,8 @@ the branch (``Reconstructor.surface_on``): its inner face is the branch's surfac
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
 ``voxel`` [m]; one group per snapshot ``step_NNNNNN`` (attributes ``step``, ``time`` [s]) holding
-one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32,
-and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
+one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32
+(the ice also ``on_base`` (F,) uint8: its faces on the branch), and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
 """
 
 from __future__ import annotations
@@ -168,6 +168,8 @@ def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, parti
                 h.create_dataset("vertices", data=s.vertices.astype(np.float32), compression="gzip",
                                  compression_opts=1)
                 h.create_dataset("faces", data=s.faces.astype(np.int32), compression="gzip", compression_opts=1)
+                if s.on_base is not None:
+                    h.create_dataset("on_base", data=s.on_base.astype(np.uint8), compression="gzip")
                 for k in ("level", "volume", "target_volume", "particles", "voxel"):
                     h.attrs[k] = getattr(s, k)
     os.replace(tmp, path)
@@ -186,7 +188,8 @@ def read_surfaces(path: Path, frames: list[Frame]) -> bool:
             fr.surfaces = {name: Surface(g[name]["vertices"][()], g[name]["faces"][()],
                                          *(type_(g[name].attrs[k]) for k, type_ in
                                            (("level", float), ("volume", float), ("target_volume", float),
-                                            ("particles", int), ("voxel", float))))
+                                            ("particles", int), ("voxel", float))),
+                                         g[name]["on_base"][()].astype(bool) if "on_base" in g[name] else None)
                            for name in g}
     return True
 

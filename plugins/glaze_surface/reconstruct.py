@@ -172,6 +172,39 @@ def outside_base(total: wp.array3d(dtype=float), base: wp.array3d(dtype=float), 
     psi[i, j, k] = wp.min(total[i, j, k] - level, base_level - base[i, j, k])
 
 
+@wp.func
+def trilinear(f: wp.array3d(dtype=float), x: wp.vec3, lower: wp.vec3, dx: float) -> float:
+    u = (x - lower) / dx
+    i0 = wp.clamp(int(wp.floor(u[0])), 0, f.shape[0] - 2)
+    j0 = wp.clamp(int(wp.floor(u[1])), 0, f.shape[1] - 2)
+    k0 = wp.clamp(int(wp.floor(u[2])), 0, f.shape[2] - 2)
+    fx = u[0] - float(i0)
+    fy = u[1] - float(j0)
+    fz = u[2] - float(k0)
+    v = float(0.0)
+    for c in range(8):
+        di = c % 2
+        dj = (c / 2) % 2
+        dk = c / 4
+        w = wp.where(di == 1, fx, 1.0 - fx) * wp.where(dj == 1, fy, 1.0 - fy) * wp.where(dk == 1, fz, 1.0 - fz)
+        v += w * f[i0 + di, j0 + dj, k0 + dk]
+    return v
+
+
+@wp.kernel
+def faces_on_base(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), total: wp.array3d(dtype=float),
+                  base: wp.array3d(dtype=float), level: float, base_level: float, lower: wp.vec3, dx: float,
+                  out: wp.array(dtype=wp.int32)):
+    """1 for a triangle all of whose vertices lie where ψ's base term is the smaller (the inner face)."""
+    t = wp.tid()
+    n = int(0)
+    for k in range(3):
+        x = verts[tris[3 * t + k]]
+        if base_level - trilinear(base, x, lower, dx) < trilinear(total, x, lower, dx) - level:
+            n += 1
+    out[t] = wp.where(n == 3, 1, 0)
+
+
 @wp.kernel
 def enclosed_volume(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), origin: wp.vec3,
                     out: wp.array(dtype=wp.float64)):
@@ -189,7 +222,10 @@ class Surface:
 
     ``vertices`` (V, 3) float32 [m], ``faces`` (F, 3) int32 (counter-clockwise seen from
     outside: the enclosed volume is positive), ``level`` the iso-value of φ [1],
-    ``volume`` the enclosed volume [m³], ``target_volume`` Σ m/ρ of the particles [m³].
+    ``volume`` the enclosed volume [m³], ``target_volume`` Σ m/ρ of the particles [m³];
+    ``on_base`` (F,) bool for a layer meshed by ``surface_on``: the faces of its inner face,
+    which coincide with the base's surface (a renderer leaves them out: there the ice meets
+    the bark, not air).
     """
 
     vertices: np.ndarray
@@ -199,6 +235,7 @@ class Surface:
     target_volume: float
     particles: int
     voxel: float
+    on_base: np.ndarray | None = None
 
 
 def empty_surface(target_volume: float = 0.0, voxel: float = 0.0) -> Surface:
@@ -375,4 +412,12 @@ class Reconstructor:
 
         target = float(volumes.sum())
         best = self._solve(target, fmax, hist, dx, mesh_at)
-        return self._finish(best, target, len(points), dx), self._finish(best_b, target_b, len(base), dx)
+        layer = self._finish(best, target, len(points), dx)
+        c, verts, tris = best[:3]
+        flag = wp.zeros(max(tris.shape[0] // 3, 1), dtype=wp.int32, device=self.device)
+        if tris.shape[0]:
+            wp.launch(faces_on_base, dim=tris.shape[0] // 3,
+                      inputs=[verts, tris, total, phi_b, float(c), float(c_b), wp.vec3(*lower), dx, flag],
+                      device=self.device)
+        layer.on_base = flag.numpy()[: len(layer.faces)].astype(bool)
+        return layer, self._finish(best_b, target_b, len(base), dx)

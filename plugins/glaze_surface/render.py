@@ -4,7 +4,9 @@ Scene (one per frame): the phase surfaces of ``meshing`` as triangle meshes — 
 dielectric of refractive index n = 1.31, liquid water n = 1.33 (both against air,
 n = 1.000277; ice and water indices at visible wavelengths: Warren & Brandt 2008,
 J. Geophys. Res. 113, D14220; Hale & Querry 1973, Appl. Opt. 12, 555), the branch a
-Lambertian (fully rough) diffuse surface of bark colour —, lit by a uniform sky and a
+Lambertian (fully rough) diffuse surface of bark colour; the ice's faces on the branch
+are left out, so that light in the ice meets the bark there, not a second surface in the
+same place —, lit by a uniform sky and a
 sun (a directional emitter from above and in front), before a grey checkered backdrop so
 that refraction through the clear ice shows. The path tracer follows up to ``max_depth``
 bounces (dielectrics need many).
@@ -139,7 +141,11 @@ def scene_dict(surfaces: dict[str, Surface], camera: Camera, width: int, height:
     for name, s in surfaces.items():
         if len(s.faces) == 0:
             continue
-        path = write_ply_mesh(folder / f"{name}.ply", s.vertices, s.faces)
+        verts, faces = s.vertices, s.faces
+        if s.on_base is not None:  # where ice meets bark, the bark shows: the ice's inner face goes
+            used, faces = np.unique(faces[~s.on_base], return_inverse=True)
+            verts, faces = verts[used], faces.reshape(-1, 3)
+        path = write_ply_mesh(folder / f"{name}.ply", verts, faces)
         if name == "solid":
             bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": BARK}}
         else:
