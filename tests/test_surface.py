@@ -87,7 +87,7 @@ def test_porous_layer_sits_on_its_base(device):
     g = np.arange(0.0, 0.04, 0.002)
     slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.008, 0.002), g[:5], indexing="ij"), -1).reshape(-1, 3)
     n = 1500
-    cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.008, 0.02, n), rng.uniform(0, 0.008, n)])
+    cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
     mats = Materials()
     mass = np.full(n, mats.ice.density * 0.038 * 0.004 * 0.008 / n)  # 4 mm of ice spread over 12 mm
     x = np.concatenate([slab, cloud])
