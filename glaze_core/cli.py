@@ -28,7 +28,7 @@ from .pipeline import plan
 from .plugins import default_registry
 
 app = typer.Typer(add_completion=False, no_args_is_help=False,
-                  help="Glaze-ice simulator: run, validate, schema, plugins (plugins add more commands).")
+                  help="Glaze-ice simulator: run, validate, scenes, schema, plugins (plugins add more commands).")
 err = Console(stderr=True, highlight=False)
 out = Console(highlight=False, width=None if sys.stdout.isatty() else 160)  # pipes get full-width tables
 

@@ -64,8 +64,9 @@ from .timelapse import storm_time_lapse
 PRESETS = {
     # the paper's Table 2 as printed (L_e = 2.498 J/kg, h_v = 0.05 m/s, H_f = 333.4 "J/m³" read as J/m²)
     "paper": {"h_a": 5.69, "h_v": 0.05, "L_e": 2.498, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": 333.4},
-    # corrected units (DESIGN.md §2.2): L_e = 2.498e6 J/kg, Chilton–Colburn h_v ≈ 4.9e-3 m/s, and H_f
-    # the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
+    # corrected units: L_e = 2.498e6 J/kg (latent heat of vaporisation at 0 °C; the table's 2.498 is a typo),
+    # h_v = h_a/(ρ_a·c_a·Le^(2/3)) ≈ 4.9e-3 m/s (Chilton & Colburn 1934, Ind. Eng. Chem. 26, 1183, Le ≈ 0.86 for
+    # water vapour in air), and H_f the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
     "physical": {"h_a": 5.69, "h_v": 4.9e-3, "L_e": 2.498e6, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": None},
 }
 
@@ -321,11 +322,14 @@ class FreezeStage(Stage):
         ph = state.live_particles("particle_phase")
         m = state.live_particles("particle_mass").astype(np.float64)
         cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
+        sensible, latent = self.particle_enthalpy(state)
+        cells = self.cell_enthalpy(state)
         return {
             "latent_released_J": float(L[0]),
             "latent_absorbed_J": float(L[1]),
             "heat_to_free_cells_J": float(L[2]),
             "heat_to_held_cells_J": float(L[3]),
+            "surface_out_J": float(L[8]),
             "freeze_events": float(L[4]),
             "melt_events": float(L[5]),
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
@@ -336,7 +340,11 @@ class FreezeStage(Stage):
             "time_lapse": self.time_lapse,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
-            "enthalpy_J": self.enthalpy(state),
+            "sensible_particles_J": sensible,
+            "latent_J": latent,
+            "sensible_cells_J": cells,
+            "enthalpy_J": sensible + latent + cells,
+            "L_f_J_per_kg": self.L_f,
         }
 
 

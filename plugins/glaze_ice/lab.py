@@ -46,7 +46,8 @@ def paper_branch_scene(n: int, particles: int, device: str):
         "particles": {"capacity": int(1.5 * particles) + 2048, "radius": PAPER_RADIUS},
         "scene": {"builder": "branch", "params": {
             "T_air": 268.15, "T_solid": 268.15, "rain_rate": 1.0e-4, "hold_air": False, "radius": R,
-            "time_lapse": PAPER_TIME_LAPSE, "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
+            "time_lapse": PAPER_TIME_LAPSE,
+            "polylines": [[[cx, cy, 0.0], [cx, cy, L]]]}},
         "pipeline": [
             {"slot": "emit", "impl": "marshall_palmer",
              "params": {"emitter_min": [0.0, top - h, 0.0], "emitter_max": [L, top, L], "on_overflow": "drop"}},

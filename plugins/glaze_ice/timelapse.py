@@ -38,7 +38,7 @@ from .rain import jones_flux
 
 def storm_time_lapse(ctx) -> float:
     """The scene's time-lapse factor k ≥ 1 [1] (1 when the scene publishes none)."""
-    k = float((ctx.scene.time_lapse or 1.0))
+    k = float(ctx.scene.time_lapse or 1.0)
     if not k >= 1.0:
         raise ValueError(f"scene time_lapse = {k}: the compression factor must be ≥ 1")
     return k

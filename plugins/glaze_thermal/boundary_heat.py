@@ -6,8 +6,8 @@ a free cell i receives through its held links is
 
     Q_i = C_cell · s · Σ_links w · (T_held − [θ·T_i' + (1 − θ)·T_i]),   s = a·dt/h²,
 
-with the link weights of the solver (1 to a held cell, 1/θ_φ to a held cell with the
-sub-cell boundary, 2 to a held wall half a cell away) and T_i = T_i' − δ_i the value
+with the solver's own link weights (``face_link``: 1 to a held cell, 1/θ_φ to a held cell
+with the sub-cell boundary, 2 to a held wall half a cell away) and T_i = T_i' − δ_i the value
 before the substep. It is evaluated from the discrete link fluxes, not from the change of
 the free cells, so that the energy ledger's residual also sees the solver's own error
 (the CG tolerance). Explicit Euler's fluxes are those at the current T, evaluated before each substep (θ = 1 there).
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .conduction import THETA_MIN
+from .conduction import face_link
 
 
 @wp.kernel
@@ -28,46 +28,18 @@ def held_link_heat(T: wp.array3d(dtype=wp.float32), delta: wp.array3d(dtype=wp.f
     i, j, k = wp.tid()
     if fixed[i, j, k] != wp.uint8(0):
         return
-    nx = T.shape[0]
-    ny = T.shape[1]
-    nz = T.shape[2]
     theta = theta_now[0]
     Ti = T[i, j, k] - (1.0 - theta) * delta[i, j, k]  # θ-weighted value over the substep
     q = float(0.0)
-    for axis in range(3):
-        n = nx
-        if axis == 1:
-            n = ny
-        if axis == 2:
-            n = nz
-        for side in range(2):
-            step = 2 * side - 1
-            ii = i
-            jj = j
-            kk = k
-            if axis == 0:
-                ii = i + step
-            if axis == 1:
-                jj = j + step
-            if axis == 2:
-                kk = k + step
-            qq = ii
-            if axis == 1:
-                qq = jj
-            if axis == 2:
-                qq = kk
-            if qq >= 0 and qq < n:
-                if fixed[ii, jj, kk] != wp.uint8(0):
-                    wgt = float(1.0)
-                    if subcell != 0:
-                        pi = phi[i, j, k]
-                        pj = phi[ii, jj, kk]
-                        th = float(1.0)
-                        if pi < 0.0 and pj > 0.0:
-                            th = wp.clamp(pi / (pi - pj), THETA_MIN, 1.0)
-                        wgt = 1.0 / th
-                    q += wgt * (T[ii, jj, kk] - Ti)
-            elif held != 0 and n > 1:
-                q += 2.0 * (T_wall - Ti)
+    for f in range(6):
+        link = face_link(fixed, phi, subcell, held, i, j, k, f)
+        if link[1] == 0.0:  # a held value across: a held cell, or a held wall
+            axis = f // 2
+            c = wp.vec3i(i, j, k)
+            c[axis] = c[axis] + 2 * (f % 2) - 1
+            Tj = T_wall
+            if c[axis] >= 0 and c[axis] < fixed.shape[axis]:
+                Tj = T[c[0], c[1], c[2]]
+            q += link[0] * (Tj - Ti)
     if q != 0.0:
         wp.atomic_add(out, 0, wp.float64(C_s) * wp.float64(q))
