@@ -222,3 +222,19 @@ def first_contact(a: wp.vec3, b: wp.vec3, R: float, i: int, x: wp.array(dtype=wp
                         best_j = j
                 j = nxt[j]
     return wp.vec2(best, float(best_j))
+
+
+@wp.func
+def fall_velocity(v: wp.vec3, g: wp.vec3, wind: wp.vec3, tau: float, dt: float, mean: int) -> wp.vec3:
+    """Exact solution of a drop's dv/dt = g + (U − v)/τ over dt (τ = 0: no drag): the velocity at the end
+    (``mean`` = 0) or averaged over the step (``mean`` = 1, the displacement over dt) [m/s]. The swept
+    movers of both pipelines (``advect/ballistic``, ``advect/rk`` rain) use it."""
+    if tau <= 0.0:
+        if mean != 0:
+            return v + 0.5 * g * dt
+        return v + g * dt
+    v_inf = wind + g * tau
+    e = wp.exp(-dt / tau)
+    if mean != 0:
+        return v_inf + (v - v_inf) * (tau / dt) * (1.0 - e)
+    return v_inf + (v - v_inf) * e

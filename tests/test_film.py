@@ -126,3 +126,29 @@ def test_drainage_from_a_warm_cylinder():
     m = st.live_particles("particle_mass")
     held = float(m[liquid].sum()) + float(st.particles_removed_mass.numpy()[0])
     assert held == pytest.approx(emitted, rel=1e-5)
+
+
+def test_face_open_fractions_are_exact_for_a_plane():
+    """The open fraction of a face from φ at its corners (two triangles, Batty et al. 2007) is exact when φ is
+    linear: a plane n·x = c cutting a unit square face leaves the analytic area on its open side."""
+    import warp as wp
+
+    from glaze_flip.solid import face_weights
+    rng = np.random.default_rng(3)
+    n_cells = 6
+    node = np.zeros((n_cells + 1, n_cells + 1, n_cells + 1), np.float32)
+    idx = np.indices(node.shape).transpose(1, 2, 3, 0).astype(float)
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    c = float(normal @ np.full(3, n_cells / 2))
+    node[...] = idx @ normal - c
+    kind = wp.zeros((n_cells, n_cells, n_cells), dtype=wp.int32)
+    walls = wp.array([0b111111], dtype=wp.int32)  # open walls: no face is closed
+    w = wp.zeros((n_cells, n_cells + 1, n_cells), dtype=wp.float32)  # y-faces
+    wp.launch(face_weights, dim=w.shape, inputs=[wp.array(node), kind, walls, 1, 0, w], device="cpu")
+    # Monte-Carlo reference: the fraction of each face (x, z) ∈ [i, i+1] × [k, k+1] at y = j with φ > 0
+    s = rng.random((20000, 2))
+    for i, j, k in [(1, 2, 3), (2, 3, 2), (3, 3, 3), (0, 6, 5), (4, 1, 2)]:
+        pts = np.stack([i + s[:, 0], np.full(len(s), j), k + s[:, 1]], axis=1)
+        ref = float(((pts @ normal - c) > 0).mean())
+        assert w.numpy()[i, j, k] == pytest.approx(ref, abs=0.01), (i, j, k)

@@ -45,7 +45,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
-from glaze_core.neighbours import first_contact, shared_bins
+from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
@@ -271,13 +271,8 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
     if not is_liquid(phase[i]) or in_flight[i] == 0:
         return
     vi = v[i]
-    v_mean = vi + 0.5 * g * dt
-    v_end = vi + g * dt
-    if tau > 0.0:
-        v_inf = wind + g * tau
-        e = wp.exp(-dt / tau)
-        v_end = v_inf + (vi - v_inf) * e
-        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
     if planar != 0:
         v_mean = wp.vec3(v_mean[0], v_mean[1], 0.0)
         v_end = wp.vec3(v_end[0], v_end[1], 0.0)

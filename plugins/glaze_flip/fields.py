@@ -49,7 +49,7 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
       for c, (loc, ax) in _FACE.items()),
     FieldSpec("cell_solid_phi", "cell", wp.float32, "m",
               "signed distance from each cell centre to the solid (the union of the ICE and SOLID particles' "
-              "spheres of radius r_d): > 0 outside, < 0 inside; capped at ±2 cells (P2G with solid = 'levelset')",
+              "spheres of radius r_d): > 0 outside, < 0 inside; capped at h − r_d (P2G with solid = 'levelset')",
               fill=1.0e3),
     FieldSpec("particle_in_flight", "particle", wp.int32, "1",
               "1 for a rain drop in flight (ballistic: gravity and drag, swept contact; not on the grid), 0 for "

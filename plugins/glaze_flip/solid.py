@@ -4,9 +4,11 @@ The solid is the union of the ICE and SOLID particles' spheres of radius r_d (th
 ice are particles; paper §3.2.2). Every substep (P2G with ``solid = "levelset"``):
 
 1. ``cell_solid_phi`` at the cell centres and a node-centred copy φ_n at the cell corners:
-   φ(x) = min_j |x − x_j| − r_d over the fixed particles j within 2 cells (one scatter pass over the
-   fixed particles with ``atomic_min``, so the cost follows the solid), capped at 2·h. Outside the
-   solid this is the exact distance to the union of spheres; inside it is a bounded negative value.
+   φ(x) = min_j |x − x_j| − r_d over the fixed particles j within one cell (one scatter pass over the
+   fixed particles with ``atomic_min`` on the 4×4×4 cells and corners around each, so the cost
+   follows the solid), capped at h − r_d (every point within h of a particle centre is reached, so
+   φ is exact up to the cap). Outside the solid this is the distance to the union of spheres;
+   inside it is a bounded negative value.
 2. ``face_weight_u/v/w``: the open fraction w_f ∈ [0, 1] of each face, the part of the face's area
    where φ > 0, from φ at its 4 corners (the face split into two triangles, each with the linear
    interface through its corners: the area fractions of Batty, Bertails & Bridson 2007, "A fast
@@ -162,7 +164,7 @@ class SolidGeometry:
         self.node_phi = wp.zeros((nx + 1, ny + 1, nz + 1), dtype=wp.float32, device=ctx.device)
         self.origin = wp.vec3(*g.origin)
         self.h = g.cell_size
-        self.cap = 2.0 * g.cell_size
+        self.cap = g.cell_size - ctx.particle_radius
         self.planar = int(nz == 1)
         self.weights = [state.face_weight_u, state.face_weight_v, state.face_weight_w]
 
@@ -173,7 +175,7 @@ class SolidGeometry:
         self.node_phi.fill_(self.cap)
         wp.launch(scatter_distance, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, self.origin, 1.0 / self.h,
-                          self.h, self.ctx.particle_radius, 2, state.cell_solid_phi, self.node_phi], device=dev)
+                          self.h, self.ctx.particle_radius, 1, state.cell_solid_phi, self.node_phi], device=dev)
         wp.launch(classify_solid_cells, dim=state.cell_kind.shape, inputs=[state.cell_solid_phi, state.cell_kind],
                   device=dev)
         for axis, w in enumerate(self.weights):

@@ -26,7 +26,7 @@ from glaze_core.particles import ParticleCompactor, remove_particle
 from glaze_core.phases import is_liquid
 
 from .common import from_scene
-from glaze_core.neighbours import first_contact, shared_bins
+from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 
 Vec3 = tuple[float, float, float]
 
@@ -62,14 +62,8 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
     if not is_liquid(phase[i]):
         return
     vi = v[i]
-    # exact velocity update and mean velocity over the substep for dv/dt = g + (U - v)/tau
-    v_mean = vi + 0.5 * g * dt
-    v_end = vi + g * dt
-    if tau > 0.0:
-        v_inf = wind + g * tau
-        e = wp.exp(-dt / tau)
-        v_end = v_inf + (vi - v_inf) * e
-        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
     xi = x[i]
     travel = wp.length(v_mean) * dt
     n_moves = wp.clamp(int(wp.ceil(travel / wp.min(0.5 * h, h - contact))), 1, max_moves)
