@@ -11,6 +11,9 @@ Locations and the shape they give (grid ``(nx, ny, nz)``, particle store capacit
 - ``face_x`` / ``face_y`` / ``face_z``: ``(nx+1, ny, nz)`` / ``(nx, ny+1, nz)`` / ``(nx, ny, nz+1)``,
   the faces of a MAC grid normal to that axis.
 - ``global``: ``(1,)``, one value for the whole scene (a counter, an accumulator).
+
+A field that more than one plugin reads or writes (or that the core itself reads) is declared
+here in :data:`CORE_FIELDS`, so that no plugin depends on another one's declarations.
 """
 
 from __future__ import annotations
@@ -66,9 +69,21 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec("particle_T", "particle", wp.float32, "K", "particle temperatures"),
     FieldSpec("particle_phase", "particle", wp.int32, "enum",
               "particle phase: 0 supercooled, 1 water, 2 ice, 3 solid (glaze_core.phases)"),
+    FieldSpec("particle_id", "particle", wp.int32, "1",
+              "persistent particle id: unique in a run, kept through compaction and resume (-1 = unassigned slot)",
+              fill=-1.0),
+    FieldSpec("particle_next_id", "global", wp.int32, "1", "the id the next created particle gets"),
     FieldSpec("cell_T", "cell", wp.float32, "K", "temperature of the grid medium (air) in each cell"),
     FieldSpec("cell_T_fixed", "cell", wp.uint8, "1",
               "1 where the cell temperature is a held (Dirichlet) boundary value, 0 where it evolves"),
     FieldSpec("cell_phi", "cell", wp.float32, "m",
               "signed distance to the surface where held temperatures apply: < 0 in free cells, > 0 in held ones"),
+    # Shared by several plugins (flip and ice write them; the core's particle store reads them), so declared here.
+    FieldSpec("particle_mass", "particle", wp.float32, "kg",
+              "mass a particle stands for (a rain particle carries a share of its drop; solids: rho*4/3*pi*r^3); "
+              "the particle store adds the mass of removed particles to particles_removed_mass"),
+    FieldSpec("particles_removed", "global", wp.int32, "1",
+              "particles removed from the store since the start of the run (left the domain, ...)"),
+    FieldSpec("particles_removed_mass", "global", wp.float32, "kg",
+              "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
 )

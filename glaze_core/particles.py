@@ -24,11 +24,21 @@ particle was marked (a device flag), so a step without removals costs one flag p
 one scan. Stage-private per-particle scratch arrays are *not* moved: keep per-particle
 data that must survive a step in declared fields.
 
-Fields (declare them by returning :data:`STORE_FIELDS` from a ``glaze_fields`` hook; the
-``glaze_flip`` plugin does) — each shape (1,):
+Persistent ids: every pipeline with particles holds the core fields ``particle_id``
+(int32, one per slot) and ``particle_next_id`` (int32, shape (1,)). A scene builder's
+``State.set_particles`` numbers the initial particles ``0..n-1``; a stage that appends
+particles (emission) calls :func:`assign_new_ids` with the count before it appended, which
+numbers the new slots on the device from ``particle_next_id``. Compaction moves ids with
+every other particle field, so an id names one particle for the whole run.
+
+Fields (declared by the core, ``glaze_core.fields.CORE_FIELDS``; a stage that removes
+particles lists them in its ``writes``) — each shape (1,):
 
 - ``particles_removed`` [1] int32: particles removed from the store since the start.
 - ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).
+- ``particles_removed_heat`` (vec4d, declared by ``glaze_ice``): float64 (m [kg], m·T [kg·K])
+  of the removed liquid, then of the removed ice, when that field, ``particle_mass``,
+  ``particle_T`` and ``particle_phase`` are allocated (an energy ledger's outflow term).
 """
 
 from __future__ import annotations
@@ -37,18 +47,10 @@ from typing import Any
 
 import warp as wp
 
-from .fields import FieldSpec
-
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
+REMOVED_HEAT = "particles_removed_heat"  # declared by a plugin that keeps an energy ledger (glaze_ice)
 MASS_FIELD = "particle_mass"
-
-STORE_FIELDS: tuple[FieldSpec, ...] = (
-    FieldSpec(REMOVED_COUNT, "global", wp.int32, "1",
-              "particles removed from the store since the start of the run (left the domain, ...)"),
-    FieldSpec(REMOVED_MASS, "global", wp.float32, "kg",
-              "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
-)
 
 
 @wp.func
@@ -76,6 +78,21 @@ def accumulate_removed_mass(flag: wp.array(dtype=wp.int32), count: wp.array(dtyp
     i = wp.tid()
     if i < count[0] and flag[i] == 0:
         wp.atomic_add(removed_mass, 0, mass[i])
+
+
+@wp.kernel
+def accumulate_removed_heat(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                            mass: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+                            phase: wp.array(dtype=wp.int32), removed: wp.array(dtype=wp.vec4d)):
+    """(m, m·T) of removed liquid (phases 0, 1) and of removed ice/solid, in float64."""
+    i = wp.tid()
+    if i < count[0] and flag[i] == 0:
+        m = wp.float64(mass[i])
+        mT = m * wp.float64(T[i])
+        if phase[i] <= 1:
+            wp.atomic_add(removed, 0, wp.vec4d(m, mT, wp.float64(0.0), wp.float64(0.0)))
+        else:
+            wp.atomic_add(removed, 0, wp.vec4d(wp.float64(0.0), wp.float64(0.0), m, mT))
 
 
 @wp.kernel
@@ -114,6 +131,34 @@ def reset_keep(keep: wp.array(dtype=wp.int32), any_removed: wp.array(dtype=wp.in
         any_removed[0] = 0
 
 
+@wp.kernel
+def number_new_particles(ids: wp.array(dtype=wp.int32), next_id: wp.array(dtype=wp.int32),
+                         old: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if i >= old[0] and i < count[0]:
+        ids[i] = next_id[0] + (i - old[0])
+
+
+@wp.kernel
+def advance_next_id(next_id: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32),
+                    count: wp.array(dtype=wp.int32)):
+    next_id[0] = next_id[0] + wp.max(count[0] - old[0], 0)
+
+
+def assign_new_ids(state, old_count: wp.array) -> None:
+    """Give the particles in slots ``[old_count[0], particle_count[0])`` fresh persistent ids.
+
+    ``old_count`` (int32, shape (1,), on the device) is the live count before the stage
+    appended particles. Warp launches only (capturable); a no-op when ids are not held.
+    """
+    if not state.has("particle_id") or state.capacity == 0:
+        return
+    dev = state.device
+    wp.launch(number_new_particles, dim=state.capacity,
+              inputs=[state.particle_id, state.particle_next_id, old_count, state.particle_count], device=dev)
+    wp.launch(advance_next_id, dim=1, inputs=[state.particle_next_id, old_count, state.particle_count], device=dev)
+
+
 class ParticleCompactor:
     """Removes marked particles and compacts the store on the device (see the module docstring).
 
@@ -137,6 +182,8 @@ class ParticleCompactor:
                               else wp.zeros(1, dtype=wp.int32, device=self.device))
         self.removed_mass = state.fields[REMOVED_MASS] if state.has(REMOVED_MASS) else None
         self.mass = state.fields[MASS_FIELD] if state.has(MASS_FIELD) else None
+        self.removed_heat = (state.fields[REMOVED_HEAT] if state.has(REMOVED_HEAT) and self.mass is not None
+                             else None)
         self.particle_fields = [arr for name, arr in state.fields.items()
                                 if state.specs[name].location == "particle"]
         self._scratch: dict[Any, wp.array] = {}
@@ -159,6 +206,10 @@ class ParticleCompactor:
         if self.mass is not None and self.removed_mass is not None:
             wp.launch(accumulate_removed_mass, dim=cap,
                       inputs=[self.flag, st.particle_count, self.mass, self.removed_mass], device=dev)
+        if self.removed_heat is not None:
+            wp.launch(accumulate_removed_heat, dim=cap,
+                      inputs=[self.flag, st.particle_count, self.mass, st.particle_T, st.particle_phase,
+                              self.removed_heat], device=dev)
         wp.launch(finish_compaction, dim=1,
                   inputs=[self.flag, self.offset, st.particle_count, self.removed_total, cap - 1], device=dev)
         for arr in self.particle_fields:

@@ -1,7 +1,9 @@
-"""glaze_lab: the tools above the engine and its plugins — ``glaze bench`` and ``glaze study``.
+"""glaze_lab: the tools above the engine and its plugins — ``glaze bench``, ``glaze study``, ``glaze sweep``.
 
 The core knows nothing of this package: it is a plugin (entry point ``lab``) that adds its
-subcommands to the ``glaze`` command line through the ``glaze_commands`` hook.
+hook specs (``glaze_lab.hookspecs``: benchmark scenes, study problems, stability-matrix scenes)
+through ``glaze_addhooks`` and its subcommands through ``glaze_commands``. It knows no plugin
+either: every scene and problem it runs is one a plugin contributed through those hooks.
 """
 
 from __future__ import annotations
@@ -15,16 +17,24 @@ from glaze_core import hookimpl
 
 
 @hookimpl
+def glaze_addhooks(pluginmanager) -> None:
+    """Add the tools' hook specs (``glaze_bench_cases``, ``glaze_study_problems``, ``glaze_stability_scenes``)."""
+    from . import hookspecs
+
+    pluginmanager.add_hookspecs(hookspecs)
+
+
+@hookimpl
 def glaze_commands(app: typer.Typer) -> None:
-    """Add ``bench`` and ``study`` to the ``glaze`` command line."""
+    """Add ``bench``, ``study`` and ``sweep`` to the ``glaze`` command line."""
     from glaze_core.cli import user_errors
 
     @app.command()
     def bench(out: Path = typer.Option(Path("glaze-bench"), "--out", help="folder for bench.json and bench.md"),
               quick: bool = typer.Option(False, "--quick", help="tiny sizes: the whole set in seconds on a CPU"),
               device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-              scenes: Optional[str] = typer.Option(None, help="comma list of paper_branch, dam_break, scale_particles, "
-                                                              "scale_grid, particle_order (default: all)"),
+              scenes: Optional[str] = typer.Option(None, help="comma list of scene groups the plugins provide "
+                                                              "(default: all; an unknown name lists them)"),
               sizes: Optional[str] = typer.Option(None, help="comma list of grid sizes n (n³ cells) of the grid series"),
               particles: Optional[str] = typer.Option(None, help="comma list of particle counts of the particle series"),
               n: Optional[int] = typer.Option(None, help="cells per axis of the named scenes (default 128, quick 16)"),
@@ -43,18 +53,39 @@ def glaze_commands(app: typer.Typer) -> None:
     def study(out: Path = typer.Option(Path("glaze-study"), "--out", help="folder for study/extremes JSON, Markdown, PNGs"),
               quick: bool = typer.Option(False, "--quick", help="tiny versions (a few minutes on a CPU)"),
               device: str = typer.Option("auto", help="auto (CUDA when present), cpu, cuda:0"),
-              problems: Optional[str] = typer.Option(None, help="comma list of disc, dam_break, cylinder, laws "
-                                                                "(default: all)"),
+              problems: Optional[str] = typer.Option(None, help="comma list of problems the plugins provide "
+                                                                "(default: all; an unknown name lists them)"),
               extremes: bool = typer.Option(False, "--extremes", help="run the stability matrix instead of the sweeps"),
               isolate: Optional[bool] = typer.Option(None, "--isolate/--no-isolate",
                                                      help="run each matrix cell in its own process "
                                                           "(default: on, off with --quick)"),
               max_grid: Optional[int] = typer.Option(None, help="matrix: leave out cells of more cells per axis"),
               max_particles: Optional[int] = typer.Option(None, help="matrix: leave out cells of more particles"),
-              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved")) -> None:
+              resume: bool = typer.Option(False, "--resume", help="matrix: keep the cells an interrupted run saved"),
+              workers: Optional[int] = typer.Option(None, help="run the problems (or matrix cells) in parallel on a "
+                                                               "Dask LocalCluster of N workers (one per GPU)"),
+              scheduler: Optional[str] = typer.Option(None, help="... or on the existing Dask cluster at this "
+                                                                 "address (tcp://HOST:8786)")) -> None:
         """Sweep the speed/accuracy knobs on problems with known answers (or --extremes: the stability matrix)."""
         from . import study as study_mod
 
         with user_errors():
             study_mod.cli_main(out, quick=quick, device=device, problems=problems, extremes=extremes, isolate=isolate,
-                               max_grid=max_grid, max_particles=max_particles, resume=resume)
+                               max_grid=max_grid, max_particles=max_particles, resume=resume, workers=workers,
+                               scheduler=scheduler)
+
+    @app.command()
+    def sweep(sweep_file: Path = typer.Argument(..., help="sweep file (.toml/.json), see glaze_lab/sweep.py"),
+              scheduler: Optional[str] = typer.Option(None, help="address of an existing Dask scheduler "
+                                                                 "(tcp://HOST:8786); default: a LocalCluster"),
+              workers: Optional[int] = typer.Option(None, help="LocalCluster workers (default: one per GPU, "
+                                                               "else one per CPU core)"),
+              sequential: bool = typer.Option(False, "--sequential",
+                                              help="run the trials one after another, without Dask")) -> None:
+        """Run a scene many times with parameters varied (product, zip, random) on Dask; table, plots, Pareto."""
+        from . import sweep as sweep_mod
+
+        with user_errors():
+            rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential)
+        if any(r["status"] != "ok" for r in rows):
+            raise typer.Exit(1)

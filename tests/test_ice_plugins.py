@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from glaze_core import ConfigError, SceneBuilderAPI, simulate
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 from glaze_ice import geometry
 
 from .test_ice_validation import ice_positions, small_branch
@@ -15,7 +16,7 @@ from .test_ice_validation import ice_positions, small_branch
 
 def solids(sim):
     st = sim.state
-    return st.live_particles("particle_x")[st.live_particles("particle_phase") == 3]
+    return st.live_particles("particle_x")[st.live_particles("particle_phase") == SOLID]
 
 
 def test_cylinder_surface_is_at_the_nominal_radius(device):
@@ -77,12 +78,12 @@ def test_third_party_law_package_is_selected_from_a_config(glaze_cli):
     freeze/nucleation; selected by name they run and change the result."""
     r = glaze_cli("plugins")
     assert "glaze-example-law" in r.stdout and "sticking/capillary" in r.stdout and "freeze/nucleation" in r.stdout
-    changes = {"pipeline.3.params.H_f": 20.0}
+    changes = {"pipeline.3.params.H_f": 1200.0}  # ~0.1 s attached at the time-lapse x60
     base = simulate(small_branch(steps=300, **changes))
     base.run(progress=False)
     sim = simulate(small_branch(steps=300, **{"pipeline.2.impl": "capillary", "pipeline.2.params": {},
                                               "pipeline.3.impl": "nucleation",
-                                              "pipeline.3.params": {"preset": "paper", "H_f": 20.0,
+                                              "pipeline.3.params": {"preset": "paper", "H_f": 1200.0,
                                                                     "contact_distance": 3.0}}))
     sim.run(progress=False)
     assert type(sim.stages[2]).__module__ == "glaze_example_law"
@@ -101,7 +102,7 @@ def test_preview_and_ledger_observers_write_files(tmp_path):
     sim = simulate(doc)
     summary = sim.run(progress=False)
     pngs = sorted(p.name for p in (tmp_path / "png").glob("*.png"))
-    assert pngs == ["b_000000.png", "b_000020.png", "b_000040.png", "b_montage.png"]
+    assert pngs == ["b_000000.png", "b_000020.png", "b_000040.png", "b_ledger.png", "b_montage.png"]
     assert all((tmp_path / "png" / p).stat().st_size > 5000 for p in pngs)
     rows = (tmp_path / "ledger.csv").read_text().splitlines()
     assert rows[0].startswith("step,time_s,emitted_kg,liquid_kg,ice_kg,removed_kg,residual_kg") and len(rows) == 6
@@ -123,6 +124,6 @@ def test_rain_warms_into_water_with_the_thermal_exchange(device):
         seen.append(sim.state.live_particles("particle_phase").copy())
     seen = np.asarray(seen)
     T = sim.state.live_particles("particle_T")
-    assert seen[0, 0] == 0 and seen[-1, 0] == 1 and T[0] > 273.15  # supercooled -> water
-    assert seen[-1, 1] == 1  # the ice warmed to T_m, took up m·L_f and melted
-    assert (seen[:, 1] == 2).sum() > 10  # ... but only after holding at T_m for a while
+    assert seen[0, 0] == SUPERCOOLED and seen[-1, 0] == WATER and T[0] > 273.15  # supercooled -> water
+    assert seen[-1, 1] == WATER  # the ice warmed to T_m, took up m·L_f and melted
+    assert (seen[:, 1] == ICE).sum() > 10  # ... but only after holding at T_m for a while

@@ -13,6 +13,8 @@ Scene builder ``flip_blocks`` (liquid/solid boxes, drops); observer ``flip_monit
 See ``docs/flip.md``.
 """
 
+from pathlib import Path
+
 from glaze_core import hookimpl
 
 from .advect import RungeKuttaAdvection
@@ -44,3 +46,31 @@ def glaze_scene_builders():
 @hookimpl
 def glaze_observers():
     return [FlipMonitor]
+
+
+@hookimpl
+def glaze_scenes():
+    """The example scenes, shipped by name (``glaze scenes``; ``glaze run NAME``)."""
+    return {p.stem: p for p in sorted((Path(__file__).parent / "scenes").glob("*.toml"))}
+
+
+# glaze_lab's hooks (bench scenes, study problem, stability matrix): see lab.py
+@hookimpl
+def glaze_bench_cases():
+    from .lab import bench_cases
+
+    return bench_cases()
+
+
+@hookimpl
+def glaze_study_problems():
+    from .lab import dam_break_trials
+
+    return {"dam_break": dam_break_trials}
+
+
+@hookimpl
+def glaze_stability_scenes(quick):
+    from .lab import stability_scenes
+
+    return stability_scenes(quick)

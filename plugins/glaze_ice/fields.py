@@ -7,8 +7,6 @@ import warp as wp
 from glaze_core import FieldSpec
 
 ICE_FIELDS = (
-    FieldSpec("particle_mass", "particle", wp.float32, "kg",
-              "mass a particle stands for (a rain particle carries a share of its drop; solids: rho*4/3*pi*r^3)"),
     FieldSpec("particle_cooling", "particle", wp.float32, "J/m^2",
               "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
               "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
@@ -18,4 +16,7 @@ ICE_FIELDS = (
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),
     FieldSpec("rain_mass_emitted", "global", wp.float64, "kg",
               "total water mass the emit stage has put into the particle store since the start"),
+    FieldSpec("particles_removed_heat", "global", wp.vec4d, "kg, kg*K",
+              "removed particles (left the domain): (mass, Σ m·T) of the liquid, then (mass, Σ m·T) of the ice; "
+              "accumulated by the core's ParticleCompactor, read by the ice_ledger's energy and mass terms"),
 )

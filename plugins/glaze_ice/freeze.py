@@ -25,7 +25,8 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   (raised by a particle–air exchange stage such as ``exchange/fourier``; the particle
   is then held at T_m) and (b), with ``convective_melting``, the flux h_a·(T_air − T_m)
   through its surface 4π r_d² from a cell warmer than T_m (taken from the cell). The heat
-  taken up is stored in ``particle_cooling`` [J/m²]; when it reaches m·L_f the particle
+  taken up first warms ice below T_m to T_m, the rest is stored in ``particle_cooling``
+  [J/m²]; when it reaches m·L_f the particle
   becomes WATER at T_m. In air below T_m the stored heat flows back to the air at the
   same rate (partly melted ice refreezes).
 - **latent heat** (``latent_heat_to``): freezing at temperature T releases
@@ -57,13 +58,15 @@ from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liqui
 from .common import L_FUSION, T_MELT, from_scene
 from glaze_core.neighbours import nearest_fixed, shared_bins
 from .rain import jones_flux
+from .timelapse import storm_time_lapse
 
 
 PRESETS = {
     # the paper's Table 2 as printed (L_e = 2.498 J/kg, h_v = 0.05 m/s, H_f = 333.4 "J/m³" read as J/m²)
     "paper": {"h_a": 5.69, "h_v": 0.05, "L_e": 2.498, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": 333.4},
-    # corrected units (DESIGN.md §2.2): L_e = 2.498e6 J/kg, Chilton–Colburn h_v ≈ 4.9e-3 m/s, and H_f
-    # the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
+    # corrected units: L_e = 2.498e6 J/kg (latent heat of vaporisation at 0 °C; the table's 2.498 is a typo),
+    # h_v = h_a/(ρ_a·c_a·Le^(2/3)) ≈ 4.9e-3 m/s (Chilton & Colburn 1934, Ind. Eng. Chem. 26, 1183, Le ≈ 0.86 for
+    # water vapour in air), and H_f the particle's own latent heat over its surface, m·L_f/(4π r_d²) [J/m²]
     "physical": {"h_a": 5.69, "h_v": 4.9e-3, "L_e": 2.498e6, "delta_rho_v": 1.61e-3, "L_f": L_FUSION, "H_f": None},
 }
 
@@ -182,6 +185,8 @@ def make_freeze_kernel(criterion):
                         else:
                             wp.atomic_add(ledger, 2, e)  # into free cells
                             wp.atomic_add(cell_T, c[0], c[1], c[2], float(e) / C_cell)
+                    else:
+                        wp.atomic_add(ledger, 8, e)  # carried away by the surface flux Qs + Qi
                     return
             else:
                 cooling[i] = 0.0
@@ -207,6 +212,11 @@ def make_freeze_kernel(criterion):
                 else:
                     wp.atomic_add(ledger, 2, wp.float64(-flux))
                     wp.atomic_sub(cell_T, c[0], c[1], c[2], flux / C_cell)
+        if T[i] < 273.15 and store > 0.0:
+            # ice below T_m first warms to T_m with the heat it takes up, then melts
+            warm = wp.min(store, m * c_ice * (273.15 - T[i]))
+            T[i] = T[i] + warm / (m * c_ice)
+            store -= warm
         if store >= m * L_f:
             new_phase[i] = WATER
             store = store - m * L_f
@@ -247,10 +257,13 @@ class FreezeStage(Stage):
         self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
         wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
-        self.h_a = p.coefficient("h_a")
+        # the storm's time-lapse k: every surface heat flux and the impinging water flux run k times
+        # faster (docs/ice.md, Time-lapse), so the freezing fraction n = -(Qs+Qi)/Qf is the storm's
+        self.time_lapse = k = storm_time_lapse(ctx)
+        self.h_a = k * p.coefficient("h_a")
         self.L_f = p.coefficient("L_f")
-        self.Qi = -math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
-        self.Qf = self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
+        self.Qi = -k * math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
+        self.Qf = k * self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
 
@@ -259,8 +272,9 @@ class FreezeStage(Stage):
         self.bins = shared_bins(state)
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
-        # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2
-        self.ledger = wp.zeros(8, dtype=wp.float64, device=dev)
+        # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
+        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J]
+        self.ledger = wp.zeros(9, dtype=wp.float64, device=dev)
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -282,39 +296,55 @@ class FreezeStage(Stage):
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
 
-    def enthalpy(self, state) -> float:
-        """Σ particles m·(c·(T − T_m) + L_f·[liquid]) + Σ free cells ρc·h³·(T − T_m) [J], relative to ice and
-        air at T_m (host, between steps)."""
+    def particle_enthalpy(self, state) -> tuple[float, float]:
+        """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
+        Σ L_f·m over liquid particles + the heat partly melted ice has stored (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
-        H = float(np.sum(m * (c * (T - T_MELT) + self.L_f * (ph <= 1))))
+        stored = state.live_particles("particle_cooling").astype(np.float64)[ph == int(ICE)] * self.area
+        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum())
+
+    def cell_enthalpy(self, state) -> float:
+        """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
         cells = state.cell_T.numpy().astype(np.float64)
         free = state.cell_T_fixed.numpy() == 0
-        return H + float(np.sum(cells[free] - T_MELT) * self.C_cell)
+        return float(np.sum(cells[free] - T_MELT) * self.C_cell)
+
+    def enthalpy(self, state) -> float:
+        """Particles + free cells [J], relative to ice and air at T_m (host, between steps)."""
+        return sum(self.particle_enthalpy(state)) + self.cell_enthalpy(state)
 
     def diagnostics(self, state) -> dict[str, float]:
         L = self.ledger.numpy()
         ph = state.live_particles("particle_phase")
         m = state.live_particles("particle_mass").astype(np.float64)
         cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
+        sensible, latent = self.particle_enthalpy(state)
+        cells = self.cell_enthalpy(state)
         return {
             "latent_released_J": float(L[0]),
             "latent_absorbed_J": float(L[1]),
             "heat_to_free_cells_J": float(L[2]),
             "heat_to_held_cells_J": float(L[3]),
+            "surface_out_J": float(L[8]),
             "freeze_events": float(L[4]),
             "melt_events": float(L[5]),
             "ice_mass_kg": float(m[ph == int(ICE)].sum()),
             "liquid_mass_kg": float(m[ph <= 1].sum()),
             "Qi_W_m2": self.Qi,
-            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - float(self.ctx.scene.get("T_air", 273.15))),
+            "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - (self.ctx.scene.T_air or 273.15)),
             "Qf_W_m2": self.Qf,
+            "time_lapse": self.time_lapse,
             "mean_attached_cooling_W_m2": float(cool),
             "freezing_fraction": float(cool / self.Qf) if self.Qf > 0 else 0.0,
-            "enthalpy_J": self.enthalpy(state),
+            "sensible_particles_J": sensible,
+            "latent_J": latent,
+            "sensible_cells_J": cells,
+            "enthalpy_J": sensible + latent + cells,
+            "L_f_J_per_kg": self.L_f,
         }
 
 
