@@ -89,9 +89,9 @@ def drainage(device: str, steps: int = 10, **sticking):
     return (SceneBuilderAPI(dt=2.0e-3, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
                             device=device, check_every=50)
             .particles(8000, r_d)
-            .scene("cylinder", centre=(0.0, 0.0), radius=R_CYL, T_air=283.15, rain_rate=1.0e-4)
+            .scene("cylinder", centre=(0.0, 0.0), radius=R_CYL, T_air=283.15, rain_rate=1.0e-4, time_lapse=200.0)
             .stage("emit", "marshall_palmer", emitter_min=(-0.004, 0.012, 0.0), emitter_max=(0.004, 0.012, h),
-                   time_lapse=200.0, on_overflow="error")
+                   on_overflow="error")
             .stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
             .stage("forces", "gravity_wind")
             .stage("projection", "pcg")

@@ -4,7 +4,7 @@ Usage: python examples/branch/ice_profile.py RUN.h5 [RUN2.h5 ...]
 
 For the last snapshot of each run (the scene and grid are read from the file's ``config``):
 
-- ice mass, and the ice within 1.5 cells of the branch surface ("on the branch");
+- ice mass, and the ice within 4 cells of the branch surface ("on the branch");
 - coverage and thickness around the branch: each ice particle's angle φ about the nearest
   point of the branch axis (0 = straight up, ±180° = straight down, in the plane normal to
   the axis), and its distance from the axis minus the branch radius; reported for the top
@@ -76,7 +76,7 @@ def profile(path: str) -> dict:
     side = np.cross(tang, up_n)
     phi = np.degrees(np.arctan2(np.einsum("ij,ij->i", r, side), np.einsum("ij,ij->i", r, up_n)))
     dist = np.linalg.norm(r, axis=1) - R
-    on = dist < 1.5 * h
+    on = dist < 4.0 * h  # on the branch: within 4 cells of its surface (hanging ice further down is not)
     regions = {"top": np.abs(phi) < 60, "sides": (np.abs(phi) >= 60) & (np.abs(phi) <= 120),
                "bottom": np.abs(phi) > 120}
     out = {"run": path, "time_s": t, "ice_g": 1e3 * float(mi.sum()), "ice_on_branch_g": 1e3 * float(mi[on].sum())}

@@ -369,7 +369,7 @@ class RungeKuttaAdvection(Stage):
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
-        self.wind = wp.vec3(*ctx.scene.get("wind", (0.0, 0.0, 0.0)))
+        self.wind = wp.vec3(*(ctx.scene.wind or (0.0, 0.0, 0.0)))
         self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
         self.bins = shared_bins(state)
         self.bins.maintain(self.key, state)
