@@ -8,8 +8,13 @@ iteration count nearly independent of the grid size on free-surface Poisson prob
 Hierarchy. Level 0 is the caller's compact system (the liquid list, or every cell). Level
 ℓ ≥ 1 is a dense grid with half the cells of level ℓ−1 along every axis longer than one
 cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most 4 cells
-per axis. Per level: ``kind`` (1 where some child is an unknown: the coarse unknowns; 0
-elsewhere, which holds 0 like a Dirichlet cell) and the face conductances ``gx, gy, gz``.
+per axis. Per level: ``kind`` and the face conductances ``gx, gy, gz``. As in McAdams et
+al., a Dirichlet child wins: a coarse cell is Dirichlet (kind 2, holds 0) when a child is
+(at level 0: a row has a Dirichlet face to a cell of the same coarse cell, e.g. the air
+of the free surface), else an unknown (kind 1) when a child is, else nothing (kind 0,
+holds 0; its faces carry no conductance unless a Dirichlet neighbour gave them one).
+Measured: on the 2-D dam break of ``glaze study`` (CPU, h = a/16, tol 1e-5) the splash
+phase took 8–22 iterations with "an unknown child wins" and 6–10 with this.
 A coarse face's conductance is the mean of the child faces that lie on it, times
 (h/H)² = ¼ along a coarsened axis: it re-discretises the same continuous operator, so
 the sub-cell solid weights and the Dirichlet (air, held) conductances coarsen with it.
@@ -41,6 +46,7 @@ COARSEST_SWEEPS = 15
 """Jacobi sweeps on the coarsest level (≤ 4 cells per axis); odd, so the ping-pong ends in x."""
 
 COARSEST_CELLS = 4
+
 
 
 @dataclass
@@ -111,7 +117,7 @@ def is_unknown(kind: wp.array3d(dtype=wp.int32), n: wp.vec3i) -> bool:
         return False
     if n[0] >= kind.shape[0] or n[1] >= kind.shape[1] or n[2] >= kind.shape[2]:
         return False
-    return kind[n[0], n[1], n[2]] != 0
+    return kind[n[0], n[1], n[2]] == 1
 
 
 @wp.func
@@ -139,7 +145,7 @@ def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.flo
                    mass: wp.array(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
     d = float(1.0)
-    if kind[i, j, k] != 0:
+    if kind[i, j, k] == 1:
         d = mass[0]
         for f in range(6):
             d += face_g(gx, gy, gz, wp.vec3i(i, j, k), f)
@@ -154,7 +160,7 @@ def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
                 x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int):
     """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0."""
     i, j, k = wp.tid()
-    if kind[i, j, k] == 0:
+    if kind[i, j, k] != 1:
         x_out[i, j, k] = 0.0
         return
     d = diag[i, j, k]
@@ -250,12 +256,21 @@ def coarsen_face(c: wp.vec3i, f: int, g: float, fine_shape: wp.vec3i, coarsened:
 
 
 @wp.func
-def mark_parent(kind_c: wp.array3d(dtype=wp.int32), c: wp.vec3i, coarsened: wp.vec3i):
+def mark_parent(kind_c: wp.array3d(dtype=wp.int32), c: wp.vec3i, coarsened: wp.vec3i, code: int):
+    """Raise the kind of c's parent to ``code`` (1 unknown, 2 Dirichlet: a Dirichlet child wins)."""
     pc = c
     for d in range(3):
         if coarsened[d] != 0:
             pc[d] = c[d] // 2
-    kind_c[pc[0], pc[1], pc[2]] = 1
+    wp.atomic_max(kind_c, pc[0], pc[1], pc[2], code)
+
+
+@wp.func
+def same_parent(c: wp.vec3i, n: wp.vec3i, coarsened: wp.vec3i) -> bool:
+    for d in range(3):
+        if coarsened[d] != 0 and c[d] // 2 != n[d] // 2:
+            return False
+    return True
 
 
 @wp.kernel
@@ -264,10 +279,12 @@ def dense_coarsen(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.floa
                   kind_c: wp.array3d(dtype=wp.int32), gxc: wp.array3d(dtype=wp.float32),
                   gyc: wp.array3d(dtype=wp.float32), gzc: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
-    if kind[i, j, k] == 0:
-        return
     c = wp.vec3i(i, j, k)
-    mark_parent(kind_c, c, coarsened)
+    if kind[i, j, k] == 2:
+        mark_parent(kind_c, c, coarsened, 2)
+    if kind[i, j, k] != 1:
+        return
+    mark_parent(kind_c, c, coarsened, 1)
     shape = wp.vec3i(kind.shape[0], kind.shape[1], kind.shape[2])
     for f in range(6):
         g = face_g(gx, gy, gz, c, f)
@@ -282,7 +299,7 @@ def dense_residual_restrict(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dty
                             diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
                             x: wp.array3d(dtype=wp.float32), coarsened: wp.vec3i, bc: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
-    if kind[i, j, k] == 0:
+    if kind[i, j, k] != 1:
         return
     c = wp.vec3i(i, j, k)
     res = b[i, j, k] - dense_apply(kind, gx, gy, gz, x, c, diag[i, j, k])
@@ -294,7 +311,7 @@ def dense_residual_restrict(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dty
 def dense_prolong(kind: wp.array3d(dtype=wp.int32), x: wp.array3d(dtype=wp.float32), coarsened: wp.vec3i,
                   xc: wp.array3d(dtype=wp.float32)):
     i, j, k = wp.tid()
-    if kind[i, j, k] != 0:
+    if kind[i, j, k] == 1:
         x[i, j, k] = x[i, j, k] + gather_prolong(xc, wp.vec3i(i, j, k), coarsened)
 
 

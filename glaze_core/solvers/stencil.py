@@ -162,11 +162,16 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
         for a in range(wp.tid(), count[0], stride):
             flat = cell(op, a)
             c = cell_of_flat(flat, fine_shape[1], fine_shape[2])
-            multigrid.mark_parent(kind_c, c, coarsened)
+            multigrid.mark_parent(kind_c, c, coarsened, 1)
             for f in range(6):
                 gs = face(op, a, flat, f)
                 if gs[0] > 0.0 and (gs[1] == 0.0 or (gs[1] > 0.0 and f % 2 == 0)):
                     multigrid.coarsen_face(c, f, gs[0], fine_shape, coarsened, gxc, gyc, gzc)
+                if gs[0] > 0.0 and gs[1] == 0.0:
+                    n = c
+                    n[f // 2] = n[f // 2] + 2 * (f % 2) - 1
+                    if multigrid.same_parent(c, n, coarsened):  # a Dirichlet child in the same coarse cell
+                        multigrid.mark_parent(kind_c, c, coarsened, 2)
 
     @wp.kernel(module=module)
     def residual_restrict(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
