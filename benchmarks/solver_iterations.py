@@ -27,6 +27,7 @@ def dam_break(n: int, device: str, preconditioner: str, warm: bool) -> dict:
     h = 1.0 / n
     return flip_document(shape=(n, n, n), cell_size=h, dt=2.0e-3, steps=1, device=device,
                          liquid=[((0.0, 0.0, 0.0), (0.5, 0.5, 1.0))], particles_per_axis=2, projection="pcg",
+                         capacity=2 * n**3,  # 8 particles in each of the column's n³/4 cells
                          projection_params={"preconditioner": preconditioner, "tolerance": 1e-6,
                                             "absolute_tolerance": 0.0, "max_iterations": 2000, "warm_start": warm},
                          advect_params={"max_speed": 5.0})
