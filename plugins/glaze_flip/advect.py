@@ -46,7 +46,7 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
-from glaze_core.neighbours import first_contact, shared_bins
+from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
@@ -271,13 +271,8 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
     if not is_liquid(phase[i]) or in_flight[i] == 0:
         return
     vi = v[i]
-    v_mean = vi + 0.5 * g * dt
-    v_end = vi + g * dt
-    if tau > 0.0:
-        v_inf = wind + g * tau
-        e = wp.exp(-dt / tau)
-        v_end = v_inf + (vi - v_inf) * e
-        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
     if planar != 0:
         v_mean = wp.vec3(v_mean[0], v_mean[1], 0.0)
         v_end = wp.vec3(v_end[0], v_end[1], 0.0)
@@ -354,7 +349,7 @@ class RungeKuttaAdvection(Stage):
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
         self.contact = 2.0 * ctx.particle_radius
-        if params.rain == "ballistic" and h <= self.contact:
+        if params.rain == "ballistic" and ctx.scene.rain_rate and h <= self.contact:  # only a scene with rain flies
             raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
                              f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
                              f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")
