@@ -46,7 +46,7 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
-from glaze_core.neighbours import first_contact, shared_bins
+from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
@@ -271,13 +271,8 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
     if not is_liquid(phase[i]) or in_flight[i] == 0:
         return
     vi = v[i]
-    v_mean = vi + 0.5 * g * dt
-    v_end = vi + g * dt
-    if tau > 0.0:
-        v_inf = wind + g * tau
-        e = wp.exp(-dt / tau)
-        v_end = v_inf + (vi - v_inf) * e
-        v_mean = v_inf + (vi - v_inf) * (tau / dt) * (1.0 - e)
+    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
     if planar != 0:
         v_mean = wp.vec3(v_mean[0], v_mean[1], 0.0)
         v_end = wp.vec3(v_end[0], v_end[1], 0.0)
@@ -374,7 +369,7 @@ class RungeKuttaAdvection(Stage):
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
-        self.wind = wp.vec3(*ctx.scene.get("wind", (0.0, 0.0, 0.0)))
+        self.wind = wp.vec3(*(ctx.scene.wind or (0.0, 0.0, 0.0)))
         self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
         self.bins = shared_bins(state)
         self.bins.maintain(self.key, state)
