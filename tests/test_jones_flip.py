@@ -1,12 +1,5 @@
-"""Jones (1998) with the paper's FLIP pipeline in the all-freeze limit (issue 8).
-
-Today the rain is FLIP liquid from the emitter on: the projection stops it at the
-staircase faces of the cylinder's solid cells, up to a cell away from the solid particles,
-so most drops never come within the contact distance and are carried off (0.21 of Jones at
-h = 5 mm, 0.56 at h = 2.5 mm; docs/ice.md). Ballistic rain that joins the liquid on contact
-and a sub-cell solid boundary (issue 8, items 1–2) are what this waits for: the test is a
-strict expected failure, so it turns red (XPASS) the day the pipeline meets Jones, and the
-marker must then go."""
+"""Jones (1998) with the paper's FLIP pipeline in the all-freeze limit (issue 8): emit → p2g →
+forces → exchange → conduction → projection → g2p → advect/rk (ballistic rain) → freeze/threshold."""
 
 from __future__ import annotations
 
@@ -15,8 +8,11 @@ import pytest
 from glaze_ice.validation import jones_cylinder
 
 
-@pytest.mark.xfail(strict=True, reason="FLIP rain is deflected at the staircase solid boundary (issue 8 items 1-2)")
 def test_jones_accretion_with_the_flip_pipeline_no_wind():
-    d = jones_cylinder(radius=0.01, length=0.05, time=4.0, pipeline="flip")
-    assert d["emitted_kg"] > 0 and d["captured_particles"] > 20
+    """25 mm/h, no wind, R = 10 mm, 0.2 m of cylinder, 8 s: the ice per metre and hour is Jones's
+    w·2(R + r_d) within 5 % (1,099 ice particles: ~3 % sampling noise)."""
+    d = jones_cylinder(radius=0.01, length=0.2, time=8.0, pipeline="flip")
+    assert d["captured_particles"] > 800
     assert d["ratio"] == pytest.approx(1.0, abs=0.05)
+    assert abs(d["ice_direction_deg"]) < 6.0  # the ice faces the vertical flux
+    assert d["emitted_kg"] == pytest.approx(d["ice_mass_kg"] + d["liquid_kg"] + d["removed_kg"], rel=1e-5)

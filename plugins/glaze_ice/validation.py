@@ -8,7 +8,9 @@ next to Jones (1998). Two pipelines:
   (Atlas fall speed plus wind) and stop at the first contact;
 - ``"flip"``: the paper's pipeline, emit → p2g → forces (gravity, drag toward the wind) →
   exchange/fourier → conduction/crank_nicolson → projection → g2p → advect/rk → freeze,
-  with the air held (the open sky) and the storm unscaled (k = 1).
+  with the air held (the open sky) and the storm unscaled (k = 1); the rain flies
+  ballistically (``advect/rk`` ``rain = "ballistic"``), as in the particle pipeline without
+  gravity or drag, until it touches the cylinder, where it freezes.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
              .stage("conduction", "crank_nicolson")
              .stage("projection", "pcg")
              .stage("g2p", "flip")
-             .stage("advect", "rk", max_speed=12.0))
+             .stage("advect", "rk", max_speed=12.0, gravity=(0.0, 0.0, 0.0), drag_time=0.0))
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
     b = b.stage("freeze", "threshold", contact_distance=contact_distance)
