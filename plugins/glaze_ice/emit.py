@@ -2,8 +2,8 @@
 
 Every substep, on the device:
 
-1. ``plan_drops`` (one thread): the target mass ṁ·dt (ṁ = ρ_w·R·A, A the emitter's
-   horizontal area) is added to a mass account; n = ⌊account / m̄⌋ drops are emitted (m̄
+1. ``plan_drops`` (one thread): the target mass ṁ·dt (ṁ = k·ρ_w·R·A, A the emitter's
+   horizontal area, k the storm's time-lapse, ``glaze_ice.timelapse``) is added to a mass account; n = ⌊account / m̄⌋ drops are emitted (m̄
    the mean drop mass of the flux distribution), at most ``max_drops`` per substep. Each
    emitted drop withdraws its own mass from the account, so the emitted mass tracks R·A·t
    within a few drop masses at every time, with no shot noise in the drop count.
