@@ -49,8 +49,8 @@ from glaze_core.errors import SimulationError
 from glaze_core.particles import assign_new_ids
 from glaze_core.phases import SUPERCOOLED, WATER
 
-from .common import T_MELT, from_scene
-from .rain import FluxDistribution, atlas_speed, implied_rain_rate, marshall_palmer_slope
+from .common import from_scene
+from .rain import FluxDistribution, implied_rain_rate, marshall_palmer_slope
 from .timelapse import storm_time_lapse
 
 from glaze_core.model import Position, Velocity

@@ -53,7 +53,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
 from glaze_core.neighbours import nearest_fixed, shared_bins
