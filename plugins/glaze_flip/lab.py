@@ -220,6 +220,8 @@ def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None 
             for st in doc["pipeline"]:
                 if st["slot"] == "projection" and "pparams" in ch:
                     st["params"].update(ch["pparams"])
+                if st["slot"] == "advect" and st["impl"] == "rk":  # no rain here: every particle is the fluid's
+                    st.setdefault("params", {})["rain"] = "fluid"
             doc["simulation"]["device"] = device
             for ob in doc.get("observers", []):
                 if ob["name"] == "flip_monitor":
