@@ -3,13 +3,14 @@
 Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED and WATER),
 ``solid`` (SOLID, the branch). Each surface encloses its particles' volume: m/ρ per ice
 or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
-over ρ_ice), d³ per solid sample (:func:`solid_volumes`).
+over ρ_ice), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
+the branch (``Reconstructor.surface_on``): its inner face is the branch's surface.
 
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
 ``voxel`` [m]; one group per snapshot ``step_NNNNNN`` (attributes ``step``, ``time`` [s]) holding
-one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32,
-and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
+one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32
+(the ice also ``on_base`` (F,) uint8: its faces on the branch), and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
     rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
                         max_nodes=params.max_nodes)
     rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
-    out = {}
+    parts = {}
     for name in params.phases:
         sel = np.isin(frame.phase, PHASE_GROUPS[name])
         if name == "solid":
@@ -90,9 +91,15 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
             vol = frame.mass[sel].astype(np.float64) / rho[name]
         else:  # no masses stored: a particle stands for a sphere of the particle radius
             vol = np.full(int(sel.sum()), 4.0 / 3.0 * np.pi * particle_radius**3)
-        out[name] = rec.surface(frame.x[sel], vol)
-    frame.surfaces = out
-    return out
+        parts[name] = (frame.x[sel], vol)
+    out = {}
+    if "ice" in parts and "solid" in parts:  # the ice grows on the branch (reconstruct.Reconstructor.surface_on)
+        out["ice"], out["solid"] = rec.surface_on(*parts["ice"], *parts["solid"])
+    for name, (x, vol) in parts.items():
+        if name not in out:
+            out[name] = rec.surface(x, vol)
+    frame.surfaces = {name: out[name] for name in params.phases}
+    return frame.surfaces
 
 
 def run_paths(run: str | Path) -> tuple[Path, Path]:
@@ -162,6 +169,8 @@ def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, parti
                 h.create_dataset("vertices", data=s.vertices.astype(np.float32), compression="gzip",
                                  compression_opts=1)
                 h.create_dataset("faces", data=s.faces.astype(np.int32), compression="gzip", compression_opts=1)
+                if s.on_base is not None:
+                    h.create_dataset("on_base", data=s.on_base.astype(np.uint8), compression="gzip")
                 for k in ("level", "volume", "target_volume", "particles", "voxel"):
                     h.attrs[k] = getattr(s, k)
     os.replace(tmp, path)
@@ -180,7 +189,8 @@ def read_surfaces(path: Path, frames: list[Frame]) -> bool:
             fr.surfaces = {name: Surface(g[name]["vertices"][()], g[name]["faces"][()],
                                          *(type_(g[name].attrs[k]) for k, type_ in
                                            (("level", float), ("volume", float), ("target_volume", float),
-                                            ("particles", int), ("voxel", float))))
+                                            ("particles", int), ("voxel", float))),
+                                         g[name]["on_base"][()].astype(bool) if "on_base" in g[name] else None)
                            for name in g}
     return True
 
