@@ -111,9 +111,10 @@ class OutputConfig(StrictModel):
 class CheckpointConfig(StrictModel):
     """Checkpoints: the whole state, every N steps, for ``glaze run --resume`` (glaze_core.checkpoint)."""
 
-    every: int = Field(ge=1, le=100_000_000, description="write a checkpoint every N steps (and after the last)")
-    keep: int = Field(2, ge=1, le=10_000, description="keep the newest K checkpoints, delete older ones")
-    path: str = Field("", description="folder of the checkpoint files; '' = the output index path + '.ckpt'")
+    every: int = Field(ge=1, le=100_000_000, description="write a checkpoint every N steps (and after the last) [1]")
+    keep: int = Field(2, ge=1, le=10_000, description="keep the newest K checkpoints, delete older ones [1]")
+    path: str = Field("", max_length=4096,
+                      description="folder of the checkpoint files; '' = the output index path + '.ckpt'")
 
 
 class SceneConfig(StrictModel):
