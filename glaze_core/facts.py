@@ -26,9 +26,8 @@ class SceneFacts(StrictModel):
                                     description="rain rate R, as depth of water per time [m/s], 0..1e-4")
     wind: Vec3 | None = Field(None, description="uniform wind velocity [m/s]")
     time_lapse: float | None = Field(None, ge=1.0, le=1.0e6,
-                                     description="storm time-lapse factor k [1]: one simulated second stands for k "
-                                                 "seconds of the storm (rain flux and surface heat fluxes scaled "
-                                                 "together, so the freezing fraction is the storm's)")
+                                     description="storm compression k: the rain flux and every heat flux of the run "
+                                                 "are k times the storm's, so its freezing fraction is kept [1]")
     particles_per_axis: int | None = Field(None, ge=1, le=16,
                                            description="particles per cell and axis a block of liquid was seeded "
                                                        "with [1] (each stands for cell volume / ppa^dim)")

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import warp as wp
 
-from .errors import GlazeError, StageFault
+from .errors import GlazeError, StageFault, named_fault
 from .health import FiniteCheck, Rewind
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
@@ -132,12 +132,8 @@ class Simulation:
         return f"; replaying from step {start} did not reproduce it, so the stage is not known"
 
     def _observe(self, ob, method: str, *args) -> None:
-        try:
+        with named_fault(f"observer {ob.name or type(ob).__name__}"):
             getattr(ob, method)(self, *args)
-        except GlazeError:
-            raise
-        except Exception as exc:
-            raise StageFault(f"observer {ob.name or type(ob).__name__}", exc) from exc
 
     def run(self, steps: int | None = None, progress: bool | None = None,
             on_progress: Callable[[ProgressInfo], None] | None = None) -> dict:
@@ -159,6 +155,8 @@ class Simulation:
             else:  # resumed from a checkpoint after step self.step_index
                 for i, ob in enumerate(self.observers):
                     self._observe(ob, "on_resume", self.resume_states.get(i, {}))
+            if self.rewind.step != self.step_index:  # resumed: trace NaN back from here, not step 0
+                self.rewind.save(self.step_index)
             for k in range(self.step_index + 1, total + 1):
                 self.step()
                 due = [ob for ob in self.observers if self.step_index % ob.every == 0]

@@ -4,15 +4,19 @@ Scene (one per frame): the phase surfaces of ``meshing`` as triangle meshes — 
 dielectric of refractive index n = 1.31, liquid water n = 1.33 (both against air,
 n = 1.000277; ice and water indices at visible wavelengths: Warren & Brandt 2008,
 J. Geophys. Res. 113, D14220; Hale & Querry 1973, Appl. Opt. 12, 555), the branch a
-Lambertian (fully rough) diffuse surface of bark colour —, lit by a uniform sky and a
+Lambertian (fully rough) diffuse surface of bark colour; the ice's faces on the branch
+are left out, so that light in the ice meets the bark there, not a second surface in the
+same place —, lit by a uniform sky and a
 sun (a directional emitter from above and in front), before a grey checkered backdrop so
 that refraction through the clear ice shows. The path tracer follows up to ``max_depth``
 bounces (dielectrics need many).
 
 Camera: given (``eye``, ``target``) or framed automatically on the bounding box of every
 surface: a scene thin along z (a 2-D x–y section, one cell thick) is seen nearly
-face-on, a 3-D scene obliquely from above; the distance fits the box's projection into
-the field of view, whatever the scene's size.
+face-on, a 3-D scene obliquely from the front, a little from above and to the side (the
+underside, where icicles hang, in view); the box is the branch's and its ice's (rain drops
+falling elsewhere are left out of the framing); the distance fits the box's projection
+into the field of view, whatever the scene's size.
 
 Variant: ``cuda_ad_rgb`` when Warp sees a GPU, else ``llvm_ad_rgb`` if a test render in a
 subprocess succeeds (it can abort the process: Mitsuba 3.9.1's LLVM back end against an
@@ -93,7 +97,7 @@ def frame_camera(lo: np.ndarray, hi: np.ndarray, width: int, height: int, fov: f
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     centre, size = 0.5 * (lo + hi), np.maximum(hi - lo, 1e-9)
     thin = size[2] < 0.25 * max(size[0], size[1])
-    view = np.array([0.12, 0.22, 1.0]) if thin else np.array([0.55, 0.6, 1.0])  # from the target to the eye
+    view = np.array([0.12, 0.22, 1.0]) if thin else np.array([0.45, 0.3, 1.0])  # from the target to the eye
     view /= np.linalg.norm(view)
     up = np.asarray(up, float)
     right = np.cross(up, view)
@@ -137,7 +141,11 @@ def scene_dict(surfaces: dict[str, Surface], camera: Camera, width: int, height:
     for name, s in surfaces.items():
         if len(s.faces) == 0:
             continue
-        path = write_ply_mesh(folder / f"{name}.ply", s.vertices, s.faces)
+        verts, faces = s.vertices, s.faces
+        if s.on_base is not None:  # where ice meets bark, the bark shows: the ice's inner face goes
+            used, faces = np.unique(faces[~s.on_base], return_inverse=True)
+            verts, faces = verts[used], faces.reshape(-1, 3)
+        path = write_ply_mesh(folder / f"{name}.ply", verts, faces)
         if name == "solid":
             bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": BARK}}
         else:
@@ -170,8 +178,10 @@ def _uv_scale(k: float):
 
 
 def bounds(surfaces: dict[str, Surface]) -> tuple[np.ndarray, np.ndarray]:
-    """Bounding box [m] of every surface (the branch and the ice first decide the framing)."""
-    pts = [s.vertices for s in surfaces.values() if len(s.vertices)]
+    """Bounding box [m] of the branch and its ice (of the liquid only when there is neither: falling rain
+    anywhere in the domain would otherwise shrink the branch in the frame)."""
+    pts = [s.vertices for k, s in surfaces.items() if len(s.vertices) and k != "liquid"]
+    pts = pts or [s.vertices for s in surfaces.values() if len(s.vertices)]
     if not pts:
         raise GlazeError("nothing to render: the frame has no surface (no particles of the meshed phases)")
     allp = np.concatenate(pts)
