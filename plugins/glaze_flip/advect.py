@@ -44,6 +44,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
 from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
@@ -51,7 +52,6 @@ from glaze_core.phases import is_fixed, is_liquid
 from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, SOLID_CELL
 
-Vec3 = tuple[float, float, float]
 
 
 class AdvectParams(StageParams):
@@ -64,7 +64,7 @@ class AdvectParams(StageParams):
         "ballistic", description="emitted drops: 'ballistic' = in flight (gravity, drag to the wind, swept contact) "
                                  "until they touch a solid, the ice or the film, then liquid on the grid; 'fluid' = "
                                  "on the grid from the start")
-    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravity on drops in flight [m/s²], each |g_i| ≤ 1000")
+    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravity on drops in flight [m/s²], each |g_i| ≤ 1000")
     drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
                              description="τ of the linear drag of a drop in flight toward the wind [s] (0: none); "
                                          "τ·|g| is its terminal fall speed (0.7 s: 6.9 m/s, a 2 mm raindrop)")
@@ -349,7 +349,8 @@ class RungeKuttaAdvection(Stage):
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
         self.contact = 2.0 * ctx.particle_radius
-        if params.rain == "ballistic" and h <= self.contact:
+        raining = bool(ctx.scene.rain_rate)  # a scene without rain has no drop in flight
+        if params.rain == "ballistic" and raining and h <= self.contact:
             raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
                              f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
                              f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")
