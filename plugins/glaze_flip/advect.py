@@ -349,8 +349,7 @@ class RungeKuttaAdvection(Stage):
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
         self.contact = 2.0 * ctx.particle_radius
-        raining = bool(ctx.scene.rain_rate)  # a scene without rain has no drop in flight
-        if params.rain == "ballistic" and raining and h <= self.contact:
+        if params.rain == "ballistic" and ctx.scene.rain_rate and h <= self.contact:  # only a scene with rain flies
             raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
                              f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
                              f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")
