@@ -20,6 +20,13 @@ EXAMPLES = ROOT / "examples"
 DEVICES = available_devices()
 
 
+def pytest_report_header(config):
+    """Name the Warp and the devices the kernels run on, first thing in the log (CI runs the newest Warp)."""
+    import warp as wp
+
+    return f"warp-lang {wp.__version__}; devices: {', '.join(DEVICES)}"
+
+
 def pytest_generate_tests(metafunc):
     """Every test taking a ``device`` argument runs on every device present (CPU always)."""
     if "device" in metafunc.fixturenames:
