@@ -86,4 +86,7 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
               "particles removed from the store since the start of the run (left the domain, ...)"),
     FieldSpec("particles_removed_mass", "global", wp.float32, "kg",
               "mass of the removed particles (accumulated when a particle_mass field is allocated)"),
+    FieldSpec("particles_removed_heat", "global", wp.vec4d, "kg, kg*K",
+              "removed particles (left the domain): (mass, Σ m·T) of the liquid, then (mass, Σ m·T) of the ice; "
+              "accumulated by the core's ParticleCompactor (when allocated: glaze_ice's emit lists it), read by the ice_ledger's energy and mass terms"),
 )

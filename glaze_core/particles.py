@@ -36,7 +36,7 @@ particles lists them in its ``writes``) — each shape (1,):
 
 - ``particles_removed`` [1] int32: particles removed from the store since the start.
 - ``particles_removed_mass`` [kg] float32: mass of those particles (needs ``particle_mass``).
-- ``particles_removed_heat`` (vec4d, declared by ``glaze_ice``): float64 (m [kg], m·T [kg·K])
+- ``particles_removed_heat`` (vec4d, declared by the core, allocated when a stage lists it): float64 (m [kg], m·T [kg·K])
   of the removed liquid, then of the removed ice, when that field, ``particle_mass``,
   ``particle_T`` and ``particle_phase`` are allocated (an energy ledger's outflow term).
 """
@@ -49,7 +49,7 @@ import warp as wp
 
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
-REMOVED_HEAT = "particles_removed_heat"  # declared by a plugin that keeps an energy ledger (glaze_ice)
+REMOVED_HEAT = "particles_removed_heat"  # allocated when a stage lists it (glaze_ice's emit, for its energy ledger)
 MASS_FIELD = "particle_mass"
 
 

@@ -20,11 +20,12 @@ EXAMPLES = ROOT / "examples"
 DEVICES = available_devices()
 
 
-def pytest_report_header(config):
-    """Name the Warp and the devices the kernels run on, first thing in the log (CI runs the newest Warp)."""
+def pytest_terminal_summary(terminalreporter):
+    """Name the Warp and the devices the kernels ran on at the end of the log, also under -q (CI runs the newest
+    Warp the pins allow)."""
     import warp as wp
 
-    return f"warp-lang {wp.__version__}; devices: {', '.join(DEVICES)}"
+    terminalreporter.write_line(f"warp-lang {wp.__version__}; kernels ran on: {', '.join(DEVICES)}")
 
 
 def pytest_generate_tests(metafunc):

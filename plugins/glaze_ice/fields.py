@@ -16,7 +16,4 @@ ICE_FIELDS = (
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),
     FieldSpec("rain_mass_emitted", "global", wp.float64, "kg",
               "total water mass the emit stage has put into the particle store since the start"),
-    FieldSpec("particles_removed_heat", "global", wp.vec4d, "kg, kg*K",
-              "removed particles (left the domain): (mass, Σ m·T) of the liquid, then (mass, Σ m·T) of the ice; "
-              "accumulated by the core's ParticleCompactor, read by the ice_ledger's energy and mass terms"),
 )
