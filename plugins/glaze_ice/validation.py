@@ -19,30 +19,14 @@ import math
 
 import numpy as np
 
-from glaze_core import SceneBuilderAPI
+from glaze_core import SceneBuilderAPI, simulate
 
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
 
 
-def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind: float = 0.0,
-                   length: float = 0.6, time: float = 14.0, dt: float = 0.02, particle_radius: float = 5e-4,
-                   cell_size: float = 5e-3, slope: float | None = 4000.0, D_max: float = 3e-3,
-                   device: str = "cpu", seed: int = 0, capacity: int | None = None,
-                   max_upwind: float = 0.3, v_min: float = 1.0, pipeline: str = "particles",
-                   contact_distance: float = 1.25) -> dict:
-    """Run the cylinder-in-rain scene and compare with Jones (1998). Lengths in m, times in s.
-
-    With wind the emitter reaches upwind by V/v_min·(fall height) so that drops down to
-    ``v_min`` [m/s] still reach the cylinder, at most ``max_upwind`` [m]; slower drops of a
-    longer drift are missed (an under-estimate at high wind).
-
-    A long cylinder and a short time keep the accreted layer to less than a monolayer of
-    particles: a covered surface captures at R + 3r_d instead of R + r_d (each ice particle
-    stands for less ice than its sphere holds), which at 40 s on 0.2 m biased the mass 4 %
-    high at R = 10 mm. The drop-size distribution does not enter Jones's model; a narrow one (``slope``
-    4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
-    noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
-    """
+def _cylinder_rain(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min, D_max, device,
+                   seed, capacity, max_upwind, v_min):
+    """The cylinder-in-rain scene up to its emitter (a SceneBuilderAPI) and its geometry."""
     h = cell_size
     gap = 1.2 * 9.65 * dt + 2 * h  # the emitter sits above the cylinder by more than a substep's fall
     tilt_run = abs(wind) / v_min * (gap + 2 * radius) if wind else 0.0
@@ -63,7 +47,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     area = (x_hi - x_lo) * L
     n_solid = int(2 * math.pi * radius / (2 * particle_radius) + 1) * (int(L / (2 * particle_radius)) + 1)
     cap = capacity or n_solid + int(rho * rain_rate * area * time / (rho * 4 / 3 * math.pi * particle_radius**3) * 3 + 4000)
-    emit = dict(emitter_min=(x_lo, top, 0.0), emitter_max=(x_hi, top, L), D_max=D_max, temperature=268.15,
+    emit = dict(emitter_min=(x_lo, top, 0.0), emitter_max=(x_hi, top, L), D_min=D_min, D_max=D_max, temperature=268.15,
                 on_overflow="error", wind=(wind, 0.0, 0.0))
     if slope is not None:
         emit["slope"] = slope
@@ -74,6 +58,68 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
          .scene("cylinder", T_air=268.15, rain_rate=rain_rate, wind=(wind, 0.0, 0.0), centre=(0.0, 0.0),
                 radius=radius, layers=1)
          .stage("emit", "marshall_palmer", **emit))
+    return b, dict(L=L, steps=steps, dt=dt, area=area, r_eff=radius + particle_radius)
+
+
+def delivered_rain(doc: dict, geom: dict) -> dict:
+    """Measure the rain the emitter of the scene document ``doc`` delivers (the same seed and stage index give the same drops as the
+    full run): its mass flux F = Σm/(A·t) [kg m⁻² s⁻¹] and liquid water content W = Σ(m/|v_y|)/(A·t) [kg/m³]
+    over the emitted particles, and the mass per metre that straight lines from the emitted particles (the
+    rain's paths without gravity or drag) bring within r_eff = R + r_d of the cylinder's axis before the run
+    ends [kg/m] — the capture of an ideal ballistic pipeline on exactly these drops, with the ids of the
+    particles it catches. The emitter runs alone (no advect: the particles stay where they were born)."""
+    sim = simulate(doc)
+    st = sim.state
+    n0 = int(st.particle_count.numpy()[0])
+    born = []
+    for _ in range(geom["steps"]):
+        sim.step()
+        born.append(int(st.particle_count.numpy()[0]))
+    x = st.live_particles("particle_x").astype(np.float64)[n0:]
+    v = st.live_particles("particle_v").astype(np.float64)[n0:]
+    m = st.live_particles("particle_mass").astype(np.float64)[n0:]
+    ids = st.live_particles("particle_id")[n0:]
+    step_of = np.searchsorted(np.asarray(born) - n0, np.arange(len(m)), side="right")  # the step that emitted it
+    remaining = (geom["steps"] - step_of) * geom["dt"]  # advect moves it once in its own step, then every step
+    t_run = geom["steps"] * geom["dt"]
+    F = m.sum() / (geom["area"] * t_run)
+    W = np.sum(m / np.abs(v[:, 1])) / (geom["area"] * t_run)
+    p, u = x[:, :2], v[:, :2]
+    speed = np.linalg.norm(u, axis=1)
+    e = u / speed[:, None]
+    along = -np.sum(p * e, axis=1)  # path length to the closest approach to the axis
+    miss = np.abs(p[:, 0] * e[:, 1] - p[:, 1] * e[:, 0])
+    r = geom["r_eff"]
+    hit = (miss < r) & (along > 0)
+    t_hit = (along - np.sqrt(np.maximum(r * r - miss * miss, 0.0))) / speed
+    hit &= t_hit <= remaining
+    return {"F": float(F), "W": float(W), "ballistic_kg_per_m": float(m[hit].sum() / geom["L"]),
+            "hit_ids": ids[hit], "emitted_kg": float(m.sum())}
+
+
+def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind: float = 0.0,
+                   length: float = 0.6, time: float = 14.0, dt: float = 0.02, particle_radius: float = 5e-4,
+                   cell_size: float = 5e-3, slope: float | None = 4000.0, D_min: float = 2e-4,
+                   D_max: float = 3e-3, device: str = "cpu", seed: int = 0, capacity: int | None = None,
+                   max_upwind: float = 0.3, v_min: float = 1.0, pipeline: str = "particles",
+                   contact_distance: float = 1.25, measure_rain: bool = True) -> dict:
+    """Run the cylinder-in-rain scene and compare with Jones (1998). Lengths in m, times in s.
+
+    With wind the emitter reaches upwind by V/v_min·(fall height) so that drops down to
+    ``v_min`` [m/s] still reach the cylinder, at most ``max_upwind`` [m]; slower drops of a
+    longer drift are missed (an under-estimate at high wind).
+
+    A long cylinder and a short time keep the accreted layer to less than a monolayer of
+    particles: a covered surface captures at R + 3r_d instead of R + r_d (each ice particle
+    stands for less ice than its sphere holds), which at 40 s on 0.2 m biased the mass 4 %
+    high at R = 10 mm. The drop-size distribution does not enter Jones's model; a narrow one (``slope``
+    4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
+    noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
+    """
+    b, geom = _cylinder_rain(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min,
+                             D_max, device, seed, capacity, max_upwind, v_min)
+    rain = delivered_rain(b.document(), geom) if measure_rain else None
+    steps, L = geom["steps"], geom["L"]
     if pipeline == "particles":
         b = b.stage("advect", "ballistic", gravity=(0.0, 0.0, 0.0), drag_time=0.0, on_contact="stop")
     elif pipeline == "flip":
@@ -107,7 +153,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     vbar = emitter.dist.mean_fall_speed_mass_weighted()
     flux_tilt = math.degrees(math.atan2(-wind, vbar))  # the ice faces into the flux: upwind of the top
     liquid = float(m[ph <= 1].sum())
-    return {
+    out = {
         "ice_mass_kg": ice_mass, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
         "ratio": per_m_h / jones_per_m_h, "thickness_mm_per_h": thickness * 1e3,
         "jones_thickness_mm_per_h": jones_thickness_rate(rain_rate, abs(wind)) * 1e3 * 3600.0,
@@ -119,6 +165,21 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
         "liquid_kg": liquid, "particles": int(len(ph)), "wall_s": summary["wall_s"], "length_m": L,
         "captured_particles": int(ice.sum()),
     }
+    if rain is not None:
+        ids = st.live_particles("particle_id")
+        caught = np.isin(ids, rain["hit_ids"])
+        own_w = math.hypot(rain["F"], rain["W"] * abs(wind))  # Jones's model with the delivered rain's W
+        out.update({
+            "rain_flux_kg_m2_s": rain["F"], "rain_W_kg_m3": rain["W"],
+            "jones_W_kg_m3": 1e-3 * 0.067 * (rain_rate / MM_PER_H) ** 0.846,
+            "jones_own_W_kg_per_m_per_h": own_w * 2 * r_eff * 3600.0,
+            "ratio_own_W": per_m_h / (own_w * 2 * r_eff * 3600.0),
+            "ballistic_kg_per_m_per_h": rain["ballistic_kg_per_m"] / t_hours,
+            "ratio_ballistic": ice_mass / L / rain["ballistic_kg_per_m"],
+            "ice_off_path_kg": float(m[ice & ~caught].sum()), "on_path_not_ice_kg": float(
+                rain["ballistic_kg_per_m"] * L - m[ice & caught].sum()),
+        })
+    return out
 
 
 def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
