@@ -185,9 +185,12 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
 def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
-                        seed: int = 0) -> dict:
-    """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1), particle-only pipeline with the
-    physical heat balance, and the ice rate next to the heat-limited one.
+                        seed: int = 0, pipeline: str = "particles") -> dict:
+    """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
+    ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
+    ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
+    conduction/crank_nicolson → projection → g2p → advect/rk (ballistic rain) → sticking → freeze, physical
+    sticking with wall friction, air held); FLIP needs cells larger than 2r_d (``cell_size``).
 
     Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
     are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
@@ -212,10 +215,22 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
          .scene("cylinder", T_air=T_air, rain_rate=rain_rate, centre=(0.0, 0.0), radius=radius, layers=1,
                 time_lapse=time_lapse)
          .stage("emit", "marshall_palmer", emitter_min=(-half, top, 0.0), emitter_max=(half, top, L), slope=4000.0,
-                D_max=3e-3)
-         .stage("advect", "ballistic")
-         .stage("sticking", "paper", preset="physical", wall_friction=1.0, liquid_push=0.5)
-         .stage("freeze", "heat_balance", preset="physical"))
+                D_max=3e-3))
+    if pipeline == "particles":
+        b = (b.stage("advect", "ballistic")
+             .stage("sticking", "paper", preset="physical", wall_friction=1.0, liquid_push=0.5))
+    elif pipeline == "flip":
+        b = (b.stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
+             .stage("forces", "gravity_wind")
+             .stage("exchange", "fourier")
+             .stage("conduction", "crank_nicolson")
+             .stage("projection", "pcg")
+             .stage("g2p", "flip")
+             .stage("advect", "rk", max_speed=12.0, max_substeps=128)
+             .stage("sticking", "paper", preset="physical", wall_friction=1.0))
+    else:
+        raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
+    b = b.stage("freeze", "heat_balance", preset="physical")
     sim = b.build()
     sim.run(progress=False)
 
@@ -223,20 +238,137 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
         ph = st.live_particles("particle_phase")
         return float(st.live_particles("particle_mass").astype(np.float64)[ph == 2].sum())
 
+    freeze = next(s for s in sim.stages if s.slot == "freeze")
+    reach = freeze.params.contact_distance * 2.0 * particle_radius
+
+    def attached_liquid(st):  # liquid within the freeze stage's contact distance of ice or solid [kg]
+        from scipy.spatial import cKDTree
+
+        ph = st.live_particles("particle_phase")
+        x = st.live_particles("particle_x").astype(np.float64)
+        liq = ph <= 1
+        if not liq.any():
+            return 0.0
+        d, _ = cKDTree(x[ph >= 2]).query(x[liq], distance_upper_bound=reach)
+        return float(st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)].sum())
+
     m0 = ice(sim.state)
-    for _ in range(steps - steps // 2):
+    samples = []
+    for i in range(steps - steps // 2):
         sim.step()
+        if i % 25 == 0:
+            samples.append(attached_liquid(sim.state))
     m1 = ice(sim.state)
     span = (steps - steps // 2) * dt
     rate = (m1 - m0) / L / span  # kg/(m s), simulated
-    freeze = next(s for s in sim.stages if s.slot == "freeze")
     r_eff = radius + particle_radius
     w_sim = time_lapse * jones_flux(rain_rate, 0.0)
     q = -surface_heat_flux(T_air, 5.69, 2.498e6, 4.9e-3, 1.61e-3) / math.pi  # W/m² of surface
     heat_limited = time_lapse * q * 2 * math.pi * r_eff / L_FUSION
     n = freezing_fraction(T_air, rain_rate, 0.0, 5.69, 2.498e6, 4.9e-3, 1.61e-3, L_FUSION)
     st = sim.state
+    # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
+    # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
+    m_att = float(np.mean(samples))
+    implied = m_att * time_lapse * math.pi * q / freeze.H_f / L
+    st = sim.state
     return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
+            "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied,
+            "attached_needed_kg": heat_limited * L * freeze.H_f / (time_lapse * math.pi * q),
             "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
             "removed_kg": float(st.particles_removed_heat.numpy()[0][0]),
-            "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1}
+            "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1,
+            "liquid_kg": float(st.live_particles("particle_mass").astype(np.float64)[st.live_particles("particle_phase") <= 1].sum())}
+
+
+def _slab_diameter(xz: np.ndarray, r_d: float) -> float:
+    """Diameter [m] of the circle with the area of the particles' footprint in one horizontal slab: the convex
+    hull of their centres (x–z, m) dilated by r_d (area A + perimeter·r_d + π r_d²)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(xz) >= 3:
+        try:
+            hull = ConvexHull(xz)
+            area = hull.volume + hull.area * r_d + math.pi * r_d * r_d  # 2-D: volume = area, area = perimeter
+            return 2.0 * math.sqrt(area / math.pi)
+        except QhullError:  # collinear centres: fall back to their span
+            pass
+    span = float(np.max(np.linalg.norm(xz - xz[0], axis=1))) if len(xz) > 1 else 0.0
+    return span + 2.0 * r_d
+
+
+def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab: float | None = None) -> dict:
+    """The icicles of one snapshot (a mapping with ``particle_x`` [m, (n, 3)], ``particle_phase``, ``particle_id``).
+
+    The branch's underside is y_b = min(y of the SOLID particles) − r_d ("up" is +y). Hanging ice is every ICE
+    particle whose centre lies more than ``depth`` (default 2·r_d: deeper than a one-particle coat) below y_b; an
+    icicle is a connected set of hanging ice, particles linked when their centres are closer than ``link`` [m]
+    (ice freezes up to ``contact_distance``·2r_d from the ice it touches, so that is the natural link).
+    For each: its length L = y_b − (lowest centre − r_d) [m] (from the branch's underside to the tip) and its
+    diameter D [m], the widest horizontal slab (``slab`` thick, default 4·r_d) of its particles, each slab's
+    width being the equal-area diameter of its dilated x–z footprint (``_slab_diameter``). Returns
+    ``{"y_b": y_b, "icicles": [{"ids", "L", "D", "x", "z", "n"}, ...]}``, longest first."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from glaze_core.phases import ICE, SOLID
+
+    depth = 2.0 * r_d if depth is None else depth
+    slab = 4.0 * r_d if slab is None else slab
+    x, ph, ids = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"]), snap["particle_id"]
+    y_b = float(x[ph == int(SOLID), 1].min()) - r_d
+    hang = np.flatnonzero((ph == int(ICE)) & (x[:, 1] < y_b - depth))
+    out = []
+    if len(hang):
+        pts = x[hang]
+        n, label = connected_components(cKDTree(pts).sparse_distance_matrix(cKDTree(pts), link, output_type="coo_matrix"),
+                                        directed=False)
+        for c in range(n):
+            p = pts[label == c]
+            top = y_b - depth
+            widths = [_slab_diameter(p[(p[:, 1] <= top - k * slab) & (p[:, 1] > top - (k + 1) * slab)][:, [0, 2]], r_d)
+                      for k in range(int(math.ceil((top - p[:, 1].min()) / slab)) + 1)
+                      if np.any((p[:, 1] <= top - k * slab) & (p[:, 1] > top - (k + 1) * slab))]
+            out.append({"ids": np.asarray(ids)[hang[label == c]], "L": y_b - (float(p[:, 1].min()) - r_d),
+                        "D": max(widths), "x": float(p[:, 0].mean()), "z": float(p[:, 2].mean()), "n": len(p)})
+    out.sort(key=lambda d: -d["L"])
+    return {"y_b": y_b, "icicles": out}
+
+
+def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = None, t_from: float = 0.0,
+                  time_lapse: float = 1.0, **kw) -> list[dict]:
+    """Length and diameter over time of the icicles of the last snapshot, and their growth rates.
+
+    ``snaps``: snapshots oldest first (``glaze_core.output.read_snapshots``). The icicles of the last one
+    (``find_icicles``, at least ``min_length`` long, default 3·2r_d) are followed back by their particle ids:
+    at an earlier time an icicle is those of its particles that were already hanging ice then (ice does not
+    move), measured the same way. dL/dt and dD/dt [m/s, simulated time] are least-squares slopes over the
+    snapshots from ``t_from`` [s] on where the icicle exists; ``ratio`` = (dL/dt)/(dD/dt). ``time_lapse`` k
+    converts to the storm's time: rates per storm hour are 3600/k times the simulated ones."""
+    min_length = 6.0 * r_d if min_length is None else min_length
+    last = find_icicles(snaps[-1], r_d, link, **kw)
+    series = []
+    for s in snaps:
+        if s["time"] < t_from:
+            continue
+        found = find_icicles(s, r_d, link, **kw)
+        series.append((s["time"], found))
+    result = []
+    for ic in (c for c in last["icicles"] if c["L"] >= min_length):
+        t, L, D = [], [], []
+        for time, found in series:
+            parts = [c for c in found["icicles"] if np.isin(c["ids"], ic["ids"]).any()]
+            if not parts:
+                continue
+            best = max(parts, key=lambda c: np.isin(c["ids"], ic["ids"]).sum())
+            t.append(time)
+            L.append(best["L"])
+            D.append(best["D"])
+        if len(t) < 3:
+            continue
+        dL, dD = np.polyfit(t, L, 1)[0], np.polyfit(t, D, 1)[0]
+        result.append({"x": ic["x"], "z": ic["z"], "n": ic["n"], "t": t, "L": L, "D": D, "dL_dt": float(dL),
+                       "dD_dt": float(dD), "ratio": float(dL / dD) if dD > 0 else math.inf,
+                       "dL_dt_mm_per_storm_h": float(dL) * 1e3 * 3600.0 / time_lapse,
+                       "dD_dt_mm_per_storm_h": float(dD) * 1e3 * 3600.0 / time_lapse})
+    return result

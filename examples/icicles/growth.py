@@ -1,0 +1,101 @@
+"""Icicle growth from a run's snapshots: ``python examples/icicles/growth.py RUN.h5 [--png FILE] [--from T]``.
+
+Finds the icicles of the last snapshot (``glaze_ice.validation.find_icicles``: connected ice more than 2·r_d
+below the branch's underside, particles linked within the freeze stage's contact distance), follows each back
+in time by its particle ids, fits dL/dt and dD/dt (least squares, snapshots from ``--from`` on) and prints,
+per icicle, its length L, diameter D, both rates (simulated and per storm hour, the scene's time-lapse k) and
+their ratio, next to Maeno et al.'s (1994, J. Glaciol. 40:319) measured 8–32. With ``--png`` it draws the
+particles at four times, side (x–y) and end (z–y) views, the icicles' particles highlighted, and L(t), D(t).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from glaze_core.output import read_snapshots
+from glaze_ice.validation import find_icicles, icicle_growth
+
+
+def scene_numbers(config: dict) -> tuple[float, float, float]:
+    """r_d [m], the icicle link distance [m] (the freeze stage's contact_distance·2r_d) and the time-lapse k."""
+    r_d = float(config["particles"]["radius"])
+    freeze = next((s for s in config["pipeline"] if s["slot"] == "freeze"), {"params": {}})
+    contact = float((freeze.get("params") or {}).get("contact_distance", 1.5))
+    k = float(config["scene"]["params"].get("time_lapse", 1.0))
+    return r_d, contact * 2.0 * r_d, k
+
+
+def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    picks = [snaps[i] for i in np.unique(np.linspace(0, len(snaps) - 1, 4).round().astype(int))]
+    members = np.concatenate([ic["ids"] for ic in find_icicles(snaps[-1], r_d, link)["icicles"]] or [np.zeros(0)])
+    fig, axes = plt.subplots(2, len(picks) + 1, figsize=(3.2 * (len(picks) + 1), 7.0),
+                             gridspec_kw={"width_ratios": [1] * len(picks) + [1.3]})
+    colours = {0: "#9ecae1", 1: "#9ecae1", 2: "#08519c", 3: "#8c510a"}
+    last = snaps[-1]["particle_x"] * 1e3
+    solid = snaps[0]["particle_x"][snaps[0]["particle_phase"] == 3] * 1e3
+    y_lim = (last[:, 1].min() - 2, solid[:, 1].max() + 8)  # from the lowest particle to just above the branch
+    for j, s in enumerate(picks):
+        x, ph, ids = s["particle_x"], s["particle_phase"], s["particle_id"]
+        y_b = find_icicles(s, r_d, link)["y_b"]
+        hang = np.isin(ids, members) & (ph == 2)
+        for row, (a, name) in enumerate(((0, "x"), (2, "z"))):
+            ax = axes[row, j]
+            ax.scatter(x[:, a] * 1e3, x[:, 1] * 1e3, s=4, c=[colours[int(p)] for p in ph], lw=0)
+            ax.scatter(x[hang, a] * 1e3, x[hang, 1] * 1e3, s=5, c="#e6550d", lw=0)
+            ax.axhline(y_b * 1e3, color="0.5", lw=0.5, ls=":")
+            ax.set_xlim(solid[:, a].min() - 3, solid[:, a].max() + 3)
+            ax.set_ylim(*y_lim)
+            ax.set_aspect("equal")
+            ax.set_xlabel(f"{name} [mm]")
+            if j == 0:
+                ax.set_ylabel("y [mm] (up)")
+            ax.set_title(f"t = {s['time']:.1f} s, {'side (x–y)' if a == 0 else 'end (z–y)'}", fontsize=9)
+    ax = axes[0, -1]
+    for k, ic in enumerate(icicles[:4]):
+        ax.plot(ic["t"], np.asarray(ic["L"]) * 1e3, "o-", ms=3, label=f"#{k + 1} L, ratio {ic['ratio']:.1f}")
+        ax.plot(ic["t"], np.asarray(ic["D"]) * 1e3, "s--", ms=3, color=ax.lines[-1].get_color(), label=f"#{k + 1} D")
+    ax.set_xlabel("simulated time [s]")
+    ax.set_ylabel("length L, diameter D [mm]")
+    ax.legend(fontsize=7)
+    ax.set_title("icicle length and diameter", fontsize=9)
+    axes[1, -1].axis("off")
+    axes[1, -1].text(0.0, 0.9, "brown: branch   light blue: water\ndark blue: ice   orange: icicles\n"
+                     "dotted: the branch's underside", fontsize=9, va="top", transform=axes[1, -1].transAxes)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("run")
+    ap.add_argument("--png", default=None, help="write the growth picture here")
+    ap.add_argument("--from", dest="t_from", type=float, default=0.0, help="fit from this simulated time [s]")
+    a = ap.parse_args()
+    config, snaps = read_snapshots(a.run)
+    r_d, link, k = scene_numbers(config)
+    icicles = icicle_growth(snaps, r_d, link, t_from=a.t_from, time_lapse=k)
+    print(f"{a.run}: {len(snaps)} snapshots to t = {snaps[-1]['time']:.2f} s, time-lapse k = {k:g}, "
+          f"r_d = {r_d * 1e3:.2f} mm, link {link * 1e3:.2f} mm")
+    print("| icicle | x mm | z mm | particles | L mm | D mm | dL/dt mm/s | dD/dt mm/s | dL/dt mm/storm h "
+          "| dD/dt mm/storm h | ratio (Maeno 8–32) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for i, ic in enumerate(icicles):
+        print(f"| {i + 1} | {ic['x'] * 1e3:.1f} | {ic['z'] * 1e3:.1f} | {ic['n']} | {ic['L'][-1] * 1e3:.1f} | "
+              f"{ic['D'][-1] * 1e3:.1f} | {ic['dL_dt'] * 1e3:.3f} | {ic['dD_dt'] * 1e3:.3f} | "
+              f"{ic['dL_dt_mm_per_storm_h']:.2f} | {ic['dD_dt_mm_per_storm_h']:.2f} | {ic['ratio']:.1f} |")
+    if not icicles:
+        print("no icicles (no hanging ice at least 3 particle diameters long)")
+    if a.png:
+        draw(snaps, icicles, r_d, link, a.png)
+        print(f"picture: {a.png}")
+
+
+if __name__ == "__main__":
+    main()
