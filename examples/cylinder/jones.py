@@ -1,11 +1,14 @@
-"""Cylinder in uniform rain vs Jones (1998): the table of docs/ice.md.
+"""Cylinder in uniform rain vs Jones (1998): the tables of docs/ice.md.
 
 Runs ``glaze_ice.validation.jones_cylinder`` (every impinging drop frozen) for two radii
 without wind and for 5 and 10 m/s of wind, on the CPU unless ``--device`` says otherwise,
 and prints accreted ice per metre and hour, the radial growth rate and the direction of the
-ice maximum next to Jones's numbers and the flux tilt.
+ice maximum next to Jones's numbers and the flux tilt; and the rain the emitter delivered:
+its liquid water content W (Jones's empirical W = 0.067·R^0.846 g/m³ in the header), the ice
+against Jones's model with that W, and against what straight paths from the emitted drops
+bring to the cylinder (the capture of an ideal ballistic pipeline on the same drops).
 
-    python examples/cylinder/jones.py [--device cpu] [--time 14]
+    python examples/cylinder/jones.py [--device cpu] [--time 14] [--pipeline particles|flip] [--only N ...]
 """
 
 from __future__ import annotations
@@ -14,23 +17,39 @@ import argparse
 
 from glaze_ice.validation import jones_cylinder
 
+MP = dict(slope=None, D_max=6e-3)  # Marshall–Palmer's Λ(R), drops up to 6 mm
+CASES = [
+    ("R = 10 mm, no wind", dict(radius=0.01)),
+    ("R = 20 mm, no wind", dict(radius=0.02)),
+    ("R = 10 mm, no wind, Marshall-Palmer sizes", dict(radius=0.01, **MP)),
+    ("R = 10 mm, 5 m/s, Marshall-Palmer, emitter 0.3 m upwind", dict(radius=0.01, wind=5.0, **MP)),
+    ("R = 10 mm, 5 m/s, Marshall-Palmer, emitter 1.5 m upwind", dict(radius=0.01, wind=5.0, max_upwind=1.5, **MP)),
+    ("R = 10 mm, 5 m/s, drops 1-3 mm (the FLIP test's rain)", dict(radius=0.01, wind=5.0, slope=4000.0, D_min=1e-3,
+                                                                  D_max=3e-3, v_min=4.0, max_upwind=0.35)),
+    ("R = 10 mm, 10 m/s, Marshall-Palmer (dt 5 ms, emitter 0.6 m upwind)",
+     dict(radius=0.01, wind=10.0, dt=0.005, v_min=1.5, max_upwind=0.6, **MP)),
+]
+
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--time", type=float, default=14.0, help="simulated seconds of rain per case")
+    ap.add_argument("--length", type=float, default=0.6, help="cylinder length [m]")
+    ap.add_argument("--pipeline", default="particles", choices=["particles", "flip"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--only", type=int, nargs="*", help="run only these cases (1-based rows of the table)")
     a = ap.parse_args()
-    cases = [("R = 10 mm, no wind", dict(radius=0.01)), ("R = 20 mm, no wind", dict(radius=0.02)),
-             ("R = 10 mm, no wind, Marshall-Palmer sizes", dict(radius=0.01, slope=None, D_max=6e-3)),
-             ("R = 10 mm, 5 m/s", dict(radius=0.01, wind=5.0, slope=None, D_max=6e-3)),
-             ("R = 10 mm, 10 m/s", dict(radius=0.01, wind=10.0, slope=None, D_max=6e-3, dt=0.005, v_min=1.5,
-                                        max_upwind=0.6))]
-    print("| case | ice kg/(m·h) | Jones kg/(m·h) | ratio | dR/dt mm/h | Jones mm/h | ice direction | flux tilt "
-          "| Jones tilt | captured particles | wall s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, kw in cases:
-        d = jones_cylinder(device=a.device, time=a.time, **kw)
+    print(f"pipeline {a.pipeline}, {a.time:g} s on {a.length:g} m, seed {a.seed}; Jones's W at 25 mm/h = 1.020 g/m³")
+    print("| case | ice kg/(m·h) | Jones kg/(m·h) | ratio | rain W g/m³ | ratio, Jones with this W | ratio to straight "
+          "paths | dR/dt mm/h | Jones mm/h | ice direction | flux tilt | Jones tilt | captured particles | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for i, (name, kw) in enumerate(CASES, 1):
+        if a.only and i not in a.only:
+            continue
+        d = jones_cylinder(device=a.device, time=a.time, length=a.length, pipeline=a.pipeline, seed=a.seed, **kw)
         print(f"| {name} | {d['ice_kg_per_m_per_h']:.4f} | {d['jones_kg_per_m_per_h']:.4f} | {d['ratio']:.3f} | "
+              f"{d['rain_W_kg_m3'] * 1e3:.3f} | {d['ratio_own_W']:.3f} | {d['ratio_ballistic']:.3f} | "
               f"{d['thickness_mm_per_h']:.2f} | {d['jones_thickness_mm_per_h']:.2f} | {d['ice_direction_deg']:.1f}° | "
               f"{d['flux_tilt_deg']:.1f}° | {d['jones_tilt_deg']:.1f}° | {d['captured_particles']} | "
               f"{d['wall_s']:.1f} |", flush=True)

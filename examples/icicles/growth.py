@@ -1,11 +1,13 @@
 """Icicle growth from a run's snapshots: ``python examples/icicles/growth.py RUN.h5 [--png FILE] [--from T]``.
 
-Finds the icicles of the last snapshot (``glaze_ice.validation.find_icicles``: connected ice more than 2·r_d
-below the branch's underside, particles linked within the freeze stage's contact distance), follows each back
-in time by its particle ids, fits dL/dt and dD/dt (least squares, snapshots from ``--from`` on) and prints,
-per icicle, its length L, diameter D, both rates (simulated and per storm hour, the scene's time-lapse k) and
-their ratio, next to Maeno et al.'s (1994, J. Glaciol. 40:319) measured 8–32. With ``--png`` it draws the
-particles at four times, side (x–y) and end (z–y) views, the icicles' particles highlighted, and L(t), D(t).
+Finds the icicles of the last snapshot (``glaze_ice.validation.find_icicles``: tips of the ice hanging more
+than 2·r_d below the branch's underside, 8·r_d apart at least; cross-sections linked within the freeze stage's
+contact distance), follows each back in time along its vertical, fits dL/dt and dD/dt (least squares,
+snapshots from ``--from`` on) and prints, per icicle, its length L, its diameter at half its length and at its
+root, the rates (simulated and per storm hour, the scene's time-lapse k) and the ratio (dL/dt)/(dD/dt), next
+to Maeno et al.'s (1994, J. Glaciol. 40:319) measured 8–32. With ``--png`` it draws the particles at four
+times, side (x–y) and end (z–y) views, the hanging ice highlighted and the icicles' tips marked, and L(t),
+D(t) of the longest icicles.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     import matplotlib.pyplot as plt
 
     picks = [snaps[i] for i in np.unique(np.linspace(0, len(snaps) - 1, 4).round().astype(int))]
-    members = np.concatenate([ic["ids"] for ic in find_icicles(snaps[-1], r_d, link)["icicles"]] or [np.zeros(0)])
     fig, axes = plt.subplots(2, len(picks) + 1, figsize=(3.2 * (len(picks) + 1), 7.0),
                              gridspec_kw={"width_ratios": [1] * len(picks) + [1.3]})
     colours = {0: "#9ecae1", 1: "#9ecae1", 2: "#08519c", 3: "#8c510a"}
@@ -42,14 +43,18 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     solid = snaps[0]["particle_x"][snaps[0]["particle_phase"] == 3] * 1e3
     y_lim = (last[:, 1].min() - 2, solid[:, 1].max() + 8)  # from the lowest particle to just above the branch
     for j, s in enumerate(picks):
-        x, ph, ids = s["particle_x"], s["particle_phase"], s["particle_id"]
+        x, ph = s["particle_x"], s["particle_phase"]
         y_b = find_icicles(s, r_d, link)["y_b"]
-        hang = np.isin(ids, members) & (ph == 2)
+        hang = (ph == 2) & (x[:, 1] < y_b - 2.0 * r_d)
         for row, (a, name) in enumerate(((0, "x"), (2, "z"))):
             ax = axes[row, j]
             ax.scatter(x[:, a] * 1e3, x[:, 1] * 1e3, s=4, c=[colours[int(p)] for p in ph], lw=0)
             ax.scatter(x[hang, a] * 1e3, x[hang, 1] * 1e3, s=5, c="#e6550d", lw=0)
             ax.axhline(y_b * 1e3, color="0.5", lw=0.5, ls=":")
+            for ic in icicles:
+                k = np.searchsorted(ic["t"], s["time"] - 1e-9)
+                if k < len(ic["t"]) and abs(ic["t"][k] - s["time"]) < 1e-9:
+                    ax.plot((ic["x"] if a == 0 else ic["z"]) * 1e3, (y_b - ic["L"][k]) * 1e3, "kv", ms=4)
             ax.set_xlim(solid[:, a].min() - 3, solid[:, a].max() + 3)
             ax.set_ylim(*y_lim)
             ax.set_aspect("equal")
@@ -60,14 +65,15 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     ax = axes[0, -1]
     for k, ic in enumerate(icicles[:4]):
         ax.plot(ic["t"], np.asarray(ic["L"]) * 1e3, "o-", ms=3, label=f"#{k + 1} L, ratio {ic['ratio']:.1f}")
-        ax.plot(ic["t"], np.asarray(ic["D"]) * 1e3, "s--", ms=3, color=ax.lines[-1].get_color(), label=f"#{k + 1} D")
+        ax.plot(ic["t"], np.asarray(ic["D_mid"]) * 1e3, "s--", ms=3, color=ax.lines[-1].get_color(),
+                label=f"#{k + 1} D at half length")
     ax.set_xlabel("simulated time [s]")
     ax.set_ylabel("length L, diameter D [mm]")
     ax.legend(fontsize=7)
     ax.set_title("icicle length and diameter", fontsize=9)
     axes[1, -1].axis("off")
-    axes[1, -1].text(0.0, 0.9, "brown: branch   light blue: water\ndark blue: ice   orange: icicles\n"
-                     "dotted: the branch's underside", fontsize=9, va="top", transform=axes[1, -1].transAxes)
+    axes[1, -1].text(0.0, 0.9, "brown: branch   light blue: water\ndark blue: ice   orange: hanging ice\n"
+                     "dotted: the branch's underside\n▼: icicle tips (L measured from the dotted line)", fontsize=9, va="top", transform=axes[1, -1].transAxes)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -83,13 +89,19 @@ def main() -> None:
     icicles = icicle_growth(snaps, r_d, link, t_from=a.t_from, time_lapse=k)
     print(f"{a.run}: {len(snaps)} snapshots to t = {snaps[-1]['time']:.2f} s, time-lapse k = {k:g}, "
           f"r_d = {r_d * 1e3:.2f} mm, link {link * 1e3:.2f} mm")
-    print("| icicle | x mm | z mm | particles | L mm | D mm | dL/dt mm/s | dD/dt mm/s | dL/dt mm/storm h "
-          "| dD/dt mm/storm h | ratio (Maeno 8–32) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| icicle | x mm | z mm | L mm | D half-length mm | D root mm | dL/dt mm/s | dD/dt mm/s | dL/dt mm/storm h "
+          "| dD/dt mm/storm h | ratio (Maeno 8–32) | ratio, root D |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for i, ic in enumerate(icicles):
-        print(f"| {i + 1} | {ic['x'] * 1e3:.1f} | {ic['z'] * 1e3:.1f} | {ic['n']} | {ic['L'][-1] * 1e3:.1f} | "
-              f"{ic['D'][-1] * 1e3:.1f} | {ic['dL_dt'] * 1e3:.3f} | {ic['dD_dt'] * 1e3:.3f} | "
-              f"{ic['dL_dt_mm_per_storm_h']:.2f} | {ic['dD_dt_mm_per_storm_h']:.2f} | {ic['ratio']:.1f} |")
+        print(f"| {i + 1} | {ic['x'] * 1e3:.1f} | {ic['z'] * 1e3:.1f} | {ic['L'][-1] * 1e3:.1f} | "
+              f"{ic['D_mid'][-1] * 1e3:.1f} | {ic['D_root'][-1] * 1e3:.1f} | {ic['dL_dt'] * 1e3:.3f} | "
+              f"{ic['dD_mid_dt'] * 1e3:.3f} | {ic['dL_dt_mm_per_storm_h']:.2f} | {ic['dD_mid_dt_mm_per_storm_h']:.2f} | "
+              f"{ic['ratio']:.1f} | {ic['ratio_root']:.1f} |")
+    if icicles:
+        rl = np.array([ic["ratio"] for ic in icicles])
+        print(f"{len(icicles)} icicles: mean dL/dt {np.mean([ic['dL_dt_mm_per_storm_h'] for ic in icicles]):.2f} mm per "
+              f"storm hour, mean dD/dt {np.mean([ic['dD_mid_dt_mm_per_storm_h'] for ic in icicles]):.2f}, ratio median "
+              f"{np.median(rl):.1f} (range {rl.min():.1f}–{rl.max():.1f})")
     if not icicles:
         print("no icicles (no hanging ice at least 3 particle diameters long)")
     if a.png:

@@ -185,7 +185,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
 def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
-                        seed: int = 0, pipeline: str = "particles") -> dict:
+                        seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25) -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -230,7 +230,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
              .stage("sticking", "paper", preset="physical", wall_friction=1.0))
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
-    b = b.stage("freeze", "heat_balance", preset="physical")
+    b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance)
     sim = b.build()
     sim.run(progress=False)
 
@@ -248,9 +248,11 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
         x = st.live_particles("particle_x").astype(np.float64)
         liq = ph <= 1
         if not liq.any():
-            return 0.0
+            return 0.0, 0.0
         d, _ = cKDTree(x[ph >= 2]).query(x[liq], distance_upper_bound=reach)
-        return float(st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)].sum())
+        m = st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)]
+        cooling = st.live_particles("particle_cooling").astype(np.float64)[liq][np.isfinite(d)]
+        return float(m.sum()), float(np.sum(m * cooling) / max(m.sum(), 1e-30))
 
     m0 = ice(sim.state)
     samples = []
@@ -269,11 +271,12 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     st = sim.state
     # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
     # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
-    m_att = float(np.mean(samples))
+    m_att = float(np.mean([a for a, _ in samples]))
+    progress = float(np.mean([c for _, c in samples])) / freeze.H_f  # 1/2 if attached water stays until it freezes
     implied = m_att * time_lapse * math.pi * q / freeze.H_f / L
     st = sim.state
     return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
-            "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied,
+            "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied, "attached_cooling_over_H_f": progress,
             "attached_needed_kg": heat_limited * L * freeze.H_f / (time_lapse * math.pi * q),
             "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
             "removed_kg": float(st.particles_removed_heat.numpy()[0][0]),
@@ -297,78 +300,108 @@ def _slab_diameter(xz: np.ndarray, r_d: float) -> float:
     return span + 2.0 * r_d
 
 
-def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab: float | None = None) -> dict:
-    """The icicles of one snapshot (a mapping with ``particle_x`` [m, (n, 3)], ``particle_phase``, ``particle_id``).
-
-    The branch's underside is y_b = min(y of the SOLID particles) − r_d ("up" is +y). Hanging ice is every ICE
-    particle whose centre lies more than ``depth`` (default 2·r_d: deeper than a one-particle coat) below y_b; an
-    icicle is a connected set of hanging ice, particles linked when their centres are closer than ``link`` [m]
-    (ice freezes up to ``contact_distance``·2r_d from the ice it touches, so that is the natural link).
-    For each: its length L = y_b − (lowest centre − r_d) [m] (from the branch's underside to the tip) and its
-    diameter D [m], the widest horizontal slab (``slab`` thick, default 4·r_d) of its particles, each slab's
-    width being the equal-area diameter of its dilated x–z footprint (``_slab_diameter``). Returns
-    ``{"y_b": y_b, "icicles": [{"ids", "L", "D", "x", "z", "n"}, ...]}``, longest first."""
+def _cross_section(pts: np.ndarray, y: float, axis: np.ndarray, r_d: float, link: float, slab: float) -> float:
+    """Diameter [m] of the icicle whose axis passes through ``axis`` (x, z) [m], at height y: the x–z connected
+    set (``link``) of the particles of the slab |y' − y| ≤ slab/2 nearest the axis (``_slab_diameter``); 0 if the
+    slab holds no particle within ``link`` of the axis."""
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
+    xz = pts[np.abs(pts[:, 1] - y) <= 0.5 * slab][:, [0, 2]]
+    if not len(xz):
+        return 0.0
+    near = np.linalg.norm(xz - axis, axis=1)
+    if near.min() > link:
+        return 0.0
+    tree = cKDTree(xz)
+    _, label = connected_components(tree.sparse_distance_matrix(tree, link, output_type="coo_matrix"), directed=False)
+    return _slab_diameter(xz[label == label[np.argmin(near)]], r_d)
+
+
+def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab: float | None = None,
+                 separation: float | None = None, tips: np.ndarray | None = None) -> dict:
+    """The icicles of one snapshot (a mapping with ``particle_x`` [m, (n, 3)] and ``particle_phase``).
+
+    The branch's underside is y_b = min(y of the SOLID particles) − r_d ("up" is +y); hanging ice is every ICE
+    particle whose centre lies more than ``depth`` (default 2·r_d: deeper than a one-particle coat) below y_b.
+    The tips are found by lowest-first suppression in the horizontal plane: the lowest hanging particle is a
+    tip, and so is every next lowest one farther than ``separation`` (default 8·r_d) in x–z from all tips found
+    (or, given ``tips`` [(k, 2) x–z, m], the lowest hanging particle within separation/2 of each). For each
+    icicle: its length L = y_b − (tip y − r_d) [m], from the branch's underside to the tip, and its diameters
+    at half its length (``D_mid``) and at its root, y_b − depth (``D_root``) [m]: the equal-area diameter of the
+    x–z connected set of the hanging ice in a ``slab`` (default 4·r_d) nearest the tip's vertical
+    (``_cross_section``: adjacent icicles that merge at the root give one wide root). Returns
+    ``{"y_b": y_b, "icicles": [{"x", "z", "L", "D_mid", "D_root"}, ...]}`` (deepest first when searching)."""
     from glaze_core.phases import ICE, SOLID
 
     depth = 2.0 * r_d if depth is None else depth
     slab = 4.0 * r_d if slab is None else slab
-    x, ph, ids = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"]), snap["particle_id"]
+    separation = 8.0 * r_d if separation is None else separation
+    x, ph = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"])
     y_b = float(x[ph == int(SOLID), 1].min()) - r_d
-    hang = np.flatnonzero((ph == int(ICE)) & (x[:, 1] < y_b - depth))
+    pts = x[(ph == int(ICE)) & (x[:, 1] < y_b - depth)]
+    found = []
+    if tips is None:
+        for p in pts[np.argsort(pts[:, 1])]:
+            if all(np.hypot(p[0] - q[0], p[2] - q[2]) > separation for q in found):
+                found.append(p)
+    else:
+        for t in np.asarray(tips, np.float64).reshape(-1, 2):
+            near = pts[np.hypot(pts[:, 0] - t[0], pts[:, 2] - t[1]) <= 0.5 * separation] if len(pts) else pts
+            found.append(near[np.argmin(near[:, 1])] if len(near) else None)
     out = []
-    if len(hang):
-        pts = x[hang]
-        n, label = connected_components(cKDTree(pts).sparse_distance_matrix(cKDTree(pts), link, output_type="coo_matrix"),
-                                        directed=False)
-        for c in range(n):
-            p = pts[label == c]
-            top = y_b - depth
-            widths = [_slab_diameter(p[(p[:, 1] <= top - k * slab) & (p[:, 1] > top - (k + 1) * slab)][:, [0, 2]], r_d)
-                      for k in range(int(math.ceil((top - p[:, 1].min()) / slab)) + 1)
-                      if np.any((p[:, 1] <= top - k * slab) & (p[:, 1] > top - (k + 1) * slab))]
-            out.append({"ids": np.asarray(ids)[hang[label == c]], "L": y_b - (float(p[:, 1].min()) - r_d),
-                        "D": max(widths), "x": float(p[:, 0].mean()), "z": float(p[:, 2].mean()), "n": len(p)})
-    out.sort(key=lambda d: -d["L"])
+    for p in found:
+        if p is None:
+            out.append({"x": math.nan, "z": math.nan, "L": 0.0, "D_mid": 0.0, "D_root": 0.0})
+            continue
+        L = y_b - (p[1] - r_d)
+        axis = p[[0, 2]]
+        out.append({"x": float(p[0]), "z": float(p[2]), "L": L,
+                    "D_mid": _cross_section(pts, y_b - 0.5 * L, axis, r_d, link, slab),
+                    "D_root": _cross_section(pts, y_b - depth - 0.5 * slab, axis, r_d, link, slab)})
     return {"y_b": y_b, "icicles": out}
 
 
 def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = None, t_from: float = 0.0,
                   time_lapse: float = 1.0, **kw) -> list[dict]:
-    """Length and diameter over time of the icicles of the last snapshot, and their growth rates.
+    """Length and diameters over time of the icicles of the last snapshot, and their growth rates.
 
     ``snaps``: snapshots oldest first (``glaze_core.output.read_snapshots``). The icicles of the last one
-    (``find_icicles``, at least ``min_length`` long, default 3·2r_d) are followed back by their particle ids:
-    at an earlier time an icicle is those of its particles that were already hanging ice then (ice does not
-    move), measured the same way. dL/dt and dD/dt [m/s, simulated time] are least-squares slopes over the
-    snapshots from ``t_from`` [s] on where the icicle exists; ``ratio`` = (dL/dt)/(dD/dt). ``time_lapse`` k
-    converts to the storm's time: rates per storm hour are 3600/k times the simulated ones."""
+    (``find_icicles``, at least ``min_length`` long, default 3·2r_d) are followed back along their verticals:
+    at an earlier time an icicle is the lowest hanging ice within separation/2 of the final tip's x–z (ice does
+    not move). dL/dt and dD/dt [m/s, simulated time] are least-squares slopes over the snapshots from ``t_from``
+    [s] on where the icicle has length; ``ratio`` = (dL/dt)/(dD_mid/dt), ``ratio_root`` with D_root.
+    ``time_lapse`` k converts to the storm's time: rates per storm hour are 3600/k times the simulated ones."""
     min_length = 6.0 * r_d if min_length is None else min_length
-    last = find_icicles(snaps[-1], r_d, link, **kw)
-    series = []
-    for s in snaps:
-        if s["time"] < t_from:
-            continue
-        found = find_icicles(s, r_d, link, **kw)
-        series.append((s["time"], found))
+    final = [c for c in find_icicles(snaps[-1], r_d, link, **kw)["icicles"] if c["L"] >= min_length]
+    if not final:
+        return []
+    tips = np.array([[c["x"], c["z"]] for c in final])
+    series = [(s["time"], find_icicles(s, r_d, link, tips=tips, **kw)["icicles"]) for s in snaps if s["time"] >= t_from]
     result = []
-    for ic in (c for c in last["icicles"] if c["L"] >= min_length):
-        t, L, D = [], [], []
-        for time, found in series:
-            parts = [c for c in found["icicles"] if np.isin(c["ids"], ic["ids"]).any()]
-            if not parts:
-                continue
-            best = max(parts, key=lambda c: np.isin(c["ids"], ic["ids"]).sum())
-            t.append(time)
-            L.append(best["L"])
-            D.append(best["D"])
-        if len(t) < 3:
+    for k, ic in enumerate(final):
+        rows = [(t, found[k]) for t, found in series if found[k]["L"] > 0.0]
+        if len(rows) < 3:
             continue
-        dL, dD = np.polyfit(t, L, 1)[0], np.polyfit(t, D, 1)[0]
-        result.append({"x": ic["x"], "z": ic["z"], "n": ic["n"], "t": t, "L": L, "D": D, "dL_dt": float(dL),
-                       "dD_dt": float(dD), "ratio": float(dL / dD) if dD > 0 else math.inf,
-                       "dL_dt_mm_per_storm_h": float(dL) * 1e3 * 3600.0 / time_lapse,
-                       "dD_dt_mm_per_storm_h": float(dD) * 1e3 * 3600.0 / time_lapse})
+        t = np.array([r[0] for r in rows])
+        L, Dm, Dr = (np.array([r[1][key] for r in rows]) for key in ("L", "D_mid", "D_root"))
+        dL, dDm, dDr = (float(np.polyfit(t, v, 1)[0]) for v in (L, Dm, Dr))
+        result.append({"x": ic["x"], "z": ic["z"], "t": t, "L": L, "D_mid": Dm, "D_root": Dr, "dL_dt": dL,
+                       "dD_mid_dt": dDm, "dD_root_dt": dDr,
+                       "ratio": dL / dDm if dDm > 0 else math.inf, "ratio_root": dL / dDr if dDr > 0 else math.inf,
+                       "dL_dt_mm_per_storm_h": dL * 1e3 * 3600.0 / time_lapse,
+                       "dD_mid_dt_mm_per_storm_h": dDm * 1e3 * 3600.0 / time_lapse})
     return result
+
+
+def cylinder_heat_transfer(wind: float, diameter: float, k_air: float = 0.0241, nu_air: float = 1.32e-5,
+                           prandtl: float = 0.71, rho_c_air: float = 1.30 * 1005.0, lewis: float = 0.86
+                           ) -> tuple[float, float]:
+    """h_a [W/(m²·K)] and h_v [m/s] of a cylinder of ``diameter`` [m] in a cross wind [m/s]: Churchill & Bernstein
+    (1977, J. Heat Transfer 99:300), Nu = 0.3 + 0.62·Re^½·Pr^⅓/[1 + (0.4/Pr)^⅔]^¼·[1 + (Re/282000)^⅝]^⅘, and
+    h_v = h_a/(ρc·Le^⅔) by the Chilton–Colburn analogy (as the ``physical`` preset's h_v); air near −2 °C."""
+    re = wind * diameter / nu_air
+    nu = 0.3 + 0.62 * re**0.5 * prandtl ** (1 / 3) / (1 + (0.4 / prandtl) ** (2 / 3)) ** 0.25 * (
+        1 + (re / 282000.0) ** 0.625) ** 0.8
+    h_a = nu * k_air / diameter
+    return h_a, h_a / (rho_c_air * lewis ** (2 / 3))

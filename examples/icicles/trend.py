@@ -1,0 +1,86 @@
+"""Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
+
+    python examples/icicles/trend.py [--steps 4000] [--only NAME ...]
+
+Runs ``examples/icicles/icicles_cold.toml`` (particle-only, the OBJ twig, rain at −2 °C) in four variants,
+each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
+the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
+
+- temperature pair, still air (h_a = 5.69 W/(m²·K)), 5 mm/h, k = 300: air −2 °C (n = 0.21) and −4 °C (n = 0.29);
+- wind pair, −2 °C, 15 mm/h, k = 60: the heat transfer of a 1 and a 2 m/s cross wind on the 10 mm twig
+  (``cylinder_heat_transfer``: Churchill–Bernstein, h_v by Chilton–Colburn; n = 0.40 and 0.56). The rain
+  itself falls vertically (water supply held fixed, as in Maeno et al.'s laboratory runs), so the wind acts
+  through the heat transfer only.
+
+Each run writes glaze-out/icicles_trend/<name>.h5."""
+
+from __future__ import annotations
+
+import argparse
+import copy
+
+import numpy as np
+
+from glaze_core import simulate
+from glaze_core.config import read_document
+from glaze_core.output import read_snapshots
+from glaze_ice.rain import MM_PER_H
+from glaze_ice.timelapse import freezing_fraction
+from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
+
+BASE = "examples/icicles/icicles_cold.toml"
+
+
+def variants() -> dict[str, dict]:
+    still = {"h_a": 5.69, "h_v": 4.9e-3}
+    out = {"-2 °C, still air": dict(T=271.15, R=5.0, k=300.0, **still),
+           "-4 °C, still air": dict(T=269.15, R=5.0, k=300.0, **still)}
+    for V in (1.0, 2.0):
+        h_a, h_v = cylinder_heat_transfer(V, 0.01)
+        out[f"-2 °C, wind {V:g} m/s"] = dict(T=271.15, R=15.0, k=60.0, h_a=h_a, h_v=h_v)
+    return out
+
+
+def document(v: dict, steps: int, path: str) -> dict:
+    doc = copy.deepcopy(read_document(BASE))
+    doc["simulation"]["steps"] = steps
+    p = doc["scene"]["params"]
+    p.update(T_air=v["T"], T_solid=v["T"], T_rain=v["T"], rain_rate=v["R"] * MM_PER_H, time_lapse=v["k"])
+    freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
+    freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
+    doc["observers"] = []
+    doc["output"]["path"] = path
+    return doc
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
+    a = ap.parse_args()
+    print("| run | h_a W/(m²K) | n | k | icicles | dL/dt mm/storm h | dD/dt mm/storm h | ratio median (range) | ice g |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, v in variants().items():
+        if a.only and not any(s in name for s in a.only):
+            continue
+        path = f"glaze-out/icicles_trend/{name.replace(' ', '_').replace(',', '').replace('°', '')}.h5"
+        sim = simulate(document(v, a.steps, path))
+        sim.run(progress=False)
+        config, snaps = read_snapshots(path)
+        r_d = float(config["particles"]["radius"])
+        ics = icicle_growth(snaps, r_d, 3.0 * 2.0 * r_d, t_from=2.0, time_lapse=v["k"])
+        n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], 2.498e6, v["h_v"], 1.61e-3, 333.4e3)
+        last = snaps[-1]
+        ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
+        if ics:
+            r = np.array([c["ratio"] for c in ics])
+            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} | "
+                  f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
+                  f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {np.median(r):.1f} "
+                  f"({r.min():.1f}–{r.max():.1f}) | {ice:.3f} |", flush=True)
+        else:
+            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | {ice:.3f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
