@@ -1,6 +1,6 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
-    python examples/icicles/trend.py [--steps 4000] [--only NAME ...]
+    python examples/icicles/trend.py [--steps 4000] [--only NAME ...] [--measure-only]
 
 Runs ``examples/icicles/icicles_cold.toml`` (particle-only, the OBJ twig, rain at −2 °C) in four variants,
 each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
@@ -57,6 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
+    ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles | dL/dt mm/storm h | dD/dt mm/storm h | ratio median (range) | ice g |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -64,8 +65,8 @@ def main() -> None:
         if a.only and not any(s in name for s in a.only):
             continue
         path = f"glaze-out/icicles_trend/{name.replace(' ', '_').replace(',', '').replace('°', '')}.h5"
-        sim = simulate(document(v, a.steps, path))
-        sim.run(progress=False)
+        if not a.measure_only:
+            simulate(document(v, a.steps, path)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d = float(config["particles"]["radius"])
         ics = icicle_growth(snaps, r_d, 3.0 * 2.0 * r_d, t_from=2.0, time_lapse=v["k"])

@@ -318,15 +318,27 @@ def _cross_section(pts: np.ndarray, y: float, axis: np.ndarray, r_d: float, link
     return _slab_diameter(xz[label == label[np.argmin(near)]], r_d)
 
 
+def _bottom_of(pts: np.ndarray, i: int, link: float, slab: float) -> np.ndarray:
+    """Indices of the particles of ``pts`` in the x–z connected set (``link``) around particle i within a
+    ``slab`` above its height: the bottom of the icicle whose lowest particle i is."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    near = np.flatnonzero((pts[:, 1] >= pts[i, 1] - 1e-12) & (pts[:, 1] <= pts[i, 1] + slab))
+    tree = cKDTree(pts[near][:, [0, 2]])
+    _, label = connected_components(tree.sparse_distance_matrix(tree, link, output_type="coo_matrix"), directed=False)
+    return near[label == label[np.flatnonzero(near == i)[0]]]
+
+
 def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab: float | None = None,
                  separation: float | None = None, tips: np.ndarray | None = None) -> dict:
     """The icicles of one snapshot (a mapping with ``particle_x`` [m, (n, 3)] and ``particle_phase``).
 
     The branch's underside is y_b = min(y of the SOLID particles) − r_d ("up" is +y); hanging ice is every ICE
     particle whose centre lies more than ``depth`` (default 2·r_d: deeper than a one-particle coat) below y_b.
-    The tips are found by lowest-first suppression in the horizontal plane: the lowest hanging particle is a
-    tip, and so is every next lowest one farther than ``separation`` (default 8·r_d) in x–z from all tips found
-    (or, given ``tips`` [(k, 2) x–z, m], the lowest hanging particle within separation/2 of each). For each
+    The tips are the local minima (no hanging particle within ``link`` lies lower), taken lowest first: the
+    lowest is a tip, and so is every next lowest one farther than ``separation`` (default 8·r_d) in x–z from all tips found
+    and not part of their bottoms (the x–z connected set within a slab above a tip, ``_bottom_of``) (or, given ``tips`` [(k, 2) x–z, m], the lowest hanging particle within separation/2 of each). For each
     icicle: its length L = y_b − (tip y − r_d) [m], from the branch's underside to the tip, and its diameters
     at half its length (``D_mid``) and at its root, y_b − depth (``D_root``) [m]: the equal-area diameter of the
     x–z connected set of the hanging ice in a ``slab`` (default 4·r_d) nearest the tip's vertical
@@ -342,9 +354,18 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
     pts = x[(ph == int(ICE)) & (x[:, 1] < y_b - depth)]
     found = []
     if tips is None:
-        for p in pts[np.argsort(pts[:, 1])]:
-            if all(np.hypot(p[0] - q[0], p[2] - q[2]) > separation for q in found):
-                found.append(p)
+        from scipy.spatial import cKDTree
+
+        covered = np.zeros(len(pts), bool)
+        if len(pts):  # a tip is a local minimum: no particle within the link lies lower
+            lower = [min((pts[j, 1] for j in nb), default=np.inf) for nb in cKDTree(pts).query_ball_point(pts, link)]
+            covered |= np.asarray(lower) < pts[:, 1] - 1e-9
+        for i in np.argsort(pts[:, 1]):
+            p = pts[i]
+            if covered[i] or any(np.hypot(p[0] - q[0], p[2] - q[2]) <= separation for q in found):
+                continue
+            found.append(p)
+            covered[_bottom_of(pts, i, link, slab)] = True  # a flat or blunt tip is one tip
     else:
         for t in np.asarray(tips, np.float64).reshape(-1, 2):
             near = pts[np.hypot(pts[:, 0] - t[0], pts[:, 2] - t[1]) <= 0.5 * separation] if len(pts) else pts

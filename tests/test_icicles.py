@@ -1,0 +1,59 @@
+"""The icicle measurement (``glaze_ice.validation.find_icicles``, ``icicle_growth``) on synthetic snapshots
+whose icicles have known lengths and diameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glaze_ice.validation import find_icicles, icicle_growth
+
+R_D = 5e-4  # particle radius [m]
+
+
+def icicle(x0: float, z0: float, y_top: float, L: float, D: float) -> np.ndarray:
+    """Ice particle centres filling a vertical cylinder of diameter D hanging from y_top to y_top − L: rings of
+    particles 2r_d apart, the outer one r_d inside the surface, layers 2r_d apart."""
+    s = 2 * R_D
+    disc = [(0.0, 0.0)]
+    for rho in np.arange(D / 2 - R_D, s / 2, -s):
+        n = max(3, int(np.ceil(2 * np.pi * rho / s)))
+        disc += [(rho * np.cos(a), rho * np.sin(a)) for a in np.linspace(0, 2 * np.pi, n, endpoint=False)]
+    ys = np.arange(y_top - R_D, y_top - L + R_D - 1e-9, -s)
+    return np.array([(x0 + a, y, z0 + b) for y in ys for a, b in disc])
+
+
+def snapshot(t: float, rates: list[tuple[float, float, float, float]]) -> dict:
+    """A branch of solid particles along x at y = 0 and icicles of L = L0 + dL·t, D = D0 + dD·t below it."""
+    branch = np.array([(x, 0.0, z) for x in np.arange(-0.03, 0.03, 2 * R_D) for z in (-R_D, R_D)])
+    y_b = -R_D
+    ice = [icicle(x0, 0.0, y_b - 2 * R_D, L0 + dL * t, D0 + dD * t) for x0, (L0, dL, D0, dD) in
+           zip((-0.012, 0.012), rates)]
+    x = np.concatenate([branch, *ice])
+    phase = np.concatenate([np.full(len(branch), 3), np.full(len(x) - len(branch), 2)])
+    return {"particle_x": x, "particle_phase": phase, "time": t}
+
+
+def test_find_icicles_measures_length_and_diameter():
+    """Two separate cylinders of ice: both found, length from the branch's underside to the tip, and the
+    diameter within one particle radius."""
+    s = snapshot(0.0, [(0.02, 0.0, 0.006, 0.0), (0.01, 0.0, 0.004, 0.0)])
+    found = find_icicles(s, R_D, link=1.5 * 2 * R_D)["icicles"]
+    assert len(found) == 2
+    a, b = found  # deepest first
+    assert a["x"] == pytest.approx(-0.012, abs=0.004) and b["x"] == pytest.approx(0.012, abs=0.004)
+    assert a["L"] == pytest.approx(0.02 + 2 * R_D, abs=2 * R_D)  # the icicle starts 2 r_d below the underside
+    assert a["D_mid"] == pytest.approx(0.006, abs=R_D) and b["D_mid"] == pytest.approx(0.004, abs=R_D)
+
+
+def test_icicle_growth_rates_and_ratio():
+    """L grows 5 mm/s and D 0.5 mm/s (ratio 10) for one icicle, 2 and 1 mm/s for the other: the fitted
+    rates within 10 % and the ratio of each within 15 %."""
+    rates = [(0.01, 0.005, 0.004, 0.0005), (0.006, 0.002, 0.003, 0.001)]
+    snaps = [snapshot(t, rates) for t in np.linspace(0.0, 4.0, 9)]
+    got = sorted(icicle_growth(snaps, R_D, link=1.5 * 2 * R_D), key=lambda c: c["x"])
+    assert len(got) == 2
+    for g, (_, dL, _, dD) in zip(got, rates):
+        assert g["dL_dt"] == pytest.approx(dL, rel=0.1)
+        assert g["dD_mid_dt"] == pytest.approx(dD, rel=0.1)
+        assert g["ratio"] == pytest.approx(dL / dD, rel=0.15)
