@@ -55,7 +55,7 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
                 k = np.searchsorted(ic["t"], s["time"] - 1e-9)
                 if k < len(ic["t"]) and abs(ic["t"][k] - s["time"]) < 1e-9:
                     ax.plot((ic["x"] if a == 0 else ic["z"]) * 1e3, (y_b - ic["L"][k]) * 1e3, "kv", ms=4)
-            ax.set_xlim(solid[:, a].min() - 3, solid[:, a].max() + 3)
+            ax.set_xlim(min(solid[:, a].min(), last[:, a].min()) - 2, max(solid[:, a].max(), last[:, a].max()) + 2)
             ax.set_ylim(*y_lim)
             ax.set_aspect("equal")
             ax.set_xlabel(f"{name} [mm]")
@@ -69,7 +69,7 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
                 label=f"#{k + 1} D at half length")
     ax.set_xlabel("simulated time [s]")
     ax.set_ylabel("length L, diameter D [mm]")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left")
     ax.set_title("icicle length and diameter", fontsize=9)
     axes[1, -1].axis("off")
     axes[1, -1].text(0.0, 0.9, "brown: branch   light blue: water\ndark blue: ice   orange: hanging ice\n"
@@ -83,9 +83,12 @@ def main() -> None:
     ap.add_argument("run")
     ap.add_argument("--png", default=None, help="write the growth picture here")
     ap.add_argument("--from", dest="t_from", type=float, default=0.0, help="fit from this simulated time [s]")
+    ap.add_argument("--link", type=float, default=None, help="link distance [m] (default: the freeze stage's "
+                                                                 "contact_distance·2r_d)")
     a = ap.parse_args()
     config, snaps = read_snapshots(a.run)
     r_d, link, k = scene_numbers(config)
+    link = a.link or link
     icicles = icicle_growth(snaps, r_d, link, t_from=a.t_from, time_lapse=k)
     print(f"{a.run}: {len(snaps)} snapshots to t = {snaps[-1]['time']:.2f} s, time-lapse k = {k:g}, "
           f"r_d = {r_d * 1e3:.2f} mm, link {link * 1e3:.2f} mm")

@@ -41,6 +41,11 @@ def variants() -> dict[str, dict]:
     return out
 
 
+def slug(name: str) -> str:
+    """File name of a variant: '-2 °C, wind 1 m/s' -> 'minus2C_wind_1_m_s'."""
+    return name.replace("-", "minus").replace(" °", "").replace(",", "").replace("/", "_").replace(" ", "_")
+
+
 def document(v: dict, steps: int, path: str) -> dict:
     doc = copy.deepcopy(read_document(BASE))
     doc["simulation"]["steps"] = steps
@@ -64,7 +69,7 @@ def main() -> None:
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
-        path = f"glaze-out/icicles_trend/{name.replace(' ', '_').replace(',', '').replace('°', '')}.h5"
+        path = f"glaze-out/icicles_trend/{slug(name)}.h5"
         if not a.measure_only:
             simulate(document(v, a.steps, path)).run(progress=False)
         config, snaps = read_snapshots(path)

@@ -24,7 +24,7 @@ from glaze_core import SceneBuilderAPI, simulate
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
 
 
-def _cylinder_rain(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min, D_max, device,
+def cylinder_rain_scene(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min, D_max, device,
                    seed, capacity, max_upwind, v_min):
     """The cylinder-in-rain scene up to its emitter (a SceneBuilderAPI) and its geometry."""
     h = cell_size
@@ -116,7 +116,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     4000 /m, D ≤ 3 mm: ~1 particle per drop) gives many small drops and so a low sampling
     noise in the captured mass for a given run time. ``slope=None`` uses Marshall–Palmer's Λ(R).
     """
-    b, geom = _cylinder_rain(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min,
+    b, geom = cylinder_rain_scene(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min,
                              D_max, device, seed, capacity, max_upwind, v_min)
     rain = delivered_rain(b.document(), geom) if measure_rain else None
     steps, L = geom["steps"], geom["L"]
