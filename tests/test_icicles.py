@@ -57,3 +57,11 @@ def test_icicle_growth_rates_and_ratio():
         assert g["dL_dt"] == pytest.approx(dL, rel=0.1)
         assert g["dD_mid_dt"] == pytest.approx(dD, rel=0.1)
         assert g["ratio"] == pytest.approx(dL / dD, rel=0.15)
+
+
+def test_icicle_scenes_validate(glaze_cli):
+    from .conftest import EXAMPLES
+
+    for name in ("icicles/icicles_cold.toml", "icicles/icicles_flip.toml"):
+        r = glaze_cli("validate", str(EXAMPLES / name))
+        assert r.returncode == 0, (name, r.stdout, r.stderr)

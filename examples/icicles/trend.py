@@ -58,14 +58,32 @@ def document(v: dict, steps: int, path: str) -> dict:
     return doc
 
 
+def deepest(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, float]:
+    """Growth per storm hour of the deepest hanging ice below the branch [mm] and of the hanging ice's mass
+    [g] (ice more than 2·r_d below the underside), least squares over the snapshots from t_from [s] on."""
+    t, depth, mass = [], [], []
+    for s in snaps:
+        if s["time"] < t_from:
+            continue
+        x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
+        y_b = x[ph == 3, 1].min() - r_d
+        hang = (ph == 2) & (x[:, 1] < y_b - 2 * r_d)
+        t.append(s["time"])
+        depth.append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
+        mass.append(float(m[hang].sum()))
+    per_h = 3600.0 / k
+    return np.polyfit(t, depth, 1)[0] * 1e3 * per_h, np.polyfit(t, mass, 1)[0] * 1e3 * per_h
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     a = ap.parse_args()
-    print("| run | h_a W/(m²K) | n | k | icicles | dL/dt mm/storm h | dD/dt mm/storm h | ratio median (range) | ice g |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| run | h_a W/(m²K) | n | k | icicles | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
+          "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
@@ -78,15 +96,17 @@ def main() -> None:
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], 2.498e6, v["h_v"], 1.61e-3, 333.4e3)
         last = snaps[-1]
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
+        deep, hang = deepest(snaps, r_d, v["k"])
         if ics:
             r = np.array([c["ratio"] for c in ics])
+            q1, q2, q3 = np.percentile(r, [25, 50, 75])
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
-                  f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {np.median(r):.1f} "
-                  f"({r.min():.1f}–{r.max():.1f}) | {ice:.3f} |", flush=True)
+                  f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
+                  f"{deep:.2f} | {hang:.3f} | {ice:.3f} |", flush=True)
         else:
-            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | {ice:.3f} |", flush=True)
-
+            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | {deep:.2f} | {hang:.3f} | "
+                  f"{ice:.3f} |", flush=True)
 
 if __name__ == "__main__":
     main()
