@@ -99,6 +99,10 @@ def _flip_docs():
             yield f"flip {transfer}+{projection}", flip_document(
                 shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=2, liquid=[((0, 0, 0), (0.04, 0.04, 0.01))],
                 drops=[(0.06, 0.07, 0.005)], transfer=transfer, projection=projection)
+    doc = flip_document(shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=2, liquid=[((0, 0.02, 0), (0.04, 0.06, 0.01))],
+                        solid=[((0, 0, 0), (0.08, 0.02, 0.01))], p2g_params={"solid": "levelset"})
+    doc["pipeline"].insert(2, {"slot": "adhesion", "impl": "wetting", "params": {}})
+    yield "flip levelset+adhesion", doc
 
 
 def _ice_docs():

@@ -79,6 +79,67 @@ def test_nusselt_film_on_inclined_plate(theta):
     assert measured == pytest.approx(nusselt, rel=0.10), (measured, nusselt)
 
 
+CEILING_H = 0.5e-3  # cell of the ceiling scenes [m]
+CEILING_R = 0.125e-3  # particle radius: 2 x 2 per cell
+
+
+def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 200) -> float:
+    """Fraction of the liquid of a layer ``film_cells`` cells thick (half the box wide), hung under a horizontal
+    SOLID plate, that is still within that thickness of the plate after ``steps`` substeps of 0.5 ms (the box is
+    open below and at the sides); ``adhesion``: the parameters of ``adhesion/wetting`` (None: no such stage)."""
+    n = 24
+    top = n * CEILING_H
+    surface = top - 2 * CEILING_H
+    pos, phases = [], []
+    z = 0.5 * CEILING_H
+    for row in range(int(2 * CEILING_H / CEILING_R)):  # the plate fills the top 2 cell rows
+        for i in range(int(n * CEILING_H / CEILING_R)):
+            pos.append(((i + 0.5) * CEILING_R, surface + (row + 0.5) * CEILING_R, z))
+            phases.append("solid")
+    for j in range(2 * film_cells):
+        for i in range(n // 2, 3 * n // 2):
+            pos.append(((i + 0.5) * 0.5 * CEILING_H, surface - (j + 0.5) * 0.5 * CEILING_H, z))
+            phases.append("water")
+    b = (SceneBuilderAPI(dt=5.0e-4, steps=steps, grid=(n, n, 1), cell_size=CEILING_H, device="cpu", check_every=50)
+         .particles(len(pos) + 10, CEILING_R)
+         .scene("placed", positions=pos, phases=phases, T_air=283.15, hold_air=True)
+         .stage("p2g", "flip", solid="levelset", open_walls=["x-", "x+", "y-"])
+         .stage("forces", "gravity_wind"))
+    if adhesion is not None:
+        b = b.stage("adhesion", "wetting", **adhesion)
+    sim = b.stage("projection", "pcg").stage("g2p", "flip").stage("advect", "rk", max_speed=5.0).build()
+    sim.run(progress=False)
+    x = sim.state.live_particles("particle_x")
+    depth = surface - x[sim.state.live_particles("particle_phase") <= 1, 1]
+    return float((depth < film_cells * CEILING_H).sum()) / (4 * film_cells * n // 2)
+
+
+def test_adhesion_holds_a_wetting_film_under_a_ceiling():
+    """A 1 mm water layer under a plate: with adhesion (θ_c = 0, a = 2g within the capillary length) it hangs
+    (some spreads along the plate out of the box: a wetting liquid spreads); without, or on a solid it does not
+    wet (θ_c = 120°, a = g/2 < g), it falls (0.1 s of free fall: 49 mm)."""
+    assert film_under_a_ceiling(2, {"contact_angle": 0.0}) > 0.8
+    assert film_under_a_ceiling(2, None) < 0.2
+    assert film_under_a_ceiling(2, {"contact_angle": 120.0}) < 0.2
+
+
+def test_adhesion_acceleration_is_the_wetting_law():
+    """a = γ(1 + cos θ_c)/(ρ δ²), δ = √(γ/(ρ g₀)) by default: (1 + cos θ_c)·g₀; an explicit band scales as 1/δ²."""
+    from glaze_core.materials import Materials
+    from glaze_core.stage import StageContext
+    from glaze_core import Grid
+    from glaze_flip.adhesion import WettingAdhesion, WettingParams
+
+    ctx = StageContext(grid=Grid((8, 8, 1), 1.0e-3), device="cpu", dt=1e-3, capacity=1, particle_radius=2.5e-4,
+                       materials=Materials(), seed=0)
+    for theta in (0.0, 60.0, 90.0):
+        st = WettingAdhesion(WettingParams(contact_angle=theta), ctx)
+        assert st.acceleration == pytest.approx((1.0 + math.cos(math.radians(theta))) * 9.81, rel=1e-9)
+        assert st.band == pytest.approx(math.sqrt(0.0756 / (999.8 * 9.81)), rel=1e-9)  # 2.78 mm
+    thin = WettingAdhesion(WettingParams(band=1.0e-3), ctx)
+    assert thin.acceleration == pytest.approx(2 * 0.0756 / (999.8 * 1.0e-6), rel=1e-9)
+
+
 R_CYL = 5.0e-3  # drainage cylinder radius [m]
 
 

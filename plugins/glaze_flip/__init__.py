@@ -4,6 +4,8 @@ Stages (slot/name):
 
 - ``p2g/flip``, ``p2g/apic``: particles → MAC grid with mass weights, cell classification.
 - ``forces/gravity_wind``: gravity, wind drag toward a prescribed velocity field, viscosity.
+- ``adhesion/wetting``: the liquid's adhesion to the solid (work of adhesion γ(1 + cos θ_c) over a band of the
+  level set), on the faces before the projection.
 - ``projection/pcg`` (preconditioned CG, tolerance) and ``projection/jacobi`` (fixed sweeps),
   on the liquid cells only.
 - ``g2p/flip`` (FLIP/PIC blend) and ``g2p/apic``.
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from glaze_core import hookimpl
 
+from .adhesion import WettingAdhesion
 from .advect import RungeKuttaAdvection
 from .builder import FlipBlocksScene
 from .fields import FLIP_FIELDS
@@ -34,7 +37,7 @@ def glaze_fields():
 
 @hookimpl
 def glaze_stages():
-    return [FlipP2G, ApicP2G, GravityWindViscosity, PCGProjection, JacobiProjection, FlipG2P, ApicG2P,
+    return [FlipP2G, ApicP2G, GravityWindViscosity, WettingAdhesion, PCGProjection, JacobiProjection, FlipG2P, ApicG2P,
             RungeKuttaAdvection]
 
 

@@ -1,0 +1,206 @@
+"""Adhesion of the liquid to the solid, on the MAC grid before the pressure solve (``adhesion/wetting``).
+
+The water film clings to the branch and its ice because wetting lowers its energy: separating a unit
+area of liquid from a solid costs the work of adhesion (Young–Dupré; e.g. de Gennes, Brochard-Wyart &
+Quéré, *Capillarity and Wetting Phenomena*, Springer 2004, §1.1–1.2)
+
+    W_a = γ (1 + cos θ_c)   [J/m² = N/m]
+
+with γ the liquid's surface tension (water at 0 °C: 0.0756 N/m) and θ_c its contact angle on the solid
+(water wets ice: θ_c ≈ 0). The grid has no surface tension, so the stage spreads this interaction over a
+band of thickness δ at the solid's surface, as continuum-surface-force models spread surface tension over
+the interface (Brackbill, Kothe & Zemach 1992, J. Comput. Phys. 100:335): liquid at distance φ from the
+solid has the potential energy ρ·a·min(φ, δ) per unit volume, so a layer of the band is held to the solid
+by the stress
+
+    σ_a = W_a / δ   [Pa]   (the wetting pressure: pulling the layer off by δ costs σ_a·δ = W_a),
+
+i.e. a body force ρ·a = σ_a/δ on it, an acceleration toward the solid
+
+    a = γ (1 + cos θ_c) / (ρ δ²)   [m/s²]   along −∇φ for 0 < φ < δ, 0 beyond.
+
+The band is the capillary length δ = l_c = √(γ/(ρ g₀)) (2.7 mm for water; g₀ = 9.81 m/s²), the scale on
+which surface tension holds liquid against gravity and the size of the drops that leave a wetted surface
+(Tate 1864, Phil. Mag. 27:176: a drop hanging from a contact of radius r detaches at m·g = 2π r γ). Then
+a = (1 + cos θ_c)·g₀: a film on the underside hangs (a > g) exactly when the liquid wets the solid
+(θ_c < 90°), and the band holds at most σ_a/(ρ g₀) = (1 + cos θ_c)·l_c of liquid per unit area — for a
+circular contact of radius r a holding force W_a·π r²/l_c, Tate's 2π r γ at r = 2 l_c/(1 + cos θ_c).
+``band`` sets another δ [m] (a follows as γ(1 + cos θ_c)/(ρ δ²)).
+
+Discretely, u_f ← u_f − a·dt·(φ̃_hi − φ̃_lo)/h on every liquid face (face mass > 0), φ̃ = min(max(φ, 0), δ)
+at the two cells the face separates: the discrete gradient of the potential a·φ̃, a conservative force like
+gravity. The pressure projection that follows does with it what it does with gravity against a floor:
+where the film lies on the solid it builds the pressure that cancels the normal pull (no flow into the
+solid), leaving the film attached and free to run along the surface; at the film's free surface (p = 0)
+the pull is not cancelled, so liquid farther than δ from the solid, where only gravity acts, runs off
+and drips. A static film within δ under a ceiling is an equilibrium (its free surface an equipotential of
+a·φ̃ + g·y).
+
+φ: P2G's level set ``cell_solid_phi`` (``solid = "levelset"``) is exact up to its cap h − r_d; beyond
+it the stage extends it by chamfer steps (φ(c) = min over the 26 neighbours n of φ(n) + |x_c − x_n|,
+⌈(δ − cap)/h⌉ Jacobi sweeps into scratch arrays, launched over the cells), an upper bound of the distance
+off by at most ~h at the cap: the pull's profile across the band is approximate there, its integral
+(the held stress σ_a) is not, since φ̃ reaches δ on both profiles.
+
+Launched over the liquid cells for the faces (each updates its low faces and its high faces that border
+air, so every liquid face once). Put it between ``forces`` and ``projection``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import warp as wp
+from pydantic import Field
+
+from glaze_core import Stage, StageParams
+
+from . import common
+from .common import AIR, axis_step, kind_at, padded, unflatten
+from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
+
+
+G0 = 9.81  # [m/s²] standard gravity of the capillary length
+
+
+class WettingParams(StageParams):
+    surface_tension: float = Field(0.0756, ge=0.0, le=1.0,
+                                   description="surface tension γ of the liquid [N/m] (water at 0 °C: 0.0756)")
+    contact_angle: float = Field(0.0, ge=0.0, le=180.0,
+                                 description="contact angle θ_c of the liquid on the solid [degree] (water on ice: "
+                                             "≈ 0, fully wetting; 180 = no adhesion)")
+    band: float | None = Field(None, gt=0.0, le=0.1,
+                               description="thickness δ of the adhesion band [m]; default the capillary length "
+                                           "√(γ/(ρ g₀)), g₀ = 9.81 m/s² (2.7 mm for water)")
+
+
+BIG = wp.constant(1.0e3)
+
+
+@wp.kernel
+def start_extension(phi: wp.array3d(dtype=wp.float32), cap: float, out: wp.array3d(dtype=wp.float32)):
+    """φ where the level set is exact (below its cap), else unknown (BIG)."""
+    i, j, k = wp.tid()
+    d = phi[i, j, k]
+    if d >= cap:
+        d = BIG
+    out[i, j, k] = d
+
+
+@wp.kernel
+def chamfer_sweep(src: wp.array3d(dtype=wp.float32), h: float, out: wp.array3d(dtype=wp.float32)):
+    """One Jacobi sweep of φ(c) = min(φ(c), φ(n) + |x_c − x_n|) over the 26 neighbours n."""
+    i, j, k = wp.tid()
+    d = src[i, j, k]
+    for o in range(27):
+        n = wp.vec3i(i + o % 3 - 1, j + (o / 3) % 3 - 1, k + o / 9 - 1)
+        if n[0] >= 0 and n[0] < src.shape[0] and n[1] >= 0 and n[1] < src.shape[1] and n[2] >= 0 and \
+                n[2] < src.shape[2] and o != 13:
+            off = wp.vec3(float(n[0] - i), float(n[1] - j), float(n[2] - k))
+            d = wp.min(d, src[n[0], n[1], n[2]] + h * wp.length(off))
+    out[i, j, k] = d
+
+
+@wp.func
+def band_phi(phi: wp.array3d(dtype=wp.float32), c: wp.vec3i, band: float) -> float:
+    """The adhesion potential's distance min(max(φ, 0), δ) at cell c [m]."""
+    return wp.clamp(phi[c[0], c[1], c[2]], 0.0, band)
+
+
+@wp.func
+def pull_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+              phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, band: float, a_dt_over_h: float):
+    """u_f −= a·dt·(φ̃_hi − φ̃_lo)/h on face f of ``axis`` when it holds liquid and both cells are in the domain."""
+    if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1)
+        return
+    lo = f - axis_step(axis, 1)
+    if lo[axis] < 0 or f[axis] >= phi.shape[axis]:
+        return
+    d = band_phi(phi, f, band) - band_phi(phi, lo, band)
+    face[f[0], f[1], f[2]] = face[f[0], f[1], f[2]] - a_dt_over_h * d
+
+
+@wp.kernel
+def apply_adhesion(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                   kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                   u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                   mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
+                   mw: wp.array3d(dtype=wp.float32), phi: wp.array3d(dtype=wp.float32), band: float,
+                   a_dt_over_h: float, stride: int):
+    """Over the liquid cells: each pulls its low faces and its high faces that border air (each liquid face
+    exactly once)."""
+    for a in range(wp.tid(), count[0], stride):
+        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
+        ow = open_walls[0]
+        for axis in range(3):
+            for side in range(2):
+                f = c + axis_step(axis, side)
+                todo = side == 0
+                if side == 1:
+                    todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
+                if todo:
+                    if axis == 0:
+                        pull_face(u, mu, phi, 0, f, band, a_dt_over_h)
+                    elif axis == 1:
+                        pull_face(v, mv, phi, 1, f, band, a_dt_over_h)
+                    else:
+                        pull_face(w, mw, phi, 2, f, band, a_dt_over_h)
+
+
+def adhesion_acceleration(surface_tension: float, contact_angle_deg: float, density: float, band: float) -> float:
+    """a = γ(1 + cos θ_c)/(ρ δ²) [m/s²]: the wetting pressure γ(1 + cos θ_c)/δ spread over the band δ."""
+    return surface_tension * (1.0 + math.cos(math.radians(contact_angle_deg))) / (density * band * band)
+
+
+def capillary_length(surface_tension: float, density: float) -> float:
+    """l_c = √(γ/(ρ g₀)) [m]."""
+    return math.sqrt(surface_tension / (density * G0))
+
+
+class WettingAdhesion(Stage):
+    """Adhesion toward the solid within a band δ of its surface, a = γ(1 + cos θ_c)/(ρ δ²), before the projection."""
+
+    slot = "adhesion"
+    name = "wetting"
+    Params = WettingParams
+    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_solid_phi", "cell_kind", "grid_open_walls", *LIST_FIELDS)
+    writes = FACE_FIELDS
+
+    def __init__(self, params, ctx):
+        super().__init__(params, ctx)
+        rho = ctx.materials.liquid.density
+        self.cap = ctx.grid.cell_size - ctx.particle_radius  # where cell_solid_phi stops being exact
+        if params.band is not None:
+            self.band = params.band
+        elif params.surface_tension > 0.0:
+            self.band = capillary_length(params.surface_tension, rho)
+        else:
+            self.band = ctx.grid.cell_size  # no adhesion (γ = 0): any band
+        self.acceleration = adhesion_acceleration(params.surface_tension, params.contact_angle, rho, self.band)
+        self.sweeps = max(0, math.ceil((self.band - self.cap) / ctx.grid.cell_size - 1e-9))
+
+    def setup(self, state) -> None:
+        g = self.ctx.grid
+        self.a_dt_over_h = self.acceleration * self.ctx.dt / g.cell_size
+        self.dim = min(padded(max(1, min(g.cell_count, state.capacity))), common.MAX_LIST_THREADS)
+        self.cells = state.cell_liquid_list.flatten()
+        dev = self.ctx.device
+        self.scratch = [wp.zeros(g.shape, dtype=wp.float32, device=dev) for _ in range(2 if self.sweeps else 0)]
+        self.phi = self.scratch[self.sweeps % 2] if self.sweeps else state.cell_solid_phi
+
+    def step(self, state) -> None:
+        dev = self.ctx.device
+        if self.sweeps:
+            wp.launch(start_extension, dim=self.ctx.grid.shape, inputs=[state.cell_solid_phi, self.cap, self.scratch[0]],
+                      device=dev)
+            for s in range(self.sweeps):
+                wp.launch(chamfer_sweep, dim=self.ctx.grid.shape,
+                          inputs=[self.scratch[s % 2], self.ctx.grid.cell_size, self.scratch[(s + 1) % 2]], device=dev)
+        wp.launch(apply_adhesion, dim=self.dim,
+                  inputs=[self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls,
+                          *(getattr(state, n) for n in FACE_FIELDS), *(getattr(state, n) for n in FACE_MASS_FIELDS),
+                          self.phi, self.band, self.a_dt_over_h, self.dim], device=dev)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        return {"acceleration_m_s2": self.acceleration, "band_m": self.band, "extension_sweeps": self.sweeps,
+                "wetting_pressure_Pa": self.acceleration * self.ctx.materials.liquid.density * self.band}
