@@ -143,11 +143,19 @@ def test_adhesion_acceleration_is_the_wetting_law():
 R_CYL = 5.0e-3  # drainage cylinder radius [m]
 
 
-def drainage(device: str, steps: int = 10, **sticking):
+def film_wall_friction(dt: float, r_d: float, mu: float = 1.79e-3, rho: float = RHO) -> float:
+    """Fraction of a wet particle's speed that the wall shear removes per substep, for a film one particle radius
+    thick (thinner than a cell, so the grid's no-slip does not resolve it): Nusselt's parabolic profile has the
+    wall stress 3μū/e, so dū/dt = −3ν·ū/e² and 1 − exp(−3ν·dt/e²) of ū goes per substep, e = r_d [1]."""
+    return 1.0 - math.exp(-3.0 * (mu / rho) * dt / r_d**2)
+
+
+def drainage(device: str, steps: int = 500):
     """Warm rain (10 °C, no freezing) on a horizontal cylinder in a 2-D x-y scene, the FLIP pipeline with the
-    sticking force; returns the simulation after ``steps`` substeps of 2 ms."""
-    h, r_d = 1.25e-3, 0.5e-3
-    return (SceneBuilderAPI(dt=2.0e-3, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
+    adhesion of the film to the solid (adhesion/wetting) and the wall shear of a film thinner than a cell
+    (sticking/none: contact only, ``wall_friction`` from Nusselt's profile); substeps of 2 ms."""
+    h, r_d, dt = 1.25e-3, 0.5e-3, 2.0e-3
+    return (SceneBuilderAPI(dt=dt, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
                             device=device, check_every=50)
             .particles(8000, r_d)
             .scene("cylinder", centre=(0.0, 0.0), radius=R_CYL, T_air=283.15, rain_rate=1.0e-4, time_lapse=200.0)
@@ -155,32 +163,34 @@ def drainage(device: str, steps: int = 10, **sticking):
                    on_overflow="error")
             .stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
             .stage("forces", "gravity_wind")
+            .stage("adhesion", "wetting")
             .stage("projection", "pcg")
             .stage("g2p", "flip")
             .stage("advect", "rk", max_speed=12.0)
-            .stage("sticking", "paper", **(sticking or {"preset": "physical"}))
+            .stage("sticking", "none", wall_friction=film_wall_friction(dt, r_d))
             .build())
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet (docs/ice.md, FLIP film): impacting drops and the film leave "
-                                       "the cylinder from its sides (|x| up to 12 mm, ~60-90° from the bottom); "
-                                       "the sticking force is a particle force after advection, not part of the "
-                                       "pressure solve")
 def test_drainage_from_a_warm_cylinder():
     """Water that lands on the top runs round to the underside and drips: every drop that has left the cylinder
-    (film particles below it) left within ±15° of the bottom, and emitted = liquid + removed."""
+    left within ±15° of the bottom, and emitted = liquid + removed. Where a drop left is its x when first seen
+    below the cylinder (y < −R − 2.5 mm, sampled every 20 ms; a drop falls from the film with the film's sideways
+    speed, so farther down its x no longer tells where it left)."""
     sim = drainage("cpu")
     st = sim.state
-    below = []  # x of film water seen below the cylinder, every 20 ms
+    left_at = {}  # particle id -> x when first seen below the cylinder
     for _ in range(50):
-        sim.run(10, progress=False)
+        sim.run(sim.step_index + 10, progress=False)
         x = st.live_particles("particle_x")
         joined = st.live_particles("particle_in_flight") == 0
         liquid = st.live_particles("particle_phase") <= 1
-        below.append(x[liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3), 0])
-    dripped = np.concatenate(below)
+        below = liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3)
+        for i, xi in zip(st.live_particles("particle_id")[below], x[below, 0]):
+            left_at.setdefault(int(i), float(xi))
+    assert sim.step_index == 500
+    dripped = np.array(list(left_at.values()))
     assert len(dripped) >= 20, len(dripped)  # it drips
-    half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # a drop falls straight from where it left
+    half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # x of the film's edge 15° off the bottom
     assert np.abs(dripped).max() <= half_width, np.abs(dripped).max()
     liquid = st.live_particles("particle_phase") <= 1
     emitted = float(st.rain_mass_emitted.numpy()[0])

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from glaze_core import hookimpl
 
-from .adhesion import WettingAdhesion
+from .adhesion import WETTING_FIELDS, WettingAdhesion
 from .advect import RungeKuttaAdvection
 from .builder import FlipBlocksScene
 from .fields import FLIP_FIELDS
@@ -32,7 +32,7 @@ from .projection import JacobiProjection, PCGProjection
 
 @hookimpl
 def glaze_fields():
-    return list(FLIP_FIELDS)
+    return [*FLIP_FIELDS, *WETTING_FIELDS]
 
 
 @hookimpl

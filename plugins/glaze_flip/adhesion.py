@@ -36,11 +36,13 @@ the pull is not cancelled, so liquid farther than δ from the solid, where only 
 and drips. A static film within δ under a ceiling is an equilibrium (its free surface an equipotential of
 a·φ̃ + g·y).
 
-φ: P2G's level set ``cell_solid_phi`` (``solid = "levelset"``) is exact up to its cap h − r_d; beyond
-it the stage extends it by chamfer steps (φ(c) = min over the 26 neighbours n of φ(n) + |x_c − x_n|,
-⌈(δ − cap)/h⌉ Jacobi sweeps into scratch arrays, launched over the cells), an upper bound of the distance
-off by at most ~h at the cap: the pull's profile across the band is approximate there, its integral
-(the held stress σ_a) is not, since φ̃ reaches δ on both profiles.
+φ: P2G's level set ``cell_solid_phi`` (``solid = "levelset"``) is exact only up to its cap h − r_d, short
+of the band, so the stage computes its own distance over the band: φ(c) = min_j |x_c − x_j| − r_d over the
+fixed particles j at the cell centres within ⌈(δ + r_d)/h + ½⌉ cells of each (one scatter pass with
+atomic min, as ``solid.py``), only from the particles at the solid's surface (one of the 27 cells around
+them outside the solid in P2G's level set): the cost follows the surface, not the branch's volume. An exact
+distance matters: an approximate one (e.g. chamfer steps from the cap, off by up to h/3) has wells of a·Δφ
+deeper than gravity's drop along a cell of the surface, which trap the film.
 
 Launched over the liquid cells for the faces (each updates its low faces and its high faces that border
 air, so every liquid face once). Put it between ``forces`` and ``projection``.
@@ -53,14 +55,27 @@ import math
 import warp as wp
 from pydantic import Field
 
-from glaze_core import Stage, StageParams
+from glaze_core import FieldSpec, Stage, StageParams
 
 from . import common
+from glaze_core.gridfuncs import cell_of
+from glaze_core.phases import is_fixed
+
 from .common import AIR, axis_step, kind_at, padded, unflatten
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 
 G0 = 9.81  # [m/s²] standard gravity of the capillary length
+
+OUTSIDE_BAND = wp.constant(1.0e3)
+"""``cell_wetting_phi`` of a cell beyond the band [m]."""
+
+WETTING_FIELDS = (
+    FieldSpec("cell_wetting_phi", "cell", wp.float32, "m",
+              "distance from each cell centre to the surface of the solid (the ICE and SOLID particles' spheres of "
+              "radius r_d), exact within the adhesion band δ and 1e3 beyond it (adhesion/wetting); film within the "
+              "band is attached to the solid", fill=1.0e3),
+)
 
 
 class WettingParams(StageParams):
@@ -74,31 +89,40 @@ class WettingParams(StageParams):
                                            "√(γ/(ρ g₀)), g₀ = 9.81 m/s² (2.7 mm for water)")
 
 
-BIG = wp.constant(1.0e3)
-
-
 @wp.kernel
-def start_extension(phi: wp.array3d(dtype=wp.float32), cap: float, out: wp.array3d(dtype=wp.float32)):
-    """φ where the level set is exact (below its cap), else unknown (BIG)."""
-    i, j, k = wp.tid()
-    d = phi[i, j, k]
-    if d >= cap:
-        d = BIG
-    out[i, j, k] = d
-
-
-@wp.kernel
-def chamfer_sweep(src: wp.array3d(dtype=wp.float32), h: float, out: wp.array3d(dtype=wp.float32)):
-    """One Jacobi sweep of φ(c) = min(φ(c), φ(n) + |x_c − x_n|) over the 26 neighbours n."""
-    i, j, k = wp.tid()
-    d = src[i, j, k]
+def scatter_band_distance(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                          solid_phi: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, h: float, r: float,
+                          reach: int, band: float, phi: wp.array3d(dtype=wp.float32)):
+    """φ = min_j |x_c − x_j| − r over the fixed particles j near the surface (one of the 27 cells around j lies
+    outside the solid in P2G's level set; deeper ones are never the nearest to a cell outside), at the cell
+    centres within ``reach`` cells of each, where it is below δ (atomic min into ``phi``, which starts at
+    OUTSIDE_BAND)."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]):
+        return
+    p = x[i]
+    c = cell_of(p, origin, inv_h, phi.shape[0], phi.shape[1], phi.shape[2])
+    surface = int(0)
     for o in range(27):
-        n = wp.vec3i(i + o % 3 - 1, j + (o / 3) % 3 - 1, k + o / 9 - 1)
-        if n[0] >= 0 and n[0] < src.shape[0] and n[1] >= 0 and n[1] < src.shape[1] and n[2] >= 0 and \
-                n[2] < src.shape[2] and o != 13:
-            off = wp.vec3(float(n[0] - i), float(n[1] - j), float(n[2] - k))
-            d = wp.min(d, src[n[0], n[1], n[2]] + h * wp.length(off))
-    out[i, j, k] = d
+        n = wp.vec3i(c[0] + o % 3 - 1, c[1] + (o / 3) % 3 - 1, c[2] + o / 9 - 1)
+        if n[0] >= 0 and n[0] < phi.shape[0] and n[1] >= 0 and n[1] < phi.shape[1] and n[2] >= 0 and \
+                n[2] < phi.shape[2]:
+            if solid_phi[n[0], n[1], n[2]] > 0.0:
+                surface = 1
+    if surface == 0:
+        return
+    for a in range(c[0] - reach, c[0] + reach + 1):
+        if a >= 0 and a < phi.shape[0]:
+            for b in range(c[1] - reach, c[1] + reach + 1):
+                if b >= 0 and b < phi.shape[1]:
+                    for k in range(c[2] - reach, c[2] + reach + 1):
+                        if k >= 0 and k < phi.shape[2]:
+                            centre = origin + (wp.vec3(float(a), float(b), float(k)) + wp.vec3(0.5, 0.5, 0.5)) * h
+                            d = wp.length(centre - p) - r
+                            if d < band:
+                                wp.atomic_min(phi, a, b, k, d)
 
 
 @wp.func
@@ -163,13 +187,13 @@ class WettingAdhesion(Stage):
     slot = "adhesion"
     name = "wetting"
     Params = WettingParams
-    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_solid_phi", "cell_kind", "grid_open_walls", *LIST_FIELDS)
-    writes = FACE_FIELDS
+    reads = ("particle_x", "particle_phase", *FACE_FIELDS, *FACE_MASS_FIELDS, "cell_solid_phi", "cell_kind",
+             "grid_open_walls", *LIST_FIELDS)
+    writes = (*FACE_FIELDS, "cell_wetting_phi")
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
         rho = ctx.materials.liquid.density
-        self.cap = ctx.grid.cell_size - ctx.particle_radius  # where cell_solid_phi stops being exact
         if params.band is not None:
             self.band = params.band
         elif params.surface_tension > 0.0:
@@ -177,30 +201,28 @@ class WettingAdhesion(Stage):
         else:
             self.band = ctx.grid.cell_size  # no adhesion (γ = 0): any band
         self.acceleration = adhesion_acceleration(params.surface_tension, params.contact_angle, rho, self.band)
-        self.sweeps = max(0, math.ceil((self.band - self.cap) / ctx.grid.cell_size - 1e-9))
+        self.reach = math.ceil((self.band + ctx.particle_radius) / ctx.grid.cell_size + 0.5)  # cells
 
     def setup(self, state) -> None:
         g = self.ctx.grid
         self.a_dt_over_h = self.acceleration * self.ctx.dt / g.cell_size
         self.dim = min(padded(max(1, min(g.cell_count, state.capacity))), common.MAX_LIST_THREADS)
         self.cells = state.cell_liquid_list.flatten()
-        dev = self.ctx.device
-        self.scratch = [wp.zeros(g.shape, dtype=wp.float32, device=dev) for _ in range(2 if self.sweeps else 0)]
-        self.phi = self.scratch[self.sweeps % 2] if self.sweeps else state.cell_solid_phi
+        self.phi = state.cell_wetting_phi
+        self.origin = wp.vec3(*g.origin)
 
     def step(self, state) -> None:
-        dev = self.ctx.device
-        if self.sweeps:
-            wp.launch(start_extension, dim=self.ctx.grid.shape, inputs=[state.cell_solid_phi, self.cap, self.scratch[0]],
-                      device=dev)
-            for s in range(self.sweeps):
-                wp.launch(chamfer_sweep, dim=self.ctx.grid.shape,
-                          inputs=[self.scratch[s % 2], self.ctx.grid.cell_size, self.scratch[(s + 1) % 2]], device=dev)
+        dev, g = self.ctx.device, self.ctx.grid
+        self.phi.fill_(OUTSIDE_BAND)
+        wp.launch(scatter_band_distance, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, state.particle_count, state.cell_solid_phi,
+                          self.origin, 1.0 / g.cell_size, g.cell_size, self.ctx.particle_radius, self.reach, self.band, self.phi],
+                  device=dev)
         wp.launch(apply_adhesion, dim=self.dim,
                   inputs=[self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls,
                           *(getattr(state, n) for n in FACE_FIELDS), *(getattr(state, n) for n in FACE_MASS_FIELDS),
                           self.phi, self.band, self.a_dt_over_h, self.dim], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
-        return {"acceleration_m_s2": self.acceleration, "band_m": self.band, "extension_sweeps": self.sweeps,
+        return {"acceleration_m_s2": self.acceleration, "band_m": self.band, "band_reach_cells": self.reach,
                 "wetting_pressure_Pa": self.acceleration * self.ctx.materials.liquid.density * self.band}
