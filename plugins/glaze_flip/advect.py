@@ -8,9 +8,16 @@ scene's wind U, integrated exactly over the substep), and its path is swept in m
 of at most min(h/2, h − 2·r_d) against the ICE and SOLID particles and the film's particles
 (``glaze_core.neighbours.first_contact``), so it cannot tunnel at any dt. At the first
 contact (centre distance 2·r_d) it stops there and joins the liquid (flag 0) with its mass
-and momentum (the velocity into a solid it hit is lost, inelastic, and its tangential speed
-drops by ``impact_friction``·(normal speed lost), Coulomb); from the next substep
-on it is on the grid.
+and momentum, except where the impact is against the solid: on the solid, its velocity into the
+surface is lost (inelastic) and its tangential speed drops by ``impact_friction``·(normal speed
+lost) (Coulomb), the surface's normal being that of the fixed particles within 2·(2r_d)
+(Σ (1 − d/reach)·d̂, so a drop is not flung sideways by one particle's bump); on film attached to
+the solid (within the adhesion band, ``cell_wetting_phi`` of ``adhesion/wetting``, or without it a
+fixed particle in the 3×3×3 cells of the film particle hit), it takes the velocity of the film
+particle it hit: a drop is larger than the film it lands on, so its momentum goes through the film
+into the solid (as the impact's pressure does), instead of being handed to the film by the
+pressure solve at cell scale, which splashed the film off (ejecting it at the drop's speed,
+seen in the drainage test). From the next substep on it is on the grid.
 
 **The film** (flag 0) moves through the (frozen) grid velocity of the substep with an
 explicit Runge–Kutta scheme (``rk2``: midpoint; ``rk3``: Ralston's third order), in ``n``
@@ -46,7 +53,8 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
-from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
+from glaze_core.gridfuncs import cell_of
+from glaze_core.neighbours import FAR, cube_offset, fall_velocity, first_contact, in_grid, nearest_fixed, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
@@ -253,6 +261,43 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     v[i] = vel
 
 
+@wp.func
+def surface_normal(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                   reach: float) -> wp.vec3:
+    """Outward normal of the solid at xi, not of one particle's bump: Σ_j (1 − |d_j|/reach)·d_j/|d_j| over the fixed
+    particles j within ``reach`` (d_j = xi − x_j; searched in the 3×3×3 cells), unnormalised (0 if none)."""
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    n = wp.vec3(0.0)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = xi - x[j]
+                    ld = wp.length(d)
+                    if ld < reach and ld > 0.0:
+                        n += (1.0 - ld / reach) * d / ld
+                j = nxt[j]
+    return n
+
+
+@wp.func
+def film_attached(xj: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                  wet_phi: wp.array3d(dtype=wp.float32), use_wet: int) -> bool:
+    """Film at xj is attached to the solid: within the adhesion band (``cell_wetting_phi`` of adhesion/wetting),
+    else with a fixed particle in the 3×3×3 cells around it."""
+    if use_wet != 0:
+        c = cell_of(xj, origin, inv_h, wet_phi.shape[0], wet_phi.shape[1], wet_phi.shape[2])
+        return wet_phi[c[0], c[1], c[2]] < 1.0  # 1e3 beyond the band
+    return nearest_fixed(xj, x, phase, head, nxt, origin, inv_h)[3] < FAR
+
+
 @wp.kernel
 def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
              count: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
@@ -260,10 +305,12 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
              inv_h: float, dt: float, g: wp.vec3, wind: wp.vec3, tau: float, contact: float, step_max: float,
              mu: float, max_moves: int, planar: int, mass: wp.array(dtype=wp.float32), use_mass: int,
              landed: wp.array(dtype=wp.int32), landed_mass: wp.array(dtype=wp.float64),
-             keep: wp.array(dtype=wp.int32)):
+             keep: wp.array(dtype=wp.int32), wet_phi: wp.array3d(dtype=wp.float32), use_wet: int):
     """Drops in flight: dv/dt = g + (U − v)/τ integrated exactly; the path is swept in micro-moves against the
     ICE/SOLID particles and the film; at the first contact the drop stops there and joins the liquid with its
-    momentum (its velocity into a solid it hit is lost, and Coulomb friction μ acts). ``landed[i]`` = 1 marks it for the flag update."""
+    momentum (into a solid it hit: its velocity into the surface is lost, and Coulomb friction μ acts; onto film
+    attached to the solid: it takes the film particle's velocity). ``landed[i]`` = 1 marks it for the flag
+    update."""
     i = wp.tid()
     landed[i] = 0
     if i >= count[0]:
@@ -291,8 +338,12 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
             landed[i] = 1
             if use_mass != 0:
                 wp.atomic_add(landed_mass, 0, wp.float64(mass[i]))  # rain intercepted by the branch, ice or film
+            nrm = wp.vec3(0.0)
             if is_fixed(phase[j]):
-                nrm = xi - x[j]
+                nrm = surface_normal(xi, x, phase, head, nxt, origin, inv_h, 2.0 * contact)
+            elif film_attached(x[j], x, phase, head, nxt, origin, inv_h, wet_phi, use_wet):
+                v_end = v[j]  # onto film attached to the solid: inelastic, through the film, against the solid
+            if wp.length(nrm) > 0.0:
                 if planar != 0:
                     nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                 ln = wp.length(nrm)
@@ -368,6 +419,8 @@ class RungeKuttaAdvection(Stage):
         self.mass = state.particle_mass if self.use_mass else wp.zeros(1, dtype=wp.float32, device=dev)
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        self.use_wet = int(state.has("cell_wetting_phi"))
+        self.wet_phi = state.cell_wetting_phi if self.use_wet else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
         self.wind = wp.vec3(*(ctx.scene.wind or (0.0, 0.0, 0.0)))
         self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
@@ -383,7 +436,8 @@ class RungeKuttaAdvection(Stage):
                               state.particle_in_flight, self.bins.head, self.bins.next, state.grid_open_walls,
                               self.origin, self.hi, self.inv_h, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
                               self.contact, self.step_max, p.impact_friction, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
-                              self.mass, self.use_mass, self.landed, self.landed_mass, self.compactor.keep],
+                              self.mass, self.use_mass, self.landed, self.landed_mass, self.compactor.keep,
+                              self.wet_phi, self.use_wet],
                       device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
