@@ -185,12 +185,16 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
 def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
-                        seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25) -> dict:
+                        seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
+                        adhesion: bool = True) -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
-    conduction/crank_nicolson → projection → g2p → advect/rk (ballistic rain) → sticking → freeze, physical
-    sticking with wall friction, air held); FLIP needs cells larger than 2r_d (``cell_size``).
+    conduction/crank_nicolson → projection → g2p → advect/rk (ballistic rain) → sticking → freeze, air held);
+    FLIP needs cells larger than 2r_d (``cell_size``). With ``adhesion`` the FLIP film clings by
+    ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
+    (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
+    ``sticking/paper`` with full wall friction.
 
     Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
     are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
@@ -220,14 +224,19 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
         b = (b.stage("advect", "ballistic")
              .stage("sticking", "paper", preset="physical", wall_friction=1.0, liquid_push=0.5))
     elif pipeline == "flip":
-        b = (b.stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
-             .stage("forces", "gravity_wind")
-             .stage("exchange", "fourier")
+        b = b.stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset").stage("forces", "gravity_wind")
+        if adhesion:
+            b = b.stage("adhesion", "wetting")
+        b = (b.stage("exchange", "fourier")
              .stage("conduction", "crank_nicolson")
              .stage("projection", "pcg")
              .stage("g2p", "flip")
-             .stage("advect", "rk", max_speed=12.0, max_substeps=128)
-             .stage("sticking", "paper", preset="physical", wall_friction=1.0))
+             .stage("advect", "rk", max_speed=12.0, max_substeps=128))
+        if adhesion:  # the wall shear of a film thinner than a cell (Nusselt), as in the drainage test
+            nu = 1.79e-6  # water at 0 °C [m²/s]
+            b = b.stage("sticking", "none", wall_friction=1.0 - math.exp(-3.0 * nu * dt / particle_radius**2))
+        else:
+            b = b.stage("sticking", "paper", preset="physical", wall_friction=1.0)
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
     b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance)
