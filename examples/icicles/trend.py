@@ -1,8 +1,10 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
-    python examples/icicles/trend.py [--steps 4000] [--only NAME ...] [--measure-only]
+    python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
+                                     [--measure-only]
 
-Runs ``examples/icicles/icicles_cold.toml`` (particle-only, the OBJ twig, rain at −2 °C) in four variants,
+Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
+``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in four variants,
 each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
 the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
 
@@ -12,12 +14,13 @@ the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
   itself falls vertically (water supply held fixed, as in Maeno et al.'s laboratory runs), so the wind acts
   through the heat transfer only.
 
-Each run writes glaze-out/icicles_trend/<name>.h5."""
+Each run writes glaze-out/<scene>_trend/<name>.h5."""
 
 from __future__ import annotations
 
 import argparse
 import copy
+from pathlib import Path
 
 import numpy as np
 
@@ -27,9 +30,7 @@ from glaze_core.output import read_snapshots
 from glaze_ice.rain import MM_PER_H
 from glaze_ice.timelapse import freezing_fraction
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
-
-BASE = "examples/icicles/icicles_cold.toml"
-
+from growth import scene_numbers  # examples/icicles/growth.py, next to this script
 
 def variants() -> dict[str, dict]:
     still = {"h_a": 5.69, "h_v": 4.9e-3}
@@ -46,8 +47,8 @@ def slug(name: str) -> str:
     return name.replace("-", "minus").replace(" °", "").replace(",", "").replace("/", "_").replace(" ", "_")
 
 
-def document(v: dict, steps: int, path: str) -> dict:
-    doc = copy.deepcopy(read_document(BASE))
+def document(scene: str, v: dict, steps: int, path: str) -> dict:
+    doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     p = doc["scene"]["params"]
     p.update(T_air=v["T"], T_solid=v["T"], T_rain=v["T"], rain_rate=v["R"] * MM_PER_H, time_lapse=v["k"])
@@ -72,11 +73,14 @@ def deepest(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, fl
         depth.append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
         mass.append(float(m[hang].sum()))
     per_h = 3600.0 / k
+    if len(t) < 2:
+        return float("nan"), float("nan")
     return np.polyfit(t, depth, 1)[0] * 1e3 * per_h, np.polyfit(t, mass, 1)[0] * 1e3 * per_h
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="examples/icicles/icicles_cold.toml")
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
@@ -87,12 +91,12 @@ def main() -> None:
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
-        path = f"glaze-out/icicles_trend/{slug(name)}.h5"
+        path = f"glaze-out/{Path(a.scene).stem}_trend/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(v, a.steps, path)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path)).run(progress=False)
         config, snaps = read_snapshots(path)
-        r_d = float(config["particles"]["radius"])
-        ics = icicle_growth(snaps, r_d, 3.0 * 2.0 * r_d, t_from=2.0, time_lapse=v["k"])
+        r_d, link, _ = scene_numbers(config)
+        ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], 2.498e6, v["h_v"], 1.61e-3, 333.4e3)
         last = snaps[-1]
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
