@@ -103,7 +103,7 @@ def main() -> None:
         deep, hang = deepest(snaps, r_d, v["k"])
         if ics:
             r = np.array([c["ratio"] for c in ics])
-            q1, q2, q3 = np.percentile(r, [25, 50, 75])
+            q1, q2, q3 = np.percentile(r[np.isfinite(r)], [25, 50, 75]) if np.isfinite(r).any() else [np.inf] * 3
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
                   f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
