@@ -102,9 +102,11 @@ def main() -> None:
               f"{ic['ratio']:.1f} | {ic['ratio_root']:.1f} |")
     if icicles:
         rl = np.array([ic["ratio"] for ic in icicles])
+        fin = rl[np.isfinite(rl)]
+        spread = f"median {np.median(fin):.1f}, range {fin.min():.1f}–{fin.max():.1f}" if len(fin) else "–"
         print(f"{len(icicles)} icicles: mean dL/dt {np.mean([ic['dL_dt_mm_per_storm_h'] for ic in icicles]):.2f} mm per "
-              f"storm hour, mean dD/dt {np.mean([ic['dD_mid_dt_mm_per_storm_h'] for ic in icicles]):.2f}, ratio median "
-              f"{np.median(rl):.1f} (range {rl.min():.1f}–{rl.max():.1f})")
+              f"storm hour, mean dD/dt {np.mean([ic['dD_mid_dt_mm_per_storm_h'] for ic in icicles]):.2f}; ratio over the "
+              f"{len(fin)} with a resolved diameter growth: {spread}")
     if not icicles:
         print("no icicles (no hanging ice at least 3 particle diameters long)")
     if a.png:

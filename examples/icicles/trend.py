@@ -85,7 +85,7 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     a = ap.parse_args()
-    print("| run | h_a W/(m²K) | n | k | icicles | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
+    print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, v in variants().items():
@@ -103,8 +103,9 @@ def main() -> None:
         deep, hang = deepest(snaps, r_d, v["k"])
         if ics:
             r = np.array([c["ratio"] for c in ics])
-            q1, q2, q3 = np.percentile(r[np.isfinite(r)], [25, 50, 75]) if np.isfinite(r).any() else [np.inf] * 3
-            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} | "
+            r = r[np.isfinite(r)]  # the icicles whose diameter growth the particles resolve
+            q1, q2, q3 = np.percentile(r, [25, 50, 75]) if len(r) else [np.inf] * 3
+            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} ({len(r)}) | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
                   f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
                   f"{deep:.2f} | {hang:.3f} | {ice:.3f} |", flush=True)

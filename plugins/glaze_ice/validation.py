@@ -400,7 +400,8 @@ def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = Non
     (``find_icicles``, at least ``min_length`` long, default 3·2r_d) are followed back along their verticals:
     at an earlier time an icicle is the lowest hanging ice within separation/2 of the final tip's x–z (ice does
     not move). dL/dt and dD/dt [m/s, simulated time] are least-squares slopes over the snapshots from ``t_from``
-    [s] on where the icicle has length; ``ratio`` = (dL/dt)/(dD_mid/dt), ``ratio_root`` with D_root.
+    [s] on where the icicle has length; ``ratio`` = (dL/dt)/(dD_mid/dt), ``ratio_root`` with D_root (∞ where
+    the diameter grew by less than r_d/2 over the fit: a growth the particles do not resolve).
     ``time_lapse`` k converts to the storm's time: rates per storm hour are 3600/k times the simulated ones."""
     min_length = 6.0 * r_d if min_length is None else min_length
     final = [c for c in find_icicles(snaps[-1], r_d, link, **kw)["icicles"] if c["L"] >= min_length]
@@ -416,9 +417,13 @@ def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = Non
         t = np.array([r[0] for r in rows])
         L, Dm, Dr = (np.array([r[1][key] for r in rows]) for key in ("L", "D_mid", "D_root"))
         dL, dDm, dDr = (float(np.polyfit(t, v, 1)[0]) for v in (L, Dm, Dr))
+        resolved = 0.5 * r_d / (t[-1] - t[0])  # a diameter that grew less than r_d/2 over the fit: no rate
+
+        def ratio(dD):
+            return dL / dD if dD > resolved else math.inf
+
         result.append({"x": ic["x"], "z": ic["z"], "t": t, "L": L, "D_mid": Dm, "D_root": Dr, "dL_dt": dL,
-                       "dD_mid_dt": dDm, "dD_root_dt": dDr,
-                       "ratio": dL / dDm if dDm > 0 else math.inf, "ratio_root": dL / dDr if dDr > 0 else math.inf,
+                       "dD_mid_dt": dDm, "dD_root_dt": dDr, "ratio": ratio(dDm), "ratio_root": ratio(dDr),
                        "dL_dt_mm_per_storm_h": dL * 1e3 * 3600.0 / time_lapse,
                        "dD_mid_dt_mm_per_storm_h": dDm * 1e3 * 3600.0 / time_lapse})
     return result
