@@ -64,7 +64,7 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
             ax.set_title(f"t = {s['time']:.1f} s, {'side (x–y)' if a == 0 else 'end (z–y)'}", fontsize=9)
     ax = axes[0, -1]
     for k, ic in enumerate(icicles[:4]):
-        ax.plot(ic["t"], np.asarray(ic["L"]) * 1e3, "o-", ms=3, label=f"#{k + 1} L, ratio {ic['ratio']:.1f}")
+        ax.plot(ic["t"], np.asarray(ic["L"]) * 1e3, "o-", ms=3, label=f"#{k + 1} L, ratio " + (f"{ic['ratio']:.1f}" if np.isfinite(ic["ratio"]) else "– (D steady)"))
         ax.plot(ic["t"], np.asarray(ic["D_mid"]) * 1e3, "s--", ms=3, color=ax.lines[-1].get_color(),
                 label=f"#{k + 1} D at half length")
     ax.set_xlabel("simulated time [s]")
