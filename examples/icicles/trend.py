@@ -1,7 +1,7 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
-                                     [--measure-only]
+                                     [--measure-only] [--refine 2]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in four variants,
@@ -14,12 +14,15 @@ the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
   itself falls vertically (water supply held fixed, as in Maeno et al.'s laboratory runs), so the wind acts
   through the heat transfer only.
 
-Each run writes glaze-out/<scene>_trend/<name>.h5."""
+Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
+same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
+diameters, which at r_d = 0.5 mm are one or two particles."""
 
 from __future__ import annotations
 
 import argparse
 import copy
+import math
 from pathlib import Path
 
 import numpy as np
@@ -47,9 +50,19 @@ def slug(name: str) -> str:
     return name.replace("-", "minus").replace(" °", "").replace(",", "").replace("/", "_").replace(" ", "_")
 
 
-def document(scene: str, v: dict, steps: int, path: str) -> dict:
+def document(scene: str, v: dict, steps: int, path: str, refine: int = 1) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
+    if refine > 1:  # particles and cells ``refine`` times smaller, the same domain (a GPU run)
+        doc["grid"]["shape"] = [n * refine for n in doc["grid"]["shape"]]
+        doc["grid"]["cell_size"] /= refine
+        doc["particles"]["radius"] /= refine
+        doc["particles"]["capacity"] *= refine**3
+        for st in doc["pipeline"]:
+            if st["slot"] == "sticking" and "wall_friction" in (st.get("params") or {}) and st["impl"] == "none":
+                # Nusselt's wall shear of a film one particle thick: 1 − exp(−3ν·dt/r_d²), ν of water at 0 °C
+                r_d, dt = doc["particles"]["radius"], doc["simulation"]["dt"]
+                st["params"]["wall_friction"] = 1.0 - math.exp(-3.0 * 1.79e-6 * dt / r_d**2)
     p = doc["scene"]["params"]
     p.update(T_air=v["T"], T_solid=v["T"], T_rain=v["T"], rain_rate=v["R"] * MM_PER_H, time_lapse=v["k"])
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
@@ -84,6 +97,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
+    ap.add_argument("--refine", type=int, default=1, help="particles and cells this many times smaller (GPU)")
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g |")
@@ -91,9 +105,9 @@ def main() -> None:
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
-        path = f"glaze-out/{Path(a.scene).stem}_trend/{slug(name)}.h5"
+        path = f"glaze-out/{Path(a.scene).stem}_trend{'' if a.refine == 1 else f'_x{a.refine}'}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path, a.refine)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
         ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
