@@ -133,7 +133,8 @@ def test_face_open_fractions_are_exact_for_a_plane():
     linear: a plane n·x = c cutting a unit square face leaves the analytic area on its open side."""
     import warp as wp
 
-    from glaze_flip.solid import face_weights
+    from glaze_flip.solid import weigh_tiles
+    from glaze_flip.tiles import ActiveTiles
     rng = np.random.default_rng(3)
     n_cells = 6
     node = np.zeros((n_cells + 1, n_cells + 1, n_cells + 1), np.float32)
@@ -144,8 +145,11 @@ def test_face_open_fractions_are_exact_for_a_plane():
     node[...] = idx @ normal - c
     kind = wp.zeros((n_cells, n_cells, n_cells), dtype=wp.int32)
     walls = wp.array([0b111111], dtype=wp.int32)  # open walls: no face is closed
-    w = wp.zeros((n_cells, n_cells + 1, n_cells), dtype=wp.float32)  # y-faces
-    wp.launch(face_weights, dim=w.shape, inputs=[wp.array(node), kind, walls, 1, 0, w], device="cpu")
+    wu, w, ww = (wp.zeros((n_cells + (a == 0), n_cells + (a == 1), n_cells + (a == 2)), dtype=wp.float32)
+                 for a in range(3))  # w: the y-faces
+    tiles = ActiveTiles((n_cells,) * 3, "cpu")
+    tiles.update()  # no marks yet: every tile is active on the first update
+    tiles.cells(weigh_tiles, wp.array(node), kind, walls, 0, wu, w, ww)
     # Monte-Carlo reference: the fraction of each face (x, z) ∈ [i, i+1] × [k, k+1] at y = j with φ > 0
     s = rng.random((20000, 2))
     for i, j, k in [(1, 2, 3), (2, 3, 2), (3, 3, 3), (0, 6, 5), (4, 1, 2)]:

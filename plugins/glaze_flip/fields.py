@@ -58,11 +58,11 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
     FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),
     FieldSpec("cell_liquid_slot", "cell", wp.int32, "1",
-              "position of each LIQUID cell in cell_liquid_list (exclusive prefix sum of the liquid flags, C order); "
-              "meaningless for other cells"),
+              "position of each LIQUID cell in cell_liquid_list; meaningless for other cells"),
     FieldSpec("cell_liquid_list", "cell", wp.int32, "1",
               "compact list: entries [0, grid_liquid_cells[0]) of the flattened array hold the flat C-order indices "
-              "of the LIQUID cells in increasing order; the rest is unused"),
+              "of the LIQUID cells, by P2G's 8³-cell tiles in increasing tile index and in C order within a tile "
+              "(deterministic); the rest is unused"),
     FieldSpec("grid_liquid_cells", "global", wp.int32, "1", "number of LIQUID cells (length of cell_liquid_list)"),
     FieldSpec("grid_open_walls", "global", wp.int32, "1",
               "bit mask of open domain walls: bit 2·axis + side (x-, x+, y-, y+, z-, z+); 0 = closed box"),

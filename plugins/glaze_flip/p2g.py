@@ -14,10 +14,17 @@ and the mass mark −1 (``SOLID_FACE_MASS``), so later stages tell liquid (M > 0
 there, particles crossing them are removed by ``advect``); every other wall is solid.
 Faces that a particle's stencil reaches but that lie between two air cells are left empty
 (M = 0): the liquid faces are exactly the faces of liquid cells. Last, the liquid cells are
-gathered into a compact list (flag, ``wp.utils.array_scan``, gather: one pass over the
-cells) that ``forces`` and ``projection`` launch over, so their cost follows the liquid.
-The cost is one pass over the particles plus one over the faces (clear + normalise) and one
-over the cells.
+gathered into a compact list that ``forces`` and ``projection`` launch over, so their cost
+follows the liquid, and the pressure ``cell_p`` of the cells that stopped being liquid is
+zeroed (the projection writes the liquid ones and warm-starts from them).
+
+The grid work follows the particles, not the box (``tiles``): a first pass over the particles
+marks the 8³-cell tiles within two cells of each particle on the grid, and the clears, the
+normalisation, the classification and the list gather run over those tiles and the last
+substep's only; the momentum is accumulated in the grid velocity arrays themselves (normalised
+into ``face_*_p2g``, then copied back), so P2G needs no grid scratch of its own beyond the tile
+lists (~0.6 B per cell). The cost is two passes over the particles plus a few over the cells
+of the active tiles; the rest of the box costs nothing.
 """
 
 from __future__ import annotations
@@ -36,6 +43,8 @@ from .common import axis_step, face_is_solid, face_touches_liquid, kind_at
 from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, FACE_WEIGHT_FIELDS, LIST_FIELDS,
                      LIQUID, SOLID_CELL, SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
 from .solid import SolidGeometry
+from .tiles import (TILE, TILE_CELLS, TILE_ROWS, ActiveTiles, face_of, inside, mark_around, owns_face, tile_cell,
+                    tile_row)
 
 Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
@@ -125,6 +134,60 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
     splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m, h)
 
 
+@wp.kernel
+def mark_particles(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                   in_flight: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, n: wp.vec3i,
+                   tshape: wp.vec3i, mark: wp.array(dtype=wp.int32), fixed_sum: wp.array(dtype=wp.int64)):
+    """Mark the tiles around every particle on the grid (liquid not in flight, fixed); count the fixed particles
+    and sum a hash of their positions (fixed particles do not move: the pair changes when the solid does)."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    ph = phase[i]
+    fixed = is_fixed(ph)
+    if not fixed and (not is_liquid(ph) or in_flight[i] != 0):
+        return
+    p = x[i]
+    mark_around(cell_of(p, origin, inv_h, n[0], n[1], n[2]), n, tshape, mark)
+    if fixed:
+        q = (p - origin) * (inv_h * 256.0)
+        hx = wp.uint32(int(wp.floor(q[0]))) * wp.uint32(73856093)
+        hy = wp.uint32(int(wp.floor(q[1]))) * wp.uint32(19349663)
+        hz = wp.uint32(int(wp.floor(q[2]))) * wp.uint32(83492791)
+        wp.atomic_add(fixed_sum, 0, wp.int64(1))
+        wp.atomic_add(fixed_sum, 1, wp.int64(hx ^ hy ^ hz))
+
+
+@wp.func
+def set_face(u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+             axis: int, f: wp.vec3i, value: float):
+    if axis == 0:
+        u[f[0], f[1], f[2]] = value
+    elif axis == 1:
+        v[f[0], f[1], f[2]] = value
+    else:
+        w[f[0], f[1], f[2]] = value
+
+
+@wp.kernel
+def clear_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i, n: wp.vec3i,
+                kind: wp.array3d(dtype=wp.int32), mom_u: wp.array3d(dtype=wp.float32),
+                mom_v: wp.array3d(dtype=wp.float32), mom_w: wp.array3d(dtype=wp.float32),
+                mass_u: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
+                mass_w: wp.array3d(dtype=wp.float32), stride: int):
+    """Zero the cell kinds, face momenta and masses of the active tiles (P2G's accumulators)."""
+    for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
+        c = tile_cell(tiles, a, tshape)
+        if inside(c, n):
+            kind[c[0], c[1], c[2]] = 0
+            for axis in range(3):
+                for e in range(2):
+                    if owns_face(c, n, axis, e):
+                        f = face_of(c, axis, e)
+                        set_face(mom_u, mom_v, mom_w, axis, f, 0.0)
+                        set_face(mass_u, mass_v, mass_w, axis, f, 0.0)
+
+
 @wp.func
 def face_blocked(kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j: int, k: int,
                  weight: wp.array3d(dtype=wp.float32), use_weight: int) -> bool:
@@ -134,17 +197,16 @@ def face_blocked(kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j
     return face_is_solid(kind, ow, axis, i, j, k)
 
 
-@wp.kernel
-def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-                    kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), axis: int,
-                    weight: wp.array3d(dtype=wp.float32), use_weight: int,
-                    face: wp.array3d(dtype=wp.float32), face_p2g: wp.array3d(dtype=wp.float32)):
-    i, j, k = wp.tid()
+@wp.func
+def normalise_face(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+                   kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j: int, k: int,
+                   weight: wp.array3d(dtype=wp.float32), use_weight: int) -> float:
+    """Velocity M⁻¹·Σ m N u of face (i, j, k) of ``axis`` from its momentum; marks its mass solid (−1), empty (0)
+    or fringe (a liquid cell's face that got no weight)."""
     m = mass[i, j, k]
     u = float(0.0)
     if m > 0.0:
         u = mom[i, j, k] / m
-    ow = open_walls[0]
     if face_blocked(kind, ow, axis, i, j, k, weight, use_weight):
         u = 0.0
         mass[i, j, k] = SOLID_FACE_MASS
@@ -176,27 +238,87 @@ def normalise_faces(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
                     else:
                         found = True  # opposite face solid: velocity 0
         mass[i, j, k] = FRINGE_FACE_MASS
-    face[i, j, k] = u
-    face_p2g[i, j, k] = u
+    return u
 
 
 @wp.kernel
-def flag_liquid_cells(kind: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32)):
-    c = wp.tid()
-    f = int(0)
-    if kind[c] == LIQUID:
-        f = 1
-    flag[c] = f
+def normalise_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
+                    n: wp.vec3i, kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                    mom_u: wp.array3d(dtype=wp.float32), mom_v: wp.array3d(dtype=wp.float32),
+                    mom_w: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
+                    mass_v: wp.array3d(dtype=wp.float32), mass_w: wp.array3d(dtype=wp.float32),
+                    wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                    ww: wp.array3d(dtype=wp.float32), use_weight: int, p2g_u: wp.array3d(dtype=wp.float32),
+                    p2g_v: wp.array3d(dtype=wp.float32), p2g_w: wp.array3d(dtype=wp.float32), stride: int):
+    """The faces of the active tiles: velocity (into ``face_*_p2g``; the momentum arrays are read only, so a
+    fringe face can read its opposite face's momentum) and mass marks."""
+    ow = open_walls[0]
+    for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
+        c = tile_cell(tiles, a, tshape)
+        if inside(c, n):
+            for e in range(2):
+                if owns_face(c, n, 0, e):
+                    f = face_of(c, 0, e)
+                    p2g_u[f[0], f[1], f[2]] = normalise_face(mom_u, mass_u, kind, ow, 0, f[0], f[1], f[2], wu,
+                                                             use_weight)
+                if owns_face(c, n, 1, e):
+                    f = face_of(c, 1, e)
+                    p2g_v[f[0], f[1], f[2]] = normalise_face(mom_v, mass_v, kind, ow, 1, f[0], f[1], f[2], wv,
+                                                             use_weight)
+                if owns_face(c, n, 2, e):
+                    f = face_of(c, 2, e)
+                    p2g_w[f[0], f[1], f[2]] = normalise_face(mom_w, mass_w, kind, ow, 2, f[0], f[1], f[2], ww,
+                                                             use_weight)
 
 
 @wp.kernel
-def gather_liquid_cells(flag: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
-                        cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), last: int):
-    c = wp.tid()
-    if flag[c] != 0:
-        cells[slot[c]] = c
-    if c == last:
-        count[0] = slot[c] + flag[c]
+def finish_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i, n: wp.vec3i,
+                kind: wp.array3d(dtype=wp.int32), p2g_u: wp.array3d(dtype=wp.float32),
+                p2g_v: wp.array3d(dtype=wp.float32), p2g_w: wp.array3d(dtype=wp.float32),
+                u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                cell_p: wp.array3d(dtype=wp.float32), rows: wp.array(dtype=wp.int32), stride: int):
+    """Per z-row of the active tiles: the grid velocity = P2G's (the momentum arrays become the velocity), the
+    pressure 0 in cells that are not liquid (the projection writes the liquid ones), and the row's liquid count."""
+    for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
+        c0 = tile_row(tiles, a, tshape)
+        liquid = int(0)
+        if c0[0] < n[0] and c0[1] < n[1]:
+            for dz in range(wp.min(TILE, n[2] - c0[2])):
+                c = c0 + wp.vec3i(0, 0, dz)
+                for axis in range(3):
+                    for e in range(2):
+                        if owns_face(c, n, axis, e):
+                            f = face_of(c, axis, e)
+                            if axis == 0:
+                                u[f[0], f[1], f[2]] = p2g_u[f[0], f[1], f[2]]
+                            elif axis == 1:
+                                v[f[0], f[1], f[2]] = p2g_v[f[0], f[1], f[2]]
+                            else:
+                                w[f[0], f[1], f[2]] = p2g_w[f[0], f[1], f[2]]
+                if kind[c[0], c[1], c[2]] == LIQUID:
+                    liquid += 1
+                else:
+                    cell_p[c[0], c[1], c[2]] = 0.0
+        rows[a] = liquid
+
+
+@wp.kernel
+def gather_liquid_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
+                       n: wp.vec3i, kind: wp.array3d(dtype=wp.int32), rows: wp.array(dtype=wp.int32),
+                       tile_base: wp.array(dtype=wp.int32), cells: wp.array(dtype=wp.int32),
+                       slot: wp.array(dtype=wp.int32), stride: int):
+    """Write each liquid cell of the active tiles into the list (tile base + row offset + its place in the row)."""
+    for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
+        c0 = tile_row(tiles, a, tshape)
+        if c0[0] < n[0] and c0[1] < n[1]:
+            at = tile_base[a // TILE_ROWS] + rows[a]
+            for dz in range(wp.min(TILE, n[2] - c0[2])):
+                k = c0[2] + dz
+                if kind[c0[0], c0[1], k] == LIQUID:
+                    flat = (c0[0] * n[1] + c0[1]) * n[2] + k
+                    cells[at] = flat
+                    slot[flat] = at
+                    at += 1
 
 
 class _P2G(Stage):
@@ -208,7 +330,7 @@ class _P2G(Stage):
     # they land, P2G skips drops in flight); builders place their liquid at 0 when the field is allocated, so it
     # is declared as written here and no scene has to provide it
     writes = ("particle_in_flight", "cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS,
-              *FACE_MASS_FIELDS, *LIST_FIELDS)
+              *FACE_MASS_FIELDS, *LIST_FIELDS, "cell_p")
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
@@ -224,12 +346,10 @@ class _P2G(Stage):
         self.m_p = ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * r**3
         self.origin = wp.vec3(*ctx.grid.origin)
         self.inv_h = 1.0 / ctx.grid.cell_size
-        self.mom = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=dev) for n in FACE_FIELDS]
         self.open_mask = open_wall_mask(self.params.open_walls)
-        self.kind_flat = state.cell_kind.flatten()
         self.slot_flat = state.cell_liquid_slot.flatten()
         self.list_flat = state.cell_liquid_list.flatten()
-        self.flag = wp.zeros(ctx.grid.cell_count, dtype=wp.int32, device=dev)
+        self.tiles = ActiveTiles(ctx.grid.shape, dev)
         state.grid_open_walls.fill_(self.open_mask)
         if self.use_apic:
             self.affine = [getattr(state, n) for n in APIC_FIELDS]
@@ -239,34 +359,35 @@ class _P2G(Stage):
         self.use_mass_field = 1 if self.params.mass == "field" else 0
         self.mass_p = state.particle_mass if self.use_mass_field else wp.zeros(1, dtype=wp.float32, device=dev)
         self.levelset = self.params.solid == "levelset"
-        self.geometry = SolidGeometry(state, ctx) if self.levelset else None
+        self.geometry = SolidGeometry(state, ctx, self.tiles) if self.levelset else None
+        self.fixed_sum = self.geometry.fixed_sum if self.levelset else wp.zeros(2, dtype=wp.int64, device=dev)
         none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.weights = [getattr(state, n) for n in FACE_WEIGHT_FIELDS] if self.levelset else [none] * 3
 
     def step(self, state) -> None:
-        dev = self.ctx.device
+        dev, tiles = self.ctx.device, self.tiles
+        # the grid velocity arrays accumulate the momentum Σ m N u (normalised into face_*_p2g, then copied back)
+        mom = [getattr(state, n) for n in FACE_FIELDS]
         masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
-        state.cell_kind.zero_()
-        for m in (*self.mom, *masses):
-            m.zero_()
+        p2g = [getattr(state, n) for n in FACE_P2G_FIELDS]
+        wp.launch(mark_particles, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, state.particle_count, state.particle_in_flight,
+                          self.origin, self.inv_h, tiles.n, tiles.tshape, tiles.mark, self.fixed_sum], device=dev)
+        tiles.update()
+        tiles.cells(clear_tiles, state.cell_kind, *mom, *masses)
         wp.launch(transfer_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           *self.affine, self.use_apic, self.m_p, self.mass_p, self.use_mass_field,
                           state.particle_in_flight, 0 if self.levelset else 1, self.origin, self.inv_h, state.cell_kind,
-                          self.mom[0], masses[0], self.mom[1], masses[1], self.mom[2], masses[2]], device=dev)
+                          mom[0], masses[0], mom[1], masses[1], mom[2], masses[2]], device=dev)
         if self.geometry is not None:
             self.geometry.update(state)
-        for axis in range(3):
-            face = getattr(state, FACE_FIELDS[axis])
-            wp.launch(normalise_faces, dim=face.shape,
-                      inputs=[self.mom[axis], masses[axis], state.cell_kind, state.grid_open_walls, axis,
-                              self.weights[axis], int(self.levelset), face, getattr(state, FACE_P2G_FIELDS[axis])],
-                      device=dev)
-        n = self.ctx.grid.cell_count
-        wp.launch(flag_liquid_cells, dim=n, inputs=[self.kind_flat, self.flag], device=dev)
-        wp.utils.array_scan(self.flag, self.slot_flat, inclusive=False)
-        wp.launch(gather_liquid_cells, dim=n,
-                  inputs=[self.flag, self.slot_flat, self.list_flat, state.grid_liquid_cells, n - 1], device=dev)
+        tiles.cells(normalise_tiles, state.cell_kind, state.grid_open_walls, *mom, *masses, *self.weights,
+                    int(self.levelset), *p2g)
+        tiles.rows_of(finish_rows, state.cell_kind, *p2g, *mom, state.cell_p, tiles.rows)
+        tiles.scan_rows(state.grid_liquid_cells)
+        tiles.rows_of(gather_liquid_rows, state.cell_kind, tiles.rows, tiles.tile_base, self.list_flat,
+                      self.slot_flat)
 
 
 class FlipP2G(_P2G):

@@ -314,7 +314,7 @@ class _Projection(Stage):
         wp.launch(set_regularisation, dim=1, inputs=[self.dirichlet, sys.mass], device=dev)
 
     def _apply(self, state, q) -> None:
-        state.cell_p.zero_()
+        # cell_p of the cells that are not liquid is 0: P2G zeroes it where a cell stops being liquid
         wp.launch(subtract_gradient, dim=self.dim,
                   inputs=[self.op, self.count, q, 1.0 / self.h, self.q_to_p, state.face_u, state.face_v, state.face_w,
                           state.cell_p, self.dim], device=self.ctx.device)

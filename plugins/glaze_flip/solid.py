@@ -1,7 +1,9 @@
 """Sub-cell solid geometry from the fixed particles: a level set and the open fraction of every MAC face.
 
 The solid is the union of the ICE and SOLID particles' spheres of radius r_d (the branch and its
-ice are particles; paper §3.2.2). Every substep (P2G with ``solid = "levelset"``):
+ice are particles; paper §3.2.2). P2G with ``solid = "levelset"`` keeps (1) up to date on the
+substeps where the fixed particles change (``SolidGeometry``), and does (2) and (3) every substep on
+its active tiles (``tiles``):
 
 1. ``cell_solid_phi`` at the cell centres and a node-centred copy φ_n at the cell corners:
    φ(x) = min_j |x − x_j| − r_d over the fixed particles j within one cell (one scatter pass over the
@@ -33,6 +35,7 @@ from glaze_core.phases import is_fixed
 
 from .common import face_is_solid
 from .fields import LIQUID, SOLID_CELL
+from .tiles import TILE_CELLS, face_of, inside, owns_face, tile_cell
 
 
 @wp.kernel
@@ -136,32 +139,78 @@ def face_open_fraction(node_phi: wp.array3d(dtype=wp.float32), axis: int, i: int
 
 
 @wp.kernel
-def face_weights(node_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
-                 open_walls: wp.array(dtype=wp.int32), axis: int, planar: int, weight: wp.array3d(dtype=wp.float32)):
-    """Open fraction of each face; 0 on a closed wall and beside a SOLID cell (the solid behind it is Neumann)."""
-    i, j, k = wp.tid()
-    w = face_open_fraction(node_phi, axis, i, j, k, planar)
-    if face_is_solid(kind, open_walls[0], axis, i, j, k):
-        w = 0.0
-    weight[i, j, k] = w
+def detect_change(fixed_sum: wp.array(dtype=wp.int64), seen: wp.array(dtype=wp.int64),
+                  changed: wp.array(dtype=wp.int32)):
+    """Raise ``changed`` when the fixed particles' (count, position hash) of this substep differs from the one the
+    level set was built from; remember it and clear the sums for the next substep."""
+    c = int(0)
+    if fixed_sum[0] != seen[0] or fixed_sum[1] != seen[1]:
+        c = 1
+    changed[0] = c
+    seen[0] = fixed_sum[0]
+    seen[1] = fixed_sum[1]
+    fixed_sum[0] = wp.int64(0)
+    fixed_sum[1] = wp.int64(0)
 
 
 @wp.kernel
-def classify_solid_cells(cell_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32)):
-    """A cell whose centre is inside the solid and that holds no liquid is SOLID."""
-    i, j, k = wp.tid()
-    if kind[i, j, k] != LIQUID and cell_phi[i, j, k] < 0.0:
-        kind[i, j, k] = SOLID_CELL
+def classify_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i, n: wp.vec3i,
+                   cell_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32), stride: int):
+    """A cell of the active tiles whose centre is inside the solid and that holds no liquid is SOLID."""
+    for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
+        c = tile_cell(tiles, a, tshape)
+        if inside(c, n):
+            if kind[c[0], c[1], c[2]] != LIQUID and cell_phi[c[0], c[1], c[2]] < 0.0:
+                kind[c[0], c[1], c[2]] = SOLID_CELL
+
+
+@wp.kernel
+def weigh_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i, n: wp.vec3i,
+                node_phi: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
+                open_walls: wp.array(dtype=wp.int32), planar: int, wu: wp.array3d(dtype=wp.float32),
+                wv: wp.array3d(dtype=wp.float32), ww: wp.array3d(dtype=wp.float32), stride: int):
+    """Open fraction of each face of the active tiles; 0 on a closed wall and beside a SOLID cell (the solid
+    behind it is Neumann)."""
+    ow = open_walls[0]
+    for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
+        c = tile_cell(tiles, a, tshape)
+        if inside(c, n):
+            for axis in range(3):
+                for e in range(2):
+                    if owns_face(c, n, axis, e):
+                        f = face_of(c, axis, e)
+                        wf = face_open_fraction(node_phi, axis, f[0], f[1], f[2], planar)
+                        if face_is_solid(kind, ow, axis, f[0], f[1], f[2]):
+                            wf = 0.0
+                        if axis == 0:
+                            wu[f[0], f[1], f[2]] = wf
+                        elif axis == 1:
+                            wv[f[0], f[1], f[2]] = wf
+                        else:
+                            ww[f[0], f[1], f[2]] = wf
 
 
 class SolidGeometry:
-    """The level set and face weights of one state (scratch allocated once; ``update`` = Warp launches)."""
+    """The level set and face weights of one state (scratch allocated once; every method = Warp launches).
 
-    def __init__(self, state, ctx):
+    The level set (steps 1 of the module's list) is rebuilt only on the substeps where the fixed particles
+    changed: P2G's marking pass counts them and sums a hash of their positions into ``fixed_sum`` (fixed particles
+    do not move, so the pair changes when one freezes, melts or is removed), ``detect_change`` compares it with
+    the pair the level set was built from, and the rebuild runs under ``wp.capture_if`` on that device flag (a
+    conditional node in a CUDA graph; an eager run reads the flag). The SOLID cells and the face weights depend on
+    which cells hold liquid too, so they are redone every substep, on P2G's active tiles only: outside them no
+    cell is liquid or solid, and the weights are those the last pass over them left."""
+
+    def __init__(self, state, ctx, tiles):
         g = ctx.grid
         self.ctx = ctx
+        self.tiles = tiles
         nx, ny, nz = g.shape
-        self.node_phi = wp.zeros((nx + 1, ny + 1, nz + 1), dtype=wp.float32, device=ctx.device)
+        dev = ctx.device
+        self.node_phi = wp.zeros((nx + 1, ny + 1, nz + 1), dtype=wp.float32, device=dev)
+        self.fixed_sum = wp.zeros(2, dtype=wp.int64, device=dev)
+        self.seen = wp.full(2, -1, dtype=wp.int64, device=dev)  # no level set yet: the first substep builds it
+        self.changed = wp.zeros(1, dtype=wp.int32, device=dev)
         self.origin = wp.vec3(*g.origin)
         self.h = g.cell_size
         self.cap = g.cell_size - ctx.particle_radius
@@ -169,15 +218,20 @@ class SolidGeometry:
         self.weights = [state.face_weight_u, state.face_weight_v, state.face_weight_w]
 
     def update(self, state) -> None:
-        """Level set, then SOLID cells (after P2G marked the LIQUID ones), then face weights."""
+        """After P2G marked the LIQUID cells: the level set where the solid changed, then SOLID cells, then face
+        weights on the active tiles."""
         dev = self.ctx.device
+        wp.launch(detect_change, dim=1, inputs=[self.fixed_sum, self.seen, self.changed], device=dev)
+        wp.capture_if(self.changed, on_true=self._rebuild, state=state)
+        self.tiles.cells(classify_tiles, state.cell_solid_phi, state.cell_kind)
+        self.tiles.cells(weigh_tiles, self.node_phi, state.cell_kind, state.grid_open_walls, self.planar,
+                         *self.weights)
+
+    def _rebuild(self, state) -> None:
+        """φ at the cell centres and corners of the whole grid from the fixed particles."""
         state.cell_solid_phi.fill_(self.cap)
         self.node_phi.fill_(self.cap)
         wp.launch(scatter_distance, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, self.origin, 1.0 / self.h,
-                          self.h, self.ctx.particle_radius, 1, state.cell_solid_phi, self.node_phi], device=dev)
-        wp.launch(classify_solid_cells, dim=state.cell_kind.shape, inputs=[state.cell_solid_phi, state.cell_kind],
-                  device=dev)
-        for axis, w in enumerate(self.weights):
-            wp.launch(face_weights, dim=w.shape,
-                      inputs=[self.node_phi, state.cell_kind, state.grid_open_walls, axis, self.planar, w], device=dev)
+                          self.h, self.ctx.particle_radius, 1, state.cell_solid_phi, self.node_phi],
+                  device=self.ctx.device)
