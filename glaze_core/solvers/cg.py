@@ -148,8 +148,10 @@ class ConjugateGradient:
         self.max_iterations = max_iterations
         self.refinements = refinements
         size = system.size
-        self.x, self.b, self.r, self.z, self.p, self.Ap = (wp.zeros(size, dtype=wp.float32, device=device)
-                                                           for _ in range(6))
+        self.x, self.b, self.r, self.z, self.p = (wp.zeros(size, dtype=wp.float32, device=device) for _ in range(5))
+        # A p and the preconditioned residual z share one vector: A p is dead once r is updated (cg_update reads
+        # Ap[a] before it writes z[a]), and z once p is updated (before the next A p)
+        self.Ap = self.z
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=device)
         self.part = wp.zeros((N_SCAL, int(SHARDS)), dtype=wp.float64, device=device)
         self.active = wp.zeros(1, dtype=wp.int32, device=device)
