@@ -2,7 +2,9 @@
 
 Each live particle is pushed onto a singly linked list of the grid cell it lies in
 (``head[cell]`` -> ``next[i]`` -> ... -> −1), one ``atomic_exch`` per particle: no sort,
-no prefix sum, no allocation after construction, the same code on CPU and CUDA.
+no prefix sum, no allocation after construction, the same code on CPU and CUDA. A build
+empties only the cells the previous build filled (remembered per particle slot), so its
+cost follows the particles, not the grid.
 
 One :class:`SharedBins` per state (:func:`shared_bins`) serves every stage, and it is
 built **once per substep**:
@@ -90,18 +92,24 @@ def nearest_fixed(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype
 
 
 @wp.kernel
-def clear_heads(head: wp.array3d(dtype=wp.int32)):
-    i, j, k = wp.tid()
-    head[i, j, k] = -1
+def clear_listed(cells: wp.array(dtype=wp.int32), listed: wp.array(dtype=wp.int32), head: wp.array(dtype=wp.int32)):
+    """Empty the cells the last build put particles in (``head`` flattened): the cost follows the particles."""
+    i = wp.tid()
+    if i < listed[0]:
+        head[cells[i]] = -1
 
 
 @wp.kernel
 def bin_particles(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
-                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32)):
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cells: wp.array(dtype=wp.int32),
+                  listed: wp.array(dtype=wp.int32)):
     i = wp.tid()
+    if i == 0:
+        listed[0] = count[0]
     if i >= count[0]:
         return
     c = cell_of(x[i], origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
+    cells[i] = (c[0] * head.shape[1] + c[1]) * head.shape[2] + c[2]
     nxt[i] = wp.atomic_exch(head, c[0], c[1], c[2], i)
 
 
@@ -109,22 +117,28 @@ class CellBins:
     """Per-cell linked lists of the live particles (allocated once, rebuilt by ``build``).
 
     ``head`` int32 (nx, ny, nz): first particle of each cell, −1 if empty; ``next`` int32
-    (capacity,): the particle after each one in its cell's list, −1 at the end."""
+    (capacity,): the particle after each one in its cell's list, −1 at the end. ``cells`` int32
+    (capacity,) and ``listed`` (1,) remember which cells the last build filled, so the next one empties
+    only those (not the whole grid)."""
 
     def __init__(self, grid, capacity: int, device):
         self.grid = grid
         self.device = device
         self.head = wp.full(grid.shape, -1, dtype=wp.int32, device=device)
+        self.head_flat = self.head.flatten()
         self.next = wp.full(max(1, capacity), -1, dtype=wp.int32, device=device)
+        self.cells = wp.zeros(max(1, capacity), dtype=wp.int32, device=device)
+        self.listed = wp.zeros(1, dtype=wp.int32, device=device)
         self.origin = wp.vec3(*grid.origin)
         self.inv_h = 1.0 / grid.cell_size
 
     def build(self, state) -> None:
-        """Rebuild the lists from ``state.particle_x`` (two launches)."""
-        wp.launch(clear_heads, dim=self.grid.shape, inputs=[self.head], device=self.device)
-        wp.launch(bin_particles, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_count, self.origin, self.inv_h, self.head, self.next],
+        """Rebuild the lists from ``state.particle_x`` (two launches over the particle slots)."""
+        wp.launch(clear_listed, dim=len(self.cells), inputs=[self.cells, self.listed, self.head_flat],
                   device=self.device)
+        wp.launch(bin_particles, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_count, self.origin, self.inv_h, self.head, self.next,
+                          self.cells, self.listed], device=self.device)
 
 
 class SharedBins(CellBins):
