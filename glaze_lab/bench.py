@@ -62,8 +62,27 @@ from .cases import BenchOptions, BenchScene, collect
 
 
 def scene_groups(registry=None) -> dict:
-    """``group name -> make(options, device)`` of every plugin's ``glaze_bench_cases``."""
-    return collect("glaze_bench_cases", registry)
+    """``group name -> make(options, device)`` of every plugin's ``glaze_bench_cases``, and ``default_scene``."""
+    return {**collect("glaze_bench_cases", registry), **shipped_scene_group(registry)}
+
+
+def shipped_scene_group(registry=None) -> dict:
+    """``default_scene``: the shipped default scene (``glaze_scenes`` hook, name "default") exactly as shipped —
+    its own grid, particles and pipeline (``--n`` does not apply), on the bench's device."""
+    import tomllib
+
+    path = collect("glaze_scenes", registry).get("default")
+    if path is None:
+        return {}
+
+    def make(opt: BenchOptions, device: str, path=Path(path)) -> list[BenchScene]:
+        doc = tomllib.loads(path.read_text())
+        doc["simulation"]["device"] = device
+        g = doc["grid"]["shape"]
+        return [BenchScene("default_scene", f"the shipped default scene ({path.name}: {doc.get('title', '')}), "
+                                            f"{'×'.join(map(str, g))} cells, as shipped", doc)]
+
+    return {"default_scene": make}
 
 
 def build_scenes(opt: BenchOptions, device: str, registry=None) -> list[BenchScene]:
@@ -253,10 +272,15 @@ def _json_safe(v):
     return v
 
 
+COLD_TOLERANCE = 1.0e-6
+"""Relative residual ‖r‖/‖b‖ of the benchmark's cold re-solves (issue 10's MGPCG criterion)."""
+
+
 def solver_metrics(sim, repeats: int = 3) -> dict:
     """Per stage that solves with the core's CG (``stage.solver``): the preconditioner, unknowns, the last solve's
-    iterations and residual, and a cold re-solve of the same system (x = 0; median of ``repeats`` runs, each
-    synchronised; captured as a CUDA graph on CUDA): its iterations and ms. The stage's x is restored after."""
+    iterations and residual, and a cold re-solve of the same system (x = 0, to ‖r‖/‖b‖ ≤ ``COLD_TOLERANCE``, no
+    absolute stop; median of ``repeats`` runs, each synchronised; captured as a CUDA graph on CUDA): its iterations
+    and ms. The stage's x and tolerances are restored after."""
     import warp as wp
 
     from glaze_core.solvers import ConjugateGradient
@@ -274,6 +298,10 @@ def solver_metrics(sim, repeats: int = 3) -> dict:
             sol.x.zero_()
             sol.solve()
 
+        # the cold re-solve is to the issue's criterion ‖r‖/‖b‖ ≤ COLD_TOLERANCE, whatever the stage's tolerance
+        kept_tol = (sol.rel2, sol.abs2)
+        sol.rel2, sol.abs2 = COLD_TOLERANCE**2, 0.0
+
         graph = None
         if dev.is_cuda:
             with wp.ScopedCapture(device=dev) as cap:
@@ -287,12 +315,14 @@ def solver_metrics(sim, repeats: int = 3) -> dict:
             wp.synchronize_device(dev)
             times.append(time.perf_counter() - t0)
         st = sol.stats()
+        sol.rel2, sol.abs2 = kept_tol
         wp.copy(sol.x, keep)
         out[stage.key] = {"preconditioner": "jacobi" if sol.pre is None else type(sol.pre).__name__.lower(),
                           "unknowns": int(sol.sys.count.numpy()[0]), "iterations_last": last["iterations"],
                           "relative_residual_last": last["relative_residual"], "cold_iterations": st["iterations"],
                           "cold_relative_residual": st["relative_residual"],
-                          "cold_solve_ms": 1e3 * statistics.median(times), "cuda_graph": graph is not None}
+                          "cold_solve_ms": 1e3 * statistics.median(times), "cold_tolerance": COLD_TOLERANCE,
+                          "cuda_graph": graph is not None}
     return out
 
 
@@ -518,10 +548,18 @@ def device_info(device) -> dict:
         pass
     if device.is_cuda:
         try:
-            info["driver"] = wp.context.runtime.driver_version
+            v = int(wp.get_cuda_driver_version())  # e.g. 12040: the CUDA API version the driver supports
+            info["cuda_driver_api"] = f"{v // 1000}.{(v % 1000) // 10}"
             info["device_memory_bytes"] = int(device.total_memory)
             info["mempool_enabled"] = bool(wp.is_mempool_enabled(device))
         except Exception:
+            pass
+        try:  # the NVIDIA driver's own version
+            smi = subprocess.run(["nvidia-smi", "--query-gpu=driver_version", "--format=csv,noheader"],
+                                 capture_output=True, text=True, timeout=20)
+            if smi.returncode == 0 and smi.stdout.strip():
+                info["driver"] = smi.stdout.strip().splitlines()[0]
+        except (OSError, subprocess.SubprocessError):
             pass
     return info
 
@@ -577,43 +615,87 @@ def run_bench(opt: BenchOptions, out_dir: Path | None = None, log=print, command
             result["peer"].append(p)
     else:
         result["peer_note"] = "peer not run (--no-peer)"
-    result["targets"] = check_targets(rows)
+    result["targets"] = check_targets(rows, result["peer"])
     result["finished_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     if out_dir is not None:
         write_outputs(result, out_dir)
     return result
 
 
-def check_targets(rows: list[dict]) -> list[dict]:
-    """The issue's speed and memory targets (for one H100), each with the measured value from these rows."""
+def check_targets(rows: list[dict], peers: list[dict] | tuple = ()) -> list[dict]:
+    """Issue 10's targets (for one H100), each with the value measured in these rows and peer runs; a target whose
+    scene was not run is left out. ``bound`` is "max" (value ≤ limit), "min" (value ≥ limit) or "runs" (the
+    scene ran with finite results; the value is reported)."""
     ok = {r["scene"]: r for r in rows if "error" not in r}
     out = []
 
-    def add(name, value, limit, unit, note):
-        out.append({"target": name, "value": value, "limit": limit, "unit": unit,
-                    "met": (value <= limit) if value is not None else None, "from": note})
+    def add(name, value, limit, unit, note, bound="max"):
+        met = None
+        if bound == "runs":
+            met = value is not None
+        elif value is not None:
+            met = value <= limit if bound == "max" else value >= limit
+        out.append({"target": name, "value": value, "limit": limit, "unit": unit, "bound": bound, "met": met,
+                    "from": note})
+
+    def where(r):
+        return f"{r['scene']}, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles"
 
     if "paper_branch" in ok:
         r = ok["paper_branch"]
-        add("paper-sized scene, plain ms per step", r["ms_per_step_plain"], 0.5, "ms",
-            f"paper_branch, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles")
+        add("paper-sized scene, plain ms per step", r["ms_per_step_plain"], 0.5, "ms", where(r))
     if "dam_break" in ok:
         r = ok["dam_break"]
-        add("dam break, plain ms per substep", r["ms_per_step_plain"] / r["substeps_per_step"], 5.0, "ms",
-            f"dam_break, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles")
+        add("dam break, plain ms per step", r["ms_per_step_plain"], 4.0, "ms", where(r))
+        peer = next((p for p in peers if p.get("compared_with") == "dam_break" and "ms_per_step" in p), None)
+        if peer is not None:  # particles·steps/s, as the two particle counts differ a little
+            add("dam break, throughput / Warp's APIC example's", peer["ratio_throughput_glaze_over_peer"], 12.0, "×",
+                f"particles·steps/s; the peer at {peer['particles']} particles, {peer['ms_per_step']:.3g} ms/step",
+                bound="min")
         m = r["memory"]
         add("bytes per particle (allocated)", m["bytes_per_particle"], 100.0, "B", "dam_break")
         add("bytes per cell (allocated)", m["bytes_per_cell"], 64.0, "B", "dam_break")
         if m.get("tracked_peak_bytes") is not None:
             budget = 100.0 * r["capacity"] + 64.0 * r["cells"]
             add("tracked peak / (100 B·capacity + 64 B·cells)", m["tracked_peak_bytes"] / budget, 1.0, "", "dam_break")
+        for slot in ("p2g", "g2p", "advect"):
+            key, bw = next(((k, b) for k, b in r["particle_bandwidth"].items() if k.split("/")[0] == slot),
+                           (None, None))
+            if bw is not None and bw.get("fraction_of_copy") is not None:
+                add(f"{slot} particle traffic / copy bandwidth", bw["fraction_of_copy"], 0.5, "", f"dam_break, {key}",
+                    bound="min")
+        proj = next((v for k, v in r.get("solvers", {}).items() if k.startswith("projection/")), None)
+        if proj is not None:
+            how = f"dam_break, cold solve, {proj['preconditioner']}, {proj['unknowns']} unknowns"
+            add(f"pressure solve, iterations to ‖r‖/‖b‖ ≤ {proj['cold_tolerance']:g}", proj["cold_iterations"], 15,
+                "", how)
+            add("pressure solve, ms", proj["cold_solve_ms"], 2.0, "ms", how)
     grid = sorted((r for r in ok.values() if r["series"] == "grid"), key=lambda r: r["cells"])
     pairs = [(a, b) for a in grid for b in grid if b["cells"] == 8 * a["cells"]]
     if pairs:
         a, b = pairs[-1]
         add("empty domain ×8 at the same liquid, added time", b["ms_per_step_plain"] / a["ms_per_step_plain"] - 1.0,
             0.10, "", f"{b['scene']} vs {a['scene']}")
+    big = [(a, b) for a in grid for b in grid if a["grid"] == [128] * 3 and b["grid"] == [512] * 3]
+    if big:
+        a, b = big[0]
+        add("512³ / 128³ at the same liquid, ms per step", b["ms_per_step_plain"] / a["ms_per_step_plain"], 2.0, "×",
+            f"{b['scene']} vs {a['scene']}")
+    for r in ok.values():
+        if r["series"] == "particles" and r["particles"] >= 10_000_000 and r["finite"]:
+            add("10 M particles on 256³ cells fit and run: plain ms per step", r["ms_per_step_plain"], None, "ms",
+                where(r), bound="runs")
+    if "default_scene" in ok:
+        r = ok["default_scene"]
+        add("default 3-D scene (film on a branch): plain ms per step", r["ms_per_step_plain"], None, "ms", where(r),
+            bound="runs")
     return out
+
+
+def _limit(t: dict) -> str:
+    if t.get("bound") == "runs":
+        return "runs"
+    return f"{'≥' if t.get('bound') == 'min' else '≤'} {t['limit']:g} {t['unit']}"
 
 
 def _peer_targets(rows: list[dict], quick: bool) -> list[tuple[str, int]]:
@@ -642,10 +724,18 @@ def _mb(b):
     return _fmt(None if b is None else b / 2**20, ".1f")
 
 
+def _driver(result: dict) -> str:
+    parts = [f"driver {result['driver']}"] if result.get("driver") else []
+    if result.get("cuda_driver_api"):
+        parts.append(f"CUDA {result['cuda_driver_api']}")
+    return ", " + ", ".join(parts) if parts else ""
+
+
 def markdown(result: dict) -> str:
     load = result.get("load_average_1_5_15min")
     lines = [f"# glaze bench — {result['device']} ({result['device_name']})", "",
              f"Warp {result['warp']}, Python {result['python']}, {result['platform']}, {result.get('cpu_count')} CPUs"
+             f"{_driver(result)}"
              f"{f', load average {load[0]} / {load[1]} / {load[2]} at the start' if load else ''}; started "
              f"{result['started_utc']}.", ""]
     if result.get("command"):
@@ -676,7 +766,7 @@ def markdown(result: dict) -> str:
         lines += ["", "## the issue's targets (one H100)", "", "| target | measured | limit | met | from |",
                   "|---|---|---|---|---|"]
         for t in result["targets"]:
-            lines.append(f"| {t['target']} | {_fmt(t['value'], '.4g')} {t['unit']} | {t['limit']:g} {t['unit']} | "
+            lines.append(f"| {t['target']} | {_fmt(t['value'], '.4g')} {t['unit']} | {_limit(t)} | "
                          f"{'yes' if t['met'] else 'no' if t['met'] is not None else '–'} | {t['from']} |")
         if result["device"] == "cpu":
             lines += ["", "On the CPU the speed targets are not expected to hold; they are the GPU's."]
@@ -687,7 +777,8 @@ def markdown(result: dict) -> str:
         lines.append(f"- **{r['scene']}**: " + ", ".join(f"{k} {v:.3f}" for k, v in r["stage_ms"].items()))
     lines += ["", "## linear solves", "",
               "Per CG-solving stage after the timed steps: the last substep's solve, then a cold re-solve of the same "
-              "system from x = 0 (synchronised median of 3; a CUDA graph on CUDA).", "",
+              f"system from x = 0 to ‖r‖/‖b‖ ≤ {COLD_TOLERANCE:g} (synchronised median of 3; a CUDA graph on CUDA).",
+              "",
               "| scene | stage | preconditioner | unknowns | iterations (last) | cold iterations | cold ‖r‖/‖b‖ "
               "| cold solve ms |", "|---|---|---|---|---|---|---|---|"]
     for r in result["scenes"]:
@@ -740,7 +831,8 @@ def markdown(result: dict) -> str:
 def short_table(result: dict) -> str:
     head = f"{'scene':26s} {'cells':>13s} {'particles':>10s} {'plain ms':>10s} {'sync ms':>10s} {'Mpart·st/s':>10s} " \
            f"{'B/part':>7s} {'B/cell':>7s}"
-    lines = [f"glaze bench on {result['device']} ({result['device_name']}), Warp {result['warp']}", head,
+    lines = [f"glaze bench on {result['device']} ({result['device_name']}), Warp {result['warp']}{_driver(result)}",
+             *([f"command: {result['command']}"] if result.get("command") else []), head,
              "-" * len(head)]
     for r in result["scenes"]:
         if "error" in r:
@@ -753,7 +845,7 @@ def short_table(result: dict) -> str:
                      f"{m['bytes_per_cell']:7.1f}")
     for t in result.get("targets", []):
         met = "met" if t["met"] else "NOT met" if t["met"] is not None else "-"
-        lines.append(f"target: {t['target']}: {_fmt(t['value'], '.4g')} {t['unit']} (limit {t['limit']:g}) {met}")
+        lines.append(f"target: {t['target']}: {_fmt(t['value'], '.4g')} {t['unit']} ({_limit(t)}) {met}")
     for p in result.get("peer", []):
         if "ms_per_step" in p:
             lines.append(f"peer APIC example {p['particles']:>10d} particles: {p['ms_per_step']:.3f} ms/step; "

@@ -72,7 +72,12 @@ def test_quick_bench_is_well_formed(quick_result):
     assert by["scale_grid_8"]["particles"] == by["scale_grid_16"]["particles"]  # same liquid, bigger box
     assert by["scale_grid_16"]["cells"] == 8 * by["scale_grid_8"]["cells"]
     tg = {t["target"]: t for t in data["targets"]}
-    assert len(tg) == 6 and all(isinstance(t["met"], bool) and math.isfinite(t["value"]) for t in tg.values())
+    # issue 10's targets of these scenes: paper and dam-break ms, B/particle, B/cell, tracked peak, the three
+    # particle kernels' bandwidth, the pressure solve's iterations and ms, the empty domain (no peer here)
+    assert len(tg) == 11 and all(isinstance(t["met"], bool) and math.isfinite(t["value"]) for t in tg.values())
+    solve = by["dam_break"]["solvers"]["projection/pcg"]
+    assert solve["cold_tolerance"] == 1e-6 and solve["cold_relative_residual"] <= 1e-6
+    assert tg["pressure solve, iterations to ‖r‖/‖b‖ ≤ 1e-06"]["value"] == solve["cold_iterations"]
     empty = tg["empty domain ×8 at the same liquid, added time"]
     assert math.isclose(empty["value"], by["scale_grid_16"]["ms_per_step_plain"] / by["scale_grid_8"]["ms_per_step_plain"]
                         - 1.0, rel_tol=1e-9)
