@@ -672,10 +672,9 @@ def check_targets(rows: list[dict], peers: list[dict] | tuple = ()) -> list[dict
             add("pressure solve, ms", proj["cold_solve_ms"], 2.0, "ms", how)
     grid = sorted((r for r in ok.values() if r["series"] == "grid"), key=lambda r: r["cells"])
     pairs = [(a, b) for a in grid for b in grid if b["cells"] == 8 * a["cells"]]
-    if pairs:
-        a, b = pairs[-1]
-        add("empty domain ×8 at the same liquid, added time", b["ms_per_step_plain"] / a["ms_per_step_plain"] - 1.0,
-            0.10, "", f"{b['scene']} vs {a['scene']}")
+    for a, b in pairs:  # every ×8 step of the series (issue 10's is 128³ → 256³)
+        add(f"empty domain ×8 at the same liquid, added time ({b['grid'][0]}³ vs {a['grid'][0]}³)",
+            b["ms_per_step_plain"] / a["ms_per_step_plain"] - 1.0, 0.10, "", f"{b['scene']} vs {a['scene']}")
     big = [(a, b) for a in grid for b in grid if a["grid"] == [128] * 3 and b["grid"] == [512] * 3]
     if big:
         a, b = big[0]

@@ -78,7 +78,7 @@ def test_quick_bench_is_well_formed(quick_result):
     solve = by["dam_break"]["solvers"]["projection/pcg"]
     assert solve["cold_tolerance"] == 1e-6 and solve["cold_relative_residual"] <= 1e-6
     assert tg["pressure solve, iterations to ‖r‖/‖b‖ ≤ 1e-06"]["value"] == solve["cold_iterations"]
-    empty = tg["empty domain ×8 at the same liquid, added time"]
+    empty = tg["empty domain ×8 at the same liquid, added time (16³ vs 8³)"]
     assert math.isclose(empty["value"], by["scale_grid_16"]["ms_per_step_plain"] / by["scale_grid_8"]["ms_per_step_plain"]
                         - 1.0, rel_tol=1e-9)
     largest = by["dam_break"]["memory"]["largest_arrays"]
