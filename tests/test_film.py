@@ -134,7 +134,7 @@ def test_face_open_fractions_are_exact_for_a_plane():
     import warp as wp
 
     from glaze_flip.solid import weigh_tiles
-    from glaze_flip.tiles import ActiveTiles
+    from glaze_core.tiles import ActiveTiles
     rng = np.random.default_rng(3)
     n_cells = 6
     node = np.zeros((n_cells + 1, n_cells + 1, n_cells + 1), np.float32)

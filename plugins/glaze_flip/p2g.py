@@ -18,7 +18,7 @@ gathered into a compact list that ``forces`` and ``projection`` launch over, so 
 follows the liquid, and the pressure ``cell_p`` of the cells that stopped being liquid is
 zeroed (the projection writes the liquid ones and warm-starts from them).
 
-The grid work follows the particles, not the box (``tiles``): a first pass over the particles
+The grid work follows the particles, not the box (``glaze_core.tiles``): a first pass over the particles
 marks the 8³-cell tiles within two cells of each particle on the grid, and the clears, the
 normalisation, the classification and the list gather run over those tiles and the last
 substep's only; the momentum is accumulated in the grid velocity arrays themselves (normalised
@@ -38,13 +38,17 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
+from glaze_core.tiles import (TILE, TILE_CELLS, TILE_ROWS, ActiveTiles, face_of, inside, mark_around, owns_face,
+                              tile_cell, tile_row)
 
 from .common import axis_step, face_is_solid, face_touches_liquid, kind_at
 from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, FACE_WEIGHT_FIELDS, LIST_FIELDS,
                      LIQUID, SOLID_CELL, SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
 from .solid import SolidGeometry
-from .tiles import (TILE, TILE_CELLS, TILE_ROWS, ActiveTiles, face_of, inside, mark_around, owns_face, tile_cell,
-                    tile_row)
+
+HALO = wp.constant(2)
+"""Cells around a particle's cell that P2G's work reaches: the trilinear stencil of the faces (±1), the level
+set's scatter (−1…+2) and the faces a liquid cell's neighbours own."""
 
 Wall = Literal["x-", "x+", "y-", "y+", "z-", "z+"]
 
@@ -148,7 +152,7 @@ def mark_particles(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), 
     if not fixed and (not is_liquid(ph) or in_flight[i] != 0):
         return
     p = x[i]
-    mark_around(cell_of(p, origin, inv_h, n[0], n[1], n[2]), n, tshape, mark)
+    mark_around(cell_of(p, origin, inv_h, n[0], n[1], n[2]), HALO, n, tshape, mark)
     if fixed:
         q = (p - origin) * (inv_h * 256.0)
         hx = wp.uint32(int(wp.floor(q[0]))) * wp.uint32(73856093)

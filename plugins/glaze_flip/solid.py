@@ -3,7 +3,7 @@
 The solid is the union of the ICE and SOLID particles' spheres of radius r_d (the branch and its
 ice are particles; paper §3.2.2). P2G with ``solid = "levelset"`` keeps (1) up to date on the
 substeps where the fixed particles change (``SolidGeometry``), and does (2) and (3) every substep on
-its active tiles (``tiles``):
+its active tiles (``glaze_core.tiles``):
 
 1. ``cell_solid_phi`` at the cell centres and a node-centred copy φ_n at the cell corners:
    φ(x) = min_j |x − x_j| − r_d over the fixed particles j within one cell (one scatter pass over the
@@ -33,9 +33,10 @@ import warp as wp
 
 from glaze_core.phases import is_fixed
 
+from glaze_core.tiles import TILE_CELLS, face_of, inside, owns_face, tile_cell
+
 from .common import face_is_solid
 from .fields import LIQUID, SOLID_CELL
-from .tiles import TILE_CELLS, face_of, inside, owns_face, tile_cell
 
 
 @wp.kernel

@@ -1,24 +1,19 @@
-"""Active tiles: the part of the grid near particles, kept on the device, so P2G's grid work follows the liquid.
+"""Active tiles: the part of a grid where work is needed, kept on the device, so grid work follows it.
 
 The grid is split into tiles of ``TILE``³ = 512 cells (the last tile of an axis may be cut by the
-grid's edge). Every substep P2G marks the tiles within ``HALO`` cells of each particle that is on
-the grid (liquid not in flight, and the fixed ICE/SOLID particles), and works on the union S of
-this substep's marked tiles and the last substep's: it clears, classifies and normalises only the
-cells and faces of S and gathers the liquid cells of S. Every write of P2G lands in S, and the
-stages after it write only at liquid cells and their faces (inside the marked tiles), so outside
-S the grid keeps the state P2G left there when it last worked on it — the state of an empty
-region (air, no mass, velocity 0, closed-wall and solid faces marked) — and is not touched.
-A tile leaves S one substep after its last particle has left it, being cleared and normalised
-as empty on the way.
+grid's edge). A stage marks tiles (``mark``: plain stores of 1 from its kernels, e.g.
+``mark_around`` a particle's cell), and ``ActiveTiles.update`` makes the list of the active set
+S: the marked tiles, optionally grown by ``dilate`` tiles on every side, and optionally joined
+with the last update's marks (``keep_last``: a stage that must revisit what it wrote last time,
+as P2G clears and re-normalises the tiles its particles left). Kernels then run over the cells
+(``cells``) or the z-rows of 8 cells (``rows_of``) of S with a grid stride; ``scan_rows`` turns
+per-row counts into a deterministic compact list (tiles in increasing index, then C order in a
+tile: a serial scan of a tile's 64 rows by one thread and a prefix sum over the tiles).
 
-The tile list is built by a prefix sum over the tile flags (``wp.utils.array_scan``: cells/512
-entries); the liquid list by counting the liquid cells of each z-row of 8 cells in S, a serial
-scan of a tile's 64 rows by one thread, a prefix sum over the tiles and a gather per row, so the
-list is deterministic: tiles in increasing index, then the tile's cells in C order. No host
-read-back: the counts stay on the device and the kernels loop over them with a grid stride.
-
-Cost per substep: one pass over the particles (the marks), three over the tile flags, and the
-P2G passes over the cells of S — nothing over the rest of the box.
+Users: P2G (``glaze_flip.p2g``: the clears, normalisation, classification and liquid list near
+the particles) and implicit conduction (``glaze_thermal.conduction``: the rows where the
+temperature can change). Cost per update: three passes over the tile flags (cells/512 entries);
+no host read-back: the counts stay on the device.
 """
 
 from __future__ import annotations
@@ -27,8 +22,8 @@ import math
 
 import warp as wp
 
-from . import common
-from .common import axis_step
+MAX_THREADS = 1 << 18
+"""Launch dim of the tile kernels on CUDA (grid-stride loops beyond it; as the list kernels of the solvers)."""
 
 TILE = wp.constant(8)
 """Cells per tile edge (8: a tile's z-row of float32 is one 32-byte memory sector)."""
@@ -38,9 +33,6 @@ CPU_THREADS = 1024
 """Launch dim of the tile kernels on the CPU. Warp's CPU backend runs the threads one after another, so threads
 beyond the work only add idle calls: with the GPU's 2^18, P2G of the same 21,952-particle cube took 3.9, 6.4 and
 9.7 ms at 32³, 64³ and 128³ cells, with 4,096 threads 4.8, 4.0 and 4.1 ms (CPU, single runs)."""
-HALO = wp.constant(2)
-"""Cells around a particle's cell that P2G's work reaches: the trilinear stencil of the faces (±1), the level
-set's scatter (−1…+2) and the faces a liquid cell's neighbours own."""
 
 
 @wp.func
@@ -83,14 +75,16 @@ def owns_face(c: wp.vec3i, n: wp.vec3i, axis: int, e: int) -> bool:
 
 @wp.func
 def face_of(c: wp.vec3i, axis: int, e: int) -> wp.vec3i:
-    return c + axis_step(axis, e)
+    f = c
+    f[axis] = f[axis] + e
+    return f
 
 
 @wp.func
-def mark_around(c: wp.vec3i, n: wp.vec3i, tshape: wp.vec3i, mark: wp.array(dtype=wp.int32)):
-    """Mark the tiles of the cells within HALO of cell c (at most 2 per axis)."""
-    lo = wp.vec3i(wp.max(c[0] - HALO, 0), wp.max(c[1] - HALO, 0), wp.max(c[2] - HALO, 0))
-    hi = wp.vec3i(wp.min(c[0] + HALO, n[0] - 1), wp.min(c[1] + HALO, n[1] - 1), wp.min(c[2] + HALO, n[2] - 1))
+def mark_around(c: wp.vec3i, halo: int, n: wp.vec3i, tshape: wp.vec3i, mark: wp.array(dtype=wp.int32)):
+    """Mark the tiles of the cells within ``halo`` ≤ TILE of cell c (at most 2 per axis)."""
+    lo = wp.vec3i(wp.max(c[0] - halo, 0), wp.max(c[1] - halo, 0), wp.max(c[2] - halo, 0))
+    hi = wp.vec3i(wp.min(c[0] + halo, n[0] - 1), wp.min(c[1] + halo, n[1] - 1), wp.min(c[2] + halo, n[2] - 1))
     for tx in range(lo[0] // TILE, hi[0] // TILE + 1):
         for ty in range(lo[1] // TILE, hi[1] // TILE + 1):
             for tz in range(lo[2] // TILE, hi[2] // TILE + 1):
@@ -98,15 +92,29 @@ def mark_around(c: wp.vec3i, n: wp.vec3i, tshape: wp.vec3i, mark: wp.array(dtype
 
 
 @wp.kernel
-def roll_tiles(mark: wp.array(dtype=wp.int32), last: wp.array(dtype=wp.int32), work: wp.array(dtype=wp.int32)):
-    """S = this substep's marks ∪ the last substep's; keep this substep's for the next, clear the marks."""
+def roll_tiles(mark: wp.array(dtype=wp.int32), last: wp.array(dtype=wp.int32), work: wp.array(dtype=wp.int32),
+               tshape: wp.vec3i, dilate: int, keep_last: int):
+    """S = the marks grown by ``dilate`` tiles (∪ the last update's marks with ``keep_last``); keep the marks for
+    the next update."""
     t = wp.tid()
-    m = mark[t]
+    tz = t % tshape[2]
+    ty = (t // tshape[2]) % tshape[1]
+    tx = t // (tshape[1] * tshape[2])
     w = int(0)
-    if m != 0 or last[t] != 0:
+    if keep_last != 0 and last[t] != 0:
         w = 1
+    for a in range(wp.max(tx - dilate, 0), wp.min(tx + dilate, tshape[0] - 1) + 1):
+        for b in range(wp.max(ty - dilate, 0), wp.min(ty + dilate, tshape[1] - 1) + 1):
+            for c in range(wp.max(tz - dilate, 0), wp.min(tz + dilate, tshape[2] - 1) + 1):
+                if mark[(a * tshape[1] + b) * tshape[2] + c] != 0:
+                    w = 1
     work[t] = w
-    last[t] = m
+
+
+@wp.kernel
+def keep_marks(mark: wp.array(dtype=wp.int32), last: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    last[t] = mark[t]
     mark[t] = 0
 
 
@@ -123,8 +131,8 @@ def gather_tiles(work: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
 @wp.kernel
 def scan_tile_rows(count: wp.array(dtype=wp.int32), rows: wp.array(dtype=wp.int32),
                    tile_total: wp.array(dtype=wp.int32)):
-    """Per listed tile: its rows' liquid counts → their exclusive offsets in the tile (in place), and the tile's
-    total (0 for the slots past the list)."""
+    """Per listed tile: its rows' counts → their exclusive offsets in the tile (in place), and the tile's total
+    (0 for the slots past the list)."""
     s = wp.tid()
     total = int(0)
     if s < count[0]:
@@ -136,24 +144,27 @@ def scan_tile_rows(count: wp.array(dtype=wp.int32), rows: wp.array(dtype=wp.int3
 
 
 @wp.kernel
-def set_liquid_count(count: wp.array(dtype=wp.int32), tile_total: wp.array(dtype=wp.int32),
-                     tile_base: wp.array(dtype=wp.int32), liquid: wp.array(dtype=wp.int32)):
+def set_total(count: wp.array(dtype=wp.int32), tile_total: wp.array(dtype=wp.int32),
+              tile_base: wp.array(dtype=wp.int32), total: wp.array(dtype=wp.int32)):
     n = count[0]
     c = int(0)
     if n > 0:
         c = tile_base[n - 1] + tile_total[n - 1]
-    liquid[0] = c
+    total[0] = c
 
 
 class ActiveTiles:
     """The tile flags and lists of one grid (allocated once; every method launches kernels only).
 
-    ``mark`` is set by the caller's particle pass (``mark_around``); ``update()`` then builds the list
-    ``tiles[0:count[0]]`` of S. At the start every tile counts as marked by a "last substep", so the first
-    substep works on the whole grid (whatever the initial state holds)."""
+    ``mark`` is set by the caller's kernels; ``update()`` then builds the list ``tiles[0:count[0]]`` of S and
+    clears the marks. Until the first update the list holds every tile, and the first update with ``keep_last``
+    counts every tile as marked last time, so a stage's first pass covers the whole grid (whatever the initial
+    state holds)."""
 
-    def __init__(self, shape, device):
+    def __init__(self, shape, device, dilate: int = 0, keep_last: bool = True):
         self.device = device
+        self.dilate = int(dilate)
+        self.keep_last = int(keep_last)
         self.n = wp.vec3i(*shape)
         self.tshape = wp.vec3i(*(math.ceil(s / int(TILE)) for s in shape))
         t = int(self.tshape[0] * self.tshape[1] * self.tshape[2])
@@ -162,18 +173,20 @@ class ActiveTiles:
         self.last = wp.full(t, 1, dtype=wp.int32, device=device)
         self.work = wp.zeros(t, dtype=wp.int32, device=device)
         self.slot = wp.zeros(t, dtype=wp.int32, device=device)
-        self.tiles = wp.zeros(t, dtype=wp.int32, device=device)
-        self.count = wp.zeros(1, dtype=wp.int32, device=device)
+        self.tiles = wp.array(list(range(t)), dtype=wp.int32, device=device)
+        self.count = wp.full(1, t, dtype=wp.int32, device=device)
         self.rows = wp.zeros(t * int(TILE_ROWS), dtype=wp.int32, device=device)
         self.tile_total = wp.zeros(t, dtype=wp.int32, device=device)
         self.tile_base = wp.zeros(t, dtype=wp.int32, device=device)
-        most = common.MAX_LIST_THREADS if wp.get_device(device).is_cuda else CPU_THREADS
+        most = MAX_THREADS if wp.get_device(device).is_cuda else CPU_THREADS
         self.cell_dim = min(t * int(TILE_CELLS), most)
         self.row_dim = min(t * int(TILE_ROWS), most)
 
     def update(self) -> None:
         """S from the marks: the list of its tiles and their count."""
-        wp.launch(roll_tiles, dim=self.size, inputs=[self.mark, self.last, self.work], device=self.device)
+        wp.launch(roll_tiles, dim=self.size, inputs=[self.mark, self.last, self.work, self.tshape, self.dilate,
+                                                     self.keep_last], device=self.device)
+        wp.launch(keep_marks, dim=self.size, inputs=[self.mark, self.last], device=self.device)
         wp.utils.array_scan(self.work, self.slot, inclusive=False)
         wp.launch(gather_tiles, dim=self.size, inputs=[self.work, self.slot, self.tiles, self.count, self.size - 1],
                   device=self.device)
@@ -188,9 +201,10 @@ class ActiveTiles:
         wp.launch(kernel, dim=self.row_dim, inputs=[self.tiles, self.count, self.tshape, self.n, *args,
                                                     self.row_dim], device=self.device)
 
-    def scan_rows(self, liquid: wp.array) -> None:
-        """After ``rows`` holds each row's liquid count: row offsets, tile bases and the liquid count."""
+    def scan_rows(self, total: wp.array) -> None:
+        """After ``rows`` holds a count per row of S: the rows' offsets, the tiles' bases (``tile_base``) and the
+        total into ``total[0]``."""
         wp.launch(scan_tile_rows, dim=self.size, inputs=[self.count, self.rows, self.tile_total], device=self.device)
         wp.utils.array_scan(self.tile_total, self.tile_base, inclusive=False)
-        wp.launch(set_liquid_count, dim=1, inputs=[self.count, self.tile_total, self.tile_base, liquid],
+        wp.launch(set_total, dim=1, inputs=[self.count, self.tile_total, self.tile_base, total],
                   device=self.device)
