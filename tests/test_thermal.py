@@ -137,3 +137,34 @@ def test_conduction_in_held_air_has_no_rows(device):
     assert int(cond.system.count.numpy()[0]) == 0
     assert cond.diagnostics(sim.state)["cg_iterations_last"] == 0
     np.testing.assert_array_equal(sim.state.cell_T.numpy(), T0)
+
+
+def test_implicit_conduction_rows_follow_the_change(monkeypatch):
+    """A hot spot in uniform (partly held) medium: the rows follow the cells whose temperature changes, and the result
+    and the held cells' heat match a solve on every free cell to the CG's tolerance."""
+    import glaze_thermal.conduction as conduction
+
+    def run(follow: bool):
+        if not follow:
+            monkeypatch.setattr(conduction, "band_tiles", lambda s: 1000)  # a band wider than the grid: every row
+        doc = small_disc(n=128, steps=1, dt=1.0)
+        sim = simulate(doc)
+        cond = next(s for s in sim.stages if s.slot == "conduction")
+        a = cond.s * sim.state.grid.cell_size**2 / 1.0
+        doc["simulation"].update(dt=0.2 * sim.state.grid.cell_size**2 / a, steps=4)  # s = dt·a/h² = 0.2
+        sim = simulate(doc)
+        cond = next(s for s in sim.stages if s.slot == "conduction")
+        T = np.full(sim.state.grid.shape, 270.0, np.float32)
+        T[62:65, 62:65, 0] = 280.0
+        sim.state.cell_T.assign(T)
+        sim.run(progress=False)
+        rows = int(cond.system.count.numpy()[0])
+        return sim.state.cell_T.numpy(), float(cond.reservoir.numpy()[0]), rows, cond
+
+    T_f, q_f, rows_f, cond_f = run(True)
+    T_a, q_a, rows_a, cond_a = run(False)
+    assert cond_f.active is not None and cond_a.active is None
+    assert rows_f < rows_a / 4  # the band around the spot, not the disc
+    assert np.abs(T_f - T_a).max() <= 2e-5  # float32 at 270 K: 3e-5 per ulp
+    assert (T_a != 270.0).sum() > 9  # heat really spread
+    assert q_f == pytest.approx(q_a, rel=1e-3, abs=1e-9)
