@@ -49,7 +49,9 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
     if capacity is None:
         builder = FlipBlocksScene(BlocksParams.model_validate_json(__import__("json").dumps(params)))
         grid = Grid(tuple(shape), cell_size)
-        ctx = StageContext(grid=grid, device=None, dt=dt, capacity=0, particle_radius=1e-3,  # type: ignore[arg-type]
+        # the capacity is what is being counted: no limit from it (capacity 0 capped the count at 50,000 particles,
+        # which refused the bench's 4 M-particle dam break)
+        ctx = StageContext(grid=grid, device=None, dt=dt, capacity=2**29, particle_radius=1e-3,  # type: ignore[arg-type]
                            materials=None, seed=0)  # type: ignore[arg-type]
         capacity = max(1, builder.particle_count(ctx))
     if radius is None:
