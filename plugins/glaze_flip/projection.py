@@ -26,9 +26,9 @@ Cost follows the liquid: P2G gathers the liquid cells into a compact list
 is launched over min(cells, particle capacity) threads (a liquid cell holds at least one
 particle), capped at 2^18, and loops over the live entries with that stride; the
 velocity update is done from the list too (each liquid cell updates its open low faces,
-and its open high faces that border a q = 0 cell). The empty part of the box costs nothing here but
-zeroing ``cell_p`` (and, with ``preconditioner = "multigrid"``, the coarse levels: at
-most 1/7 of the fine cells).
+and its open high faces that border a q = 0 cell). The empty part of the box costs nothing here
+(P2G zeroes ``cell_p`` where a cell stops being liquid; with ``preconditioner = "multigrid"``
+the coarse levels are dense: at most 1/7 of the fine cells).
 
 - ``projection/pcg``: preconditioned conjugate gradients (``preconditioner``: ``"multigrid"``,
   one V-cycle per iteration, McAdams, Sifakis & Teran 2010; ``"jacobi"``; or ``"auto"``, the
