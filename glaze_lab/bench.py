@@ -120,7 +120,7 @@ def named_warp_arrays(obj, path: str = "", seen: set[int] | None = None, depth: 
 
     seen = set() if seen is None else seen
     found: list[tuple[str, Any]] = []
-    if depth > 4:
+    if depth > 6:  # stage → solver → preconditioner → levels → level → array is 5 deep
         return found
     if isinstance(obj, wp.array):
         if obj.ptr is not None and id(obj) not in seen:
