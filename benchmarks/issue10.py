@@ -32,6 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--no-peer", action="store_true", help="leave out Warp's APIC example (its own compile and run)")
     ap.add_argument("--small", action="store_true",
                     help="CPU-sized smoke run: 16³ named scenes, grid series 8, 16, 32, 20,000 particles in 32³")
     a = ap.parse_args(argv)
@@ -44,8 +45,9 @@ def main(argv=None) -> int:
         large_opt = dict(n=256, particle_series=(10_000_000,))
     common = dict(device=a.device, steps=a.steps, warmup=a.warmup)
     t0 = time.perf_counter()
-    runs = [run_bench(BenchOptions(scenes=("paper_branch", "dam_break", "scale_grid", "default_scene"), peer=True,
-                                   **main_opt, **common), a.out / "main", command=command + "  [run 1: main]"),
+    main_scenes = ("paper_branch", "dam_break", "scale_grid", "default_scene")
+    runs = [run_bench(BenchOptions(scenes=main_scenes, peer=not a.no_peer, **main_opt, **common), a.out / "main",
+                      command=command + "  [run 1: main]"),
             run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common), a.out / "large",
                       command=command + "  [run 2: large]")]
     merged = dict(runs[0])
