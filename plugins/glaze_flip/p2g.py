@@ -141,9 +141,11 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
 @wp.kernel
 def mark_particles(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                    in_flight: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, n: wp.vec3i,
-                   tshape: wp.vec3i, mark: wp.array(dtype=wp.int32), fixed_sum: wp.array(dtype=wp.int64)):
-    """Mark the tiles around every particle on the grid (liquid not in flight, fixed); count the fixed particles
-    and sum a hash of their positions (fixed particles do not move: the pair changes when the solid does)."""
+                   tshape: wp.vec3i, mark: wp.array(dtype=wp.int32), count_fixed: int,
+                   fixed_sum: wp.array(dtype=wp.int64)):
+    """Mark the tiles around every particle on the grid (liquid not in flight, fixed); with ``count_fixed`` count
+    the fixed particles and sum a hash of their positions (fixed particles do not move: the pair changes when the
+    solid does)."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -153,7 +155,7 @@ def mark_particles(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), 
         return
     p = x[i]
     mark_around(cell_of(p, origin, inv_h, n[0], n[1], n[2]), HALO, n, tshape, mark)
-    if fixed:
+    if fixed and count_fixed != 0:
         q = (p - origin) * (inv_h * 256.0)
         hx = wp.uint32(int(wp.floor(q[0]))) * wp.uint32(73856093)
         hy = wp.uint32(int(wp.floor(q[1]))) * wp.uint32(19349663)
@@ -376,7 +378,8 @@ class _P2G(Stage):
         p2g = [getattr(state, n) for n in FACE_P2G_FIELDS]
         wp.launch(mark_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, state.particle_in_flight,
-                          self.origin, self.inv_h, tiles.n, tiles.tshape, tiles.mark, self.fixed_sum], device=dev)
+                          self.origin, self.inv_h, tiles.n, tiles.tshape, tiles.mark, int(self.levelset),
+                          self.fixed_sum], device=dev)
         tiles.update()
         tiles.cells(clear_tiles, state.cell_kind, *mom, *masses)
         wp.launch(transfer_particles, dim=state.capacity,
