@@ -5,7 +5,10 @@ import pytest
 import trimesh
 
 from glaze_surface.meshing import Frame, SurfaceParams, mesh_frame, solid_volumes
-from glaze_surface.reconstruct import Reconstructor
+from glaze_surface.quality import smoothness
+from glaze_surface.reconstruct import Reconstructor, Surface
+from glaze_surface.smoothing import taubin
+from scipy.spatial import cKDTree
 
 from glaze_core import Materials
 
@@ -83,16 +86,8 @@ def test_empty_phase_gives_an_empty_surface():
 
 def test_porous_layer_sits_on_its_base(device):
     """A random ice cloud above a solid slab: the ice mesh holds m/ρ and rests on the slab (no gap)."""
-    rng = np.random.default_rng(3)
-    g = np.arange(0.0, 0.04, 0.002)
-    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.008, 0.002), g[:5], indexing="ij"), -1).reshape(-1, 3)
-    n = 1500
-    cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
+    x, phase, m, mass = porous_layer_on_slab()  # 4 mm of ice spread over 12 mm
     mats = Materials()
-    mass = np.full(n, mats.ice.density * 0.038 * 0.004 * 0.008 / n)  # 4 mm of ice spread over 12 mm
-    x = np.concatenate([slab, cloud])
-    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
-    m = np.concatenate([np.full(len(slab), 1e-6), mass])
     out = mesh_frame(Frame(0, 0.0, x, phase, m), SurfaceParams(phases=["ice", "solid"]), 0.001, mats, device)
     ice, solid = out["ice"], out["solid"]
     check_closed(ice)
@@ -101,6 +96,65 @@ def test_porous_layer_sits_on_its_base(device):
     top = solid.vertices[:, 1].max()
     low = ice.vertices[ice.vertices[:, 1] < top + 0.001]  # its inner face is the slab's top (within a voxel)
     assert np.ptp(low[:, 0]) > 0.03  # ... along most of the slab: the ice rests on it
-    assert ice.vertices[:, 1].max() < 0.02 + 0.006  # thinner than the cloud plus a kernel
+    # compacted onto the slab: as thick as the 4 mm of solid ice its mass makes (+ 1.5 voxels), not the cloud
+    assert ice.vertices[:, 1].max() < top + 0.004 + 0.0015
     inner = ice.vertices[ice.faces[ice.on_base]].reshape(-1, 3)  # the faces a renderer leaves to the bark
-    assert len(inner) and np.all(np.abs(inner[:, 1] - top) < 0.001)
+    gap, _ = cKDTree(solid.vertices).query(inner)
+    assert len(inner) and np.all(gap < 0.001)  # ... lie on the slab's surface, within a voxel
+
+
+def porous_layer_on_slab(seed=3, n=1500):
+    """A solid slab 40 × 8 × 10 mm (samples 2 mm apart) and an ice cloud 12 mm thick above it holding
+    4 mm of solid ice: ``(x, phase, mass, ice mass)``."""
+    rng = np.random.default_rng(seed)
+    g = np.arange(0.0, 0.04, 0.002)
+    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.008, 0.002), g[:5], indexing="ij"), -1).reshape(-1, 3)
+    cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
+    mass = np.full(n, Materials().ice.density * 0.038 * 0.004 * 0.008 / n)
+    x = np.concatenate([slab, cloud])
+    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
+    return x, phase, np.concatenate([np.full(len(slab), 1e-6), mass]), mass
+
+
+def test_compaction_and_smoothing_make_a_smoother_layer(device):
+    """Pressed onto the slab and Taubin-smoothed, the porous layer is one piece with less area per volume
+    and a lower mean |curvature| than its plain mass-conserving level set; the volume stays m/ρ."""
+    x, phase, m, mass = porous_layer_on_slab()
+    mats = Materials()
+    q = {}
+    for key, kw in (("plain", dict(compact=0.0, smooth=0)), ("smooth", {})):
+        out = mesh_frame(Frame(0, 0.0, x, phase, m), SurfaceParams(phases=["ice", "solid"], **kw), 0.001, mats,
+                         device)
+        check_closed(out["ice"])
+        assert out["ice"].volume == pytest.approx(mass.sum() / mats.ice.density, rel=0.05)
+        q[key] = smoothness(out["ice"])
+    assert q["smooth"]["components"] == 1
+    assert q["smooth"]["area_per_volume"] < 0.8 * q["plain"]["area_per_volume"]
+    assert q["smooth"]["mean_abs_curvature"] < 0.8 * q["plain"]["mean_abs_curvature"]
+
+
+def test_smoothness_of_spheres():
+    """Two separate spheres of radius R: two components, mean |H| = 1/R, area per volume 3/R."""
+    a = trimesh.creation.icosphere(subdivisions=4, radius=0.002)
+    b = a.copy()
+    b.apply_translation([0.01, 0.0, 0.0])
+    m = trimesh.util.concatenate([a, b])
+    q = smoothness(Surface(m.vertices.astype(np.float32), m.faces.astype(np.int32), 0.0, m.volume, m.volume, 0,
+                           0.001))
+    assert q["components"] == 2 and q["largest_share"] == pytest.approx(0.5, rel=1e-6)
+    assert q["mean_abs_curvature"] == pytest.approx(1 / 0.002, rel=0.02)
+    assert q["area_per_volume"] == pytest.approx(3 / 0.002, rel=0.02)
+
+
+def test_taubin_keeps_volume_and_closure():
+    """A noisy sphere, Taubin-smoothed: still closed, the target volume kept, the ripples damped."""
+    m = trimesh.creation.icosphere(subdivisions=4, radius=0.005)
+    rng = np.random.default_rng(0)
+    v = m.vertices * (1 + 0.05 * rng.standard_normal(len(m.vertices)))[:, None]
+    target = 4 / 3 * np.pi * 0.005**3
+    s = Surface(v.astype(np.float32), m.faces.astype(np.int32), 0.0, 0.0, target, 0, 0.001)
+    t = taubin(s, 10)
+    check_closed(t)
+    assert t.volume == pytest.approx(target, rel=1e-3)
+    assert trimesh.Trimesh(t.vertices, t.faces).volume == pytest.approx(target, rel=1e-3)
+    assert smoothness(t)["mean_abs_curvature"] < 0.5 * smoothness(s)["mean_abs_curvature"]

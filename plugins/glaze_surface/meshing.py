@@ -29,6 +29,7 @@ from glaze_core import Materials, StageParams
 from glaze_core.errors import GlazeError
 
 from .reconstruct import Reconstructor, Surface
+from .smoothing import taubin
 
 PHASE_GROUPS = {"ice": (2,), "liquid": (0, 1), "solid": (3,)}
 
@@ -40,6 +41,11 @@ class SurfaceParams(StageParams):
     voxel: float = Field(1.0, gt=0.05, le=10.0, description="grid spacing in particle radii [1]")
     max_nodes: int = Field(384, ge=16, le=2048, description="most grid nodes along an axis (the voxel grows "
                                                             "for larger clouds) [1]")
+    compact: float = Field(1.0, ge=0.0, le=1.0, description="fill φ at which a layer on the branch counts as "
+                                                             "solid: its porous part is pressed onto the bark "
+                                                             "(Reconstructor.compacted); 0 = not compacted [1]")
+    smooth: int = Field(10, ge=0, le=1000, description="Taubin λ|μ smoothing passes of the ice and liquid meshes, "
+                                                      "their volume restored (smoothing.taubin); 0 = none [1]")
     phases: list[Literal["ice", "liquid", "solid"]] = Field(default_factory=lambda: list(PHASE_GROUPS), max_length=3,
                                                           description="phases to mesh: ice, liquid, solid")
 
@@ -80,7 +86,7 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
     """The closed surface of each phase in ``params.phases`` (an empty one where there is none)."""
     check_phases(params.phases)
     rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
-                        max_nodes=params.max_nodes)
+                        max_nodes=params.max_nodes, compact=params.compact)
     rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
     parts = {}
     for name in params.phases:
@@ -98,7 +104,9 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
     for name, (x, vol) in parts.items():
         if name not in out:
             out[name] = rec.surface(x, vol)
-    frame.surfaces = {name: out[name] for name in params.phases}
+    # the branch is not smoothed: its surface is the ice's inner face, which smoothing keeps in place
+    frame.surfaces = {name: out[name] if name == "solid" else taubin(out[name], params.smooth)
+                      for name in params.phases}
     return frame.surfaces
 
 

@@ -34,7 +34,14 @@ Alone, the densest part of a porous cloud can lie anywhere in it, and such a sur
 float above the branch in pieces. Ice grown on a branch is therefore meshed as a layer on
 its base (``surface_on``): the part of the level set of φ_ice + φ_branch that lies outside
 the branch, the level again solved for the ice volume. The branch's field reaches a kernel
-width past its surface, so the ice that lies on it joins it; the volume stays the ice's. The branch's particles are samples of a
+width past its surface, so the ice that lies on it joins it; the volume stays the ice's.
+A level set of a uniformly porous cloud is still bubbly: it wraps the cloud's densest
+clusters. With ``compact`` (the fill that counts as solid, 1 by default in ``glaze mesh``) the
+layer's particles are first pressed onto the base along its normal (``compacted``): each one's
+height above the bark becomes the height of the solid below it, ∫ min(1, φ/fill) ds, so that
+a porous deposit becomes the continuous layer of clear ice its mass makes (glaze: the drops
+spread and freeze as one sheet), while a part that is already full keeps its shape. The
+mass is unchanged and the level is solved for it as before. The branch's particles are samples of a
 solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
 median nearest-neighbour distance), so the branch's surface encloses the volume its
 samples fill (``meshing.solid_volumes``).
@@ -192,6 +199,27 @@ def trilinear(f: wp.array3d(dtype=float), x: wp.vec3, lower: wp.vec3, dx: float)
 
 
 @wp.kernel
+def compact_on_base(x: wp.array(dtype=wp.vec3), foot: wp.array(dtype=wp.vec3), field: wp.array3d(dtype=float),
+                    lower: wp.vec3, dx: float, fill: float, out: wp.array(dtype=wp.vec3)):
+    """Move a particle along the base's normal to the height of the solid below it (``compact``):
+    from its foot point b on the bark, h' = ∫₀ʰ min(1, φ(b + s n)/fill) ds (midpoint rule, steps ≤ dx/2)."""
+    i = wp.tid()
+    b = foot[i]
+    e = x[i] - b
+    h = wp.length(e)
+    if h <= 0.0:
+        out[i] = x[i]
+        return
+    n = e / h
+    k = int(wp.ceil(2.0 * h / dx))
+    ds = h / float(k)
+    acc = float(0.0)
+    for j in range(k):
+        acc += wp.min(1.0, trilinear(field, b + (float(j) + 0.5) * ds * n, lower, dx) / fill) * ds
+    out[i] = b + acc * n
+
+
+@wp.kernel
 def faces_on_base(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), total: wp.array3d(dtype=float),
                   base: wp.array3d(dtype=float), level: float, base_level: float, lower: wp.vec3, dx: float,
                   out: wp.array(dtype=wp.int32)):
@@ -257,12 +285,13 @@ class Reconstructor:
     _winding = -1.0
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
-                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3):
+                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3,
+                 compact: float = 0.0):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
-        self.tolerance = tolerance
+        self.tolerance, self.compact = tolerance, compact
 
     def kernels(self, x: wp.array):
         """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
@@ -379,6 +408,31 @@ class Reconstructor:
         best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
         return self._finish(best, target, len(points), dx)
 
+    def compacted(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray, base_volumes: np.ndarray,
+                  lower, dx: float, shape) -> np.ndarray:
+        """The layer's points (N, 3) [m] moved along the base's normal to the height of the solid below them.
+
+        Each point's foot b is its nearest base sample moved half the base's lattice spacing
+        d = ∛(median base volume) towards it (the bark); its height h above b becomes
+        ∫₀ʰ min(1, φ/``compact``) ds along the normal (``compact_on_base``), φ the layer's own
+        field: a porous column shrinks to the thickness of the solid it holds, a full one (φ ≥
+        ``compact``) keeps its shape. Points within d/2 of a base sample stay.
+        """
+        from scipy.spatial import cKDTree
+
+        d = float(np.median(np.cbrt(base_volumes)))
+        dist, idx = cKDTree(base).query(points)
+        n = (points - base[idx]) / np.maximum(dist, 1e-30)[:, None]
+        foot = np.where((dist > 0.5 * d)[:, None], base[idx] + 0.5 * d * n, points)
+        phi = self.splat_field(points, volumes, lower, dx, shape)
+        dev = self.device
+        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
+        out = wp.empty_like(x)
+        wp.launch(compact_on_base, dim=len(points),
+                  inputs=[x, wp.array(foot.astype(np.float32), dtype=wp.vec3, device=dev), phi, wp.vec3(*lower), dx,
+                          float(self.compact), out], device=dev)
+        return out.numpy().astype(np.float64)
+
     def surface_on(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray,
                    base_volumes: np.ndarray) -> tuple[Surface, Surface]:
         """Surfaces of a layer grown on a base (ice on the branch): ``(layer, base)``.
@@ -401,6 +455,8 @@ class Reconstructor:
         target_b = float(base_volumes.sum())
         best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
         c_b = best_b[0]
+        if self.compact:
+            points = self.compacted(points, volumes, base, base_volumes, lower, dx, shape)
         total = self.splat_field(points, volumes, lower, dx, shape)
         wp.launch(add_fields, dim=shape, inputs=[total, phi_b], device=self.device)  # φ_layer + φ_base
         fmax, hist = self._histogram(total, phi_b, c_b)

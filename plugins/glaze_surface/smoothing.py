@@ -1,0 +1,67 @@
+"""Volume-keeping smoothing of a reconstructed mesh: Taubin's λ|μ filter, then a normal offset to the volume.
+
+Taubin's filter (Taubin, G. 1995, "A signal processing approach to fair surface design",
+SIGGRAPH '95, 351–358) alternates a Laplacian step of +λ and one of μ < −λ: the voxel-scale
+ripples of marching cubes and the bumps of single particles are damped while the shape at
+larger scales is not shrunk, as plain Laplacian smoothing would. Vertices only move, so the
+mesh stays closed and manifold. What little volume the filter changes is given back by moving
+every free vertex along its normal by δ = (V_target − V)/A (A the area of the faces that
+move), twice, so that the mesh again encloses the particles' volume. Vertices of the faces
+on the base (ice on the branch) stay where they are: they lie on the bark.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .reconstruct import Surface
+
+
+def _umbrella(vertices: np.ndarray, edges: np.ndarray, degree: np.ndarray) -> np.ndarray:
+    """The umbrella Laplacian: each vertex's mean neighbour minus itself [m]."""
+    acc = np.zeros_like(vertices)
+    np.add.at(acc, edges[:, 0], vertices[edges[:, 1]])
+    np.add.at(acc, edges[:, 1], vertices[edges[:, 0]])
+    return acc / np.maximum(degree, 1)[:, None] - vertices
+
+
+def _volume(v: np.ndarray, f: np.ndarray) -> float:
+    t = v[f] - v.mean(axis=0)
+    return float(np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2]))) / 6.0
+
+
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted unit vertex normals and the faces' area vectors (½ (b−a)×(c−a)) [m²]."""
+    fn = 0.5 * np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1), 1e-30)[:, None], fn
+
+
+def taubin(s: Surface, iterations: int = 10, lam: float = 0.5, mu: float = -0.53) -> Surface:
+    """The surface smoothed by ``iterations`` λ|μ passes, its enclosed volume restored (module docs)."""
+    if len(s.faces) == 0 or iterations <= 0:
+        return s
+    v = s.vertices.astype(np.float64)
+    f = s.faces
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    degree = np.bincount(e.ravel(), minlength=len(v)).astype(np.float64)
+    free = np.ones(len(v), bool)
+    if s.on_base is not None:
+        free[f[s.on_base].ravel()] = False
+    w = free[:, None].astype(np.float64)
+    for _ in range(iterations):
+        v = v + lam * w * _umbrella(v, e, degree)
+        v = v + mu * w * _umbrella(v, e, degree)
+    target = s.target_volume if s.target_volume > 0 else s.volume
+    for _ in range(2):
+        vn, fn = _vertex_normals(v, f)
+        moving = free[f].any(axis=1)
+        area = float(np.linalg.norm(fn[moving], axis=1).sum())
+        if area <= 0:
+            break
+        v = v + w * vn * ((target - _volume(v, f)) / area)
+    return Surface(v.astype(np.float32), s.faces, s.level, _volume(v, f), s.target_volume, s.particles, s.voxel,
+                   s.on_base)
