@@ -48,12 +48,16 @@ def glaze_commands(app: typer.Typer) -> None:
 
     @app.command()
     def mesh(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),
-             device: str = typer.Option("cpu", help="cpu, cuda, cuda:N, or auto")) -> None:
+             device: str = typer.Option("cpu", help="cpu, cuda, cuda:N, or auto"),
+             compact: float = typer.Option(1.0, min=0.0, max=1.0, help="fill at which the ice on the branch counts "
+                                                                       "as solid (0: not pressed onto the bark)"),
+             smooth: int = typer.Option(10, min=0, max=1000, help="Taubin smoothing passes (0: none)")) -> None:
         """Mesh every snapshot of a run: one closed surface per phase, into RUN.surface.h5."""
         from .export import mesh_device, mesh_run
+        from .meshing import SurfaceParams
 
         with user_errors():
-            mesh_run(run, device=mesh_device(device))
+            mesh_run(run, device=mesh_device(device), params=SurfaceParams(compact=compact, smooth=smooth))
 
     @app.command()
     def export(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),

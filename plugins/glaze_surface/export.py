@@ -9,7 +9,7 @@ import numpy as np
 
 from glaze_core.errors import GlazeError
 
-from .meshing import Frame, load_meshed, particle_radius_of, run_paths
+from .meshing import Frame, SurfaceParams, load_meshed, particle_radius_of, run_paths
 from .writers import combined, write_obj, write_ply_mesh, write_ply_particles
 
 FORMATS = ("usd", "vtkhdf", "ply", "obj")
@@ -83,13 +83,22 @@ def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | 
     return folder
 
 
-def mesh_run(run: Path, device: str = "cpu", log=print) -> Path:
-    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass."""
+def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None, log=print) -> Path:
+    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass
+    and how smooth it is (``quality.smoothness``)."""
+    from .quality import smoothness
+
     t0 = time.perf_counter()
-    _, fr = load_meshed(run, None, device=device, remesh=True, log=None)
+    _, fr = load_meshed(run, None, params=params, device=device, remesh=True, log=None)
     for f in fr:
-        parts = [f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ (particles' {s.target_volume:.4g} m³)"
-                 for k, s in f.surfaces.items() if s.particles]
+        parts = []
+        for k, s in f.surfaces.items():
+            if not s.particles:
+                continue
+            q = smoothness(s)
+            parts.append(f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ ({s.volume / s.target_volume:.4f} × the "
+                         f"particles'), {q['components']} piece(s), largest {q['largest_share']:.3f} of V, "
+                         f"mean |H| {q['mean_abs_curvature'] * 1e-3:.3f}/mm, A/V {q['area_per_volume'] * 1e-3:.3f}/mm")
         log(f"step {f.step}: " + ("; ".join(parts) or "no particles"))
     path = run_paths(run)[1]
     log(f"wrote {path} ({len(fr)} frames, {time.perf_counter() - t0:.2f} s)")
