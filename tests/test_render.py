@@ -58,6 +58,7 @@ def test_surface_observer_meshes_and_renders_the_last_step(tmp_path):
                      "surfaces_000005.ply"]
     assert summary["surface.frames"] == 4
     assert summary["surface.ice_volume_ratio"] == pytest.approx(1.0, abs=0.05)
+    assert summary["surface.render_variant"] in ("llvm_ad_rgb", "scalar_rgb")
 
 
 def test_render_and_skip_observer_from_the_command_line(tmp_path):
@@ -78,5 +79,12 @@ def test_render_and_skip_observer_from_the_command_line(tmp_path):
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "r_render").iterdir())
     assert names == ["render.gif", "render_000000.png", "render_000003.png"]
+    assert "Mitsuba variant" in r.stdout and "chosen for device 'cpu'" in r.stdout
+    r = run_glaze("render", str(tmp_path / "r.h5"), "--width", "24", "--height", "16", "--spp", "1",
+                  "--variant", "scalar_rgb", "--out", str(tmp_path / "forced"))
+    assert r.returncode == 0, r.stderr
+    assert "Mitsuba variant scalar_rgb (given)" in r.stdout and (tmp_path / "forced" / "render_000003.png").is_file()
+    r = run_glaze("render", str(tmp_path / "r.h5"), "--variant", "no_such_rgb")
+    assert r.returncode == 2 and "no_such_rgb" in r.stderr and "scalar_rgb" in r.stderr
     r = run_glaze("render", str(tmp_path / "r.h5"), "--frames", "7")
     assert r.returncode == 2 and "step(s) 7" in r.stderr

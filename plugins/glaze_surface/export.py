@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -109,13 +110,16 @@ def render_run(run: Path, out: Path | None = None, frames: list[int] | None = No
                height: int = 400, spp: int = 64, gif: bool = True, device: str = "auto", variant: str | None = None,
                eye=None, target=None, log=print) -> list[Path]:
     """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame."""
-    from .render import Camera, choose_variant, frame_camera, render_frame, write_animation, write_png
+    from .render import Camera, check_variant, choose_variant, frame_camera, render_frame, write_animation, write_png
+
+    variant_given = variant is not None or bool(os.environ.get("GLAZE_MITSUBA_VARIANT"))
 
     config, fr = load_meshed(run, _resolve_last(run, frames), device=mesh_device(device), log=log)
     fr = [f for f in fr if any(len(s.faces) for s in f.surfaces.values())]
     if not fr:
         raise GlazeError(f"{run}: no frame has a surface to render")
-    variant = variant or choose_variant(device)
+    variant = check_variant(variant or choose_variant(device))
+    log(f"Mitsuba variant {variant} ({'given' if variant_given else 'chosen for device ' + repr(device)})")
     lo, hi = _union_bounds(fr)
     if eye is not None:
         cam = Camera(np.asarray(eye, float), np.asarray(target, float) if target is not None else 0.5 * (lo + hi),

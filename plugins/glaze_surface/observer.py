@@ -56,9 +56,10 @@ class SurfaceObserver(Observer):
             if s.target_volume > 0:
                 summary[f"surface.{name}_volume_ratio"] = s.volume / s.target_volume
         if self.params.render and any(len(s.faces) for s in self.last.surfaces.values()):
-            from .render import render_frame, write_png
+            from .render import choose_variant, render_frame, write_png
 
             p = self.params
-            device = "cpu" if not sim.device.is_cuda else "auto"
-            img = render_frame(self.last.surfaces, width=p.width, height=p.height, spp=p.spp, device=device)
+            variant = choose_variant("cpu" if not sim.device.is_cuda else "auto")
+            summary["surface.render_variant"] = variant
+            img = render_frame(self.last.surfaces, width=p.width, height=p.height, spp=p.spp, variant=variant)
             summary["surface.render"] = str(write_png(self.dir / "render.png", img))

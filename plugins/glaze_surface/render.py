@@ -6,8 +6,8 @@ n = 1.000277; ice and water indices at visible wavelengths: Warren & Brandt 2008
 J. Geophys. Res. 113, D14220; Hale & Querry 1973, Appl. Opt. 12, 555), the branch a
 Lambertian (fully rough) diffuse surface of bark colour; the ice's faces on the branch
 are left out, so that light in the ice meets the bark there, not a second surface in the
-same place —, lit by a uniform sky and a
-sun (a directional emitter from above and in front), before a grey checkered backdrop so
+same place —, lit by a uniform overcast sky and a weak
+sun (a directional emitter from above and in front; ``SKY``, ``SUN``), before a grey checkered backdrop so
 that refraction through the clear ice shows. The path tracer follows up to ``max_depth``
 bounces (dielectrics need many).
 
@@ -42,8 +42,12 @@ from .writers import write_ply_mesh
 IOR_AIR = 1.000277
 IOR = {"ice": 1.31, "liquid": 1.33}
 BARK = (0.22, 0.13, 0.07)  # linear RGB reflectance of dark bark
-SKY = (0.55, 0.65, 0.80)  # sky radiance [W/(m²·sr)], linear RGB
-SUN = (4.0, 3.8, 3.4)  # sun irradiance [W/m²], linear RGB
+# Freezing rain falls from an overcast sky: the light is mostly the sky's, the sun weak (less than half the sky's
+# irradiance on a horizontal surface, π·SKY). A path tracer cannot follow a directional sun through a smooth
+# dielectric (its shadow rays stop at the ice), so under a strong sun the bark beneath the clear ice would show
+# only the sky's share and look dark; with the sky dominant it shows through the ice as it would.
+SKY = (0.90, 0.95, 1.05)  # sky radiance [W/(m²·sr)], linear RGB
+SUN = (1.5, 1.45, 1.3)  # sun irradiance [W/m²], linear RGB
 _PROBE = ("import mitsuba as mi; mi.set_variant('{v}'); "
           "mi.render(mi.load_dict(mi.cornell_box()), spp=1); print('ok')")
 _variant_cache: dict[str, str] = {}
@@ -79,6 +83,16 @@ def choose_variant(device: str = "auto") -> str:
             break
     _variant_cache[device] = chosen
     return chosen
+
+
+def check_variant(variant: str) -> str:
+    """``variant`` if this Mitsuba build has it, else a GlazeError naming the ones it has."""
+    import mitsuba as mi
+
+    if variant not in mi.variants():
+        raise GlazeError(f"Mitsuba variant {variant!r} is not in this build (mitsuba {mi.__version__}); "
+                         f"it has: {', '.join(mi.variants())}")
+    return variant
 
 
 @dataclass
@@ -193,7 +207,7 @@ def render_frame(surfaces: dict[str, Surface], *, width: int = 640, height: int 
     """Render one frame: an (height, width, 3) uint8 sRGB image."""
     import mitsuba as mi
 
-    mi.set_variant(variant or choose_variant(device))
+    mi.set_variant(check_variant(variant or choose_variant(device)))
     if camera is None:
         camera = frame_camera(*bounds(surfaces), width, height)
     with tempfile.TemporaryDirectory(prefix="glaze-render-") as tmp:
