@@ -179,6 +179,33 @@ def _mm_axes(ax, a: int, b: int) -> None:
     ax.tick_params(labelsize=7)
 
 
+def temperature_scale(T_celsius: np.ndarray):
+    """``(cmap, norm, ticks)`` of a temperature colour bar [°C] that spans the data and no more.
+
+    The range is the data's, widened to whole degrees (at least 1 °C wide). Colours are the
+    ``coolwarm`` map's with white at the melting point, 0 °C: a run that stays below it is
+    drawn in the blue half only (no red that no particle has), one above it in the red half,
+    one across it in both. Ticks: both ends and at most four round values between them, none
+    closer than 12 % of the range to an end (so that labels never collide)."""
+    import matplotlib as mpl
+    from matplotlib.colors import ListedColormap, Normalize, TwoSlopeNorm
+    from matplotlib.ticker import MaxNLocator
+
+    lo, hi = float(np.floor(T_celsius.min())), float(np.ceil(T_celsius.max()))
+    if hi - lo < 1.0:
+        hi = lo + 1.0
+    full = mpl.colormaps["coolwarm"]
+    if lo < 0.0 < hi:
+        cmap, norm = full, TwoSlopeNorm(0.0, lo, hi)
+    else:
+        ref = max(abs(lo), abs(hi))  # the coolwarm position of T: 0.5 (1 + T/ref)
+        cmap = ListedColormap(full(np.linspace(0.5 * (1 + lo / ref), 0.5 * (1 + hi / ref), 256)))
+        norm = Normalize(lo, hi)
+    inner = [t for t in MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+             if lo + 0.12 * (hi - lo) < t < hi - 0.12 * (hi - lo)]
+    return cmap, norm, [lo, *inner, hi]
+
+
 class IcePreview(Observer):
     """PNG previews of the particles by phase (solid brown, liquid light blue, ice dark blue) and temperature.
 
@@ -229,10 +256,10 @@ class IcePreview(Observer):
                            linewidths=0, label=PHASE_NAMES[code])
         self._frame(ax, title)
 
-    def _draw_T(self, ax, snap, title, norm):
+    def _draw_T(self, ax, snap, title, cmap, norm):
         order = np.argsort(snap["phase"] == 3)[::-1]  # branch first, rain on top
         art = ax.scatter(snap["x"][order, 0], snap["x"][order, 1], s=self.params.point_size,
-                         c=snap["T"][order] - 273.15, cmap="coolwarm", norm=norm, linewidths=0)
+                         c=snap["T"][order] - 273.15, cmap=cmap, norm=norm, linewidths=0)
         self._frame(ax, title)
         return art
 
@@ -272,7 +299,6 @@ class IcePreview(Observer):
         summary["preview.frames"] = len(self.frames)
 
     def _montage(self, plt) -> Path:
-        from matplotlib.colors import TwoSlopeNorm
         from matplotlib.lines import Line2D
 
         k = min(self.params.montage, len(self.frames))
@@ -290,13 +316,12 @@ class IcePreview(Observer):
         handles = [Line2D([], [], ls="", marker="o", color=PHASE_COLOURS[c], label=PHASE_NAMES[c]) for c in range(4)]
         fig.legend(handles=handles, loc="outside upper center", ncol=4, fontsize=8, frameon=False)
         if with_T:
-            Ts = np.concatenate([self.frames[i][1]["T"] for i in pick]) - 273.15
-            # blue below the melting point, red above, whatever the range
-            norm = TwoSlopeNorm(0.0, min(float(Ts.min()), -1.0), max(float(Ts.max()), 1.0))
+            cmap, norm, ticks = temperature_scale(np.concatenate([self.frames[i][1]["T"] for i in pick]) - 273.15)
             for ax, idx in zip(axes[1], pick):
                 t, snap = self.frames[idx]
-                art = self._draw_T(ax, snap, f"temperature, t = {t:.3g} s", norm)
-            fig.colorbar(art, ax=axes[1, :], shrink=0.9, label="T [°C]")
+                art = self._draw_T(ax, snap, f"temperature, t = {t:.3g} s", cmap, norm)
+            bar = fig.colorbar(art, ax=axes[1, :], shrink=0.9, label="T [°C]", ticks=ticks)
+            bar.ax.set_yticklabels([f"{v:g}" for v in ticks])
         path = self.dir / f"{self.params.prefix}_montage.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
