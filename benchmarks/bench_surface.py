@@ -4,9 +4,13 @@ A porous slab of N particles (a layer of ice on a plane, particle radius r = 1 m
 2r, each particle holding 60 % of its lattice cell, jittered by 0.3 r) is meshed with the
 defaults of ``glaze mesh`` (kernel support 6 r) but a voxel of 2 r (one node per particle
 spacing). Printed: the median wall time of ``Reconstructor.surface`` over the repeats (after
-one warm-up that compiles the kernels), split into neighbourhoods + splat and the rest, the
-triangle count and the volume error against Σ m/ρ. ``surface()`` ends with a host copy of
-the mesh, so the time is what a caller waits for.
+one warm-up that compiles the kernels), the triangle count and the volume error against
+Σ m/ρ; then, from as many repeats again with ``Reconstructor.timings`` on (the device
+synchronised after each phase, so their sum exceeds the plain time a little), the median
+time of each phase: upload of the points, neighbourhoods + anisotropy (hash grid, Yu & Turk
+kernels), splat, histogram, marching cubes (all passes of the level search) and their count,
+mesh volume (a read-back per pass), mesh to host. ``surface()`` ends with a host copy of the
+mesh, so the time is what a caller waits for.
 
     python benchmarks/bench_surface.py --particles 1000000 --device cuda:0   # the H100 target: <= 20 ms
     python benchmarks/bench_surface.py --particles 20000 --device cpu
@@ -46,24 +50,32 @@ def main() -> None:
     P, V = porous_slab(a.particles, r)
     rec = Reconstructor(6 * r, a.voxel * r, device=a.device, max_nodes=a.max_nodes)
     rec.surface(P, V)  # warm-up: compiles
-    times, split = [], []
+    times = []
     for _ in range(a.repeats):
         wp.synchronize_device(a.device)
-        t0 = time.perf_counter()
-        field, lower, dx = rec.field(P, V)
-        wp.synchronize_device(a.device)
-        split.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         s = rec.surface(P, V)
         wp.synchronize_device(a.device)
         times.append(time.perf_counter() - t0)
-    print(f"device {a.device} ({wp.get_device(a.device).name}), {len(P)} particles, grid {tuple(field.shape)} "
+    phases: dict[str, list[float]] = {}
+    for _ in range(a.repeats):  # the same calls again, synchronised after each phase
+        rec.timings = {}
+        rec.surface(P, V)
+        for k, v in rec.timings.items():
+            phases.setdefault(k, []).append(v)
+    rec.timings = None
+    lower, dx, shape = rec.grid(P)
+    print(f"device {a.device} ({wp.get_device(a.device).name}), {len(P)} particles, grid {tuple(shape)} "
           f"nodes, voxel {dx * 1e3:.3g} mm")
-    print(f"surface(): median {1e3 * statistics.median(times):.2f} ms over {a.repeats} "
-          f"(neighbourhoods + splat alone: {1e3 * statistics.median(split):.2f} ms); "
-          f"{len(s.faces)} triangles; volume {s.volume:.5g} m^3 vs sum m/rho {s.target_volume:.5g} m^3 "
+    print(f"surface(): median {1e3 * statistics.median(times):.2f} ms over {a.repeats}; {len(s.faces)} triangles; "
+          f"volume {s.volume:.5g} m^3 vs sum m/rho {s.target_volume:.5g} m^3 "
           f"({100 * (s.volume / s.target_volume - 1):+.2f} %)")
-
+    print("per phase (median of the synchronised repeats):")
+    for k, v in phases.items():
+        if k.endswith("passes"):
+            print(f"  {k:30s} {statistics.median(v):8.0f}")
+        else:
+            print(f"  {k:30s} {1e3 * statistics.median(v):8.2f} ms")
 
 if __name__ == "__main__":
     main()

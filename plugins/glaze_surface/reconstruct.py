@@ -50,6 +50,8 @@ samples fill (``meshing.solid_volumes``).
 from __future__ import annotations
 
 import math
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,26 +78,23 @@ def anisotropy(grid: wp.uint64, x: wp.array(dtype=wp.vec3), h: float, lam: float
     i = wp.tid()
     xi = x[i]
     wsum = float(0.0)
-    xw = wp.vec3(0.0)
+    m1 = wp.vec3(0.0)  # Σ w e and Σ w e eᵀ of the offsets e = x_j − x_i (|e| < h: little cancellation)
+    m2 = wp.mat33(0.0)
     n = int(0)
     j = int(0)
-    query = wp.hash_grid_query(grid, xi, h)
+    query = wp.hash_grid_query(grid, xi, h)  # one pass: C = Σ w e eᵀ / W − ē ēᵀ, ē = Σ w e / W
     while wp.hash_grid_query_next(query, j):
-        d = wp.length(x[j] - xi)
+        e = x[j] - xi
+        d = wp.length(e)
         if d < h:
             w = covariance_weight(d, h)
             wsum += w
-            xw += w * x[j]
+            m1 += w * e
+            m2 += w * wp.outer(e, e)
             n += 1
-    xw = xw / wsum  # wsum >= 1: the particle itself
-    C = wp.mat33(0.0)
-    query = wp.hash_grid_query(grid, xi, h)
-    while wp.hash_grid_query_next(query, j):
-        d = wp.length(x[j] - xi)
-        if d < h:
-            e = x[j] - xw
-            C += covariance_weight(d, h) * wp.outer(e, e)
-    C = C / wsum
+    mean = m1 / wsum  # wsum >= 1: the particle itself
+    C = m2 / wsum - wp.outer(mean, mean)
+    xw = xi + mean
     centre[i] = (1.0 - lam) * xi + lam * xw
     neighbours[i] = n
     U = wp.mat33()
@@ -285,19 +284,36 @@ class Reconstructor:
     _winding = -1.0
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
-                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3,
+                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 1e-2,
                  compact: float = 0.0):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
         self.tolerance, self.compact = tolerance, compact
+        #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
+        #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
+        self.timings: dict[str, float] | None = None
+        self._hash_grids: dict[int, wp.HashGrid] = {}
+
+    @contextmanager
+    def _phase(self, name: str):
+        if self.timings is None:
+            yield
+            return
+        wp.synchronize_device(self.device)
+        t0 = time.perf_counter()
+        yield
+        wp.synchronize_device(self.device)
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
 
     def kernels(self, x: wp.array):
         """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
         n, dev = x.shape[0], self.device
         cells = max(8, min(128, int(round(n ** (1 / 3))) + 1))
-        grid = wp.HashGrid(cells, cells, cells, device=dev)
+        grid = self._hash_grids.get(cells)
+        if grid is None:  # kept: a hash grid of these dimensions is rebuilt, not allocated, next time
+            grid = self._hash_grids[cells] = wp.HashGrid(cells, cells, cells, device=dev)
         grid.build(x, self.h)
         centre = wp.empty(n, dtype=wp.vec3, device=dev)
         G = wp.empty(n, dtype=wp.mat33, device=dev)
@@ -319,11 +335,15 @@ class Reconstructor:
 
     def splat_field(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape) -> wp.array:
         """φ of the points on the node grid ``(lower, dx, shape)`` (zero without points)."""
-        field = wp.zeros(shape, dtype=float, device=self.device)
-        if len(points):
+        with self._phase("upload"):
+            field = wp.zeros(shape, dtype=float, device=self.device)
+            if not len(points):
+                return field
             x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
             vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
+        with self._phase("neighbourhoods + anisotropy"):
             centre, G, reach, _ = self.kernels(x)
+        with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
         return field
@@ -335,22 +355,29 @@ class Reconstructor:
 
     def _mesh(self, field, lower, dx, level):
         hi = lower + dx * (np.asarray(field.shape) - 1)
-        verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower), upper=wp.vec3(*hi))
-        vol = wp.zeros(1, dtype=wp.float64, device=self.device)
-        if tris.shape[0]:
-            wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
-                      inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
-        return verts, tris, float(vol.numpy()[0]) * self._winding
+        with self._phase("marching cubes"):
+            verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower),
+                                                          upper=wp.vec3(*hi))
+        if self.timings is not None:
+            self.timings["marching-cubes passes"] = self.timings.get("marching-cubes passes", 0) + 1
+        with self._phase("mesh volume"):
+            vol = wp.zeros(1, dtype=wp.float64, device=self.device)
+            if tris.shape[0]:
+                wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
+                          inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
+            volume = float(vol.numpy()[0]) * self._winding
+        return verts, tris, volume
 
     def _histogram(self, field, mask=None, mask_level: float = 0.0):
         """``(max, counts)`` of φ over the nodes (those where ``mask`` < ``mask_level`` when given)."""
-        fmax = wp.zeros(1, dtype=float, device=self.device)
-        wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
-        hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
-        wp.launch(histogram, dim=field.shape, inputs=[field, fmax, mask if mask is not None else field,
-                                                      float(mask_level), int(mask is not None), hist],
-                  device=self.device)
-        return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
+        with self._phase("histogram"):
+            fmax = wp.zeros(1, dtype=float, device=self.device)
+            wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
+            hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
+            wp.launch(histogram, dim=field.shape, inputs=[field, fmax, mask if mask is not None else field,
+                                                          float(mask_level), int(mask is not None), hist],
+                      device=self.device)
+            return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
 
     @staticmethod
     def _level_for(volume, fmax, hist, dx):
@@ -390,11 +417,12 @@ class Reconstructor:
 
     def _finish(self, best, target, particles, dx) -> Surface:
         c, verts, tris, vol = best
-        faces = tris.numpy().reshape(-1, 3)
-        if self._winding < 0:
-            faces = faces[:, ::-1].copy()
-        return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
-                       particles, dx)
+        with self._phase("mesh to host"):
+            faces = tris.numpy().reshape(-1, 3)
+            if self._winding < 0:
+                faces = faces[:, ::-1].copy()
+            return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
+                           particles, dx)
 
     def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
         """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
