@@ -134,11 +134,21 @@ def splat(centre: wp.array(dtype=wp.vec3), G: wp.array(dtype=wp.mat33), reach: w
     hi = wp.vec3i(wp.min(int(wp.floor((c[0] + r[0] - lower[0]) * inv)), field.shape[0] - 1),
                   wp.min(int(wp.floor((c[1] + r[1] - lower[1]) * inv)), field.shape[1] - 1),
                   wp.min(int(wp.floor((c[2] + r[2] - lower[2]) * inv)), field.shape[2] - 1))
+    v = dx * wp.vec3(g[0, 2], g[1, 2], g[2, 2])  # how q = G (p − c) changes per node along z
+    vv = wp.dot(v, v)
     for a in range(lo[0], hi[0] + 1):
         for b in range(lo[1], hi[1] + 1):
-            for k in range(lo[2], hi[2] + 1):
-                p = lower + wp.vec3(float(a), float(b), float(k)) * dx
-                q = g * (p - c)
+            # the column's nodes inside the ellipsoid: |u + k v|² < 1 for k between the quadratic's roots
+            u = g * (lower + wp.vec3(float(a), float(b), 0.0) * dx - c)
+            uv = wp.dot(u, v)
+            disc = uv * uv - vv * (wp.dot(u, u) - 1.0)
+            if disc <= 0.0:
+                continue
+            root = wp.sqrt(disc)
+            k0 = wp.max(int(wp.ceil((-uv - root) / vv)), lo[2])
+            k1 = wp.min(int(wp.floor((-uv + root) / vv)), hi[2])
+            for k in range(k0, k1 + 1):
+                q = u + float(k) * v
                 q2 = wp.dot(q, q)
                 if q2 < 1.0:
                     t = 1.0 - q2
