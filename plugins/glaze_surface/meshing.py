@@ -4,7 +4,9 @@ Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED an
 ``solid`` (SOLID, the branch). Each surface encloses its particles' volume: m/ρ per ice
 or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
 over ρ_ice), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
-the branch (``Reconstructor.surface_on``): its inner face is the branch's surface.
+the branch (``Reconstructor.surface_on``): its inner face is the branch's surface; its porous
+particles are first pressed onto the bark (``compact``, ``Reconstructor.compacted``). Ice and
+liquid meshes are then Taubin-smoothed, their volume restored (``smooth``, ``smoothing.taubin``).
 
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
