@@ -286,7 +286,9 @@ class Reconstructor:
     is Yu & Turk's choice); ``voxel`` [m]: the grid spacing; ``max_nodes``: the most grid
     nodes along an axis (the voxel grows when a cloud is larger); ``refine``: mesh-volume
     corrections of the level at most, stopping once the enclosed volume is within
-    ``tolerance`` (relative) of the particles'.
+    ``tolerance`` (relative) of the particles'; ``compact``: the fill φ at which a layer meshed
+    by ``surface_on`` counts as solid, its porous part pressed onto the base (``compacted``;
+    0 = not compacted).
     """
 
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
