@@ -79,14 +79,83 @@ def test_nusselt_film_on_inclined_plate(theta):
     assert measured == pytest.approx(nusselt, rel=0.10), (measured, nusselt)
 
 
+CEILING_H = 0.5e-3  # cell of the ceiling scenes [m]
+CEILING_R = 0.125e-3  # particle radius: 2 x 2 per cell
+
+
+def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 200) -> float:
+    """Fraction of the liquid of a layer ``film_cells`` cells thick (half the box wide), hung under a horizontal
+    SOLID plate, that is still within that thickness of the plate after ``steps`` substeps of 0.5 ms (the box is
+    open below and at the sides); ``adhesion``: the parameters of ``adhesion/wetting`` (None: no such stage)."""
+    n = 24
+    top = n * CEILING_H
+    surface = top - 2 * CEILING_H
+    pos, phases = [], []
+    z = 0.5 * CEILING_H
+    for row in range(int(2 * CEILING_H / CEILING_R)):  # the plate fills the top 2 cell rows
+        for i in range(int(n * CEILING_H / CEILING_R)):
+            pos.append(((i + 0.5) * CEILING_R, surface + (row + 0.5) * CEILING_R, z))
+            phases.append("solid")
+    for j in range(2 * film_cells):
+        for i in range(n // 2, 3 * n // 2):
+            pos.append(((i + 0.5) * 0.5 * CEILING_H, surface - (j + 0.5) * 0.5 * CEILING_H, z))
+            phases.append("water")
+    b = (SceneBuilderAPI(dt=5.0e-4, steps=steps, grid=(n, n, 1), cell_size=CEILING_H, device="cpu", check_every=50)
+         .particles(len(pos) + 10, CEILING_R)
+         .scene("placed", positions=pos, phases=phases, T_air=283.15, hold_air=True)
+         .stage("p2g", "flip", solid="levelset", open_walls=["x-", "x+", "y-"])
+         .stage("forces", "gravity_wind"))
+    if adhesion is not None:
+        b = b.stage("adhesion", "wetting", **adhesion)
+    sim = b.stage("projection", "pcg").stage("g2p", "flip").stage("advect", "rk", max_speed=5.0).build()
+    sim.run(progress=False)
+    x = sim.state.live_particles("particle_x")
+    depth = surface - x[sim.state.live_particles("particle_phase") <= 1, 1]
+    return float((depth < film_cells * CEILING_H).sum()) / (4 * film_cells * n // 2)
+
+
+def test_adhesion_holds_a_wetting_film_under_a_ceiling():
+    """A 1 mm water layer under a plate: with adhesion (θ_c = 0, a = 2g within the capillary length) it hangs
+    (some spreads along the plate out of the box: a wetting liquid spreads); without, or on a solid it does not
+    wet (θ_c = 120°, a = g/2 < g), it falls (0.1 s of free fall: 49 mm)."""
+    assert film_under_a_ceiling(2, {"contact_angle": 0.0}) > 0.8
+    assert film_under_a_ceiling(2, None) < 0.2
+    assert film_under_a_ceiling(2, {"contact_angle": 120.0}) < 0.2
+
+
+def test_adhesion_acceleration_is_the_wetting_law():
+    """a = γ(1 + cos θ_c)/(ρ δ²), δ = √(γ/(ρ g₀)) by default: (1 + cos θ_c)·g₀; an explicit band scales as 1/δ²."""
+    from glaze_core.materials import Materials
+    from glaze_core.stage import StageContext
+    from glaze_core import Grid
+    from glaze_flip.adhesion import WettingAdhesion, WettingParams
+
+    ctx = StageContext(grid=Grid((8, 8, 1), 1.0e-3), device="cpu", dt=1e-3, capacity=1, particle_radius=2.5e-4,
+                       materials=Materials(), seed=0)
+    for theta in (0.0, 60.0, 90.0):
+        st = WettingAdhesion(WettingParams(contact_angle=theta), ctx)
+        assert st.acceleration == pytest.approx((1.0 + math.cos(math.radians(theta))) * 9.81, rel=1e-9)
+        assert st.band == pytest.approx(math.sqrt(0.0756 / (999.8 * 9.81)), rel=1e-9)  # 2.78 mm
+    thin = WettingAdhesion(WettingParams(band=1.0e-3), ctx)
+    assert thin.acceleration == pytest.approx(2 * 0.0756 / (999.8 * 1.0e-6), rel=1e-9)
+
+
 R_CYL = 5.0e-3  # drainage cylinder radius [m]
 
 
-def drainage(device: str, steps: int = 10, **sticking):
+def film_wall_friction(dt: float, r_d: float, mu: float = 1.79e-3, rho: float = RHO) -> float:
+    """Fraction of a wet particle's speed that the wall shear removes per substep, for a film one particle radius
+    thick (thinner than a cell, so the grid's no-slip does not resolve it): Nusselt's parabolic profile has the
+    wall stress 3μū/e, so dū/dt = −3ν·ū/e² and 1 − exp(−3ν·dt/e²) of ū goes per substep, e = r_d [1]."""
+    return 1.0 - math.exp(-3.0 * (mu / rho) * dt / r_d**2)
+
+
+def drainage(device: str, steps: int = 500):
     """Warm rain (10 °C, no freezing) on a horizontal cylinder in a 2-D x-y scene, the FLIP pipeline with the
-    sticking force; returns the simulation after ``steps`` substeps of 2 ms."""
-    h, r_d = 1.25e-3, 0.5e-3
-    return (SceneBuilderAPI(dt=2.0e-3, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
+    adhesion of the film to the solid (adhesion/wetting) and the wall shear of a film thinner than a cell
+    (sticking/none: contact only, ``wall_friction`` from Nusselt's profile); substeps of 2 ms."""
+    h, r_d, dt = 1.25e-3, 0.5e-3, 2.0e-3
+    return (SceneBuilderAPI(dt=dt, steps=steps, grid=(24, 32, 1), cell_size=h, origin=(-0.015, -0.025, 0.0),
                             device=device, check_every=50)
             .particles(8000, r_d)
             .scene("cylinder", centre=(0.0, 0.0), radius=R_CYL, T_air=283.15, rain_rate=1.0e-4, time_lapse=200.0)
@@ -94,32 +163,34 @@ def drainage(device: str, steps: int = 10, **sticking):
                    on_overflow="error")
             .stage("p2g", "flip", open_walls=["x-", "x+", "y-"], solid="levelset")
             .stage("forces", "gravity_wind")
+            .stage("adhesion", "wetting")
             .stage("projection", "pcg")
             .stage("g2p", "flip")
             .stage("advect", "rk", max_speed=12.0)
-            .stage("sticking", "paper", **(sticking or {"preset": "physical"}))
+            .stage("sticking", "none", wall_friction=film_wall_friction(dt, r_d))
             .build())
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet (docs/ice.md, FLIP film): impacting drops and the film leave "
-                                       "the cylinder from its sides (|x| up to 12 mm, ~60-90° from the bottom); "
-                                       "the sticking force is a particle force after advection, not part of the "
-                                       "pressure solve")
 def test_drainage_from_a_warm_cylinder():
     """Water that lands on the top runs round to the underside and drips: every drop that has left the cylinder
-    (film particles below it) left within ±15° of the bottom, and emitted = liquid + removed."""
+    left within ±15° of the bottom, and emitted = liquid + removed. Where a drop left is its x when first seen
+    below the cylinder (y < −R − 2.5 mm, sampled every 20 ms; a drop falls from the film with the film's sideways
+    speed, so farther down its x no longer tells where it left)."""
     sim = drainage("cpu")
     st = sim.state
-    below = []  # x of film water seen below the cylinder, every 20 ms
+    left_at = {}  # particle id -> x when first seen below the cylinder
     for _ in range(50):
-        sim.run(10, progress=False)
+        sim.run(sim.step_index + 10, progress=False)
         x = st.live_particles("particle_x")
         joined = st.live_particles("particle_in_flight") == 0
         liquid = st.live_particles("particle_phase") <= 1
-        below.append(x[liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3), 0])
-    dripped = np.concatenate(below)
+        below = liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3)
+        for i, xi in zip(st.live_particles("particle_id")[below], x[below, 0]):
+            left_at.setdefault(int(i), float(xi))
+    assert sim.step_index == 500
+    dripped = np.array(list(left_at.values()))
     assert len(dripped) >= 20, len(dripped)  # it drips
-    half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # a drop falls straight from where it left
+    half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # x of the film's edge 15° off the bottom
     assert np.abs(dripped).max() <= half_width, np.abs(dripped).max()
     liquid = st.live_particles("particle_phase") <= 1
     emitted = float(st.rain_mass_emitted.numpy()[0])
