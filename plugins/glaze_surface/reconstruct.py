@@ -306,7 +306,7 @@ class Reconstructor:
         #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
         #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
         self.timings: dict[str, float] | None = None
-        self._hash_grids: dict[int, wp.HashGrid] = {}
+        self._hash_grids: dict[tuple, wp.HashGrid] = {}
 
     @contextmanager
     def _phase(self, name: str):
@@ -319,13 +319,21 @@ class Reconstructor:
         wp.synchronize_device(self.device)
         self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
 
-    def kernels(self, x: wp.array):
-        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
+    def kernels(self, x: wp.array, span):
+        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``, whose bounding
+        box measures ``span`` (3,) [m].
+
+        The hash grid has a cell of side h per h of the box along each axis (at most 256, and 2²⁴ cells in
+        all): a hash grid smaller than the box folds distant cells onto one bucket, and every query then
+        reads the points of all of them."""
         n, dev = x.shape[0], self.device
-        cells = max(8, min(128, int(round(n ** (1 / 3))) + 1))
-        grid = self._hash_grids.get(cells)
+        dims = np.clip(np.ceil(np.asarray(span, float) / self.h).astype(int) + 1, 1, 256)
+        while dims.prod() > 1 << 24:
+            dims = np.maximum(dims // 2, 1)
+        key = tuple(int(d) for d in dims)
+        grid = self._hash_grids.get(key)
         if grid is None:  # kept: a hash grid of these dimensions is rebuilt, not allocated, next time
-            grid = self._hash_grids[cells] = wp.HashGrid(cells, cells, cells, device=dev)
+            grid = self._hash_grids[key] = wp.HashGrid(*key, device=dev)
         grid.build(x, self.h)
         centre = wp.empty(n, dtype=wp.vec3, device=dev)
         G = wp.empty(n, dtype=wp.mat33, device=dev)
@@ -354,7 +362,7 @@ class Reconstructor:
             x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
             vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
         with self._phase("neighbourhoods + anisotropy"):
-            centre, G, reach, _ = self.kernels(x)
+            centre, G, reach, _ = self.kernels(x, np.ptp(points, axis=0))
         with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
