@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from glaze_core.errors import GlazeError
 
-from .meshing import Frame, load_meshed, particle_radius_of, run_paths
+from .meshing import Frame, SurfaceParams, load_meshed, particle_radius_of, run_paths
 from .writers import combined, write_obj, write_ply_mesh, write_ply_particles
 
 FORMATS = ("usd", "vtkhdf", "ply", "obj")
@@ -83,13 +84,22 @@ def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | 
     return folder
 
 
-def mesh_run(run: Path, device: str = "cpu", log=print) -> Path:
-    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass."""
+def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None, log=print) -> Path:
+    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass
+    and how smooth it is (``quality.smoothness``)."""
+    from .quality import smoothness
+
     t0 = time.perf_counter()
-    _, fr = load_meshed(run, None, device=device, remesh=True, log=None)
+    _, fr = load_meshed(run, None, params=params, device=device, remesh=True, log=None)
     for f in fr:
-        parts = [f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ (particles' {s.target_volume:.4g} m³)"
-                 for k, s in f.surfaces.items() if s.particles]
+        parts = []
+        for k, s in f.surfaces.items():
+            if not s.particles:
+                continue
+            q = smoothness(s)
+            parts.append(f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ ({s.volume / s.target_volume:.4f} × the "
+                         f"particles'), {q['components']} piece(s), largest {q['largest_share']:.3f} of V, "
+                         f"mean |H| {q['mean_abs_curvature'] * 1e-3:.3f}/mm, A/V {q['area_per_volume'] * 1e-3:.3f}/mm")
         log(f"step {f.step}: " + ("; ".join(parts) or "no particles"))
     path = run_paths(run)[1]
     log(f"wrote {path} ({len(fr)} frames, {time.perf_counter() - t0:.2f} s)")
@@ -100,13 +110,16 @@ def render_run(run: Path, out: Path | None = None, frames: list[int] | None = No
                height: int = 400, spp: int = 64, gif: bool = True, device: str = "auto", variant: str | None = None,
                eye=None, target=None, log=print) -> list[Path]:
     """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame."""
-    from .render import Camera, choose_variant, frame_camera, render_frame, write_animation, write_png
+    from .render import Camera, check_variant, choose_variant, frame_camera, render_frame, write_animation, write_png
+
+    variant_given = variant is not None or bool(os.environ.get("GLAZE_MITSUBA_VARIANT"))
 
     config, fr = load_meshed(run, _resolve_last(run, frames), device=mesh_device(device), log=log)
     fr = [f for f in fr if any(len(s.faces) for s in f.surfaces.values())]
     if not fr:
         raise GlazeError(f"{run}: no frame has a surface to render")
-    variant = variant or choose_variant(device)
+    variant = check_variant(variant or choose_variant(device))
+    log(f"Mitsuba variant {variant} ({'given' if variant_given else 'chosen for device ' + repr(device)})")
     lo, hi = _union_bounds(fr)
     if eye is not None:
         cam = Camera(np.asarray(eye, float), np.asarray(target, float) if target is not None else 0.5 * (lo + hi),
