@@ -14,7 +14,11 @@ For the last snapshot of each run (the scene and grid are read from the file's `
   ice stacked in grid-aligned rows (particles pushed to cell faces) clusters s_a and gives
   R_a ≫ 1/√N, uniformly spread ice gives R_a ≈ 1/√N; (2) the angular spectrum of the ice
   count over φ (72 bins): the ratio of the 4th harmonic (the grid's 90° symmetry) to the mean
-  of the 3rd and 5th.
+  of the 3rd and 5th;
+- packing of the top deposit: the volume fraction of ice in the shell over the top (|φ| < 60°) from
+  the branch surface to the 90th-percentile thickness, ice particles counted as spheres of r_d, the
+  shell as long as the ice's extent along the axis (random close packing of spheres: 0.64; a porous
+  deposit of drops frozen where they touched: much less).
 """
 
 from __future__ import annotations
@@ -89,6 +93,14 @@ def profile(path: str) -> dict:
     dims = [a for a in range(3) if cfg["grid"]["shape"][a] > 1]
     out["rayleigh"] = {"xyz"[a]: float(np.abs(np.exp(2j * np.pi * frac[:, a]).mean())) for a in dims}
     out["rayleigh_uniform"] = 1.0 / np.sqrt(n)
+    r_d = float(cfg["particles"]["radius"])
+    top = regions["top"] & on & (dist <= out["top_thickness_mm"] * 1e-3)
+    if top.sum() >= 5:
+        axial = np.einsum("ij,ij->i", foot, tang)  # position along the (piecewise) axis, for its ice extent
+        length = float(np.ptp(axial[top]))
+        t90 = out["top_thickness_mm"] * 1e-3
+        shell = (120.0 / 360.0) * np.pi * ((R + t90) ** 2 - R**2) * length
+        out["top_packing"] = float(top.sum() * 4.0 / 3.0 * np.pi * r_d**3 / shell)
     hist, _ = np.histogram(phi[on], bins=72, range=(-180, 180))
     spec = np.abs(np.fft.rfft(hist - hist.mean()))
     out["harmonic4_over_3_5"] = float(spec[4] / max(0.5 * (spec[3] + spec[5]), 1e-12))
