@@ -204,7 +204,8 @@ def test_each_swappable_law_changes_the_result():
 
 
 def test_example_scenes_validate(glaze_cli):
-    for name in ("branch/branch.toml", "branch/branch_flip.toml", "branch/fork.toml", "branch/twig_mesh.toml",
+    for name in ("branch/branch.toml", "branch/branch_flip.toml", "branch/branch3d_flip_adhesion.toml",
+                 "branch/fork.toml", "branch/twig_mesh.toml",
                  "icicles/icicles.toml", "icicles/icicles_slope.toml", "wind/wind.toml",
                  "cylinder/cylinder.toml"):
         r = glaze_cli("validate", str(EXAMPLES / name))
