@@ -34,7 +34,14 @@ Alone, the densest part of a porous cloud can lie anywhere in it, and such a sur
 float above the branch in pieces. Ice grown on a branch is therefore meshed as a layer on
 its base (``surface_on``): the part of the level set of φ_ice + φ_branch that lies outside
 the branch, the level again solved for the ice volume. The branch's field reaches a kernel
-width past its surface, so the ice that lies on it joins it; the volume stays the ice's. The branch's particles are samples of a
+width past its surface, so the ice that lies on it joins it; the volume stays the ice's.
+A level set of a uniformly porous cloud is still bubbly: it wraps the cloud's densest
+clusters. With ``compact`` (the fill that counts as solid, 1 by default in ``glaze mesh``) the
+layer's particles are first pressed onto the base along its normal (``compacted``): each one's
+height above the bark becomes the height of the solid below it, ∫ min(1, φ/fill) ds, so that
+a porous deposit becomes the continuous layer of clear ice its mass makes (glaze: the drops
+spread and freeze as one sheet), while a part that is already full keeps its shape. The
+mass is unchanged and the level is solved for it as before. The branch's particles are samples of a
 solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
 median nearest-neighbour distance), so the branch's surface encloses the volume its
 samples fill (``meshing.solid_volumes``).
@@ -43,6 +50,8 @@ samples fill (``meshing.solid_volumes``).
 from __future__ import annotations
 
 import math
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,26 +78,23 @@ def anisotropy(grid: wp.uint64, x: wp.array(dtype=wp.vec3), h: float, lam: float
     i = wp.tid()
     xi = x[i]
     wsum = float(0.0)
-    xw = wp.vec3(0.0)
+    m1 = wp.vec3(0.0)  # Σ w e and Σ w e eᵀ of the offsets e = x_j − x_i (|e| < h: little cancellation)
+    m2 = wp.mat33(0.0)
     n = int(0)
     j = int(0)
-    query = wp.hash_grid_query(grid, xi, h)
+    query = wp.hash_grid_query(grid, xi, h)  # one pass: C = Σ w e eᵀ / W − ē ēᵀ, ē = Σ w e / W
     while wp.hash_grid_query_next(query, j):
-        d = wp.length(x[j] - xi)
+        e = x[j] - xi
+        d = wp.length(e)
         if d < h:
             w = covariance_weight(d, h)
             wsum += w
-            xw += w * x[j]
+            m1 += w * e
+            m2 += w * wp.outer(e, e)
             n += 1
-    xw = xw / wsum  # wsum >= 1: the particle itself
-    C = wp.mat33(0.0)
-    query = wp.hash_grid_query(grid, xi, h)
-    while wp.hash_grid_query_next(query, j):
-        d = wp.length(x[j] - xi)
-        if d < h:
-            e = x[j] - xw
-            C += covariance_weight(d, h) * wp.outer(e, e)
-    C = C / wsum
+    mean = m1 / wsum  # wsum >= 1: the particle itself
+    C = m2 / wsum - wp.outer(mean, mean)
+    xw = xi + mean
     centre[i] = (1.0 - lam) * xi + lam * xw
     neighbours[i] = n
     U = wp.mat33()
@@ -128,11 +134,21 @@ def splat(centre: wp.array(dtype=wp.vec3), G: wp.array(dtype=wp.mat33), reach: w
     hi = wp.vec3i(wp.min(int(wp.floor((c[0] + r[0] - lower[0]) * inv)), field.shape[0] - 1),
                   wp.min(int(wp.floor((c[1] + r[1] - lower[1]) * inv)), field.shape[1] - 1),
                   wp.min(int(wp.floor((c[2] + r[2] - lower[2]) * inv)), field.shape[2] - 1))
+    v = dx * wp.vec3(g[0, 2], g[1, 2], g[2, 2])  # how q = G (p − c) changes per node along z
+    vv = wp.dot(v, v)
     for a in range(lo[0], hi[0] + 1):
         for b in range(lo[1], hi[1] + 1):
-            for k in range(lo[2], hi[2] + 1):
-                p = lower + wp.vec3(float(a), float(b), float(k)) * dx
-                q = g * (p - c)
+            # the column's nodes inside the ellipsoid: |u + k v|² < 1 for k between the quadratic's roots
+            u = g * (lower + wp.vec3(float(a), float(b), 0.0) * dx - c)
+            uv = wp.dot(u, v)
+            disc = uv * uv - vv * (wp.dot(u, u) - 1.0)
+            if disc <= 0.0:
+                continue
+            root = wp.sqrt(disc)
+            k0 = wp.max(int(wp.ceil((-uv - root) / vv)), lo[2])
+            k1 = wp.min(int(wp.floor((-uv + root) / vv)), hi[2])
+            for k in range(k0, k1 + 1):
+                q = u + float(k) * v
                 q2 = wp.dot(q, q)
                 if q2 < 1.0:
                     t = 1.0 - q2
@@ -189,6 +205,27 @@ def trilinear(f: wp.array3d(dtype=float), x: wp.vec3, lower: wp.vec3, dx: float)
         w = wp.where(di == 1, fx, 1.0 - fx) * wp.where(dj == 1, fy, 1.0 - fy) * wp.where(dk == 1, fz, 1.0 - fz)
         v += w * f[i0 + di, j0 + dj, k0 + dk]
     return v
+
+
+@wp.kernel
+def compact_on_base(x: wp.array(dtype=wp.vec3), foot: wp.array(dtype=wp.vec3), field: wp.array3d(dtype=float),
+                    lower: wp.vec3, dx: float, fill: float, out: wp.array(dtype=wp.vec3)):
+    """Move a particle along the base's normal to the height of the solid below it (``compact``):
+    from its foot point b on the bark, h' = ∫₀ʰ min(1, φ(b + s n)/fill) ds (midpoint rule, steps ≤ dx/2)."""
+    i = wp.tid()
+    b = foot[i]
+    e = x[i] - b
+    h = wp.length(e)
+    if h <= 0.0:
+        out[i] = x[i]
+        return
+    n = e / h
+    k = int(wp.ceil(2.0 * h / dx))
+    ds = h / float(k)
+    acc = float(0.0)
+    for j in range(k):
+        acc += wp.min(1.0, trilinear(field, b + (float(j) + 0.5) * ds * n, lower, dx) / fill) * ds
+    out[i] = b + acc * n
 
 
 @wp.kernel
@@ -249,7 +286,9 @@ class Reconstructor:
     is Yu & Turk's choice); ``voxel`` [m]: the grid spacing; ``max_nodes``: the most grid
     nodes along an axis (the voxel grows when a cloud is larger); ``refine``: mesh-volume
     corrections of the level at most, stopping once the enclosed volume is within
-    ``tolerance`` (relative) of the particles'.
+    ``tolerance`` (relative) of the particles'; ``compact``: the fill φ at which a layer meshed
+    by ``surface_on`` counts as solid, its porous part pressed onto the base (``compacted``;
+    0 = not compacted).
     """
 
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
@@ -257,18 +296,44 @@ class Reconstructor:
     _winding = -1.0
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
-                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 2e-3):
+                 k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 1e-2,
+                 compact: float = 0.0):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
-        self.tolerance = tolerance
+        self.tolerance, self.compact = tolerance, compact
+        #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
+        #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
+        self.timings: dict[str, float] | None = None
+        self._hash_grids: dict[tuple, wp.HashGrid] = {}
 
-    def kernels(self, x: wp.array):
-        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``."""
+    @contextmanager
+    def _phase(self, name: str):
+        if self.timings is None:
+            yield
+            return
+        wp.synchronize_device(self.device)
+        t0 = time.perf_counter()
+        yield
+        wp.synchronize_device(self.device)
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
+
+    def kernels(self, x: wp.array, span):
+        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``, whose bounding
+        box measures ``span`` (3,) [m].
+
+        The hash grid has a cell of side h per h of the box along each axis (at most 256, and 2²⁴ cells in
+        all): a hash grid smaller than the box folds distant cells onto one bucket, and every query then
+        reads the points of all of them."""
         n, dev = x.shape[0], self.device
-        cells = max(8, min(128, int(round(n ** (1 / 3))) + 1))
-        grid = wp.HashGrid(cells, cells, cells, device=dev)
+        dims = np.clip(np.ceil(np.asarray(span, float) / self.h).astype(int) + 1, 1, 256)
+        while dims.prod() > 1 << 24:
+            dims = np.maximum(dims // 2, 1)
+        key = tuple(int(d) for d in dims)
+        grid = self._hash_grids.get(key)
+        if grid is None:  # kept: a hash grid of these dimensions is rebuilt, not allocated, next time
+            grid = self._hash_grids[key] = wp.HashGrid(*key, device=dev)
         grid.build(x, self.h)
         centre = wp.empty(n, dtype=wp.vec3, device=dev)
         G = wp.empty(n, dtype=wp.mat33, device=dev)
@@ -290,11 +355,15 @@ class Reconstructor:
 
     def splat_field(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape) -> wp.array:
         """φ of the points on the node grid ``(lower, dx, shape)`` (zero without points)."""
-        field = wp.zeros(shape, dtype=float, device=self.device)
-        if len(points):
+        with self._phase("upload"):
+            field = wp.zeros(shape, dtype=float, device=self.device)
+            if not len(points):
+                return field
             x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
             vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
-            centre, G, reach, _ = self.kernels(x)
+        with self._phase("neighbourhoods + anisotropy"):
+            centre, G, reach, _ = self.kernels(x, np.ptp(points, axis=0))
+        with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
         return field
@@ -306,22 +375,29 @@ class Reconstructor:
 
     def _mesh(self, field, lower, dx, level):
         hi = lower + dx * (np.asarray(field.shape) - 1)
-        verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower), upper=wp.vec3(*hi))
-        vol = wp.zeros(1, dtype=wp.float64, device=self.device)
-        if tris.shape[0]:
-            wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
-                      inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
-        return verts, tris, float(vol.numpy()[0]) * self._winding
+        with self._phase("marching cubes"):
+            verts, tris = IsoSurfaceMarchingCubes.extract(field, float(level), lower=wp.vec3(*lower),
+                                                          upper=wp.vec3(*hi))
+        if self.timings is not None:
+            self.timings["marching-cubes passes"] = self.timings.get("marching-cubes passes", 0) + 1
+        with self._phase("mesh volume"):
+            vol = wp.zeros(1, dtype=wp.float64, device=self.device)
+            if tris.shape[0]:
+                wp.launch(enclosed_volume, dim=tris.shape[0] // 3,
+                          inputs=[verts, tris, wp.vec3(*(0.5 * (lower + hi))), vol], device=self.device)
+            volume = float(vol.numpy()[0]) * self._winding
+        return verts, tris, volume
 
     def _histogram(self, field, mask=None, mask_level: float = 0.0):
         """``(max, counts)`` of φ over the nodes (those where ``mask`` < ``mask_level`` when given)."""
-        fmax = wp.zeros(1, dtype=float, device=self.device)
-        wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
-        hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
-        wp.launch(histogram, dim=field.shape, inputs=[field, fmax, mask if mask is not None else field,
-                                                      float(mask_level), int(mask is not None), hist],
-                  device=self.device)
-        return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
+        with self._phase("histogram"):
+            fmax = wp.zeros(1, dtype=float, device=self.device)
+            wp.launch(field_max, dim=field.shape, inputs=[field, fmax], device=self.device)
+            hist = wp.zeros(HIST_BINS, dtype=wp.int32, device=self.device)
+            wp.launch(histogram, dim=field.shape, inputs=[field, fmax, mask if mask is not None else field,
+                                                          float(mask_level), int(mask is not None), hist],
+                      device=self.device)
+            return float(fmax.numpy()[0]), hist.numpy().astype(np.float64)
 
     @staticmethod
     def _level_for(volume, fmax, hist, dx):
@@ -361,11 +437,12 @@ class Reconstructor:
 
     def _finish(self, best, target, particles, dx) -> Surface:
         c, verts, tris, vol = best
-        faces = tris.numpy().reshape(-1, 3)
-        if self._winding < 0:
-            faces = faces[:, ::-1].copy()
-        return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
-                       particles, dx)
+        with self._phase("mesh to host"):
+            faces = tris.numpy().reshape(-1, 3)
+            if self._winding < 0:
+                faces = faces[:, ::-1].copy()
+            return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
+                           particles, dx)
 
     def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
         """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
@@ -378,6 +455,31 @@ class Reconstructor:
         fmax, hist = self._histogram(field)
         best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
         return self._finish(best, target, len(points), dx)
+
+    def compacted(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray, base_volumes: np.ndarray,
+                  lower, dx: float, shape) -> np.ndarray:
+        """The layer's points (N, 3) [m] moved along the base's normal to the height of the solid below them.
+
+        Each point's foot b is its nearest base sample moved half the base's lattice spacing
+        d = ∛(median base volume) towards it (the bark); its height h above b becomes
+        ∫₀ʰ min(1, φ/``compact``) ds along the normal (``compact_on_base``), φ the layer's own
+        field: a porous column shrinks to the thickness of the solid it holds, a full one (φ ≥
+        ``compact``) keeps its shape. Points within d/2 of a base sample stay.
+        """
+        from scipy.spatial import cKDTree
+
+        d = float(np.median(np.cbrt(base_volumes)))
+        dist, idx = cKDTree(base).query(points)
+        n = (points - base[idx]) / np.maximum(dist, 1e-30)[:, None]
+        foot = np.where((dist > 0.5 * d)[:, None], base[idx] + 0.5 * d * n, points)
+        phi = self.splat_field(points, volumes, lower, dx, shape)
+        dev = self.device
+        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
+        out = wp.empty_like(x)
+        wp.launch(compact_on_base, dim=len(points),
+                  inputs=[x, wp.array(foot.astype(np.float32), dtype=wp.vec3, device=dev), phi, wp.vec3(*lower), dx,
+                          float(self.compact), out], device=dev)
+        return out.numpy().astype(np.float64)
 
     def surface_on(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray,
                    base_volumes: np.ndarray) -> tuple[Surface, Surface]:
@@ -401,6 +503,8 @@ class Reconstructor:
         target_b = float(base_volumes.sum())
         best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
         c_b = best_b[0]
+        if self.compact:
+            points = self.compacted(points, volumes, base, base_volumes, lower, dx, shape)
         total = self.splat_field(points, volumes, lower, dx, shape)
         wp.launch(add_fields, dim=shape, inputs=[total, phi_b], device=self.device)  # φ_layer + φ_base
         fmax, hist = self._histogram(total, phi_b, c_b)
