@@ -14,7 +14,10 @@ def make_solver(system: Operator, device, preconditioner: str, **cg) -> Conjugat
     """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``)."""
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
-    pre = Multigrid(system, device) if preconditioner == "multigrid" else None
+    pre = None
+    if preconditioner == "multigrid":
+        system.drop_diagonal()  # the V-cycle's level-0 kernels compute it from the faces they read
+        pre = Multigrid(system, device)
     return ConjugateGradient(system, device, preconditioner=pre, **cg)
 
 

@@ -187,7 +187,7 @@ class ConjugateGradient:
 
     def _iterate(self) -> None:
         s, dev, dim = self.sys, self.device, self.sys.dim
-        s.launch(s.k.apply_dot, s.diag, self.p, self.Ap, self.part, PAP)
+        s.launch(s.k.apply_dot, *s.diagonal_args, self.p, self.Ap, self.part, PAP)
         fold(self.part, PAP, 1, self.scal, dev)
         jac = 1 if self.pre is None else 0
         wp.launch(cg_update, dim=dim, inputs=[s.count, self.p, self.Ap, s.diag, self.x, self.r, self.z, jac,

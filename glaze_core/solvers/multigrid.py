@@ -351,7 +351,7 @@ class Multigrid:
         if self.levels:
             first = self.levels[0]
             wp.launch(dense_zero, dim=first.shape, inputs=[first.b], device=self.device)
-            op.launch(op.k.residual_restrict, op.diag, r, z, ny, nz, first.coarsened, first.b)
+            op.launch(op.k.residual_restrict, *op.diagonal_args, r, z, ny, nz, first.coarsened, first.b)
             self._cycle(0)
             op.launch(op.k.prolong, z, ny, nz, first.coarsened, first.x)
         op.sweep(r, z, self.t0, OMEGA, False)

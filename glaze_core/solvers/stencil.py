@@ -91,7 +91,7 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     module = f"glaze_solver_{Data.key}_{face.key}"  # one Warp module per operator kind (one compile), stable name
 
     @wp.func(module=module)
-    def row_apply(op: Data, x: wp.array(dtype=wp.float32), a: int, flat: int, diag_a: float) -> float:
+    def row_apply_stored(op: Data, x: wp.array(dtype=wp.float32), a: int, flat: int, diag_a: float) -> float:
         s = diag_a * x[a]
         for f in range(6):
             gs = face(op, a, flat, f)
@@ -99,31 +99,55 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
                 s -= gs[0] * x[across(op, flat, f)]
         return s
 
+    @wp.func(module=module)
+    def row_apply(op: Data, x: wp.array(dtype=wp.float32), a: int, flat: int, diag: wp.array(dtype=wp.float32),
+                  mass: wp.array(dtype=wp.float32), stored: int) -> wp.vec2:
+        """((A x)_a, diag_a): the diagonal from ``diag`` when ``stored``, else from the same faces (m + Σ g over the
+        linked and Dirichlet faces, 1 for a decoupled row), so no diagonal vector is needed."""
+        if stored != 0:
+            return wp.vec2(row_apply_stored(op, x, a, flat, diag[a]), diag[a])
+        d = mass[0]
+        s = float(0.0)
+        for f in range(6):
+            gs = face(op, a, flat, f)
+            if gs[1] >= 0.0:
+                d += gs[0]
+            if gs[1] > 0.0:
+                s -= gs[0] * x[across(op, flat, f)]
+        if d <= 0.0:
+            d = 1.0
+        return wp.vec2(d * x[a] + s, d)
+
+    @wp.func(module=module)
+    def row_diagonal(op: Data, a: int, flat: int, mass: wp.array(dtype=wp.float32)) -> float:
+        """diag_a = m + Σ_f g_f (linked and Dirichlet faces), or 1 for a decoupled row."""
+        d = mass[0]
+        for f in range(6):
+            gs = face(op, a, flat, f)
+            if gs[1] >= 0.0:
+                d += gs[0]
+        if d <= 0.0:
+            d = 1.0
+        return d
+
     @wp.kernel(module=module)
     def prepare_diagonal(op: Data, count: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                          diag: wp.array(dtype=wp.float32), stride: int):
-        """diag_a = m + Σ_f g_f (linked and Dirichlet faces), or 1 for a decoupled row."""
+        """The stored diagonal (``row_diagonal`` of every row)."""
         for a in range(wp.tid(), count[0], stride):
-            flat = cell(op, a)
-            d = mass[0]
-            for f in range(6):
-                gs = face(op, a, flat, f)
-                if gs[1] >= 0.0:
-                    d += gs[0]
-            if d <= 0.0:
-                d = 1.0
-            diag[a] = d
+            diag[a] = row_diagonal(op, a, cell(op, a), mass)
 
     @wp.kernel(module=module)
     def residual(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
-                 x: wp.array(dtype=wp.float32), b: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32),
-                 part: wp.array2d(dtype=wp.float64), rr_row: int, bb_row: int, stride: int):
+                 mass: wp.array(dtype=wp.float32), stored: int, x: wp.array(dtype=wp.float32),
+                 b: wp.array(dtype=wp.float32), r: wp.array(dtype=wp.float32), part: wp.array2d(dtype=wp.float64),
+                 rr_row: int, bb_row: int, stride: int):
         """r = b − A x, with Σ r² and Σ b² into rows ``rr_row`` and ``bb_row`` of the shards."""
         tid = wp.tid()
         rr = wp.float64(0.0)
         bb = wp.float64(0.0)
         for a in range(tid, count[0], stride):
-            ri = b[a] - row_apply(op, x, a, cell(op, a), diag[a])
+            ri = b[a] - row_apply(op, x, a, cell(op, a), diag, mass, stored)[0]
             r[a] = ri
             rr += wp.float64(ri) * wp.float64(ri)
             bb += wp.float64(b[a]) * wp.float64(b[a])
@@ -132,27 +156,35 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
 
     @wp.kernel(module=module)
     def apply_dot(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
-                  p: wp.array(dtype=wp.float32), Ap: wp.array(dtype=wp.float32), part: wp.array2d(dtype=wp.float64),
-                  row: int, stride: int):
+                  mass: wp.array(dtype=wp.float32), stored: int, p: wp.array(dtype=wp.float32),
+                  Ap: wp.array(dtype=wp.float32), part: wp.array2d(dtype=wp.float64), row: int, stride: int):
         """Ap = A p, Σ p·Ap into ``row``."""
         tid = wp.tid()
         pap = wp.float64(0.0)
         for a in range(tid, count[0], stride):
-            s = row_apply(op, p, a, cell(op, a), diag[a])
+            s = row_apply(op, p, a, cell(op, a), diag, mass, stored)[0]
             Ap[a] = s
             pap += wp.float64(p[a]) * wp.float64(s)
         add_to_shard(part, row, tid, pap)
 
     @wp.kernel(module=module)
     def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
-              b: wp.array(dtype=wp.float32), x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32),
-              omega: float, from_zero: int, stride: int):
-        """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (unread)."""
+              mass: wp.array(dtype=wp.float32), stored: int, b: wp.array(dtype=wp.float32),
+              x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32), omega: float, from_zero: int,
+              stride: int):
+        """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (read only for
+        the diagonal when it is not stored: A·0 is 0 either way)."""
         for a in range(wp.tid(), count[0], stride):
             if from_zero != 0:
-                x_out[a] = omega * b[a] / diag[a]
+                d = float(0.0)
+                if stored != 0:
+                    d = diag[a]
+                else:
+                    d = row_diagonal(op, a, cell(op, a), mass)
+                x_out[a] = omega * b[a] / d
             else:
-                x_out[a] = x_in[a] + omega * (b[a] - row_apply(op, x_in, a, cell(op, a), diag[a])) / diag[a]
+                ad = row_apply(op, x_in, a, cell(op, a), diag, mass, stored)
+                x_out[a] = x_in[a] + omega * (b[a] - ad[0]) / ad[1]
 
     @wp.kernel(module=module)
     def coarsen(op: Data, count: wp.array(dtype=wp.int32), fine_shape: wp.vec3i, coarsened: wp.vec3i,
@@ -175,12 +207,13 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
 
     @wp.kernel(module=module)
     def residual_restrict(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
-                          b: wp.array(dtype=wp.float32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
-                          coarsened: wp.vec3i, bc: wp.array3d(dtype=wp.float32), stride: int):
+                          mass: wp.array(dtype=wp.float32), stored: int, b: wp.array(dtype=wp.float32),
+                          x: wp.array(dtype=wp.float32), ny: int, nz: int, coarsened: wp.vec3i,
+                          bc: wp.array3d(dtype=wp.float32), stride: int):
         """bc += R (b − A x)."""
         for a in range(wp.tid(), count[0], stride):
             flat = cell(op, a)
-            res = b[a] - row_apply(op, x, a, flat, diag[a])
+            res = b[a] - row_apply(op, x, a, flat, diag, mass, stored)[0]
             if res != 0.0:
                 multigrid.scatter_restrict(bc, cell_of_flat(flat, ny, nz), coarsened, res)
 
@@ -210,7 +243,19 @@ class Operator:
         self.device = device
         self.mass = wp.zeros(1, dtype=wp.float32, device=device)
         self.diag = wp.zeros(self.size, dtype=wp.float32, device=device)
+        self.stored = 1  # the diagonal is a vector (Jacobi needs it); ``drop_diagonal`` computes it on the fly
         self.k = kernels(fn)
+
+    def drop_diagonal(self) -> None:
+        """Compute the diagonal inside the kernels from the faces they read anyway, instead of storing it (4 B
+        per row less; for preconditioners that do not divide by it outside the stencil kernels: multigrid)."""
+        self.stored = 0
+        self.diag = wp.zeros(1, dtype=wp.float32, device=self.device)
+
+    @property
+    def diagonal_args(self) -> tuple:
+        """(diag, mass, stored): what the stencil kernels take for the diagonal."""
+        return self.diag, self.mass, self.stored
 
     @property
     def dim(self) -> int:
@@ -222,13 +267,14 @@ class Operator:
         wp.launch(kernel, dim=self.dim, inputs=[self.data, self.count, *args, self.dim], device=self.device)
 
     def prepare(self) -> None:
-        self.launch(self.k.prepare_diagonal, self.mass, self.diag)
+        if self.stored:
+            self.launch(self.k.prepare_diagonal, self.mass, self.diag)
 
     def residual(self, x, b, r, part, rr_row: int, bb_row: int) -> None:
-        self.launch(self.k.residual, self.diag, x, b, r, part, rr_row, bb_row)
+        self.launch(self.k.residual, *self.diagonal_args, x, b, r, part, rr_row, bb_row)
 
     def sweep(self, b, x_in, x_out, omega: float, from_zero: bool) -> None:
-        self.launch(self.k.sweep, self.diag, b, x_in, x_out, omega, 1 if from_zero else 0)
+        self.launch(self.k.sweep, *self.diagonal_args, b, x_in, x_out, omega, 1 if from_zero else 0)
 
 
 # ----------------------------------------------------------------------------- explicit rows
