@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of docs/performance.md: bench, study and the stability matrix, all under one folder.
 #
-#   bash benchmarks/gpu_run.sh [OUT] [PART ...]      PART: bench, study, extremes (default: all three)
+#   bash benchmarks/gpu_run.sh [OUT] [PART ...]      PART: bench, study, extremes (default: all three), issue10
 #
 # Each part is one glaze command (python3 -m glaze_core bench / study: the glaze CLI) with its own time
 # limit (GLAZE_PART_TIMEOUT seconds, default 560) and its own log; every part writes its JSON and Markdown
@@ -36,7 +36,8 @@ for part in $PARTS; do
     bench)    cmd=(python3 -m glaze_core bench --out "$OUT/bench") ;;
     study)    cmd=(python3 -m glaze_core study --out "$OUT/study") ;;
     extremes) cmd=(python3 -m glaze_core study --extremes --resume --out "$OUT/extremes") ;;
-    *) echo "unknown part $part (bench, study, extremes)"; exit 2 ;;
+    issue10)  cmd=(python3 benchmarks/issue10.py --out "$OUT/issue10") ;;   # GLAZE_ARGS="--small --device cpu": smoke
+    *) echo "unknown part $part (bench, study, extremes, issue10)"; exit 2 ;;
   esac
   echo "== $part: ${cmd[*]} ${EXTRA[*]} (limit ${LIMIT} s, log $OUT/$part.log)"
   start=$(date +%s)
