@@ -148,8 +148,10 @@ class ConjugateGradient:
         self.max_iterations = max_iterations
         self.refinements = refinements
         size = system.size
-        self.x, self.b, self.r, self.z, self.p, self.Ap = (wp.zeros(size, dtype=wp.float32, device=device)
-                                                           for _ in range(6))
+        self.x, self.b, self.r, self.z, self.p = (wp.zeros(size, dtype=wp.float32, device=device) for _ in range(5))
+        # A p and the preconditioned residual z share one vector: A p is dead once r is updated (cg_update reads
+        # Ap[a] before it writes z[a]), and z once p is updated (before the next A p)
+        self.Ap = self.z
         self.scal = wp.zeros(N_SCAL, dtype=wp.float64, device=device)
         self.part = wp.zeros((N_SCAL, int(SHARDS)), dtype=wp.float64, device=device)
         self.active = wp.zeros(1, dtype=wp.int32, device=device)
@@ -185,7 +187,7 @@ class ConjugateGradient:
 
     def _iterate(self) -> None:
         s, dev, dim = self.sys, self.device, self.sys.dim
-        s.launch(s.k.apply_dot, s.diag, self.p, self.Ap, self.part, PAP)
+        s.launch(s.k.apply_dot, *s.diagonal_args, self.p, self.Ap, self.part, PAP)
         fold(self.part, PAP, 1, self.scal, dev)
         jac = 1 if self.pre is None else 0
         wp.launch(cg_update, dim=dim, inputs=[s.count, self.p, self.Ap, s.diag, self.x, self.r, self.z, jac,
