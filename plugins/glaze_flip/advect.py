@@ -30,9 +30,14 @@ that would do. After every inner step:
 - beyond a closed domain wall a particle is put back inside (10⁻³·h from the wall) and its
   velocity into the wall zeroed; beyond an open wall it is removed (``ParticleCompactor``:
   the store is compacted on the device and ``particles_removed`` counts it);
-- the solid: with the level set of P2G's ``solid = "levelset"`` (``cell_solid_phi``, sampled
-  trilinearly), a particle whose centre is closer than r_d to the solid's surface is moved
-  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase);
+- the solid: with P2G's ``solid = "levelset"`` (sub-cell geometry), a particle whose centre is closer
+  than 2·r_d to a fixed particle's centre (less than r_d from the union of the fixed particles'
+  spheres, the surface ``cell_solid_phi`` approximates) is moved radially out of the nearest one (two
+  passes, for a valley between two) and loses its velocity into it. The exact spheres, not the
+  trilinear level set: a push along the trilinear ∇φ of the cell-centred φ ratchets a film that the
+  grid velocity presses onto the solid toward the local maxima of the piecewise-linear φ, its nodes,
+  so the film (and the ice it freezes into) gathered on the cell centres (measured on the default
+  branch without ``hold``: up to 6 ice particles on one cell centre, Rayleigh R up to 0.21; docs/ice.md);
   with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
@@ -194,7 +199,8 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                      phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
                      vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
-                     stuck: wp.array(dtype=wp.int32)):
+                     stuck: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                     nxt: wp.array(dtype=wp.int32)):
     """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells)."""
     i = wp.tid()
     if i >= count[0]:
@@ -229,19 +235,18 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
         vel = stop_at_walls(vel, pn, inside)
         pn = inside
         if use_phi != 0:
-            # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along ∇φ
-            s = sample_phi(phi, pn, origin, inv_h)
-            if s[0] < r_d:
-                g = wp.vec3(s[1], s[2], s[3])
-                lg = wp.length(g)
-                if lg > 1.0e-6:
-                    n = g / lg
-                    pn = pn + (r_d - s[0]) / lg * n
-                    vn = wp.dot(vel, n)
-                    if vn < 0.0:
-                        vel = vel - vn * n
-                else:
-                    pn = p
+            # sub-cell solid: a liquid centre stays r_d outside the union of the fixed particles' spheres (2·r_d
+            # from every fixed centre), pushed radially out of the nearest (two passes for a valley between two)
+            for _it in range(2):
+                nf = nearest_fixed(pn, x, phase, head, nxt, origin, inv_h)
+                if nf[3] < 4.0 * r_d * r_d:
+                    ld = wp.sqrt(nf[3])
+                    if ld > 1.0e-9 * r_d:
+                        n = -wp.vec3(nf[0], nf[1], nf[2]) / ld
+                        pn = pn + (2.0 * r_d - ld) * n
+                        vn = wp.dot(vel, n)
+                        if vn < 0.0:
+                            vel = vel - vn * n
         else:
             moved = push_out_of_cells(p, pn, vel, kind, ow, origin, inv_h, eps)
             vel = stop_at_walls(vel, pn, moved)
@@ -445,7 +450,7 @@ class RungeKuttaAdvection(Stage):
                           state.face_mass_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
                           state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
                           p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
-                          self.stuck], device=dev)
+                          self.stuck, self.bins.head, self.bins.next], device=dev)
         if self.ballistic:
             wp.launch(join_landed, dim=state.capacity,
                       inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)
