@@ -86,7 +86,7 @@ CEILING_R = 0.125e-3  # particle radius: 2 x 2 per cell
 def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 200) -> float:
     """Fraction of the liquid of a layer ``film_cells`` cells thick (half the box wide), hung under a horizontal
     SOLID plate, that is still within that thickness of the plate after ``steps`` substeps of 0.5 ms (the box is
-    open below and at the sides); ``adhesion``: the parameters of ``adhesion/wetting`` (None: no such stage)."""
+    open below; its side walls are closed, so liquid that spreads along the plate stays in the count); ``adhesion``: the parameters of ``adhesion/wetting`` (None: no such stage)."""
     n = 24
     top = n * CEILING_H
     surface = top - 2 * CEILING_H
@@ -103,7 +103,7 @@ def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 20
     b = (SceneBuilderAPI(dt=5.0e-4, steps=steps, grid=(n, n, 1), cell_size=CEILING_H, device="cpu", check_every=50)
          .particles(len(pos) + 10, CEILING_R)
          .scene("placed", positions=pos, phases=phases, T_air=283.15, hold_air=True)
-         .stage("p2g", "flip", solid="levelset", open_walls=["x-", "x+", "y-"])
+         .stage("p2g", "flip", solid="levelset", open_walls=["y-"])
          .stage("forces", "gravity_wind"))
     if adhesion is not None:
         b = b.stage("adhesion", "wetting", **adhesion)
@@ -116,7 +116,7 @@ def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 20
 
 def test_adhesion_holds_a_wetting_film_under_a_ceiling():
     """A 1 mm water layer under a plate: with adhesion (θ_c = 0, a = 2g within the capillary length) it hangs
-    (some spreads along the plate out of the box: a wetting liquid spreads); without, or on a solid it does not
+    (spreading along the plate: a wetting liquid spreads); without, or on a solid it does not
     wet (θ_c = 120°, a = g/2 < g), it falls (0.1 s of free fall: 49 mm)."""
     assert film_under_a_ceiling(2, {"contact_angle": 0.0}) > 0.8
     assert film_under_a_ceiling(2, None) < 0.2

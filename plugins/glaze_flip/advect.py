@@ -30,14 +30,9 @@ that would do. After every inner step:
 - beyond a closed domain wall a particle is put back inside (10⁻³·h from the wall) and its
   velocity into the wall zeroed; beyond an open wall it is removed (``ParticleCompactor``:
   the store is compacted on the device and ``particles_removed`` counts it);
-- the solid: with P2G's ``solid = "levelset"`` (sub-cell geometry), a particle whose centre is closer
-  than 2·r_d to a fixed particle's centre (less than r_d from the union of the fixed particles'
-  spheres, the surface ``cell_solid_phi`` approximates) is moved radially out of the nearest one (two
-  passes, for a valley between two) and loses its velocity into it. The exact spheres, not the
-  trilinear level set: a push along the trilinear ∇φ of the cell-centred φ ratchets a film that the
-  grid velocity presses onto the solid toward the local maxima of the piecewise-linear φ, its nodes,
-  so the film (and the ice it freezes into) gathered on the cell centres (measured on the default
-  branch without ``hold``: up to 6 ice particles on one cell centre, Rayleigh R up to 0.21; docs/ice.md);
+- the solid: with the level set of P2G's ``solid = "levelset"`` (``cell_solid_phi``, sampled
+  trilinearly), a particle whose centre is closer than r_d to the solid's surface is moved
+  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase);
   with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
@@ -123,6 +118,49 @@ def sample_phi(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, i
 
 
 @wp.func
+def node_gradient(phi: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, inv_h: float) -> wp.vec3:
+    """∇φ at cell centre (i, j, k) by central differences (one-sided at the grid's edge; 0 along an axis one cell
+    thick) [1]."""
+    g = wp.vec3(0.0)
+    for axis in range(3):
+        lo = wp.vec3i(i, j, k)
+        hi = wp.vec3i(i, j, k)
+        lo[axis] = wp.max(lo[axis] - 1, 0)
+        hi[axis] = wp.min(hi[axis] + 1, phi.shape[axis] - 1)
+        span = hi[axis] - lo[axis]
+        if span > 0:
+            g[axis] = (phi[hi[0], hi[1], hi[2]] - phi[lo[0], lo[1], lo[2]]) * inv_h / float(span)
+    return g
+
+
+@wp.func
+def sample_phi_normal(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, inv_h: float) -> wp.vec4:
+    """(φ, ∇φ) at x: φ trilinear as ``sample_phi``, ∇φ the trilinear interpolation of the cell centres' central
+    differences, continuous across the cell-centre planes (the trilinear φ's own gradient jumps there) [m, 1]."""
+    q = (x - origin) * inv_h - wp.vec3(0.5, 0.5, 0.5)
+    nx = phi.shape[0]
+    ny = phi.shape[1]
+    nz = phi.shape[2]
+    b0 = wp.clamp(int(wp.floor(q[0])), 0, wp.max(nx - 2, 0))
+    b1 = wp.clamp(int(wp.floor(q[1])), 0, wp.max(ny - 2, 0))
+    b2 = wp.clamp(int(wp.floor(q[2])), 0, wp.max(nz - 2, 0))
+    f = wp.vec3(wp.clamp(q[0] - float(b0), 0.0, 1.0), wp.clamp(q[1] - float(b1), 0.0, 1.0),
+                wp.clamp(q[2] - float(b2), 0.0, 1.0))
+    val = float(0.0)
+    g = wp.vec3(0.0)
+    for a in range(2):
+        for b in range(2):
+            for c in range(2):
+                ii = wp.min(b0 + a, nx - 1)
+                jj = wp.min(b1 + b, ny - 1)
+                kk = wp.min(b2 + c, nz - 1)
+                wt = tri_weight(f, a, b, c)
+                val += wt * phi[ii, jj, kk]
+                g += wt * node_gradient(phi, ii, jj, kk, inv_h)
+    return wp.vec4(val, g[0], g[1], g[2])
+
+
+@wp.func
 def leaves_domain(p: wp.vec3, origin: wp.vec3, hi: wp.vec3, ow: int) -> bool:
     """True when p lies beyond an open domain wall."""
     out = False
@@ -199,8 +237,7 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                      phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
                      vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
-                     stuck: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
-                     nxt: wp.array(dtype=wp.int32)):
+                     stuck: wp.array(dtype=wp.int32)):
     """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells)."""
     i = wp.tid()
     if i >= count[0]:
@@ -235,18 +272,20 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
         vel = stop_at_walls(vel, pn, inside)
         pn = inside
         if use_phi != 0:
-            # sub-cell solid: a liquid centre stays r_d outside the union of the fixed particles' spheres (2·r_d
-            # from every fixed centre), pushed radially out of the nearest (two passes for a valley between two)
-            for _it in range(2):
-                nf = nearest_fixed(pn, x, phase, head, nxt, origin, inv_h)
-                if nf[3] < 4.0 * r_d * r_d:
-                    ld = wp.sqrt(nf[3])
-                    if ld > 1.0e-9 * r_d:
-                        n = -wp.vec3(nf[0], nf[1], nf[2]) / ld
-                        pn = pn + (2.0 * r_d - ld) * n
-                        vn = wp.dot(vel, n)
-                        if vn < 0.0:
-                            vel = vel - vn * n
+            # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along the
+            # continuous ∇φ (the trilinear φ's own gradient jumps at the cell centres and ratchets the film onto them)
+            s = sample_phi_normal(phi, pn, origin, inv_h)
+            if s[0] < r_d:
+                g = wp.vec3(s[1], s[2], s[3])
+                lg = wp.length(g)
+                if lg > 1.0e-6:
+                    n = g / lg
+                    pn = pn + (r_d - s[0]) / lg * n
+                    vn = wp.dot(vel, n)
+                    if vn < 0.0:
+                        vel = vel - vn * n
+                else:
+                    pn = p
         else:
             moved = push_out_of_cells(p, pn, vel, kind, ow, origin, inv_h, eps)
             vel = stop_at_walls(vel, pn, moved)
@@ -450,7 +489,7 @@ class RungeKuttaAdvection(Stage):
                           state.face_mass_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
                           state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
                           p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
-                          self.stuck, self.bins.head, self.bins.next], device=dev)
+                          self.stuck], device=dev)
         if self.ballistic:
             wp.launch(join_landed, dim=state.capacity,
                       inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)
