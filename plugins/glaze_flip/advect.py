@@ -32,7 +32,11 @@ that would do. After every inner step:
   the store is compacted on the device and ``particles_removed`` counts it);
 - the solid: with the level set of P2G's ``solid = "levelset"`` (``cell_solid_phi``, sampled
   trilinearly), a particle whose centre is closer than r_d to the solid's surface is moved
-  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase);
+  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase).
+  ∇φ is continuous: the trilinear interpolation of the cell centres' central differences. The
+  trilinear φ's own gradient jumps at every cell-centre plane, and a film that the grid velocity
+  presses onto the solid every substep was ratcheted by it onto the cell centres (measured on the
+  default branch without ``hold``: ice Rayleigh R 0.21 → 0.07; docs/ice.md, *Grid alignment*);
   with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
