@@ -32,7 +32,11 @@ that would do. After every inner step:
   the store is compacted on the device and ``particles_removed`` counts it);
 - the solid: with the level set of P2G's ``solid = "levelset"`` (``cell_solid_phi``, sampled
   trilinearly), a particle whose centre is closer than r_d to the solid's surface is moved
-  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase);
+  along ∇φ to φ = r_d and loses its velocity into the solid (sub-cell geometry: no staircase).
+  ∇φ is continuous: the trilinear interpolation of the cell centres' central differences. The
+  trilinear φ's own gradient jumps at every cell-centre plane, and a film that the grid velocity
+  presses onto the solid every substep was ratcheted by it onto the cell centres (measured on the
+  default branch without ``hold``: ice Rayleigh R 0.21 → 0.07; docs/ice.md, *Grid alignment*);
   with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
@@ -114,6 +118,49 @@ def sample_phi(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, i
                 kk = wp.min(b2 + c, nz - 1)
                 val += tri_weight(f, a, b, c) * phi[ii, jj, kk]
                 g += tri_gradient(f, a, b, c, inv_h) * phi[ii, jj, kk]
+    return wp.vec4(val, g[0], g[1], g[2])
+
+
+@wp.func
+def node_gradient(phi: wp.array3d(dtype=wp.float32), i: int, j: int, k: int, inv_h: float) -> wp.vec3:
+    """∇φ at cell centre (i, j, k) by central differences (one-sided at the grid's edge; 0 along an axis one cell
+    thick) [1]."""
+    g = wp.vec3(0.0)
+    for axis in range(3):
+        lo = wp.vec3i(i, j, k)
+        hi = wp.vec3i(i, j, k)
+        lo[axis] = wp.max(lo[axis] - 1, 0)
+        hi[axis] = wp.min(hi[axis] + 1, phi.shape[axis] - 1)
+        span = hi[axis] - lo[axis]
+        if span > 0:
+            g[axis] = (phi[hi[0], hi[1], hi[2]] - phi[lo[0], lo[1], lo[2]]) * inv_h / float(span)
+    return g
+
+
+@wp.func
+def sample_phi_normal(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, inv_h: float) -> wp.vec4:
+    """(φ, ∇φ) at x: φ trilinear as ``sample_phi``, ∇φ the trilinear interpolation of the cell centres' central
+    differences, continuous across the cell-centre planes (the trilinear φ's own gradient jumps there) [m, 1]."""
+    q = (x - origin) * inv_h - wp.vec3(0.5, 0.5, 0.5)
+    nx = phi.shape[0]
+    ny = phi.shape[1]
+    nz = phi.shape[2]
+    b0 = wp.clamp(int(wp.floor(q[0])), 0, wp.max(nx - 2, 0))
+    b1 = wp.clamp(int(wp.floor(q[1])), 0, wp.max(ny - 2, 0))
+    b2 = wp.clamp(int(wp.floor(q[2])), 0, wp.max(nz - 2, 0))
+    f = wp.vec3(wp.clamp(q[0] - float(b0), 0.0, 1.0), wp.clamp(q[1] - float(b1), 0.0, 1.0),
+                wp.clamp(q[2] - float(b2), 0.0, 1.0))
+    val = float(0.0)
+    g = wp.vec3(0.0)
+    for a in range(2):
+        for b in range(2):
+            for c in range(2):
+                ii = wp.min(b0 + a, nx - 1)
+                jj = wp.min(b1 + b, ny - 1)
+                kk = wp.min(b2 + c, nz - 1)
+                wt = tri_weight(f, a, b, c)
+                val += wt * phi[ii, jj, kk]
+                g += wt * node_gradient(phi, ii, jj, kk, inv_h)
     return wp.vec4(val, g[0], g[1], g[2])
 
 
@@ -229,8 +276,9 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
         vel = stop_at_walls(vel, pn, inside)
         pn = inside
         if use_phi != 0:
-            # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along ∇φ
-            s = sample_phi(phi, pn, origin, inv_h)
+            # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along the
+            # continuous ∇φ (the trilinear φ's own gradient jumps at the cell centres and ratchets the film onto them)
+            s = sample_phi_normal(phi, pn, origin, inv_h)
             if s[0] < r_d:
                 g = wp.vec3(s[1], s[2], s[3])
                 lg = wp.length(g)
