@@ -61,7 +61,7 @@ from . import common
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed
 
-from .common import AIR, axis_step, kind_at, padded, unflatten
+from .common import axis_step, owns_face, padded, unflatten
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 
@@ -159,10 +159,7 @@ def apply_adhesion(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int
         for axis in range(3):
             for side in range(2):
                 f = c + axis_step(axis, side)
-                todo = side == 0
-                if side == 1:
-                    todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
-                if todo:
+                if owns_face(kind, ow, c, axis, side):
                     if axis == 0:
                         pull_face(u, mu, phi, 0, f, band, a_dt_over_h)
                     elif axis == 1:

@@ -61,7 +61,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.neighbours import FAR, cube_offset, fall_velocity, first_contact, in_grid, nearest_fixed, shared_bins
 from glaze_core.phases import is_fixed, is_liquid
 
-from .common import axis_step, kind_at, sample_velocity, tri_gradient, tri_weight, wall_open
+from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, SOLID_CELL
 
 
@@ -97,28 +97,40 @@ def clamp_speed(v: wp.vec3, vmax: float) -> wp.vec3:
 
 
 @wp.func
-def sample_phi(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, inv_h: float) -> wp.vec4:
-    """(φ, ∇φ) at x from the cell-centred level set, trilinear (clamped at the grid's edge) [m, 1]."""
+def phi_base(phi: wp.array3d(dtype=wp.float32), q: wp.vec3) -> wp.vec3i:
+    """The lowest of the 8 cell centres around q (q in cell-centre units), clamped so that all 8 are in the grid."""
+    return wp.vec3i(wp.clamp(int(wp.floor(q[0])), 0, wp.max(phi.shape[0] - 2, 0)),
+                    wp.clamp(int(wp.floor(q[1])), 0, wp.max(phi.shape[1] - 2, 0)),
+                    wp.clamp(int(wp.floor(q[2])), 0, wp.max(phi.shape[2] - 2, 0)))
+
+
+@wp.func
+def phi_corner(phi: wp.array3d(dtype=wp.float32), b: wp.vec3i, a: int, bb: int, c: int) -> wp.vec3i:
+    """Corner (a, bb, c) ∈ {0, 1}³ of the 8 cell centres from ``b``, clamped at a grid one cell thick."""
+    return wp.vec3i(wp.min(b[0] + a, phi.shape[0] - 1), wp.min(b[1] + bb, phi.shape[1] - 1),
+                    wp.min(b[2] + c, phi.shape[2] - 1))
+
+
+@wp.func
+def phi_fraction(q: wp.vec3, b: wp.vec3i) -> wp.vec3:
+    """q's position in the 8 cell centres from ``b``, each component in [0, 1] (clamped at the grid's edge)."""
+    return wp.vec3(wp.clamp(q[0] - float(b[0]), 0.0, 1.0), wp.clamp(q[1] - float(b[1]), 0.0, 1.0),
+                   wp.clamp(q[2] - float(b[2]), 0.0, 1.0))
+
+
+@wp.func
+def sample_phi(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.vec3, inv_h: float) -> float:
+    """φ at x from the cell-centred level set, trilinear (clamped at the grid's edge) [m]."""
     q = (x - origin) * inv_h - wp.vec3(0.5, 0.5, 0.5)
-    nx = phi.shape[0]
-    ny = phi.shape[1]
-    nz = phi.shape[2]
-    b0 = wp.clamp(int(wp.floor(q[0])), 0, wp.max(nx - 2, 0))
-    b1 = wp.clamp(int(wp.floor(q[1])), 0, wp.max(ny - 2, 0))
-    b2 = wp.clamp(int(wp.floor(q[2])), 0, wp.max(nz - 2, 0))
-    f = wp.vec3(wp.clamp(q[0] - float(b0), 0.0, 1.0), wp.clamp(q[1] - float(b1), 0.0, 1.0),
-                wp.clamp(q[2] - float(b2), 0.0, 1.0))
+    b = phi_base(phi, q)
+    f = phi_fraction(q, b)
     val = float(0.0)
-    g = wp.vec3(0.0)
     for a in range(2):
-        for b in range(2):
+        for bb in range(2):
             for c in range(2):
-                ii = wp.min(b0 + a, nx - 1)
-                jj = wp.min(b1 + b, ny - 1)
-                kk = wp.min(b2 + c, nz - 1)
-                val += tri_weight(f, a, b, c) * phi[ii, jj, kk]
-                g += tri_gradient(f, a, b, c, inv_h) * phi[ii, jj, kk]
-    return wp.vec4(val, g[0], g[1], g[2])
+                n = phi_corner(phi, b, a, bb, c)
+                val += tri_weight(f, a, bb, c) * phi[n[0], n[1], n[2]]
+    return val
 
 
 @wp.func
@@ -142,25 +154,17 @@ def sample_phi_normal(phi: wp.array3d(dtype=wp.float32), x: wp.vec3, origin: wp.
     """(φ, ∇φ) at x: φ trilinear as ``sample_phi``, ∇φ the trilinear interpolation of the cell centres' central
     differences, continuous across the cell-centre planes (the trilinear φ's own gradient jumps there) [m, 1]."""
     q = (x - origin) * inv_h - wp.vec3(0.5, 0.5, 0.5)
-    nx = phi.shape[0]
-    ny = phi.shape[1]
-    nz = phi.shape[2]
-    b0 = wp.clamp(int(wp.floor(q[0])), 0, wp.max(nx - 2, 0))
-    b1 = wp.clamp(int(wp.floor(q[1])), 0, wp.max(ny - 2, 0))
-    b2 = wp.clamp(int(wp.floor(q[2])), 0, wp.max(nz - 2, 0))
-    f = wp.vec3(wp.clamp(q[0] - float(b0), 0.0, 1.0), wp.clamp(q[1] - float(b1), 0.0, 1.0),
-                wp.clamp(q[2] - float(b2), 0.0, 1.0))
+    b = phi_base(phi, q)
+    f = phi_fraction(q, b)
     val = float(0.0)
     g = wp.vec3(0.0)
     for a in range(2):
-        for b in range(2):
+        for bb in range(2):
             for c in range(2):
-                ii = wp.min(b0 + a, nx - 1)
-                jj = wp.min(b1 + b, ny - 1)
-                kk = wp.min(b2 + c, nz - 1)
-                wt = tri_weight(f, a, b, c)
-                val += wt * phi[ii, jj, kk]
-                g += wt * node_gradient(phi, ii, jj, kk, inv_h)
+                n = phi_corner(phi, b, a, bb, c)
+                wt = tri_weight(f, a, bb, c)
+                val += wt * phi[n[0], n[1], n[2]]
+                g += wt * node_gradient(phi, n[0], n[1], n[2], inv_h)
     return wp.vec4(val, g[0], g[1], g[2])
 
 
@@ -296,7 +300,7 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
             pn = moved
         p = pn
     if use_phi != 0:
-        if sample_phi(phi, p, origin, inv_h)[0] < 0.0:
+        if sample_phi(phi, p, origin, inv_h) < 0.0:
             wp.atomic_add(stuck, 0, 1)
     else:
         qe = (p - origin) * inv_h

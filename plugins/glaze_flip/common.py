@@ -72,6 +72,16 @@ def axis_step(axis: int, d: int) -> wp.vec3i:
 
 
 @wp.func
+def owns_face(kind: wp.array3d(dtype=wp.int32), open_walls: int, c: wp.vec3i, axis: int, side: int) -> bool:
+    """Whether liquid cell ``c`` updates its face on ``side`` (0 low, 1 high) of ``axis``: its low faces always,
+    its high faces where they border air, so that a loop over the liquid cells visits each liquid face once."""
+    if side == 0:
+        return True
+    f = c + axis_step(axis, 1)
+    return kind_at(kind, open_walls, f[0], f[1], f[2]) == AIR
+
+
+@wp.func
 def face_is_solid(kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, i: int, j: int, k: int) -> bool:
     """True when face (i, j, k) of ``axis`` touches a solid cell or a closed wall (velocity 0)."""
     lo = wp.vec3i(i, j, k) - axis_step(axis, 1)

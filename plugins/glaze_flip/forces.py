@@ -36,7 +36,7 @@ from pydantic import Field, field_validator
 from glaze_core import Stage, StageParams
 
 from . import common
-from .common import AIR, LIQUID, axis_step, kind_at, padded, unflatten
+from .common import AIR, LIQUID, axis_step, kind_at, owns_face, padded, unflatten
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 from glaze_core.model import Acceleration, Velocity
@@ -128,10 +128,7 @@ def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.
         for axis in range(3):
             for side in range(2):
                 f = c + axis_step(axis, side)
-                todo = side == 0
-                if side == 1:
-                    todo = kind_at(kind, ow, f[0], f[1], f[2]) == AIR
-                if todo:
+                if owns_face(kind, ow, c, axis, side):
                     if axis == 0:
                         force_face(u, mu, kind, ow, 0, f, g_dt[0], wind[0], profile, ground, ref_height, alpha, relax,
                                    surface_only, origin_y, h)
