@@ -53,10 +53,10 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import nearest_fixed, shared_bins
+from glaze_core.neighbours import cube_offset, in_grid, nearest_fixed, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -99,6 +99,11 @@ class HeatBalanceParams(FreezeParams):
     H_f: float | None = Field(None, gt=0.0, le=1.0e9,
                               description="heat per unit area to freeze, eq. 14 [J/m²] (paper prints 333.4 J/m³); "
                                           "unset: the preset's (physical: m·L_f/(4π r_d²))")
+    balance: Literal["particle", "surface"] = Field(
+        "particle", description="whose heat loss fills the integral of eq. 14: \"particle\" (the paper: each attached "
+                                "liquid particle's own, reset when it detaches) or \"surface\" (the wetted surface's, "
+                                "(2r_d)² per fixed particle, given to the liquid covering it and kept while it is "
+                                "liquid; docs/ice.md, Freezing)")
 
 
 class ThresholdParams(FreezeParams):
@@ -122,6 +127,49 @@ def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.v
     return 0
 
 
+@wp.kernel
+def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                           count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
+                           inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float, patch: float,
+                           area: float, gain: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+    """The surface balance: every fixed particle (ICE, SOLID) gives the heat its surface patch loses in the
+    substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J] (per unit *surface*: eqs. 10–11 over π), to the
+    nearest liquid particle within the contact distance (the water covering it; T_air: that liquid's cell),
+    added to ``gain`` [J/m² of the liquid particle's area 4πr_d²]; a dry patch gives nothing."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = contact2
+    wet = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if j < count[0] and is_liquid(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < best:
+                        best = dd
+                        wet = j
+                j = nxt[j]
+    if wet < 0:
+        return
+    cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
+    q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
+    e = q * patch * dt
+    wp.atomic_add(gain, wet, e / area)
+    wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
+
+
 _FREEZE_KERNELS: dict = {}
 
 
@@ -142,12 +190,17 @@ def make_freeze_kernel(criterion):
                          cell_T: wp.array3d(dtype=wp.float32), fixed_cell: wp.array3d(dtype=wp.uint8),
                          origin: wp.vec3, inv_h: float, contact2: float, dt: float,
                          q_surface: float, area: float, h_a: float, L_f: float, c_ice: float, C_cell: float,
-                         c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4,
-                         new_phase: wp.array(dtype=wp.int32), ledger: wp.array(dtype=wp.float64)):
+                         c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4, surface: int,
+                         gain: wp.array(dtype=wp.float32), new_phase: wp.array(dtype=wp.int32),
+                         ledger: wp.array(dtype=wp.float64)):
         i = wp.tid()
         if i >= count[0]:
             return
         ph = phase[i]
+        g = float(0.0)
+        if surface != 0:
+            g = gain[i]  # this substep's share of the wetted surface's heat loss [J/m²] (surface_heat_to_liquid)
+            gain[i] = 0.0
         new_phase[i] = ph
         if ph == SOLID:
             return
@@ -167,6 +220,8 @@ def make_freeze_kernel(criterion):
                 # eq. 9-11 with the surface at T_m: Qs + Qi [W/m^2], q_surface = Qi precomputed
                 q = -3.14159265358979 * h_a * (273.15 - T_air) + q_surface
                 cool = cooling[i] + wp.max(0.0, -q) * dt
+                if surface != 0:
+                    cool = cooling[i] + g
                 cooling[i] = cool
                 wp.atomic_add(ledger, 6, wp.float64(m) * wp.float64(dt))  # attached mass-time [kg s]
                 wp.atomic_add(ledger, 7, wp.float64(m) * wp.float64(-q) * wp.float64(dt))
@@ -174,6 +229,8 @@ def make_freeze_kernel(criterion):
                     new_phase[i] = ICE
                     v[i] = wp.vec3(0.0)
                     cooling[i] = 0.0
+                    if surface != 0:
+                        wp.atomic_add(ledger, 10, wp.float64(cool) * wp.float64(area))  # surface heat spent [J]
                     # latent heat at the particle's temperature (Kirchhoff): L_f + (c_liq - c_ice)(T - T_m),
                     # so that the enthalpy m(c (T - T_m) + L_f [liquid]) is conserved exactly
                     e = wp.float64(m) * wp.float64(L_f + (c_liq - c_ice) * (T[i] - 273.15))
@@ -188,6 +245,8 @@ def make_freeze_kernel(criterion):
                     else:
                         wp.atomic_add(ledger, 8, e)  # carried away by the surface flux Qs + Qi
                     return
+            elif surface != 0:
+                cooling[i] = cooling[i] + g  # kept while liquid: the film's heat deficit rides with the water
             else:
                 cooling[i] = 0.0
             if T[i] < 273.15:
@@ -273,8 +332,14 @@ class FreezeStage(Stage):
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
         # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
-        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J]
-        self.ledger = wp.zeros(9, dtype=wp.float64, device=dev)
+        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J],
+        # 9 surface heat loss given to liquid, 10 of it spent by freezing (balance = "surface") [J]
+        self.ledger = wp.zeros(11, dtype=wp.float64, device=dev)
+        self.surface = int(getattr(self.params, "balance", "particle") == "surface")
+        # the liquid's share of the wetted surface's heat loss in the current substep [J/m² of 4πr_d²],
+        # float32 (capacity,); filled by surface_heat_to_liquid, emptied by the freeze kernel
+        self.gain = wp.zeros(max(1, state.capacity), dtype=wp.float32, device=dev)
+        self.patch = (2.0 * self.r) ** 2  # a fixed particle's share of a monolayer surface [m²]
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -286,13 +351,19 @@ class FreezeStage(Stage):
         dev, p = self.ctx.device, self.params
         self.bins.refresh(self.key, state)
         k_freeze, k_commit = self.kernels
+        if self.surface:
+            wp.launch(surface_heat_to_liquid, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
+                              self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
+                              self.h_a, -self.Qi / math.pi, self.patch, self.area, self.gain, self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
                           state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
                           self.bins.next, state.cell_T, state.cell_T_fixed, self.origin, self.inv_h, self.contact2,
                           self.ctx.dt, self.Qi, self.area, self.h_a, self.L_f, self.ctx.materials.ice.specific_heat,
-                          self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting), int(p.latent_heat_to == "air"), self.crit,
-                          self.new_phase, self.ledger], device=dev)
+                          self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting),
+                          int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain, self.new_phase,
+                          self.ledger], device=dev)
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
 
@@ -345,7 +416,19 @@ class FreezeStage(Stage):
             "sensible_cells_J": cells,
             "enthalpy_J": sensible + latent + cells,
             "L_f_J_per_kg": self.L_f,
+            **self.surface_diagnostics(state, L),
         }
+
+    def surface_diagnostics(self, state, L) -> dict[str, float]:
+        """balance = "surface": where the wetted surface's heat loss went [J] (given = spent by freezing +
+        held by the liquid now + carried off by liquid that left the domain unfrozen)."""
+        if not self.surface:
+            return {}
+        ph = state.live_particles("particle_phase")
+        held = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        return {"surface_heat_given_J": float(L[9]), "surface_heat_frozen_J": float(L[10]),
+                "surface_heat_held_by_liquid_J": held,
+                "surface_heat_carried_off_J": float(L[9] - L[10]) - held}
 
 
 class HeatBalanceFreeze(FreezeStage):

@@ -1,0 +1,99 @@
+"""The surface heat balance of ``freeze/heat_balance`` (``balance = "surface"``) on a flat patch with an exact answer.
+
+A flat, square patch of N SOLID particles (spacing 2r_d) is covered by a film of two liquid layers that
+slides along the patch (periodic in x) and turns over (the layers swap every few substeps, as particles of a
+flowing film come and go at the wall). The surface loses q = h_a·(T_m − T_air) + L_e·h_v·Δρ_v per unit
+area (eqs. 10–11 per unit surface, Makkonen 2000: wet growth freezes at the surface's heat loss over L_f),
+so the ice after time t is the heat-limited k·q·A·t/L_f with A = N·(2r_d)², within one layer of particles
+(each particle freezes whole), whatever the slide speed; the paper's particle balance, which restarts a
+particle's integral when it leaves the contact distance, freezes nothing of the same film.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from glaze_core import SceneBuilderAPI
+from glaze_core.phases import ICE
+
+R_D = 5e-4
+SIDE = 6  # particles along each side of the patch
+K = 1000.0  # time-lapse: the surface fluxes run K times faster
+T_AIR = 268.15
+Q = 5.69 * 5.0 + 2.498e6 * 4.9e-3 * 1.61e-3  # physical preset, heat loss per unit surface at -5 °C [W/m²]
+M = 999.8 * 4.0 / 3.0 * math.pi * R_D**3  # a liquid particle's mass [kg]
+L_F = 333.4e3
+DT = 0.02
+
+
+def film_scene(device, balance):
+    s = 2 * R_D
+    x0, y0 = 0.004, 0.004
+    grid = [(x0 + i * s, y0, x0 + j * s) for i in range(SIDE) for j in range(SIDE)]
+    pos = grid + [(x, y + s, z) for x, y, z in grid] + [(x, y + 2 * s, z) for x, y, z in grid]
+    phases = ["solid"] * len(grid) + ["supercooled"] * (2 * len(grid))
+    return (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device, check_every=1)
+            .particles(len(pos), R_D)
+            .scene("placed", T_air=T_AIR, positions=pos, phases=phases, hold_air=True, time_lapse=K)
+            .stage("freeze", "heat_balance", preset="physical", balance=balance, latent_heat_to="surface_flux")
+            .build())
+
+
+def run_film(sim, speed, swap_every, steps):
+    """Slide the liquid along x at ``speed`` [m/s] (wrapped over the patch) and swap the two liquid layers every
+    ``swap_every`` substeps while both are liquid (host-side moves between steps: the test's film). Returns the
+    ice mass [kg] and the surface heat the liquid holds [J] (its integral × 4πr_d²) after each step."""
+    n = SIDE * SIDE
+    s = 2 * R_D
+    lo, period = 0.004 - R_D, SIDE * s
+    ice, held = [], []
+    area = 4.0 * math.pi * R_D**2
+    for k in range(steps):
+        sim.step()
+        ph = sim.state.particle_phase.numpy()
+        x = sim.state.particle_x.numpy()
+        liquid = ph[n:] <= 1
+        x[n:, 0] = np.where(liquid, lo + np.mod(x[n:, 0] + speed * DT - lo, period), x[n:, 0])
+        if (k + 1) % swap_every == 0 and liquid.all():
+            x[n:2 * n, 1], x[2 * n:, 1] = x[2 * n:, 1].copy(), x[n:2 * n, 1].copy()
+        sim.state.particle_x.assign(x)
+        ice.append(float(sim.state.particle_mass.numpy()[ph == ICE].sum()))
+        held.append(float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= 1].sum() * area))
+    return np.array(ice), np.array(held)
+
+
+@pytest.mark.parametrize("speed", [0.0, 0.013, 0.29])
+def test_film_freezes_at_the_heat_limited_rate(device, speed):
+    sim = film_scene(device, "surface")
+    area = SIDE * SIDE * (2 * R_D) ** 2
+    t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)  # both layers frozen by the heat-limited rate [s]
+    steps = int(math.ceil(t_all / DT)) + 6
+    ice, held = run_film(sim, speed, 3, steps)
+    t = DT * np.arange(1, steps + 1)
+    live = t < t_all - 4 * DT  # before the film is used up
+    # what the patch lost is in the ice or still in the liquid: ice·L_f + held = k·q·A·t (the substep's
+    # overshoot of H_f at a freeze, < 0.6 % of m·L_f here, is spent with it)
+    assert np.allclose((ice * L_F + held)[live], K * Q * area * t[live], rtol=6e-3)
+    assert np.all(ice[live] == 0.0)  # each particle has been at the wall half the time: none has its m·L_f yet
+    assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)  # all of it, by t_all + a few substeps
+    done = int(np.argmax(ice >= 2 * SIDE * SIDE * M * (1 - 1e-6)))
+    assert K * Q * area * t[done] / L_F == pytest.approx(ice[done], rel=0.02)  # = the heat-limited k·q·A·t/L_f
+    d = sim.stages[0].diagnostics(sim.state)
+    # the ledger of the surface's heat: what the patch lost went into freezing (up to one substep's overshoot
+    # per particle), none is left in the (now frozen) liquid
+    assert d["surface_heat_frozen_J"] == pytest.approx(d["surface_heat_given_J"], rel=1e-5)
+    assert d["surface_heat_given_J"] == pytest.approx(2 * SIDE * SIDE * M * L_F, rel=0.02)
+    assert d["surface_heat_held_by_liquid_J"] == 0.0
+
+
+def test_particle_balance_restarts_in_a_turning_film(device):
+    """The paper's rule on the same film: every particle leaves the contact distance before its integral reaches
+    H_f, which then restarts, so nothing freezes (the FLIP film's shortfall in docs/ice.md, Wet growth)."""
+    sim = film_scene(device, "particle")
+    area = SIDE * SIDE * (2 * R_D) ** 2
+    t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)
+    ice, _ = run_film(sim, 0.013, 3, int(math.ceil(t_all / DT)) + 6)
+    assert ice[-1] == 0.0
