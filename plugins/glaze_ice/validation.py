@@ -186,7 +186,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True) -> dict:
+                        adhesion: bool = True, balance: str = "particle") -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -194,7 +194,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     FLIP needs cells larger than 2r_d (``cell_size``). With ``adhesion`` the FLIP film clings by
     ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
     (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
-    ``sticking/paper`` with full wall friction.
+    ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"particle"`` or ``"surface"``).
 
     Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
     are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
@@ -239,7 +239,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
             b = b.stage("sticking", "paper", preset="physical", wall_friction=1.0)
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
-    b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance)
+    b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance, balance=balance)
     sim = b.build()
     sim.run(progress=False)
 
