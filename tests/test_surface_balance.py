@@ -19,6 +19,8 @@ import pytest
 from glaze_core import SceneBuilderAPI
 from glaze_core.phases import ICE
 
+from .test_capture_contract import guarded_substep
+
 R_D = 5e-4
 SIDE = 6  # particles along each side of the patch
 K = 1000.0  # time-lapse: the surface fluxes run K times faster
@@ -45,7 +47,8 @@ def film_scene(device, balance):
 def run_film(sim, speed, swap_every, steps):
     """Slide the liquid along x at ``speed`` [m/s] (wrapped over the patch) and swap the two liquid layers every
     ``swap_every`` substeps while both are liquid (host-side moves between steps: the test's film). Returns the
-    ice mass [kg] and the surface heat the liquid holds [J] (its integral × 4πr_d²) after each step."""
+    ice mass [kg] and the surface heat not yet spent [J] (held by the liquid, its integral × 4πr_d², and by the
+    surface) after each step."""
     n = SIDE * SIDE
     s = 2 * R_D
     lo, period = 0.004 - R_D, SIDE * s
@@ -61,7 +64,10 @@ def run_film(sim, speed, swap_every, steps):
             x[n:2 * n, 1], x[2 * n:, 1] = x[2 * n:, 1].copy(), x[n:2 * n, 1].copy()
         sim.state.particle_x.assign(x)
         ice.append(float(sim.state.particle_mass.numpy()[ph == ICE].sum()))
-        held.append(float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= 1].sum() * area))
+        h = float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= 1].sum() * area)
+        if "particle_surface_heat" in sim.state.fields:
+            h += float(sim.state.particle_surface_heat.numpy().astype(np.float64)[ph >= ICE].sum())
+        held.append(h)
     return np.array(ice), np.array(held)
 
 
@@ -73,20 +79,19 @@ def test_film_freezes_at_the_heat_limited_rate(device, speed):
     steps = int(math.ceil(t_all / DT)) + 6
     ice, held = run_film(sim, speed, 3, steps)
     t = DT * np.arange(1, steps + 1)
-    live = t < t_all - 4 * DT  # before the film is used up
-    # what the patch lost is in the ice or still in the liquid: ice·L_f + held = k·q·A·t (the substep's
-    # overshoot of H_f at a freeze, < 0.6 % of m·L_f here, is spent with it)
-    assert np.allclose((ice * L_F + held)[live], K * Q * area * t[live], rtol=6e-3)
-    assert np.all(ice[live] == 0.0)  # each particle has been at the wall half the time: none has its m·L_f yet
+    # what the patch lost is in the ice or not yet spent: ice·L_f + held = k·q·A·t while the film covers the patch
+    covered = t < t_all - 4 * DT
+    assert np.allclose((ice * L_F + held)[covered], K * Q * area * t[covered], rtol=1e-5)
+    heat_limited = np.minimum(K * Q * area * t / L_F, 2 * SIDE * SIDE * M)
+    assert np.all(np.abs(ice - heat_limited) <= SIDE * SIDE * M * 1.0001)  # within one layer (whole particles)
     assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)  # all of it, by t_all + a few substeps
-    done = int(np.argmax(ice >= 2 * SIDE * SIDE * M * (1 - 1e-6)))
-    assert K * Q * area * t[done] / L_F == pytest.approx(ice[done], rel=0.02)  # = the heat-limited k·q·A·t/L_f
+    half = int(np.argmax(ice > 0))
+    assert abs((half + 1) * DT - 0.5 * t_all) <= 2 * DT  # the first layer when its m·L_f has been lost
     d = sim.stages[0].diagnostics(sim.state)
-    # the ledger of the surface's heat: what the patch lost went into freezing (up to one substep's overshoot
-    # per particle), none is left in the (now frozen) liquid
-    assert d["surface_heat_frozen_J"] == pytest.approx(d["surface_heat_given_J"], rel=1e-5)
-    assert d["surface_heat_given_J"] == pytest.approx(2 * SIDE * SIDE * M * L_F, rel=0.02)
+    # the ledger of the surface's heat: spent by freezing, or still held; none carried off
+    assert d["surface_heat_frozen_J"] == pytest.approx(2 * SIDE * SIDE * M * L_F, rel=1e-6)
     assert d["surface_heat_held_by_liquid_J"] == 0.0
+    assert abs(d["surface_heat_carried_off_J"]) < 1e-5 * d["surface_heat_given_J"]
 
 
 def test_particle_balance_restarts_in_a_turning_film(device):
@@ -97,3 +102,10 @@ def test_particle_balance_restarts_in_a_turning_film(device):
     t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)
     ice, _ = run_film(sim, 0.013, 3, int(math.ceil(t_all / DT)) + 6)
     assert ice[-1] == 0.0
+
+
+def test_surface_balance_step_is_capturable(monkeypatch):
+    """The surface balance's step is launches only (the capture contract's guard; its scenes run the default)."""
+    sim = film_scene("cpu", "surface")
+    sim.step()
+    guarded_substep(sim, monkeypatch)

@@ -11,6 +11,9 @@ ICE_FIELDS = (
               "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
               "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
               "area [J/m^2]"),
+    FieldSpec("particle_surface_heat", "particle", wp.float32, "J",
+              "fixed particles (freeze/heat_balance with balance = \"surface\"): heat the particle's surface patch "
+              "lost while wet that liquid leaving the surface gave back, passed on to the next liquid covering it"),
     FieldSpec("particle_anchor", "particle", wp.vec4, "m",
               "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),

@@ -14,6 +14,21 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   grows by max(0, −(Qs+Qi))·dt while attached and restarts at 0 when the particle
   detaches (eq. 14's integral "limited to the attached time"). Only cooling counts: the
   paper writes |Qs + Qi|, which would also freeze drops in air that heats them.
+- **surface balance** (``heat_balance`` with ``balance = "surface"``; default ``"particle"``, the
+  paper's rule above): in wet growth the ice grows at the rate the wetted surface loses heat,
+  −(Qs+Qi)/L_f per unit area (Makkonen 2000, Phil. Trans. R. Soc. A 358:2913), whichever water
+  covers it. Every fixed particle (ICE, SOLID) stands for a patch (2r_d)² of the surface (a
+  monolayer at spacing 2r_d); each substep a scatter over the fixed particles
+  (``surface_heat_to_liquid``, atomic adds) gives the patch's loss q·(2r_d)²·dt [J],
+  q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v) [W/m² of surface: eqs. 10–11 over their π], to the
+  nearest liquid particle within the contact distance (T_air: that particle's cell); a dry patch
+  gives nothing. The liquid adds it to ``particle_cooling`` (as J/m² of its 4πr_d²) and keeps it while
+  it is liquid — moving on along the surface, or leaving it and touching again — and freezes when
+  it reaches H_f (= m·L_f/(4πr_d²) with the physical preset: the heat-limited rate by construction).
+  The integral is a counter towards freezing, not an energy stock (the liquid's temperature is not
+  changed by it; the latent heat goes where ``latent_heat_to`` says at the freeze), so the energy
+  ledger is the particle rule's; what a drop carries off the domain unfrozen is reported
+  (``surface_heat_carried_off_J`` = given − spent by freezing − held by the liquid).
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
   H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is
   below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
@@ -56,7 +71,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import cube_offset, in_grid, nearest_fixed, shared_bins
+from glaze_core.neighbours import FAR, cube_offset, in_grid, nearest_fixed, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -127,16 +142,44 @@ def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.v
     return 0
 
 
+@wp.func
+def nearest_fixed_index(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                        head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                        inv_h: float) -> int:
+    """Index of the nearest ICE or SOLID particle in the 3×3×3 cells around xi's cell; −1 when there is none."""
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = float(FAR)
+    k = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < best:
+                        best = dd
+                        k = j
+                j = nxt[j]
+    return k
+
+
 @wp.kernel
 def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                            count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
                            nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
                            inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float, patch: float,
-                           area: float, gain: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
-    """The surface balance: every fixed particle (ICE, SOLID) gives the heat its surface patch loses in the
-    substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J] (per unit *surface*: eqs. 10–11 over π), to the
-    nearest liquid particle within the contact distance (the water covering it; T_air: that liquid's cell),
-    added to ``gain`` [J/m² of the liquid particle's area 4πr_d²]; a dry patch gives nothing."""
+                           area: float, store: wp.array(dtype=wp.float32), gain: wp.array(dtype=wp.float32),
+                           ledger: wp.array(dtype=wp.float64)):
+    """The surface balance: every fixed particle (ICE, SOLID) that is wet — a liquid particle within the contact
+    distance — gives the heat its surface patch loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt
+    [J] (per unit *surface*: eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the
+    surface gave back to it (``store`` [J]), to the nearest such liquid particle: ``gain`` [J/m² of the liquid
+    particle's area 4πr_d²]. A dry patch gives nothing and keeps its store."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -166,7 +209,8 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
     cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
     q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
     e = q * patch * dt
-    wp.atomic_add(gain, wet, e / area)
+    wp.atomic_add(gain, wet, (e + store[i]) / area)
+    store[i] = 0.0
     wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
 
 
@@ -191,7 +235,8 @@ def make_freeze_kernel(criterion):
                          origin: wp.vec3, inv_h: float, contact2: float, dt: float,
                          q_surface: float, area: float, h_a: float, L_f: float, c_ice: float, C_cell: float,
                          c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4, surface: int,
-                         gain: wp.array(dtype=wp.float32), new_phase: wp.array(dtype=wp.int32),
+                         gain: wp.array(dtype=wp.float32), surface_store: wp.array(dtype=wp.float32),
+                         new_phase: wp.array(dtype=wp.int32),
                          ledger: wp.array(dtype=wp.float64)):
         i = wp.tid()
         if i >= count[0]:
@@ -201,6 +246,8 @@ def make_freeze_kernel(criterion):
         if surface != 0:
             g = gain[i]  # this substep's share of the wetted surface's heat loss [J/m²] (surface_heat_to_liquid)
             gain[i] = 0.0
+            if is_liquid(ph):
+                surface_store[i] = 0.0  # only fixed particles hold a store (a melted one's is dropped)
         new_phase[i] = ph
         if ph == SOLID:
             return
@@ -230,7 +277,10 @@ def make_freeze_kernel(criterion):
                     v[i] = wp.vec3(0.0)
                     cooling[i] = 0.0
                     if surface != 0:
-                        wp.atomic_add(ledger, 10, wp.float64(cool) * wp.float64(area))  # surface heat spent [J]
+                        wp.atomic_add(ledger, 10, wp.float64(crit[0]) * wp.float64(area))  # surface heat spent [J]
+                        k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+                        if k >= 0:  # what exceeds H_f goes back to the surface
+                            wp.atomic_add(surface_store, k, (cool - crit[0]) * area)
                     # latent heat at the particle's temperature (Kirchhoff): L_f + (c_liq - c_ice)(T - T_m),
                     # so that the enthalpy m(c (T - T_m) + L_f [liquid]) is conserved exactly
                     e = wp.float64(m) * wp.float64(L_f + (c_liq - c_ice) * (T[i] - 273.15))
@@ -246,7 +296,14 @@ def make_freeze_kernel(criterion):
                         wp.atomic_add(ledger, 8, e)  # carried away by the surface flux Qs + Qi
                     return
             elif surface != 0:
-                cooling[i] = cooling[i] + g  # kept while liquid: the film's heat deficit rides with the water
+                # left the surface: the heat goes back to the nearest fixed particle, which gives it to the next
+                # liquid covering it (none within the 3x3x3 cells: the particle keeps it)
+                cool = cooling[i] + g
+                k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+                if k >= 0 and cool > 0.0:
+                    wp.atomic_add(surface_store, k, cool * area)
+                    cool = 0.0
+                cooling[i] = cool
             else:
                 cooling[i] = 0.0
             if T[i] < 273.15:
@@ -325,6 +382,9 @@ class FreezeStage(Stage):
         self.Qf = k * self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
+        self.surface = int(getattr(p, "balance", "particle") == "surface")
+        if self.surface:
+            self.writes = (*self.writes, "particle_surface_heat")
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
@@ -335,7 +395,6 @@ class FreezeStage(Stage):
         # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J],
         # 9 surface heat loss given to liquid, 10 of it spent by freezing (balance = "surface") [J]
         self.ledger = wp.zeros(11, dtype=wp.float64, device=dev)
-        self.surface = int(getattr(self.params, "balance", "particle") == "surface")
         # the liquid's share of the wetted surface's heat loss in the current substep [J/m² of 4πr_d²],
         # float32 (capacity,); filled by surface_heat_to_liquid, emptied by the freeze kernel
         self.gain = wp.zeros(max(1, state.capacity), dtype=wp.float32, device=dev)
@@ -355,14 +414,16 @@ class FreezeStage(Stage):
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
-                              self.h_a, -self.Qi / math.pi, self.patch, self.area, self.gain, self.ledger], device=dev)
+                              self.h_a, -self.Qi / math.pi, self.patch, self.area, state.particle_surface_heat,
+                              self.gain, self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
                           state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
                           self.bins.next, state.cell_T, state.cell_T_fixed, self.origin, self.inv_h, self.contact2,
                           self.ctx.dt, self.Qi, self.area, self.h_a, self.L_f, self.ctx.materials.ice.specific_heat,
                           self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting),
-                          int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain, self.new_phase,
+                          int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain,
+                          state.particle_surface_heat if self.surface else self.gain, self.new_phase,
                           self.ledger], device=dev)
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
@@ -420,15 +481,17 @@ class FreezeStage(Stage):
         }
 
     def surface_diagnostics(self, state, L) -> dict[str, float]:
-        """balance = "surface": where the wetted surface's heat loss went [J] (given = spent by freezing +
-        held by the liquid now + carried off by liquid that left the domain unfrozen)."""
+        """balance = "surface": where the wetted surface's heat loss went [J]: given = spent by freezing (H_f·4πr_d²
+        a freeze) + held by the liquid + held by the surface (given back by liquid that left it) + carried off
+        (by liquid that left the domain, or dropped when ice holding a store melted)."""
         if not self.surface:
             return {}
         ph = state.live_particles("particle_phase")
-        held = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
         return {"surface_heat_given_J": float(L[9]), "surface_heat_frozen_J": float(L[10]),
-                "surface_heat_held_by_liquid_J": held,
-                "surface_heat_carried_off_J": float(L[9] - L[10]) - held}
+                "surface_heat_held_by_liquid_J": liquid, "surface_heat_held_by_surface_J": surface,
+                "surface_heat_carried_off_J": float(L[9] - L[10]) - liquid - surface}
 
 
 class HeatBalanceFreeze(FreezeStage):
