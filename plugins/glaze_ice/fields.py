@@ -9,7 +9,8 @@ from glaze_core import FieldSpec
 ICE_FIELDS = (
     FieldSpec("particle_cooling", "particle", wp.float32, "J/m^2",
               "liquid: heat lost per unit area while attached to a surface, the integral of eq. 14 "
-              "(restarts at 0 when the particle detaches); ice: heat taken up towards melting per unit "
+              "(restarts at 0 when the particle detaches; with freeze/heat_balance's balance = \"surface\", the "
+              "wetted surface's loss it received, given back to the surface when it detaches); ice: heat taken up towards melting per unit "
               "area [J/m^2]"),
     FieldSpec("particle_surface_heat", "particle", wp.float32, "J",
               "fixed particles (freeze/heat_balance with balance = \"surface\"): heat the particle's surface patch "

@@ -16,19 +16,16 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   paper writes |Qs + Qi|, which would also freeze drops in air that heats them.
 - **surface balance** (``heat_balance`` with ``balance = "surface"``; default ``"particle"``, the
   paper's rule above): in wet growth the ice grows at the rate the wetted surface loses heat,
-  −(Qs+Qi)/L_f per unit area (Makkonen 2000, Phil. Trans. R. Soc. A 358:2913), whichever water
-  covers it. Every fixed particle (ICE, SOLID) stands for a patch (2r_d)² of the surface (a
-  monolayer at spacing 2r_d); each substep a scatter over the fixed particles
-  (``surface_heat_to_liquid``, atomic adds) gives the patch's loss q·(2r_d)²·dt [J],
-  q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v) [W/m² of surface: eqs. 10–11 over their π], to the
-  nearest liquid particle within the contact distance (T_air: that particle's cell); a dry patch
-  gives nothing. The liquid adds it to ``particle_cooling`` (as J/m² of its 4πr_d²) and keeps it while
-  it is liquid — moving on along the surface, or leaving it and touching again — and freezes when
-  it reaches H_f (= m·L_f/(4πr_d²) with the physical preset: the heat-limited rate by construction).
-  The integral is a counter towards freezing, not an energy stock (the liquid's temperature is not
-  changed by it; the latent heat goes where ``latent_heat_to`` says at the freeze), so the energy
-  ledger is the particle rule's; what a drop carries off the domain unfrozen is reported
-  (``surface_heat_carried_off_J`` = given − spent by freezing − held by the liquid).
+  −(Qs+Qi)/L_f per unit area, whichever water covers it (Makkonen 2000, Phil. Trans. R. Soc. A
+  358:2913). Every fixed particle (ICE, SOLID) stands for a patch (2r_d)² of the surface; each
+  substep, while wet, it gives q·(2r_d)²·dt [J], q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v)
+  [W/m² of surface: eqs. 10–11 over their π], plus its store ``particle_surface_heat`` [J], to
+  the nearest liquid particle within the contact distance (``surface_heat_to_liquid``, atomic
+  adds). The liquid adds it to ``particle_cooling`` [J/m² of 4πr_d²] while it stays on the
+  surface, freezes at H_f (physical: m·L_f/(4πr_d²)) and gives what exceeds H_f, or all of it
+  when it leaves the contact distance, back to the nearest fixed particle's store: the run-off
+  carries no heat off. The integral and the store are counters towards the freeze, not energy
+  stocks, so the energy ledger is unchanged; ``diagnostics`` says where the surface's heat went.
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
   H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is
   below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
