@@ -170,13 +170,15 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                            count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
                            nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
                            inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float, patch: float,
-                           area: float, store: wp.array(dtype=wp.float32), gain: wp.array(dtype=wp.float32),
-                           ledger: wp.array(dtype=wp.float64)):
+                           area: float, cooling: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
+                           gain: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
     """The surface balance: every fixed particle (ICE, SOLID) that is wet — a liquid particle within the contact
     distance — gives the heat its surface patch loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt
     [J] (per unit *surface*: eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the
     surface gave back to it (``store`` [J]), to the nearest such liquid particle: ``gain`` [J/m² of the liquid
-    particle's area 4πr_d²]. A dry patch gives nothing and keeps its store."""
+    particle's area 4πr_d²]. Of the liquid within reach, the one furthest on towards freezing (largest
+    ``cooling``; the nearest among equals) takes it: the heat goes to the water that is freezing, not spread
+    over the whole film. A dry patch gives nothing and keeps its store."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -188,6 +190,7 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
     xi = x[i]
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
     best = contact2
+    lead = float(-1.0)
     wet = int(-1)
     for o in range(27):
         cc = c + cube_offset(o)
@@ -197,8 +200,9 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                 if j < count[0] and is_liquid(phase[j]):
                     d = x[j] - xi
                     dd = wp.dot(d, d)
-                    if dd < best:
+                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
                         best = dd
+                        lead = cooling[j]
                         wet = j
                 j = nxt[j]
     if wet < 0:
@@ -411,7 +415,8 @@ class FreezeStage(Stage):
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
-                              self.h_a, -self.Qi / math.pi, self.patch, self.area, state.particle_surface_heat,
+                              self.h_a, -self.Qi / math.pi, self.patch, self.area, state.particle_cooling,
+                              state.particle_surface_heat,
                               self.gain, self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
