@@ -109,3 +109,25 @@ def test_surface_balance_step_is_capturable(monkeypatch):
     sim = film_scene("cpu", "surface")
     sim.step()
     guarded_substep(sim, monkeypatch)
+
+
+def test_energy_ledger_closes_with_the_surface_balance(device, monkeypatch):
+    """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with ``balance = "surface"``: the
+    ledger closes as with the particle rule, and water froze (a few particles: at the heat-limited rate a
+    patch needs ~2 s of this 1.2 s run to freeze its 1 mm particle)."""
+    from . import test_energy
+
+    stage = SceneBuilderAPI.stage
+
+    def with_surface_balance(self, slot, impl, **params):
+        if slot == "freeze":
+            params["balance"] = "surface"
+        return stage(self, slot, impl, **params)
+
+    monkeypatch.setattr(SceneBuilderAPI, "stage", with_surface_balance)
+    rows = test_energy.rain_on_cylinder(device, hold_air=False, freeze="heat_balance", latent_heat_to="surface_flux",
+                                        time_lapse=2000.0)
+    assert rows[-1]["ice_kg"] > 0.0 and rows[-1]["surface_out_J"] > 0.0
+    for r in rows:
+        assert abs(r["energy_residual_rel"]) < 2e-5, r
+        assert abs(r["residual_kg"]) <= 1e-6 * max(r["emitted_kg"], 1e-12)
