@@ -273,15 +273,19 @@ def make_freeze_kernel(criterion):
                 cooling[i] = cool
                 wp.atomic_add(ledger, 6, wp.float64(m) * wp.float64(dt))  # attached mass-time [kg s]
                 wp.atomic_add(ledger, 7, wp.float64(m) * wp.float64(-q) * wp.float64(dt))
-                if criterion(cool, T[i], T_air, crit) != 0:
+                seen = cool
+                if surface != 0:
+                    seen = cool * crit[1] / m  # the surface balance freezes m·L_f: H_f scaled to this particle's mass
+                if criterion(seen, T[i], T_air, crit) != 0:
                     new_phase[i] = ICE
                     v[i] = wp.vec3(0.0)
                     cooling[i] = 0.0
                     if surface != 0:
-                        wp.atomic_add(ledger, 10, wp.float64(crit[0]) * wp.float64(area))  # surface heat spent [J]
+                        spent = crit[0] * m / crit[1]  # H_f·m/m_0 [J/m²]: m·L_f with the physical H_f
+                        wp.atomic_add(ledger, 10, wp.float64(spent) * wp.float64(area))  # surface heat spent [J]
                         k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
-                        if k >= 0:  # what exceeds H_f goes back to the surface
-                            wp.atomic_add(surface_store, k, (cool - crit[0]) * area)
+                        if k >= 0:  # what exceeds it goes back to the surface
+                            wp.atomic_add(surface_store, k, (cool - spent) * area)
                     # latent heat at the particle's temperature (Kirchhoff): L_f + (c_liq - c_ice)(T - T_m),
                     # so that the enthalpy m(c (T - T_m) + L_f [liquid]) is conserved exactly
                     e = wp.float64(m) * wp.float64(L_f + (c_liq - c_ice) * (T[i] - 273.15))
@@ -506,11 +510,11 @@ class HeatBalanceFreeze(FreezeStage):
     def criterion_constants(self):
         p = self.params
         H_f = p.H_f if p.H_f is not None else PRESETS[p.preset]["H_f"]
+        m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3  # a full liquid particle [kg]
         if H_f is None:
-            m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3
             H_f = m * self.L_f / self.area
         self.H_f = H_f
-        return (H_f, 0.0, 0.0, 0.0)
+        return (H_f, m, 0.0, 0.0)  # m: the surface balance scales H_f to a lighter particle's mass
 
 
 class ThresholdFreeze(FreezeStage):
