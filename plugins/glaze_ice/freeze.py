@@ -22,7 +22,8 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   [W/m² of surface: eqs. 10–11 over their π], plus its store ``particle_surface_heat`` [J], to
   the nearest liquid particle within the contact distance (``surface_heat_to_liquid``, atomic
   adds). The liquid adds it to ``particle_cooling`` [J/m² of 4πr_d²] while it stays on the
-  surface, freezes at H_f (physical: m·L_f/(4πr_d²)) and gives what exceeds H_f, or all of it
+  surface, freezes at H_f·m/m_0 (its own m·L_f with the physical H_f = m_0·L_f/(4πr_d²), m_0 a full
+  particle's mass) and gives what exceeds it, or all of it
   when it leaves the contact distance, back to the nearest fixed particle's store: the run-off
   carries no heat off. The integral and the store are counters towards the freeze, not energy
   stocks, so the energy ledger is unchanged; ``diagnostics`` says where the surface's heat went.
@@ -487,7 +488,7 @@ class FreezeStage(Stage):
         }
 
     def surface_diagnostics(self, state, L) -> dict[str, float]:
-        """balance = "surface": where the wetted surface's heat loss went [J]: given = spent by freezing (H_f·4πr_d²
+        """balance = "surface": where the wetted surface's heat loss went [J]: given = spent by freezing (m·L_f
         a freeze) + held by the liquid + held by the surface (given back by liquid that left it) + carried off
         (by liquid that left the domain, or dropped when ice holding a store melted)."""
         if not self.surface:
