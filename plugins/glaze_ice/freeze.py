@@ -14,6 +14,19 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   grows by max(0, −(Qs+Qi))·dt while attached and restarts at 0 when the particle
   detaches (eq. 14's integral "limited to the attached time"). Only cooling counts: the
   paper writes |Qs + Qi|, which would also freeze drops in air that heats them.
+- **surface balance** (``heat_balance`` with ``balance = "surface"``; default ``"particle"``, the
+  paper's rule above): in wet growth the ice grows at the rate the wetted surface loses heat,
+  −(Qs+Qi)/L_f per unit area, whichever water covers it (Makkonen 2000, Phil. Trans. R. Soc. A
+  358:2913). Every fixed particle (ICE, SOLID) stands for a patch (2r_d)² of the surface; each
+  substep, while wet, it gives q·(2r_d)²·dt [J], q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v)
+  [W/m² of surface: eqs. 10–11 over their π], plus its store ``particle_surface_heat`` [J], to
+  the nearest liquid particle within the contact distance (``surface_heat_to_liquid``, atomic
+  adds). The liquid adds it to ``particle_cooling`` [J/m² of 4πr_d²] while it stays on the
+  surface, freezes at H_f·m/m_0 (its own m·L_f with the physical H_f = m_0·L_f/(4πr_d²), m_0 a full
+  particle's mass) and gives what exceeds it, or all of it
+  when it leaves the contact distance, back to the nearest fixed particle's store: the run-off
+  carries no heat off. The integral and the store are counters towards the freeze, not energy
+  stocks, so the energy ledger is unchanged; ``diagnostics`` says where the surface's heat went.
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
   H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is
   below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop
@@ -53,10 +66,10 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import nearest_fixed, shared_bins
+from glaze_core.neighbours import FAR, cube_offset, in_grid, nearest_fixed, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -99,6 +112,11 @@ class HeatBalanceParams(FreezeParams):
     H_f: float | None = Field(None, gt=0.0, le=1.0e9,
                               description="heat per unit area to freeze, eq. 14 [J/m²] (paper prints 333.4 J/m³); "
                                           "unset: the preset's (physical: m·L_f/(4π r_d²))")
+    balance: Literal["particle", "surface"] = Field(
+        "particle", description="whose heat loss fills the integral of eq. 14: \"particle\" (the paper: each attached "
+                                "liquid particle's own, reset when it detaches) or \"surface\" (the wetted surface's, "
+                                "(2r_d)² per fixed particle, given to the liquid covering it and kept while it is "
+                                "liquid; docs/ice.md, Freezing)")
 
 
 class ThresholdParams(FreezeParams):
@@ -122,6 +140,82 @@ def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.v
     return 0
 
 
+@wp.func
+def nearest_fixed_index(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                        head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                        inv_h: float) -> int:
+    """Index of the nearest ICE or SOLID particle in the 3×3×3 cells around xi's cell; −1 when there is none."""
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = float(FAR)
+    k = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if is_fixed(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < best:
+                        best = dd
+                        k = j
+                j = nxt[j]
+    return k
+
+
+@wp.kernel
+def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                           count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
+                           inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float, patch: float,
+                           area: float, cooling: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
+                           gain: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+    """The surface balance: every fixed particle (ICE, SOLID) that is wet — a liquid particle within the contact
+    distance — gives the heat its surface patch loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt
+    [J] (per unit *surface*: eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the
+    surface gave back to it (``store`` [J]), to the nearest such liquid particle: ``gain`` [J/m² of the liquid
+    particle's area 4πr_d²]. Of the liquid within reach, the one furthest on towards freezing (largest
+    ``cooling``; the nearest among equals) takes it: the heat goes to the water that is freezing, not spread
+    over the whole film. A dry patch gives nothing and keeps its store."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = contact2
+    lead = float(-1.0)
+    wet = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if j < count[0] and is_liquid(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
+                        best = dd
+                        lead = cooling[j]
+                        wet = j
+                j = nxt[j]
+    if wet < 0:
+        return
+    cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
+    q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
+    e = q * patch * dt
+    wp.atomic_add(gain, wet, (e + store[i]) / area)
+    store[i] = 0.0
+    wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
+
+
 _FREEZE_KERNELS: dict = {}
 
 
@@ -142,12 +236,20 @@ def make_freeze_kernel(criterion):
                          cell_T: wp.array3d(dtype=wp.float32), fixed_cell: wp.array3d(dtype=wp.uint8),
                          origin: wp.vec3, inv_h: float, contact2: float, dt: float,
                          q_surface: float, area: float, h_a: float, L_f: float, c_ice: float, C_cell: float,
-                         c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4,
-                         new_phase: wp.array(dtype=wp.int32), ledger: wp.array(dtype=wp.float64)):
+                         c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4, surface: int,
+                         gain: wp.array(dtype=wp.float32), surface_store: wp.array(dtype=wp.float32),
+                         new_phase: wp.array(dtype=wp.int32),
+                         ledger: wp.array(dtype=wp.float64)):
         i = wp.tid()
         if i >= count[0]:
             return
         ph = phase[i]
+        g = float(0.0)
+        if surface != 0:
+            g = gain[i]  # this substep's share of the wetted surface's heat loss [J/m²] (surface_heat_to_liquid)
+            gain[i] = 0.0
+            if is_liquid(ph):
+                surface_store[i] = 0.0  # only fixed particles hold a store (a melted one's is dropped)
         new_phase[i] = ph
         if ph == SOLID:
             return
@@ -167,13 +269,24 @@ def make_freeze_kernel(criterion):
                 # eq. 9-11 with the surface at T_m: Qs + Qi [W/m^2], q_surface = Qi precomputed
                 q = -3.14159265358979 * h_a * (273.15 - T_air) + q_surface
                 cool = cooling[i] + wp.max(0.0, -q) * dt
+                if surface != 0:
+                    cool = cooling[i] + g
                 cooling[i] = cool
                 wp.atomic_add(ledger, 6, wp.float64(m) * wp.float64(dt))  # attached mass-time [kg s]
                 wp.atomic_add(ledger, 7, wp.float64(m) * wp.float64(-q) * wp.float64(dt))
-                if criterion(cool, T[i], T_air, crit) != 0:
+                seen = cool
+                if surface != 0:
+                    seen = cool * crit[1] / m  # the surface balance freezes m·L_f: H_f scaled to this particle's mass
+                if criterion(seen, T[i], T_air, crit) != 0:
                     new_phase[i] = ICE
                     v[i] = wp.vec3(0.0)
                     cooling[i] = 0.0
+                    if surface != 0:
+                        spent = crit[0] * m / crit[1]  # H_f·m/m_0 [J/m²]: m·L_f with the physical H_f
+                        wp.atomic_add(ledger, 10, wp.float64(spent) * wp.float64(area))  # surface heat spent [J]
+                        k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+                        if k >= 0:  # what exceeds it goes back to the surface
+                            wp.atomic_add(surface_store, k, (cool - spent) * area)
                     # latent heat at the particle's temperature (Kirchhoff): L_f + (c_liq - c_ice)(T - T_m),
                     # so that the enthalpy m(c (T - T_m) + L_f [liquid]) is conserved exactly
                     e = wp.float64(m) * wp.float64(L_f + (c_liq - c_ice) * (T[i] - 273.15))
@@ -188,6 +301,15 @@ def make_freeze_kernel(criterion):
                     else:
                         wp.atomic_add(ledger, 8, e)  # carried away by the surface flux Qs + Qi
                     return
+            elif surface != 0:
+                # left the surface: the heat goes back to the nearest fixed particle, which gives it to the next
+                # liquid covering it (none within the 3x3x3 cells: the particle keeps it)
+                cool = cooling[i] + g
+                k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+                if k >= 0 and cool > 0.0:
+                    wp.atomic_add(surface_store, k, cool * area)
+                    cool = 0.0
+                cooling[i] = cool
             else:
                 cooling[i] = 0.0
             if T[i] < 273.15:
@@ -266,6 +388,9 @@ class FreezeStage(Stage):
         self.Qf = k * self.L_f * jones_flux(self.rain_rate, self.wind_speed)  # W/m^2
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
+        self.surface = int(getattr(p, "balance", "particle") == "surface")
+        if self.surface:
+            self.writes = (*self.writes, "particle_surface_heat")
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
@@ -273,8 +398,13 @@ class FreezeStage(Stage):
         self.new_phase = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
         # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
-        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J]
-        self.ledger = wp.zeros(9, dtype=wp.float64, device=dev)
+        # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J],
+        # 9 surface heat loss given to liquid, 10 of it spent by freezing (balance = "surface") [J]
+        self.ledger = wp.zeros(11, dtype=wp.float64, device=dev)
+        # the liquid's share of the wetted surface's heat loss in the current substep [J/m² of 4πr_d²],
+        # float32 (capacity,); filled by surface_heat_to_liquid, emptied by the freeze kernel
+        self.gain = wp.zeros(max(1, state.capacity), dtype=wp.float32, device=dev)
+        self.patch = (2.0 * self.r) ** 2  # a fixed particle's share of a monolayer surface [m²]
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -286,13 +416,22 @@ class FreezeStage(Stage):
         dev, p = self.ctx.device, self.params
         self.bins.refresh(self.key, state)
         k_freeze, k_commit = self.kernels
+        if self.surface:
+            wp.launch(surface_heat_to_liquid, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
+                              self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
+                              self.h_a, -self.Qi / math.pi, self.patch, self.area, state.particle_cooling,
+                              state.particle_surface_heat,
+                              self.gain, self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
                           state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
                           self.bins.next, state.cell_T, state.cell_T_fixed, self.origin, self.inv_h, self.contact2,
                           self.ctx.dt, self.Qi, self.area, self.h_a, self.L_f, self.ctx.materials.ice.specific_heat,
-                          self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting), int(p.latent_heat_to == "air"), self.crit,
-                          self.new_phase, self.ledger], device=dev)
+                          self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting),
+                          int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain,
+                          state.particle_surface_heat if self.surface else self.gain, self.new_phase,
+                          self.ledger], device=dev)
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
 
@@ -345,7 +484,21 @@ class FreezeStage(Stage):
             "sensible_cells_J": cells,
             "enthalpy_J": sensible + latent + cells,
             "L_f_J_per_kg": self.L_f,
+            **self.surface_diagnostics(state, L),
         }
+
+    def surface_diagnostics(self, state, L) -> dict[str, float]:
+        """balance = "surface": where the wetted surface's heat loss went [J]: given = spent by freezing (m·L_f
+        a freeze) + held by the liquid + held by the surface (given back by liquid that left it) + carried off
+        (by liquid that left the domain, or dropped when ice holding a store melted)."""
+        if not self.surface:
+            return {}
+        ph = state.live_particles("particle_phase")
+        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
+        return {"surface_heat_given_J": float(L[9]), "surface_heat_frozen_J": float(L[10]),
+                "surface_heat_held_by_liquid_J": liquid, "surface_heat_held_by_surface_J": surface,
+                "surface_heat_carried_off_J": float(L[9] - L[10]) - liquid - surface}
 
 
 class HeatBalanceFreeze(FreezeStage):
@@ -358,11 +511,11 @@ class HeatBalanceFreeze(FreezeStage):
     def criterion_constants(self):
         p = self.params
         H_f = p.H_f if p.H_f is not None else PRESETS[p.preset]["H_f"]
+        m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3  # a full liquid particle [kg]
         if H_f is None:
-            m = self.ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * self.r**3
             H_f = m * self.L_f / self.area
         self.H_f = H_f
-        return (H_f, 0.0, 0.0, 0.0)
+        return (H_f, m, 0.0, 0.0)  # m: the surface balance scales H_f to a lighter particle's mass
 
 
 class ThresholdFreeze(FreezeStage):
