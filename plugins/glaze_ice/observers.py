@@ -14,7 +14,7 @@ from glaze_core.observers import stage_diagnostics
 
 from .common import T_MELT
 
-PHASE_COLOURS = ("#8fd3ff", "#b8e6ff", "#1f4fbf", "#7a4a21")  # supercooled, water, ice, solid (paper Fig. 7)
+PHASE_COLOURS = ("#17a398", "#9fd8ff", "#1f4fbf", "#7a4a21")  # supercooled (teal), water (light blue), ice, solid (paper Fig. 7)
 PHASE_NAMES = ("supercooled", "water", "ice", "solid")
 
 
