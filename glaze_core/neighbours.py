@@ -21,9 +21,10 @@ rain at the emitter, far from any surface). Fixed particles (ICE, SOLID) do not 
 their entries are exact; a liquid particle moved by a later stage of the substep
 (a contact push of less than 2·r_d) may sit one cell from its entry.
 
-The walks over the lists are written once here: :func:`nearest_fixed` (the nearest ICE
-or SOLID particle in the 3×3×3 cells around a position: "is this particle wet on a
-surface", the contact normal) is the one every stage uses.
+The walks over the lists are written once here: :func:`nearest_fixed_index` (the nearest
+ICE or SOLID particle in the 3×3×3 cells around a position) and :func:`nearest_fixed`
+built on it ("is this particle wet on a surface", the contact normal) are the ones every
+stage uses.
 """
 
 from __future__ import annotations
@@ -67,16 +68,16 @@ def in_grid(c: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
 
 
 @wp.func
-def nearest_fixed(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
-                  inv_h: float) -> wp.vec4:
-    """(x_j − xi, |x_j − xi|²) of the nearest ICE or SOLID particle j in the 3×3×3 cells around xi's cell
-    [m, m²]; (0, 0, 0, FAR) when there is none."""
+def nearest_fixed_index(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                        head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                        inv_h: float) -> int:
+    """Index of the nearest ICE or SOLID particle in the 3×3×3 cells around xi's cell; −1 when there is none."""
     nx = head.shape[0]
     ny = head.shape[1]
     nz = head.shape[2]
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
-    best = wp.vec4(0.0, 0.0, 0.0, FAR)
+    best = float(FAR)
+    k = int(-1)
     for o in range(27):
         cc = c + cube_offset(o)
         if in_grid(cc, nx, ny, nz):
@@ -85,10 +86,24 @@ def nearest_fixed(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype
                 if is_fixed(phase[j]):
                     d = x[j] - xi
                     dd = wp.dot(d, d)
-                    if dd < best[3]:
-                        best = wp.vec4(d[0], d[1], d[2], dd)
+                    if dd < best:
+                        best = dd
+                        k = j
                 j = nxt[j]
-    return best
+    return k
+
+
+@wp.func
+def nearest_fixed(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                  inv_h: float) -> wp.vec4:
+    """(x_j − xi, |x_j − xi|²) of the nearest ICE or SOLID particle j in the 3×3×3 cells around xi's cell
+    [m, m²]; (0, 0, 0, FAR) when there is none."""
+    k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+    if k < 0:
+        return wp.vec4(0.0, 0.0, 0.0, FAR)
+    d = x[k] - xi
+    return wp.vec4(d[0], d[1], d[2], wp.dot(d, d))
 
 
 @wp.kernel

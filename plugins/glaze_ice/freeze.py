@@ -69,7 +69,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import FAR, cube_offset, in_grid, nearest_fixed, shared_bins
+from glaze_core.neighbours import cube_offset, in_grid, nearest_fixed, nearest_fixed_index, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -138,32 +138,6 @@ def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.v
     if T_particle < c[0]:
         return 1
     return 0
-
-
-@wp.func
-def nearest_fixed_index(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                        head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
-                        inv_h: float) -> int:
-    """Index of the nearest ICE or SOLID particle in the 3×3×3 cells around xi's cell; −1 when there is none."""
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
-    best = float(FAR)
-    k = int(-1)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < best:
-                        best = dd
-                        k = j
-                j = nxt[j]
-    return k
 
 
 @wp.kernel
