@@ -1,12 +1,14 @@
 """The surface heat balance of ``freeze/heat_balance`` (``balance = "surface"``) on a flat patch with an exact answer.
 
-A flat, square patch of N SOLID particles (spacing 2r_d) is covered by a film of two liquid layers that
-slides along the patch (periodic in x) and turns over (the layers swap every few substeps, as particles of a
+A flat, square slab of SOLID particles (two layers, spacing 2r_d) is covered by a film of two liquid layers that
+slides along the slab (periodic in x) and turns over (the layers swap every few substeps, as particles of a
 flowing film come and go at the wall). The surface loses q = h_a·(T_m − T_air) + L_e·h_v·Δρ_v per unit
 area (eqs. 10–11 per unit surface, Makkonen 2000: wet growth freezes at the surface's heat loss over L_f),
-so the ice after time t is the heat-limited k·q·A·t/L_f with A = N·(2r_d)², within one layer of particles
-(each particle freezes whole), whatever the slide speed; the paper's particle balance, which restarts a
-particle's integral when it leaves the contact distance, freezes nothing of the same film.
+so the ice after time t is the heat-limited k·q·A·t/L_f with A the wetted patches' area (the top layer's), within
+one layer of particles (each particle freezes whole), whatever the slide speed; the paper's particle balance,
+which restarts a particle's integral when it leaves the contact distance, freezes nothing of the same film.
+The patches themselves are checked against exact areas: a flat slab's interior patch is (2r_d)², and the
+patches of a bare cylinder of fixed particles add up to its surface 2π(R + r_d)·L.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ def film_scene(device, balance):
     s = 2 * R_D
     x0, y0 = 0.004, 0.004
     grid = [(x0 + i * s, y0, x0 + j * s) for i in range(SIDE) for j in range(SIDE)]
-    pos = grid + [(x, y + s, z) for x, y, z in grid] + [(x, y + 2 * s, z) for x, y, z in grid]
-    phases = ["solid"] * len(grid) + ["supercooled"] * (2 * len(grid))
+    below = [(x, y - s, z) for x, y, z in grid]  # a second solid layer: the top layer's patches face up
+    pos = grid + [(x, y + s, z) for x, y, z in grid] + [(x, y + 2 * s, z) for x, y, z in grid] + below
+    phases = ["solid"] * len(grid) + ["supercooled"] * (2 * len(grid)) + ["solid"] * len(below)
     return (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device, check_every=1)
             .particles(len(pos), R_D)
             .scene("placed", T_air=T_AIR, positions=pos, phases=phases, hold_air=True, time_lapse=K)
@@ -58,13 +61,14 @@ def run_film(sim, speed, swap_every, steps):
         sim.step()
         ph = sim.state.particle_phase.numpy()
         x = sim.state.particle_x.numpy()
-        liquid = ph[n:] <= 1
-        x[n:, 0] = np.where(liquid, lo + np.mod(x[n:, 0] + speed * DT - lo, period), x[n:, 0])
+        film = slice(n, 3 * n)
+        liquid = ph[film] <= 1
+        x[film, 0] = np.where(liquid, lo + np.mod(x[film, 0] + speed * DT - lo, period), x[film, 0])
         if (k + 1) % swap_every == 0 and liquid.all():
-            x[n:2 * n, 1], x[2 * n:, 1] = x[2 * n:, 1].copy(), x[n:2 * n, 1].copy()
+            x[n:2 * n, 1], x[2 * n:3 * n, 1] = x[2 * n:3 * n, 1].copy(), x[n:2 * n, 1].copy()
         sim.state.particle_x.assign(x)
         ice.append(float(sim.state.particle_mass.numpy()[ph == ICE].sum()))
-        h = float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= 1].sum() * area)
+        h = float(sim.state.particle_cooling.numpy().astype(np.float64)[film][liquid].sum() * area)
         if "particle_surface_heat" in sim.state.fields:
             h += float(sim.state.particle_surface_heat.numpy().astype(np.float64)[ph >= ICE].sum())
         held.append(h)
@@ -72,12 +76,49 @@ def run_film(sim, speed, swap_every, steps):
     return np.array(ice), np.array(held), np.array(given)
 
 
+def top_patches(sim):
+    """The patch areas of the slab's top layer, the one the film wets [m²] (after the first substep)."""
+    return sim.state.particle_surface_area.numpy()[:SIDE * SIDE].astype(np.float64)
+
+
+def test_flat_patches_tile_the_plane(device):
+    """A flat slab's interior patch is its lattice cell (2r_d)² (the projected caps tile the plane); the patches of
+    the layer below, buried but for the slab's underside and rim, are the underside's."""
+    sim = film_scene(device, "surface")
+    sim.step()
+    a = top_patches(sim).reshape(SIDE, SIDE)
+    assert np.allclose(a[1:-1, 1:-1], (2 * R_D) ** 2, rtol=0.02)
+    assert np.all(a[[0, -1], :] > a[1:-1, 1:-1].mean()) and np.all(a[:, [0, -1]] > a[1:-1, 1:-1].mean())  # rim
+
+
+def test_cylinder_patches_add_up_to_its_surface(device):
+    """The patches of a bare cylinder of fixed particles (R = 6 mm sampled at R − r_d, filled, 20 mm between the
+    domain's closed ends) add up to the surface a touching liquid particle's centre lies on, 2π(R + r_d)·L, within
+    4 % (measured −3.3 %: the tangent-plane projection of a curved cap), and the buried particles have none."""
+    R, L, h = 0.006, 0.02, 4e-3
+    nx, nz = int(math.ceil(2 * (R + 3 * h) / h)), int(round(L / h))
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(nx, nx, nz), cell_size=h, origin=(-0.5 * nx * h, -0.5 * nx * h, 0.0),
+                           device=device)
+           .particles(3000, R_D)
+           .scene("cylinder", T_air=T_AIR, centre=(0.0, 0.0), radius=R, layers=0)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface")
+           .build())
+    sim.step()
+    a = sim.state.live_particles("particle_surface_area").astype(np.float64)
+    x = sim.state.live_particles("particle_x").astype(np.float64)
+    assert a.sum() == pytest.approx(2 * math.pi * (R + R_D) * L, rel=0.04)
+    assert np.all(a[np.hypot(x[:, 0], x[:, 1]) < R - 2 * R_D] == 0.0)
+
+
 @pytest.mark.parametrize("speed", [0.0, 0.013, 0.29])
 def test_film_freezes_at_the_heat_limited_rate(device, speed):
     sim = film_scene(device, "surface")
-    area = SIDE * SIDE * (2 * R_D) ** 2
-    t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)  # both layers frozen by the heat-limited rate [s]
-    steps = int(math.ceil(t_all / DT)) + 6
+    sim.step()
+    patches = top_patches(sim)
+    area = float(patches.sum())
+    sim = film_scene(device, "surface")
+    t_last = 2 * M * L_F / (K * Q * patches.min())  # the column over the smallest patch, if its heat stays in it
+    steps = int(math.ceil(t_last / DT)) + 6
     ice, held, given = run_film(sim, speed, 3, steps)
     t = DT * np.arange(1, steps + 1)
     # what the surface lost is in the ice or not yet spent, at every substep; until the first freeze it is k·q·A·t
@@ -86,7 +127,7 @@ def test_film_freezes_at_the_heat_limited_rate(device, speed):
     assert np.allclose(given[covered], K * Q * area * t[covered], rtol=1e-5)
     heat_limited = np.minimum(K * Q * area * t / L_F, 2 * SIDE * SIDE * M)
     assert np.all(np.abs(ice - heat_limited) <= SIDE * SIDE * M * 1.0001)  # within one layer (whole particles)
-    assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)  # all of it, by t_all + a few substeps
+    assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)  # all of it, by t_last + a few substeps
     d = sim.stages[0].diagnostics(sim.state)
     # the ledger of the surface's heat: spent by freezing, or still held; none carried off
     assert d["surface_heat_frozen_J"] == pytest.approx(2 * SIDE * SIDE * M * L_F, rel=1e-6)
@@ -98,7 +139,7 @@ def test_particle_balance_restarts_in_a_turning_film(device):
     """The paper's rule on the same film: every particle leaves the contact distance before its integral reaches
     H_f, which then restarts, so nothing freezes (the FLIP film's shortfall in docs/ice.md, Wet growth)."""
     sim = film_scene(device, "particle")
-    area = SIDE * SIDE * (2 * R_D) ** 2
+    area = SIDE * SIDE * (2 * R_D) ** 2  # the film's top face
     t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)
     ice, _, _ = run_film(sim, 0.013, 3, int(math.ceil(t_all / DT)) + 6)
     assert ice[-1] == 0.0

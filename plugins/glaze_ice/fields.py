@@ -15,6 +15,9 @@ ICE_FIELDS = (
     FieldSpec("particle_surface_heat", "particle", wp.float32, "J",
               "fixed particles (freeze/heat_balance with balance = \"surface\"): heat the particle's surface patch "
               "lost while wet that liquid leaving the surface gave back, passed on to the next liquid covering it"),
+    FieldSpec("particle_surface_area", "particle", wp.float32, "m^2",
+              "fixed particles (freeze/heat_balance with balance = \"surface\"): the particle's patch of the surface "
+              "liquid touches (its exposed cap of radius 2·r_d, projected on the cap's normal; 0 if buried)"),
     FieldSpec("particle_anchor", "particle", wp.vec4, "m",
               "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),

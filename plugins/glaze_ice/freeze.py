@@ -66,10 +66,11 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import cube_offset, in_grid, nearest_fixed, nearest_fixed_index, shared_bins
+from .freeze_surface import SurfacePatches, surface_heat_to_liquid
+from glaze_core.neighbours import nearest_fixed, nearest_fixed_index, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -138,56 +139,6 @@ def threshold_criterion(cooling: float, T_particle: float, T_air: float, c: wp.v
     if T_particle < c[0]:
         return 1
     return 0
-
-
-@wp.kernel
-def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                           count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
-                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
-                           inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float, patch: float,
-                           area: float, cooling: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
-                           gain: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
-    """The surface balance: every fixed particle (ICE, SOLID) that is wet — a liquid particle within the contact
-    distance — gives the heat its surface patch loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt
-    [J] (per unit *surface*: eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the
-    surface gave back to it (``store`` [J]), to the nearest such liquid particle: ``gain`` [J/m² of the liquid
-    particle's area 4πr_d²]. Of the liquid within reach, the one furthest on towards freezing (largest
-    ``cooling``; the nearest among equals) takes it: the heat goes to the water that is freezing, not spread
-    over the whole film. A dry patch gives nothing and keeps its store."""
-    i = wp.tid()
-    if i >= count[0]:
-        return
-    if not is_fixed(phase[i]):
-        return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    xi = x[i]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
-    best = contact2
-    lead = float(-1.0)
-    wet = int(-1)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if j < count[0] and is_liquid(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
-                        best = dd
-                        lead = cooling[j]
-                        wet = j
-                j = nxt[j]
-    if wet < 0:
-        return
-    cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
-    q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
-    e = q * patch * dt
-    wp.atomic_add(gain, wet, (e + store[i]) / area)
-    store[i] = 0.0
-    wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
 
 
 _FREEZE_KERNELS: dict = {}
@@ -364,7 +315,7 @@ class FreezeStage(Stage):
         self.area = 4.0 * math.pi * self.r**2
         self.surface = int(getattr(p, "balance", "particle") == "surface")
         if self.surface:
-            self.writes = (*self.writes, "particle_surface_heat")
+            self.writes = (*self.writes, "particle_surface_heat", "particle_surface_area")
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
@@ -378,7 +329,7 @@ class FreezeStage(Stage):
         # the liquid's share of the wetted surface's heat loss in the current substep [J/m² of 4πr_d²],
         # float32 (capacity,); filled by surface_heat_to_liquid, emptied by the freeze kernel
         self.gain = wp.zeros(max(1, state.capacity), dtype=wp.float32, device=dev)
-        self.patch = (2.0 * self.r) ** 2  # a fixed particle's share of a monolayer surface [m²]
+        self.patches = SurfacePatches(state, ctx) if self.surface else None
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -391,10 +342,11 @@ class FreezeStage(Stage):
         self.bins.refresh(self.key, state)
         k_freeze, k_commit = self.kernels
         if self.surface:
+            self.patches.update(state, self.bins)  # the first substep: every patch; later: none (done below)
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
-                              self.h_a, -self.Qi / math.pi, self.patch, self.area, state.particle_cooling,
+                              self.h_a, -self.Qi / math.pi, state.particle_surface_area, self.area, state.particle_cooling,
                               state.particle_surface_heat,
                               self.gain, self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
@@ -406,8 +358,12 @@ class FreezeStage(Stage):
                           int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain,
                           state.particle_surface_heat if self.surface else self.gain, self.new_phase,
                           self.ledger], device=dev)
+        if self.surface:
+            self.patches.mark(state, self.bins, self.new_phase)
         wp.launch(k_commit, dim=state.capacity, inputs=[self.new_phase, state.particle_phase, state.particle_count],
                   device=dev)
+        if self.surface:
+            self.patches.update(state, self.bins)
 
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and

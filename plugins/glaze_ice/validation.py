@@ -182,28 +182,13 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     return out
 
 
-def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
+def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "particle") -> dict:
-    """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
-    ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
-    ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
-    conduction/crank_nicolson → projection → g2p → advect/rk (ballistic rain) → sticking → freeze, air held);
-    FLIP needs cells larger than 2r_d (``cell_size``). With ``adhesion`` the FLIP film clings by
-    ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
-    (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
-    ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"particle"`` or ``"surface"``).
-
-    Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
-    are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
-    dm/dt = k·q·2π(R + r_d)/L_f = n · (k·w·2(R + r_d)); the rest of the impinging water runs off.
-    The first half of ``time`` wets the cylinder (the attached integral needs H_f/(k·q) to reach
-    its first freeze); the rate is measured over the second half."""
-    from .common import L_FUSION
-    from .timelapse import freezing_fraction, surface_heat_flux
-
+                        adhesion: bool = True, balance: str = "particle"):
+    """The scene of :func:`wet_growth_cylinder` (its arguments), up to ``build()``: a SceneBuilderAPI whose
+    ``steps`` are the first half of ``time``."""
     h = cell_size
     top = radius + 0.03
     nx = int(math.ceil(2 * (radius + 3 * h) / h))
@@ -240,6 +225,37 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
     b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance, balance=balance)
+    return b
+
+
+def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_air: float = 268.15,
+                        time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
+                        particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
+                        seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
+                        adhesion: bool = True, balance: str = "particle") -> dict:
+    """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
+    ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
+    ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
+    conduction/crank_nicolson → projection → g2p → advect/rk (ballistic rain) → sticking → freeze, air held);
+    FLIP needs cells larger than 2r_d (``cell_size``). With ``adhesion`` the FLIP film clings by
+    ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
+    (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
+    ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"particle"`` or ``"surface"``).
+
+    Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
+    are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
+    dm/dt = k·q·2π(R + r_d)/L_f = n · (k·w·2(R + r_d)); the rest of the impinging water runs off.
+    The first half of ``time`` wets the cylinder (the attached integral needs H_f/(k·q) to reach
+    its first freeze); the rate is measured over the second half."""
+    from .common import L_FUSION
+    from .timelapse import freezing_fraction, surface_heat_flux
+
+    b = wet_growth_scene(radius, rain_rate, T_air, time_lapse, length, time, dt, particle_radius, cell_size, device,
+                         seed, pipeline, contact_distance, adhesion, balance)
+    h = cell_size
+    nz = max(1, int(round(length / h)))
+    L = nz * h
+    steps = int(round(time / dt))
     sim = b.build()
     sim.run(progress=False)
 
@@ -250,20 +266,30 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     freeze = next(s for s in sim.stages if s.slot == "freeze")
     reach = freeze.params.contact_distance * 2.0 * particle_radius
 
-    def attached_liquid(st):  # liquid within the freeze stage's contact distance of ice or solid [kg]
+    def attached_liquid(st):
+        """(liquid within the freeze stage's contact distance of ice or solid [kg], its mean cooling integral
+        [J/m²], the patches with liquid that near, the patches of all fixed particles [m²]; 0 without patches)."""
         from scipy.spatial import cKDTree
 
         ph = st.live_particles("particle_phase")
         x = st.live_particles("particle_x").astype(np.float64)
         liq = ph <= 1
         if not liq.any():
-            return 0.0, 0.0
+            return 0.0, 0.0, 0.0, 0.0
         d, _ = cKDTree(x[ph >= 2]).query(x[liq], distance_upper_bound=reach)
         m = st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)]
         cooling = st.live_particles("particle_cooling").astype(np.float64)[liq][np.isfinite(d)]
-        return float(m.sum()), float(np.sum(m * cooling) / max(m.sum(), 1e-30))
+        wet_area = all_area = 0.0
+        if "particle_surface_area" in st.fields:
+            patch = st.live_particles("particle_surface_area").astype(np.float64)[ph >= 2]
+            dw, _ = cKDTree(x[liq]).query(x[ph >= 2], distance_upper_bound=reach)
+            wet_area, all_area = float(patch[np.isfinite(dw)].sum()), float(patch.sum())
+        return float(m.sum()), float(np.sum(m * cooling) / max(m.sum(), 1e-30)), wet_area, all_area
 
-    m0 = ice(sim.state)
+    def removed(st):  # liquid that left the domain (dripped off the floor or the open sides) [kg]
+        return float(st.particles_removed_heat.numpy()[0][0])
+
+    m0, out0 = ice(sim.state), removed(sim.state)
     samples = []
     for i in range(steps - steps // 2):
         sim.step()
@@ -280,15 +306,19 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     st = sim.state
     # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
     # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
-    m_att = float(np.mean([a for a, _ in samples]))
-    progress = float(np.mean([c for _, c in samples])) / freeze.H_f  # 1/2 if attached water stays until it freezes
+    m_att = float(np.mean([a[0] for a in samples]))
+    progress = float(np.mean([a[1] for a in samples])) / freeze.H_f  # 1/2 if attached water stays until it freezes
     implied = m_att * time_lapse * math.pi * q / freeze.H_f / L
-    st = sim.state
+    nominal = 2 * math.pi * r_eff * L  # the cylinder's surface, where a touching liquid particle's centre lies [m²]
+    d = freeze.diagnostics(sim.state)
     return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
             "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied, "attached_cooling_over_H_f": progress,
             "attached_needed_kg": heat_limited * L * freeze.H_f / (time_lapse * math.pi * q),
             "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
-            "removed_kg": float(st.particles_removed_heat.numpy()[0][0]),
+            "removed_kg": removed(st), "runoff_rate_kg_m_s": (removed(st) - out0) / L / span,
+            "wet_area_over_nominal": float(np.mean([a[2] for a in samples])) / nominal,
+            "patch_area_over_nominal": float(np.mean([a[3] for a in samples])) / nominal,
+            **{k: v for k, v in d.items() if k.startswith("surface_heat")},
             "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1,
             "liquid_kg": float(st.live_particles("particle_mass").astype(np.float64)[st.live_particles("particle_phase") <= 1].sum())}
 

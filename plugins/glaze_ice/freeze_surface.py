@@ -1,0 +1,236 @@
+"""The kernels of the surface heat balance (``freeze/heat_balance`` with ``balance = "surface"``).
+
+In wet growth the ice grows at the rate the wetted surface loses heat, q/L_f per unit area (Makkonen 2000,
+Phil. Trans. R. Soc. A 358:2913), whichever water covers it. The surface is the one the water touches: the
+boundary of the union of balls of radius ρ = 2·r_d around the fixed particles (ICE, SOLID), where the centre of a
+liquid particle touching them lies (on a bare cylinder of radius R sampled at R − r_d, the cylinder of radius
+R + r_d). Every fixed particle owns a **patch** of it (``particle_surface_area`` [m²]):
+
+- its exposed cap: the directions u (``SAMPLES`` points of a Fibonacci sphere) whose point x_i + ρ·u lies inside
+  no other fixed particle's ball and inside the grid's box (a closed wall is not a surface of the object);
+- projected onto the cap's own normal n (the mean exposed direction, taken again over the directions on its
+  side, so that the hidden inner face of a one-layer shell does not tilt it): A_i = (4πρ²/N)·Σ max(0, u·n).
+
+Projected, the caps of a flat lattice tile the plane exactly (each covers its Voronoi cell: the union's top is a
+height field whose highest ball over a point is the nearest one), so the patches sum to the true area, not to the
+bumpy union's (8 % more on a square lattice); on a cylinder of radius R + r_d they sum to its area to −3 %
+(the tangent-plane projection of a curved cap; tested). A thin feature (a one-particle icicle, a one-layer sheet
+wet on both sides) counts one side only. A patch is recomputed only when a fixed particle within 2ρ of it
+appears or goes (``mark_patches``: a freeze or a melt), so the cost follows the phase changes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from glaze_core.gridfuncs import cell_of
+from glaze_core.neighbours import cube_offset, in_grid
+from glaze_core.phases import is_fixed, is_liquid
+
+SAMPLES = 128
+"""Directions of the cap sampling (two 64-bit masks)."""
+
+
+def sample_directions(device) -> wp.array:
+    """``SAMPLES`` unit vectors evenly spread over the sphere (Fibonacci), float32 vec3 (SAMPLES,)."""
+    k = np.arange(SAMPLES) + 0.5
+    z = 1.0 - 2.0 * k / SAMPLES
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    th = k * math.pi * (3.0 - math.sqrt(5.0))
+    return wp.array(np.stack([r * np.cos(th), r * np.sin(th), z], axis=1).astype(np.float32), dtype=wp.vec3,
+                    device=device)
+
+
+@wp.func
+def block_offset(o: int, reach: int) -> wp.vec3i:
+    """o = 0..(2·reach+1)³ − 1: the cells within ``reach`` cells of a cell, per axis."""
+    w = 2 * reach + 1
+    return wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
+
+
+@wp.func
+def hidden(mask: wp.vec2ul, s: int) -> bool:
+    bit = wp.uint64(1) << wp.uint64(s % 64)
+    return (mask[s / 64] & bit) != wp.uint64(0)
+
+
+@wp.func
+def hide(mask: wp.vec2ul, s: int) -> wp.vec2ul:
+    out = mask
+    out[s / 64] = mask[s / 64] | (wp.uint64(1) << wp.uint64(s % 64))
+    return out
+
+
+@wp.kernel
+def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), new_phase: wp.array(dtype=wp.int32),
+                 count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                 origin: wp.vec3, inv_h: float, reach: int, overlap2: float, dirty: wp.array(dtype=wp.int32)):
+    """A particle that becomes fixed (freezes) or stops being fixed (melts) this substep marks itself and the fixed
+    particles whose balls overlap its own (closer than 2ρ, ``overlap2`` = (2ρ)² [m²]): their patches change."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if is_fixed(phase[i]) == is_fixed(new_phase[i]):
+        return
+    dirty[i] = 1
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    w = 2 * reach + 1
+    for o in range(w * w * w):
+        cc = c + block_offset(o, reach)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if j < count[0] and is_fixed(phase[j]):
+                    d = x[j] - xi
+                    if wp.dot(d, d) < overlap2:
+                        dirty[j] = 1
+                j = nxt[j]
+
+
+@wp.kernel
+def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                       head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                       inv_h: float, reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3,
+                       dirty: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32)):
+    """Recompute the patch area [m²] of every marked particle (module docstring): 0 for a particle that is not fixed
+    or whose ball lies inside the others'."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if dirty[i] == 0:
+        return
+    dirty[i] = 0
+    area[i] = 0.0
+    if not is_fixed(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    mask = wp.vec2ul(wp.uint64(0), wp.uint64(0))
+    for s in range(SAMPLES):  # outside the grid's box: behind a wall, not a surface of the object
+        p = xi + rho * dirs[s]
+        if p[0] < origin[0] or p[1] < origin[1] or p[2] < origin[2] or p[0] > box_hi[0] or p[1] > box_hi[1] \
+                or p[2] > box_hi[2]:
+            mask = hide(mask, s)
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    w = 2 * reach + 1
+    for o in range(w * w * w):
+        cc = c + block_offset(o, reach)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if j != i and j < count[0] and is_fixed(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < 4.0 * rho * rho:
+                        lim = 0.5 * dd / rho  # |xi + ρu − x_j| < ρ  ⇔  u·d > |d|²/(2ρ)
+                        for s in range(SAMPLES):
+                            if wp.dot(dirs[s], d) > lim:
+                                mask = hide(mask, s)
+                j = nxt[j]
+    n1 = wp.vec3(0.0)
+    for s in range(SAMPLES):
+        if not hidden(mask, s):
+            n1 += dirs[s]
+    n2 = wp.vec3(0.0)
+    for s in range(SAMPLES):
+        if not hidden(mask, s) and wp.dot(dirs[s], n1) > 0.0:
+            n2 += dirs[s]
+    if wp.length(n2) == 0.0:
+        return
+    n = wp.normalize(n2)
+    a = float(0.0)
+    for s in range(SAMPLES):
+        if not hidden(mask, s):
+            a += wp.max(0.0, wp.dot(dirs[s], n))
+    area[i] = a * 4.0 * 3.14159265358979 * rho * rho / float(SAMPLES)
+
+
+@wp.kernel
+def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                           count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
+                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
+                           inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float,
+                           patch: wp.array(dtype=wp.float32), area: float, cooling: wp.array(dtype=wp.float32),
+                           store: wp.array(dtype=wp.float32), gain: wp.array(dtype=wp.float32),
+                           ledger: wp.array(dtype=wp.float64)):
+    """Every fixed particle that is wet — a liquid particle within the contact distance — gives the heat its patch
+    (``patch`` [m²]) loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J] (per unit *surface*:
+    eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the surface gave back to it
+    (``store`` [J]), to the liquid within reach furthest on towards freezing (largest ``cooling``; the nearest among
+    equals): ``gain`` [J/m² of the liquid particle's area 4πr_d² = ``area``]. The heat goes to the water that is
+    freezing, not spread over the whole film. A dry patch gives nothing and keeps its store."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]):
+        return
+    nx = head.shape[0]
+    ny = head.shape[1]
+    nz = head.shape[2]
+    xi = x[i]
+    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    best = contact2
+    lead = float(-1.0)
+    wet = int(-1)
+    for o in range(27):
+        cc = c + cube_offset(o)
+        if in_grid(cc, nx, ny, nz):
+            j = head[cc[0], cc[1], cc[2]]
+            while j >= 0:
+                if j < count[0] and is_liquid(phase[j]):
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
+                        best = dd
+                        lead = cooling[j]
+                        wet = j
+                j = nxt[j]
+    if wet < 0:
+        return
+    cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
+    q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
+    e = q * patch[i] * dt
+    wp.atomic_add(gain, wet, (e + store[i]) / area)
+    store[i] = 0.0
+    wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
+
+
+class SurfacePatches:
+    """The patch areas of a run's fixed particles, kept up to date by two launches per substep (module docstring).
+
+    ``dirty`` int32 (capacity,): 1 where a patch must be recomputed; all ones at the start (every patch is computed
+    in the first substep) and emptied in the substep that set it, so compaction never sees a stale mark."""
+
+    def __init__(self, state, ctx):
+        g = ctx.grid
+        self.device = ctx.device
+        self.rho = 2.0 * ctx.particle_radius
+        self.reach = max(1, int(math.ceil(2.0 * self.rho / g.cell_size)))
+        self.dirs = sample_directions(ctx.device)
+        self.dirty = wp.ones(max(1, state.capacity), dtype=wp.int32, device=ctx.device)
+        self.origin = wp.vec3(*g.origin)
+        self.box_hi = wp.vec3(*(o + n * g.cell_size for o, n in zip(g.origin, g.shape)))
+        self.inv_h = 1.0 / g.cell_size
+
+    def mark(self, state, bins, new_phase) -> None:
+        """Before the phase commit: mark the patches a freeze or a melt of this substep changes."""
+        wp.launch(mark_patches, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, new_phase, state.particle_count, bins.head,
+                          bins.next, self.origin, self.inv_h, self.reach, (2.0 * self.rho) ** 2, self.dirty],
+                  device=self.device)
+
+    def update(self, state, bins) -> None:
+        """Recompute the marked patches into ``particle_surface_area`` (the phases as committed)."""
+        wp.launch(surface_patch_area, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, state.particle_count, bins.head, bins.next,
+                          self.origin, self.inv_h, self.reach, self.rho, self.dirs, self.box_hi, self.dirty,
+                          state.particle_surface_area], device=self.device)
