@@ -72,7 +72,8 @@ def run_film(sim, speed, swap_every, steps):
         if "particle_surface_heat" in sim.state.fields:
             h += float(sim.state.particle_surface_heat.numpy().astype(np.float64)[ph >= ICE].sum())
         held.append(h)
-        given.append(float(sim.stages[0].ledger.numpy()[9]))
+        ledger = sim.stages[0].ledger.numpy()
+        given.append((float(ledger[9]), float(ledger[9] + ledger[11])))  # (to the liquid, + stored by dry patches)
     return np.array(ice), np.array(held), np.array(given)
 
 
@@ -120,9 +121,11 @@ def test_film_freezes_at_the_heat_limited_rate(device, speed):
     t_last = 2 * M * L_F / (K * Q * patches.min())  # the column over the smallest patch, if its heat stays in it
     steps = int(math.ceil(t_last / DT)) + 6
     ice, held, given = run_film(sim, speed, 3, steps)
+    given, lost = given[:, 0], given[:, 1]
     t = DT * np.arange(1, steps + 1)
-    # what the surface lost is in the ice or not yet spent, at every substep; until the first freeze it is k·q·A·t
-    assert np.allclose(ice * L_F + held, given, rtol=1e-5)
+    # what the surface lost is in the ice or not yet spent, at every substep; until the first freeze the covered
+    # patches gave k·q·A·t (the slab's dry underside stores its own loss)
+    assert np.allclose(ice * L_F + held, lost, rtol=1e-5)
     covered = ice == 0.0
     assert np.allclose(given[covered], K * Q * area * t[covered], rtol=1e-5)
     heat_limited = np.minimum(K * Q * area * t / L_F, 2 * SIDE * SIDE * M)
@@ -172,3 +175,61 @@ def test_energy_ledger_closes_with_the_surface_balance(device, monkeypatch):
     for r in rows:
         assert abs(r["energy_residual_rel"]) < 2e-5, r
         assert abs(r["residual_kg"]) <= 1e-6 * max(r["emitted_kg"], 1e-12)
+
+
+def run_intermittent(sim, wet_every, steps):
+    """The film of ``film_scene`` held still but lifted 6 mm off the slab except one substep in ``wet_every`` (a
+    film that comes and goes, as the FLIP film's rivulets do); frozen particles stay. Returns the ice mass [kg]
+    after each step."""
+    n = SIDE * SIDE
+    home = sim.state.particle_x.numpy()[n:3 * n].copy()
+    ice = []
+    for k in range(steps):
+        x = sim.state.particle_x.numpy()
+        ph = sim.state.particle_phase.numpy()
+        liquid = ph[n:3 * n] <= 1
+        lift = 0.0 if k % wet_every == 0 else 0.006
+        x[n:3 * n, 1] = np.where(liquid, home[:, 1] + lift, x[n:3 * n, 1])
+        sim.state.particle_x.assign(x)
+        sim.step()
+        ice.append(float(sim.state.particle_mass.numpy()[ph == ICE].sum()))
+    return np.array(ice)
+
+
+def test_intermittent_film_freezes_at_the_heat_limited_rate(device):
+    """A film that covers the slab one substep in four: the patches go on losing heat while dry, into the cold of
+    their skin, and give it to the water when it returns, so the ice follows the heat-limited k·q·A·t/L_f (within
+    one layer) as under a film that stays, not a quarter of it."""
+    sim = film_scene(device, "surface")
+    sim.step()
+    patches = top_patches(sim)
+    sim = film_scene(device, "surface")
+    t_last = 2 * M * L_F / (K * Q * patches.min())
+    steps = int(math.ceil(t_last / DT)) + 8
+    ice = run_intermittent(sim, 4, steps)
+    heat_limited = np.minimum(K * Q * patches.sum() * DT * np.arange(1, steps + 1) / L_F, 2 * SIDE * SIDE * M)
+    assert np.all(np.abs(ice - heat_limited) <= SIDE * SIDE * M * 1.0001)
+    assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)
+
+
+def test_dry_patch_stores_the_cold_its_skin_holds(device):
+    """One SOLID particle in held air at −5 °C, never wet: its store grows at k·q·A (A = πρ², an isolated ball's
+    cap projected) and stops at k·m·c_solid·(T_m − T_air), what its skin can hold (k: the time-lapse)."""
+    m_solid = 700.0 * 4.0 / 3.0 * math.pi * R_D**3
+    cap = K * m_solid * 2000.0 * 5.0  # default solid material: 700 kg/m³, 2000 J/(kg K)
+    rate = K * Q * math.pi * (2 * R_D) ** 2
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(4, R_D)
+           .scene("placed", T_air=T_AIR, positions=[(0.008, 0.008, 0.008)], phases=["solid"], hold_air=True,
+                  time_lapse=K)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface")
+           .build())
+    store = []
+    for _ in range(int(1.5 * cap / rate / DT)):
+        sim.step()
+        store.append(float(sim.state.particle_surface_heat.numpy()[0]))
+    a = float(sim.state.particle_surface_area.numpy()[0])
+    assert a == pytest.approx(math.pi * (2 * R_D) ** 2, rel=0.02)
+    early = int(0.5 * cap / rate / DT)
+    assert store[early - 1] == pytest.approx(K * Q * a * early * DT, rel=1e-4)
+    assert store[-1] == pytest.approx(cap, rel=1e-5)

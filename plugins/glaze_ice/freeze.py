@@ -17,8 +17,10 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
 - **surface balance** (``heat_balance`` with ``balance = "surface"``; default ``"particle"``, the
   paper's rule above): in wet growth the ice grows at the rate the wetted surface loses heat,
   −(Qs+Qi)/L_f per unit area, whichever water covers it (Makkonen 2000, Phil. Trans. R. Soc. A
-  358:2913). Every fixed particle (ICE, SOLID) stands for a patch (2r_d)² of the surface; each
-  substep, while wet, it gives q·(2r_d)²·dt [J], q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v)
+  358:2913). Every fixed particle (ICE, SOLID) owns a patch A_i of the surface the water touches
+  (``particle_surface_area`` [m²]: its exposed cap of radius 2r_d projected on the cap's normal, so
+  that the patches add up to the true surface; ``freeze_surface``); each substep, while wet, it gives
+  q·A_i·dt [J], q = max(0, h_a·(T_m − T_air) + L_e·h_v·Δρ_v)
   [W/m² of surface: eqs. 10–11 over their π], plus its store ``particle_surface_heat`` [J], to
   the nearest liquid particle within the contact distance (``surface_heat_to_liquid``, atomic
   adds). The liquid adds it to ``particle_cooling`` [J/m² of 4πr_d²] while it stays on the
@@ -116,7 +118,7 @@ class HeatBalanceParams(FreezeParams):
     balance: Literal["particle", "surface"] = Field(
         "particle", description="whose heat loss fills the integral of eq. 14: \"particle\" (the paper: each attached "
                                 "liquid particle's own, reset when it detaches) or \"surface\" (the wetted surface's, "
-                                "(2r_d)² per fixed particle, given to the liquid covering it and kept while it is "
+                                "each fixed particle's patch of it, given to the liquid covering it and kept while it is "
                                 "liquid; docs/ice.md, Freezing)")
 
 
@@ -324,12 +326,15 @@ class FreezeStage(Stage):
         # ledger: 0 latent released [J], 1 latent taken up by melting [J], 2 heat into free cells [J],
         # 3 heat into held cells [J], 4 freeze events, 5 melt events, 6 attached kg*s, 7 attached cooling kg*J/m^2,
         # 8 latent heat carried away by the surface flux (latent_heat_to = "surface_flux") [J],
-        # 9 surface heat loss given to liquid, 10 of it spent by freezing (balance = "surface") [J]
-        self.ledger = wp.zeros(11, dtype=wp.float64, device=dev)
+        # 9 surface heat loss given to liquid, 10 surface heat spent by freezing, 11 surface heat loss dry patches
+        # stored (balance = "surface") [J]
+        self.ledger = wp.zeros(12, dtype=wp.float64, device=dev)
         # the liquid's share of the wetted surface's heat loss in the current substep [J/m² of 4πr_d²],
         # float32 (capacity,); filled by surface_heat_to_liquid, emptied by the freeze kernel
         self.gain = wp.zeros(max(1, state.capacity), dtype=wp.float32, device=dev)
         self.patches = SurfacePatches(state, ctx) if self.surface else None
+        mats = ctx.materials  # the cold a dry patch's skin holds, k times (freeze_surface) [J/(kg K)]
+        self.skin = wp.vec2(self.time_lapse * mats.ice.specific_heat, self.time_lapse * mats.solid.specific_heat)
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -347,8 +352,8 @@ class FreezeStage(Stage):
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
                               self.h_a, -self.Qi / math.pi, state.particle_surface_area, self.area, state.particle_cooling,
-                              state.particle_surface_heat,
-                              self.gain, self.ledger], device=dev)
+                              state.particle_surface_heat, self.gain, state.particle_mass, self.skin,
+                              self.ledger], device=dev)
         wp.launch(k_freeze, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
                           state.particle_mass, state.particle_cooling, state.particle_count, self.bins.head,
@@ -418,17 +423,20 @@ class FreezeStage(Stage):
         }
 
     def surface_diagnostics(self, state, L) -> dict[str, float]:
-        """balance = "surface": where the wetted surface's heat loss went [J]: given = spent by freezing (m·L_f
-        a freeze) + held by the liquid + held by the surface (given back by liquid that left it) + carried off
-        (by liquid that left the domain, or dropped when ice holding a store melted)."""
+        """balance = "surface": where the surface's heat loss went [J]: lost (given to the covering liquid + stored
+        by dry patches) = spent by freezing (m·L_f a freeze) + held by the liquid + held by the surface (given back
+        by liquid that left it, or stored while dry) + carried off (by liquid that left the domain, or dropped when
+        ice holding a store melted)."""
         if not self.surface:
             return {}
         ph = state.live_particles("particle_phase")
         liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
         surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
-        return {"surface_heat_given_J": float(L[9]), "surface_heat_frozen_J": float(L[10]),
+        lost = float(L[9] + L[11])
+        return {"surface_heat_lost_J": lost, "surface_heat_given_J": float(L[9]),
+                "surface_heat_stored_dry_J": float(L[11]), "surface_heat_frozen_J": float(L[10]),
                 "surface_heat_held_by_liquid_J": liquid, "surface_heat_held_by_surface_J": surface,
-                "surface_heat_carried_off_J": float(L[9] - L[10]) - liquid - surface}
+                "surface_heat_carried_off_J": lost - float(L[10]) - liquid - surface}
 
 
 class HeatBalanceFreeze(FreezeStage):

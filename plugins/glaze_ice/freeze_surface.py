@@ -28,7 +28,7 @@ import warp as wp
 
 from glaze_core.gridfuncs import cell_of
 from glaze_core.neighbours import cube_offset, in_grid
-from glaze_core.phases import is_fixed, is_liquid
+from glaze_core.phases import ICE, is_fixed, is_liquid
 
 SAMPLES = 128
 """Directions of the cap sampling (two 64-bit masks)."""
@@ -161,13 +161,15 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                            inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float,
                            patch: wp.array(dtype=wp.float32), area: float, cooling: wp.array(dtype=wp.float32),
                            store: wp.array(dtype=wp.float32), gain: wp.array(dtype=wp.float32),
-                           ledger: wp.array(dtype=wp.float64)):
+                           mass: wp.array(dtype=wp.float32), skin: wp.vec2, ledger: wp.array(dtype=wp.float64)):
     """Every fixed particle that is wet — a liquid particle within the contact distance — gives the heat its patch
     (``patch`` [m²]) loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J] (per unit *surface*:
     eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the surface gave back to it
     (``store`` [J]), to the liquid within reach furthest on towards freezing (largest ``cooling``; the nearest among
     equals): ``gain`` [J/m² of the liquid particle's area 4πr_d² = ``area``]. The heat goes to the water that is
-    freezing, not spread over the whole film. A dry patch gives nothing and keeps its store."""
+    freezing, not spread over the whole film. A **dry** patch goes on losing heat (T_air: its own cell) into its
+    store, the cold its skin holds for the next water, up to k·m·c·(T_m − T_air) (``skin`` = k·(c_ice, c_solid)
+    [J/(kg·K)], m the particle's mass; module docstring)."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -195,6 +197,15 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                         wet = j
                 j = nxt[j]
     if wet < 0:
+        T_i = cell_T[c[0], c[1], c[2]]
+        c_skin = skin[1]
+        if phase[i] == ICE:
+            c_skin = skin[0]
+        room = mass[i] * c_skin * (273.15 - T_i) - store[i]
+        if room > 0.0:
+            e_dry = wp.min(room, wp.max(0.0, h_a * (273.15 - T_i) + q_vapour) * patch[i] * dt)
+            store[i] = store[i] + e_dry
+            wp.atomic_add(ledger, 11, wp.float64(e_dry))  # surface heat loss a dry patch stored [J]
         return
     cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
     q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface

@@ -186,7 +186,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "particle"):
+                        adhesion: bool = True, balance: str = "particle", D_min: float | None = None):
     """The scene of :func:`wet_growth_cylinder` (its arguments), up to ``build()``: a SceneBuilderAPI whose
     ``steps`` are the first half of ``time``."""
     h = cell_size
@@ -204,7 +204,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
          .scene("cylinder", T_air=T_air, rain_rate=rain_rate, centre=(0.0, 0.0), radius=radius, layers=1,
                 time_lapse=time_lapse)
          .stage("emit", "marshall_palmer", emitter_min=(-half, top, 0.0), emitter_max=(half, top, L), slope=4000.0,
-                D_max=3e-3))
+                D_min=D_min if D_min is not None else 2.0 * particle_radius, D_max=3e-3))
     if pipeline == "particles":
         b = (b.stage("advect", "ballistic")
              .stage("sticking", "paper", preset="physical", wall_friction=1.0, liquid_push=0.5))
@@ -232,7 +232,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "particle") -> dict:
+                        adhesion: bool = True, balance: str = "particle", D_min: float | None = None) -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -251,7 +251,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     from .timelapse import freezing_fraction, surface_heat_flux
 
     b = wet_growth_scene(radius, rain_rate, T_air, time_lapse, length, time, dt, particle_radius, cell_size, device,
-                         seed, pipeline, contact_distance, adhesion, balance)
+                         seed, pipeline, contact_distance, adhesion, balance, D_min)
     h = cell_size
     nz = max(1, int(round(length / h)))
     L = nz * h
