@@ -27,8 +27,11 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   surface, freezes at H_f·m/m_0 (its own m·L_f with the physical H_f = m_0·L_f/(4πr_d²), m_0 a full
   particle's mass) and gives what exceeds it, or all of it
   when it leaves the contact distance, back to the nearest fixed particle's store: the run-off
-  carries no heat off. The integral and the store are counters towards the freeze, not energy
-  stocks, so the energy ledger is unchanged; ``diagnostics`` says where the surface's heat went.
+  carries no heat off. A dry patch goes on losing q·A_i·dt into its store, the cold its skin keeps
+  for the next water (at most k·m·c·(T_m − T_air), k the time-lapse; ``freeze_surface``), so a film
+  that comes and goes still freezes the heat the whole surface it visits loses. The integral and the
+  store are counters towards the freeze, not energy stocks, so the energy ledger is unchanged;
+  ``diagnostics`` says where the surface's heat went.
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
   H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is
   below ``T_freeze`` (with the default T_freeze = T_m every impinging supercooled drop

@@ -17,6 +17,15 @@ bumpy union's (8 % more on a square lattice); on a cylinder of radius R + r_d th
 (the tangent-plane projection of a curved cap; tested). A thin feature (a one-particle icicle, a one-layer sheet
 wet on both sides) counts one side only. A patch is recomputed only when a fixed particle within 2ρ of it
 appears or goes (``mark_patches``: a freeze or a melt), so the cost follows the phase changes.
+
+A wet patch gives its loss to the water on it (``surface_heat_to_liquid``). A **dry** patch — a film of rivulets
+and drops leaves most of the surface bare at any instant — goes on losing heat: at T_m its skin cools, and the
+next water that covers it freezes on that cold. The store ``particle_surface_heat`` [J] takes the loss, up to the
+cold the skin can hold, m·c·(T_m − T_air) of the fixed particle (m, c its mass and specific heat: a skin one
+particle deep), times the time-lapse k: the surface fluxes run k times faster while the skin's heat capacity is
+the storm's, and the cap keeps the storm's ratio of the skin's buffer time m·c·(T_m − T_air)/(q·A) (≈ 110 s for an
+ice particle at −5 °C) to the time the film takes to come back. Within that time a patch the film visits gives all
+it lost; one that stays dry longer stops at the cap (it would cool towards T_air and lose less).
 """
 
 from __future__ import annotations

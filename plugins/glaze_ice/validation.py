@@ -186,7 +186,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "particle", D_min: float | None = None):
+                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None):
     """The scene of :func:`wet_growth_cylinder` (its arguments), up to ``build()``: a SceneBuilderAPI whose
     ``steps`` are the first half of ``time``."""
     h = cell_size
@@ -232,7 +232,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "particle", D_min: float | None = None) -> dict:
+                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None) -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -240,13 +240,19 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     FLIP needs cells larger than 2r_d (``cell_size``). With ``adhesion`` the FLIP film clings by
     ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
     (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
-    ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"particle"`` or ``"surface"``).
+    ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"surface"``, the wetted surface's
+    heat loss, or the paper's ``"particle"``). The rain's drops are at least ``D_min`` (default 2r_d) across: a
+    smaller drop is one particle of full size and little mass, which freezes into a full sphere of ice and puffs
+    the deposit (and its surface) up; the heat-limited rate does not depend on the drop size.
 
     Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
     are per projected area, hence their π) over the wetted circumference 2π(R + r_d), so
     dm/dt = k·q·2π(R + r_d)/L_f = n · (k·w·2(R + r_d)); the rest of the impinging water runs off.
     The first half of ``time`` wets the cylinder (the attached integral needs H_f/(k·q) to reach
-    its first freeze); the rate is measured over the second half."""
+    its first freeze); the rate is measured over the second half, with the run-off (what left the domain, as
+    drips off the floor) over the same span, and, sampled every 25 substeps, the wetted patches' area (fixed
+    particles with liquid within the contact distance) and all patches' area over the cylinder's 2π(R + r_d)·L
+    (``balance = "surface"``), and the surface balance's heat ledger at the end."""
     from .common import L_FUSION
     from .timelapse import freezing_fraction, surface_heat_flux
 

@@ -1,0 +1,28 @@
+"""Wet growth on a cylinder with the FLIP pipeline and the surface heat balance (docs/ice.md, *Wet growth on the
+cylinder*): in the wet regime the water that does not freeze runs off and drips, the surface's heat goes into the
+ice (or waits at the surface) and does not leave with the run-off, and the ice grows at a rate bounded by the
+heat-limited k·q·2π(R + r_d)/L_f (Makkonen 2000). The 4 s run is the suite's; the 8 s and 24 s measurements
+(0.61, 0.56 of the heat-limited rate: the FLIP film wets ~10 % of the surface at a time) are documented commands.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from glaze_ice.rain import MM_PER_H
+from glaze_ice.validation import wet_growth_cylinder
+
+
+def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
+    r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=4.0, dt=0.004, pipeline="flip",
+                            cell_size=1.25e-3, device=device)
+    assert r["n"] < 1.0  # wet growth
+    assert r["emitted_kg"] == pytest.approx(r["ice_kg"] + r["liquid_kg"] + r["removed_kg"], rel=1e-6)
+    # the rest runs off: over the second half, what left the domain is most of the impinging water less the ice
+    assert r["runoff_rate_kg_m_s"] >= 0.6 * (r["impinging_kg_m_s"] - r["ice_rate_kg_m_s"])
+    # the surface's heat is frozen or held (by the liquid on it, by the patches' stores): what is neither, the heat
+    # that left with liquid leaving the domain, is under a tenth of it
+    assert r["surface_heat_frozen_J"] > 0.0
+    assert abs(r["surface_heat_carried_off_J"]) < 0.1 * r["surface_heat_lost_J"]
+    # measured 0.45 at 4 s (0.04 when only the wetted patches give heat, without the dry patches' cold)
+    assert 0.3 <= r["ratio"] <= 1.1
