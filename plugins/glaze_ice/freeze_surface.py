@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 from glaze_core.gridfuncs import cell_of
-from glaze_core.neighbours import cube_offset, in_grid
+from glaze_core.neighbours import in_grid
 from glaze_core.phases import ICE, is_fixed, is_liquid
 
 SAMPLES = 128
@@ -54,10 +54,14 @@ def sample_directions(device) -> wp.array:
 
 
 @wp.func
-def block_offset(o: int, reach: int) -> wp.vec3i:
-    """o = 0..(2·reach+1)³ − 1: the cells within ``reach`` cells of a cell, per axis."""
+def block_head(head: wp.array3d(dtype=wp.int32), c: wp.vec3i, o: int, reach: int) -> int:
+    """First particle of cell o = 0..(2·reach+1)³ − 1 of the block within ``reach`` cells of cell c (per axis; reach
+    1: the 3×3×3 cells, in ``cube_offset``'s order); −1 for an empty cell or one outside the grid."""
     w = 2 * reach + 1
-    return wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
+    cc = c + wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
+    if in_grid(cc, head.shape[0], head.shape[1], head.shape[2]):
+        return head[cc[0], cc[1], cc[2]]
+    return -1
 
 
 @wp.func
@@ -92,15 +96,13 @@ def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), ne
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
     w = 2 * reach + 1
     for o in range(w * w * w):
-        cc = c + block_offset(o, reach)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if j < count[0] and is_fixed(phase[j]):
-                    d = x[j] - xi
-                    if wp.dot(d, d) < overlap2:
-                        dirty[j] = 1
-                j = nxt[j]
+        j = block_head(head, c, o, reach)
+        while j >= 0:
+            if j < count[0] and is_fixed(phase[j]):
+                d = x[j] - xi
+                if wp.dot(d, d) < overlap2:
+                    dirty[j] = 1
+            j = nxt[j]
 
 
 @wp.kernel
@@ -132,19 +134,17 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
     c = cell_of(xi, origin, inv_h, nx, ny, nz)
     w = 2 * reach + 1
     for o in range(w * w * w):
-        cc = c + block_offset(o, reach)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if j != i and j < count[0] and is_fixed(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < 4.0 * rho * rho:
-                        lim = 0.5 * dd / rho  # |xi + ρu − x_j| < ρ  ⇔  u·d > |d|²/(2ρ)
-                        for s in range(SAMPLES):
-                            if wp.dot(dirs[s], d) > lim:
-                                mask = hide(mask, s)
-                j = nxt[j]
+        j = block_head(head, c, o, reach)
+        while j >= 0:
+            if j != i and j < count[0] and is_fixed(phase[j]):
+                d = x[j] - xi
+                dd = wp.dot(d, d)
+                if dd < 4.0 * rho * rho:
+                    lim = 0.5 * dd / rho  # |xi + ρu − x_j| < ρ  ⇔  u·d > |d|²/(2ρ)
+                    for s in range(SAMPLES):
+                        if wp.dot(dirs[s], d) > lim:
+                            mask = hide(mask, s)
+            j = nxt[j]
     n1 = wp.vec3(0.0)
     for s in range(SAMPLES):
         if not hidden(mask, s):
@@ -193,18 +193,16 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
     lead = float(-1.0)
     wet = int(-1)
     for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if j < count[0] and is_liquid(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
-                        best = dd
-                        lead = cooling[j]
-                        wet = j
-                j = nxt[j]
+        j = block_head(head, c, o, 1)
+        while j >= 0:
+            if j < count[0] and is_liquid(phase[j]):
+                d = x[j] - xi
+                dd = wp.dot(d, d)
+                if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
+                    best = dd
+                    lead = cooling[j]
+                    wet = j
+            j = nxt[j]
     if wet < 0:
         T_i = cell_T[c[0], c[1], c[2]]
         c_skin = skin[1]
