@@ -44,6 +44,9 @@ class SimulationConfig(StrictModel):
     timing: bool = Field(False, description="time every stage (device-synchronised; slows the run)")
     check_every: int = Field(10, ge=1, le=100_000_000,
                              description="check every float field for NaN/inf every N steps (one host sync) [1]")
+    poison_scratch: bool = Field(False, description="debugging: fill each stage's borrowed scratch with NaN right "
+                                                    "after its step, so a stage reading scratch it did not write in "
+                                                    "the same step shows up as NaN (glaze_core.scratch; slows the run)")
 
 
 class GridConfig(StrictModel):

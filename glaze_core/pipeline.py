@@ -289,4 +289,5 @@ def allocate(p: Plan) -> State:
     for st in p.stages:
         with named_fault(f"stage {st.key} (setup)"):
             st.setup(state)
+    state.scratch.seal()  # scratch is lent at assembly only
     return state

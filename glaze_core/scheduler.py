@@ -55,6 +55,7 @@ class Simulation:
         self.step_seconds: list[float] = []
         self._graph = None
         self._use_graph = self.device.is_cuda and cfg.cuda_graph and not cfg.timing
+        self._poison = cfg.poison_scratch
 
     @property
     def time(self) -> float:
@@ -64,6 +65,8 @@ class Simulation:
     def _run_stage(self, st) -> None:
         try:
             st.step(self.state)
+            if self._poison:
+                self.state.scratch.poison(st)  # its scratch is dead after its step (glaze_core.scratch)
         except GlazeError:
             raise
         except Exception as exc:

@@ -8,6 +8,7 @@ import warp as wp
 from .errors import SimulationError
 from .fields import FieldSpec
 from .grid import Grid
+from .scratch import ScratchPool
 
 
 class State:
@@ -21,6 +22,8 @@ class State:
             particles occupy slots ``[0, particle_count[0])``. Kernels launched over the
             capacity return early for ``tid >= particle_count[0]``.
         fields: name -> array for every allocated field (see ``glaze_core.fields``).
+        scratch: the :class:`~glaze_core.scratch.ScratchPool` stages borrow their per-step temporaries
+            from in ``setup`` (shared storage, live only during the borrower's step).
 
     A field is read as an attribute (``state.cell_T``); asking for one that no stage
     declared raises an error naming it.
@@ -33,6 +36,7 @@ class State:
         self.specs = specs
         self.particle_count = wp.zeros(1, dtype=wp.int32, device=device)
         self.fields: dict[str, wp.array] = {}
+        self.scratch = ScratchPool(device)
         for name, spec in specs.items():
             shape = spec.shape(grid.shape, capacity)
             arr = wp.zeros(shape, dtype=spec.dtype, device=device)

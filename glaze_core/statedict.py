@@ -8,7 +8,8 @@ finds and restores the rest:
   solver vectors), keyed by its attribute path (``compactor.keep``, ``_work.delta``), less
   the arrays that *are* state fields (saved with the state). This is the default
   ``Stage.state_dict``: RNG counters, mass accounts, solver warm starts and flags all live
-  in such arrays, because ``step()`` may only launch kernels.
+  in such arrays, because ``step()`` may only launch kernels. Arrays borrowed from the
+  state's scratch pool (``glaze_core.scratch``) are left out: they hold nothing across steps.
 - :func:`plain_attributes`: every attribute of an observer that is plain data (numbers,
   strings, ``None``, NumPy arrays, and lists/tuples/str-keyed dicts of them): the default
   ``Observer.state_dict``, which covers running sums and recorded rows.
@@ -69,6 +70,9 @@ def owned_arrays(holder: Any, state=None, exclude: tuple[str, ...] = ("params", 
         if state is not None and type(v) is type(state):
             continue
         _walk(v, k, skip, seen, out)
+    pool = getattr(state, "scratch", None)
+    if pool is not None:  # borrowed scratch carries nothing across steps (glaze_core.scratch): not saved
+        out = {k: a for k, a in out.items() if not pool.holds(a)}
     return out
 
 

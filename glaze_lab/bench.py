@@ -155,7 +155,11 @@ def nbytes(a) -> int:
 
 def allocated_bytes(sim, top: int = 10) -> dict:
     """Bytes of the state's fields and the stages' scratch arrays, split into particle and grid arrays,
-    with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``)."""
+    with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``).
+
+    The shared scratch pool (``state.scratch``, ``glaze_core.scratch``) counts once, chunk by chunk (a chunk is a
+    particle array when its largest loan has the capacity in its shape), the stages' views into it not again;
+    ``scratch_pool_borrowed_bytes`` gives what each stage borrowed before sharing."""
     st = sim.state
     cap = st.capacity
     cells = st.grid.cell_count
@@ -184,11 +188,21 @@ def allocated_bytes(sim, top: int = 10) -> dict:
     for name, arr in st.fields.items():
         add(f"field:{name}", arr, True, st.specs[name].location)
     add("field:particle_count", st.particle_count, True, "global")
+    pool = getattr(st, "scratch", None)
+    if pool is not None:  # the shared scratch: its chunks once each (the stages' views into them are not re-counted)
+        for i, chunk in enumerate(pool.chunks):
+            loans = [ln for ln in pool.loans() if ln.chunk == i]
+            big = max(loans, key=lambda ln: ln.nbytes, default=None)
+            particle = big is not None and cap > 0 and cap in tuple(big.array.shape)
+            add(f"scratch_pool[{i}] (largest: {big.holder}:{big.name})" if big else f"scratch_pool[{i}]", chunk,
+                False, "particle" if particle else "cell")
     for stage in sim.stages:
         for path, arr in named_warp_arrays(stage):
-            add(f"{stage.key}:{path}", arr, False)
+            if pool is None or not pool.holds(arr):
+                add(f"{stage.key}:{path}", arr, False)
     named.sort(key=lambda t: -t[0])
-    return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b,
+    shared = {"scratch_pool_bytes": pool.nbytes, "scratch_pool_borrowed_bytes": pool.holder_bytes()} if pool else {}
+    return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b, **shared,
             "particle_array_bytes": part, "grid_array_bytes": grid,
             "bytes_per_particle": part / cap if cap else None, "bytes_per_cell": grid / cells,
             "largest_arrays": [{"array": lab, "bytes": nb, "kind": kind,

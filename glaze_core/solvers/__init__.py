@@ -10,15 +10,16 @@ from .stencil import Operator, OperatorFuncs, rows_operator
 PRECONDITIONERS = ("jacobi", "multigrid")
 
 
-def make_solver(system: Operator, device, preconditioner: str, **cg) -> ConjugateGradient:
-    """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``)."""
+def make_solver(system: Operator, device, preconditioner: str, alloc=None, **cg) -> ConjugateGradient:
+    """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``); ``alloc(shape, dtype,
+    name)`` makes the CG's vectors and the V-cycle's arrays (default: their own; see ``ConjugateGradient``)."""
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
     pre = None
     if preconditioner == "multigrid":
         system.drop_diagonal()  # the V-cycle's level-0 kernels compute it from the faces they read
-        pre = Multigrid(system, device)
-    return ConjugateGradient(system, device, preconditioner=pre, **cg)
+        pre = Multigrid(system, device, alloc)
+    return ConjugateGradient(system, device, preconditioner=pre, alloc=alloc, **cg)
 
 
 __all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "Operator", "OperatorFuncs", "make_solver",

@@ -25,7 +25,7 @@ import math
 import warp as wp
 
 from .reduce import SHARDS, add_to_shard, fold
-from .stencil import Operator
+from .stencil import Operator, own_array
 
 # slots of ``scal`` (and rows of the shards): current r·z, p·Ap, new r·z, current r·r, b·b, new r·r
 RZ, PAP, RZ_NEW, RR, BB, RR_NEW = 0, 1, 2, 3, 4, 5
@@ -135,11 +135,15 @@ class ConjugateGradient:
     """PCG on one :class:`Operator`; the caller fills the operator's arrays and ``mass``, ``b`` and ``x`` (the start).
 
     ``absolute_tolerance`` is an RMS residual per unknown in the unit of b. ``preconditioner``:
-    None for Jacobi, else an object with ``prepare()`` and ``apply(r, z)``.
+    None for Jacobi, else an object with ``prepare()`` and ``apply(r, z)``. ``alloc(shape, dtype, name)`` makes the
+    vectors x, b, r, z, p (default: arrays of their own); a stage passes its scratch pool's ``borrow``
+    (``glaze_core.scratch``) when it refills x and b at every step, so that they live only during its step.
+    The dot products, the loop flag and the iteration count are always the solver's own (``stats()`` reads them
+    between steps).
     """
 
     def __init__(self, system: Operator, device, *, tolerance: float, absolute_tolerance: float,
-                 max_iterations: int, refinements: int = 1, preconditioner=None):
+                 max_iterations: int, refinements: int = 1, preconditioner=None, alloc=None):
         self.sys = system
         self.device = device
         self.pre = preconditioner
@@ -148,7 +152,8 @@ class ConjugateGradient:
         self.max_iterations = max_iterations
         self.refinements = refinements
         size = system.size
-        self.x, self.b, self.r, self.z, self.p = (wp.zeros(size, dtype=wp.float32, device=device) for _ in range(5))
+        alloc = alloc or own_array(device)
+        self.x, self.b, self.r, self.z, self.p = (alloc(size, wp.float32, f"cg.{v}") for v in "xbrzp")
         # A p and the preconditioned residual z share one vector: A p is dead once r is updated (cg_update reads
         # Ap[a] before it writes z[a]), and z once p is updated (before the next A p)
         self.Ap = self.z

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .stencil import Operator
+from .stencil import Operator, own_array
 
 OMEGA = 2.0 / 3.0
 """Jacobi weight of the smoother (the optimal damping of the 3-D 7-point Laplacian's high modes)."""
@@ -65,14 +65,17 @@ class Level:
     b: wp.array
 
     @classmethod
-    def allocate(cls, shape, coarsened, device) -> Level:
+    def allocate(cls, shape, coarsened, alloc, depth: int = 1) -> Level:
+        """The level's arrays from ``alloc(shape, dtype, name)`` (every one is rewritten by ``prepare`` or the cycle
+        before it is read, so they may be scratch that lives only during a solve)."""
         nx, ny, nz = shape
 
-        def z(s, dt=wp.float32):
-            return wp.zeros(s, dtype=dt, device=device)
+        def z(name, s, dt=wp.float32):
+            return alloc(s, dt, f"multigrid.level{depth}.{name}")
 
-        return cls(shape=tuple(shape), coarsened=wp.vec3i(*coarsened), kind=z(shape, wp.int32), gx=z((nx + 1, ny, nz)),
-                   gy=z((nx, ny + 1, nz)), gz=z((nx, ny, nz + 1)), diag=z(shape), x=z(shape), t=z(shape), b=z(shape))
+        return cls(shape=tuple(shape), coarsened=wp.vec3i(*coarsened), kind=z("kind", shape, wp.int32),
+                   gx=z("gx", (nx + 1, ny, nz)), gy=z("gy", (nx, ny + 1, nz)), gz=z("gz", (nx, ny, nz + 1)),
+                   diag=z("diag", shape), x=z("x", shape), t=z("t", shape), b=z("b", shape))
 
 
 def hierarchy_shapes(shape) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
@@ -319,11 +322,14 @@ class Multigrid:
     """V-cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
     protocol of ``cg``)."""
 
-    def __init__(self, op: Operator, device):
+    def __init__(self, op: Operator, device, alloc=None):
+        """``alloc(shape, dtype, name)`` makes the level-0 work vector and every coarse level's arrays (default:
+        arrays of its own; they are all rebuilt at every solve, so a stage may pass its scratch pool's borrow)."""
+        alloc = alloc or own_array(device)
         self.op = op
         self.device = device
-        self.t0 = wp.zeros(op.size, dtype=wp.float32, device=device)
-        self.levels = [Level.allocate(s, c, device) for s, c in hierarchy_shapes(op.shape)]
+        self.t0 = alloc(op.size, wp.float32, "multigrid.t0")
+        self.levels = [Level.allocate(s, c, alloc, i + 1) for i, (s, c) in enumerate(hierarchy_shapes(op.shape))]
 
     def prepare(self) -> None:
         """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""

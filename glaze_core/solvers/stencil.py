@@ -46,6 +46,11 @@ MAX_THREADS = 1 << 18
 H100: 132 SMs × 2048 threads ≈ 2.7e5), so a large list does not launch millions of idle threads per iteration."""
 
 
+def own_array(device):
+    """The solvers' default ``alloc(shape, dtype, name)``: a zeroed array of the solver's own."""
+    return lambda shape, dtype, name="": wp.zeros(shape, dtype=dtype, device=device)
+
+
 @dataclass(frozen=True)
 class OperatorFuncs:
     """The Warp functions of one operator kind (see the module docstring) and the struct type they read."""
@@ -232,9 +237,11 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
 
 class Operator:
     """One operator instance: its struct value ``data`` and functions ``fn``, the live row count (device), the
-    row capacity ``size`` and the grid ``shape``; it owns ``mass`` (1 float) and ``diag`` (size floats)."""
+    row capacity ``size`` and the grid ``shape``; it owns ``mass`` (1 float) and ``diag`` (size floats, recomputed by
+    every ``prepare``; ``alloc(shape, dtype, name)`` makes it: default an array of its own, a stage's scratch pool's
+    borrow where the operator is prepared at every step)."""
 
-    def __init__(self, fn: "OperatorFuncs", data, count: wp.array, size: int, shape, device):
+    def __init__(self, fn: "OperatorFuncs", data, count: wp.array, size: int, shape, device, alloc=None):
         self.fn = fn
         self.data = data
         self.count = count
@@ -242,7 +249,7 @@ class Operator:
         self.shape = tuple(shape)
         self.device = device
         self.mass = wp.zeros(1, dtype=wp.float32, device=device)
-        self.diag = wp.zeros(self.size, dtype=wp.float32, device=device)
+        self.diag = (alloc or own_array(device))(self.size, wp.float32, "operator.diag")
         self.stored = 1  # the diagonal is a vector (Jacobi needs it); ``drop_diagonal`` computes it on the fly
         self.k = kernels(fn)
 

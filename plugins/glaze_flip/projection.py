@@ -55,6 +55,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.errors import SimulationError
 from glaze_core.solvers import ConjugateGradient, Operator, OperatorFuncs, make_solver, stencil
 from glaze_core.solvers.cg import BB, RR
 
@@ -72,7 +73,16 @@ Jacobi-PCG's iterations grow with the liquid's extent (measured on CPU, cold dam
 repay. A heuristic; the GPU crossover is measured by ``glaze bench`` (dam_break against dam_break_jacobi_pcg)."""
 
 
-class PCGParams(StageParams):
+class BoundParams(StageParams):
+    max_liquid_cells: int = Field(
+        0, ge=0, le=2**31 - 1,
+        description="most liquid cells the solver's vectors hold (0: min(cells, particle capacity), which always "
+                    "suffices: a liquid cell holds a particle). A smaller bound saves 4 B per vector and cell it "
+                    "leaves out; a substep with more liquid cells skips the projection and the run stops at its next "
+                    "check with an error naming this parameter [1]")
+
+
+class PCGParams(BoundParams):
     tolerance: float = Field(1.0e-5, gt=0.0, lt=1.0, description="relative residual ‖r‖/‖b‖ at which CG stops [1]")
     absolute_tolerance: float = Field(1.0e-6, ge=0.0, le=1.0e3,
                                       description="RMS divergence at which CG stops regardless [1/s]")
@@ -89,7 +99,7 @@ class PCGParams(StageParams):
                             "(min(cells, particle capacity)), else Jacobi")
 
 
-class JacobiParams(StageParams):
+class JacobiParams(BoundParams):
     iterations: int = Field(40, ge=1, le=100_000, description="weighted-Jacobi sweeps per solve [1]")
     omega: float = Field(0.9, gt=0.0, le=1.0, description="Jacobi weight ω [1]")
     warm_start: bool = Field(True, description="start from the previous substep's pressure")
@@ -268,6 +278,19 @@ def measure_divergence(op: PressureOperator, count: wp.array(dtype=wp.int32), u:
     wp.tile_atomic_add(d2_sum, wp.tile_sum(wp.tile(d2)), offset=(0,))
 
 
+@wp.kernel
+def bound_rows(count: wp.array(dtype=wp.int32), bound: int, rows: wp.array(dtype=wp.int32),
+               overflow: wp.array(dtype=wp.int32)):
+    """rows = the liquid cells if they fit the solver's vectors, else 0 (no row is solved, nothing out of bounds)
+    with the largest count seen raised in ``overflow`` (reported by ``check``)."""
+    n = count[0]
+    if n > bound:
+        rows[0] = 0
+        overflow[0] = wp.max(overflow[0], n)
+    else:
+        rows[0] = n
+
+
 class _Projection(Stage):
     slot = "projection"
     reads = (*FACE_FIELDS, "cell_kind", "grid_open_walls", *LIST_FIELDS)
@@ -279,11 +302,17 @@ class _Projection(Stage):
         self.h = g.cell_size
         self.rho = ctx.materials.liquid.density
         self.q_to_p = self.rho / ctx.dt
-        self.cap = max(1, min(g.cell_count, state.capacity))
+        self.cap = max(1, min(g.cell_count, state.capacity))  # a liquid cell holds a particle: always enough
+        bound = self.params.max_liquid_cells
+        self.bounded = 0 < bound < self.cap
+        if self.bounded:
+            self.cap = bound
         self.dim = min(self.cap, common.MAX_LIST_THREADS)  # launch dim of the stage's list kernels (grid-stride)
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
-        self.count = state.grid_liquid_cells
+        # the rows solved: P2G's liquid count, or (with a bound) that count where it fits and 0 where it does not
+        self.count = wp.zeros(1, dtype=wp.int32, device=dev) if self.bounded else state.grid_liquid_cells
+        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)  # largest liquid count beyond the bound (0: none)
         self.weighted = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
         self._no_weight = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.op = PressureOperator()
@@ -291,12 +320,27 @@ class _Projection(Stage):
                                                                          state.grid_open_walls)
         self.op.wu, self.op.wv, self.op.ww = self._weights(state)
         self.op.weighted = self.weighted
-        self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev)
+        self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev, alloc=self.borrow(state))
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
         self.use_w = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
         none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.weights = [getattr(state, n) if self.use_w else none for n in FACE_WEIGHT_FIELDS]
+
+    def borrow(self, state):
+        """``alloc(shape, dtype, name)`` lending from the state's scratch pool: every vector of the solve (the CG's,
+        the diagonal, the V-cycle's levels, the sweeps' buffer) is rewritten from ``cell_p`` and the faces at every
+        step, so it lives only during this stage's step (``glaze_core.scratch``)."""
+        return lambda shape, dtype, name="": state.scratch.borrow(self, shape, dtype, name)
+
+    def check(self, state) -> None:
+        n = int(self.overflow.numpy()[0])
+        if n:
+            raise SimulationError(f"stage {self.key}: {n} liquid cells in a substep, more than max_liquid_cells = "
+                                  f"{self.params.max_liquid_cells} the solver's vectors hold, so the projection was "
+                                  f"skipped; raise this stage's params.max_liquid_cells (0: min(cells, particle "
+                                  f"capacity) = {max(1, min(self.ctx.grid.cell_count, state.capacity))}, always "
+                                  "enough)")
 
     def _weights(self, state) -> list:
         if self.weighted:
@@ -306,6 +350,9 @@ class _Projection(Stage):
     def _system(self, state, solver) -> None:
         """Assemble the stencil rows, b and the start q into ``solver`` (launches only)."""
         sys, dev = self.system, self.ctx.device
+        if self.bounded:
+            wp.launch(bound_rows, dim=1, inputs=[state.grid_liquid_cells, self.cap, self.count, self.overflow],
+                      device=dev)
         self.dirichlet.zero_()
         wp.launch(assemble_system, dim=self.dim,
                   inputs=[self.op, self.count, state.face_u, state.face_v, state.face_w, state.cell_p,
@@ -351,7 +398,8 @@ class PCGProjection(_Projection):
             pre = "multigrid" if self.cap >= AUTO_MULTIGRID_ROWS else "jacobi"
         self.solver = self.cg = make_solver(self.system, self.ctx.device, pre, tolerance=prm.tolerance,
                                             absolute_tolerance=prm.absolute_tolerance * self.h**2,
-                                            max_iterations=prm.max_iterations, refinements=prm.refinements)
+                                            max_iterations=prm.max_iterations, refinements=prm.refinements,
+                                            alloc=self.borrow(state))
 
     def step(self, state) -> None:
         self._system(state, self.solver)
@@ -377,8 +425,8 @@ class JacobiProjection(_Projection):
         super().setup(state)
         # the CG's vectors and residual only (no CG is run, so no ``solver`` attribute: the bench reports none)
         self.cg = ConjugateGradient(self.system, self.ctx.device, tolerance=0.5, absolute_tolerance=0.0,
-                                    max_iterations=1)
-        self.tmp = wp.zeros(self.cap, dtype=wp.float32, device=self.ctx.device)
+                                    max_iterations=1, alloc=self.borrow(state))
+        self.tmp = state.scratch.borrow(self, self.cap, wp.float32, "jacobi.tmp")
 
     def step(self, state) -> None:
         sol = self.cg
