@@ -295,9 +295,9 @@ def test_p2g_weights_by_the_particle_mass_field(device):
     sim.state.particle_v.assign(np.array([[1.0, 0, 0], [0, 0, 0]], np.float32))
     sim.run(progress=False)
     u = sim.state.face_u_p2g.numpy()
-    m = sim.state.face_mass_u.numpy()
-    assert u[1, 1, 0] == pytest.approx(0.25, rel=1e-5)
-    assert m[1, 1, 0] == pytest.approx(0.5 * 4.0, rel=1e-5)  # trilinear weight ½ (x) · 1 (y, z) of 4 kg
+    mark = sim.state.face_mark_u.numpy()
+    assert u[1, 1, 0] == pytest.approx(0.25, rel=1e-5)  # (1 kg · 1 m/s + 3 kg · 0) / 4 kg, whatever the weights
+    assert mark[1, 1, 0] == 1 and mark[0, 1, 0] == -1  # a liquid face; the closed x- wall's face is solid
     no_field = flip_document(shape=(4, 4, 1), cell_size=H, dt=0.001, steps=1, device="cpu",
                              drops=[(0.015, 0.015, 0.005)], p2g_params={"mass": "field"})
     with pytest.raises(ConfigError, match="particle_mass"):

@@ -27,7 +27,7 @@ a = (1 + cos θ_c)·g₀: a film on the underside hangs (a > g) exactly when the
 circular contact of radius r a holding force W_a·π r²/l_c, Tate's 2π r γ at r = 2 l_c/(1 + cos θ_c).
 ``band`` sets another δ [m] (a follows as γ(1 + cos θ_c)/(ρ δ²)).
 
-Discretely, u_f ← u_f − a·dt·(φ̃_hi − φ̃_lo)/h on every liquid face (face mass > 0), φ̃ = min(max(φ, 0), δ)
+Discretely, u_f ← u_f − a·dt·(φ̃_hi − φ̃_lo)/h on every liquid face (face mark 1), φ̃ = min(max(φ, 0), δ)
 at the two cells the face separates: the discrete gradient of the potential a·φ̃, a conservative force like
 gravity. The pressure projection that follows does with it what it does with gravity against a floor:
 where the film lies on the solid it builds the pressure that cancels the normal pull (no flow into the
@@ -62,7 +62,7 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed
 
 from .common import axis_step, owns_face, padded, unflatten
-from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
+from .fields import FACE_FIELDS, FACE_MARK_FIELDS, LIST_FIELDS, FaceMarks
 
 
 G0 = 9.81  # [m/s²] standard gravity of the capillary length
@@ -132,10 +132,10 @@ def band_phi(phi: wp.array3d(dtype=wp.float32), c: wp.vec3i, band: float) -> flo
 
 
 @wp.func
-def pull_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+def pull_face(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
               phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, band: float, a_dt_over_h: float):
     """u_f −= a·dt·(φ̃_hi − φ̃_lo)/h on face f of ``axis`` when it holds liquid and both cells are in the domain."""
-    if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1)
+    if int(mass[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1)
         return
     lo = f - axis_step(axis, 1)
     if lo[axis] < 0 or f[axis] >= phi.shape[axis]:
@@ -148,8 +148,8 @@ def pull_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.floa
 def apply_adhesion(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                    kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                    u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                   mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                   mw: wp.array3d(dtype=wp.float32), phi: wp.array3d(dtype=wp.float32), band: float,
+                   mu: FaceMarks, mv: FaceMarks,
+                   mw: FaceMarks, phi: wp.array3d(dtype=wp.float32), band: float,
                    a_dt_over_h: float, stride: int):
     """Over the liquid cells: each pulls its low faces and its high faces that border air (each liquid face
     exactly once)."""
@@ -184,7 +184,7 @@ class WettingAdhesion(Stage):
     slot = "adhesion"
     name = "wetting"
     Params = WettingParams
-    reads = ("particle_x", "particle_phase", *FACE_FIELDS, *FACE_MASS_FIELDS, "cell_solid_phi", "cell_kind",
+    reads = ("particle_x", "particle_phase", *FACE_FIELDS, *FACE_MARK_FIELDS, "cell_solid_phi", "cell_kind",
              "grid_open_walls", *LIST_FIELDS)
     writes = (*FACE_FIELDS, "cell_wetting_phi")
 
@@ -217,7 +217,7 @@ class WettingAdhesion(Stage):
                   device=dev)
         wp.launch(apply_adhesion, dim=self.dim,
                   inputs=[self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls,
-                          *(getattr(state, n) for n in FACE_FIELDS), *(getattr(state, n) for n in FACE_MASS_FIELDS),
+                          *(getattr(state, n) for n in FACE_FIELDS), *(getattr(state, n) for n in FACE_MARK_FIELDS),
                           self.phi, self.band, self.a_dt_over_h, self.dim], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:

@@ -62,7 +62,7 @@ from glaze_core.neighbours import FAR, cube_offset, fall_velocity, first_contact
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
-from .fields import FACE_FIELDS, FACE_MASS_FIELDS, SOLID_CELL
+from .fields import FACE_FIELDS, FACE_MARK_FIELDS, SOLID_CELL, FaceMarks
 
 
 
@@ -240,8 +240,8 @@ def push_out_of_cells(p: wp.vec3, pn: wp.vec3, vel: wp.vec3, kind: wp.array3d(dt
 def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                      vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                     mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                     mw: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
+                     mu: FaceMarks, mv: FaceMarks,
+                     mw: FaceMarks, kind: wp.array3d(dtype=wp.int32),
                      phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
                      vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
@@ -437,7 +437,7 @@ class RungeKuttaAdvection(Stage):
     name = "rk"
     Params = AdvectParams
     reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", "cell_kind", "grid_open_walls",
-             *FACE_FIELDS, *FACE_MASS_FIELDS)
+             *FACE_FIELDS, *FACE_MARK_FIELDS)
     writes = ("particle_x", "particle_v", "particle_in_flight", REMOVED_COUNT, REMOVED_MASS)
 
     def __init__(self, params, ctx):
@@ -493,8 +493,8 @@ class RungeKuttaAdvection(Stage):
                       device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
-                          state.face_mass_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
+                          state.face_u, state.face_v, state.face_w, state.face_mark_u, state.face_mark_v,
+                          state.face_mark_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
                           state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
                           p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
                           self.stuck], device=dev)

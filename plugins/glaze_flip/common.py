@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .fields import AIR, LIQUID, SOLID_CELL
+from .fields import AIR, LIQUID, SOLID_CELL, FaceMarks
 
 BLOCK = 256
 """Threads per block of the kernels that reduce with tiles (launch dims are padded to it)."""
@@ -139,14 +139,14 @@ def tri_gradient(f: wp.vec3, a: int, b: int, c: int, inv_h: float) -> wp.vec3:
 
 
 @wp.func
-def face_valid(face_mass: wp.array3d(dtype=wp.float32), i: int, j: int, k: int) -> bool:
-    """A face carries a meaningful velocity: it received liquid mass (> 0), or it is solid (P2G marks those with
-    mass SOLID_FACE_MASS = −1, velocity 0); 0 means empty. One read per face."""
-    return face_mass[i, j, k] != 0.0
+def face_valid(mark: FaceMarks, i: int, j: int, k: int) -> bool:
+    """A face carries a meaningful velocity: a liquid face (P2G's mark 1) or a solid one (−1, velocity 0); 0 means
+    empty. One byte read per face."""
+    return int(mark[i, j, k]) != 0
 
 
 @wp.func
-def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32), q: wp.vec3) -> wp.vec2:
+def sample_face(face: wp.array3d(dtype=wp.float32), mark: FaceMarks, q: wp.vec3) -> wp.vec2:
     """(Σ w·u, Σ w) of the trilinear stencil at lattice coordinate q over the valid faces only."""
     b0 = int(wp.floor(q[0]))
     b1 = int(wp.floor(q[1]))
@@ -163,7 +163,7 @@ def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=
                     for c in range(2):
                         kk = b2 + c
                         if kk >= 0 and kk < face.shape[2]:
-                            if face_valid(face_mass, ii, jj, kk):
+                            if face_valid(mark, ii, jj, kk):
                                 w = tri_weight(f, a, b, c)
                                 s += w * face[ii, jj, kk]
                                 ws += w
@@ -171,7 +171,7 @@ def sample_face(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=
 
 
 @wp.func
-def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array3d(dtype=wp.float32), q: wp.vec3,
+def sample_face_gradient(face: wp.array3d(dtype=wp.float32), mark: FaceMarks, q: wp.vec3,
                          mean: float, inv_h: float) -> wp.vec3:
     """Σ (u_f − mean)·∇w_f over the valid faces (APIC's affine row; exact for a linear field)."""
     b0 = int(wp.floor(q[0]))
@@ -188,15 +188,15 @@ def sample_face_gradient(face: wp.array3d(dtype=wp.float32), face_mass: wp.array
                     for c in range(2):
                         kk = b2 + c
                         if kk >= 0 and kk < face.shape[2]:
-                            if face_valid(face_mass, ii, jj, kk):
+                            if face_valid(mark, ii, jj, kk):
                                 g += (face[ii, jj, kk] - mean) * tri_gradient(f, a, b, c, inv_h)
     return g
 
 
 @wp.func
 def sample_velocity(x: wp.vec3, fallback: wp.vec3, u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
-                    w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                    mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), origin: wp.vec3,
+                    w: wp.array3d(dtype=wp.float32), mu: FaceMarks,
+                    mv: FaceMarks, mw: FaceMarks, origin: wp.vec3,
                     inv_h: float) -> wp.vec3:
     """Grid velocity at x [m/s]; a component with no valid face around x keeps ``fallback``'s."""
     out = fallback

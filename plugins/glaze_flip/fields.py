@@ -13,12 +13,16 @@ import warp as wp
 
 from glaze_core import FieldSpec
 
-SOLID_FACE_MASS = wp.constant(-1.0)
-"""Mark P2G writes into ``face_mass_*`` on solid faces (velocity 0), so M < 0 means solid, 0 empty, > 0 liquid."""
+MARK_EMPTY = wp.constant(0)
+MARK_LIQUID = wp.constant(1)
+MARK_SOLID = wp.constant(-1)
+"""Face marks P2G writes into ``face_mark_*`` (int8): a liquid face (a non-solid face of a LIQUID cell: it carries
+the transferred velocity), a solid one (velocity held at 0) or an empty one. One byte per face: the later stages
+read only which of the three a face is, never the mass weight itself, which P2G accumulates in ``face_*_p2g``
+before that array receives the transferred velocity."""
 
-FRINGE_FACE_MASS = wp.constant(1.0e-30)
-"""Mass P2G gives a face of a liquid cell that received no weight (its velocity is copied from the cell's
-opposite face): > 0, so it counts as a liquid face, and negligible."""
+FaceMarks = wp.array3d(dtype=wp.int8)
+"""Kernel argument type of a ``face_mark_*`` field."""
 
 AIR = wp.constant(0)
 LIQUID = wp.constant(1)
@@ -36,9 +40,11 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
     *(FieldSpec(f"face_{c}_p2g", loc, wp.float32, "m/s",
                 f"{ax}-face velocity as transferred by P2G, before forces and projection (FLIP's old velocity)")
       for c, (loc, ax) in _FACE.items()),
-    *(FieldSpec(f"face_mass_{c}", loc, wp.float32, "kg",
-                f"liquid mass weight Σ m_p·N(x_f − x_p) gathered by P2G on the {ax}-faces; −1 marks a solid face "
-                f"(touching a solid cell or closed wall), 0 an empty one")
+    *(FieldSpec(f"face_mark_{c}", loc, wp.int8, "enum",
+                f"what each {ax}-face is after P2G: 1 liquid (a non-solid face of a LIQUID cell, holding the mass-"
+                f"weighted velocity of the particles, or its cell's opposite face's if no particle reached it), "
+                f"−1 solid (touching a solid cell or closed wall, or no open part with the level set: velocity 0), "
+                f"0 empty")
       for c, (loc, ax) in _FACE.items()),
     *(FieldSpec(f"face_weight_{c}", loc, wp.float32, "1",
                 f"open (non-solid) fraction w_f ∈ [0, 1] of each {ax}-face, from the solid's sub-cell geometry: 1 fully "
@@ -73,7 +79,7 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
 
 FACE_FIELDS = ("face_u", "face_v", "face_w")
 FACE_P2G_FIELDS = ("face_u_p2g", "face_v_p2g", "face_w_p2g")
-FACE_MASS_FIELDS = ("face_mass_u", "face_mass_v", "face_mass_w")
+FACE_MARK_FIELDS = ("face_mark_u", "face_mark_v", "face_mark_w")
 APIC_FIELDS = ("particle_apic_cu", "particle_apic_cv", "particle_apic_cw")
 FACE_WEIGHT_FIELDS = ("face_weight_u", "face_weight_v", "face_weight_w")
 LIST_FIELDS = ("cell_liquid_slot", "cell_liquid_list", "grid_liquid_cells")

@@ -1,6 +1,6 @@
 """Forces on the MAC-grid velocity: gravity, wind, viscosity (paper §3.1, the external force F and μ).
 
-Applied to every face that carries liquid (face mass > 0; P2G makes these exactly the
+Applied to every face that carries liquid (face mark 1; P2G makes these exactly the
 non-solid faces of liquid cells), launched over P2G's compact list of liquid cells, so the
 cost follows the liquid, not the box:
 
@@ -37,7 +37,7 @@ from glaze_core import Stage, StageParams
 
 from . import common
 from .common import AIR, LIQUID, axis_step, kind_at, owns_face, padded, unflatten
-from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
+from .fields import FACE_FIELDS, FACE_MARK_FIELDS, LIST_FIELDS, FaceMarks
 
 from glaze_core.model import Acceleration, Velocity
 
@@ -89,12 +89,12 @@ def face_exposed(kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, i
 
 
 @wp.func
-def force_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+def force_face(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
                kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, g_dt: float, wind: float,
                profile: int, ground: float, ref_height: float, alpha: float, relax: float, surface_only: int,
                origin_y: float, h: float):
     """Gravity and wind drag on face f of ``axis`` (skipped unless it holds liquid)."""
-    if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1, velocity held at 0)
+    if int(mass[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1, velocity held at 0)
         return
     u = face[f[0], f[1], f[2]] + g_dt
     if relax > 0.0:
@@ -116,8 +116,8 @@ def force_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.flo
 def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                       kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
                       u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
-                      w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                      mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), g_dt: wp.vec3,
+                      w: wp.array3d(dtype=wp.float32), mu: FaceMarks,
+                      mv: FaceMarks, mw: FaceMarks, g_dt: wp.vec3,
                       wind: wp.vec3, profile: int, ground: float, ref_height: float, alpha: float, relax: float,
                       surface_only: int, origin_y: float, h: float, stride: int):
     """Over the liquid cells: each updates its low faces and its high faces that border air (each liquid face
@@ -156,7 +156,7 @@ def face_phi(phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i) -> float
 
 
 @wp.func
-def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i,
+def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: FaceMarks, axis: int, f: wp.vec3i,
                  s: float, phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
                  face_out: wp.array3d(dtype=wp.float32)):
     """One explicit sweep of u_f += s·Σ_n (u_n − u_f) over the 6 neighbour faces n of the same axis. A neighbour
@@ -173,10 +173,10 @@ def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=w
             n = f + axis_step(a, 2 * d - 1)
             if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
                     n[2] >= 0 and n[2] < face_in.shape[2]:
-                m = mass[n[0], n[1], n[2]]
-                if use_phi != 0 and m <= 0.0 and face_phi(phi, axis, n) < 0.0:
+                m = int(mass[n[0], n[1], n[2]])
+                if use_phi != 0 and m <= 0 and face_phi(phi, axis, n) < 0.0:
                     lap -= u / theta  # ghost u·(1 − 1/θ) minus u
-                elif m != 0.0:  # liquid, or solid (velocity 0)
+                elif m != 0:  # liquid, or solid (velocity 0)
                     lap += face_in[n[0], n[1], n[2]] - u
     face_out[f[0], f[1], f[2]] = u + s * lap
 
@@ -184,8 +184,8 @@ def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=w
 @wp.kernel
 def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                   open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
-                  v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                  mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), s: float,
+                  v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: FaceMarks,
+                  mv: FaceMarks, mw: FaceMarks, s: float,
                   phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
                   tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
                   tw: wp.array3d(dtype=wp.float32), stride: int):
@@ -231,7 +231,7 @@ class GravityWindViscosity(Stage):
     slot = "forces"
     name = "gravity_wind"
     Params = ForcesParams
-    reads = (*FACE_FIELDS, *FACE_MASS_FIELDS, "cell_kind", "grid_open_walls", *LIST_FIELDS)
+    reads = (*FACE_FIELDS, *FACE_MARK_FIELDS, "cell_kind", "grid_open_walls", *LIST_FIELDS)
     writes = FACE_FIELDS
 
     def __init__(self, params, ctx):
@@ -264,7 +264,7 @@ class GravityWindViscosity(Stage):
     def step(self, state) -> None:
         p, dev = self.params, self.ctx.device
         faces = [getattr(state, n) for n in FACE_FIELDS]
-        masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
+        masses = [getattr(state, n) for n in FACE_MARK_FIELDS]
         common = [self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls]
         wp.launch(apply_body_forces, dim=self.dim,
                   inputs=[*common, *faces, *masses, wp.vec3(*p.gravity) * self.ctx.dt, wp.vec3(*p.wind),

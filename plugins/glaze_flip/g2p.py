@@ -1,7 +1,7 @@
 """G2P: grid velocity back to the liquid particles (FLIP/PIC blend, or APIC).
 
-Sampling is trilinear over the *valid* faces only (faces that received liquid mass in
-P2G, and solid faces holding 0), renormalised by the weight found, so particles near
+Sampling is trilinear over the *valid* faces only (the faces P2G marks liquid, and solid
+faces holding 0: ``face_mark_*``), renormalised by the weight found, so particles near
 the free surface are not dragged toward the zero velocity of empty faces; a component
 with no valid face around a particle keeps its value (ballistic). Rain in flight
 (``particle_in_flight``) is not on the grid and keeps its velocity.
@@ -21,7 +21,7 @@ from glaze_core import Stage, StageParams
 from glaze_core.phases import is_liquid
 
 from .common import lattice, sample_face, sample_face_gradient
-from .fields import APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS
+from .fields import APIC_FIELDS, FACE_FIELDS, FACE_MARK_FIELDS, FACE_P2G_FIELDS, FaceMarks
 
 
 class FlipParams(StageParams):
@@ -30,7 +30,7 @@ class FlipParams(StageParams):
 
 @wp.func
 def blend_component(vp: float, face: wp.array3d(dtype=wp.float32), face_old: wp.array3d(dtype=wp.float32),
-                    mass: wp.array3d(dtype=wp.float32), q: wp.vec3, alpha: float) -> float:
+                    mass: FaceMarks, q: wp.vec3, alpha: float) -> float:
     s = sample_face(face, mass, q)
     if s[1] <= 0.0:
         return vp
@@ -44,8 +44,8 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
                 in_flight: wp.array(dtype=wp.int32),
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
                 w: wp.array3d(dtype=wp.float32), u0: wp.array3d(dtype=wp.float32), v0: wp.array3d(dtype=wp.float32),
-                w0: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                mw: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, alpha: float):
+                w0: wp.array3d(dtype=wp.float32), mu: FaceMarks, mv: FaceMarks,
+                mw: FaceMarks, origin: wp.vec3, inv_h: float, alpha: float):
     i = wp.tid()
     if i >= count[0]:
         return
@@ -60,7 +60,7 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
 
 
 @wp.func
-def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), q: wp.vec3,
+def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: FaceMarks, q: wp.vec3,
                    inv_h: float) -> wp.vec4:
     s = sample_face(face, mass, q)
     if s[1] <= 0.0:
@@ -75,8 +75,8 @@ def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: wp.array
 def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                 in_flight: wp.array(dtype=wp.int32),
                 count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
-                w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                mw: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, cu: wp.array(dtype=wp.vec3),
+                w: wp.array3d(dtype=wp.float32), mu: FaceMarks, mv: FaceMarks,
+                mw: FaceMarks, origin: wp.vec3, inv_h: float, cu: wp.array(dtype=wp.vec3),
                 cv: wp.array(dtype=wp.vec3),
                 cw: wp.array(dtype=wp.vec3)):
     i = wp.tid()
@@ -97,7 +97,7 @@ def gather_apic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
 
 class _G2P(Stage):
     slot = "g2p"
-    reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", *FACE_FIELDS, *FACE_MASS_FIELDS)
+    reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", *FACE_FIELDS, *FACE_MARK_FIELDS)
     writes = ("particle_v",)
 
     def setup(self, state) -> None:
@@ -116,7 +116,7 @@ class FlipG2P(_G2P):
         wp.launch(gather_flip, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_in_flight, state.particle_count,
                           state.face_u, state.face_v, state.face_w, state.face_u_p2g, state.face_v_p2g,
-                          state.face_w_p2g, state.face_mass_u, state.face_mass_v, state.face_mass_w, self.origin,
+                          state.face_w_p2g, state.face_mark_u, state.face_mark_v, state.face_mark_w, self.origin,
                           self.inv_h, self.params.flip_ratio],
                   device=self.ctx.device)
 
@@ -131,7 +131,7 @@ class ApicG2P(_G2P):
     def step(self, state) -> None:
         wp.launch(gather_apic, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_in_flight, state.particle_count,
-                          state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
-                          state.face_mass_w, self.origin, self.inv_h, state.particle_apic_cu,
+                          state.face_u, state.face_v, state.face_w, state.face_mark_u, state.face_mark_v,
+                          state.face_mark_w, self.origin, self.inv_h, state.particle_apic_cu,
                           state.particle_apic_cv, state.particle_apic_cw],
                   device=self.ctx.device)

@@ -7,8 +7,12 @@ N(x_f − x_p): face mass M_f = Σ m_p N, face velocity u_f = Σ m_p N u_p / M_f
 the particle's affine term C_p·(x_f − x_p)). Cells holding a liquid particle are LIQUID,
 cells holding an ICE or SOLID particle are SOLID (solid wins), the rest AIR. Faces that
 touch a solid cell or a closed domain wall get velocity 0 (fixed particles never move)
-and the mass mark −1 (``SOLID_FACE_MASS``), so later stages tell liquid (M > 0), solid
-(M < 0) and empty (M = 0) faces apart with one read.
+and the mark −1, liquid faces 1, empty ones 0 (``face_mark_*``, one byte per face), so later
+stages tell liquid, solid and empty faces apart with one read. The mass weights M_f are
+accumulated in ``face_*_p2g`` and the momenta in the grid velocity ``face_*`` itself; the
+velocities are normalised in place, a fringe face (a liquid cell's face no particle's stencil
+reached) then takes its cell's opposite face's velocity, and last the transferred velocity is
+copied into ``face_*_p2g`` (FLIP's old velocity): P2G keeps no mass array.
 
 ``open_walls`` names the domain walls through which liquid may leave (free surface
 there, particles crossing them are removed by ``advect``); every other wall is solid.
@@ -21,9 +25,7 @@ zeroed (the projection writes the liquid ones and warm-starts from them).
 The grid work follows the particles, not the box (``glaze_core.tiles``): a first pass over the particles
 marks the 8³-cell tiles within two cells of each particle on the grid, and the clears, the
 normalisation, the classification and the list gather run over those tiles and the last
-substep's only; the momentum is accumulated in the grid velocity arrays themselves (normalised
-into ``face_*_p2g``, then copied back), so P2G needs no grid scratch of its own beyond the tile
-lists (~0.6 B per cell). The cost is two passes over the particles plus a few over the cells
+substep's only; P2G needs no grid scratch of its own beyond the tile lists (~0.6 B per cell). The cost is two passes over the particles plus a few over the cells
 of the active tiles; the rest of the box costs nothing.
 """
 
@@ -42,8 +44,8 @@ from glaze_core.tiles import (TILE, TILE_CELLS, TILE_ROWS, ActiveTiles, face_of,
                               tile_cell, tile_row)
 
 from .common import axis_step, face_is_solid, face_touches_liquid, kind_at
-from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MASS_FIELDS, FACE_P2G_FIELDS, FACE_WEIGHT_FIELDS, LIST_FIELDS,
-                     LIQUID, SOLID_CELL, SOLID_FACE_MASS, FRINGE_FACE_MASS, open_wall_mask)
+from .fields import (APIC_FIELDS, FACE_FIELDS, FACE_MARK_FIELDS, FACE_P2G_FIELDS, FACE_WEIGHT_FIELDS, LIST_FIELDS,
+                     LIQUID, MARK_EMPTY, MARK_LIQUID, MARK_SOLID, SOLID_CELL, FaceMarks, open_wall_mask)
 from .solid import SolidGeometry
 
 HALO = wp.constant(2)
@@ -206,44 +208,24 @@ def face_blocked(kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j
 @wp.func
 def normalise_face(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
                    kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, i: int, j: int, k: int,
-                   weight: wp.array3d(dtype=wp.float32), use_weight: int) -> float:
-    """Velocity M⁻¹·Σ m N u of face (i, j, k) of ``axis`` from its momentum; marks its mass solid (−1), empty (0)
-    or fringe (a liquid cell's face that got no weight)."""
+                   weight: wp.array3d(dtype=wp.float32), use_weight: int, mark: FaceMarks) -> float:
+    """Velocity M⁻¹·Σ m N u of face (i, j, k) of ``axis`` from its momentum and mass (its own entries only), and
+    its mark: solid (velocity 0), empty, or liquid (a fringe face, a liquid cell's face that got no weight, is given
+    its velocity by ``fringe_tiles``)."""
     m = mass[i, j, k]
     u = float(0.0)
     if m > 0.0:
         u = mom[i, j, k] / m
+    code = MARK_LIQUID
     if face_blocked(kind, ow, axis, i, j, k, weight, use_weight):
         u = 0.0
-        mass[i, j, k] = SOLID_FACE_MASS
+        code = MARK_SOLID
     elif not face_touches_liquid(kind, ow, axis, i, j, k):
-        if m > 0.0:
-            # reached by a particle's stencil but between two air cells: neither forces nor projection act on
-            # it, so it is left out of the liquid faces (sampling renormalises over the others)
-            u = 0.0
-            mass[i, j, k] = 0.0
-    elif m <= 0.0:
-        # a face of a liquid cell that got no weight (a particle exactly on the opposite face): take the
-        # velocity of the cell's opposite face, so the projection does not see a spurious 0
-        f = wp.vec3i(i, j, k)
-        e = axis_step(axis, 1)
-        found = False
-        for side in range(2):
-            cell = f - e
-            other = f - e
-            if side == 1:
-                cell = f
-                other = f + e
-            if not found and kind_at(kind, ow, cell[0], cell[1], cell[2]) == LIQUID:
-                if other[axis] >= 0 and other[axis] < mass.shape[axis]:
-                    if not face_blocked(kind, ow, axis, other[0], other[1], other[2], weight, use_weight):
-                        mo = mass[other[0], other[1], other[2]]
-                        if mo > 0.0:
-                            u = mom[other[0], other[1], other[2]] / mo
-                            found = True
-                    else:
-                        found = True  # opposite face solid: velocity 0
-        mass[i, j, k] = FRINGE_FACE_MASS
+        # reached by a particle's stencil or not, a face between two air cells is not a liquid face: neither forces
+        # nor projection act on it (sampling renormalises over the others)
+        u = 0.0
+        code = MARK_EMPTY
+    mark[i, j, k] = wp.int8(code)
     return u
 
 
@@ -254,10 +236,10 @@ def normalise_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.in
                     mom_w: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
                     mass_v: wp.array3d(dtype=wp.float32), mass_w: wp.array3d(dtype=wp.float32),
                     wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
-                    ww: wp.array3d(dtype=wp.float32), use_weight: int, p2g_u: wp.array3d(dtype=wp.float32),
-                    p2g_v: wp.array3d(dtype=wp.float32), p2g_w: wp.array3d(dtype=wp.float32), stride: int):
-    """The faces of the active tiles: velocity (into ``face_*_p2g``; the momentum arrays are read only, so a
-    fringe face can read its opposite face's momentum) and mass marks."""
+                    ww: wp.array3d(dtype=wp.float32), use_weight: int, mark_u: FaceMarks, mark_v: FaceMarks,
+                    mark_w: FaceMarks, stride: int):
+    """The faces of the active tiles: the momentum arrays become the velocity (in place: each face reads only its
+    own momentum and mass) and the marks are written."""
     ow = open_walls[0]
     for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
         c = tile_cell(tiles, a, tshape)
@@ -265,16 +247,67 @@ def normalise_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.in
             for e in range(2):
                 if owns_face(c, n, 0, e):
                     f = face_of(c, 0, e)
-                    p2g_u[f[0], f[1], f[2]] = normalise_face(mom_u, mass_u, kind, ow, 0, f[0], f[1], f[2], wu,
-                                                             use_weight)
+                    mom_u[f[0], f[1], f[2]] = normalise_face(mom_u, mass_u, kind, ow, 0, f[0], f[1], f[2], wu,
+                                                             use_weight, mark_u)
                 if owns_face(c, n, 1, e):
                     f = face_of(c, 1, e)
-                    p2g_v[f[0], f[1], f[2]] = normalise_face(mom_v, mass_v, kind, ow, 1, f[0], f[1], f[2], wv,
-                                                             use_weight)
+                    mom_v[f[0], f[1], f[2]] = normalise_face(mom_v, mass_v, kind, ow, 1, f[0], f[1], f[2], wv,
+                                                             use_weight, mark_v)
                 if owns_face(c, n, 2, e):
                     f = face_of(c, 2, e)
-                    p2g_w[f[0], f[1], f[2]] = normalise_face(mom_w, mass_w, kind, ow, 2, f[0], f[1], f[2], ww,
-                                                             use_weight)
+                    mom_w[f[0], f[1], f[2]] = normalise_face(mom_w, mass_w, kind, ow, 2, f[0], f[1], f[2], ww,
+                                                             use_weight, mark_w)
+
+
+@wp.func
+def fringe_face(vel: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32), mark: FaceMarks,
+                kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i,
+                weight: wp.array3d(dtype=wp.float32), use_weight: int):
+    """A liquid face that got no weight (a particle exactly on the opposite face) takes the velocity of its liquid
+    cell's opposite face, so the projection does not see a spurious 0 (0 if that face is solid). The opposite face
+    of a liquid cell always got weight from the cell's particle, so it is no fringe face itself: no race."""
+    if int(mark[f[0], f[1], f[2]]) != MARK_LIQUID or mass[f[0], f[1], f[2]] > 0.0:
+        return
+    e = axis_step(axis, 1)
+    u = float(0.0)
+    found = False
+    for side in range(2):
+        cell = f - e
+        other = f - e
+        if side == 1:
+            cell = f
+            other = f + e
+        if not found and kind_at(kind, ow, cell[0], cell[1], cell[2]) == LIQUID:
+            if other[axis] >= 0 and other[axis] < mass.shape[axis]:
+                if not face_blocked(kind, ow, axis, other[0], other[1], other[2], weight, use_weight):
+                    if mass[other[0], other[1], other[2]] > 0.0:
+                        u = vel[other[0], other[1], other[2]]
+                        found = True
+                else:
+                    found = True  # opposite face solid: velocity 0
+    vel[f[0], f[1], f[2]] = u
+
+
+@wp.kernel
+def fringe_tiles(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i, n: wp.vec3i,
+                 kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+                 u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+                 mass_u: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
+                 mass_w: wp.array3d(dtype=wp.float32), mark_u: FaceMarks, mark_v: FaceMarks, mark_w: FaceMarks,
+                 wu: wp.array3d(dtype=wp.float32), wv: wp.array3d(dtype=wp.float32),
+                 ww: wp.array3d(dtype=wp.float32), use_weight: int, stride: int):
+    """The fringe faces of the active tiles (after ``normalise_tiles``: the velocities they copy are final)."""
+    ow = open_walls[0]
+    for a in range(wp.tid(), count[0] * TILE_CELLS, stride):
+        c = tile_cell(tiles, a, tshape)
+        if inside(c, n):
+            for e in range(2):
+                if owns_face(c, n, 0, e):
+                    fringe_face(u, mass_u, mark_u, kind, ow, 0, face_of(c, 0, e), wu, use_weight)
+                if owns_face(c, n, 1, e):
+                    fringe_face(v, mass_v, mark_v, kind, ow, 1, face_of(c, 1, e), wv, use_weight)
+                if owns_face(c, n, 2, e):
+                    fringe_face(w, mass_w, mark_w, kind, ow, 2, face_of(c, 2, e), ww, use_weight)
 
 
 @wp.kernel
@@ -283,8 +316,9 @@ def finish_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
                 p2g_v: wp.array3d(dtype=wp.float32), p2g_w: wp.array3d(dtype=wp.float32),
                 u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
                 cell_p: wp.array3d(dtype=wp.float32), rows: wp.array(dtype=wp.int32), stride: int):
-    """Per z-row of the active tiles: the grid velocity = P2G's (the momentum arrays become the velocity), the
-    pressure 0 in cells that are not liquid (the projection writes the liquid ones), and the row's liquid count."""
+    """Per z-row of the active tiles: P2G's copy of the velocity (``face_*_p2g``, until now the mass weights) = the
+    grid velocity, the pressure 0 in cells that are not liquid (the projection writes the liquid ones), and the
+    row's liquid count."""
     for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
         c0 = tile_row(tiles, a, tshape)
         liquid = int(0)
@@ -296,11 +330,11 @@ def finish_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
                         if owns_face(c, n, axis, e):
                             f = face_of(c, axis, e)
                             if axis == 0:
-                                u[f[0], f[1], f[2]] = p2g_u[f[0], f[1], f[2]]
+                                p2g_u[f[0], f[1], f[2]] = u[f[0], f[1], f[2]]
                             elif axis == 1:
-                                v[f[0], f[1], f[2]] = p2g_v[f[0], f[1], f[2]]
+                                p2g_v[f[0], f[1], f[2]] = v[f[0], f[1], f[2]]
                             else:
-                                w[f[0], f[1], f[2]] = p2g_w[f[0], f[1], f[2]]
+                                p2g_w[f[0], f[1], f[2]] = w[f[0], f[1], f[2]]
                 if kind[c[0], c[1], c[2]] == LIQUID:
                     liquid += 1
                 else:
@@ -336,7 +370,7 @@ class _P2G(Stage):
     # they land, P2G skips drops in flight); builders place their liquid at 0 when the field is allocated, so it
     # is declared as written here and no scene has to provide it
     writes = ("particle_in_flight", "cell_kind", "grid_open_walls", *FACE_FIELDS, *FACE_P2G_FIELDS,
-              *FACE_MASS_FIELDS, *LIST_FIELDS, "cell_p")
+              *FACE_MARK_FIELDS, *LIST_FIELDS, "cell_p")
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
@@ -372,10 +406,11 @@ class _P2G(Stage):
 
     def step(self, state) -> None:
         dev, tiles = self.ctx.device, self.tiles
-        # the grid velocity arrays accumulate the momentum Σ m N u (normalised into face_*_p2g, then copied back)
+        # the grid velocity arrays accumulate the momentum Σ m N u and face_*_p2g the mass Σ m N; the velocity is
+        # normalised in place, then copied into face_*_p2g
         mom = [getattr(state, n) for n in FACE_FIELDS]
-        masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
-        p2g = [getattr(state, n) for n in FACE_P2G_FIELDS]
+        p2g = masses = [getattr(state, n) for n in FACE_P2G_FIELDS]
+        marks = [getattr(state, n) for n in FACE_MARK_FIELDS]
         wp.launch(mark_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, state.particle_in_flight,
                           self.origin, self.inv_h, tiles.n, tiles.tshape, tiles.mark, int(self.levelset),
@@ -390,7 +425,9 @@ class _P2G(Stage):
         if self.geometry is not None:
             self.geometry.update(state)
         tiles.cells(normalise_tiles, state.cell_kind, state.grid_open_walls, *mom, *masses, *self.weights,
-                    int(self.levelset), *p2g)
+                    int(self.levelset), *marks)
+        tiles.cells(fringe_tiles, state.cell_kind, state.grid_open_walls, *mom, *masses, *marks, *self.weights,
+                    int(self.levelset))
         tiles.rows_of(finish_rows, state.cell_kind, *p2g, *mom, state.cell_p, tiles.rows)
         tiles.scan_rows(state.grid_liquid_cells)
         tiles.rows_of(gather_liquid_rows, state.cell_kind, tiles.rows, tiles.tile_base, self.list_flat,
