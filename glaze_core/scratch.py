@@ -20,8 +20,9 @@ The contract (``state.scratch``, a :class:`ScratchPool`, one per state):
   fields.
 - **One borrower's arrays never overlap one another**; two borrowers' arrays may share
   bytes. Each borrower lays its arrays out from the start of the pool, first fit over the
-  pool's chunks (256-byte aligned), adding a chunk only where none has room, so the pool
-  holds about the largest borrower's total, not the sum.
+  pool's chunks (after its own arrays in each, 256-byte aligned), adding a chunk of the
+  array's size only where none has room, so the pool holds about the largest borrower's
+  total, not the sum. Borrowing the large arrays first packs best (small ones fill the gaps).
 - **Not checkpointed.** ``glaze_core.statedict.owned_arrays`` leaves pool arrays out of a
   stage's ``state_dict``: by the contract they carry nothing across steps, so a stage that
   relied on them would resume differently (what ``tests/test_checkpoint.py`` compares).
@@ -69,8 +70,7 @@ class Loan:
 
 @dataclass
 class _Borrower:
-    chunk: int = 0
-    offset: int = 0
+    ends: dict[int, int] = field(default_factory=dict)  # chunk -> end of the holder's last loan in it [B]
     loans: list[Loan] = field(default_factory=list)
     poison_views: list[wp.array] = field(default_factory=list)
 
@@ -101,17 +101,16 @@ class ScratchPool:
         nbytes = max(1, math.prod(shape)) * wp.types.type_size_in_bytes(dtype)
         b = self._borrowers.setdefault(id(holder), _Borrower())
         self._names[id(holder)] = who
-        ci, off = b.chunk, b.offset
-        while ci < len(self.chunks) and _aligned(off) + nbytes > self.chunks[ci].shape[0]:
-            ci, off = ci + 1, 0
-        if ci == len(self.chunks):
+        # first fit: the first chunk with room after the holder's own loans in it, else a new chunk
+        ci = next((i for i, c in enumerate(self.chunks) if _aligned(b.ends.get(i, 0)) + nbytes <= c.shape[0]), None)
+        if ci is None:
+            ci = len(self.chunks)
             self.chunks.append(wp.zeros(_aligned(nbytes), dtype=wp.uint8, device=self.device))
-            off = 0
-        off = _aligned(off)
+        off = _aligned(b.ends.get(ci, 0))
         chunk = self.chunks[ci]
         view = wp.array(ptr=chunk.ptr + off, dtype=dtype, shape=shape, capacity=nbytes, device=self.device)
         view._ref = chunk  # keep the chunk alive as long as the view
-        b.chunk, b.offset = ci, off + nbytes
+        b.ends[ci] = off + nbytes
         b.loans.append(Loan(who, name, ci, off, nbytes, view))
         return view
 

@@ -15,11 +15,11 @@ def make_solver(system: Operator, device, preconditioner: str, alloc=None, **cg)
     name)`` makes the CG's vectors and the V-cycle's arrays (default: their own; see ``ConjugateGradient``)."""
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
-    pre = None
+    solver = ConjugateGradient(system, device, alloc=alloc, **cg)  # its vectors first: the large arrays
     if preconditioner == "multigrid":
         system.drop_diagonal()  # the V-cycle's level-0 kernels compute it from the faces they read
-        pre = Multigrid(system, device, alloc)
-    return ConjugateGradient(system, device, preconditioner=pre, alloc=alloc, **cg)
+        solver.pre = Multigrid(system, device, alloc)
+    return solver
 
 
 __all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "Operator", "OperatorFuncs", "make_solver",

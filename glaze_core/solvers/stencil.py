@@ -239,9 +239,10 @@ class Operator:
     """One operator instance: its struct value ``data`` and functions ``fn``, the live row count (device), the
     row capacity ``size`` and the grid ``shape``; it owns ``mass`` (1 float) and ``diag`` (size floats, recomputed by
     every ``prepare``; ``alloc(shape, dtype, name)`` makes it: default an array of its own, a stage's scratch pool's
-    borrow where the operator is prepared at every step)."""
+    borrow where the operator is prepared at every step; ``diagonal = False``: none, as ``drop_diagonal``)."""
 
-    def __init__(self, fn: "OperatorFuncs", data, count: wp.array, size: int, shape, device, alloc=None):
+    def __init__(self, fn: "OperatorFuncs", data, count: wp.array, size: int, shape, device, alloc=None,
+                 diagonal: bool = True):
         self.fn = fn
         self.data = data
         self.count = count
@@ -249,8 +250,11 @@ class Operator:
         self.shape = tuple(shape)
         self.device = device
         self.mass = wp.zeros(1, dtype=wp.float32, device=device)
-        self.diag = (alloc or own_array(device))(self.size, wp.float32, "operator.diag")
         self.stored = 1  # the diagonal is a vector (Jacobi needs it); ``drop_diagonal`` computes it on the fly
+        if diagonal:
+            self.diag = (alloc or own_array(device))(self.size, wp.float32, "operator.diag")
+        else:  # the caller's preconditioner will not need it (multigrid): never allocated
+            self.drop_diagonal()
         self.k = kernels(fn)
 
     def drop_diagonal(self) -> None:

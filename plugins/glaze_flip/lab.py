@@ -3,7 +3,8 @@
 Bench groups (``n`` = cells per axis of the options, h = 1/n m, dt = 2 ms, FLIP stages only):
 
 - ``dam_break``: a liquid column of ½ × ½ × 1 of an n³ box, 2³ particles per cell
-  (4.19 M particles at n = 128), FLIP + PCG (preconditioner ``auto``: the multigrid at n = 128);
+  (4.19 M particles at n = 128), FLIP + PCG (preconditioner ``auto``: the multigrid at n = 128; the solver's
+  vectors sized to 3/8 of the cells, ``DAM_BREAK_LIQUID_BOUND``);
   ``dam_break_jacobi_pcg`` / ``dam_break_multigrid_pcg``: the same with the Jacobi- / multigrid-
   preconditioned CG forced; ``dam_break_jacobi``: the same with Jacobi sweeps.
 - ``scale_particles``: a liquid cube on the floor of an n³ box, of about N particles for each
@@ -36,15 +37,25 @@ def _doc(n_box: int, h: float, device: str, transfer: str = "flip", projection: 
                          advect_params=dict(ADVECT), **kw)
 
 
+DAM_BREAK_LIQUID_BOUND = 3 / 8
+"""The dam break's ``max_liquid_cells`` as a fraction of the box's cells: its liquid starts in 1/4 of them, and over
+1.2 s (600 steps, the surge across the floor and up the far wall, 32³ on the CPU) the liquid cells never exceeded
+0.265 of the box; 3/8 leaves 40 % more. A run that needed more stops with an error naming the parameter."""
+
+
 def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str = "pcg",
                     preconditioner: str | None = None):
-    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid)."""
+    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid). The projection's
+    vectors hold ``DAM_BREAK_LIQUID_BOUND`` of the cells (``max_liquid_cells``)."""
     from glaze_lab.cases import BenchScene
 
     h = 1.0 / n
     L = n * h
-    extra = {"projection_params": {"preconditioner": preconditioner}} if preconditioner else {}
-    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))], **extra)
+    pparams = {"max_liquid_cells": int(DAM_BREAK_LIQUID_BOUND * n**3)}
+    if preconditioner:
+        pparams["preconditioner"] = preconditioner
+    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))],
+               projection_params=pparams)
     name = "dam_break" if projection == "pcg" else f"dam_break_{projection}"
     return BenchScene(name + (f"_{preconditioner}_pcg" if preconditioner else ""),
                       f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "

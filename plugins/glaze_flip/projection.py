@@ -302,7 +302,7 @@ class _Projection(Stage):
         self.h = g.cell_size
         self.rho = ctx.materials.liquid.density
         self.q_to_p = self.rho / ctx.dt
-        self.cap = max(1, min(g.cell_count, state.capacity))  # a liquid cell holds a particle: always enough
+        self.cap = self.possible = max(1, min(g.cell_count, state.capacity))  # a liquid cell holds a particle
         bound = self.params.max_liquid_cells
         self.bounded = 0 < bound < self.cap
         if self.bounded:
@@ -320,12 +320,17 @@ class _Projection(Stage):
                                                                          state.grid_open_walls)
         self.op.wu, self.op.wv, self.op.ww = self._weights(state)
         self.op.weighted = self.weighted
-        self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev, alloc=self.borrow(state))
+        self.system = Operator(PRESSURE, self.op, self.count, self.cap, g.shape, dev, alloc=self.borrow(state),
+                               diagonal=self.preconditioner() != "multigrid")
         self.div_max = wp.zeros(1, dtype=wp.float32, device=dev)
         self.dirichlet = wp.zeros(1, dtype=wp.int32, device=dev)
         self.use_w = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
         none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.weights = [getattr(state, n) if self.use_w else none for n in FACE_WEIGHT_FIELDS]
+
+    def preconditioner(self) -> str:
+        """The solve's preconditioner (known once ``self.cap`` is): Jacobi sweeps need the stored diagonal."""
+        return "jacobi"
 
     def borrow(self, state):
         """``alloc(shape, dtype, name)`` lending from the state's scratch pool: every vector of the solve (the CG's,
@@ -393,13 +398,17 @@ class PCGProjection(_Projection):
         super().setup(state)
         prm = self.params
         # RMS divergence d_abs over the n liquid cells ⇔ RMS residual h²·d_abs per cell (n is read on the device)
-        pre = prm.preconditioner
-        if pre == "auto":
-            pre = "multigrid" if self.cap >= AUTO_MULTIGRID_ROWS else "jacobi"
+        pre = self.preconditioner()
         self.solver = self.cg = make_solver(self.system, self.ctx.device, pre, tolerance=prm.tolerance,
                                             absolute_tolerance=prm.absolute_tolerance * self.h**2,
                                             max_iterations=prm.max_iterations, refinements=prm.refinements,
                                             alloc=self.borrow(state))
+
+    def preconditioner(self) -> str:
+        pre = self.params.preconditioner
+        if pre == "auto":
+            pre = "multigrid" if self.possible >= AUTO_MULTIGRID_ROWS else "jacobi"  # whatever max_liquid_cells
+        return pre
 
     def step(self, state) -> None:
         self._system(state, self.solver)
