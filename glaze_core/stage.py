@@ -12,7 +12,10 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
   ``p2g/apic`` needs ``g2p/apic``, whose affine fields it reads back); checked at assembly,
   the error naming the pipeline entry,
 - ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
-  build kernels, precompute constants (host work is allowed here),
+  build kernels, precompute constants (host work is allowed here). Temporaries that live
+  only inside one ``step()`` are borrowed from the shared pool instead,
+  ``state.scratch.borrow(self, shape, dtype, name)`` (``glaze_core.scratch``: the stages
+  share those bytes; contents undefined at the start of each step, not checkpointed),
 - ``step(state)``: one substep of work, **Warp launches only** (no host read-back, no
   allocation, no Python loop over particles), so that a whole substep can be captured
   in a CUDA graph and the same code runs on ``cpu`` and ``cuda``,
