@@ -72,6 +72,12 @@ class ParticlesConfig(StrictModel):
     capacity: int = Field(0, ge=0, le=500_000_000,
                           description="particle slots allocated once; emission beyond it stops with an error [1]")
     radius: float = Field(1.0e-3, ge=1.0e-7, le=1.0, description="particle radius r_d [m] (0.1 µm .. 1 m)")
+    sort_every: int = Field(0, ge=0, le=100_000_000,
+                            description="sort the particle store by cell on the device at the start of every N-th "
+                                        "step (0: never): every particle field, ids included, is permuted alike, "
+                                        "so the physics is the same up to the rounding of order-dependent sums; "
+                                        "the particle kernels' memory accesses become local (glaze_core.particles."
+                                        "ParticleSorter) [1]")
 
 
 class PluginRef(StrictModel):

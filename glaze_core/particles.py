@@ -31,6 +31,10 @@ particles (emission) calls :func:`assign_new_ids` with the count before it appen
 numbers the new slots on the device from ``particle_next_id``. Compaction moves ids with
 every other particle field, so an id names one particle for the whole run.
 
+Sorting: :class:`ParticleSorter` reorders the store by cell on the device (every particle
+field, ids included, permuted alike), run by the scheduler every ``particles.sort_every``
+steps (0: never), through the same scratch layout as the compactor.
+
 Fields (declared by the core, ``glaze_core.fields.CORE_FIELDS``; a stage that removes
 particles lists them in its ``writes``) — each shape (1,):
 
@@ -46,6 +50,8 @@ from __future__ import annotations
 from typing import Any
 
 import warp as wp
+
+from .gridfuncs import cell_of
 
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
@@ -159,24 +165,59 @@ def assign_new_ids(state, old_count: wp.array) -> None:
     wp.launch(advance_next_id, dim=1, inputs=[state.particle_next_id, old_count, state.particle_count], device=dev)
 
 
+class ParticleScratch:
+    """The per-particle temporaries of a store-wide move, in two blocks: ``pair``, int32 of 2 × capacity, and
+    ``region``, capacity × (the widest particle field, at least 8) bytes, with typed views of ``region``.
+
+    Borrowed from the state's scratch pool (``glaze_core.scratch``) for ``holder`` (live only during its step),
+    or the holder's own arrays when ``holder`` is None. The compactor and the sorter lay out the same two blocks
+    in the same order, so in the pool they fall on the same bytes (they never run at the same time)."""
+
+    def __init__(self, state, holder=None):
+        cap = max(state.capacity, 1)
+        fields = [a for n, a in state.fields.items() if state.specs[n].location == "particle"]
+        self.width = max([8, *(wp.types.type_size_in_bytes(a.dtype) for a in fields)])
+        self.capacity = cap
+        if holder is None:
+            self.pair = wp.zeros(2 * cap, dtype=wp.int32, device=state.device)
+            self.region = wp.zeros((cap, self.width), dtype=wp.uint8, device=state.device)
+        else:
+            self.pair = state.scratch.borrow(holder, 2 * cap, wp.int32, "particles.pair")
+            self.region = state.scratch.borrow(holder, (cap, self.width), wp.uint8, "particles.region")
+        self._views: dict[Any, wp.array] = {}
+
+    def view(self, dtype, length: int | None = None) -> wp.array:
+        """``region`` as a 1-D array of ``dtype`` (``length`` entries, default the capacity)."""
+        n = self.capacity if length is None else length
+        key = (dtype, n)
+        if key not in self._views:
+            v = wp.array(ptr=self.region.ptr, dtype=dtype, shape=(n,), capacity=n * wp.types.type_size_in_bytes(dtype),
+                         device=self.region.device)
+            v._ref = self.region
+            self._views[key] = v
+        return self._views[key]
+
+
 class ParticleCompactor:
     """Removes marked particles and compacts the store on the device (see the module docstring).
 
-    Build it in a stage's ``setup(state)`` (it allocates: ``keep``, ``flag``, ``offset``
-    int32 of shape (capacity,), one scratch array per particle dtype); call
-    ``compact()`` from ``step``. The removed count goes to ``particles_removed`` when
-    that field is allocated (list it in the stage's ``writes``), and to the compactor's
-    own counter ``removed_total`` otherwise.
+    Build it in a stage's ``setup(state)`` (it allocates ``keep``, int32 of shape (capacity,), and
+    the :class:`ParticleScratch` it moves through: ``flag`` and ``offset`` are the halves of its
+    pair, one view of its region per particle dtype; with ``holder`` = the stage they are
+    borrowed from the state's scratch pool); call ``compact()`` from ``step``. The removed
+    count goes to ``particles_removed`` when that field is allocated (list it in the stage's
+    ``writes``), and to the compactor's own counter ``removed_total`` otherwise.
     """
 
-    def __init__(self, state):
+    def __init__(self, state, holder=None):
         self.state = state
         self.device = state.device
         cap = state.capacity
         self.capacity = cap
         self.keep = wp.ones(max(cap, 1), dtype=wp.int32, device=self.device)
-        self.flag = wp.zeros(max(cap, 1), dtype=wp.int32, device=self.device)
-        self.offset = wp.zeros(max(cap, 1), dtype=wp.int32, device=self.device)
+        self.work = ParticleScratch(state, holder)
+        self.flag = self.work.pair[: max(cap, 1)]
+        self.offset = self.work.pair[max(cap, 1):]
         self.any_removed = wp.zeros(1, dtype=wp.int32, device=self.device)
         self.removed_total = (state.fields[REMOVED_COUNT] if state.has(REMOVED_COUNT)
                               else wp.zeros(1, dtype=wp.int32, device=self.device))
@@ -189,7 +230,7 @@ class ParticleCompactor:
         self._scratch: dict[Any, wp.array] = {}
         for arr in self.particle_fields:
             if arr.dtype not in self._scratch:
-                self._scratch[arr.dtype] = wp.zeros(max(cap, 1), dtype=arr.dtype, device=self.device)
+                self._scratch[arr.dtype] = self.work.view(arr.dtype)  # one field at a time: the views may overlap
                 # explicit overloads, created at assembly so nothing is compiled while a graph is captured
                 typed = wp.array(dtype=arr.dtype)
                 wp.overload(scatter_survivors, {"src": typed, "dst": typed})
@@ -218,3 +259,84 @@ class ParticleCompactor:
                       device=dev)
             wp.launch(gather_survivors, dim=cap, inputs=[tmp, st.particle_count, self.any_removed, arr], device=dev)
         wp.launch(reset_keep, dim=cap, inputs=[self.keep, self.any_removed], device=dev)
+
+
+SORT_HOLDER = "particles/sort"
+"""The scratch pool's name for the sorter (it runs between steps, when no stage's scratch is live)."""
+
+
+@wp.kernel
+def cell_keys(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+              n: wp.vec3i, keys: wp.array(dtype=wp.int32), values: wp.array(dtype=wp.int32)):
+    """Key of each slot: the flat C-order index of its particle's cell (clamped into the grid), free slots the
+    number of cells (after every live one); value: the slot."""
+    i = wp.tid()
+    key = n[0] * n[1] * n[2]
+    if i < count[0]:
+        c = cell_of(x[i], origin, inv_h, n[0], n[1], n[2])
+        key = (c[0] * n[1] + c[1]) * n[2] + c[2]
+    keys[i] = key
+    values[i] = i
+
+
+@wp.kernel
+def copy_slots(src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    dst[i] = src[i]
+
+
+@wp.kernel
+def gather_slots(src: wp.array(dtype=Any), order: wp.array(dtype=wp.int32), dst: wp.array(dtype=Any)):
+    """dst[j] = src[order[j]]: slot j takes the particle of slot order[j]."""
+    j = wp.tid()
+    dst[j] = src[order[j]]
+
+
+class ParticleSorter:
+    """Sorts the particle store by cell on the device, so that the particles of a cell, and of neighbouring cells,
+    lie next to one another in memory (the particle kernels' reads of the grid and of the fields coalesce).
+
+    ``sort()``: the key of every slot is its particle's flat cell index (free slots last), ``wp.utils.
+    radix_sort_pairs`` sorts (key, slot) over the whole capacity (stable: a cell keeps its particles' order; no
+    live count is read back), and every particle field — ``particle_id`` with the rest, so a persistent id keeps
+    naming its particle — is gathered through the scratch into its new order, then the neighbour bins are
+    rebuilt (they name slots). Warp launches only, no host read-back; the scheduler runs it between steps every
+    ``particles.sort_every`` steps. Its buffers (:class:`ParticleScratch`, the compactor's layout) are borrowed
+    from the scratch pool, so it shares the compactor's bytes: sorting costs no memory where a stage compacts.
+    Stage-private per-particle arrays are not moved (as with compaction: keep what must survive a step in
+    declared fields)."""
+
+    def __init__(self, state):
+        self.state = state
+        self.device = state.device
+        self.capacity = state.capacity
+        g = state.grid
+        self.n = wp.vec3i(*g.shape)
+        self.origin = wp.vec3(*g.origin)
+        self.inv_h = 1.0 / g.cell_size
+        self.end_bit = max(1, int(g.cell_count).bit_length())  # keys ≤ cell_count: the passes that matter
+        self.work = ParticleScratch(state, SORT_HOLDER)
+        self.keys = self.work.pair  # 2 × capacity, as radix_sort_pairs needs
+        self.values = self.work.view(wp.int32, 2 * self.work.capacity)
+        self.order = self.work.pair[: self.work.capacity]  # the permutation, once the keys are spent
+        self.fields = [a for name, a in state.fields.items() if state.specs[name].location == "particle"]
+        for arr in self.fields:
+            typed = wp.array(dtype=arr.dtype)
+            wp.overload(gather_slots, {"src": typed, "dst": typed})  # at assembly: nothing compiles later
+
+    def sort(self) -> None:
+        """Sort every particle field by cell (launches only)."""
+        cap, dev, st = self.capacity, self.device, self.state
+        if cap < 2:
+            return
+        wp.launch(cell_keys, dim=cap, inputs=[st.particle_x, st.particle_count, self.origin, self.inv_h, self.n,
+                                              self.keys, self.values], device=dev)
+        wp.utils.radix_sort_pairs(self.keys, self.values, cap, 0, self.end_bit)
+        wp.launch(copy_slots, dim=cap, inputs=[self.values, self.order], device=dev)  # frees the region
+        for arr in self.fields:
+            tmp = self.work.view(arr.dtype)
+            wp.launch(gather_slots, dim=cap, inputs=[arr, self.order, tmp], device=dev)
+            wp.copy(arr, tmp, count=cap)
+        bins = st.__dict__.get("_shared_bins")
+        if bins is not None:
+            bins.build(st)

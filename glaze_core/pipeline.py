@@ -25,6 +25,7 @@ from .facts import SceneFacts
 from .output import check_output_index, check_target
 from .grid import Grid
 from .observers import Observer
+from .particles import ParticleSorter
 from .plugins import Registry, default_registry
 from .scene import SceneBuilder
 from .stage import Stage, StageContext
@@ -289,5 +290,7 @@ def allocate(p: Plan) -> State:
     for st in p.stages:
         with named_fault(f"stage {st.key} (setup)"):
             st.setup(state)
+    if p.config.particles.sort_every and state.has("particle_x"):
+        state.sorter = ParticleSorter(state)  # borrows its buffers: before the pool is sealed
     state.scratch.seal()  # scratch is lent at assembly only
     return state

@@ -19,6 +19,7 @@ import warp as wp
 
 from .errors import GlazeError, StageFault, named_fault
 from .health import FiniteCheck, Rewind
+from .particles import SORT_HOLDER
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
 
@@ -85,8 +86,18 @@ class Simulation:
             wp.synchronize_device(self.device)
             self.stage_seconds[st.key].append(time.perf_counter() - t0)
 
+    def _sort(self) -> None:
+        """Every ``particles.sort_every`` steps: the store sorted by cell (launches only, between steps)."""
+        sorter = self.state.sorter
+        if sorter is not None and self.step_index % self.config.particles.sort_every == 0:
+            with wp.ScopedDevice(self.device):
+                sorter.sort()
+            if self._poison:
+                self.state.scratch.poison(SORT_HOLDER)
+
     def step(self) -> None:
         t0 = time.perf_counter()
+        self._sort()
         if self.config.simulation.timing:
             for _ in range(self.substeps):
                 self._timed_substep()

@@ -24,6 +24,8 @@ class State:
         fields: name -> array for every allocated field (see ``glaze_core.fields``).
         scratch: the :class:`~glaze_core.scratch.ScratchPool` stages borrow their per-step temporaries
             from in ``setup`` (shared storage, live only during the borrower's step).
+        sorter: the :class:`~glaze_core.particles.ParticleSorter` the scheduler runs every
+            ``particles.sort_every`` steps (None when off).
 
     A field is read as an attribute (``state.cell_T``); asking for one that no stage
     declared raises an error naming it.
@@ -37,6 +39,7 @@ class State:
         self.particle_count = wp.zeros(1, dtype=wp.int32, device=device)
         self.fields: dict[str, wp.array] = {}
         self.scratch = ScratchPool(device)
+        self.sorter = None  # a glaze_core.particles.ParticleSorter when particles.sort_every > 0
         for name, spec in specs.items():
             shape = spec.shape(grid.shape, capacity)
             arr = wp.zeros(shape, dtype=spec.dtype, device=device)

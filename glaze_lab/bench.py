@@ -158,7 +158,8 @@ def allocated_bytes(sim, top: int = 10) -> dict:
     with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``).
 
     The shared scratch pool (``state.scratch``, ``glaze_core.scratch``) counts once, chunk by chunk (a chunk is a
-    particle array when its largest loan has the capacity in its shape), the stages' views into it not again;
+    particle array when its largest loan has 1 or 2 × the capacity rows), the stages' views into it not again, nor
+    a view inside another array a stage holds;
     ``scratch_pool_borrowed_bytes`` gives what each stage borrowed before sharing."""
     st = sim.state
     cap = st.capacity
@@ -193,13 +194,17 @@ def allocated_bytes(sim, top: int = 10) -> dict:
         for i, chunk in enumerate(pool.chunks):
             loans = [ln for ln in pool.loans() if ln.chunk == i]
             big = max(loans, key=lambda ln: ln.nbytes, default=None)
-            particle = big is not None and cap > 0 and cap in tuple(big.array.shape)
+            particle = big is not None and cap > 0 and big.array.shape[0] in (cap, 2 * cap)  # 2×: sort pairs
             add(f"scratch_pool[{i}] (largest: {big.holder}:{big.name})" if big else f"scratch_pool[{i}]", chunk,
                 False, "particle" if particle else "cell")
-    for stage in sim.stages:
-        for path, arr in named_warp_arrays(stage):
-            if pool is None or not pool.holds(arr):
-                add(f"{stage.key}:{path}", arr, False)
+    held = [(f"{stage.key}:{path}", arr) for stage in sim.stages for path, arr in named_warp_arrays(stage)
+            if pool is None or not pool.holds(arr)]
+    counted: list[tuple[int, int]] = []  # [ptr, end) of what is counted: a view inside one of them is not again
+    for label, arr in sorted(held, key=lambda t: -nbytes(t[1])):
+        lo, hi = arr.ptr, arr.ptr + nbytes(arr)
+        if not any(a <= lo and hi <= b for a, b in counted):
+            add(label, arr, False)
+            counted.append((lo, hi))
     named.sort(key=lambda t: -t[0])
     shared = {"scratch_pool_bytes": pool.nbytes, "scratch_pool_borrowed_bytes": pool.holder_bytes()} if pool else {}
     return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b, **shared,

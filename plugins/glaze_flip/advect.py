@@ -463,7 +463,7 @@ class RungeKuttaAdvection(Stage):
         self.origin = wp.vec3(*g.origin)
         self.hi = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
         self.inv_h = 1.0 / g.cell_size
-        self.compactor = ParticleCompactor(state)
+        self.compactor = ParticleCompactor(state, holder=self)  # its move buffers: borrowed scratch
         self.stuck = wp.zeros(1, dtype=wp.int32, device=dev)
         self.landed = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         self.landed_mass = wp.zeros(1, dtype=wp.float64, device=dev)

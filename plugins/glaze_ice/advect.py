@@ -149,7 +149,7 @@ class BallisticAdvect(Stage):
         ctx = self.ctx
         g = ctx.grid
         self.bins = shared_bins(state)
-        self.compactor = ParticleCompactor(state)
+        self.compactor = ParticleCompactor(state, holder=self)  # its move buffers: borrowed scratch
         self.bins.maintain(self.key, state)
         self.origin = wp.vec3(*g.origin)
         self.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
