@@ -11,7 +11,8 @@ Bench groups (``n`` = cells per axis of the options, h = 1/n m, dt = 2 ms, FLIP 
   N of the particle series.
 - ``scale_grid``: the same ~``grid_series_particles`` cube (cells of h = 1/max(series) m) in
   boxes of m³ cells for each m of the grid series: the cost of the empty domain.
-- ``particle_order``: the dam break with its particle slots shuffled, and sorted by cell.
+- ``particle_order``: the dam break with its particle slots shuffled, sorted by cell, and shuffled then sorted
+  on the device every 1 and 10 steps (``particles.sort_every``).
 - ``falling_block``: a liquid block of ~``paper_particles`` particles falling onto a solid bar
   (2 × 2 cells × the box's z length) in an n³ box; ``falling_block_empty``: the same liquid
   and bar (same cells) in a (2n)³ box, the empty domain grown ×8.
@@ -119,15 +120,28 @@ def reorder_particles(sim, order: str, seed: int = 0) -> None:
             arr.assign(host)
 
 
+SORT_INTERVALS = (1, 10)
+"""``particles.sort_every`` of the bench's ``dam_break_sort_every_k`` scenes: every step (the device sort's cost
+is the difference to ``dam_break_sorted``), and every 10 steps (that cost spread)."""
+
+
 def particle_order_scenes(opt, device: str) -> list:
-    """The dam break with its particles shuffled in memory, and sorted by cell: does sorting pay?"""
+    """The dam break with its particles shuffled in memory, sorted by cell (once, on the host), and shuffled then
+    sorted on the device every k steps (``particles.sort_every``): does sorting pay, and what does the sort cost?"""
     out = []
-    for order in ("shuffled", "sorted"):
+    for order in ("shuffled", "sorted", *(f"sort_every_{k}" for k in SORT_INTERVALS)):
         sc = dam_break_scene(opt.n, device)
         sc.name = f"dam_break_{order}"
-        sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
-        sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
-        sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
+        if order.startswith("sort_every_"):
+            k = int(order.rsplit("_", 1)[1])
+            sc.doc["particles"]["sort_every"] = k
+            sc.description += f"; particle slots shuffled at random, then sorted by cell on the device every {k} steps"
+            sc.series, sc.series_value = "order", 1.0 + k
+            sc.prepare = (lambda sim: reorder_particles(sim, "shuffled"))
+        else:
+            sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
+            sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
+            sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
         out.append(sc)
     return out
 
