@@ -37,7 +37,8 @@ def test_quick_bench_is_well_formed(quick_result):
     assert data["copy_bandwidth"]["verified"] and _finite_pos(data["copy_bandwidth"]["bandwidth_B_per_s"])
     names = [r["scene"] for r in data["scenes"]]
     assert names == ["paper_branch", "dam_break", "scale_particles_500", "scale_particles_2000", "scale_grid_8",
-                     "scale_grid_16", "dam_break_shuffled", "dam_break_sorted"]
+                     "scale_grid_16", "dam_break_shuffled", "dam_break_sorted", "dam_break_sort_every_1",
+                     "dam_break_sort_every_10"]
     for r in data["scenes"]:
         assert "error" not in r, r.get("traceback")
         assert r["finite"], r["finite_message"]
@@ -68,6 +69,7 @@ def test_quick_bench_is_well_formed(quick_result):
             "sticking/paper", "freeze/heat_balance"} <= set(paper["stage_ms"])
     by = {r["scene"]: r for r in data["scenes"]}
     assert by["dam_break"]["particles"] == 8 * 8 * 16 * 8  # ½ × ½ × 1 of 16³ cells, 8 per cell
+    assert by["dam_break_sort_every_1"]["particles"] == by["dam_break"]["particles"]  # sorting keeps them all
     assert by["scale_particles_500"]["particles"] == 8 * 4**3
     assert by["scale_grid_8"]["particles"] == by["scale_grid_16"]["particles"]  # same liquid, bigger box
     assert by["scale_grid_16"]["cells"] == 8 * by["scale_grid_8"]["cells"]
