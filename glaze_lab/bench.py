@@ -297,21 +297,28 @@ COLD_TOLERANCE = 1.0e-6
 
 def solver_metrics(sim, repeats: int = 3) -> dict:
     """Per stage that solves with the core's CG (``stage.solver``): the preconditioner, unknowns, the last solve's
-    iterations and residual, and a cold re-solve of the same system (x = 0, to ‖r‖/‖b‖ ≤ ``COLD_TOLERANCE``, no
-    absolute stop; median of ``repeats`` runs, each synchronised; captured as a CUDA graph on CUDA): its iterations
-    and ms. The stage's x and tolerances are restored after."""
+    iterations and residual, and a cold re-solve (x = 0, to ‖r‖/‖b‖ ≤ ``COLD_TOLERANCE``, no absolute stop; median
+    of ``repeats`` runs, each synchronised; captured as a CUDA graph on CUDA) of the system the stages up to it
+    build once more (its vectors are shared scratch that later stages overwrite): its iterations and ms. The
+    stage's x and tolerances are restored after; the run's state has moved on by that partial substep."""
     import warp as wp
 
     from glaze_core.solvers import ConjugateGradient
 
     out = {}
-    for stage in sim.stages:
+    for k, stage in enumerate(sim.stages):
         sol = getattr(stage, "solver", None)
         if not isinstance(sol, ConjugateGradient):
             continue
         last = sol.stats()
-        keep = wp.clone(sol.x)
         dev = sim.device
+        # the solver's vectors are scratch (glaze_core.scratch): a later stage's step may have overwritten b, so the
+        # stages up to this one run once more (the run is over; its state is not used after) and the system this
+        # leaves is the one re-solved
+        with wp.ScopedDevice(dev):
+            for st in sim.stages[: k + 1]:
+                st.step(sim.state)
+        keep = wp.clone(sol.x)
 
         def cold(sol=sol):
             sol.x.zero_()
