@@ -2,7 +2,7 @@
 
 Two tiny scenes cover the state beyond the fields: the branch (rain emitter's RNG counter
 and mass account, particle compaction, cell bins, the freeze ledger, the mass-ledger
-observer's rows) and the disc with particles (the Crank–Nicolson CG solver's vectors and
+observer's rows; once more with the store sorted by cell every 3 steps) and the disc with particles (the Crank–Nicolson CG solver's vectors and
 its substep counter, the disc-error observer's rows).
 """
 
@@ -47,8 +47,10 @@ KILLER = textwrap.dedent("""
 
 
 def scene_file(tmp_path, kind: str, out: str) -> str:
-    if kind == "branch":
+    if kind.startswith("branch"):
         doc = small_branch(steps=STEPS)
+        if kind == "branch_sorted":  # the store sorted by cell every 3 steps (glaze_core.particles.ParticleSorter)
+            doc["particles"]["sort_every"] = 3
         doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]  # in the run folder
     else:
         doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
@@ -82,9 +84,9 @@ def killed(scene: str, step: int, cwd, resume_from: str | None = None) -> None:
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
 
 
-@pytest.mark.parametrize("kind", ["branch", "disc"])
+@pytest.mark.parametrize("kind", ["branch", "branch_sorted", "disc"])
 def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
-    rng = np.random.default_rng(11 if kind == "branch" else 12)
+    rng = np.random.default_rng({"branch": 11, "branch_sorted": 13}.get(kind, 12))
     k1 = int(rng.integers(4, STEPS // 2))  # a random step after the first checkpoint (4), then another
     k2 = int(rng.integers(k1 + 5, STEPS - 1))
     ref = scene_file(tmp_path, kind, "ref")
@@ -104,7 +106,7 @@ def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
     (_, a), (_, b) = read_snapshots(tmp_path / "ref/run.h5"), read_snapshots(tmp_path / "cut/run.h5")
     assert [s["step"] for s in a] == [s["step"] for s in b] == [*range(0, STEPS + 1, 4), STEPS]  # + the final state
     assert all(set(sa) == set(sb) and all(np.array_equal(sa[k], sb[k]) for k in sa) for sa, sb in zip(a, b))
-    csv = "ledger.csv" if kind == "branch" else "rmse.csv"
+    csv = "ledger.csv" if kind.startswith("branch") else "rmse.csv"
     assert (tmp_path / "ref" / csv).read_text() == (tmp_path / "cut" / csv).read_text()
     kept = sorted(p.name for p in (tmp_path / "cut/run.h5.ckpt").glob("ckpt_*.h5"))
     assert kept == [f"ckpt_{STEPS - 2:06d}.h5", f"ckpt_{STEPS:06d}.h5"]  # keep = 2 (28 = 4·7, 30 the end)
