@@ -9,7 +9,10 @@ Warp's APIC example beside the dam break. Run 2 (``large/``): ``scale_particles`
 256³ box (issue 10: "10 M particles on a 256³ grid must fit and run"). The merged ``bench.json`` /
 ``bench.md`` under ``--out`` hold every row and the targets computed over all of them
 (``glaze_lab.bench.check_targets``); the short table and the targets are printed last. Each run writes
-its own folder after every scene, so a run cut short keeps what it finished.
+its own folder after every scene, so a run cut short keeps what it finished. With ``--particle-order`` a
+third run (``order/``) times the dam break with its particles shuffled, sorted on the host, and sorted by cell on
+the device every 1 and 10 steps (``particles.sort_every``; the bench's ``particle_order`` group): whether keeping
+the store sorted pays, and what the device sort costs.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--no-peer", action="store_true", help="leave out Warp's APIC example (its own compile and run)")
+    ap.add_argument("--particle-order", action="store_true",
+                    help="a third run: the dam break shuffled, sorted, and sorted on the device every 1 and 10 steps")
     ap.add_argument("--small", action="store_true",
                     help="CPU-sized smoke run: 16³ named scenes, grid series 8, 16, 32, 20,000 particles in 32³")
     a = ap.parse_args(argv)
@@ -50,6 +55,9 @@ def main(argv=None) -> int:
                       command=command + "  [run 1: main]"),
             run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common), a.out / "large",
                       command=command + "  [run 2: large]")]
+    if a.particle_order:
+        runs.append(run_bench(BenchOptions(scenes=("particle_order",), peer=False, **main_opt, **common),
+                              a.out / "order", command=command + "  [run 3: particle order]"))
     merged = dict(runs[0])
     merged["command"] = command
     merged["scenes"] = [row for r in runs for row in r["scenes"]]
