@@ -113,9 +113,9 @@ def test_borrowing_in_step_is_refused_naming_the_stage():
         sim.state.scratch.borrow("someone", 4, wp.float32)
 
 
-def _dam(n=8, **projection):
+def _dam(n=8, device="cpu", **projection):
     h = 1.0 / n
-    return flip_document(shape=(n, n, n), cell_size=h, dt=2e-3, steps=4, device="cpu",
+    return flip_document(shape=(n, n, n), cell_size=h, dt=2e-3, steps=4, device=device,
                          liquid=[((0.0, 0.0, 0.0), (0.5, 0.5, 1.0))], projection_params=projection,
                          forces={"viscosity": 1.0e-2}, advect_params={"max_speed": 5.0})
 
@@ -124,11 +124,18 @@ def _fields(sim):
     return {k: a.numpy().copy() for k, a in sim.state.fields.items()}
 
 
+def _same(a, b, device) -> bool:
+    """Equal: bitwise on the CPU (deterministic), to rounding on CUDA (float atomics add in any order)."""
+    if device == "cpu" or a.dtype.kind not in "f":
+        return np.array_equal(a, b, equal_nan=True) if device == "cpu" else np.array_equal(a, b)
+    return bool(np.allclose(a, b, rtol=1e-4, atol=1e-6))
+
+
 @pytest.mark.parametrize("pre", ["jacobi", "multigrid"])
-def test_flip_stages_keep_the_scratch_contract(pre):
+def test_flip_stages_keep_the_scratch_contract(pre, device):
     """forces' sweep buffers and the projection's solver share storage, and poisoning every stage's scratch after
     its step changes nothing: no FLIP stage reads scratch it did not write in the same step."""
-    doc = _dam(preconditioner=pre)
+    doc = _dam(device=device, preconditioner=pre)
     plain = simulate(doc)
     forces, projection = plain.stages[1], plain.stages[2]
     assert forces.sweeps >= 1 and plain.state.scratch.shared(forces, projection)
@@ -142,19 +149,19 @@ def test_flip_stages_keep_the_scratch_contract(pre):
     other.run(progress=False)
     a, b = _fields(plain), _fields(other)
     for k in a:
-        assert np.array_equal(a[k], b[k], equal_nan=True), k
+        assert _same(a[k], b[k], device), k
 
 
-def test_liquid_cell_bound_same_answer_or_clear_error():
-    free = simulate(_dam())
+def test_liquid_cell_bound_same_answer_or_clear_error(device):
+    free = simulate(_dam(device=device))
     free.run(progress=False)
     liquid = int(free.state.grid_liquid_cells.numpy()[0])
-    bounded = simulate(_dam(max_liquid_cells=liquid + 8))
+    bounded = simulate(_dam(device=device, max_liquid_cells=liquid + 8))
     assert bounded.stages[2].solver.x.shape[0] == liquid + 8
     bounded.run(progress=False)
     a, b = _fields(free), _fields(bounded)
     for k in a:
-        assert np.array_equal(a[k], b[k]), k
-    short = simulate(_dam(max_liquid_cells=liquid // 2))
+        assert _same(a[k], b[k], device), k
+    short = simulate(_dam(device=device, max_liquid_cells=liquid // 2))
     with pytest.raises(SimulationError, match="max_liquid_cells"):
         short.run(progress=False)

@@ -11,8 +11,8 @@ from glaze_core.particles import SORT_HOLDER
 from glaze_flip.lab import dam_break_scene, reorder_particles
 
 
-def _run(every: int, steps: int = 8, poison: bool = False):
-    doc = copy.deepcopy(dam_break_scene(8, "cpu").doc)
+def _run(every: int, steps: int = 8, poison: bool = False, device: str = "cpu"):
+    doc = copy.deepcopy(dam_break_scene(8, device).doc)
     doc["particles"]["sort_every"] = every
     doc["simulation"].update(steps=steps, poison_scratch=poison)
     sim = simulate(doc)
@@ -33,8 +33,8 @@ def _cell_keys(sim):
     return (c[:, 0] * g.shape[1] + c[:, 1]) * g.shape[2] + c[:, 2]
 
 
-def test_sort_orders_the_store_and_moves_every_field_alike():
-    doc = copy.deepcopy(dam_break_scene(8, "cpu").doc)
+def test_sort_orders_the_store_and_moves_every_field_alike(device):
+    doc = copy.deepcopy(dam_break_scene(8, device).doc)
     doc["particles"]["sort_every"] = 1
     sim = simulate(doc)
     reorder_particles(sim, "shuffled")
@@ -47,8 +47,8 @@ def test_sort_orders_the_store_and_moves_every_field_alike():
         assert np.array_equal(before[k], after[k]), k
 
 
-def test_sorted_run_has_the_same_physics_as_unsorted():
-    plain, sorted_, poisoned = _run(0), _run(3), _run(3, poison=True)
+def test_sorted_run_has_the_same_physics_as_unsorted(device):
+    plain, sorted_, poisoned = _run(0, device=device), _run(3, device=device), _run(3, poison=True, device=device)
     a, b, c = _by_id(plain), _by_id(sorted_), _by_id(poisoned)
     assert np.array_equal(a["particle_id"], b["particle_id"])  # the same set of ids: none lost, none made
     assert np.array_equal(a["particle_phase"], b["particle_phase"])
@@ -56,8 +56,8 @@ def test_sorted_run_has_the_same_physics_as_unsorted():
     # 1e-6 m (h = 0.125 m) and 1e-5 m/s (the flow moves ~0.15 m/s by then)
     assert np.abs(a["particle_x"] - b["particle_x"]).max() < 1e-6
     assert np.abs(a["particle_v"] - b["particle_v"]).max() < 1e-5
-    for k in b:  # the sorter keeps the scratch contract: poisoning after it changes nothing
-        assert np.array_equal(b[k], c[k]), k
+    for k in b:  # the sorter keeps the scratch contract: poisoning after it changes nothing (CUDA: to rounding)
+        assert np.array_equal(b[k], c[k]) if device == "cpu" else np.allclose(b[k], c[k], atol=1e-6), k
     pool = sorted_.state.scratch
     assert pool.shared(SORT_HOLDER, sorted_.stages[-1])  # the sorter's buffers are the compactor's bytes
     assert pool.nbytes == plain.state.scratch.nbytes  # so sorting costs no memory
