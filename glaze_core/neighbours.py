@@ -21,10 +21,14 @@ rain at the emitter, far from any surface). Fixed particles (ICE, SOLID) do not 
 their entries are exact; a liquid particle moved by a later stage of the substep
 (a contact push of less than 2·r_d) may sit one cell from its entry.
 
-The walks over the lists are written once here: :func:`nearest_fixed_index` (the nearest
-ICE or SOLID particle in the 3×3×3 cells around a position) and :func:`nearest_fixed`
-built on it ("is this particle wet on a surface", the contact normal) are the ones every
-stage uses.
+The walk over the lists is written once here: :func:`first_neighbour` and
+:func:`next_neighbour` step a cursor through the particles listed in the 7 (``FACES``) or
+27 (``CUBE``) cells around a cell, one particle a call, and every stage loops over it with
+its own work per particle (the sticking force over N_i, the contact push-out, the surface
+balance's wettest liquid, FLIP's surface normal). Built on it: :func:`nearest_fixed_index`
+(the nearest ICE or SOLID particle in the 3×3×3 cells around a position),
+:func:`nearest_fixed` ("is this particle wet on a surface", the contact normal) and
+:func:`first_contact` (the swept contact of a moving drop).
 """
 
 from __future__ import annotations
@@ -67,29 +71,71 @@ def in_grid(c: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
     return c[0] >= 0 and c[0] < nx and c[1] >= 0 and c[1] < ny and c[2] >= 0 and c[2] < nz
 
 
+CUBE = wp.constant(27)
+"""Cells of the 3×3×3 block around a cell (``cube_offset``): the walks of contact and wetting."""
+FACES = wp.constant(7)
+"""A cell and its 6 face neighbours (``face_offset``): the paper's N_i (§3.2.2)."""
+
+
+@wp.func
+def block_offset(k: int, cells: int) -> wp.vec3i:
+    """Offset of block cell k: of the 7 face cells (``cells`` = FACES) or of the 27 cube cells (CUBE)."""
+    if cells == 7:
+        return face_offset(k)
+    return cube_offset(k)
+
+
+@wp.func
+def next_neighbour(c: wp.vec3i, at: wp.vec2i, cells: int, head: wp.array3d(dtype=wp.int32),
+                   nxt: wp.array(dtype=wp.int32)) -> wp.vec2i:
+    """The walk over the particles listed in the ``cells`` cells around cell c (FACES or CUBE), one particle a
+    call: from the cursor ``at`` = (block cell k, particle j) to the next one, (k, −1) at the end. Cells in block
+    order, each list from its head; cells beyond the grid are skipped. Start with :func:`first_neighbour`."""
+    k = at[0]
+    j = at[1]
+    if j >= 0:
+        j = nxt[j]
+    while j < 0 and k < cells - 1:
+        k += 1
+        cc = c + block_offset(k, cells)
+        if in_grid(cc, head.shape[0], head.shape[1], head.shape[2]):
+            j = head[cc[0], cc[1], cc[2]]
+    return wp.vec2i(k, j)
+
+
+@wp.func
+def first_neighbour(c: wp.vec3i, cells: int, head: wp.array3d(dtype=wp.int32),
+                    nxt: wp.array(dtype=wp.int32)) -> wp.vec2i:
+    """The cursor at the first particle of the walk around cell c (``next_neighbour``); every walk over the
+    bins is this loop::
+
+        at = first_neighbour(c, CUBE, head, nxt)
+        while at[1] >= 0:
+            j = at[1]
+            ...  # the caller's work on particle j
+            at = next_neighbour(c, at, CUBE, head, nxt)
+    """
+    return next_neighbour(c, wp.vec2i(-1, -1), cells, head, nxt)
+
+
 @wp.func
 def nearest_fixed_index(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                         head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
                         inv_h: float) -> int:
     """Index of the nearest ICE or SOLID particle in the 3×3×3 cells around xi's cell; −1 when there is none."""
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_of(xi, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
     best = float(FAR)
     k = int(-1)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < best:
-                        best = dd
-                        k = j
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if is_fixed(phase[j]):
+            d = x[j] - xi
+            dd = wp.dot(d, d)
+            if dd < best:
+                best = dd
+                k = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
     return k
 
 
@@ -230,26 +276,21 @@ def first_contact(a: wp.vec3, b: wp.vec3, R: float, i: int, x: wp.array(dtype=wp
     particle it can touch): (s, j) of the first particle j whose centre comes within R, at a + s·(b − a);
     (2, −1) when none does. Targets: ICE and SOLID particles, and with ``use_film`` also the liquid
     particles j ≠ i that are not in flight (``in_flight[j] == 0``: the film)."""
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    c = cell_of(a, origin, inv_h, nx, ny, nz)
+    c = cell_of(a, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
     best = float(2.0)
     best_j = int(-1)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                target = is_fixed(phase[j])
-                if use_film != 0 and j != i and not target:
-                    target = is_liquid(phase[j]) and in_flight[j] == 0
-                if target:
-                    sh = segment_hit(a, b, x[j], R)
-                    if sh < best:
-                        best = sh
-                        best_j = j
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        target = is_fixed(phase[j])
+        if use_film != 0 and j != i and not target:
+            target = is_liquid(phase[j]) and in_flight[j] == 0
+        if target:
+            sh = segment_hit(a, b, x[j], R)
+            if sh < best:
+                best = sh
+                best_j = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
     return wp.vec2(best, float(best_j))
 
 

@@ -58,7 +58,8 @@ from glaze_core import Stage, StageParams
 from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
 from glaze_core.gridfuncs import cell_of
-from glaze_core.neighbours import FAR, cube_offset, fall_velocity, first_contact, in_grid, nearest_fixed, shared_bins
+from glaze_core.neighbours import (CUBE, FAR, fall_velocity, first_contact, first_neighbour, nearest_fixed,
+                                   next_neighbour, shared_bins)
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
@@ -319,22 +320,17 @@ def surface_normal(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtyp
                    reach: float) -> wp.vec3:
     """Outward normal of the solid at xi, not of one particle's bump: Σ_j (1 − |d_j|/reach)·d_j/|d_j| over the fixed
     particles j within ``reach`` (d_j = xi − x_j; searched in the 3×3×3 cells), unnormalised (0 if none)."""
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_of(xi, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
     n = wp.vec3(0.0)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = xi - x[j]
-                    ld = wp.length(d)
-                    if ld < reach and ld > 0.0:
-                        n += (1.0 - ld / reach) * d / ld
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if is_fixed(phase[j]):
+            d = xi - x[j]
+            ld = wp.length(d)
+            if ld < reach and ld > 0.0:
+                n += (1.0 - ld / reach) * d / ld
+        at = next_neighbour(c, at, CUBE, head, nxt)
     return n
 
 

@@ -15,7 +15,6 @@ nothing tunnels through a solid at any dt. Particles that leave the domain are r
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import warp as wp

@@ -69,7 +69,8 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_fixed, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from glaze_core.neighbours import cube_offset, in_grid, nearest_fixed, nearest_fixed_index, shared_bins
+from glaze_core.neighbours import (CUBE, first_neighbour, nearest_fixed, nearest_fixed_index, next_neighbour,
+                                   shared_bins)
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
 
@@ -167,19 +168,17 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
     best = contact2
     lead = float(-1.0)
     wet = int(-1)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if j < count[0] and is_liquid(phase[j]):
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
-                        best = dd
-                        lead = cooling[j]
-                        wet = j
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < count[0] and is_liquid(phase[j]):
+            d = x[j] - xi
+            dd = wp.dot(d, d)
+            if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
+                best = dd
+                lead = cooling[j]
+                wet = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
     if wet < 0:
         return
     cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)

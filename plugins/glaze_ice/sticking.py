@@ -49,7 +49,6 @@ plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import warp as wp
@@ -59,7 +58,7 @@ from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
-from glaze_core.neighbours import cube_offset, face_offset, in_grid, nearest_fixed, shared_bins
+from glaze_core.neighbours import CUBE, FACES, first_neighbour, nearest_fixed, next_neighbour, shared_bins
 
 
 SURFACE_TENSION = 0.0756  # N/m, water at 0 °C
@@ -131,27 +130,22 @@ def make_sticking_kernel(law):
             return
         if not is_liquid(phase[i]):
             return
-        nx = head.shape[0]
-        ny = head.shape[1]
-        nz = head.shape[2]
         xi = x[i]
-        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        c = cell_of(xi, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
         F = wp.vec3(0.0)
         k = float(0.0)
-        for o in range(7):
-            cc = c + face_offset(o)
-            if in_grid(cc, nx, ny, nz):
-                j = head[cc[0], cc[1], cc[2]]
-                while j >= 0:
-                    if j != i:
-                        d = x[j] - xi
-                        kap = kappa_liquid
-                        if is_fixed(phase[j]):
-                            kap = kappa_solid
-                        f = law(d, kap, length)
-                        F += f
-                        k += wp.length(f) / wp.max(wp.length(d), 1.0e-3 * length)
-                    j = nxt[j]
+        at = first_neighbour(c, FACES, head, nxt)
+        while at[1] >= 0:
+            j = at[1]
+            if j != i:
+                d = x[j] - xi
+                kap = kappa_liquid
+                if is_fixed(phase[j]):
+                    kap = kappa_solid
+                f = law(d, kap, length)
+                F += f
+                k += wp.length(f) / wp.max(wp.length(d), 1.0e-3 * length)
+            at = next_neighbour(c, at, FACES, head, nxt)
         m = wp.max(mass[i], 1.0e-12)
         dv = F * (dt / m)
         if implicit != 0:
@@ -217,50 +211,45 @@ def resolve_contacts(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     v_out[i] = v[i]
     if not is_liquid(phase[i]):
         return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     xi = x[i]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_of(xi, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
     corr = wp.vec3(0.0)
     corr_liquid = wp.vec3(0.0)
     wet = int(0)
     nearest2 = float(1.0e30)
     nearest_n = wp.vec3(0.0)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = xi - x[j]
-                    dd = wp.dot(d, d)
-                    if dd < wet2:
-                        wet = 1
-                        if dd < nearest2 and dd > 0.0:
-                            nearest2 = dd
-                            nearest_n = d / wp.sqrt(dd)
-                    dist = wp.length(d)
-                    if dist < contact:
-                        nrm = wp.vec3(0.0, 1.0, 0.0)
-                        if dist > 1.0e-9 * contact:
-                            nrm = d / dist
-                        if planar != 0:
-                            nrm = wp.vec3(nrm[0], nrm[1], 0.0)
-                        corr += (contact - dist) * nrm
-                elif j != i and liquid_push > 0.0:
-                    d = xi - x[j]
-                    dist = wp.length(d)
-                    if dist < contact:
-                        nrm = wp.vec3(0.0, 1.0, 0.0)
-                        if dist > 1.0e-9 * contact:
-                            nrm = d / dist
-                        elif j < i:
-                            nrm = wp.vec3(0.0, -1.0, 0.0)
-                        if planar != 0:
-                            nrm = wp.vec3(nrm[0], nrm[1], 0.0)
-                        corr_liquid += 0.5 * (contact - dist) * nrm
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if is_fixed(phase[j]):
+            d = xi - x[j]
+            dd = wp.dot(d, d)
+            if dd < wet2:
+                wet = 1
+                if dd < nearest2 and dd > 0.0:
+                    nearest2 = dd
+                    nearest_n = d / wp.sqrt(dd)
+            dist = wp.length(d)
+            if dist < contact:
+                nrm = wp.vec3(0.0, 1.0, 0.0)
+                if dist > 1.0e-9 * contact:
+                    nrm = d / dist
+                if planar != 0:
+                    nrm = wp.vec3(nrm[0], nrm[1], 0.0)
+                corr += (contact - dist) * nrm
+        elif j != i and liquid_push > 0.0:
+            d = xi - x[j]
+            dist = wp.length(d)
+            if dist < contact:
+                nrm = wp.vec3(0.0, 1.0, 0.0)
+                if dist > 1.0e-9 * contact:
+                    nrm = d / dist
+                elif j < i:
+                    nrm = wp.vec3(0.0, -1.0, 0.0)
+                if planar != 0:
+                    nrm = wp.vec3(nrm[0], nrm[1], 0.0)
+                corr_liquid += 0.5 * (contact - dist) * nrm
+        at = next_neighbour(c, at, CUBE, head, nxt)
     vi = v[i]
     if wet != 0:
         vi = vi * keep
