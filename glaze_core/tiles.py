@@ -8,15 +8,15 @@ with the last update's marks (``keep_last``: a stage that must revisit what it w
 as P2G clears and re-normalises the tiles its particles left). Kernels then run over the cells
 (``cells``) or the z-rows of 8 cells (``rows_of``) of S with a grid stride; ``scan_rows`` turns
 per-row counts into a deterministic compact list (tiles in increasing index, then C order in a
-tile: a serial scan of a tile's 64 rows by one thread and a prefix sum over the tiles).
+tile: a serial scan of a tile's 64 rows by one thread and a prefix sum over the tiles), and
+``gather`` / ``list_cells`` write the cells of S that a stage's ``@wp.func`` selects into that
+list (the one row walk: P2G's liquid cells and conduction's free cells are both this list).
 
 Users: P2G (``glaze_flip.p2g``: the clears, normalisation, classification and liquid list near
 the particles) and implicit conduction (``glaze_thermal.conduction``: the rows where the
 temperature can change). Cost per update: three passes over the tile flags (cells/512 entries);
 no host read-back: the counts stay on the device.
 """
-
-from __future__ import annotations
 
 import math
 
@@ -153,6 +153,53 @@ def set_total(count: wp.array(dtype=wp.int32), tile_total: wp.array(dtype=wp.int
     total[0] = c
 
 
+_ROW_KERNELS: dict = {}
+
+
+def row_kernels(selected, dtype):
+    """(count, gather) kernels over the z-rows of S for the cells where ``selected(field, i, j, k) -> bool``
+    holds, ``field`` a ``wp.array3d(dtype=dtype)`` of the grid's shape (built once per function and dtype).
+
+    count: ``rows[a]`` = the selected cells of row a. gather (after ``scan_rows``): each selected cell's flat
+    index ``(i·ny + j)·nz + k`` into ``cells`` at tile base + row offset + its place in the row, and that place
+    into ``slot[flat]``; the list is in tile order, then C order in a tile, the same on every device."""
+    key = (selected, dtype)
+    if key in _ROW_KERNELS:
+        return _ROW_KERNELS[key]
+
+    @wp.kernel(module="unique")
+    def count_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
+                   n: wp.vec3i, field: wp.array3d(dtype=dtype), rows: wp.array(dtype=wp.int32), stride: int):
+        for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
+            c0 = tile_row(tiles, a, tshape)
+            m = int(0)
+            if c0[0] < n[0] and c0[1] < n[1]:
+                for dz in range(wp.min(TILE, n[2] - c0[2])):
+                    if selected(field, c0[0], c0[1], c0[2] + dz):
+                        m += 1
+            rows[a] = m
+
+    @wp.kernel(module="unique")
+    def gather_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
+                    n: wp.vec3i, field: wp.array3d(dtype=dtype), rows: wp.array(dtype=wp.int32),
+                    tile_base: wp.array(dtype=wp.int32), cells: wp.array(dtype=wp.int32),
+                    slot: wp.array(dtype=wp.int32), stride: int):
+        for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
+            c0 = tile_row(tiles, a, tshape)
+            if c0[0] < n[0] and c0[1] < n[1]:
+                at = tile_base[a // TILE_ROWS] + rows[a]
+                for dz in range(wp.min(TILE, n[2] - c0[2])):
+                    k = c0[2] + dz
+                    if selected(field, c0[0], c0[1], k):
+                        flat = (c0[0] * n[1] + c0[1]) * n[2] + k
+                        cells[at] = flat
+                        slot[flat] = at
+                        at += 1
+
+    _ROW_KERNELS[key] = (count_rows, gather_rows)
+    return _ROW_KERNELS[key]
+
+
 class ActiveTiles:
     """The tile flags and lists of one grid (allocated once; every method launches kernels only).
 
@@ -208,3 +255,15 @@ class ActiveTiles:
         wp.utils.array_scan(self.tile_total, self.tile_base, inclusive=False)
         wp.launch(set_total, dim=1, inputs=[self.count, self.tile_total, self.tile_base, total],
                   device=self.device)
+
+    def gather(self, selected, field: wp.array, cells: wp.array, slot: wp.array) -> None:
+        """After ``rows`` holds each row's count of the cells ``selected`` picks (``row_kernels``) and
+        ``scan_rows`` ran: their flat indices into ``cells[0:total]``, their places into ``slot``."""
+        self.rows_of(row_kernels(selected, field.dtype)[1], field, self.rows, self.tile_base, cells, slot)
+
+    def list_cells(self, selected, field: wp.array, total: wp.array, cells: wp.array, slot: wp.array) -> None:
+        """The cells of S that ``selected(field, i, j, k)`` picks: their count into ``total[0]``, their flat
+        indices into ``cells[0:total]`` and their places into ``slot`` (count, ``scan_rows``, ``gather``)."""
+        self.rows_of(row_kernels(selected, field.dtype)[0], field, self.rows)
+        self.scan_rows(total)
+        self.gather(selected, field, cells, slot)

@@ -308,23 +308,10 @@ def finish_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)
         rows[a] = liquid
 
 
-@wp.kernel
-def gather_liquid_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
-                       n: wp.vec3i, kind: wp.array3d(dtype=wp.int32), rows: wp.array(dtype=wp.int32),
-                       tile_base: wp.array(dtype=wp.int32), cells: wp.array(dtype=wp.int32),
-                       slot: wp.array(dtype=wp.int32), stride: int):
-    """Write each liquid cell of the active tiles into the list (tile base + row offset + its place in the row)."""
-    for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
-        c0 = tile_row(tiles, a, tshape)
-        if c0[0] < n[0] and c0[1] < n[1]:
-            at = tile_base[a // TILE_ROWS] + rows[a]
-            for dz in range(wp.min(TILE, n[2] - c0[2])):
-                k = c0[2] + dz
-                if kind[c0[0], c0[1], k] == LIQUID:
-                    flat = (c0[0] * n[1] + c0[1]) * n[2] + k
-                    cells[at] = flat
-                    slot[flat] = at
-                    at += 1
+@wp.func
+def liquid_cell(kind: wp.array3d(dtype=wp.int32), i: int, j: int, k: int) -> bool:
+    """The pressure rows are the LIQUID cells (``finish_rows`` counts them per row)."""
+    return kind[i, j, k] == LIQUID
 
 
 class _P2G(Stage):
@@ -393,8 +380,7 @@ class _P2G(Stage):
                     int(self.levelset), *p2g)
         tiles.rows_of(finish_rows, state.cell_kind, *p2g, *mom, state.cell_p, tiles.rows)
         tiles.scan_rows(state.grid_liquid_cells)
-        tiles.rows_of(gather_liquid_rows, state.cell_kind, tiles.rows, tiles.tile_base, self.list_flat,
-                      self.slot_flat)
+        tiles.gather(liquid_cell, state.cell_kind, self.list_flat, self.slot_flat)
 
 
 class FlipP2G(_P2G):

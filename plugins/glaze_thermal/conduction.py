@@ -50,7 +50,7 @@ from pydantic import Field
 from glaze_core import Stage, StageParams
 from glaze_core.solvers import Operator, OperatorFuncs, make_solver
 from glaze_core.solvers.stencil import neighbour_flat
-from glaze_core.tiles import TILE, TILE_ROWS, ActiveTiles, mark_around, tile_row
+from glaze_core.tiles import TILE, ActiveTiles, mark_around
 
 
 class ConductionParams(StageParams):
@@ -264,36 +264,10 @@ def release_rows(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32
         kept_count[0] = count[0]
 
 
-@wp.kernel
-def count_free_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
-                    n: wp.vec3i, fixed: wp.array3d(dtype=wp.uint8), rows: wp.array(dtype=wp.int32), stride: int):
-    """Free cells per z-row of the active tiles."""
-    for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
-        c0 = tile_row(tiles, a, tshape)
-        m = int(0)
-        if c0[0] < n[0] and c0[1] < n[1]:
-            for dz in range(wp.min(TILE, n[2] - c0[2])):
-                if fixed[c0[0], c0[1], c0[2] + dz] == wp.uint8(0):
-                    m += 1
-        rows[a] = m
-
-
-@wp.kernel
-def gather_free_rows(tiles: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tshape: wp.vec3i,
-                     n: wp.vec3i, fixed: wp.array3d(dtype=wp.uint8), rows: wp.array(dtype=wp.int32),
-                     tile_base: wp.array(dtype=wp.int32), cells: wp.array(dtype=wp.int32),
-                     slot: wp.array(dtype=wp.int32), stride: int):
-    """The free cells of the active tiles into the row list (tile base + row offset + place in the row)."""
-    for a in range(wp.tid(), count[0] * TILE_ROWS, stride):
-        c0 = tile_row(tiles, a, tshape)
-        if c0[0] < n[0] and c0[1] < n[1]:
-            at = tile_base[a // TILE_ROWS] + rows[a]
-            for dz in range(wp.min(TILE, n[2] - c0[2])):
-                if fixed[c0[0], c0[1], c0[2] + dz] == wp.uint8(0):
-                    flat = (c0[0] * n[1] + c0[1]) * n[2] + c0[2] + dz
-                    cells[at] = flat
-                    slot[flat] = at
-                    at += 1
+@wp.func
+def free_cell(fixed: wp.array3d(dtype=wp.uint8), i: int, j: int, k: int) -> bool:
+    """The rows of the implicit solve are the free cells (not held at a temperature)."""
+    return fixed[i, j, k] == wp.uint8(0)
 
 
 @wp.kernel
@@ -437,9 +411,7 @@ class _ThetaConduction(_Conduction):
         act.update()
         wp.launch(release_rows, dim=sys.dim, inputs=[self.op.cells, sys.count, self.op.slot, self.kept,
                                                      self.kept_count, sys.dim], device=self.ctx.device)
-        act.rows_of(count_free_rows, state.cell_T_fixed, act.rows)
-        act.scan_rows(sys.count)
-        act.rows_of(gather_free_rows, state.cell_T_fixed, act.rows, act.tile_base, self.op.cells, self.op.slot)
+        act.list_cells(free_cell, state.cell_T_fixed, sys.count, self.op.cells, self.op.slot)
 
     def step(self, state) -> None:
         dev, sol, sys = self.ctx.device, self.solver, self.system
