@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from glaze_core import SceneBuilderAPI
+from glaze_core.phases import WATER
 
 
 def rain_on_cylinder(device, *, hold_air: bool, freeze: str, latent_heat_to: str, time_lapse: float,
@@ -82,7 +83,7 @@ def test_cold_ice_warms_before_it_melts(device):
     sim = b.build()
     sim.run(progress=False)
     rows = next(o for o in sim.observers if o.name == "ice_ledger").rows
-    assert (sim.state.live_particles("particle_phase")[1:] == 1).all()  # both melted
+    assert (sim.state.live_particles("particle_phase")[1:] == WATER).all()  # both melted
     assert rows[-1]["latent_absorbed_J"] > 0.0
     for row in rows:
         assert abs(row["energy_residual_rel"]) < 1e-4, row

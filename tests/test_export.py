@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from glaze_core import simulate
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 from .conftest import run_glaze
 
@@ -59,7 +60,7 @@ def test_usd_stage_opens_validates_and_holds_time_samples(tiny_run):
     pv = UsdGeom.PrimvarsAPI(pts)
     for name in ("phase", "temperature", "mass"):
         assert len(pv.GetPrimvar(name).Get(3.0)) == len(ids)
-    assert set(np.asarray(pv.GetPrimvar("phase").Get(0.0))) == {0, 1, 2, 3}
+    assert set(np.asarray(pv.GetPrimvar("phase").Get(0.0))) == {int(p) for p in (SUPERCOOLED, WATER, ICE, SOLID)}
     for phase in ("ice", "liquid", "solid"):
         for step in (0, 2, 3):
             mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/surfaces/{phase}/step_{step:06d}"))

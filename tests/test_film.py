@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from glaze_core import SceneBuilderAPI
+from glaze_core.phases import WATER
 
 H = 1.0e-3  # cell [m]
 R_D = 0.25e-3  # particle radius [m]: 2 x 2 film particles per cell
@@ -110,7 +111,7 @@ def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 20
     sim = b.stage("projection", "pcg").stage("g2p", "flip").stage("advect", "rk", max_speed=5.0).build()
     sim.run(progress=False)
     x = sim.state.live_particles("particle_x")
-    depth = surface - x[sim.state.live_particles("particle_phase") <= 1, 1]
+    depth = surface - x[sim.state.live_particles("particle_phase") <= WATER, 1]
     return float((depth < film_cells * CEILING_H).sum()) / (4 * film_cells * n // 2)
 
 
@@ -183,7 +184,7 @@ def test_drainage_from_a_warm_cylinder():
         sim.run(sim.step_index + 10, progress=False)
         x = st.live_particles("particle_x")
         joined = st.live_particles("particle_in_flight") == 0
-        liquid = st.live_particles("particle_phase") <= 1
+        liquid = st.live_particles("particle_phase") <= WATER
         below = liquid & joined & (x[:, 1] < -R_CYL - 2.5e-3)
         for i, xi in zip(st.live_particles("particle_id")[below], x[below, 0]):
             left_at.setdefault(int(i), float(xi))
@@ -192,7 +193,7 @@ def test_drainage_from_a_warm_cylinder():
     assert len(dripped) >= 20, len(dripped)  # it drips
     half_width = (R_CYL + 0.5e-3) * math.sin(math.radians(15.0))  # x of the film's edge 15° off the bottom
     assert np.abs(dripped).max() <= half_width, np.abs(dripped).max()
-    liquid = st.live_particles("particle_phase") <= 1
+    liquid = st.live_particles("particle_phase") <= WATER
     emitted = float(st.rain_mass_emitted.numpy()[0])
     m = st.live_particles("particle_mass")
     held = float(m[liquid].sum()) + float(st.particles_removed_mass.numpy()[0])

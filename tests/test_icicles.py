@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from glaze_core.phases import ICE, SOLID
 from glaze_ice.validation import find_icicles, icicle_growth
 
 R_D = 5e-4  # particle radius [m]
@@ -30,7 +31,7 @@ def snapshot(t: float, rates: list[tuple[float, float, float, float]]) -> dict:
     ice = [icicle(x0, 0.0, y_b - 2 * R_D, L0 + dL * t, D0 + dD * t) for x0, (L0, dL, D0, dD) in
            zip((-0.012, 0.012), rates)]
     x = np.concatenate([branch, *ice])
-    phase = np.concatenate([np.full(len(branch), 3), np.full(len(x) - len(branch), 2)])
+    phase = np.concatenate([np.full(len(branch), SOLID), np.full(len(x) - len(branch), ICE)])
     return {"particle_x": x, "particle_phase": phase, "time": t}
 
 

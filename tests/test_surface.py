@@ -11,6 +11,7 @@ from glaze_surface.smoothing import taubin
 from scipy.spatial import cKDTree
 
 from glaze_core import Materials
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 
 def lattice_ball(radius=0.008, spacing=0.002):
@@ -65,11 +66,11 @@ def test_phases_of_a_frame(device):
     shell = shell[(np.linalg.norm(shell, axis=1) > 0.0075) & (shell[:, 1] > 0)]
     drops = np.array([[0.03, 0.0, 0.0], [0.04, 0.01, 0.0]])
     x = np.concatenate([rod, shell, drops])
-    phase = np.concatenate([np.full(len(rod), 3), np.full(len(shell), 2), [1, 0]]).astype(np.int32)
+    phase = np.concatenate([np.full(len(rod), SOLID), np.full(len(shell), ICE), [WATER, SUPERCOOLED]]).astype(np.int32)
     mats = Materials()
     m_ice = 0.6 * mats.ice.density * 0.002**3
     m_w = mats.liquid.density * 4 / 3 * np.pi * 0.001**3
-    mass = np.where(phase == 2, m_ice, np.where(phase == 3, 1e-6, m_w))
+    mass = np.where(phase == ICE, m_ice, np.where(phase == SOLID, 1e-6, m_w))
     out = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(), 0.001, mats, device)
     assert set(out) == {"ice", "liquid", "solid"}
     for name, s in out.items():
@@ -112,7 +113,7 @@ def porous_layer_on_slab(seed=3, n=1500):
     cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
     mass = np.full(n, Materials().ice.density * 0.038 * 0.004 * 0.008 / n)
     x = np.concatenate([slab, cloud])
-    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
+    phase = np.concatenate([np.full(len(slab), SOLID), np.full(n, ICE)]).astype(np.int32)
     return x, phase, np.concatenate([np.full(len(slab), 1e-6), mass]), mass
 
 

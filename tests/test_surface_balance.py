@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from glaze_core import SceneBuilderAPI
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, WATER
 
 from .test_capture_contract import guarded_substep
 
@@ -64,7 +64,7 @@ def run_film(sim, speed, swap_every, steps):
             x[n:2 * n, 1], x[2 * n:, 1] = x[2 * n:, 1].copy(), x[n:2 * n, 1].copy()
         sim.state.particle_x.assign(x)
         ice.append(float(sim.state.particle_mass.numpy()[ph == ICE].sum()))
-        h = float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= 1].sum() * area)
+        h = float(sim.state.particle_cooling.numpy().astype(np.float64)[n:][ph[n:] <= WATER].sum() * area)
         if "particle_surface_heat" in sim.state.fields:
             h += float(sim.state.particle_surface_heat.numpy().astype(np.float64)[ph >= ICE].sum())
         held.append(h)
