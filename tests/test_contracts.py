@@ -299,3 +299,20 @@ def test_scene_facts_are_read_as_attributes():
     hits = [str(p.relative_to(root)) for d in ("glaze_core", "glaze_lab", "plugins", "examples")
             for p in (root / d).rglob("*.py") if pattern.search(p.read_text())]
     assert not hits, hits
+
+
+def test_readme_phase_codes_and_law_base_classes_are_the_codes():
+    """The README's plugin section states the phase codes and the law-only base classes; both are read here
+    from the README as printed and checked against the code (a renumbered phase or a renamed hook fails)."""
+    import re
+    from pathlib import Path
+
+    import glaze_core.phases as phases
+    from glaze_ice import FreezeStage, StickingStage
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    printed = {name: int(code) for name, code in re.findall(r"`(SUPERCOOLED|WATER|ICE|SOLID) = (\d)`", readme)}
+    assert printed == {name.upper(): int(getattr(phases, name.upper())) for name in phases.NAMES}
+    assert "`glaze_ice.StickingStage`: set `law`" in readme and "`glaze_ice.FreezeStage`: set `criterion`" in readme
+    assert StickingStage.law is None and FreezeStage.criterion is None  # the hooks a subclass sets
+    assert callable(FreezeStage.criterion_constants)
