@@ -168,3 +168,16 @@ def test_implicit_conduction_rows_follow_the_change(monkeypatch):
     assert np.abs(T_f - T_a).max() <= 2e-5  # float32 at 270 K: 3e-5 per ulp
     assert (T_a != 270.0).sum() > 9  # heat really spread
     assert q_f == pytest.approx(q_a, rel=1e-3, abs=1e-9)
+
+
+def test_particle_method_converges_at_first_order():
+    """The shipped disc_particles scene refined from 25² to 50² cells (dt ∝ h, to τ = 0.1): the particles' RMSE
+    halves (measured 0.339 → 0.163 K, order 1.06, CPU). The old scene (the cells conducting with 0.539 W/(m·K),
+    the exact solution using 1.349e-7 m²/s) gives 0.403 → 0.239 K here (order 0.75) and fails."""
+    from glaze_disc.convergence import BOX, documents, order, refined, run
+
+    doc = documents()["particles"]
+    err = [run(refined(doc, n), "cpu", timing=False)[0]["disc.rmse_particles_final_K"] for n in (25, 50)]
+    p = order(np.array([BOX / 25, BOX / 50]), np.array(err))
+    assert 0.8 < p < 1.3, (err, p)
+    assert err[1] < 0.2, err
