@@ -36,9 +36,41 @@ def quiet_warp() -> None:
         wp.config.quiet = quiet
 
 
+NO_DRIVER = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver. GPU execution will not be available."
+"""What Warp's native library prints on stderr at start-up on a machine without an NVIDIA driver."""
+_started = False
+
+
 def init() -> None:
-    """Initialise Warp (once)."""
-    wp.init()
+    """Initialise Warp (once).
+
+    Quiet (``quiet_warp``), the one line Warp's native library writes to stderr on a machine without an NVIDIA
+    driver (``NO_DRIVER``: expected on a CPU-only machine, and outside Warp's log level) is dropped; anything else
+    it writes while starting is passed on."""
+    global _started
+    if _started:
+        return
+    _started = True
+    if os.environ.get("GLAZE_WARP_VERBOSE", "") not in ("", "0"):
+        wp.init()
+        return
+    import sys
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as caught:
+        os.dup2(caught.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            caught.seek(0)
+            text = caught.read().decode(errors="replace")
+    kept = [ln for ln in text.splitlines(keepends=True) if ln.strip() != NO_DRIVER]
+    if kept:
+        sys.stderr.write("".join(kept))
 
 
 def available_devices() -> list[str]:

@@ -157,9 +157,30 @@ def test_run_json_prints_only_json_and_warp_stays_quiet(glaze_cli, tmp_path):
     res = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "0"})
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["steps"] == 2
-    assert "Warp " not in res.stdout + res.stderr.replace("Warp CUDA warning", "")
+    assert "Warp " not in res.stdout + res.stderr  # on a CPU-only machine too: no "no CUDA driver" line
     loud = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "1"})
     assert loud.returncode == 0 and "Warp " in loud.stdout  # the switch is what silences it
+
+
+def test_quiet_start_drops_only_the_no_driver_line(monkeypatch, capfd):
+    """Quiet, Warp's native "no NVIDIA driver" line is dropped at start-up; any other line it writes is passed on,
+    and with GLAZE_WARP_VERBOSE=1 nothing is dropped."""
+    import os
+
+    import glaze_core.devices as devices
+
+    def fake_init():
+        os.write(2, (devices.NO_DRIVER + "\nWarp CUDA error: something else\n").encode())
+
+    for verbose, expect_no_driver in (("0", False), ("1", True)):
+        monkeypatch.setattr(devices, "_started", False)
+        monkeypatch.setattr(devices.wp, "init", fake_init)
+        monkeypatch.setenv("GLAZE_WARP_VERBOSE", verbose)
+        devices.init()
+        devices.init()  # once only
+        err = capfd.readouterr().err
+        assert err.count("something else") == 1
+        assert (devices.NO_DRIVER in err) == expect_no_driver
 
 
 def _hookspecs():
