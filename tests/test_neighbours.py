@@ -113,3 +113,33 @@ def test_nearest_fixed_index_is_the_nearest_fixed_particle_of_the_cube(device):
             continue
         d = np.sum((x[near].astype(np.float64) - x[i]) ** 2, axis=1)
         assert out[i] == near[int(np.argmin(d))]
+
+
+@pytest.mark.parametrize("advect", [True, False], ids=["advect maintains", "first reader builds"])
+def test_bins_are_built_once_per_substep(monkeypatch, advect):
+    """Advection, sticking and freeze read one set of bins, built once per substep: by the advection after it
+    moves the particles (and once at setup), or, without a stage that moves particles, by the first reader."""
+    import copy
+
+    from glaze_core import simulate
+    from glaze_core.neighbours import SharedBins
+
+    from .bad_inputs import TINY_BRANCH
+
+    builds = []
+    build = SharedBins.build
+    monkeypatch.setattr(SharedBins, "build", lambda self, state: (builds.append(1), build(self, state))[1])
+    doc = copy.deepcopy(TINY_BRANCH)
+    doc.pop("output")
+    doc["observers"] = []
+    doc["simulation"]["steps"] = 4
+    if not advect:
+        doc["pipeline"] = [st for st in doc["pipeline"] if st["slot"] != "advect"]
+    sim = simulate(doc)
+    readers = [s.key for s in sim.stages if s.slot in ("advect", "sticking", "freeze")]
+    assert len(readers) == (3 if advect else 2)
+    at_setup = len(builds)
+    sim.run(progress=False)
+    substeps = 4 * sim.config.simulation.substeps
+    assert at_setup == (1 if advect else 0)
+    assert len(builds) - at_setup == substeps
