@@ -61,7 +61,8 @@ from . import common
 from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed
 
-from .common import axis_step, owns_face, padded, unflatten
+from .common import axis_step, padded
+from .faces import liquid_face_kernel
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 
@@ -131,41 +132,26 @@ def band_phi(phi: wp.array3d(dtype=wp.float32), c: wp.vec3i, band: float) -> flo
     return wp.clamp(phi[c[0], c[1], c[2]], 0.0, band)
 
 
+@wp.struct
+class Pull:
+    """The adhesion's parameters: the band distance φ [m] per cell, the band δ [m], a·dt/h [1/s]."""
+
+    phi: wp.array3d(dtype=wp.float32)
+    band: float
+    a_dt_over_h: float
+
+
 @wp.func
 def pull_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-              phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, band: float, a_dt_over_h: float):
+              kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, a: Pull):
     """u_f −= a·dt·(φ̃_hi − φ̃_lo)/h on face f of ``axis`` when it holds liquid and both cells are in the domain."""
     if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1)
         return
     lo = f - axis_step(axis, 1)
-    if lo[axis] < 0 or f[axis] >= phi.shape[axis]:
+    if lo[axis] < 0 or f[axis] >= a.phi.shape[axis]:
         return
-    d = band_phi(phi, f, band) - band_phi(phi, lo, band)
-    face[f[0], f[1], f[2]] = face[f[0], f[1], f[2]] - a_dt_over_h * d
-
-
-@wp.kernel
-def apply_adhesion(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                   kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                   u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                   mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                   mw: wp.array3d(dtype=wp.float32), phi: wp.array3d(dtype=wp.float32), band: float,
-                   a_dt_over_h: float, stride: int):
-    """Over the liquid cells: each pulls its low faces and its high faces that border air (each liquid face
-    exactly once)."""
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
-        for axis in range(3):
-            for side in range(2):
-                f = c + axis_step(axis, side)
-                if owns_face(kind, ow, c, axis, side):
-                    if axis == 0:
-                        pull_face(u, mu, phi, 0, f, band, a_dt_over_h)
-                    elif axis == 1:
-                        pull_face(v, mv, phi, 1, f, band, a_dt_over_h)
-                    else:
-                        pull_face(w, mw, phi, 2, f, band, a_dt_over_h)
+    d = band_phi(a.phi, f, a.band) - band_phi(a.phi, lo, a.band)
+    face[f[0], f[1], f[2]] = face[f[0], f[1], f[2]] - a.a_dt_over_h * d
 
 
 def adhesion_acceleration(surface_tension: float, contact_angle_deg: float, density: float, band: float) -> float:
@@ -207,6 +193,9 @@ class WettingAdhesion(Stage):
         self.cells = state.cell_liquid_list.flatten()
         self.phi = state.cell_wetting_phi
         self.origin = wp.vec3(*g.origin)
+        self.pull = Pull()
+        self.pull.phi, self.pull.band, self.pull.a_dt_over_h = self.phi, self.band, self.a_dt_over_h
+        self.kernel = liquid_face_kernel(pull_face, Pull)
 
     def step(self, state) -> None:
         dev, g = self.ctx.device, self.ctx.grid
@@ -215,10 +204,10 @@ class WettingAdhesion(Stage):
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, state.cell_solid_phi,
                           self.origin, 1.0 / g.cell_size, g.cell_size, self.ctx.particle_radius, self.reach, self.band, self.phi],
                   device=dev)
-        wp.launch(apply_adhesion, dim=self.dim,
+        wp.launch(self.kernel, dim=self.dim,
                   inputs=[self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls,
                           *(getattr(state, n) for n in FACE_FIELDS), *(getattr(state, n) for n in FACE_MASS_FIELDS),
-                          self.phi, self.band, self.a_dt_over_h, self.dim], device=dev)
+                          self.pull, self.dim], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         return {"acceleration_m_s2": self.acceleration, "band_m": self.band, "band_reach_cells": self.reach,

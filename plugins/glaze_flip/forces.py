@@ -36,7 +36,8 @@ from pydantic import Field, field_validator
 from glaze_core import Stage, StageParams
 
 from . import common
-from .common import AIR, LIQUID, axis_step, kind_at, owns_face, padded, unflatten
+from .common import AIR, axis_step, kind_at, padded
+from .faces import interior_face_kernel, liquid_face_kernel
 from .fields import FACE_FIELDS, FACE_MASS_FIELDS, LIST_FIELDS
 
 from glaze_core.model import Acceleration, Velocity
@@ -88,56 +89,45 @@ def face_exposed(kind: wp.array3d(dtype=wp.int32), open_walls: int, axis: int, i
     return False
 
 
+@wp.struct
+class BodyForces:
+    """The body-force parameters of a substep (``force_face``): g·dt [m/s], the wind [m/s], its profile (1: power
+    law, u(z) = wind·(z/ref_height)^alpha above ``ground`` [m]), the relaxation 1 − e^(−rate·dt) [1], whether only
+    faces near air feel it, the grid's origin y and cell size [m]."""
+
+    g_dt: wp.vec3
+    wind: wp.vec3
+    profile: int
+    ground: float
+    ref_height: float
+    alpha: float
+    relax: float
+    surface_only: int
+    origin_y: float
+    h: float
+
+
 @wp.func
 def force_face(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
-               kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, g_dt: float, wind: float,
-               profile: int, ground: float, ref_height: float, alpha: float, relax: float, surface_only: int,
-               origin_y: float, h: float):
+               kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, a: BodyForces):
     """Gravity and wind drag on face f of ``axis`` (skipped unless it holds liquid)."""
     if mass[f[0], f[1], f[2]] <= 0.0:  # empty (0) or solid (−1, velocity held at 0)
         return
-    u = face[f[0], f[1], f[2]] + g_dt
-    if relax > 0.0:
-        if surface_only == 0 or face_exposed(kind, ow, axis, f[0], f[1], f[2]):
+    wind = a.wind[axis]
+    u = face[f[0], f[1], f[2]] + a.g_dt[axis]
+    if a.relax > 0.0:
+        if a.surface_only == 0 or face_exposed(kind, ow, axis, f[0], f[1], f[2]):
             U = wind
-            if profile == 1:
-                y = origin_y + (float(f[1]) + 0.5) * h
+            if a.profile == 1:
+                y = a.origin_y + (float(f[1]) + 0.5) * a.h
                 if axis == 1:
-                    y = origin_y + float(f[1]) * h
-                z = y - ground
+                    y = a.origin_y + float(f[1]) * a.h
+                z = y - a.ground
                 U = 0.0
                 if z > 0.0:
-                    U = wind * wp.pow(z / ref_height, alpha)
-            u = U + (u - U) * (1.0 - relax)
+                    U = wind * wp.pow(z / a.ref_height, a.alpha)
+            u = U + (u - U) * (1.0 - a.relax)
     face[f[0], f[1], f[2]] = u
-
-
-@wp.kernel
-def apply_body_forces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                      kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                      u: wp.array3d(dtype=wp.float32), v: wp.array3d(dtype=wp.float32),
-                      w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                      mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), g_dt: wp.vec3,
-                      wind: wp.vec3, profile: int, ground: float, ref_height: float, alpha: float, relax: float,
-                      surface_only: int, origin_y: float, h: float, stride: int):
-    """Over the liquid cells: each updates its low faces and its high faces that border air (each liquid face
-    exactly once)."""
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
-        for axis in range(3):
-            for side in range(2):
-                f = c + axis_step(axis, side)
-                if owns_face(kind, ow, c, axis, side):
-                    if axis == 0:
-                        force_face(u, mu, kind, ow, 0, f, g_dt[0], wind[0], profile, ground, ref_height, alpha, relax,
-                                   surface_only, origin_y, h)
-                    elif axis == 1:
-                        force_face(v, mv, kind, ow, 1, f, g_dt[1], wind[1], profile, ground, ref_height, alpha, relax,
-                                   surface_only, origin_y, h)
-                    else:
-                        force_face(w, mw, kind, ow, 2, f, g_dt[2], wind[2], profile, ground, ref_height, alpha, relax,
-                                   surface_only, origin_y, h)
 
 
 @wp.func
@@ -181,48 +171,28 @@ def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=w
     face_out[f[0], f[1], f[2]] = u + s * lap
 
 
-@wp.kernel
-def diffuse_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
-                  open_walls: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
-                  v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), mu: wp.array3d(dtype=wp.float32),
-                  mv: wp.array3d(dtype=wp.float32), mw: wp.array3d(dtype=wp.float32), s: float,
-                  phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
-                  tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
-                  tw: wp.array3d(dtype=wp.float32), stride: int):
-    """One explicit sweep on the faces between two liquid cells (the low face of a liquid cell whose low
-    neighbour is liquid), into the scratch arrays."""
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
-        for axis in range(3):
-            lo = c - axis_step(axis, 1)
-            if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
-                if axis == 0:
-                    diffuse_face(u, mu, 0, c, s, phi, use_phi, h, tu)
-                elif axis == 1:
-                    diffuse_face(v, mv, 1, c, s, phi, use_phi, h, tv)
-                else:
-                    diffuse_face(w, mw, 2, c, s, phi, use_phi, h, tw)
+@wp.struct
+class Viscosity:
+    """One explicit viscosity sweep's parameters: s = ν·dt/h² [1], the solid level set [m] (if ``use_phi``), h [m]."""
+
+    s: float
+    phi: wp.array3d(dtype=wp.float32)
+    use_phi: int
+    h: float
 
 
-@wp.kernel
-def copy_interior_faces(cells: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                        kind: wp.array3d(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
-                        tu: wp.array3d(dtype=wp.float32), tv: wp.array3d(dtype=wp.float32),
-                        tw: wp.array3d(dtype=wp.float32), u: wp.array3d(dtype=wp.float32),
-                        v: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32), stride: int):
-    for a in range(wp.tid(), count[0], stride):
-        c = unflatten(cells[a], kind.shape[1], kind.shape[2])
-        ow = open_walls[0]
-        for axis in range(3):
-            lo = c - axis_step(axis, 1)
-            if kind_at(kind, ow, lo[0], lo[1], lo[2]) == LIQUID:
-                if axis == 0:
-                    u[c[0], c[1], c[2]] = tu[c[0], c[1], c[2]]
-                elif axis == 1:
-                    v[c[0], c[1], c[2]] = tv[c[0], c[1], c[2]]
-                else:
-                    w[c[0], c[1], c[2]] = tw[c[0], c[1], c[2]]
+@wp.func
+def diffuse_into(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+                 out: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, a: Viscosity):
+    """The sweep at an interior face, into the scratch array ``out``."""
+    diffuse_face(face, mass, axis, f, a.s, a.phi, a.use_phi, a.h, out)
+
+
+@wp.func
+def copy_back(face: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp.float32),
+              swept: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, a: Viscosity):
+    """The swept value of an interior face back into the face array."""
+    face[f[0], f[1], f[2]] = swept[f[0], f[1], f[2]]
 
 
 class GravityWindViscosity(Stage):
@@ -259,22 +229,34 @@ class GravityWindViscosity(Stage):
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
         self.tmp = [wp.zeros(getattr(state, n).shape, dtype=wp.float32, device=self.ctx.device)
                     for n in FACE_FIELDS] if self.sweeps else []
+        p = self.params
+        self.body = BodyForces()
+        self.body.g_dt = wp.vec3(*p.gravity) * self.ctx.dt
+        self.body.wind = wp.vec3(*p.wind)
+        self.body.profile = 1 if p.wind_profile == "power" else 0
+        self.body.ground = p.wind_ground
+        self.body.ref_height = p.wind_reference_height
+        self.body.alpha = p.wind_exponent
+        self.body.relax = self.relax
+        self.body.surface_only = 1 if p.wind_applies_to == "surface" else 0
+        self.body.origin_y = self.origin_y
+        self.body.h = self.h
+        self.viscosity = Viscosity()
+        self.viscosity.s, self.viscosity.phi, self.viscosity.use_phi, self.viscosity.h = (self.s, self.phi,
+                                                                                          self.use_phi, self.h)
+        self.kernels = (liquid_face_kernel(force_face, BodyForces), interior_face_kernel(diffuse_into, Viscosity),
+                        interior_face_kernel(copy_back, Viscosity))
 
     def step(self, state) -> None:
-        p, dev = self.params, self.ctx.device
+        dev = self.ctx.device
         faces = [getattr(state, n) for n in FACE_FIELDS]
         masses = [getattr(state, n) for n in FACE_MASS_FIELDS]
-        common = [self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls]
-        wp.launch(apply_body_forces, dim=self.dim,
-                  inputs=[*common, *faces, *masses, wp.vec3(*p.gravity) * self.ctx.dt, wp.vec3(*p.wind),
-                          1 if p.wind_profile == "power" else 0, p.wind_ground, p.wind_reference_height,
-                          p.wind_exponent, self.relax, 1 if p.wind_applies_to == "surface" else 0, self.origin_y,
-                          self.h, self.dim], device=dev)
+        common = [self.cells, state.grid_liquid_cells, state.cell_kind, state.grid_open_walls, *faces, *masses]
+        forces, sweep, back = self.kernels
+        wp.launch(forces, dim=self.dim, inputs=[*common, self.body, self.dim], device=dev)
         for _ in range(self.sweeps):
-            wp.launch(diffuse_faces, dim=self.dim,
-                      inputs=[*common, *faces, *masses, self.s, self.phi, self.use_phi, self.h, *self.tmp, self.dim],
-                      device=dev)
-            wp.launch(copy_interior_faces, dim=self.dim, inputs=[*common, *self.tmp, *faces, self.dim], device=dev)
+            wp.launch(sweep, dim=self.dim, inputs=[*common, *self.tmp, self.viscosity, self.dim], device=dev)
+            wp.launch(back, dim=self.dim, inputs=[*common, *self.tmp, self.viscosity, self.dim], device=dev)
 
     def diagnostics(self, state) -> dict[str, float]:
         return {"viscosity_sweeps": self.sweeps, "viscosity_dt_limit_s": self.dt_limit}
