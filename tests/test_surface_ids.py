@@ -11,6 +11,7 @@ from glaze_core.config import read_document
 from glaze_core.fields import CORE_FIELDS
 from glaze_core.grid import Grid
 from glaze_core.particles import ParticleCompactor, assign_new_ids, remove_particle
+from glaze_core.phases import SOLID
 from glaze_core.state import State
 
 from .conftest import ROOT
@@ -60,6 +61,6 @@ def test_final_state_is_saved_and_ids_are_unique(tmp_path):
         assert v.min() >= 0
     assert len(ids[7]) > len(ids[0])  # rain fell
     # the branch particles (never moving) keep their ids and positions
-    solid = ids[0][phase0 == 3]
+    solid = ids[0][phase0 == SOLID]
     where = {int(i): k for k, i in enumerate(ids[7])}
-    np.testing.assert_array_equal(x[7][[where[int(i)] for i in solid]], x[0][phase0 == 3])
+    np.testing.assert_array_equal(x[7][[where[int(i)] for i in solid]], x[0][phase0 == SOLID])

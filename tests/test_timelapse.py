@@ -8,6 +8,7 @@ import math
 import pytest
 
 from glaze_core import ConfigError, SceneBuilderAPI
+from glaze_core.phases import ICE
 from glaze_ice.common import L_FUSION
 from glaze_ice.rain import MM_PER_H
 from glaze_ice.timelapse import freezing_fraction
@@ -65,7 +66,7 @@ def test_thermal_times_are_compressed_by_k(device):
              .stage("freeze", "heat_balance", preset="physical"))
         sim = b.build()
         n = 0
-        while sim.state.live_particles("particle_phase")[1] != 2 and n < 10000:
+        while sim.state.live_particles("particle_phase")[1] != ICE and n < 10000:
             sim.step()
             n += 1
         steps[k] = n
