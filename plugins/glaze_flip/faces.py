@@ -17,17 +17,19 @@ the closure's ``Args`` types the kernel argument.)
 import warp as wp
 
 from .common import LIQUID, axis_step, kind_at, owns_face, unflatten
+from .fields import FaceMarks
 
 _KERNELS: dict = {}
 
 F3 = wp.array3d(dtype=wp.float32)
 I3 = wp.array3d(dtype=wp.int32)
 I1 = wp.array(dtype=wp.int32)
+M3 = FaceMarks
 
 
 def liquid_face_kernel(face_op, Args):
     """Kernel over the faces of the liquid cells, each once: ``face_op(face, mass, kind, open_walls, axis, f, args)``
-    on face f (index in the face array ``face`` of ``axis``; ``mass`` the face masses of that axis).
+    on face f (index in the face array ``face`` of ``axis``; ``mass`` the face marks of that axis, ``face_mark_*``).
 
     Launch inputs: ``cells, count, kind, open_walls, u, v, w, mu, mv, mw, args, stride``."""
     key = ("liquid", face_op, Args)
@@ -35,8 +37,8 @@ def liquid_face_kernel(face_op, Args):
         return _KERNELS[key]
 
     @wp.kernel(module="unique")
-    def over_liquid_faces(cells: I1, count: I1, kind: I3, open_walls: I1, u: F3, v: F3, w: F3, mu: F3, mv: F3,
-                          mw: F3, args: Args, stride: int):
+    def over_liquid_faces(cells: I1, count: I1, kind: I3, open_walls: I1, u: F3, v: F3, w: F3, mu: M3, mv: M3,
+                          mw: M3, args: Args, stride: int):
         for a in range(wp.tid(), count[0], stride):
             c = unflatten(cells[a], kind.shape[1], kind.shape[2])
             ow = open_walls[0]
@@ -65,8 +67,8 @@ def interior_face_kernel(face_op, Args):
         return _KERNELS[key]
 
     @wp.kernel(module="unique")
-    def over_interior_faces(cells: I1, count: I1, kind: I3, open_walls: I1, u: F3, v: F3, w: F3, mu: F3, mv: F3,
-                            mw: F3, ou: F3, ov: F3, ow: F3, args: Args, stride: int):
+    def over_interior_faces(cells: I1, count: I1, kind: I3, open_walls: I1, u: F3, v: F3, w: F3, mu: M3, mv: M3,
+                            mw: M3, ou: F3, ov: F3, ow: F3, args: Args, stride: int):
         for a in range(wp.tid(), count[0], stride):
             c = unflatten(cells[a], kind.shape[1], kind.shape[2])
             walls = open_walls[0]
