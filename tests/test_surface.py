@@ -158,3 +158,35 @@ def test_taubin_keeps_volume_and_closure():
     assert t.volume == pytest.approx(target, rel=1e-3)
     assert trimesh.Trimesh(t.vertices, t.faces).volume == pytest.approx(target, rel=1e-3)
     assert smoothness(t)["mean_abs_curvature"] < 0.5 * smoothness(s)["mean_abs_curvature"]
+
+
+def slab_with_icicle(chain=8):
+    """A solid slab 20 × 4 × 8 mm (samples 1 mm apart), a compact ice sheet 2 mm thick on its underside and,
+    from the sheet's middle, an icicle one particle thick: ``chain`` frozen drops of radius 0.5 mm, 1 mm apart,
+    hanging straight down: ``(x, phase, mass, lowest drop's y [m])``."""
+    rho = Materials().ice.density
+    g = np.arange(0.0, 0.0205, 0.001)
+    z = np.arange(0.0, 0.0085, 0.001)
+    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.004, 0.001), z, indexing="ij"), -1).reshape(-1, 3)
+    sheet = np.stack(np.meshgrid(g, [-0.001, -0.002], z, indexing="ij"), -1).reshape(-1, 3)
+    drops = np.column_stack([np.full(chain, 0.010), -0.003 - 0.001 * np.arange(chain), np.full(chain, 0.004)])
+    x = np.concatenate([slab, sheet, drops])
+    phase = np.concatenate([np.full(len(slab), 3), np.full(len(sheet) + chain, 2)]).astype(np.int32)
+    mass = np.concatenate([np.full(len(slab), 1e-6), np.full(len(sheet), rho * 0.001**3),
+                           np.full(chain, rho * 4 / 3 * np.pi * 0.0005**3)])
+    return x, phase, mass, float(drops[-1, 1])
+
+
+def test_a_thin_icicle_hangs_from_the_ice(device):
+    """An icicle one frozen drop thick below a compact sheet: the ice mesh (default: compacted, smoothed) has a
+    piece that runs from the sheet down to the lowest drop (its field lies far below the sheet's level, and
+    compaction must not lift it onto the sheet); the whole mesh still holds the ice's m/ρ within 5 %."""
+    x, phase, mass, bottom = slab_with_icicle()
+    mats = Materials()
+    ice = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(phases=["ice", "solid"]), 0.0005, mats,
+                     device)["ice"]
+    m = check_closed(ice)
+    assert ice.volume == pytest.approx(mass[phase == 2].sum() / mats.ice.density, rel=0.05)
+    piece = max(m.split(only_watertight=False), key=lambda p: -p.vertices[:, 1].min())
+    assert piece.vertices[:, 1].min() < bottom, "the mesh reaches the lowest drop's centre"
+    assert piece.vertices[:, 1].max() > -0.0015, "... in one piece with the sheet"

@@ -5,7 +5,8 @@ Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED an
 or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
 over ρ_ice), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
 the branch (``Reconstructor.surface_on``): its inner face is the branch's surface; its porous
-particles are first pressed onto the bark (``compact``, ``Reconstructor.compacted``). Ice and
+particles are first pressed onto the bark, never upwards (``compact``, ``Reconstructor.compacted``),
+and its thin features (lone drops, icicles) are kept at their own volume (``Reconstructor.thin_field``). Ice and
 liquid meshes are then Taubin-smoothed, their volume restored (``smooth``, ``smoothing.taubin``).
 
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
@@ -83,12 +84,25 @@ def solid_volumes(x: np.ndarray) -> np.ndarray:
     return np.full(len(x), float(np.median(d[:, 1])) ** 3)
 
 
+def up_of(pipeline) -> np.ndarray:
+    """The unit vector against gravity (3,) [1]: −g/|g| of the first stage whose params set ``gravity``
+    (``forces/gravity_wind``, ``advect/ballistic``; entries as dicts or ``StageEntry``), else +y, both stages'
+    default g = (0, −9.81, 0) m/s²."""
+    for st in pipeline or []:
+        params = st.get("params") if isinstance(st, dict) else st.params
+        g = np.asarray((params or {}).get("gravity", (0.0, 0.0, 0.0)), float)
+        if np.linalg.norm(g) > 0:
+            return -g / np.linalg.norm(g)
+    return np.array([0.0, 1.0, 0.0])
+
+
 def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, materials: Materials,
-               device="cpu") -> dict[str, Surface]:
-    """The closed surface of each phase in ``params.phases`` (an empty one where there is none)."""
+               device="cpu", up=(0.0, 1.0, 0.0)) -> dict[str, Surface]:
+    """The closed surface of each phase in ``params.phases`` (an empty one where there is none); ``up``
+    (3,): against gravity (``up_of``), the direction compaction never moves ice in."""
     check_phases(params.phases)
     rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
-                        max_nodes=params.max_nodes, compact=params.compact)
+                        max_nodes=params.max_nodes, compact=params.compact, up=up)
     rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
     parts = {}
     for name in params.phases:
@@ -216,7 +230,7 @@ def load_meshed(run: str | Path, frames: list[int] | None = None, params: Surfac
     params = params or SurfaceParams()
     r, mats = particle_radius_of(config), materials_of(config)
     for f in fr:
-        mesh_frame(f, params, r, mats, device)
+        mesh_frame(f, params, r, mats, device, up_of(config.get("pipeline")))
         if log:
             log(f"meshed step {f.step}: " + ", ".join(f"{k} {len(s.faces)} triangles" for k, s in f.surfaces.items()))
     if frames is None:

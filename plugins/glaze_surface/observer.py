@@ -6,7 +6,7 @@ from pydantic import Field
 
 from glaze_core import Observer
 
-from .meshing import Frame, SurfaceParams, mesh_frame
+from .meshing import Frame, SurfaceParams, mesh_frame, up_of
 from .writers import combined, write_ply_mesh
 
 
@@ -41,7 +41,7 @@ class SurfaceObserver(Observer):
         frame = Frame(step, sim.time, get("particle_x"), get("particle_phase"),
                       get("particle_mass") if st.has("particle_mass") else None)
         cfg = sim.config
-        mesh_frame(frame, self.params, cfg.particles.radius, cfg.materials, device=sim.device)
+        mesh_frame(frame, self.params, cfg.particles.radius, cfg.materials, device=sim.device, up=up_of(cfg.pipeline))
         if self.params.ply:
             V, F, P = combined(frame.surfaces)
             write_ply_mesh(self.dir / f"surfaces_{step:06d}.ply", V, F, P)

@@ -41,7 +41,19 @@ layer's particles are first pressed onto the base along its normal (``compacted`
 height above the bark becomes the height of the solid below it, ∫ min(1, φ/fill) ds, so that
 a porous deposit becomes the continuous layer of clear ice its mass makes (glaze: the drops
 spread and freeze as one sheet), while a part that is already full keeps its shape. The
-mass is unchanged and the level is solved for it as before. The branch's particles are samples of a
+mass is unchanged and the level is solved for it as before. Compaction never moves ice
+upwards (against gravity): below the branch ice hangs from it, and pressed onto the bark an
+icicle would be lifted onto the underside.
+**Thin features.** One level for the whole layer sits far above the field of a lone frozen
+drop or an icicle one drop thick (its peak φ is a few per cent at h = 6 radii, the compacted
+deposit's near one), so they would vanish. The points still isolated after compaction (at most
+N_ε neighbours within h, Yu & Turk's isolated particles) and those within h/2 of them get a
+field of their own, F = Σ (1 − r²/a²)³ / B_i with a = h/2, each kernel divided by its own
+neighbourhood's sum B_i (Shepard, D. 1968, "A two-dimensional interpolation function for
+irregularly-spaced data", Proc. 23rd ACM National Conference, 517–524) so that F ≈ 1 at every
+such point whatever its neighbourhood, and one level τ of F, solved for their volume, gives a
+chain, a pair of chains and a lone drop each about its own volume. The layer is the union
+{φ ≥ c} ∪ {F ≥ τ} outside the base, c then solved for the whole layer's volume. The branch's particles are samples of a
 solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
 median nearest-neighbour distance), so the branch's surface encloses the volume its
 samples fill (``meshing.solid_volumes``).
@@ -188,6 +200,47 @@ def outside_base(total: wp.array3d(dtype=float), base: wp.array3d(dtype=float), 
     psi[i, j, k] = wp.min(total[i, j, k] - level, base_level - base[i, j, k])
 
 
+@wp.kernel
+def thin_blobs(grid: wp.uint64, x: wp.array(dtype=wp.vec3), a: float, G: wp.array(dtype=wp.mat33),
+               reach: wp.array(dtype=wp.vec3), vol: wp.array(dtype=float)):
+    """Spherical kernels of support ``a`` for the thin-feature field F (``Reconstructor.thin_field``), each
+    scaled by 1/B_i, B_i = Σ_j (1 − |x_i − x_j|²/a²)³ (Shepard's normalisation), so that F ≈ 1 at every thin
+    particle whatever its neighbourhood; ``vol`` is the amplitude ``splat`` turns into 1/B_i."""
+    i = wp.tid()
+    xi = x[i]
+    b = float(0.0)
+    j = int(0)
+    query = wp.hash_grid_query(grid, xi, a)
+    while wp.hash_grid_query_next(query, j):
+        q2 = wp.length_sq(x[j] - xi) / (a * a)
+        if q2 < 1.0:
+            t = 1.0 - q2
+            b += t * t * t
+    G[i] = wp.identity(n=3, dtype=float) / a
+    reach[i] = wp.vec3(a)
+    vol[i] = a * a * a / (KERNEL_NORM * b)  # b >= 1: the particle itself
+
+
+@wp.func
+def layer_value(total: float, thin: float, level: float, thin_level: float, has_thin: int) -> float:
+    """The layer's field above its level: φ − c, or the larger of it and the thin-feature field's
+    (c/τ)(F − τ) (scaled to the same relative measure), whose union it is."""
+    v = total - level
+    if has_thin != 0:
+        v = wp.max(v, level / thin_level * (thin - thin_level))
+    return v
+
+
+@wp.kernel
+def layer_outside_base(total: wp.array3d(dtype=float), thin: wp.array3d(dtype=float), base: wp.array3d(dtype=float),
+                       level: float, thin_level: float, has_thin: int, base_level: float,
+                       psi: wp.array3d(dtype=float)):
+    """ψ = min(max(φ_total − c, (c/τ)(F − τ)), c_b − φ_base): ``outside_base`` with the thin features added."""
+    i, j, k = wp.tid()
+    psi[i, j, k] = wp.min(layer_value(total[i, j, k], thin[i, j, k], level, thin_level, has_thin),
+                          base_level - base[i, j, k])
+
+
 @wp.func
 def trilinear(f: wp.array3d(dtype=float), x: wp.vec3, lower: wp.vec3, dx: float) -> float:
     u = (x - lower) / dx
@@ -209,9 +262,10 @@ def trilinear(f: wp.array3d(dtype=float), x: wp.vec3, lower: wp.vec3, dx: float)
 
 @wp.kernel
 def compact_on_base(x: wp.array(dtype=wp.vec3), foot: wp.array(dtype=wp.vec3), field: wp.array3d(dtype=float),
-                    lower: wp.vec3, dx: float, fill: float, out: wp.array(dtype=wp.vec3)):
+                    lower: wp.vec3, dx: float, fill: float, up: wp.vec3, out: wp.array(dtype=wp.vec3)):
     """Move a particle along the base's normal to the height of the solid below it (``compact``):
-    from its foot point b on the bark, h' = ∫₀ʰ min(1, φ(b + s n)/fill) ds (midpoint rule, steps ≤ dx/2)."""
+    from its foot point b on the bark, h' = ∫₀ʰ min(1, φ(b + s n)/fill) ds (midpoint rule, steps ≤ dx/2);
+    the move's component along ``up`` (against gravity) is dropped: compaction never lifts ice."""
     i = wp.tid()
     b = foot[i]
     e = x[i] - b
@@ -225,19 +279,22 @@ def compact_on_base(x: wp.array(dtype=wp.vec3), foot: wp.array(dtype=wp.vec3), f
     acc = float(0.0)
     for j in range(k):
         acc += wp.min(1.0, trilinear(field, b + (float(j) + 0.5) * ds * n, lower, dx) / fill) * ds
-    out[i] = b + acc * n
+    move = b + acc * n - x[i]
+    out[i] = x[i] + move - wp.max(wp.dot(move, up), 0.0) * up
 
 
 @wp.kernel
 def faces_on_base(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), total: wp.array3d(dtype=float),
-                  base: wp.array3d(dtype=float), level: float, base_level: float, lower: wp.vec3, dx: float,
-                  out: wp.array(dtype=wp.int32)):
+                  thin: wp.array3d(dtype=float), base: wp.array3d(dtype=float), level: float, thin_level: float,
+                  has_thin: int, base_level: float, lower: wp.vec3, dx: float, out: wp.array(dtype=wp.int32)):
     """1 for a triangle all of whose vertices lie where ψ's base term is the smaller (the inner face)."""
     t = wp.tid()
     n = int(0)
     for k in range(3):
         x = verts[tris[3 * t + k]]
-        if base_level - trilinear(base, x, lower, dx) < trilinear(total, x, lower, dx) - level:
+        outer = layer_value(trilinear(total, x, lower, dx), trilinear(thin, x, lower, dx), level, thin_level,
+                            has_thin)
+        if base_level - trilinear(base, x, lower, dx) < outer:
             n += 1
     out[t] = wp.where(n == 3, 1, 0)
 
@@ -288,7 +345,7 @@ class Reconstructor:
     corrections of the level at most, stopping once the enclosed volume is within
     ``tolerance`` (relative) of the particles'; ``compact``: the fill φ at which a layer meshed
     by ``surface_on`` counts as solid, its porous part pressed onto the base (``compacted``;
-    0 = not compacted).
+    0 = not compacted); ``up``: the direction against gravity (compaction never moves ice along it).
     """
 
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
@@ -297,12 +354,13 @@ class Reconstructor:
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
                  k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 1e-2,
-                 compact: float = 0.0):
+                 compact: float = 0.0, up=(0.0, 1.0, 0.0)):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
         self.tolerance, self.compact = tolerance, compact
+        self.up = np.asarray(up, float) / np.linalg.norm(up)
         #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
         #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
         self.timings: dict[str, float] | None = None
@@ -319,22 +377,28 @@ class Reconstructor:
         wp.synchronize_device(self.device)
         self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
 
-    def kernels(self, x: wp.array, span):
-        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``, whose bounding
-        box measures ``span`` (3,) [m].
+    def hash_grid(self, x: wp.array, span, radius: float) -> wp.HashGrid:
+        """A ``wp.HashGrid`` built over the points ``x`` for queries of ``radius`` [m], their bounding box
+        measuring ``span`` (3,) [m].
 
-        The hash grid has a cell of side h per h of the box along each axis (at most 256, and 2²⁴ cells in
-        all): a hash grid smaller than the box folds distant cells onto one bucket, and every query then
-        reads the points of all of them."""
-        n, dev = x.shape[0], self.device
-        dims = np.clip(np.ceil(np.asarray(span, float) / self.h).astype(int) + 1, 1, 256)
+        It has a cell of side ``radius`` per ``radius`` of the box along each axis (at most 256, and 2²⁴
+        cells in all): a hash grid smaller than the box folds distant cells onto one bucket, and every
+        query then reads the points of all of them."""
+        dims = np.clip(np.ceil(np.asarray(span, float) / radius).astype(int) + 1, 1, 256)
         while dims.prod() > 1 << 24:
             dims = np.maximum(dims // 2, 1)
         key = tuple(int(d) for d in dims)
         grid = self._hash_grids.get(key)
         if grid is None:  # kept: a hash grid of these dimensions is rebuilt, not allocated, next time
-            grid = self._hash_grids[key] = wp.HashGrid(*key, device=dev)
-        grid.build(x, self.h)
+            grid = self._hash_grids[key] = wp.HashGrid(*key, device=self.device)
+        grid.build(x, radius)
+        return grid
+
+    def kernels(self, x: wp.array, span):
+        """Smoothed centres, G matrices, reaches [m] and neighbour counts of the points ``x``, whose bounding
+        box measures ``span`` (3,) [m]."""
+        n, dev = x.shape[0], self.device
+        grid = self.hash_grid(x, span, self.h)
         centre = wp.empty(n, dtype=wp.vec3, device=dev)
         G = wp.empty(n, dtype=wp.mat33, device=dev)
         reach = wp.empty(n, dtype=wp.vec3, device=dev)
@@ -355,17 +419,54 @@ class Reconstructor:
 
     def splat_field(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape) -> wp.array:
         """φ of the points on the node grid ``(lower, dx, shape)`` (zero without points)."""
+        return self.splat_counted(points, volumes, lower, dx, shape)[0]
+
+    def splat_counted(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape):
+        """``(φ, neighbour counts (N,) int32)`` of the points on the node grid ``(lower, dx, shape)``; the
+        counts are the points within h of each (itself included), Yu & Turk's test of an isolated particle."""
         with self._phase("upload"):
             field = wp.zeros(shape, dtype=float, device=self.device)
             if not len(points):
-                return field
+                return field, np.zeros(0, np.int32)
             x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
             vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
         with self._phase("neighbourhoods + anisotropy"):
-            centre, G, reach, _ = self.kernels(x, np.ptp(points, axis=0))
+            centre, G, reach, nb = self.kernels(x, np.ptp(points, axis=0))
         with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
+        return field, nb.numpy()
+
+    def thin_features(self, points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+        """(N,) bool: the points of thin features: those with at most N_ε neighbours within h (Yu & Turk's
+        isolated particles: a lone frozen drop, an icicle one or two drops thick) and every point within the
+        thin field's support h/2 of one, so that an icicle's drops next to the ice it hangs from, which count
+        that ice among their neighbours, stay joined to it."""
+        from scipy.spatial import cKDTree
+
+        lone = neighbours <= self.n_eps
+        if not lone.any():
+            return lone
+        d, _ = cKDTree(points[lone]).query(points, distance_upper_bound=0.5 * self.h)
+        return lone | (d < 0.5 * self.h)
+
+    def thin_field(self, points: np.ndarray, lower, dx: float, shape) -> wp.array:
+        """The thin-feature field F of the points (N, 3) [m] on the node grid: Σ_i (1 − |x − x_i|²/a²)³ / B_i,
+        spherical kernels of support a = h/2 (reaching a neighbour one link away, 1.5 particle diameters),
+        each normalised by its own neighbourhood's sum B_i (``thin_blobs``; Shepard 1968), so that F is about 1
+        at every point and falls off over a: one level τ of F gives a chain, a pair of chains and a lone
+        frozen drop each about its own volume [1]."""
+        a = 0.5 * self.h
+        dev = self.device
+        n = len(points)
+        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
+        grid = self.hash_grid(x, np.ptp(points, axis=0), a)
+        G = wp.empty(n, dtype=wp.mat33, device=dev)
+        reach = wp.empty(n, dtype=wp.vec3, device=dev)
+        vol = wp.empty(n, dtype=float, device=dev)
+        wp.launch(thin_blobs, dim=n, inputs=[grid.id, x, a, G, reach, vol], device=dev)
+        field = wp.zeros(shape, dtype=float, device=dev)
+        wp.launch(splat, dim=n, inputs=[x, G, reach, vol, wp.vec3(*lower), dx, field], device=dev)
         return field
 
     def field(self, points: np.ndarray, volumes: np.ndarray):
@@ -456,15 +557,19 @@ class Reconstructor:
         best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
         return self._finish(best, target, len(points), dx)
 
-    def compacted(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray, base_volumes: np.ndarray,
-                  lower, dx: float, shape) -> np.ndarray:
+    def compacted(self, points: np.ndarray, base: np.ndarray, base_volumes: np.ndarray, phi: wp.array,
+                  lower, dx: float) -> np.ndarray:
         """The layer's points (N, 3) [m] moved along the base's normal to the height of the solid below them.
 
         Each point's foot b is its nearest base sample moved half the base's lattice spacing
         d = ∛(median base volume) towards it (the bark); its height h above b becomes
-        ∫₀ʰ min(1, φ/``compact``) ds along the normal (``compact_on_base``), φ the layer's own
+        ∫₀ʰ min(1, φ/``compact``) ds along the normal (``compact_on_base``), ``phi`` the layer's own
         field: a porous column shrinks to the thickness of the solid it holds, a full one (φ ≥
-        ``compact``) keeps its shape. Points within d/2 of a base sample stay.
+        ``compact``) keeps its shape. Points within d/2 of a base sample stay. The move's upward part
+        (along ``up``) is dropped: the porous deposit that compaction closes is rain that froze where
+        it landed, on the upper side; ice below the branch hangs from it (icicles, frozen pendant drops),
+        and pressed onto the bark it would be lifted onto the underside. Beside the branch the move is
+        sideways and kept; below it, only its sideways part.
         """
         from scipy.spatial import cKDTree
 
@@ -472,13 +577,12 @@ class Reconstructor:
         dist, idx = cKDTree(base).query(points)
         n = (points - base[idx]) / np.maximum(dist, 1e-30)[:, None]
         foot = np.where((dist > 0.5 * d)[:, None], base[idx] + 0.5 * d * n, points)
-        phi = self.splat_field(points, volumes, lower, dx, shape)
         dev = self.device
         x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
         out = wp.empty_like(x)
         wp.launch(compact_on_base, dim=len(points),
                   inputs=[x, wp.array(foot.astype(np.float32), dtype=wp.vec3, device=dev), phi, wp.vec3(*lower), dx,
-                          float(self.compact), out], device=dev)
+                          float(self.compact), wp.vec3(*self.up), out], device=dev)
         return out.numpy().astype(np.float64)
 
     def surface_on(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray,
@@ -490,6 +594,10 @@ class Reconstructor:
         so that it encloses Σ ``volumes``: the field ψ = min(φ_layer + φ_base − c, c_b − φ_base)
         at level 0 (module docs, porosity). Its inner face is the base's surface, so the layer
         sits on the base instead of floating where the porous cloud happens to be densest.
+        Thin features (the layer's points with at most N_ε neighbours, Yu & Turk's isolated
+        particles) are kept in place by compaction and added as the level set {F ≥ τ} of their own
+        normalised field (``thin_field``), τ solved for their own volume: ψ = min(max(φ_layer + φ_base
+        − c, (c/τ)(F − τ)), c_b − φ_base), c then solved for the whole layer's volume (module docs).
         """
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
@@ -504,14 +612,29 @@ class Reconstructor:
         best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
         c_b = best_b[0]
         if self.compact:
-            points = self.compacted(points, volumes, base, base_volumes, lower, dx, shape)
-        total = self.splat_field(points, volumes, lower, dx, shape)
-        wp.launch(add_fields, dim=shape, inputs=[total, phi_b], device=self.device)  # φ_layer + φ_base
-        fmax, hist = self._histogram(total, phi_b, c_b)
+            points = self.compacted(points, base, base_volumes, self.splat_field(points, volumes, lower, dx, shape),
+                                    lower, dx)
+        phi, nb = self.splat_counted(points, volumes, lower, dx, shape)
+        thin = self.thin_features(points, nb)
         psi = wp.empty(shape, dtype=float, device=self.device)
+        F, tau = phi, 1.0  # no thin features: F unused (has_thin = 0)
+        if thin.any():
+            F = self.thin_field(points[thin], lower, dx, shape)
+            fmax, hist = self._histogram(F, phi_b, c_b)
+
+            def thin_at(t):
+                wp.launch(outside_base, dim=shape, inputs=[F, phi_b, float(t), float(c_b), psi], device=self.device)
+                return self._mesh(psi, lower, dx, 0.0)
+
+            tau = self._solve(float(volumes[thin].sum()), fmax, hist, dx, thin_at)[0]
+        wp.launch(add_fields, dim=shape, inputs=[phi, phi_b], device=self.device)  # φ_layer + φ_base
+        total = phi
+        fmax, hist = self._histogram(total, phi_b, c_b)
+        has_thin = int(thin.any())
 
         def mesh_at(c):
-            wp.launch(outside_base, dim=shape, inputs=[total, phi_b, float(c), float(c_b), psi], device=self.device)
+            wp.launch(layer_outside_base, dim=shape, inputs=[total, F, phi_b, float(c), float(tau), has_thin,
+                                                             float(c_b), psi], device=self.device)
             return self._mesh(psi, lower, dx, 0.0)
 
         target = float(volumes.sum())
@@ -521,7 +644,7 @@ class Reconstructor:
         flag = wp.zeros(max(tris.shape[0] // 3, 1), dtype=wp.int32, device=self.device)
         if tris.shape[0]:
             wp.launch(faces_on_base, dim=tris.shape[0] // 3,
-                      inputs=[verts, tris, total, phi_b, float(c), float(c_b), wp.vec3(*lower), dx, flag],
-                      device=self.device)
+                      inputs=[verts, tris, total, F, phi_b, float(c), float(tau), has_thin, float(c_b),
+                              wp.vec3(*lower), dx, flag], device=self.device)
         layer.on_base = flag.numpy()[: len(layer.faces)].astype(bool)
         return layer, self._finish(best_b, target_b, len(base), dx)
