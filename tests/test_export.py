@@ -60,12 +60,22 @@ def test_usd_stage_opens_validates_and_holds_time_samples(tiny_run):
     for name in ("phase", "temperature", "mass"):
         assert len(pv.GetPrimvar(name).Get(3.0)) == len(ids)
     assert set(np.asarray(pv.GetPrimvar("phase").Get(0.0))) == {0, 1, 2, 3}
-    for phase in ("ice", "liquid", "solid"):
-        for step in (0, 2, 3):
-            mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/surfaces/{phase}/step_{step:06d}"))
-            assert mesh and len(mesh.GetFaceVertexIndicesAttr().Get()) > 0
-        vis = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/surfaces/{phase}/step_000002")).GetVisibilityAttr()
-        assert [vis.Get(t) for t in (0, 2, 3)] == ["invisible", "inherited", "invisible"]
+    from glaze_surface.meshing import load_meshed
+
+    _, frames = load_meshed(tiny_run)
+    # every prim above a gprim typed, so that an importer's up-axis rotation of the root reaches the meshes
+    assert stage.GetPrimAtPath("/World/surfaces").GetTypeName() == "Xform"
+    for phase in ("ice", "liquid", "solid"):  # one mesh per phase, its topology time-sampled at every frame
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/World/surfaces/{phase}"))
+        assert mesh.GetPointsAttr().GetTimeSamples() == [0.0, 2.0, 3.0]
+        assert mesh.GetFaceVertexIndicesAttr().GetTimeSamples() == [0.0, 2.0, 3.0]
+        for f in frames:
+            s = f.surfaces[phase]
+            np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(f.step)),
+                                          s.faces.reshape(-1))
+            np.testing.assert_allclose(np.asarray(mesh.GetPointsAttr().Get(f.step)), s.vertices, rtol=1e-6)
+            lo, hi = np.asarray(mesh.GetExtentAttr().Get(f.step))
+            np.testing.assert_allclose([lo, hi], [s.vertices.min(axis=0), s.vertices.max(axis=0)], rtol=1e-6)
 
 
 def test_vtkhdf_time_series_reads_back_with_vtk(tiny_run):

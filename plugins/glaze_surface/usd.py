@@ -8,10 +8,19 @@ Stage ``RUN.usdc`` (``metersPerUnit = 1``, ``upAxis = Y``; time code = step numb
   ``ids`` (the persistent particle ids), ``velocities`` [m/s] where stored, ``widths``
   (the particle diameter [m]), primvars ``phase`` (int, glaze_core.phases codes),
   ``temperature`` [K], ``mass`` [kg], ``velocity`` [m/s] where the run stored them;
-- ``/World/surfaces/<phase>/step_NNNNNN`` (``UsdGeomMesh``): the phase's surface at that
-  step, visible from its step until the next frame (time-sampled ``visibility``), bound to
-  a ``UsdPreviewSurface`` material (ice and water: clear, ior 1.31 and 1.33; branch: bark);
-- ``/World/materials``.
+- ``/World/surfaces`` (an Xform) and ``/World/surfaces/<phase>`` (``UsdGeomMesh``): the phase's
+  surface, its ``points`` [m], ``faceVertexCounts``, ``faceVertexIndices`` and ``extent``
+  time-sampled at every frame (the topology changes from frame to frame; empty where the phase
+  has no surface), bound to a ``UsdPreviewSurface`` material (ice and water: clear, ior 1.31 and
+  1.33; branch: bark). One mesh with time samples, not a mesh prim per frame shown by
+  time-sampled ``visibility``: Blender's USD import (checked with Blender 5.0.1,
+  ``benchmarks/check_usd_in_blender.py``) ignores animated visibility, and would show every
+  frame's surface at once, while it plays a time-sampled mesh through a Mesh Sequence Cache;
+- ``/World/materials`` (a Scope).
+
+Every prim between ``/World`` and a gprim is typed (Xform or Scope): an importer applies the
+Y-up to Z-up rotation to the root's transform, and through untyped ``def`` prims that transform
+does not reach the meshes (in Blender they were left Y-up while the particles were turned).
 """
 
 from __future__ import annotations
@@ -80,8 +89,16 @@ def write_usd(path: Path, frames, particle_radius: float) -> Path:
             "mass": "kg", "velocity": "m/s"}
     for k, p in prim.items():
         p.GetAttr().SetDocumentation(docs[k])
+    UsdGeom.Scope.Define(stage, "/World/materials")
     mats = {name: _material(stage, name) for name in PREVIEW}
-    meshes: dict[str, list] = {}
+    UsdGeom.Xform.Define(stage, "/World/surfaces")
+    names = [n for n in PREVIEW if any(n in f.surfaces and len(f.surfaces[n].faces) for f in frames)]
+    meshes = {}
+    for name in names:
+        m = meshes[name] = UsdGeom.Mesh.Define(stage, f"/World/surfaces/{name}")
+        m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        m.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+        UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(mats[name])
     for f in frames:
         t = Usd.TimeCode(f.step)
         x = np.ascontiguousarray(f.x, dtype=np.float32)
@@ -100,24 +117,15 @@ def write_usd(path: Path, frames, particle_radius: float) -> Path:
             v = Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(f.v, dtype=np.float32))
             prim["velocity"].Set(v, t)
             pts.GetVelocitiesAttr().Set(v, t)
-        for name, s in f.surfaces.items():
-            if len(s.faces) == 0:
-                continue
-            m = UsdGeom.Mesh.Define(stage, f"/World/surfaces/{name}/step_{f.step:06d}")
-            m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-            m.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
-            m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(s.vertices, dtype=np.float32)))
-            m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(s.faces), 3, np.int32)))
-            m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.ascontiguousarray(s.faces.reshape(-1), np.int32)))
-            m.CreateExtentAttr(_extent(s.vertices.min(axis=0), s.vertices.max(axis=0)))
-            UsdShade.MaterialBindingAPI.Apply(m.GetPrim()).Bind(mats[name])
-            meshes.setdefault(name, []).append((f.step, m))
-    for name, lst in meshes.items():
-        for k, (step, m) in enumerate(lst):
-            vis = m.CreateVisibilityAttr()
-            for s in steps:
-                vis.Set(UsdGeom.Tokens.inherited if step <= s < (lst[k + 1][0] if k + 1 < len(lst) else 1 << 62)
-                        else UsdGeom.Tokens.invisible, Usd.TimeCode(s))
+        for name, m in meshes.items():
+            s = f.surfaces.get(name)
+            verts = np.ascontiguousarray(s.vertices if s is not None else np.zeros((0, 3)), dtype=np.float32)
+            tri = np.ascontiguousarray(s.faces.reshape(-1) if s is not None else np.zeros(0), dtype=np.int32)
+            m.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(verts), t)
+            m.GetFaceVertexCountsAttr().Set(Vt.IntArray.FromNumpy(np.full(len(tri) // 3, 3, np.int32)), t)
+            m.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(tri), t)
+            lo, hi = (verts.min(axis=0), verts.max(axis=0)) if len(verts) else (np.zeros(3), np.zeros(3))
+            m.GetExtentAttr().Set(_extent(lo, hi), t)
     stage.GetRootLayer().Save()
     return path
 
