@@ -190,3 +190,12 @@ def test_a_thin_icicle_hangs_from_the_ice(device):
     piece = max(m.split(only_watertight=False), key=lambda p: -p.vertices[:, 1].min())
     assert piece.vertices[:, 1].min() < bottom, "the mesh reaches the lowest drop's centre"
     assert piece.vertices[:, 1].max() > -0.0015, "... in one piece with the sheet"
+
+
+def test_up_is_against_the_runs_gravity():
+    """Compaction's "up" (``up_of``): −g/|g| of the stage that sets gravity, +y when none does."""
+    from glaze_surface.meshing import up_of
+
+    np.testing.assert_allclose(up_of([{"slot": "forces", "impl": "gravity_wind",
+                                       "params": {"gravity": [0.0, 0.0, -9.81]}}]), [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(up_of([{"slot": "emit", "impl": "marshall_palmer", "params": {}}]), [0.0, 1.0, 0.0])
