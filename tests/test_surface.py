@@ -11,6 +11,7 @@ from glaze_surface.smoothing import taubin
 from scipy.spatial import cKDTree
 
 from glaze_core import Materials
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 
 def lattice_ball(radius=0.008, spacing=0.002):
@@ -65,11 +66,11 @@ def test_phases_of_a_frame(device):
     shell = shell[(np.linalg.norm(shell, axis=1) > 0.0075) & (shell[:, 1] > 0)]
     drops = np.array([[0.03, 0.0, 0.0], [0.04, 0.01, 0.0]])
     x = np.concatenate([rod, shell, drops])
-    phase = np.concatenate([np.full(len(rod), 3), np.full(len(shell), 2), [1, 0]]).astype(np.int32)
+    phase = np.concatenate([np.full(len(rod), SOLID), np.full(len(shell), ICE), [WATER, SUPERCOOLED]]).astype(np.int32)
     mats = Materials()
     m_ice = 0.6 * mats.ice.density * 0.002**3
     m_w = mats.liquid.density * 4 / 3 * np.pi * 0.001**3
-    mass = np.where(phase == 2, m_ice, np.where(phase == 3, 1e-6, m_w))
+    mass = np.where(phase == ICE, m_ice, np.where(phase == SOLID, 1e-6, m_w))
     out = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(), 0.001, mats, device)
     assert set(out) == {"ice", "liquid", "solid"}
     for name, s in out.items():
@@ -112,7 +113,7 @@ def porous_layer_on_slab(seed=3, n=1500):
     cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
     mass = np.full(n, Materials().ice.density * 0.038 * 0.004 * 0.008 / n)
     x = np.concatenate([slab, cloud])
-    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
+    phase = np.concatenate([np.full(len(slab), SOLID), np.full(n, ICE)]).astype(np.int32)
     return x, phase, np.concatenate([np.full(len(slab), 1e-6), mass]), mass
 
 
@@ -171,7 +172,7 @@ def slab_with_icicle(chain=8):
     sheet = np.stack(np.meshgrid(g, [-0.001, -0.002], z, indexing="ij"), -1).reshape(-1, 3)
     drops = np.column_stack([np.full(chain, 0.010), -0.003 - 0.001 * np.arange(chain), np.full(chain, 0.004)])
     x = np.concatenate([slab, sheet, drops])
-    phase = np.concatenate([np.full(len(slab), 3), np.full(len(sheet) + chain, 2)]).astype(np.int32)
+    phase = np.concatenate([np.full(len(slab), SOLID), np.full(len(sheet) + chain, ICE)]).astype(np.int32)
     mass = np.concatenate([np.full(len(slab), 1e-6), np.full(len(sheet), rho * 0.001**3),
                            np.full(chain, rho * 4 / 3 * np.pi * 0.0005**3)])
     return x, phase, mass, float(drops[-1, 1])
@@ -186,7 +187,7 @@ def test_a_thin_icicle_hangs_from_the_ice(device):
     ice = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(phases=["ice", "solid"]), 0.0005, mats,
                      device)["ice"]
     m = check_closed(ice)
-    assert ice.volume == pytest.approx(mass[phase == 2].sum() / mats.ice.density, rel=0.05)
+    assert ice.volume == pytest.approx(mass[phase == ICE].sum() / mats.ice.density, rel=0.05)
     piece = max(m.split(only_watertight=False), key=lambda p: -p.vertices[:, 1].min())
     assert piece.vertices[:, 1].min() < bottom, "the mesh reaches the lowest drop's centre"
     assert piece.vertices[:, 1].max() > -0.0015, "... in one piece with the sheet"
