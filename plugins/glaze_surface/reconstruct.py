@@ -53,10 +53,10 @@ neighbourhood's sum B_i (Shepard, D. 1968, "A two-dimensional interpolation func
 irregularly-spaced data", Proc. 23rd ACM National Conference, 517–524) so that F ≈ 1 at every
 such point whatever its neighbourhood, and one level τ of F, solved for their volume, gives a
 chain, a pair of chains and a lone drop each about its own volume. The layer is the union
-{φ ≥ c} ∪ {F ≥ τ} outside the base, c then solved for the whole layer's volume. The branch's particles are samples of a
-solid, not portions of its mass: each stands for the volume d³ of its lattice cell (d the
-median nearest-neighbour distance), so the branch's surface encloses the volume its
-samples fill (``meshing.solid_volumes``).
+{φ ≥ c} ∪ {F ≥ τ} outside the base, c then solved for the whole layer's volume.
+The branch's particles are samples of a solid, not portions of its mass: each stands for the
+volume d³ of its lattice cell (d the median nearest-neighbour distance), so the branch's
+surface encloses the volume its samples fill (``meshing.solid_volumes``).
 """
 
 from __future__ import annotations
@@ -193,14 +193,6 @@ def add_fields(a: wp.array3d(dtype=float), b: wp.array3d(dtype=float)):
 
 
 @wp.kernel
-def outside_base(total: wp.array3d(dtype=float), base: wp.array3d(dtype=float), level: float, base_level: float,
-                 psi: wp.array3d(dtype=float)):
-    """ψ = min(φ_total − c, c_b − φ_base): ≥ 0 in the layer's union with the base, outside the base."""
-    i, j, k = wp.tid()
-    psi[i, j, k] = wp.min(total[i, j, k] - level, base_level - base[i, j, k])
-
-
-@wp.kernel
 def thin_blobs(grid: wp.uint64, x: wp.array(dtype=wp.vec3), a: float, G: wp.array(dtype=wp.mat33),
                reach: wp.array(dtype=wp.vec3), vol: wp.array(dtype=float)):
     """Spherical kernels of support ``a`` for the thin-feature field F (``Reconstructor.thin_field``), each
@@ -235,7 +227,8 @@ def layer_value(total: float, thin: float, level: float, thin_level: float, has_
 def layer_outside_base(total: wp.array3d(dtype=float), thin: wp.array3d(dtype=float), base: wp.array3d(dtype=float),
                        level: float, thin_level: float, has_thin: int, base_level: float,
                        psi: wp.array3d(dtype=float)):
-    """ψ = min(max(φ_total − c, (c/τ)(F − τ)), c_b − φ_base): ``outside_base`` with the thin features added."""
+    """ψ = min(max(φ_total − c, (c/τ)(F − τ)), c_b − φ_base), or min(φ_total − c, c_b − φ_base)
+    without thin features (``has_thin`` = 0): ≥ 0 in the layer's union with the base, outside it."""
     i, j, k = wp.tid()
     psi[i, j, k] = wp.min(layer_value(total[i, j, k], thin[i, j, k], level, thin_level, has_thin),
                           base_level - base[i, j, k])
@@ -623,7 +616,8 @@ class Reconstructor:
             fmax, hist = self._histogram(F, phi_b, c_b)
 
             def thin_at(t):
-                wp.launch(outside_base, dim=shape, inputs=[F, phi_b, float(t), float(c_b), psi], device=self.device)
+                wp.launch(layer_outside_base, dim=shape, inputs=[F, F, phi_b, float(t), 1.0, 0, float(c_b), psi],
+                          device=self.device)
                 return self._mesh(psi, lower, dx, 0.0)
 
             tau = self._solve(float(volumes[thin].sum()), fmax, hist, dx, thin_at)[0]
