@@ -47,8 +47,8 @@ icicle would be lifted onto the underside.
 **Thin features.** One level for the whole layer sits far above the field of a lone frozen
 drop or an icicle one drop thick (its peak φ is a few per cent at h = 6 radii, the compacted
 deposit's near one), so they would vanish. The points still isolated after compaction (at most
-N_ε neighbours within h, Yu & Turk's isolated particles) and those within h/2 of them get a
-field of their own, F = Σ (1 − r²/a²)³ / B_i with a = h/2, each kernel divided by its own
+N_ε neighbours within h, Yu & Turk's isolated particles) and those within a = 2h/3 of them get
+a field of their own, F = Σ (1 − r²/a²)³ / B_i, each kernel divided by its own
 neighbourhood's sum B_i (Shepard, D. 1968, "A two-dimensional interpolation function for
 irregularly-spaced data", Proc. 23rd ACM National Conference, 517–524) so that F ≈ 1 at every
 such point whatever its neighbourhood, and one level τ of F, solved for their volume, gives a
@@ -344,6 +344,11 @@ class Reconstructor:
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
     #: level (its enclosed volume comes out negative): faces are reversed to face outwards
     _winding = -1.0
+    #: support a of the thin-feature field over h: 4 particle radii at the default h = 6, so that two
+    #: drops one link apart (1.5 diameters, the FLIP icicle scene's contact distance) each still give
+    #: 0.63 of their peak halfway between them; at a = h/2, exactly one link, 0.42, and the FLIP
+    #: icicles' chains broke where their drops were that far apart
+    thin_support = 2.0 / 3.0
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
                  k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 1e-2,
@@ -433,23 +438,24 @@ class Reconstructor:
     def thin_features(self, points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
         """(N,) bool: the points of thin features: those with at most N_ε neighbours within h (Yu & Turk's
         isolated particles: a lone frozen drop, an icicle one or two drops thick) and every point within the
-        thin field's support h/2 of one, so that an icicle's drops next to the ice it hangs from, which count
+        thin field's support a of one, so that an icicle's drops next to the ice it hangs from, which count
         that ice among their neighbours, stay joined to it."""
         from scipy.spatial import cKDTree
 
         lone = neighbours <= self.n_eps
         if not lone.any():
             return lone
-        d, _ = cKDTree(points[lone]).query(points, distance_upper_bound=0.5 * self.h)
-        return lone | (d < 0.5 * self.h)
+        a = self.thin_support * self.h
+        d, _ = cKDTree(points[lone]).query(points, distance_upper_bound=a)
+        return lone | (d < a)
 
     def thin_field(self, points: np.ndarray, lower, dx: float, shape) -> wp.array:
         """The thin-feature field F of the points (N, 3) [m] on the node grid: Σ_i (1 − |x − x_i|²/a²)³ / B_i,
-        spherical kernels of support a = h/2 (reaching a neighbour one link away, 1.5 particle diameters),
+        spherical kernels of support a = ``thin_support`` · h (past a neighbour one link away),
         each normalised by its own neighbourhood's sum B_i (``thin_blobs``; Shepard 1968), so that F is about 1
         at every point and falls off over a: one level τ of F gives a chain, a pair of chains and a lone
         frozen drop each about its own volume [1]."""
-        a = 0.5 * self.h
+        a = self.thin_support * self.h
         dev = self.device
         n = len(points)
         x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
