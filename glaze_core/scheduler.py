@@ -19,6 +19,7 @@ import warp as wp
 
 from .errors import GlazeError, StageFault, named_fault
 from .health import FiniteCheck, Rewind
+from .particles import SORT_HOLDER
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
 
@@ -55,6 +56,7 @@ class Simulation:
         self.step_seconds: list[float] = []
         self._graph = None
         self._use_graph = self.device.is_cuda and cfg.cuda_graph and not cfg.timing
+        self._poison = cfg.poison_scratch
 
     @property
     def time(self) -> float:
@@ -64,6 +66,8 @@ class Simulation:
     def _run_stage(self, st) -> None:
         try:
             st.step(self.state)
+            if self._poison:
+                self.state.scratch.poison(st)  # its scratch is dead after its step (glaze_core.scratch)
         except GlazeError:
             raise
         except Exception as exc:
@@ -82,8 +86,18 @@ class Simulation:
             wp.synchronize_device(self.device)
             self.stage_seconds[st.key].append(time.perf_counter() - t0)
 
+    def _sort(self) -> None:
+        """Every ``particles.sort_every`` steps: the store sorted by cell (launches only, between steps)."""
+        sorter = self.state.sorter
+        if sorter is not None and self.step_index % self.config.particles.sort_every == 0:
+            with wp.ScopedDevice(self.device):
+                sorter.sort()
+            if self._poison:
+                self.state.scratch.poison(SORT_HOLDER)
+
     def step(self) -> None:
         t0 = time.perf_counter()
+        self._sort()
         if self.config.simulation.timing:
             for _ in range(self.substeps):
                 self._timed_substep()

@@ -155,7 +155,12 @@ def nbytes(a) -> int:
 
 def allocated_bytes(sim, top: int = 10) -> dict:
     """Bytes of the state's fields and the stages' scratch arrays, split into particle and grid arrays,
-    with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``)."""
+    with the ``top`` largest arrays named (``field:<name>`` or ``<stage key>:<attribute>``).
+
+    The shared scratch pool (``state.scratch``, ``glaze_core.scratch``) counts once, chunk by chunk (a chunk is a
+    particle array when its largest loan has 1 or 2 × the capacity rows), the stages' views into it not again, nor
+    a view inside another array a stage holds;
+    ``scratch_pool_borrowed_bytes`` gives what each stage borrowed before sharing."""
     st = sim.state
     cap = st.capacity
     cells = st.grid.cell_count
@@ -184,11 +189,25 @@ def allocated_bytes(sim, top: int = 10) -> dict:
     for name, arr in st.fields.items():
         add(f"field:{name}", arr, True, st.specs[name].location)
     add("field:particle_count", st.particle_count, True, "global")
-    for stage in sim.stages:
-        for path, arr in named_warp_arrays(stage):
-            add(f"{stage.key}:{path}", arr, False)
+    pool = getattr(st, "scratch", None)
+    if pool is not None:  # the shared scratch: its chunks once each (the stages' views into them are not re-counted)
+        for i, chunk in enumerate(pool.chunks):
+            loans = [ln for ln in pool.loans() if ln.chunk == i]
+            big = max(loans, key=lambda ln: ln.nbytes, default=None)
+            particle = big is not None and cap > 0 and big.array.shape[0] in (cap, 2 * cap)  # 2×: sort pairs
+            add(f"scratch_pool[{i}] (largest: {big.holder}:{big.name})" if big else f"scratch_pool[{i}]", chunk,
+                False, "particle" if particle else "cell")
+    held = [(f"{stage.key}:{path}", arr) for stage in sim.stages for path, arr in named_warp_arrays(stage)
+            if pool is None or not pool.holds(arr)]
+    counted: list[tuple[int, int]] = []  # [ptr, end) of what is counted: a view inside one of them is not again
+    for label, arr in sorted(held, key=lambda t: -nbytes(t[1])):
+        lo, hi = arr.ptr, arr.ptr + nbytes(arr)
+        if not any(a <= lo and hi <= b for a, b in counted):
+            add(label, arr, False)
+            counted.append((lo, hi))
     named.sort(key=lambda t: -t[0])
-    return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b,
+    shared = {"scratch_pool_bytes": pool.nbytes, "scratch_pool_borrowed_bytes": pool.holder_bytes()} if pool else {}
+    return {"allocated_bytes": part + grid, "field_bytes": fields_b, "scratch_bytes": scratch_b, **shared,
             "particle_array_bytes": part, "grid_array_bytes": grid,
             "bytes_per_particle": part / cap if cap else None, "bytes_per_cell": grid / cells,
             "largest_arrays": [{"array": lab, "bytes": nb, "kind": kind,
@@ -278,21 +297,28 @@ COLD_TOLERANCE = 1.0e-6
 
 def solver_metrics(sim, repeats: int = 3) -> dict:
     """Per stage that solves with the core's CG (``stage.solver``): the preconditioner, unknowns, the last solve's
-    iterations and residual, and a cold re-solve of the same system (x = 0, to ‖r‖/‖b‖ ≤ ``COLD_TOLERANCE``, no
-    absolute stop; median of ``repeats`` runs, each synchronised; captured as a CUDA graph on CUDA): its iterations
-    and ms. The stage's x and tolerances are restored after."""
+    iterations and residual, and a cold re-solve (x = 0, to ‖r‖/‖b‖ ≤ ``COLD_TOLERANCE``, no absolute stop; median
+    of ``repeats`` runs, each synchronised; captured as a CUDA graph on CUDA) of the system the stages up to it
+    build once more (its vectors are shared scratch that later stages overwrite): its iterations and ms. The
+    stage's x and tolerances are restored after; the run's state has moved on by that partial substep."""
     import warp as wp
 
     from glaze_core.solvers import ConjugateGradient
 
     out = {}
-    for stage in sim.stages:
+    for k, stage in enumerate(sim.stages):
         sol = getattr(stage, "solver", None)
         if not isinstance(sol, ConjugateGradient):
             continue
         last = sol.stats()
-        keep = wp.clone(sol.x)
         dev = sim.device
+        # the solver's vectors are scratch (glaze_core.scratch): a later stage's step may have overwritten b, so the
+        # stages up to this one run once more (the run is over; its state is not used after) and the system this
+        # leaves is the one re-solved
+        with wp.ScopedDevice(dev):
+            for st in sim.stages[: k + 1]:
+                st.step(sim.state)
+        keep = wp.clone(sol.x)
 
         def cold(sol=sol):
             sol.x.zero_()

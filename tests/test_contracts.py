@@ -157,9 +157,30 @@ def test_run_json_prints_only_json_and_warp_stays_quiet(glaze_cli, tmp_path):
     res = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "0"})
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["steps"] == 2
-    assert "Warp " not in res.stdout + res.stderr.replace("Warp CUDA warning", "")
+    assert "Warp " not in res.stdout + res.stderr  # on a CPU-only machine too: no "no CUDA driver" line
     loud = glaze_cli(*args, cwd=tmp_path, env={"GLAZE_WARP_VERBOSE": "1"})
     assert loud.returncode == 0 and "Warp " in loud.stdout  # the switch is what silences it
+
+
+def test_quiet_start_drops_only_the_no_driver_line(monkeypatch, capfd):
+    """Quiet, Warp's native "no NVIDIA driver" line is dropped at start-up; any other line it writes is passed on,
+    and with GLAZE_WARP_VERBOSE=1 nothing is dropped."""
+    import os
+
+    import glaze_core.devices as devices
+
+    def fake_init():
+        os.write(2, (devices.NO_DRIVER + "\nWarp CUDA error: something else\n").encode())
+
+    for verbose, expect_no_driver in (("0", False), ("1", True)):
+        monkeypatch.setattr(devices, "_started", False)
+        monkeypatch.setattr(devices.wp, "init", fake_init)
+        monkeypatch.setenv("GLAZE_WARP_VERBOSE", verbose)
+        devices.init()
+        devices.init()  # once only
+        err = capfd.readouterr().err
+        assert err.count("something else") == 1
+        assert (devices.NO_DRIVER in err) == expect_no_driver
 
 
 def _hookspecs():
@@ -299,3 +320,20 @@ def test_scene_facts_are_read_as_attributes():
     hits = [str(p.relative_to(root)) for d in ("glaze_core", "glaze_lab", "plugins", "examples")
             for p in (root / d).rglob("*.py") if pattern.search(p.read_text())]
     assert not hits, hits
+
+
+def test_readme_phase_codes_and_law_base_classes_are_the_codes():
+    """The README's plugin section states the phase codes and the law-only base classes; both are read here
+    from the README as printed and checked against the code (a renumbered phase or a renamed hook fails)."""
+    import re
+    from pathlib import Path
+
+    import glaze_core.phases as phases
+    from glaze_ice import FreezeStage, StickingStage
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    printed = {name: int(code) for name, code in re.findall(r"`(SUPERCOOLED|WATER|ICE|SOLID) = (\d)`", readme)}
+    assert printed == {name.upper(): int(getattr(phases, name.upper())) for name in phases.NAMES}
+    assert "`glaze_ice.StickingStage`: set `law`" in readme and "`glaze_ice.FreezeStage`: set `criterion`" in readme
+    assert StickingStage.law is None and FreezeStage.criterion is None  # the hooks a subclass sets
+    assert callable(FreezeStage.criterion_constants)

@@ -11,6 +11,7 @@ from glaze_surface.smoothing import taubin
 from scipy.spatial import cKDTree
 
 from glaze_core import Materials
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 
 def lattice_ball(radius=0.008, spacing=0.002):
@@ -65,11 +66,11 @@ def test_phases_of_a_frame(device):
     shell = shell[(np.linalg.norm(shell, axis=1) > 0.0075) & (shell[:, 1] > 0)]
     drops = np.array([[0.03, 0.0, 0.0], [0.04, 0.01, 0.0]])
     x = np.concatenate([rod, shell, drops])
-    phase = np.concatenate([np.full(len(rod), 3), np.full(len(shell), 2), [1, 0]]).astype(np.int32)
+    phase = np.concatenate([np.full(len(rod), SOLID), np.full(len(shell), ICE), [WATER, SUPERCOOLED]]).astype(np.int32)
     mats = Materials()
     m_ice = 0.6 * mats.ice.density * 0.002**3
     m_w = mats.liquid.density * 4 / 3 * np.pi * 0.001**3
-    mass = np.where(phase == 2, m_ice, np.where(phase == 3, 1e-6, m_w))
+    mass = np.where(phase == ICE, m_ice, np.where(phase == SOLID, 1e-6, m_w))
     out = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(), 0.001, mats, device)
     assert set(out) == {"ice", "liquid", "solid"}
     for name, s in out.items():
@@ -112,7 +113,7 @@ def porous_layer_on_slab(seed=3, n=1500):
     cloud = np.column_stack([rng.uniform(0, 0.038, n), rng.uniform(0.007, 0.019, n), rng.uniform(0, 0.008, n)])
     mass = np.full(n, Materials().ice.density * 0.038 * 0.004 * 0.008 / n)
     x = np.concatenate([slab, cloud])
-    phase = np.concatenate([np.full(len(slab), 3), np.full(n, 2)]).astype(np.int32)
+    phase = np.concatenate([np.full(len(slab), SOLID), np.full(n, ICE)]).astype(np.int32)
     return x, phase, np.concatenate([np.full(len(slab), 1e-6), mass]), mass
 
 
@@ -158,3 +159,44 @@ def test_taubin_keeps_volume_and_closure():
     assert t.volume == pytest.approx(target, rel=1e-3)
     assert trimesh.Trimesh(t.vertices, t.faces).volume == pytest.approx(target, rel=1e-3)
     assert smoothness(t)["mean_abs_curvature"] < 0.5 * smoothness(s)["mean_abs_curvature"]
+
+
+def slab_with_icicle(chain=8):
+    """A solid slab 20 × 4 × 8 mm (samples 1 mm apart), a compact ice sheet 2 mm thick on its underside and,
+    from the sheet's middle, an icicle one particle thick: ``chain`` frozen drops of radius 0.5 mm, 1 mm apart,
+    hanging straight down: ``(x, phase, mass, lowest drop's y [m])``."""
+    rho = Materials().ice.density
+    g = np.arange(0.0, 0.0205, 0.001)
+    z = np.arange(0.0, 0.0085, 0.001)
+    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.004, 0.001), z, indexing="ij"), -1).reshape(-1, 3)
+    sheet = np.stack(np.meshgrid(g, [-0.001, -0.002], z, indexing="ij"), -1).reshape(-1, 3)
+    drops = np.column_stack([np.full(chain, 0.010), -0.003 - 0.001 * np.arange(chain), np.full(chain, 0.004)])
+    x = np.concatenate([slab, sheet, drops])
+    phase = np.concatenate([np.full(len(slab), SOLID), np.full(len(sheet) + chain, ICE)]).astype(np.int32)
+    mass = np.concatenate([np.full(len(slab), 1e-6), np.full(len(sheet), rho * 0.001**3),
+                           np.full(chain, rho * 4 / 3 * np.pi * 0.0005**3)])
+    return x, phase, mass, float(drops[-1, 1])
+
+
+def test_a_thin_icicle_hangs_from_the_ice(device):
+    """An icicle one frozen drop thick below a compact sheet: the ice mesh (default: compacted, smoothed) has a
+    piece that runs from the sheet down to the lowest drop (its field lies far below the sheet's level, and
+    compaction must not lift it onto the sheet); the whole mesh still holds the ice's m/ρ within 5 %."""
+    x, phase, mass, bottom = slab_with_icicle()
+    mats = Materials()
+    ice = mesh_frame(Frame(0, 0.0, x, phase, mass), SurfaceParams(phases=["ice", "solid"]), 0.0005, mats,
+                     device)["ice"]
+    m = check_closed(ice)
+    assert ice.volume == pytest.approx(mass[phase == ICE].sum() / mats.ice.density, rel=0.05)
+    piece = max(m.split(only_watertight=False), key=lambda p: -p.vertices[:, 1].min())
+    assert piece.vertices[:, 1].min() < bottom, "the mesh reaches the lowest drop's centre"
+    assert piece.vertices[:, 1].max() > -0.0015, "... in one piece with the sheet"
+
+
+def test_up_is_against_the_runs_gravity():
+    """Compaction's "up" (``up_of``): −g/|g| of the stage that sets gravity, +y when none does."""
+    from glaze_surface.meshing import up_of
+
+    np.testing.assert_allclose(up_of([{"slot": "forces", "impl": "gravity_wind",
+                                       "params": {"gravity": [0.0, 0.0, -9.81]}}]), [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(up_of([{"slot": "emit", "impl": "marshall_palmer", "params": {}}]), [0.0, 1.0, 0.0])

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from glaze_core import SceneBuilderAPI
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, WATER
 
 from .test_capture_contract import guarded_substep
 
@@ -62,7 +62,7 @@ def run_film(sim, speed, swap_every, steps):
         ph = sim.state.particle_phase.numpy()
         x = sim.state.particle_x.numpy()
         film = slice(n, 3 * n)
-        liquid = ph[film] <= 1
+        liquid = ph[film] <= WATER
         x[film, 0] = np.where(liquid, lo + np.mod(x[film, 0] + speed * DT - lo, period), x[film, 0])
         if (k + 1) % swap_every == 0 and liquid.all():
             x[n:2 * n, 1], x[2 * n:3 * n, 1] = x[2 * n:3 * n, 1].copy(), x[n:2 * n, 1].copy()
@@ -187,7 +187,7 @@ def run_intermittent(sim, wet_every, steps):
     for k in range(steps):
         x = sim.state.particle_x.numpy()
         ph = sim.state.particle_phase.numpy()
-        liquid = ph[n:3 * n] <= 1
+        liquid = ph[n:3 * n] <= WATER
         lift = 0.0 if k % wet_every == 0 else 0.006
         x[n:3 * n, 1] = np.where(liquid, home[:, 1] + lift, x[n:3 * n, 1])
         sim.state.particle_x.assign(x)

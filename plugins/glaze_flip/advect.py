@@ -58,11 +58,12 @@ from glaze_core import Stage, StageParams
 from glaze_core.model import Acceleration
 from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
 from glaze_core.gridfuncs import cell_of
-from glaze_core.neighbours import FAR, cube_offset, fall_velocity, first_contact, in_grid, nearest_fixed, shared_bins
+from glaze_core.neighbours import (CUBE, FAR, fall_velocity, first_contact, first_neighbour, nearest_fixed,
+                                   next_neighbour, shared_bins)
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
-from .fields import FACE_FIELDS, FACE_MASS_FIELDS, SOLID_CELL
+from .fields import FACE_FIELDS, FACE_MARK_FIELDS, SOLID_CELL, FaceMarks
 
 
 
@@ -240,8 +241,8 @@ def push_out_of_cells(p: wp.vec3, pn: wp.vec3, vel: wp.vec3, kind: wp.array3d(dt
 def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                      count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
                      vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                     mu: wp.array3d(dtype=wp.float32), mv: wp.array3d(dtype=wp.float32),
-                     mw: wp.array3d(dtype=wp.float32), kind: wp.array3d(dtype=wp.int32),
+                     mu: FaceMarks, mv: FaceMarks,
+                     mw: FaceMarks, kind: wp.array3d(dtype=wp.int32),
                      phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
                      vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
@@ -319,22 +320,17 @@ def surface_normal(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtyp
                    reach: float) -> wp.vec3:
     """Outward normal of the solid at xi, not of one particle's bump: Σ_j (1 − |d_j|/reach)·d_j/|d_j| over the fixed
     particles j within ``reach`` (d_j = xi − x_j; searched in the 3×3×3 cells), unnormalised (0 if none)."""
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_of(xi, origin, inv_h, head.shape[0], head.shape[1], head.shape[2])
     n = wp.vec3(0.0)
-    for o in range(27):
-        cc = c + cube_offset(o)
-        if in_grid(cc, nx, ny, nz):
-            j = head[cc[0], cc[1], cc[2]]
-            while j >= 0:
-                if is_fixed(phase[j]):
-                    d = xi - x[j]
-                    ld = wp.length(d)
-                    if ld < reach and ld > 0.0:
-                        n += (1.0 - ld / reach) * d / ld
-                j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if is_fixed(phase[j]):
+            d = xi - x[j]
+            ld = wp.length(d)
+            if ld < reach and ld > 0.0:
+                n += (1.0 - ld / reach) * d / ld
+        at = next_neighbour(c, at, CUBE, head, nxt)
     return n
 
 
@@ -437,7 +433,7 @@ class RungeKuttaAdvection(Stage):
     name = "rk"
     Params = AdvectParams
     reads = ("particle_x", "particle_v", "particle_phase", "particle_in_flight", "cell_kind", "grid_open_walls",
-             *FACE_FIELDS, *FACE_MASS_FIELDS)
+             *FACE_FIELDS, *FACE_MARK_FIELDS)
     writes = ("particle_x", "particle_v", "particle_in_flight", REMOVED_COUNT, REMOVED_MASS)
 
     def __init__(self, params, ctx):
@@ -463,7 +459,7 @@ class RungeKuttaAdvection(Stage):
         self.origin = wp.vec3(*g.origin)
         self.hi = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
         self.inv_h = 1.0 / g.cell_size
-        self.compactor = ParticleCompactor(state)
+        self.compactor = ParticleCompactor(state, holder=self)  # its move buffers: borrowed scratch
         self.stuck = wp.zeros(1, dtype=wp.int32, device=dev)
         self.landed = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=dev)
         self.landed_mass = wp.zeros(1, dtype=wp.float64, device=dev)
@@ -493,8 +489,8 @@ class RungeKuttaAdvection(Stage):
                       device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          state.face_u, state.face_v, state.face_w, state.face_mass_u, state.face_mass_v,
-                          state.face_mass_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
+                          state.face_u, state.face_v, state.face_w, state.face_mark_u, state.face_mark_v,
+                          state.face_mark_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
                           state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
                           p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
                           self.stuck], device=dev)

@@ -3,14 +3,16 @@
 Bench groups (``n`` = cells per axis of the options, h = 1/n m, dt = 2 ms, FLIP stages only):
 
 - ``dam_break``: a liquid column of ½ × ½ × 1 of an n³ box, 2³ particles per cell
-  (4.19 M particles at n = 128), FLIP + PCG (preconditioner ``auto``: the multigrid at n = 128);
+  (4.19 M particles at n = 128), FLIP + PCG (preconditioner ``auto``: the multigrid at n = 128; the solver's
+  vectors sized to 3/8 of the cells, ``DAM_BREAK_LIQUID_BOUND``);
   ``dam_break_jacobi_pcg`` / ``dam_break_multigrid_pcg``: the same with the Jacobi- / multigrid-
   preconditioned CG forced; ``dam_break_jacobi``: the same with Jacobi sweeps.
 - ``scale_particles``: a liquid cube on the floor of an n³ box, of about N particles for each
   N of the particle series.
 - ``scale_grid``: the same ~``grid_series_particles`` cube (cells of h = 1/max(series) m) in
   boxes of m³ cells for each m of the grid series: the cost of the empty domain.
-- ``particle_order``: the dam break with its particle slots shuffled, and sorted by cell.
+- ``particle_order``: the dam break with its particle slots shuffled, sorted by cell, and shuffled then sorted
+  on the device every 1 and 10 steps (``particles.sort_every``).
 - ``falling_block``: a liquid block of ~``paper_particles`` particles falling onto a solid bar
   (2 × 2 cells × the box's z length) in an n³ box; ``falling_block_empty``: the same liquid
   and bar (same cells) in a (2n)³ box, the empty domain grown ×8.
@@ -36,15 +38,25 @@ def _doc(n_box: int, h: float, device: str, transfer: str = "flip", projection: 
                          advect_params=dict(ADVECT), **kw)
 
 
+DAM_BREAK_LIQUID_BOUND = 3 / 8
+"""The dam break's ``max_liquid_cells`` as a fraction of the box's cells: its liquid starts in 1/4 of them, and over
+1.2 s (600 steps, the surge across the floor and up the far wall, 32³ on the CPU) the liquid cells never exceeded
+0.265 of the box; 3/8 leaves 40 % more. A run that needed more stops with an error naming the parameter."""
+
+
 def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str = "pcg",
                     preconditioner: str | None = None):
-    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid)."""
+    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid). The projection's
+    vectors hold ``DAM_BREAK_LIQUID_BOUND`` of the cells (``max_liquid_cells``)."""
     from glaze_lab.cases import BenchScene
 
     h = 1.0 / n
     L = n * h
-    extra = {"projection_params": {"preconditioner": preconditioner}} if preconditioner else {}
-    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))], **extra)
+    pparams = {"max_liquid_cells": int(DAM_BREAK_LIQUID_BOUND * n**3)}
+    if preconditioner:
+        pparams["preconditioner"] = preconditioner
+    doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))],
+               projection_params=pparams)
     name = "dam_break" if projection == "pcg" else f"dam_break_{projection}"
     return BenchScene(name + (f"_{preconditioner}_pcg" if preconditioner else ""),
                       f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "
@@ -108,15 +120,28 @@ def reorder_particles(sim, order: str, seed: int = 0) -> None:
             arr.assign(host)
 
 
+SORT_INTERVALS = (1, 10)
+"""``particles.sort_every`` of the bench's ``dam_break_sort_every_k`` scenes: every step (the device sort's cost
+is the difference to ``dam_break_sorted``), and every 10 steps (that cost spread)."""
+
+
 def particle_order_scenes(opt, device: str) -> list:
-    """The dam break with its particles shuffled in memory, and sorted by cell: does sorting pay?"""
+    """The dam break with its particles shuffled in memory, sorted by cell (once, on the host), and shuffled then
+    sorted on the device every k steps (``particles.sort_every``): does sorting pay, and what does the sort cost?"""
     out = []
-    for order in ("shuffled", "sorted"):
+    for order in ("shuffled", "sorted", *(f"sort_every_{k}" for k in SORT_INTERVALS)):
         sc = dam_break_scene(opt.n, device)
         sc.name = f"dam_break_{order}"
-        sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
-        sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
-        sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
+        if order.startswith("sort_every_"):
+            k = int(order.rsplit("_", 1)[1])
+            sc.doc["particles"]["sort_every"] = k
+            sc.description += f"; particle slots shuffled at random, then sorted by cell on the device every {k} steps"
+            sc.series, sc.series_value = "order", 1.0 + k
+            sc.prepare = (lambda sim: reorder_particles(sim, "shuffled"))
+        else:
+            sc.description += f"; particle slots {order}" + (" by cell index" if order == "sorted" else " at random")
+            sc.series, sc.series_value = "order", 0.0 if order == "shuffled" else 1.0
+            sc.prepare = (lambda sim, o=order: reorder_particles(sim, o))
         out.append(sc)
     return out
 

@@ -15,7 +15,6 @@ nothing tunnels through a solid at any dt. Particles that leave the domain are r
 
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import warp as wp
@@ -149,7 +148,7 @@ class BallisticAdvect(Stage):
         ctx = self.ctx
         g = ctx.grid
         self.bins = shared_bins(state)
-        self.compactor = ParticleCompactor(state)
+        self.compactor = ParticleCompactor(state, holder=self)  # its move buffers: borrowed scratch
         self.bins.maintain(self.key, state)
         self.origin = wp.vec3(*g.origin)
         self.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])

@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 from glaze_core.gridfuncs import cell_of
-from glaze_core.neighbours import in_grid
+from glaze_core.neighbours import CUBE, first_neighbour, in_grid, next_neighbour
 from glaze_core.phases import ICE, is_fixed, is_liquid
 
 SAMPLES = 128
@@ -55,8 +55,9 @@ def sample_directions(device) -> wp.array:
 
 @wp.func
 def block_head(head: wp.array3d(dtype=wp.int32), c: wp.vec3i, o: int, reach: int) -> int:
-    """First particle of cell o = 0..(2·reach+1)³ − 1 of the block within ``reach`` cells of cell c (per axis; reach
-    1: the 3×3×3 cells, in ``cube_offset``'s order); −1 for an empty cell or one outside the grid."""
+    """First particle of cell o = 0..(2·reach+1)³ − 1 of the block within ``reach`` cells of cell c (per axis), −1 for
+    an empty cell or one outside the grid: the patch walks reach 2ρ = 4r_d, more than the 3×3×3 cells of the core's
+    ``first_neighbour`` when cells are smaller than 4r_d (FLIP's 1.25 mm cells at r_d = 0.5 mm)."""
     w = 2 * reach + 1
     cc = c + wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
     if in_grid(cc, head.shape[0], head.shape[1], head.shape[2]):
@@ -192,17 +193,17 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
     best = contact2
     lead = float(-1.0)
     wet = int(-1)
-    for o in range(27):
-        j = block_head(head, c, o, 1)
-        while j >= 0:
-            if j < count[0] and is_liquid(phase[j]):
-                d = x[j] - xi
-                dd = wp.dot(d, d)
-                if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
-                    best = dd
-                    lead = cooling[j]
-                    wet = j
-            j = nxt[j]
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < count[0] and is_liquid(phase[j]):
+            d = x[j] - xi
+            dd = wp.dot(d, d)
+            if dd < contact2 and (cooling[j] > lead or (cooling[j] == lead and dd < best)):
+                best = dd
+                lead = cooling[j]
+                wet = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
     if wet < 0:
         T_i = cell_T[c[0], c[1], c[2]]
         c_skin = skin[1]
