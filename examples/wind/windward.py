@@ -5,16 +5,15 @@ leeward halves and their ratio."""
 
 import sys
 
-import numpy as np
-
 from glaze_core.output import read_snapshots
+from glaze_core.phases import ICE
 
 path = sys.argv[1] if len(sys.argv) > 1 else "glaze-out/wind/wind.h5"
 config, snaps = read_snapshots(path)
 centre = config["scene"]["params"]["centre"][0]
 wind = config["scene"]["params"]["wind"][0]
 s = snaps[-1]
-ice = s["particle_phase"] == 2
+ice = s["particle_phase"] == ICE
 x, m = s["particle_x"][ice], s["particle_mass"][ice].astype(float)
 upwind = x[:, 0] < centre if wind > 0 else x[:, 0] > centre
 w, l = m[upwind].sum(), m[~upwind].sum()

@@ -13,7 +13,6 @@ from pydantic import Field
 from glaze_core import hookimpl
 from glaze_ice import FreezeStage, StickingStage
 from glaze_ice.freeze import FreezeParams
-from glaze_ice.sticking import StickingParams
 
 __version__ = "0.1.0"
 
