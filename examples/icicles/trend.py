@@ -1,10 +1,10 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
-                                     [--measure-only] [--refine 2]
+                                     [--measure-only] [--refine 2] [--seed N]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
-``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in four variants,
+``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in six variants,
 each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
 the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
 
@@ -12,11 +12,17 @@ the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
 - wind pair, −2 °C, 15 mm/h, k = 60: the heat transfer of a 1 and a 2 m/s cross wind on the 10 mm twig
   (``cylinder_heat_transfer``: Churchill–Bernstein, h_v by Chilton–Colburn; n = 0.40 and 0.56). The rain
   itself falls vertically (water supply held fixed, as in Maeno et al.'s laboratory runs), so the wind acts
-  through the heat transfer only.
+  through the heat transfer only;
+- held-runoff pair (Maeno et al.'s set-up: the water fed to the icicles at a set rate), still air, k = 300: air
+  −2 °C at 5 mm/h (n = 0.21) and −5 °C at 5.58 mm/h (n = 0.29), the rain rate for which the heat balance's runoff
+  w − (−(Qs+Qi))/L_f is the same (``held_runoff_rain``); meant for ``examples/icicles/icicles_flip_feed.toml``
+  (rain only onto the branch, drop sizes fixed), where the table's last column measures the water that reached
+  the underside.
 
 Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
-diameters, which at r_d = 0.5 mm are one or two particles."""
+diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats the runs with another base seed
+(outputs in glaze-out/<scene>_trend_seedN/)."""
 
 from __future__ import annotations
 
@@ -30,10 +36,12 @@ import numpy as np
 from glaze_core import simulate
 from glaze_core.config import read_document
 from glaze_core.output import read_snapshots
-from glaze_ice.rain import MM_PER_H
-from glaze_ice.timelapse import freezing_fraction
+from glaze_ice.rain import MM_PER_H, jones_flux
+from glaze_ice.timelapse import freezing_fraction, surface_heat_flux
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
 from growth import scene_numbers  # examples/icicles/growth.py, next to this script
+
+L_E, DELTA_RHO_V, L_F = 2.498e6, 1.61e-3, 333.4e3  # the freeze stage's physical L_e [J/kg], Δρ_v [kg/m³], L_f [J/kg]
 
 def variants() -> dict[str, dict]:
     still = {"h_a": 5.69, "h_v": 4.9e-3}
@@ -42,7 +50,21 @@ def variants() -> dict[str, dict]:
     for V in (1.0, 2.0):
         h_a, h_v = cylinder_heat_transfer(V, 0.01)
         out[f"-2 °C, wind {V:g} m/s"] = dict(T=271.15, R=15.0, k=60.0, h_a=h_a, h_v=h_v)
+    for T in (271.15, 268.15):  # Maeno et al.'s set-up: the same water supply to the icicles, colder air
+        out[f"{T - 273.15:g} °C, still air, held runoff"] = dict(T=T, R=held_runoff_rain(T, 271.15, 5.0, **still),
+                                                                 k=300.0, **still)
     return out
+
+
+def held_runoff_rain(T: float, T_ref: float, R_ref: float, h_a: float, h_v: float) -> float:
+    """The storm's rain rate [mm/h] at air temperature T [K] whose heat-balance runoff w − (−(Qs+Qi))/L_f
+    (eqs. 10–13 per projected area, the freeze stage's physical coefficients, still air) equals that of
+    R_ref [mm/h] at T_ref [K]: what reaches the underside is then the same, as in Maeno et al.'s (1994)
+    runs with the water fed to the icicles at a set rate."""
+    def cooling(T_air: float) -> float:  # −(Qs + Qi) [W/m²]
+        return -surface_heat_flux(T_air, h_a, L_E, h_v, DELTA_RHO_V)
+    runoff = jones_flux(R_ref * MM_PER_H, 0.0) - cooling(T_ref) / L_F  # kg/(m²·s)
+    return (runoff + cooling(T) / L_F) / jones_flux(MM_PER_H, 0.0)
 
 
 def slug(name: str) -> str:
@@ -50,9 +72,11 @@ def slug(name: str) -> str:
     return name.replace("-", "minus").replace(" °", "").replace(",", "").replace("/", "_").replace(" ", "_")
 
 
-def document(scene: str, v: dict, steps: int, path: str, refine: int = 1) -> dict:
+def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
+    if seed is not None:
+        doc["simulation"]["seed"] = seed
     if refine > 1:  # particles and cells ``refine`` times smaller, the same domain (a GPU run)
         doc["grid"]["shape"] = [n * refine for n in doc["grid"]["shape"]]
         doc["grid"]["cell_size"] /= refine
@@ -91,6 +115,27 @@ def deepest(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, fl
     return np.polyfit(t, depth, 1)[0] * 1e3 * per_h, np.polyfit(t, mass, 1)[0] * 1e3 * per_h
 
 
+def runoff(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, float]:
+    """Measured supply per storm hour [g]: the rain emitted, and the water that reached the underside — what
+    left the domain plus the liquid and ice below the branch's underside (the lowest SOLID particle − r_d) —,
+    least squares over the snapshots from t_from [s] on. With the rain falling only onto the branch
+    (``icicles_flip_feed.toml``) whatever leaves the domain ran off the branch first."""
+    t, emitted, under = [], [], []
+    for s in snaps:
+        if s["time"] < t_from:
+            continue
+        x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
+        y_b = x[ph == 3, 1].min() - r_d
+        below = ((ph == 1) | (ph == 2)) & (x[:, 1] < y_b)
+        t.append(s["time"])
+        emitted.append(float(np.ravel(s["rain_mass_emitted"])[0]))
+        under.append(float(np.ravel(s["particles_removed_mass"])[0]) + float(m[below].sum()))
+    if len(t) < 2:
+        return float("nan"), float("nan")
+    per_h = 3600.0 / k * 1e3
+    return np.polyfit(t, emitted, 1)[0] * per_h, np.polyfit(t, under, 1)[0] * per_h
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="examples/icicles/icicles_cold.toml")
@@ -98,23 +143,27 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     ap.add_argument("--refine", type=int, default=1, help="particles and cells this many times smaller (GPU)")
+    ap.add_argument("--seed", type=int, default=None, help="the runs' base seed (default: the scene's)")
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
-          "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
+          "to the underside g/storm h |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
-        path = f"glaze-out/{Path(a.scene).stem}_trend{'' if a.refine == 1 else f'_x{a.refine}'}/{slug(name)}.h5"
+        tag = ("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
+        path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
         ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
-        n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], 2.498e6, v["h_v"], 1.61e-3, 333.4e3)
+        n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], L_E, v["h_v"], DELTA_RHO_V, L_F)
         last = snaps[-1]
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
         deep, hang = deepest(snaps, r_d, v["k"])
+        rain, under = runoff(snaps, r_d, v["k"])
         if ics:
             r = np.array([c["ratio"] for c in ics])
             r = r[np.isfinite(r)]  # the icicles whose diameter growth the particles resolve
@@ -122,10 +171,10 @@ def main() -> None:
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} ({len(r)}) | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
                   f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
-                  f"{deep:.2f} | {hang:.3f} | {ice:.3f} |", flush=True)
+                  f"{deep:.2f} | {hang:.3f} | {ice:.3f} | {rain:.2f} | {under:.2f} |", flush=True)
         else:
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | {deep:.2f} | {hang:.3f} | "
-                  f"{ice:.3f} |", flush=True)
+                  f"{ice:.3f} | {rain:.2f} | {under:.2f} |", flush=True)
 
 if __name__ == "__main__":
     main()
