@@ -4,7 +4,7 @@
                                      [--measure-only] [--refine 2] [--seed N]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
-``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in six variants,
+``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
 each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
 the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
 
@@ -17,7 +17,7 @@ the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
   −2 °C at 5 mm/h (n = 0.21) and −5 °C at 5.58 mm/h (n = 0.29), the rain rate for which the heat balance's runoff
   w − (−(Qs+Qi))/L_f is the same (``held_runoff_rain``); meant for ``examples/icicles/icicles_flip_feed.toml``
   (rain only onto the branch, drop sizes fixed), where the table's last column measures the water that reached
-  the underside.
+  the underside; with the control "-5 °C, still air, same rain" (5 mm/h, n = 0.33).
 
 Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
@@ -53,6 +53,7 @@ def variants() -> dict[str, dict]:
     for T in (271.15, 268.15):  # Maeno et al.'s set-up: the same water supply to the icicles, colder air
         out[f"{T - 273.15:g} °C, still air, held runoff"] = dict(T=T, R=held_runoff_rain(T, 271.15, 5.0, **still),
                                                                  k=300.0, **still)
+    out["-5 °C, still air, same rain"] = dict(T=268.15, R=5.0, k=300.0, **still)  # the control: rain held, not runoff
     return out
 
 
