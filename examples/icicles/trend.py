@@ -97,44 +97,36 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
     return doc
 
 
-def deepest(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, float]:
-    """Growth per storm hour of the deepest hanging ice below the branch [mm] and of the hanging ice's mass
-    [g] (ice more than 2·r_d below the underside), least squares over the snapshots from t_from [s] on."""
-    t, depth, mass = [], [], []
+def series(snaps, r_d: float, t_from: float = 2.0) -> dict[str, np.ndarray]:
+    """Per snapshot from t_from [s] on: time t [s]; depth [m] of the deepest hanging ice below the branch's
+    underside (the lowest SOLID particle − r_d; hanging = ICE more than 2·r_d below it); hang [kg], its mass;
+    emitted [kg], the rain emitted so far; under [kg], the water that reached the underside so far — what left
+    the domain plus the liquid and ice below the underside. With the rain falling only onto the branch
+    (``icicles_flip_feed.toml``) whatever leaves the domain ran off the branch first."""
+    out = {key: [] for key in ("t", "depth", "hang", "emitted", "under")}
     for s in snaps:
         if s["time"] < t_from:
             continue
         x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
         y_b = x[ph == 3, 1].min() - r_d
         hang = (ph == 2) & (x[:, 1] < y_b - 2 * r_d)
-        t.append(s["time"])
-        depth.append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
-        mass.append(float(m[hang].sum()))
-    per_h = 3600.0 / k
-    if len(t) < 2:
-        return float("nan"), float("nan")
-    return np.polyfit(t, depth, 1)[0] * 1e3 * per_h, np.polyfit(t, mass, 1)[0] * 1e3 * per_h
-
-
-def runoff(snaps, r_d: float, k: float, t_from: float = 2.0) -> tuple[float, float]:
-    """Measured supply per storm hour [g]: the rain emitted, and the water that reached the underside — what
-    left the domain plus the liquid and ice below the branch's underside (the lowest SOLID particle − r_d) —,
-    least squares over the snapshots from t_from [s] on. With the rain falling only onto the branch
-    (``icicles_flip_feed.toml``) whatever leaves the domain ran off the branch first."""
-    t, emitted, under = [], [], []
-    for s in snaps:
-        if s["time"] < t_from:
-            continue
-        x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
-        y_b = x[ph == 3, 1].min() - r_d
         below = ((ph == 1) | (ph == 2)) & (x[:, 1] < y_b)
-        t.append(s["time"])
-        emitted.append(float(np.ravel(s["rain_mass_emitted"])[0]))
-        under.append(float(np.ravel(s["particles_removed_mass"])[0]) + float(m[below].sum()))
-    if len(t) < 2:
-        return float("nan"), float("nan")
-    per_h = 3600.0 / k * 1e3
-    return np.polyfit(t, emitted, 1)[0] * per_h, np.polyfit(t, under, 1)[0] * per_h
+        out["t"].append(s["time"])
+        out["depth"].append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
+        out["hang"].append(float(m[hang].sum()))
+        out["emitted"].append(float(np.ravel(s["rain_mass_emitted"])[0]))
+        out["under"].append(float(np.ravel(s["particles_removed_mass"])[0]) + float(m[below].sum()))
+    return {key: np.asarray(v, dtype=float) for key, v in out.items()}
+
+
+def rates(snaps, r_d: float, k: float, t_from: float = 2.0) -> dict[str, float]:
+    """Least-squares growth per storm hour (simulated rate × 3600/k) of ``series``: depth [mm], hang, emitted,
+    under [g]; NaN with fewer than two snapshots."""
+    sr = series(snaps, r_d, t_from)
+    scale = {"depth": 1e3, "hang": 1e3, "emitted": 1e3, "under": 1e3}
+    if len(sr["t"]) < 2:
+        return {key: float("nan") for key in scale}
+    return {key: float(np.polyfit(sr["t"], sr[key], 1)[0]) * f * 3600.0 / k for key, f in scale.items()}
 
 
 def main() -> None:
@@ -163,8 +155,8 @@ def main() -> None:
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], L_E, v["h_v"], DELTA_RHO_V, L_F)
         last = snaps[-1]
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
-        deep, hang = deepest(snaps, r_d, v["k"])
-        rain, under = runoff(snaps, r_d, v["k"])
+        g = rates(snaps, r_d, v["k"])
+        deep, hang, rain, under = g["depth"], g["hang"], g["emitted"], g["under"]
         if ics:
             r = np.array([c["ratio"] for c in ics])
             r = r[np.isfinite(r)]  # the icicles whose diameter growth the particles resolve
