@@ -27,7 +27,7 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 6.0))
     colours = {}
     for path in a.runs:
         config, snaps = read_snapshots(path)
@@ -39,7 +39,7 @@ def main() -> None:
         colour = colours.setdefault(round(T, 2), f"C{len(colours)}")
         sr, g = series(snaps, r_d, 0.0), rates(snaps, r_d, k, a.t_from)
         minutes = sr["t"] * k / 60.0
-        style = dict(color=colour, ls=["-", "--", ":"][seed % 3], lw=1.4)
+        style = dict(color=colour, ls=["-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1))][seed % 5], lw=1.4)
         axes[0].plot(minutes, sr["depth"] * 1e3, label=f"{T:g} °C, {R:.2f} mm/h, seed {seed}: {g['depth']:.1f} mm/h",
                      **style)
         axes[1].plot(minutes, sr["hang"] * 1e3, label=f"{T:g} °C, seed {seed}: {g['hang']:.3f} g/h", **style)
@@ -50,7 +50,7 @@ def main() -> None:
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("storm time [min]")
         ax.set_ylabel(unit)
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2)
         ax.grid(alpha=0.3)
     fig.suptitle(f"rates per storm hour, fitted from t = {a.t_from:g} s (×k); line style: seed", fontsize=10)
     fig.tight_layout()
