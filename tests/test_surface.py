@@ -51,10 +51,11 @@ def test_porous_layer_on_a_slab_is_thinner_than_the_cloud(device):
     n = 3000
     P = np.column_stack([rng.uniform(0, 0.06, n), rng.uniform(0, 0.012, n), rng.uniform(0, 0.012, n)])
     mass = np.full(n, 917.0 * (0.06 * 0.004 * 0.012) / n)  # solid ice 4 mm thick in a 12 mm cloud
-    f = Frame(0, 0.0, P, np.full(n, 2, np.int32), mass)
+    f = Frame(0, 0.0, P, np.full(n, ICE, np.int32), mass)
     s = mesh_frame(f, SurfaceParams(phases=["ice"]), r, Materials(), device)["ice"]
     check_closed(s)
     assert s.volume == pytest.approx(mass.sum() / 917.0, rel=0.05)
+    assert s.level_set_volume == pytest.approx(mass.sum() / 917.0, rel=0.05)
     assert s.volume < 0.5 * 0.06 * 0.012 * 0.012
 
 
@@ -76,6 +77,9 @@ def test_phases_of_a_frame(device):
     for name, s in out.items():
         check_closed(s)
     assert out["ice"].volume == pytest.approx(len(shell) * m_ice / mats.ice.density, rel=0.05)
+    # smoothing gives the mesh its target volume back: the level set's own volume is the measurement
+    assert out["ice"].level_set_volume == pytest.approx(len(shell) * m_ice / mats.ice.density, rel=0.05)
+    assert out["liquid"].level_set_volume == pytest.approx(2 * m_w / mats.liquid.density, rel=0.05)
     assert out["liquid"].volume == pytest.approx(2 * m_w / mats.liquid.density, rel=0.05)
     assert out["solid"].volume == pytest.approx(solid_volumes(rod).sum(), rel=0.1)
 
@@ -156,6 +160,7 @@ def test_taubin_keeps_volume_and_closure():
     s = Surface(v.astype(np.float32), m.faces.astype(np.int32), 0.0, 0.0, target, 0, 0.001)
     t = taubin(s, 10)
     check_closed(t)
+    assert t.level_set_volume == pytest.approx(s.volume)  # what the mesh held before smoothing
     assert t.volume == pytest.approx(target, rel=1e-3)
     assert trimesh.Trimesh(t.vertices, t.faces).volume == pytest.approx(target, rel=1e-3)
     assert smoothness(t)["mean_abs_curvature"] < 0.5 * smoothness(s)["mean_abs_curvature"]
@@ -188,6 +193,7 @@ def test_a_thin_icicle_hangs_from_the_ice(device):
                      device)["ice"]
     m = check_closed(ice)
     assert ice.volume == pytest.approx(mass[phase == ICE].sum() / mats.ice.density, rel=0.05)
+    assert ice.level_set_volume == pytest.approx(mass[phase == ICE].sum() / mats.ice.density, rel=0.05)
     piece = max(m.split(only_watertight=False), key=lambda p: -p.vertices[:, 1].min())
     assert piece.vertices[:, 1].min() < bottom, "the mesh reaches the lowest drop's centre"
     assert piece.vertices[:, 1].max() > -0.0015, "... in one piece with the sheet"

@@ -98,7 +98,8 @@ def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None
                 continue
             q = smoothness(s)
             parts.append(f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ ({s.volume / s.target_volume:.4f} × the "
-                         f"particles'), {q['components']} piece(s), largest {q['largest_share']:.3f} of V, "
+                         f"particles'; the level set before smoothing {s.level_set_volume / s.target_volume:.4f}), "
+                         f"{q['components']} piece(s), largest {q['largest_share']:.3f} of V, "
                          f"mean |H| {q['mean_abs_curvature'] * 1e-3:.3f}/mm, A/V {q['area_per_volume'] * 1e-3:.3f}/mm")
         log(f"step {f.step}: " + ("; ".join(parts) or "no particles"))
     path = run_paths(run)[1]

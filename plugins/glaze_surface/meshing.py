@@ -13,7 +13,9 @@ Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to 
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
 ``voxel`` [m]; one group per snapshot ``step_NNNNNN`` (attributes ``step``, ``time`` [s]) holding
 one group per phase with datasets ``vertices`` (V, 3) float32 [m] and ``faces`` (F, 3) int32
-(the ice also ``on_base`` (F,) uint8: its faces on the branch), and attributes ``level`` [1], ``volume`` [m³], ``target_volume`` [m³], ``particles``.
+(the ice also ``on_base`` (F,) uint8: its faces on the branch), and attributes ``level`` [1],
+``volume`` [m³], ``target_volume`` [m³], ``particles``, ``level_set_volume`` [m³] (the volume
+before smoothing, which gives the mesh ``target_volume`` back: the reconstruction's own measure).
 """
 
 from __future__ import annotations
@@ -195,7 +197,7 @@ def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, parti
                 h.create_dataset("faces", data=s.faces.astype(np.int32), compression="gzip", compression_opts=1)
                 if s.on_base is not None:
                     h.create_dataset("on_base", data=s.on_base.astype(np.uint8), compression="gzip")
-                for k in ("level", "volume", "target_volume", "particles", "voxel"):
+                for k in ("level", "volume", "target_volume", "particles", "voxel", "level_set_volume"):
                     h.attrs[k] = getattr(s, k)
     os.replace(tmp, path)
     return path
@@ -214,7 +216,9 @@ def read_surfaces(path: Path, frames: list[Frame]) -> bool:
                                          *(type_(g[name].attrs[k]) for k, type_ in
                                            (("level", float), ("volume", float), ("target_volume", float),
                                             ("particles", int), ("voxel", float))),
-                                         g[name]["on_base"][()].astype(bool) if "on_base" in g[name] else None)
+                                         g[name]["on_base"][()].astype(bool) if "on_base" in g[name] else None,
+                                         float(g[name].attrs["level_set_volume"])
+                                         if "level_set_volume" in g[name].attrs else None)
                            for name in g}
     return True
 

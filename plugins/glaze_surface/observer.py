@@ -53,8 +53,8 @@ class SurfaceObserver(Observer):
         if self.last is None:
             return
         for name, s in self.last.surfaces.items():
-            if s.target_volume > 0:
-                summary[f"surface.{name}_volume_ratio"] = s.volume / s.target_volume
+            if s.target_volume > 0:  # the level set's own volume: smoothing gives the mesh its target back
+                summary[f"surface.{name}_volume_ratio"] = s.level_set_volume / s.target_volume
         if self.params.render and any(len(s.faces) for s in self.last.surfaces.values()):
             from .render import choose_variant, render_frame, write_png
 

@@ -312,7 +312,9 @@ class Surface:
     ``volume`` the enclosed volume [m³], ``target_volume`` Σ m/ρ of the particles [m³];
     ``on_base`` (F,) bool for a layer meshed by ``surface_on``: the faces of its inner face,
     which coincide with the base's surface (a renderer leaves them out: there the ice meets
-    the bark, not air).
+    the bark, not air). ``reconstructed_volume`` [m³]: for a smoothed mesh (``smoothing.taubin``,
+    which gives the mesh ``target_volume`` back), the volume the level set enclosed before, i.e.
+    what the reconstruction itself achieved; None for a mesh straight from the level set.
     """
 
     vertices: np.ndarray
@@ -323,6 +325,12 @@ class Surface:
     particles: int
     voxel: float
     on_base: np.ndarray | None = None
+    reconstructed_volume: float | None = None
+
+    @property
+    def level_set_volume(self) -> float:
+        """The volume the reconstruction's level set enclosed [m³] (before any smoothing)."""
+        return self.volume if self.reconstructed_volume is None else self.reconstructed_volume
 
 
 def empty_surface(target_volume: float = 0.0, voxel: float = 0.0) -> Surface:

@@ -64,4 +64,4 @@ def taubin(s: Surface, iterations: int = 10, lam: float = 0.5, mu: float = -0.53
             break
         v = v + w * vn * ((target - _volume(v, f)) / area)
     return Surface(v.astype(np.float32), s.faces, s.level, _volume(v, f), s.target_volume, s.particles, s.voxel,
-                   s.on_base)
+                   s.on_base, s.level_set_volume)
