@@ -1,4 +1,4 @@
-"""One USD stage per run (usd-core): time-sampled particles and one mesh per phase per frame.
+"""One USD stage per run (usd-core): time-sampled particles and one time-sampled mesh per phase.
 
 Stage ``RUN.usdc`` (``metersPerUnit = 1``, ``upAxis = Y``; time code = step number,
 ``timeCodesPerSecond`` = steps per simulated second, so a DCC tool plays simulated time):
