@@ -40,9 +40,9 @@ from .statedict import decode, encode
 
 FORMAT = "glaze-checkpoint-1"
 NAME = re.compile(r"^ckpt_(\d+)\.h5$")
-# What a resume may change without changing the run: its length, device, timing, where it writes.
+# What a resume may change without changing the run: its length, device, timing, debugging, where it writes.
 RESUMABLE_CHANGES = {"title": None, "output": None, "checkpoint": None,
-                     "simulation": ("steps", "device", "timing", "cuda_graph", "check_every")}
+                     "simulation": ("steps", "device", "timing", "cuda_graph", "check_every", "poison_scratch")}
 
 
 class CheckpointError(GlazeError):

@@ -50,9 +50,9 @@ def init() -> None:
     global _started
     if _started:
         return
-    _started = True
     if os.environ.get("GLAZE_WARP_VERBOSE", "") not in ("", "0"):
         wp.init()
+        _started = True
         return
     import sys
     import tempfile
@@ -62,19 +62,21 @@ def init() -> None:
         saved = os.dup(2)
     except OSError:  # no stderr to filter
         wp.init()
+        _started = True
         return
     with tempfile.TemporaryFile(mode="w+b") as caught:
         os.dup2(caught.fileno(), 2)
         try:
             wp.init()
-        finally:
+        finally:  # what Warp wrote is passed on also when its start fails (it says why)
             os.dup2(saved, 2)
             os.close(saved)
             caught.seek(0)
-            text = caught.read().decode(errors="replace")
-    kept = [ln for ln in text.splitlines(keepends=True) if ln.strip() != NO_DRIVER]
-    if kept:
-        sys.stderr.write("".join(kept))
+            kept = [ln for ln in caught.read().decode(errors="replace").splitlines(keepends=True)
+                    if ln.strip() != NO_DRIVER]
+            if kept:
+                sys.stderr.write("".join(kept))
+    _started = True
 
 
 def available_devices() -> list[str]:

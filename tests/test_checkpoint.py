@@ -146,3 +146,13 @@ def test_checkpoint_every_from_the_command_line_and_a_resume_extends_the_run(tmp
                                                                                       "ckpt_000012.h5"]
     _, snaps = read_snapshots(tmp_path / "e/run.h5")
     assert [s["step"] for s in snaps] == [0, 4, 8, 12]
+
+
+def test_debugging_switches_do_not_make_another_scene():
+    """Timing and the scratch poisoning are debugging switches: a resume may turn them on or off."""
+    from glaze_core.checkpoint import scene_digest
+
+    doc = {"simulation": {"steps": 10, "timing": False, "poison_scratch": False, "dt": 0.001}}
+    debug = {"simulation": {"steps": 10, "timing": True, "poison_scratch": True, "dt": 0.001}}
+    other = {"simulation": {"steps": 10, "timing": False, "poison_scratch": False, "dt": 0.002}}
+    assert scene_digest(json.dumps(debug)) == scene_digest(json.dumps(doc)) != scene_digest(json.dumps(other))
