@@ -17,6 +17,7 @@ import argparse
 import numpy as np
 
 from glaze_core.output import read_snapshots
+from glaze_ice.freeze import FreezeParams
 from glaze_ice.validation import find_icicles, icicle_growth
 
 
@@ -24,7 +25,8 @@ def scene_numbers(config: dict) -> tuple[float, float, float]:
     """r_d [m], the icicle link distance [m] (the freeze stage's contact_distance·2r_d) and the time-lapse k."""
     r_d = float(config["particles"]["radius"])
     freeze = next((s for s in config["pipeline"] if s["slot"] == "freeze"), {"params": {}})
-    contact = float((freeze.get("params") or {}).get("contact_distance", 1.5))
+    contact = float((freeze.get("params") or {}).get("contact_distance",
+                                                     FreezeParams.model_fields["contact_distance"].default))
     k = float(config["scene"]["params"].get("time_lapse", 1.0))
     return r_d, contact * 2.0 * r_d, k
 
