@@ -24,6 +24,6 @@ def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
     # that left with liquid leaving the domain, is under a tenth of it
     assert r["surface_heat_frozen_J"] > 0.0
     assert abs(r["surface_heat_carried_off_J"]) < 0.1 * r["surface_heat_lost_J"]
-    # measured 0.45 at 4 s on the CPU (0.04 when only the wetted patches give heat, without the dry patches' cold;
+    # measured 0.45 at 4 s on the CPU (0.04 over 24 s when only the wetted patches gave heat, before the dry store;
     # the bound is loose for other devices' atomics order)
     assert 0.2 <= r["ratio"] <= 1.1
