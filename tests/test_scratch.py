@@ -73,12 +73,12 @@ class LateBorrower(Stage):
         state.scratch.borrow(self, 8, wp.float32, "late")
 
 
-def _sim(*stages, poison=False, steps=3):
+def _sim(*stages, poison=False, steps=3, device="cpu"):
     reg = Registry()
     reg.load_entry_points(autoload=False)
     reg.register(plugin_module(glaze_stages=hookimpl(lambda: [ScratchCounter, ScratchUser, LateBorrower]),
                                glaze_scene_builders=hookimpl(lambda: [Dots])), "scratchplugin")
-    api = (SceneBuilderAPI(dt=0.1, steps=steps, grid=(8, 8, 1), cell_size=0.01, device="cpu")
+    api = (SceneBuilderAPI(dt=0.1, steps=steps, grid=(8, 8, 1), cell_size=0.01, device=device)
            .particles(capacity=16).scene("test_dots"))
     for slot, name in stages:
         api = api.stage(slot, name)
@@ -87,8 +87,8 @@ def _sim(*stages, poison=False, steps=3):
     return simulate(doc, registry=reg)
 
 
-def test_two_stages_share_scratch_and_the_pool_holds_the_larger():
-    sim = _sim(("advect", "test_scratch_counter"), ("exchange", "test_scratch_user"))
+def test_two_stages_share_scratch_and_the_pool_holds_the_larger(device):
+    sim = _sim(("advect", "test_scratch_counter"), ("exchange", "test_scratch_user"), device=device)
     counter, user = sim.stages
     pool = sim.state.scratch
     assert pool.shared(counter, user)
@@ -96,17 +96,17 @@ def test_two_stages_share_scratch_and_the_pool_holds_the_larger():
     assert not owned_arrays(counter, sim.state)  # borrowed scratch is not checkpointed
 
 
-def test_scratch_kept_across_steps_is_caught_by_poisoning():
-    ok = _sim(("advect", "test_scratch_counter"))
+def test_scratch_kept_across_steps_is_caught_by_poisoning(device):
+    ok = _sim(("advect", "test_scratch_counter"), device=device)
     ok.run(progress=False)
     assert np.isfinite(ok.state.live_particles("particle_x")).all()  # unnoticed without the check...
-    bad = _sim(("advect", "test_scratch_counter"), poison=True)
+    bad = _sim(("advect", "test_scratch_counter"), poison=True, device=device)
     with pytest.raises(SimulationError, match="NaN|nan|finite"):
         bad.run(progress=False)  # ...found with it: the counter reads the NaN left after its last step
 
 
-def test_borrowing_in_step_is_refused_naming_the_stage():
-    sim = _sim(("conduction", "test_late_borrower"))
+def test_borrowing_in_step_is_refused_naming_the_stage(device):
+    sim = _sim(("conduction", "test_late_borrower"), device=device)
     with pytest.raises(SimulationError, match="test_late_borrower.*after the pipeline was assembled"):
         sim.step()
     with pytest.raises(ScratchMisuse):

@@ -428,12 +428,13 @@ class Reconstructor:
         return self.splat_counted(points, volumes, lower, dx, shape)[0]
 
     def splat_counted(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape):
-        """``(φ, neighbour counts (N,) int32)`` of the points on the node grid ``(lower, dx, shape)``; the
-        counts are the points within h of each (itself included), Yu & Turk's test of an isolated particle."""
+        """``(φ, neighbour counts (N,) int32 on the device)`` of the points on the node grid ``(lower, dx,
+        shape)``; the counts are the points within h of each (itself included), Yu & Turk's test of an
+        isolated particle (read back only by the caller that needs them)."""
         with self._phase("upload"):
             field = wp.zeros(shape, dtype=float, device=self.device)
             if not len(points):
-                return field, np.zeros(0, np.int32)
+                return field, wp.zeros(0, dtype=wp.int32, device=self.device)
             x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
             vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
         with self._phase("neighbourhoods + anisotropy"):
@@ -441,7 +442,7 @@ class Reconstructor:
         with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
-        return field, nb.numpy()
+        return field, nb
 
     def thin_features(self, points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
         """(N,) bool: the points of thin features: those with at most N_ε neighbours within h (Yu & Turk's
@@ -622,7 +623,7 @@ class Reconstructor:
             points = self.compacted(points, base, base_volumes, self.splat_field(points, volumes, lower, dx, shape),
                                     lower, dx)
         phi, nb = self.splat_counted(points, volumes, lower, dx, shape)
-        thin = self.thin_features(points, nb)
+        thin = self.thin_features(points, nb.numpy())
         psi = wp.empty(shape, dtype=float, device=self.device)
         F, tau = phi, 1.0  # no thin features: F unused (has_thin = 0)
         if thin.any():
