@@ -86,10 +86,10 @@ class Simulation:
             wp.synchronize_device(self.device)
             self.stage_seconds[st.key].append(time.perf_counter() - t0)
 
-    def _sort(self) -> None:
+    def _sort(self, step_index: int) -> None:
         """Every ``particles.sort_every`` steps: the store sorted by cell (launches only, between steps)."""
         sorter = self.state.sorter
-        if sorter is not None and self.step_index % self.config.particles.sort_every == 0:
+        if sorter is not None and step_index % self.config.particles.sort_every == 0:
             with wp.ScopedDevice(self.device):
                 sorter.sort()
             if self._poison:
@@ -97,7 +97,7 @@ class Simulation:
 
     def step(self) -> None:
         t0 = time.perf_counter()
-        self._sort()
+        self._sort(self.step_index)
         if self.config.simulation.timing:
             for _ in range(self.substeps):
                 self._timed_substep()
@@ -134,10 +134,13 @@ class Simulation:
         checks = {st.key: FiniteCheck(self.state, st.writes) for st in self.stages}
         with wp.ScopedDevice(self.device):
             for step in range(start + 1, end + 1):
+                self._sort(step - 1)  # as the run did: sorting and poisoning replayed with the stages
                 for _ in range(self.substeps):
                     for st in self.stages:
                         try:
                             st.step(self.state)
+                            if self._poison:
+                                self.state.scratch.poison(st)
                         except Exception:  # noqa: BLE001 - the replay only looks for the culprit
                             return f"; the replay from step {start} failed in stage {st.key}"
                         if checks[st.key].names and (fields := checks[st.key].bad()):

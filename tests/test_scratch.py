@@ -103,6 +103,9 @@ def test_scratch_kept_across_steps_is_caught_by_poisoning(device):
     bad = _sim(("advect", "test_scratch_counter"), poison=True, device=device)
     with pytest.raises(SimulationError, match="NaN|nan|finite"):
         bad.run(progress=False)  # ...found with it: the counter reads the NaN left after its last step
+    shared = _sim(("advect", "test_scratch_counter"), ("exchange", "test_scratch_user"), poison=True, device=device)
+    with pytest.raises(SimulationError, match="first written by stage advect/test_scratch_counter"):
+        shared.run(progress=False)  # the replay poisons as the run did, so it names the stage
 
 
 def test_borrowing_in_step_is_refused_naming_the_stage(device):
