@@ -147,3 +147,16 @@ def test_the_guard_catches_allocation_and_readback(monkeypatch):
         monkeypatch.setattr(st, "step", bad)
         with pytest.raises(CaptureViolation, match=st.key):
             guarded_substep(sim, monkeypatch)
+
+
+def test_the_particle_sort_is_capturable(monkeypatch):
+    """``particles.sort_every``'s sort (between steps) is launches only, as its docstring says."""
+    from glaze_flip.presets import flip_document
+
+    doc = flip_document(shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=2, liquid=[((0, 0, 0), (0.04, 0.04, 0.01))])
+    doc["simulation"]["device"] = "cpu"
+    doc["particles"]["sort_every"] = 1
+    sim = simulate(doc)
+    sim.step()  # first use (module loads) outside the guard
+    with wp.ScopedDevice(sim.device), capture_guard("particles.sort_every", monkeypatch):
+        sim.state.sorter.sort()
