@@ -316,9 +316,9 @@ class ParticleSorter:
         self.inv_h = 1.0 / g.cell_size
         self.end_bit = max(1, int(g.cell_count).bit_length())  # keys ≤ cell_count: the passes that matter
         self.work = ParticleScratch(state, SORT_HOLDER)
-        self.keys = self.work.pair  # 2 × capacity, as radix_sort_pairs needs
-        self.values = self.work.view(wp.int32, 2 * self.work.capacity)
-        self.order = self.work.pair[: self.work.capacity]  # the permutation, once the keys are spent
+        self.keys = self.work.pair  # (2·capacity,) int32 [1]: flat cell index per slot, as radix_sort_pairs needs
+        self.values = self.work.view(wp.int32, 2 * self.work.capacity)  # (2·capacity,) int32: the slot per key
+        self.order = self.work.pair[: self.work.capacity]  # (capacity,) int32: the permutation, once the keys are spent
         self.fields = [a for name, a in state.fields.items() if state.specs[name].location == "particle"]
         for arr in self.fields:
             typed = wp.array(dtype=arr.dtype)

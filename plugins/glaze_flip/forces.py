@@ -227,7 +227,8 @@ class GravityWindViscosity(Stage):
         self.cells = state.cell_liquid_list.flatten()
         self.use_phi = int(state.has("cell_solid_phi"))
         self.phi = state.cell_solid_phi if self.use_phi else wp.zeros((1, 1, 1), dtype=wp.float32, device=self.ctx.device)
-        # the sweep's output faces: written and read inside one step, so borrowed (shared with other stages' scratch)
+        # the sweep's output faces [m/s], float32, each shaped like its face field (u, v, w): written and read inside
+        # one step, so borrowed (shared with other stages' scratch)
         self.tmp = [state.scratch.borrow(self, getattr(state, n).shape, wp.float32, f"tmp_{n}")
                     for n in FACE_FIELDS] if self.sweeps else []
         p = self.params

@@ -310,9 +310,11 @@ class _Projection(Stage):
         self.dim = min(self.cap, common.MAX_LIST_THREADS)  # launch dim of the stage's list kernels (grid-stride)
         self.offset = state.cell_liquid_slot.flatten()
         self.cells = state.cell_liquid_list.flatten()
-        # the rows solved: P2G's liquid count, or (with a bound) that count where it fits and 0 where it does not
+        # the rows solved [1], (1,) int32: P2G's liquid count, or (with a bound) that count where it fits and 0 where
+        # it does not
         self.count = wp.zeros(1, dtype=wp.int32, device=dev) if self.bounded else state.grid_liquid_cells
-        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)  # largest liquid count beyond the bound (0: none)
+        # (1,) int32 [1]: the largest liquid count beyond the bound (0: none)
+        self.overflow = wp.zeros(1, dtype=wp.int32, device=dev)
         self.weighted = int(all(state.has(n) for n in FACE_WEIGHT_FIELDS))
         self._no_weight = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.op = PressureOperator()
