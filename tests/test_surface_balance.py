@@ -111,7 +111,7 @@ def test_cylinder_patches_add_up_to_its_surface(device):
     assert np.all(a[np.hypot(x[:, 0], x[:, 1]) < R - 2 * R_D] == 0.0)
 
 
-@pytest.mark.parametrize("speed", [0.0, 0.013, 0.29])
+@pytest.mark.parametrize("speed", [0.0, 0.013, 0.075])  # 0, 0.26 and 1.5 mm per substep on a 6 mm wrap
 def test_film_freezes_at_the_heat_limited_rate(device, speed):
     sim = film_scene(device, "surface")
     sim.step()
