@@ -3,7 +3,9 @@
 Everything that can be wrong with a config is found here, before any array is
 allocated or any file written: unknown builder/slot/implementation/observer (the
 message lists what is available), parameters rejected by the plugin's own model (with
-their path), a stage without the partner it declares (``Stage.requires``), a scene builder's geometry errors (it samples its objects here), a stage
+their path), a stage without the partner it declares (``Stage.requires``), a stage
+beside one whose work it does itself (``Stage.replaces``), a scene builder's geometry
+errors (it samples its objects here), a stage
 reading a field that no earlier stage and not the scene writes, an output field that
 the pipeline does not hold (or names twice), more particles than the capacity, fields
 that do not fit in the device's free memory, and output paths that a run could not
@@ -183,6 +185,14 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
                 there = [f"pipeline[{j}] is {s.key}" for j, s in enumerate(stages) if s.slot == slot]
                 problems.append((f"pipeline[{i}].impl", f"stage {st.key} needs {need} in the same pipeline "
                                                         f"({'; '.join(there) or f'no {slot} stage'})"))
+
+    # Fusions: a stage that does another slot's work (Stage.replaces) must not share the pipeline with it.
+    for i, st in enumerate(stages):
+        for slot in st.replaces:
+            for j, other in enumerate(stages):
+                if other.slot == slot:
+                    problems.append((f"pipeline[{j}].slot", f"stage {st.key} (pipeline[{i}]) does the {slot} work "
+                                                            f"itself; remove {other.key} or turn the fusion off"))
 
     # Field flow: each read must be written earlier (or by the scene).
     written = set(builder.provides)

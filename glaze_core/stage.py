@@ -11,6 +11,9 @@ A stage implementation fills one *slot* of the time step (``exchange``, ``conduc
 - ``requires``: ``"slot/name"`` of stages that must be in the same pipeline (a pairing:
   ``p2g/apic`` needs ``g2p/apic``, whose affine fields it reads back); checked at assembly,
   the error naming the pipeline entry,
+- ``replaces``: slots whose work the stage does itself (a fused kernel: ``advect/rk`` with
+  ``gather = "flip"`` does G2P's); a pipeline that also holds a stage in such a slot is refused
+  at assembly, the error naming both entries; an instance may set it in ``__init__``,
 - ``setup(state)``: called once at assembly, after allocation: allocate scratch arrays,
   build kernels, precompute constants (host work is allowed here). Temporaries that live
   only inside one ``step()`` are borrowed from the shared pool instead,
@@ -80,6 +83,7 @@ class Stage:
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
     requires: ClassVar[tuple[str, ...]] = ()
+    replaces: tuple[str, ...] = ()
 
     def __init__(self, params: StageParams, ctx: StageContext):
         self.params = params

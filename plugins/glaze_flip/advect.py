@@ -41,6 +41,15 @@ that would do. After every inner step:
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.
 
+**G2P fused into the advection** (``gather = "flip"``, opt-in; the default ``"none"`` leaves it to a
+``g2p`` stage). The film's FLIP/PIC blend (``g2p/flip``'s ``flip_velocity``, the same function)
+is computed inside the advection kernel from the particle's position and velocity it reads
+anyway, so a substep reads each film particle's x, v, phase and flag once instead of twice and
+writes v once (G2P then advect: 44 + 56 B per particle; fused: 60 B) and saves a launch. A
+drop landing on attached film takes the film particle's blended velocity, computed the same
+way. The result is the separate ``g2p/flip`` + ``advect/rk`` pair's to float32 round-off
+(tested); a pipeline that has a ``g2p`` stage too is refused at assembly (``Stage.replaces``).
+
 The stage maintains the run's shared neighbour bins (``glaze_core.neighbours``): it rebuilds
 them after its compaction, once per substep, for sticking and freeze and its own next sweep.
 """
@@ -63,7 +72,8 @@ from glaze_core.neighbours import (CUBE, FAR, fall_velocity, first_contact, firs
 from glaze_core.phases import is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
-from .fields import FACE_FIELDS, FACE_MARK_FIELDS, SOLID_CELL, FaceMarks
+from .fields import FACE_FIELDS, FACE_MARK_FIELDS, FACE_P2G_FIELDS, SOLID_CELL, FaceMarks
+from .g2p import flip_ratio_field, flip_velocity
 
 
 
@@ -87,6 +97,10 @@ class AdvectParams(StageParams):
                                                "sideways off a bumpy particle surface (as advect/ballistic) [1]")
     max_flight_moves: int = Field(10_000, ge=1, le=10_000_000,
                                   description="swept micro-moves of a drop in flight per substep at most [1]")
+    gather: Literal["none", "flip"] = Field(
+        "none", description="'flip' = G2P fused into this stage: the film's FLIP/PIC blend is computed in the "
+                            "advection kernel (the pipeline then has no g2p stage); 'none' = a g2p stage does it")
+    flip_ratio: float = flip_ratio_field()
 
 
 @wp.func
@@ -246,8 +260,10 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
                      phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
                      open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
                      vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
-                     stuck: wp.array(dtype=wp.int32)):
-    """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells)."""
+                     stuck: wp.array(dtype=wp.int32), gather: int, u0: wp.array3d(dtype=wp.float32),
+                     v0: wp.array3d(dtype=wp.float32), w0: wp.array3d(dtype=wp.float32), alpha: float):
+    """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells); with
+    ``gather`` ≠ 0 the particle's velocity is first G2P's FLIP/PIC blend (u0, v0, w0: P2G's copy; α)."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -258,7 +274,10 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     eps = 1.0e-3 * h
     hi = origin + wp.vec3(float(kind.shape[0]), float(kind.shape[1]), float(kind.shape[2])) * h
     p = x[i]
-    vel = clamp_speed(v[i], vmax)
+    vel = v[i]
+    if gather != 0:
+        vel = flip_velocity(p, vel, u, vv, w, u0, v0, w0, mu, mv, mw, origin, inv_h, alpha)
+    vel = clamp_speed(vel, vmax)
     for _s in range(inner):
         k1 = clamp_speed(sample_velocity(p, vel, u, vv, w, mu, mv, mw, origin, inv_h), vmax)
         pn = p
@@ -353,12 +372,15 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
              inv_h: float, dt: float, g: wp.vec3, wind: wp.vec3, tau: float, contact: float, step_max: float,
              mu: float, max_moves: int, planar: int, mass: wp.array(dtype=wp.float32), use_mass: int,
              landed: wp.array(dtype=wp.int32), landed_mass: wp.array(dtype=wp.float64),
-             keep: wp.array(dtype=wp.int32), wet_phi: wp.array3d(dtype=wp.float32), use_wet: int):
+             keep: wp.array(dtype=wp.int32), wet_phi: wp.array3d(dtype=wp.float32), use_wet: int, gather: int,
+             u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
+             u0: wp.array3d(dtype=wp.float32), v0: wp.array3d(dtype=wp.float32), w0: wp.array3d(dtype=wp.float32),
+             fmu: FaceMarks, fmv: FaceMarks, fmw: FaceMarks, alpha: float):
     """Drops in flight: dv/dt = g + (U − v)/τ integrated exactly; the path is swept in micro-moves against the
     ICE/SOLID particles and the film; at the first contact the drop stops there and joins the liquid with its
     momentum (into a solid it hit: its velocity into the surface is lost, and Coulomb friction μ acts; onto film
-    attached to the solid: it takes the film particle's velocity). ``landed[i]`` = 1 marks it for the flag
-    update."""
+    attached to the solid: it takes the film particle's velocity, G2P's blend of it with ``gather`` ≠ 0).
+    ``landed[i]`` = 1 marks it for the flag update."""
     i = wp.tid()
     landed[i] = 0
     if i >= count[0]:
@@ -391,6 +413,8 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
                 nrm = surface_normal(xi, x, phase, head, nxt, origin, inv_h, 2.0 * contact)
             elif film_attached(x[j], x, phase, head, nxt, origin, inv_h, wet_phi, use_wet):
                 v_end = v[j]  # onto film attached to the solid: inelastic, through the film, against the solid
+                if gather != 0:  # the velocity G2P gives that film particle in this substep
+                    v_end = flip_velocity(x[j], v_end, u, vv, w, u0, v0, w0, fmu, fmv, fmw, origin, inv_h, alpha)
             if wp.length(nrm) > 0.0:
                 if planar != 0:
                     nrm = wp.vec3(nrm[0], nrm[1], 0.0)
@@ -438,6 +462,9 @@ class RungeKuttaAdvection(Stage):
 
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
+        if params.gather == "flip":  # G2P fused in: P2G's copy of the face velocity is read here, no g2p stage
+            self.reads = (*self.reads, *FACE_P2G_FIELDS)
+            self.replaces = ("g2p",)
         h = ctx.grid.cell_size
         self.inner = max(1, math.ceil(params.max_speed * ctx.dt / (params.cfl * h) - 1e-9))
         if self.inner > params.max_substeps:
@@ -474,6 +501,14 @@ class RungeKuttaAdvection(Stage):
         self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
         self.bins = shared_bins(state)
         self.bins.maintain(self.key, state)
+        self.gather = int(self.params.gather == "flip")
+
+    def _faces(self, state) -> list:
+        """The arrays of the fused gather: the face velocity, P2G's copy (the velocity again, unread, without the
+        gather), the face marks."""
+        vel = [state.face_u, state.face_v, state.face_w]
+        old = [state.face_u_p2g, state.face_v_p2g, state.face_w_p2g] if self.gather else vel
+        return [*vel, *old, state.face_mark_u, state.face_mark_v, state.face_mark_w]
 
     def step(self, state) -> None:
         p, ctx, dev = self.params, self.ctx, self.ctx.device
@@ -485,7 +520,7 @@ class RungeKuttaAdvection(Stage):
                               self.origin, self.hi, self.inv_h, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
                               self.contact, self.step_max, p.impact_friction, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
                               self.mass, self.use_mass, self.landed, self.landed_mass, self.compactor.keep,
-                              self.wet_phi, self.use_wet],
+                              self.wet_phi, self.use_wet, self.gather, *self._faces(state), p.flip_ratio],
                       device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
@@ -493,7 +528,7 @@ class RungeKuttaAdvection(Stage):
                           state.face_mark_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
                           state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
                           p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
-                          self.stuck], device=dev)
+                          self.stuck, self.gather, *self._faces(state)[3:6], p.flip_ratio], device=dev)
         if self.ballistic:
             wp.launch(join_landed, dim=state.capacity,
                       inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)

@@ -24,8 +24,13 @@ from .common import lattice, sample_face, sample_face_gradient
 from .fields import APIC_FIELDS, FACE_FIELDS, FACE_MARK_FIELDS, FACE_P2G_FIELDS, FaceMarks
 
 
+def flip_ratio_field():
+    """The FLIP/PIC blend parameter, shared by ``g2p/flip`` and the gather fused into ``advect/rk``."""
+    return Field(0.95, ge=0.0, le=1.0, description="FLIP/PIC blend α: 1 pure FLIP, 0 pure PIC [1]")
+
+
 class FlipParams(StageParams):
-    flip_ratio: float = Field(0.95, ge=0.0, le=1.0, description="FLIP/PIC blend α: 1 pure FLIP, 0 pure PIC [1]")
+    flip_ratio: float = flip_ratio_field()
 
 
 @wp.func
@@ -37,6 +42,18 @@ def blend_component(vp: float, face: wp.array3d(dtype=wp.float32), face_old: wp.
     pic = s[0] / s[1]
     old = sample_face(face_old, mass, q)
     return alpha * (vp + pic - old[0] / s[1]) + (1.0 - alpha) * pic
+
+
+@wp.func
+def flip_velocity(p: wp.vec3, vel: wp.vec3, u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32),
+                  w: wp.array3d(dtype=wp.float32), u0: wp.array3d(dtype=wp.float32),
+                  v0: wp.array3d(dtype=wp.float32), w0: wp.array3d(dtype=wp.float32), mu: FaceMarks, mv: FaceMarks,
+                  mw: FaceMarks, origin: wp.vec3, inv_h: float, alpha: float) -> wp.vec3:
+    """The FLIP/PIC blend of a particle at p with velocity vel [m/s] (u, vv, w: the projected face velocity;
+    u0, v0, w0: P2G's copy); a component with no valid face keeps vel's."""
+    return wp.vec3(blend_component(vel[0], u, u0, mu, lattice(p, origin, inv_h, 0), alpha),
+                   blend_component(vel[1], vv, v0, mv, lattice(p, origin, inv_h, 1), alpha),
+                   blend_component(vel[2], w, w0, mw, lattice(p, origin, inv_h, 2), alpha))
 
 
 @wp.kernel
@@ -51,12 +68,7 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
         return
     if not is_liquid(phase[i]) or in_flight[i] != 0:  # rain in flight keeps its own velocity
         return
-    p = x[i]
-    vel = v[i]
-    out = wp.vec3(blend_component(vel[0], u, u0, mu, lattice(p, origin, inv_h, 0), alpha),
-                  blend_component(vel[1], vv, v0, mv, lattice(p, origin, inv_h, 1), alpha),
-                  blend_component(vel[2], w, w0, mw, lattice(p, origin, inv_h, 2), alpha))
-    v[i] = out
+    v[i] = flip_velocity(x[i], v[i], u, vv, w, u0, v0, w0, mu, mv, mw, origin, inv_h, alpha)
 
 
 @wp.func

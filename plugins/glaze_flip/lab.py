@@ -27,7 +27,7 @@ import copy
 
 import numpy as np
 
-from .presets import flip_document
+from .presets import flip_document, fuse_g2p
 
 ADVECT = {"max_speed": 5.0}  # [m/s], fast enough for a 1 m box under gravity
 
@@ -62,6 +62,14 @@ def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str
                       f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "
                       f"{transfer.upper()} + {projection.upper()}"
                       f"{f' ({preconditioner} preconditioner)' if preconditioner else ''}, dt 2 ms", doc)
+
+
+def fused_scene(scene):
+    """``scene`` with G2P fused into the advection (``presets.fuse_g2p``), named ``<name>_fused``."""
+    from dataclasses import replace
+
+    return replace(scene, name=f"{scene.name}_fused", doc=fuse_g2p(scene.doc),
+                   description=f"{scene.description}; G2P fused into advect/rk (gather = 'flip')")
 
 
 def cube_scene(n: int, particles: int, device: str, h: float | None = None, name: str = "cube",
@@ -154,6 +162,7 @@ def bench_cases() -> dict:
 
     return {
         "dam_break": lambda opt, device: [dam_break_scene(opt.n, device)],
+        "dam_break_fused": lambda opt, device: [fused_scene(dam_break_scene(opt.n, device))],
         "dam_break_jacobi": lambda opt, device: [dam_break_scene(opt.n, device, projection="jacobi")],
         "dam_break_jacobi_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="jacobi")],
         "dam_break_multigrid_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="multigrid")],

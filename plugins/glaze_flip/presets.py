@@ -2,7 +2,7 @@
 
 ``flip_document(...)`` returns the plain dict a scene TOML would hold (validate/run it
 with ``glaze_core.simulate``): builder ``flip_blocks`` and the pipeline
-p2g → forces → projection → g2p → advect.
+p2g → forces → projection → g2p → advect; ``fuse_g2p(doc)`` the same with G2P fused into the advection.
 """
 
 from __future__ import annotations
@@ -68,3 +68,20 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
                                   advect_params=advect_params, p2g_params=p2g_params),
         "observers": [dict(o) for o in observers],
     }
+
+
+def fuse_g2p(doc: dict[str, Any]) -> dict[str, Any]:
+    """The same scene with G2P fused into the advection: the pipeline's ``g2p/flip`` entry removed and its
+    ``flip_ratio`` given to ``advect/rk`` with ``gather = "flip"`` (one particle kernel instead of two; the same
+    result to float32 round-off). Raises ``ValueError`` naming what is missing when the pipeline has no
+    ``g2p/flip`` followed directly by ``advect/rk``."""
+    pipe = doc["pipeline"]
+    at = next((i for i, st in enumerate(pipe) if st["slot"] == "g2p"), None)
+    if at is None or pipe[at]["impl"] != "flip" or at + 1 >= len(pipe) or \
+            (pipe[at + 1]["slot"], pipe[at + 1]["impl"]) != ("advect", "rk"):
+        have = " → ".join(f"{st['slot']}/{st['impl']}" for st in pipe)
+        raise ValueError(f"fusing G2P needs g2p/flip directly followed by advect/rk; the pipeline is {have}")
+    g2p, advect = pipe[at], pipe[at + 1]
+    ratio = {k: v for k, v in g2p.get("params", {}).items() if k == "flip_ratio"}  # unset: the same default
+    fused = {**advect, "params": {**advect.get("params", {}), "gather": "flip", **ratio}}
+    return {**doc, "pipeline": [*pipe[:at], fused, *pipe[at + 2:]]}
