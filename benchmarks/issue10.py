@@ -3,7 +3,8 @@
     python3 benchmarks/issue10.py --out results/issue10            # on one GPU (about 5 minutes on an H100)
     python3 benchmarks/issue10.py --out /tmp/i10 --device cpu --small   # a smoke run of the same code on a CPU
 
-Run 1 (``main/``): ``paper_branch`` and ``dam_break`` at 128³, the empty-domain series ``scale_grid`` at
+Run 1 (``main/``): ``paper_branch``, ``dam_break`` and ``dam_break_fused`` (G2P fused into the advection) at
+128³, the empty-domain series ``scale_grid`` at
 128³, 256³, 512³ (the same ~20,000-particle cube: ×8 and ×64 the box), the shipped ``default_scene``, and
 Warp's APIC example beside the dam break. Run 2 (``large/``): ``scale_particles`` with 10 M particles in a
 256³ box (issue 10: "10 M particles on a 256³ grid must fit and run"). The merged ``bench.json`` /
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
         large_opt = dict(n=256, particle_series=(10_000_000,))
     common = dict(device=a.device, steps=a.steps, warmup=a.warmup)
     t0 = time.perf_counter()
-    main_scenes = ("paper_branch", "dam_break", "scale_grid", "default_scene")
+    main_scenes = ("paper_branch", "dam_break", "dam_break_fused", "scale_grid", "default_scene")
     runs = [run_bench(BenchOptions(scenes=main_scenes, peer=not a.no_peer, **main_opt, **common), a.out / "main",
                       command=command + "  [run 1: main]"),
             run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common), a.out / "large",

@@ -29,7 +29,8 @@ fields for the live particles (each field read counted once, each field written 
 once: the compulsory particle traffic, a lower bound of what the kernels move; the grid
 side of the transfers is left out) divided by the stage's synchronised median, against
 the device's copy bandwidth measured by ``wp.copy`` of a large array (read + write
-counted).
+counted). On CUDA also per kernel (``glaze_lab.kernels.kernel_profile``): device time, launches and the
+particle arrays each kernel was given, over a few eager substeps.
 
 Peer: NVIDIA Warp's own APIC fluid example (``warp.examples.fem.example_apic_fluid``,
 shipped in warp-lang) is run in a subprocess, headless (``stage_path=None``), with its
@@ -56,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from .cases import BenchOptions, BenchScene, collect
+from .kernels import kernel_profile
 
 
 # ----------------------------------------------------------------------------- scenes
@@ -425,6 +427,10 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
             diag[f"{stage.key}.diagnostics_error"] = f"{type(exc).__name__}: {exc}"
     row["diagnostics"] = diag
     row["solvers"] = solver_metrics(sim)
+    try:
+        row["kernels"] = kernel_profile(sim, copy_bw)
+    except Exception as exc:  # the profile failing is reported, not fatal
+        row["kernels_error"] = f"{type(exc).__name__}: {exc}"
     del sim
     gc.collect()
 
@@ -819,6 +825,23 @@ def markdown(result: dict) -> str:
         for k, b in r.get("particle_bandwidth", {}).items():
             lines.append(f"| {r['scene']} | {k} | {b['particle_bytes'] / 1e6:.3f} | {b['ms']:.3f} | "
                          f"{b['bandwidth_B_per_s'] / 1e9:.2f} | {_fmt(b['fraction_of_copy'], '.1%')} |")
+    profiled = [r for r in result["scenes"] if r.get("kernels")]
+    if profiled:
+        lines += ["", "## kernels (CUDA)", "",
+                  "Device time of every kernel over 3 eager substeps after the timed steps (`wp.timing_begin`, CUDA "
+                  "events; no graph), the 12 slowest per scene. Particle MB: live particles × item size of each "
+                  "particle array the kernel was given, once per launch (a lower bound of its particle traffic; "
+                  "grid arrays not counted); GB/s and the fraction of the copy bandwidth follow from it "
+                  "(`glaze_lab/kernels.py`).", "",
+                  "| scene | stage | kernel | launches | µs per substep | particle MB | GB/s | of copy |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in profiled:
+            for k in r["kernels"][:12]:
+                rate = k["bandwidth_B_per_s"]
+                lines.append(f"| {r['scene']} | {k['stage'] or '(Warp)'} | `{k['kernel']}` | "
+                             f"{k['launches_per_substep']:.3g} | {k['us_per_substep']:.1f} | "
+                             f"{_fmt(k['particle_bytes_per_substep'] / 1e6 if k['particle_bytes_per_substep'] else None)} | "
+                             f"{_fmt(rate / 1e9 if rate else None, '.1f')} | {_fmt(k['fraction_of_copy'], '.1%')} |")
     lines += ["", "## peer: Warp's APIC fluid example", ""]
     if result.get("peer"):
         lines += ["| compared with | glaze particles | glaze ms/step | peer particles | peer ms/step | ratio glaze/peer "
