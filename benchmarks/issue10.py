@@ -37,6 +37,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--no-peer", action="store_true", help="leave out Warp's APIC example (its own compile and run)")
+    ap.add_argument("--peer-timeout", type=float, default=300.0, help="seconds the APIC example may take [s]")
     ap.add_argument("--particle-order", action="store_true",
                     help="a third run: the dam break shuffled, sorted, and sorted on the device every 1 and 10 steps")
     ap.add_argument("--small", action="store_true",
@@ -52,7 +53,8 @@ def main(argv=None) -> int:
     common = dict(device=a.device, steps=a.steps, warmup=a.warmup)
     t0 = time.perf_counter()
     main_scenes = ("paper_branch", "dam_break", "dam_break_fused", "scale_grid", "default_scene")
-    runs = [run_bench(BenchOptions(scenes=main_scenes, peer=not a.no_peer, **main_opt, **common), a.out / "main",
+    runs = [run_bench(BenchOptions(scenes=main_scenes, peer=not a.no_peer, peer_timeout_s=a.peer_timeout, **main_opt,
+                                   **common), a.out / "main",
                       command=command + "  [run 1: main]"),
             run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common), a.out / "large",
                       command=command + "  [run 2: large]")]
