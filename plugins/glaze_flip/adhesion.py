@@ -142,10 +142,10 @@ class Pull:
 
 
 @wp.func
-def pull_face(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
+def pull_face(face: wp.array3d(dtype=wp.float32), mark: FaceMarks,
               kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, a: Pull):
     """u_f −= a·dt·(φ̃_hi − φ̃_lo)/h on face f of ``axis`` when it holds liquid and both cells are in the domain."""
-    if int(mass[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1)
+    if int(mark[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1)
         return
     lo = f - axis_step(axis, 1)
     if lo[axis] < 0 or f[axis] >= a.phi.shape[axis]:

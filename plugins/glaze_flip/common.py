@@ -72,7 +72,7 @@ def axis_step(axis: int, d: int) -> wp.vec3i:
 
 
 @wp.func
-def owns_face(kind: wp.array3d(dtype=wp.int32), open_walls: int, c: wp.vec3i, axis: int, side: int) -> bool:
+def liquid_owns_face(kind: wp.array3d(dtype=wp.int32), open_walls: int, c: wp.vec3i, axis: int, side: int) -> bool:
     """Whether liquid cell ``c`` updates its face on ``side`` (0 low, 1 high) of ``axis``: its low faces always,
     its high faces where they border air, so that a loop over the liquid cells visits each liquid face once."""
     if side == 0:

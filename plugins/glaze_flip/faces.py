@@ -5,7 +5,7 @@ hand each face to a stage's ``@wp.func`` together with the face array of its axi
 dispatch of the staggered grid is written here only:
 
 - :func:`liquid_face_kernel`: every face of a liquid cell once (its low faces, and its high faces that border air:
-  ``common.owns_face``) — body forces, adhesion;
+  ``common.liquid_owns_face``) — body forces, adhesion;
 - :func:`interior_face_kernel`: the faces between two liquid cells (a liquid cell's low face whose low neighbour is
   liquid) — the viscosity sweep and its copy back.
 
@@ -16,7 +16,7 @@ the closure's ``Args`` types the kernel argument.)
 
 import warp as wp
 
-from .common import LIQUID, axis_step, kind_at, owns_face, unflatten
+from .common import LIQUID, axis_step, kind_at, liquid_owns_face, unflatten
 from .fields import FaceMarks
 
 _KERNELS: dict = {}
@@ -45,7 +45,7 @@ def liquid_face_kernel(face_op, Args):
             for axis in range(3):
                 for side in range(2):
                     f = c + axis_step(axis, side)
-                    if owns_face(kind, ow, c, axis, side):
+                    if liquid_owns_face(kind, ow, c, axis, side):
                         if axis == 0:
                             face_op(u, mu, kind, ow, 0, f, args)
                         elif axis == 1:

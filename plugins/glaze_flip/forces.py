@@ -108,10 +108,10 @@ class BodyForces:
 
 
 @wp.func
-def force_face(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
+def force_face(face: wp.array3d(dtype=wp.float32), mark: FaceMarks,
                kind: wp.array3d(dtype=wp.int32), ow: int, axis: int, f: wp.vec3i, a: BodyForces):
     """Gravity and wind drag on face f of ``axis`` (skipped unless it holds liquid)."""
-    if int(mass[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1, velocity held at 0)
+    if int(mark[f[0], f[1], f[2]]) <= 0:  # empty (0) or solid (−1, velocity held at 0)
         return
     wind = a.wind[axis]
     u = face[f[0], f[1], f[2]] + a.g_dt[axis]
@@ -146,7 +146,7 @@ def face_phi(phi: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i) -> float
 
 
 @wp.func
-def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: FaceMarks, axis: int, f: wp.vec3i,
+def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mark: FaceMarks, axis: int, f: wp.vec3i,
                  s: float, phi: wp.array3d(dtype=wp.float32), use_phi: int, h: float,
                  face_out: wp.array3d(dtype=wp.float32)):
     """One explicit sweep of u_f += s·Σ_n (u_n − u_f) over the 6 neighbour faces n of the same axis. A neighbour
@@ -163,7 +163,7 @@ def diffuse_face(face_in: wp.array3d(dtype=wp.float32), mass: FaceMarks, axis: i
             n = f + axis_step(a, 2 * d - 1)
             if n[0] >= 0 and n[0] < face_in.shape[0] and n[1] >= 0 and n[1] < face_in.shape[1] and \
                     n[2] >= 0 and n[2] < face_in.shape[2]:
-                m = int(mass[n[0], n[1], n[2]])
+                m = int(mark[n[0], n[1], n[2]])
                 if use_phi != 0 and m <= 0 and face_phi(phi, axis, n) < 0.0:
                     lap -= u / theta  # ghost u·(1 − 1/θ) minus u
                 elif m != 0:  # liquid, or solid (velocity 0)
@@ -182,14 +182,14 @@ class Viscosity:
 
 
 @wp.func
-def diffuse_into(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
+def diffuse_into(face: wp.array3d(dtype=wp.float32), mark: FaceMarks,
                  out: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, a: Viscosity):
     """The sweep at an interior face, into the scratch array ``out``."""
-    diffuse_face(face, mass, axis, f, a.s, a.phi, a.use_phi, a.h, out)
+    diffuse_face(face, mark, axis, f, a.s, a.phi, a.use_phi, a.h, out)
 
 
 @wp.func
-def copy_back(face: wp.array3d(dtype=wp.float32), mass: FaceMarks,
+def copy_back(face: wp.array3d(dtype=wp.float32), mark: FaceMarks,
               swept: wp.array3d(dtype=wp.float32), axis: int, f: wp.vec3i, a: Viscosity):
     """The swept value of an interior face back into the face array."""
     face[f[0], f[1], f[2]] = swept[f[0], f[1], f[2]]

@@ -35,12 +35,12 @@ class FlipParams(StageParams):
 
 @wp.func
 def blend_component(vp: float, face: wp.array3d(dtype=wp.float32), face_old: wp.array3d(dtype=wp.float32),
-                    mass: FaceMarks, q: wp.vec3, alpha: float) -> float:
-    s = sample_face(face, mass, q)
+                    mark: FaceMarks, q: wp.vec3, alpha: float) -> float:
+    s = sample_face(face, mark, q)
     if s[1] <= 0.0:
         return vp
     pic = s[0] / s[1]
-    old = sample_face(face_old, mass, q)
+    old = sample_face(face_old, mark, q)
     return alpha * (vp + pic - old[0] / s[1]) + (1.0 - alpha) * pic
 
 
@@ -72,14 +72,14 @@ def gather_flip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: w
 
 
 @wp.func
-def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mass: FaceMarks, q: wp.vec3,
+def apic_component(vp: float, face: wp.array3d(dtype=wp.float32), mark: FaceMarks, q: wp.vec3,
                    inv_h: float) -> wp.vec4:
-    s = sample_face(face, mass, q)
+    s = sample_face(face, mark, q)
     if s[1] <= 0.0:
         return wp.vec4(vp, 0.0, 0.0, 0.0)
     pic = s[0] / s[1]
     # not renormalised: with few valid faces (tiny weight sum) a division would blow the gradient up
-    g = sample_face_gradient(face, mass, q, pic, inv_h)
+    g = sample_face_gradient(face, mark, q, pic, inv_h)
     return wp.vec4(pic, g[0], g[1], g[2])
 
 
