@@ -42,13 +42,14 @@ def main(argv=None) -> int:
                     help="a third run: the dam break shuffled, sorted, and sorted on the device every 1 and 10 steps")
     ap.add_argument("--small", action="store_true",
                     help="CPU-sized smoke run: 16³ named scenes, grid series 8, 16, 32, 20,000 particles in 32³")
+    ap.add_argument("--grid-series", default="128,256,512", help="boxes of the empty-domain series (full size) [cells]")
     a = ap.parse_args(argv)
     command = "python3 benchmarks/issue10.py " + " ".join(sys.argv[1:] if argv is None else argv)
     if a.small:
         main_opt = dict(n=16, paper_particles=1000, grid_series=(8, 16, 32), grid_series_particles=500, copy_mib=32)
         large_opt = dict(n=32, particle_series=(20_000,), copy_mib=32)
     else:
-        main_opt = dict(n=128, grid_series=(128, 256, 512))
+        main_opt = dict(n=128, grid_series=tuple(int(v) for v in a.grid_series.split(",")))
         large_opt = dict(n=256, particle_series=(10_000_000,))
     common = dict(device=a.device, steps=a.steps, warmup=a.warmup)
     t0 = time.perf_counter()
