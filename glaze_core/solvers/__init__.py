@@ -17,7 +17,8 @@ def make_solver(system: Operator, device, preconditioner: str, alloc=None, **cg)
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
     solver = ConjugateGradient(system, device, alloc=alloc, **cg)  # its vectors first: the large arrays
     if preconditioner == "multigrid":
-        system.drop_diagonal()  # the V-cycle's level-0 kernels compute it from the faces they read
+        if system.stored:  # built with its diagonal vector: the V-cycle's level-0 kernels compute it instead
+            system.drop_diagonal()
         solver.pre = Multigrid(system, device, alloc)
     return solver
 

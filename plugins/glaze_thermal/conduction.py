@@ -387,7 +387,7 @@ class _ThetaConduction(_Conduction):
             else:
                 self.op.cells = self.op.slot = wp.zeros(1, dtype=wp.int32, device=dev)
             count = wp.array([rows], dtype=wp.int32, device=dev)
-        self.system = Operator(HEAT, self.op, count, rows, g.shape, dev)
+        self.system = Operator(HEAT, self.op, count, rows, g.shape, dev, diagonal=prm.preconditioner != "multigrid")
         self.system.mass.fill_(1.0)
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
