@@ -20,6 +20,7 @@ import pytest
 
 from glaze_core import SceneBuilderAPI
 from glaze_core.phases import WATER
+from glaze_ice.sticking import nusselt_wall_friction
 
 H = 1.0e-3  # cell [m]
 R_D = 0.25e-3  # particle radius [m]: 2 x 2 film particles per cell
@@ -144,13 +145,6 @@ def test_adhesion_acceleration_is_the_wetting_law():
 R_CYL = 5.0e-3  # drainage cylinder radius [m]
 
 
-def film_wall_friction(dt: float, r_d: float, mu: float = 1.79e-3, rho: float = RHO) -> float:
-    """Fraction of a wet particle's speed that the wall shear removes per substep, for a film one particle radius
-    thick (thinner than a cell, so the grid's no-slip does not resolve it): Nusselt's parabolic profile has the
-    wall stress 3μū/e, so dū/dt = −3ν·ū/e² and 1 − exp(−3ν·dt/e²) of ū goes per substep, e = r_d [1]."""
-    return 1.0 - math.exp(-3.0 * (mu / rho) * dt / r_d**2)
-
-
 def drainage(device: str, steps: int = 500):
     """Warm rain (10 °C, no freezing) on a horizontal cylinder in a 2-D x-y scene, the FLIP pipeline with the
     adhesion of the film to the solid (adhesion/wetting) and the wall shear of a film thinner than a cell
@@ -168,7 +162,7 @@ def drainage(device: str, steps: int = 500):
             .stage("projection", "pcg")
             .stage("g2p", "flip")
             .stage("advect", "rk", max_speed=12.0)
-            .stage("sticking", "none", wall_friction=film_wall_friction(dt, r_d))
+            .stage("sticking", "none", wall_friction=nusselt_wall_friction(dt, r_d))
             .build())
 
 

@@ -12,15 +12,19 @@ the fraction of the surface wetted (liquid within the contact distance), average
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from glaze_ice.freeze import PRESETS
 from glaze_ice.rain import MM_PER_H
+from glaze_ice.timelapse import surface_heat_flux
 from glaze_ice.validation import wet_growth_scene
 
 T_AIR, K = 268.15, 300.0
-Q = 5.69 * (273.15 - T_AIR) + 2.498e6 * 4.9e-3 * 1.61e-3  # physical preset, W/m² of surface
+C = PRESETS["physical"]
+Q = -surface_heat_flux(T_AIR, C["h_a"], C["L_e"], C["h_v"], C["delta_rho_v"]) / math.pi  # W/m² of surface
 
 
 def main() -> None:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import math
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +35,18 @@ import numpy as np
 from glaze_core import simulate
 from glaze_core.config import read_document
 from glaze_core.output import read_snapshots
+from glaze_ice.freeze import PRESETS
 from glaze_ice.rain import MM_PER_H, jones_flux
+from glaze_ice.sticking import nusselt_wall_friction
 from glaze_ice.timelapse import freezing_fraction, surface_heat_flux
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
 from growth import scene_numbers  # examples/icicles/growth.py, next to this script
 
-L_E, DELTA_RHO_V, L_F = 2.498e6, 1.61e-3, 333.4e3  # the freeze stage's physical L_e [J/kg], Δρ_v [kg/m³], L_f [J/kg]
+PHYSICAL = PRESETS["physical"]  # the freeze stage's physical coefficients
+L_E, DELTA_RHO_V, L_F = PHYSICAL["L_e"], PHYSICAL["delta_rho_v"], PHYSICAL["L_f"]  # [J/kg], [kg/m³], [J/kg]
 
 def variants() -> dict[str, dict]:
-    still = {"h_a": 5.69, "h_v": 4.9e-3}
+    still = {"h_a": PHYSICAL["h_a"], "h_v": PHYSICAL["h_v"]}
     out = {"-2 °C, still air": dict(T=271.15, R=5.0, k=300.0, **still),
            "-4 °C, still air": dict(T=269.15, R=5.0, k=300.0, **still)}
     for V in (1.0, 2.0):
@@ -85,9 +87,9 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
         doc["particles"]["capacity"] *= refine**3
         for st in doc["pipeline"]:
             if st["slot"] == "sticking" and "wall_friction" in (st.get("params") or {}) and st["impl"] == "none":
-                # Nusselt's wall shear of a film one particle thick: 1 − exp(−3ν·dt/r_d²), ν of water at 0 °C
-                r_d, dt = doc["particles"]["radius"], doc["simulation"]["dt"]
-                st["params"]["wall_friction"] = 1.0 - math.exp(-3.0 * 1.79e-6 * dt / r_d**2)
+                # Nusselt's wall shear of a film one particle thick, ν of water at 0 °C
+                st["params"]["wall_friction"] = nusselt_wall_friction(doc["simulation"]["dt"],
+                                                                      doc["particles"]["radius"])
     p = doc["scene"]["params"]
     p.update(T_air=v["T"], T_solid=v["T"], T_rain=v["T"], rain_rate=v["R"] * MM_PER_H, time_lapse=v["k"])
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")

@@ -49,6 +49,7 @@ plugin provides a new one by subclassing :class:`StickingStage` with ``law = my_
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import warp as wp
@@ -59,6 +60,18 @@ from glaze_core.gridfuncs import cell_of
 from glaze_core.phases import is_fixed, is_liquid
 
 from glaze_core.neighbours import CUBE, FACES, first_neighbour, nearest_fixed, next_neighbour, shared_bins
+
+WATER_NU = 1.79e-6
+"""Kinematic viscosity of water at 0 °C [m²/s] (1.79 mPa·s / 1000 kg/m³; CRC Handbook of Chemistry and Physics)."""
+
+
+def nusselt_wall_friction(dt: float, r_d: float, nu: float = WATER_NU) -> float:
+    """``wall_friction`` for a film thinner than a cell (the grid's no-slip does not resolve it): Nusselt's
+    parabolic profile across a film of thickness e has the wall stress 3μū/e, so its mean speed decays as
+    dū/dt = −3ν·ū/e², and 1 − exp(−3ν·dt/e²) of it goes per substep dt [s]; e = r_d, the particle radius [m];
+    nu: kinematic viscosity [m²/s]. Used by the drainage test, the FLIP wet-growth scene and the refined
+    icicle runs [1]."""
+    return 1.0 - math.exp(-3.0 * nu * dt / r_d**2)
 
 
 SURFACE_TENSION = 0.0756  # N/m, water at 0 °C

@@ -22,6 +22,7 @@ import numpy as np
 from glaze_core import SceneBuilderAPI, simulate
 
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
+from .sticking import nusselt_wall_friction
 
 
 def cylinder_rain_scene(radius, rain_rate, wind, length, time, dt, particle_radius, cell_size, slope, D_min, D_max, device,
@@ -218,8 +219,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
              .stage("g2p", "flip")
              .stage("advect", "rk", max_speed=12.0, max_substeps=128))
         if adhesion:  # the wall shear of a film thinner than a cell (Nusselt), as in the drainage test
-            nu = 1.79e-6  # water at 0 °C [m²/s]
-            b = b.stage("sticking", "none", wall_friction=1.0 - math.exp(-3.0 * nu * dt / particle_radius**2))
+            b = b.stage("sticking", "none", wall_friction=nusselt_wall_friction(dt, particle_radius))
         else:
             b = b.stage("sticking", "paper", preset="physical", wall_friction=1.0)
     else:
@@ -253,7 +253,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     drips off the floor) over the same span, and, sampled every 25 substeps, the wetted patches' area (fixed
     particles with liquid within the contact distance) and all patches' area over the cylinder's 2π(R + r_d)·L
     (``balance = "surface"``), and the surface balance's heat ledger at the end."""
-    from .common import L_FUSION
+    from .freeze import PRESETS
     from .timelapse import freezing_fraction, surface_heat_flux
 
     b = wet_growth_scene(radius, rain_rate, T_air, time_lapse, length, time, dt, particle_radius, cell_size, device,
@@ -306,9 +306,10 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     rate = (m1 - m0) / L / span  # kg/(m s), simulated
     r_eff = radius + particle_radius
     w_sim = time_lapse * jones_flux(rain_rate, 0.0)
-    q = -surface_heat_flux(T_air, 5.69, 2.498e6, 4.9e-3, 1.61e-3) / math.pi  # W/m² of surface
-    heat_limited = time_lapse * q * 2 * math.pi * r_eff / L_FUSION
-    n = freezing_fraction(T_air, rain_rate, 0.0, 5.69, 2.498e6, 4.9e-3, 1.61e-3, L_FUSION)
+    c = PRESETS["physical"]
+    q = -surface_heat_flux(T_air, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"]) / math.pi  # W/m² of surface
+    heat_limited = time_lapse * q * 2 * math.pi * r_eff / c["L_f"]
+    n = freezing_fraction(T_air, rain_rate, 0.0, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"], c["L_f"])
     st = sim.state
     # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
     # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
