@@ -43,6 +43,9 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true",
                     help="CPU-sized smoke run: 16³ named scenes, grid series 8, 16, 32, 20,000 particles in 32³")
     ap.add_argument("--grid-series", default="128,256,512", help="boxes of the empty-domain series (full size) [cells]")
+    ap.add_argument("--main-scenes", default="paper_branch,dam_break,dam_break_fused,scale_grid,default_scene",
+                    help="scene groups of run 1, in order")
+    ap.add_argument("--no-large", action="store_true", help="leave out run 2 (10 M particles in 256³)")
     a = ap.parse_args(argv)
     command = "python3 benchmarks/issue10.py " + " ".join(sys.argv[1:] if argv is None else argv)
     if a.small:
@@ -53,12 +56,13 @@ def main(argv=None) -> int:
         large_opt = dict(n=256, particle_series=(10_000_000,))
     common = dict(device=a.device, steps=a.steps, warmup=a.warmup)
     t0 = time.perf_counter()
-    main_scenes = ("paper_branch", "dam_break", "dam_break_fused", "scale_grid", "default_scene")
+    main_scenes = tuple(a.main_scenes.split(","))
     runs = [run_bench(BenchOptions(scenes=main_scenes, peer=not a.no_peer, peer_timeout_s=a.peer_timeout, **main_opt,
                                    **common), a.out / "main",
-                      command=command + "  [run 1: main]"),
-            run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common), a.out / "large",
-                      command=command + "  [run 2: large]")]
+                      command=command + "  [run 1: main]")]
+    if not a.no_large:
+        runs.append(run_bench(BenchOptions(scenes=("scale_particles",), peer=False, **large_opt, **common),
+                              a.out / "large", command=command + "  [run 2: large]"))
     if a.particle_order:
         runs.append(run_bench(BenchOptions(scenes=("particle_order",), peer=False, **main_opt, **common),
                               a.out / "order", command=command + "  [run 3: particle order]"))
