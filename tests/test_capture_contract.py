@@ -92,7 +92,7 @@ def _disc_docs():
 
 
 def _flip_docs():
-    from glaze_flip.presets import flip_document
+    from glaze_flip.presets import flip_document, fuse_g2p
 
     for transfer in ("flip", "apic"):
         for projection in ("pcg", "jacobi"):
@@ -103,6 +103,8 @@ def _flip_docs():
                         solid=[((0, 0, 0), (0.08, 0.02, 0.01))], p2g_params={"solid": "levelset"})
     doc["pipeline"].insert(2, {"slot": "adhesion", "impl": "wetting", "params": {}})
     yield "flip levelset+adhesion", doc
+    yield "flip fused g2p", fuse_g2p(flip_document(  # advect/rk with gather = "flip": a parameter, not a stage
+        shape=(8, 8, 1), cell_size=0.01, dt=1e-3, steps=2, liquid=[((0, 0, 0), (0.04, 0.04, 0.01))]))
 
 
 def _ice_docs():
