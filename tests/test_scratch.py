@@ -168,3 +168,31 @@ def test_liquid_cell_bound_same_answer_or_clear_error(device):
     short = simulate(_dam(device=device, max_liquid_cells=liquid // 2))
     with pytest.raises(SimulationError, match="max_liquid_cells"):
         short.run(progress=False)
+
+
+@pytest.mark.parametrize("pre", ["jacobi", "multigrid"])
+def test_conduction_borrows_all_but_its_warm_start(pre, device):
+    """Conduction's CG vectors b, r, z, p (and the V-cycle's levels) come from the pool, shared with the projection's;
+    x, the next substep's warm start, is its own. Poisoning every stage's scratch after its step changes nothing
+    in the small glaze scene (every stage on; the conduction CG iterates)."""
+    from glaze_ice.lab import glaze_scene
+
+    doc, _ = glaze_scene(8, device, steps=6, particles=200, time_lapse=50.0)
+    for st in doc["pipeline"]:
+        if st["slot"] == "conduction":
+            st["params"]["preconditioner"] = pre
+    plain = simulate(doc)
+    conduction = next(st for st in plain.stages if st.slot == "conduction")
+    projection = next(st for st in plain.stages if st.slot == "projection")
+    assert plain.state.scratch.shared(conduction, projection)
+    assert "solver.x" in owned_arrays(conduction, plain.state)  # checkpointed: the warm start
+    assert not any(k.endswith((".b", ".r", ".z", ".p")) for k in owned_arrays(conduction, plain.state))
+    plain.run(progress=False)
+    assert conduction.diagnostics(plain.state)["cg_iterations_last"] > 0
+    poisoned = copy.deepcopy(doc)
+    poisoned["simulation"]["poison_scratch"] = True
+    other = simulate(poisoned)
+    other.run(progress=False)
+    a, b = _fields(plain), _fields(other)
+    for k in a:
+        assert _same(a[k], b[k], device), k

@@ -391,7 +391,7 @@ class _ThetaConduction(_Conduction):
         self.system.mass.fill_(1.0)
         self.solver = make_solver(self.system, dev, prm.preconditioner, tolerance=prm.tolerance,
                                   absolute_tolerance=prm.absolute_tolerance, max_iterations=prm.max_iterations,
-                                  refinements=prm.refinements)
+                                  refinements=prm.refinements, alloc=self._borrow_but_x(state))
         # ΔT [K] on the grid for the energy ledger: a 3-D view of the solution when every cell is a row, else its
         # own array (0 where no row is) that add_increment fills; no free cell at all: no held link, no ledger term
         self.increment = None
@@ -400,6 +400,17 @@ class _ThetaConduction(_Conduction):
         elif rows:
             self.increment = wp.zeros(g.shape, dtype=wp.float32, device=dev)
         self._dense = self.increment.flatten() if self.op.listed and rows else self.solver.x
+
+    def _borrow_but_x(self, state):
+        """``alloc(shape, dtype, name)`` for the solver: the CG's x (the increment δ: the next substep's warm start
+        and the ledger's ΔT) is the stage's own; b (assembled every step), r, z, p and the V-cycle's levels (rebuilt
+        by every solve) live only during the step, so they borrow from the state's scratch pool
+        (``glaze_core.scratch``) and share bytes with the other stages' temporaries."""
+        def alloc(shape, dtype, name=""):
+            if name == "cg.x":
+                return wp.zeros(shape, dtype=dtype, device=self.ctx.device)
+            return state.scratch.borrow(self, shape, dtype, name)
+        return alloc
 
     def _follow_change(self, state) -> None:
         """The rows of this substep: the free cells of the tiles within ``band_tiles`` of a changing cell."""
