@@ -137,3 +137,19 @@ def test_export_errors_name_the_thing_at_fault(tmp_path, tiny_run):
     assert r.returncode == 2 and "fbx" in r.stderr
     r = run_glaze("export", str(tiny_run), "--to", "ply", "--frames", "1")
     assert r.returncode == 2 and "step(s) 1" in r.stderr
+
+
+def test_usd_up_axis_follows_the_runs_gravity(tiny_run, tmp_path):
+    """+y up (the default gravity) gives upAxis Y, gravity along −z gives Z; tilted gravity keeps Y (USD has no
+    other axis to name)."""
+    from pxr import Usd, UsdGeom
+
+    from glaze_surface.meshing import load_meshed, up_of
+    from glaze_surface.usd import usd_up_axis, write_usd
+
+    assert usd_up_axis(up_of([{"params": {"gravity": (0.0, 0.0, -9.81)}}])) == "Z"
+    assert usd_up_axis(up_of([])) == "Y"
+    assert usd_up_axis(up_of([{"params": {"gravity": (4.9, -8.5, 0.0)}}])) == "Y"
+    _, frames = load_meshed(tiny_run, None, device="cpu", log=lambda *a: None)
+    path = write_usd(tmp_path / "z.usdc", frames, 0.001, up=(0.0, 0.0, 1.0))
+    assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(path))) == UsdGeom.Tokens.z

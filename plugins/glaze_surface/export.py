@@ -10,7 +10,7 @@ import numpy as np
 
 from glaze_core.errors import GlazeError
 
-from .meshing import Frame, SurfaceParams, load_meshed, particle_radius_of, run_paths
+from .meshing import Frame, SurfaceParams, load_meshed, particle_radius_of, run_paths, up_of
 from .writers import combined, write_obj, write_ply_mesh, write_ply_particles
 
 FORMATS = ("usd", "vtkhdf", "ply", "obj")
@@ -60,7 +60,7 @@ def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | 
     if to == "usd":
         from .usd import validation_errors, write_usd
 
-        path = write_usd(out or default_out(run, ".usdc"), fr, r)
+        path = write_usd(out or default_out(run, ".usdc"), fr, r, up_of(config.get("pipeline")))
         errors = validation_errors(path)
         if errors:
             raise GlazeError(f"{path}: USD validation failed: " + "; ".join(errors))

@@ -1,6 +1,7 @@
 """One USD stage per run (usd-core): time-sampled particles and one time-sampled mesh per phase.
 
-Stage ``RUN.usdc`` (``metersPerUnit = 1``, ``upAxis = Y``; time code = step number,
+Stage ``RUN.usdc`` (``metersPerUnit = 1``, ``upAxis = Z`` where the run's gravity points along −z, else
+``Y``: USD names only those two, so a run with tilted gravity keeps Y; time code = step number,
 ``timeCodesPerSecond`` = steps per simulated second, so a DCC tool plays simulated time):
 
 - ``/World`` (the default prim, an Xform);
@@ -56,8 +57,13 @@ def _extent(lo, hi):
     return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
 
 
-def write_usd(path: Path, frames, particle_radius: float) -> Path:
-    """Write the run's stage (module docs); returns its path."""
+def usd_up_axis(up) -> str:
+    """``"Z"`` when ``up`` (3,), the unit vector against the run's gravity (``meshing.up_of``), is +z, else ``"Y"``."""
+    return "Z" if float(np.asarray(up, float)[2]) > 0.999 else "Y"
+
+
+def write_usd(path: Path, frames, particle_radius: float, up=(0.0, 1.0, 0.0)) -> Path:
+    """Write the run's stage (module docs); ``up`` (3,) [1]: against the run's gravity; returns its path."""
     from pxr import Sdf, Usd, UsdGeom, UsdShade, Vt
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -65,7 +71,7 @@ def write_usd(path: Path, frames, particle_radius: float) -> Path:
         path.unlink()
     stage = Usd.Stage.CreateNew(str(path))
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if usd_up_axis(up) == "Z" else UsdGeom.Tokens.y)
     world = UsdGeom.Xform.Define(stage, "/World")
     stage.SetDefaultPrim(world.GetPrim())
     steps = [f.step for f in frames]
