@@ -134,6 +134,17 @@ def _same(a, b, device) -> bool:
     return bool(np.allclose(a, b, rtol=1e-4, atol=1e-6))
 
 
+def assert_poisoning_changes_nothing(doc, plain, device) -> None:
+    """The same run with ``simulation.poison_scratch`` ends with every field as ``plain`` (already run) did."""
+    poisoned = copy.deepcopy(doc)
+    poisoned["simulation"]["poison_scratch"] = True
+    other = simulate(poisoned)
+    other.run(progress=False)
+    a, b = _fields(plain), _fields(other)
+    for k in a:
+        assert _same(a[k], b[k], device), k
+
+
 @pytest.mark.parametrize("pre", ["jacobi", "multigrid"])
 def test_flip_stages_keep_the_scratch_contract(pre, device):
     """forces' sweep buffers and the projection's solver share storage, and poisoning every stage's scratch after
@@ -146,13 +157,7 @@ def test_flip_stages_keep_the_scratch_contract(pre, device):
     vectors = [k for k, a in kept.items() if a.size > 1 and k.endswith((".x", ".b", ".r", ".z", ".p", ".t0", ".diag"))]
     assert kept and not vectors, vectors
     plain.run(progress=False)
-    poisoned = copy.deepcopy(doc)
-    poisoned["simulation"]["poison_scratch"] = True
-    other = simulate(poisoned)
-    other.run(progress=False)
-    a, b = _fields(plain), _fields(other)
-    for k in a:
-        assert _same(a[k], b[k], device), k
+    assert_poisoning_changes_nothing(doc, plain, device)
 
 
 def test_liquid_cell_bound_same_answer_or_clear_error(device):
@@ -189,10 +194,4 @@ def test_conduction_borrows_all_but_its_warm_start(pre, device):
     assert not any(k.endswith((".b", ".r", ".z", ".p")) for k in owned_arrays(conduction, plain.state))
     plain.run(progress=False)
     assert conduction.diagnostics(plain.state)["cg_iterations_last"] > 0
-    poisoned = copy.deepcopy(doc)
-    poisoned["simulation"]["poison_scratch"] = True
-    other = simulate(poisoned)
-    other.run(progress=False)
-    a, b = _fields(plain), _fields(other)
-    for k in a:
-        assert _same(a[k], b[k], device), k
+    assert_poisoning_changes_nothing(doc, plain, device)
