@@ -67,6 +67,13 @@ def test_a_g2p_stage_beside_the_fused_gather_is_refused():
     assert "pipeline[3].slot" in msg and "advect/rk" in msg and "g2p/flip" in msg, msg
 
 
+def test_a_flip_ratio_without_the_fused_gather_is_refused():
+    doc = flip_document(shape=(4, 4, 1), cell_size=0.01, dt=4e-3, steps=1, liquid=[((0, 0, 0), (0.02, 0.02, 0.01))],
+                        advect_params={"flip_ratio": 0.5})
+    with pytest.raises(ConfigError, match=r"pipeline\[4\].*flip_ratio is the fused gather's"):
+        simulate(doc)
+
+
 def test_fuse_g2p_names_what_it_cannot_fuse():
     doc = flip_document(shape=(4, 4, 1), cell_size=0.01, dt=4e-3, steps=1, transfer="apic")
     with pytest.raises(ValueError, match="g2p/flip directly followed by advect/rk.*g2p/apic"):

@@ -465,6 +465,9 @@ class RungeKuttaAdvection(Stage):
         if params.gather == "flip":  # G2P fused in: P2G's copy of the face velocity is read here, no g2p stage
             self.reads = (*self.reads, *FACE_P2G_FIELDS)
             self.replaces = ("g2p",)
+        elif "flip_ratio" in params.model_fields_set:
+            raise ValueError("flip_ratio is the fused gather's (gather = 'flip'); with gather = 'none' the g2p "
+                             "stage blends, so set flip_ratio there")
         h = ctx.grid.cell_size
         self.inner = max(1, math.ceil(params.max_speed * ctx.dt / (params.cfl * h) - 1e-9))
         if self.inner > params.max_substeps:
