@@ -30,7 +30,7 @@ once: the compulsory particle traffic, a lower bound of what the kernels move; t
 side of the transfers is left out) divided by the stage's synchronised median, against
 the device's copy bandwidth measured by ``wp.copy`` of a large array (read + write
 counted). On CUDA also per kernel (``glaze_lab.kernels.kernel_profile``): device time, launches and the
-particle arrays each kernel was given, over a few eager substeps.
+particle fields each kernel was given, over a few eager substeps.
 
 Peer: NVIDIA Warp's own APIC fluid example (``warp.examples.fem.example_apic_fluid``,
 shipped in warp-lang) is run in a subprocess, headless (``stage_path=None``), with its
@@ -830,7 +830,7 @@ def markdown(result: dict) -> str:
         lines += ["", "## kernels (CUDA)", "",
                   "Device time of every kernel over 3 eager substeps after the timed steps (`wp.timing_begin`, CUDA "
                   "events; no graph), the 12 slowest per scene. Particle MB: live particles × item size of each "
-                  "particle array the kernel was given, once per launch (a lower bound of its particle traffic; "
+                  "particle field the kernel was given, once per launch (a lower bound of its particle traffic; "
                   "grid arrays not counted); GB/s and the fraction of the copy bandwidth follow from it "
                   "(`glaze_lab/kernels.py`).", "",
                   "| scene | stage | kernel | launches | µs per substep | particle MB | GB/s | of copy |",

@@ -2,14 +2,14 @@
 
 ``kernel_profile(sim, copy_bw)`` runs a few eager substeps stage by stage under Warp's activity timer
 (``wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)``: CUDA events around every kernel, no CUDA graph), while
-``wp.launch`` is wrapped to note, for every kernel, the stage that launched it and the particle arrays it was
-given (1-D arrays of the store's capacity); a kernel is named by its key (the timer's name less the module
-hash), its launches from several stages added together. For each kernel it reports launches and µs per substep, and the
-particle bytes it touched: live particles × item size of each such array, once per launch whether the kernel
-reads it, writes it or both — a lower bound of the particle traffic (grid arrays are not counted), so the
-GB/s it gives against the copy bandwidth is a lower bound of the kernel's achieved bandwidth, exact only for
-a kernel that streams each particle field once. Warp's own kernels (scans, sorts, copies) are listed by
-name, with no stage and no bytes.
+``wp.launch`` is wrapped to note, for every kernel, the stage that launched it and the particle fields it was
+given (the state's arrays of location "particle"; scratch is not counted). A kernel is named by its key (the
+timer's name less the module hash), its launches from several stages added together. For each kernel it
+reports launches and µs per substep, and the particle bytes it touched: live particles × item size of each
+such field, once per launch whether the kernel reads it, writes it or both — a lower bound of the particle
+traffic (grid arrays and scratch are not counted), so the GB/s it gives against the copy bandwidth is a lower
+bound of the kernel's achieved bandwidth, exact only for a kernel that streams each particle field once.
+Warp's own kernels (scans, sorts, copies) are listed by name, with no stage and no bytes.
 """
 
 from __future__ import annotations
@@ -26,10 +26,15 @@ def _live(sim) -> int:
     return int(sim.state.particle_count.numpy()[0])
 
 
+def particle_field_ids(state) -> set[int]:
+    """``id`` of every particle field array the state holds (``specs[name].location == "particle"``)."""
+    return {id(a) for name, a in state.fields.items() if state.specs[name].location == "particle"}
+
+
 @contextmanager
-def _recording_launches(capacity: int, live: int, owner: dict, current: list):
+def _recording_launches(fields: set[int], live: int, owner: dict, current: list):
     """``wp.launch`` wrapped for the block: ``owner[kernel key] = (stages that launched it, particle bytes of its
-    largest launch)``."""
+    largest launch)``; ``fields``: the ids of the particle field arrays (``particle_field_ids``)."""
     import warp as wp
 
     real = wp.launch
@@ -38,8 +43,7 @@ def _recording_launches(capacity: int, live: int, owner: dict, current: list):
         out = real(kernel, dim, inputs, outputs, *args, **kwargs)
         key = getattr(kernel, "key", None)
         if key is not None:
-            arrays = {id(a): a for a in (*inputs, *outputs)
-                      if isinstance(a, wp.array) and a.ndim == 1 and a.shape[0] == capacity}
+            arrays = {id(a): a for a in (*inputs, *outputs) if id(a) in fields}
             nbytes = sum(live * wp.types.type_size_in_bytes(a.dtype) for a in arrays.values())
             stages, most = owner.get(key, ((), 0))
             owner[key] = (stages if current[0] in stages else (*stages, current[0]), max(most, nbytes))
@@ -62,7 +66,7 @@ def kernel_profile(sim, copy_bw: float | None, substeps: int = 3, top: int = 30)
         return []
     owner: dict[str, tuple[tuple[str, ...], int]] = {}
     current = [""]
-    with wp.ScopedDevice(sim.device), _recording_launches(sim.state.capacity, _live(sim), owner, current):
+    with wp.ScopedDevice(sim.device), _recording_launches(particle_field_ids(sim.state), _live(sim), owner, current):
         for st in sim.stages:  # a first pass outside the timer: every kernel loaded and noted
             current[0] = st.key
             sim._run_stage(st)

@@ -7,7 +7,7 @@ import warp as wp
 
 from glaze_core import simulate
 from glaze_flip.presets import flip_document
-from glaze_lab.kernels import _recording_launches, kernel_profile
+from glaze_lab.kernels import _recording_launches, kernel_profile, particle_field_ids
 
 
 def small_tank(device):
@@ -19,7 +19,7 @@ def test_launches_are_noted_with_their_stage_and_particle_bytes(device):
     sim = small_tank(device)
     live = int(sim.state.particle_count.numpy()[0])
     owner, current = {}, [""]
-    with wp.ScopedDevice(sim.device), _recording_launches(sim.state.capacity, live, owner, current):
+    with wp.ScopedDevice(sim.device), _recording_launches(particle_field_ids(sim.state), live, owner, current):
         for st in sim.stages:
             current[0] = st.key
             sim._run_stage(st)
