@@ -70,7 +70,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
-from glaze_core.gridfuncs import cell_of
+from glaze_core.gridfuncs import cell_in
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
@@ -183,11 +183,8 @@ def make_freeze_kernel(criterion):
         new_phase[i] = ph
         if ph == SOLID:
             return
-        nx = head.shape[0]
-        ny = head.shape[1]
-        nz = head.shape[2]
         xi = x[i]
-        c = cell_of(xi, origin, inv_h, nx, ny, nz)
+        c = cell_in(head, xi, origin, inv_h)
         T_air = cell_T[c[0], c[1], c[2]]
         held = fixed_cell[c[0], c[1], c[2]] != wp.uint8(0)
         m = mass[i]

@@ -35,7 +35,7 @@ import math
 import numpy as np
 import warp as wp
 
-from glaze_core.gridfuncs import cell_of
+from glaze_core.gridfuncs import cell_in
 from glaze_core.neighbours import CUBE, first_neighbour, in_grid, next_neighbour
 from glaze_core.phases import ICE, is_fixed, is_liquid
 
@@ -90,11 +90,8 @@ def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), ne
     if is_fixed(phase[i]) == is_fixed(new_phase[i]):
         return
     dirty[i] = 1
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     xi = x[i]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_in(head, xi, origin, inv_h)
     w = 2 * reach + 1
     for o in range(w * w * w):
         j = block_head(head, c, o, reach)
@@ -122,9 +119,6 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
     area[i] = 0.0
     if not is_fixed(phase[i]):
         return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     xi = x[i]
     mask = wp.vec2ul(wp.uint64(0), wp.uint64(0))
     for s in range(SAMPLES):  # outside the grid's box: behind a wall, not a surface of the object
@@ -132,7 +126,7 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
         if p[0] < origin[0] or p[1] < origin[1] or p[2] < origin[2] or p[0] > box_hi[0] or p[1] > box_hi[1] \
                 or p[2] > box_hi[2]:
             mask = hide(mask, s)
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_in(head, xi, origin, inv_h)
     w = 2 * reach + 1
     for o in range(w * w * w):
         j = block_head(head, c, o, reach)
@@ -185,11 +179,8 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
         return
     if not is_fixed(phase[i]):
         return
-    nx = head.shape[0]
-    ny = head.shape[1]
-    nz = head.shape[2]
     xi = x[i]
-    c = cell_of(xi, origin, inv_h, nx, ny, nz)
+    c = cell_in(head, xi, origin, inv_h)
     best = contact2
     lead = float(-1.0)
     wet = int(-1)
@@ -215,7 +206,7 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
             store[i] = store[i] + e_dry
             wp.atomic_add(ledger, 11, wp.float64(e_dry))  # surface heat loss a dry patch stored [J]
         return
-    cw = cell_of(x[wet], origin, inv_h, nx, ny, nz)
+    cw = cell_in(head, x[wet], origin, inv_h)
     q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
     e = q * patch[i] * dt
     wp.atomic_add(gain, wet, (e + store[i]) / area)
