@@ -3,7 +3,7 @@
 Scenes come from the plugins, through the ``glaze_bench_cases`` hook (``glaze_lab.hookspecs``):
 each plugin builds the documents of its own models, grouped by name (``--scenes``; default:
 every group). The built-in ones: ``paper_branch`` (glaze_ice: the paper-sized glaze scene,
-every stage on), ``dam_break``, ``dam_break_jacobi``, ``scale_particles``, ``scale_grid``,
+every stage on), ``dam_break``, ``dam_break_fused``, ``dam_break_jacobi``, ``scale_particles``, ``scale_grid``,
 ``particle_order``, ``falling_block``, ``falling_block_empty`` (glaze_flip: FLIP stages only);
 see those plugins' ``lab.py``. ``--quick`` shrinks every one of them so that the whole set
 runs on a CPU in seconds.
