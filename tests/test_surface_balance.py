@@ -7,6 +7,7 @@ area (eqs. 10–11 per unit surface, Makkonen 2000: wet growth freezes at the su
 so the ice after time t is the heat-limited k·q·A·t/L_f with A the wetted patches' area (the top layer's), within
 one layer of particles (each particle freezes whole), whatever the slide speed; the paper's particle balance,
 which restarts a particle's integral when it leaves the contact distance, freezes nothing of the same film.
+The skin's lateral conduction is off here, so every patch's heat is its own (``test_skin_conduction.py`` tests it).
 The patches themselves are checked against exact areas: a flat slab's interior patch is (2r_d)², and the
 patches of a bare cylinder of fixed particles add up to its surface 2π(R + r_d)·L.
 """
@@ -43,7 +44,8 @@ def film_scene(device, balance):
     return (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device, check_every=1)
             .particles(len(pos), R_D)
             .scene("placed", T_air=T_AIR, positions=pos, phases=phases, hold_air=True, time_lapse=K)
-            .stage("freeze", "heat_balance", preset="physical", balance=balance, latent_heat_to="surface_flux")
+            .stage("freeze", "heat_balance", preset="physical", balance=balance, latent_heat_to="surface_flux",
+                   skin_conduction=False)  # each patch's own heat: the exact answers below (test_skin_conduction.py)
             .build())
 
 

@@ -74,7 +74,7 @@ from glaze_core.gridfuncs import cell_in
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene
-from .freeze_surface import SurfacePatches, surface_heat_to_liquid
+from .freeze_surface import SkinConduction, SurfacePatches, surface_heat_to_liquid
 from glaze_core.neighbours import nearest_fixed, nearest_fixed_index, shared_bins
 from .rain import jones_flux
 from .timelapse import storm_time_lapse
@@ -123,6 +123,10 @@ class HeatBalanceParams(FreezeParams):
                                 "liquid particle's own, reset when it detaches) or \"surface\" (the wetted surface's, "
                                 "each fixed particle's patch of it, given to the liquid covering it and kept while it is "
                                 "liquid; docs/ice.md, Freezing)")
+    skin_conduction: bool = Field(
+        True, description="balance = \"surface\": the cold a dry patch stores spreads to its neighbours by the "
+                          "deposit's and the branch's conduction at the storm's time-lapse (freeze_surface."
+                          "SkinConduction); false: each patch keeps its own")
 
 
 class ThresholdParams(FreezeParams):
@@ -335,6 +339,10 @@ class FreezeStage(Stage):
         self.patches = SurfacePatches(state, ctx) if self.surface else None
         mats = ctx.materials  # the cold a dry patch's skin holds, k times (freeze_surface) [J/(kg K)]
         self.skin = wp.vec2(self.time_lapse * mats.ice.specific_heat, self.time_lapse * mats.solid.specific_heat)
+        self.conduct = None
+        if self.surface and getattr(self.params, "skin_conduction", False):
+            self.conduct = SkinConduction(ctx, self.time_lapse, self.skin, ctx.dt)
+            self.conduct_scratch = state.scratch.borrow(self, (max(1, state.capacity),), wp.float32, name="skin")
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -348,6 +356,8 @@ class FreezeStage(Stage):
         k_freeze, k_commit = self.kernels
         if self.surface:
             self.patches.update(state, self.bins)  # the first substep: every patch; later: none (done below)
+            if self.conduct is not None:
+                self.conduct.step(state, self.bins, self.conduct_scratch)
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,

@@ -244,3 +244,106 @@ class SurfacePatches:
                   inputs=[state.particle_x, state.particle_phase, state.particle_count, bins.head, bins.next,
                           self.origin, self.inv_h, self.reach, self.rho, self.dirs, self.box_hi, self.dirty,
                           state.particle_surface_area], device=self.device)
+
+
+@wp.kernel
+def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                    head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                    reach: int, link2: float, patch: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32),
+                    skin: wp.vec2, kappa: wp.vec2, g0: float, src: wp.array(dtype=wp.float32),
+                    dst: wp.array(dtype=wp.float32)):
+    """One explicit step of the skin's lateral conduction (``SkinConduction``): ``dst`` = ``src`` [J] plus the heat
+    the skin particle i gets from every skin neighbour j closer than √``link2`` [m],
+    G_ij·(θ_j − θ_i) with θ = S/(m·c_skin) the skin's deficit below T_m [K] (``skin`` = k·(c_ice, c_solid)
+    [J/(kg·K)]) and G_ij·dt = ``g0``·κ_ij/d_ij² (``g0`` = k²·V_0·dt_sub [m³·s], κ_ij the harmonic mean of the two
+    conductivities ``kappa`` = (κ_ice, κ_solid) [W/(m·K)]). Each pair's exchange is limited to 1/12 of what
+    would equalise the two (a light ice particle's small capacity cannot make the step unstable); the pair
+    computes the same number from both sides, so the heat is conserved exactly."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    s_i = src[i]
+    dst[i] = s_i
+    if not is_fixed(phase[i]) or patch[i] <= 0.0:
+        return
+    c_i = mass[i] * skin[1]
+    k_i = kappa[1]
+    if phase[i] == ICE:
+        c_i = mass[i] * skin[0]
+        k_i = kappa[0]
+    if c_i <= 0.0:
+        return
+    th_i = s_i / c_i
+    xi = x[i]
+    c = cell_in(head, xi, origin, inv_h)
+    w = 2 * reach + 1
+    flow = float(0.0)
+    for o in range(w * w * w):
+        j = block_head(head, c, o, reach)
+        while j >= 0:
+            if j != i and j < count[0] and is_fixed(phase[j]) and patch[j] > 0.0:
+                d = x[j] - xi
+                dd = wp.dot(d, d)
+                if dd < link2 and dd > 0.0:
+                    c_j = mass[j] * skin[1]
+                    k_j = kappa[1]
+                    if phase[j] == ICE:
+                        c_j = mass[j] * skin[0]
+                        k_j = kappa[0]
+                    if c_j > 0.0:
+                        dth = src[j] / c_j - th_i
+                        e = g0 * (2.0 * k_i * k_j / (k_i + k_j)) / dd * dth
+                        lim = wp.abs(dth) * c_i * c_j / (c_i + c_j) / 12.0
+                        flow += wp.clamp(e, -lim, lim)
+            j = nxt[j]
+    dst[i] = s_i + flow
+
+
+class SkinConduction:
+    """Lateral conduction in the skin that holds a dry patch's cold (``particle_surface_heat``), so the cold a dry
+    patch stores reaches the water on its neighbours as conduction in the deposit and the branch carries it.
+
+    Why: in a storm a glaze deposit's temperature evens out across the surface (over the rivulet spacing s ≈ 5 mm,
+    s²/α_ice ≈ 20 s, a small part of a storm of hours), so the whole surface's heat loss freezes the water, where
+    it runs: Makkonen's (2000) heat-limited wet growth. The skin is the fixed particles that own a patch, its heat
+    capacity k·m·c (the store's, module docstring), its conductance between touching neighbours G_ij =
+    k²·κ_ij·V_0/d_ij² (V_0 = 4πr_d³/3), so that on a square or cubic lattice of touching particles (d = 2r_d) of
+    mass ρV_0 the deficit θ = S/(k·m·c) diffuses with k·α (α = κ/(ρc)): the conduction of the storm at its
+    time-lapse k, as ``conduction/crank_nicolson`` scales the air's and the branch's diffusivity (docs/ice.md,
+    Time-lapse). A closer packing links more neighbours (up to 12 in 3-D, 6 on a sheet): up to 2× (1.5× on a
+    sheet) the lattice's diffusivity. Neighbours are the fixed particles closer than 1.2·2r_d.
+
+    Explicit, ``steps`` substeps of dt/steps per freeze substep, an even number (``src`` → ``scratch`` → ``src``),
+    chosen at assembly so that dt_sub·12·k·α_max/(2r_d)² ≤ 1/2 (stable for particles of full mass; the pair limit
+    keeps lighter ones stable)."""
+
+    LINK = 1.2
+    """Skin neighbours are closer than this × 2·r_d [1]."""
+
+    def __init__(self, ctx, time_lapse: float, skin: wp.vec2, dt: float):
+        mats = ctx.materials
+        r = ctx.particle_radius
+        d0 = 2.0 * r
+        self.device = ctx.device
+        self.skin = skin
+        self.kappa = wp.vec2(mats.ice.conductivity, mats.solid.conductivity)
+        alpha = max(mats.ice.diffusivity, mats.solid.diffusivity)
+        self.diffusivity = time_lapse * alpha  # the skin's fastest (lattice) diffusivity [m²/s]
+        n = max(1, int(math.ceil(2.0 * 12.0 * dt * self.diffusivity / d0**2)))
+        self.steps = n + (n % 2)
+        self.g0 = time_lapse**2 * (4.0 / 3.0 * math.pi * r**3) * dt / self.steps
+        self.link2 = (self.LINK * d0) ** 2
+        g = ctx.grid
+        self.reach = max(1, int(math.ceil(self.LINK * d0 / g.cell_size)))
+        self.origin = wp.vec3(*g.origin)
+        self.inv_h = 1.0 / g.cell_size
+
+    def step(self, state, bins, scratch) -> None:
+        """``steps`` explicit conduction steps of the store, ping-ponging through ``scratch`` (float32 (capacity,))."""
+        a, b = state.particle_surface_heat, scratch
+        for _ in range(self.steps):
+            wp.launch(skin_conduction, dim=state.capacity,
+                      inputs=[state.particle_x, state.particle_phase, state.particle_count, bins.head, bins.next,
+                              self.origin, self.inv_h, self.reach, self.link2, state.particle_surface_area,
+                              state.particle_mass, self.skin, self.kappa, self.g0, a, b], device=self.device)
+            a, b = b, a

@@ -187,7 +187,8 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None):
+                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None,
+                        skin_conduction: bool = True):
     """The scene of :func:`wet_growth_cylinder` (its arguments), up to ``build()``: a SceneBuilderAPI whose
     ``steps`` are the first half of ``time``."""
     h = cell_size
@@ -224,7 +225,8 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
             b = b.stage("sticking", "paper", preset="physical", wall_friction=1.0)
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
-    b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance, balance=balance)
+    b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance, balance=balance,
+                   **({"skin_conduction": skin_conduction} if balance == "surface" else {}))
     return b
 
 
@@ -232,7 +234,8 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
                         time_lapse: float = 1000.0, length: float = 0.02, time: float = 3.0, dt: float = 0.002,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
-                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None) -> dict:
+                        adhesion: bool = True, balance: str = "surface", D_min: float | None = None,
+                        skin_conduction: bool = True) -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -241,8 +244,9 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     ``adhesion/wetting`` before the projection and feels the wall shear of a film thinner than a cell
     (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
     ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"surface"``, the wetted surface's
-    heat loss, or the paper's ``"particle"``). The rain's drops are at least ``D_min`` (default 2r_d) across: a
-    smaller drop is one particle of full size and little mass, which freezes into a full sphere of ice and puffs
+    heat loss, or the paper's ``"particle"``); ``skin_conduction``: the surface balance's lateral conduction of
+    the dry patches' cold (``freeze_surface.SkinConduction``). The rain's drops are at least ``D_min`` (default
+    2r_d) across: a smaller drop is one particle of full size and little mass, which freezes into a full sphere of ice and puffs
     the deposit (and its surface) up; the heat-limited rate does not depend on the drop size.
 
     Heat-limited rate per metre: the surface loses q = −(Qs+Qi)/π per unit *surface* area (eqs. 10–11
@@ -252,12 +256,14 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     its first freeze); the rate is measured over the second half, with the run-off (what left the domain, as
     drips off the floor) over the same span, and, sampled every 25 substeps, the wetted patches' area (fixed
     particles with liquid within the contact distance) and all patches' area over the cylinder's 2π(R + r_d)·L
-    (``balance = "surface"``), and the surface balance's heat ledger at the end."""
+    (``balance = "surface"``), and the surface balance's heat ledger at the end. ``ratio`` is the ice rate over the
+    bare cylinder's heat-limited rate; ``ratio_own_surface`` over the heat-limited rate of the deposit's own surface
+    (all patches, their mean over the second half), which a porous deposit makes larger than the cylinder's."""
     from .freeze import PRESETS
     from .timelapse import freezing_fraction, surface_heat_flux
 
     b = wet_growth_scene(radius, rain_rate, T_air, time_lapse, length, time, dt, particle_radius, cell_size, device,
-                         seed, pipeline, contact_distance, adhesion, balance, D_min)
+                         seed, pipeline, contact_distance, adhesion, balance, D_min, skin_conduction)
     h = cell_size
     nz = max(1, int(round(length / h)))
     L = nz * h
@@ -325,6 +331,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
             "removed_kg": removed(st), "runoff_rate_kg_m_s": (removed(st) - out0) / L / span,
             "wet_area_over_nominal": float(np.mean([a[2] for a in samples])) / nominal,
             "patch_area_over_nominal": float(np.mean([a[3] for a in samples])) / nominal,
+            "ratio_own_surface": rate / heat_limited / max(float(np.mean([a[3] for a in samples])) / nominal, 1e-30),
             **{k: v for k, v in d.items() if k.startswith("surface_heat")},
             "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1,
             "liquid_kg": float(st.live_particles("particle_mass").astype(np.float64)[st.live_particles("particle_phase") <= 1].sum())}

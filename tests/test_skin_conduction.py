@@ -1,0 +1,81 @@
+"""The skin's lateral conduction of ``freeze/heat_balance`` (``balance = "surface"``, ``skin_conduction``) against
+exact answers: on a row of touching ice particles the store diffuses as the heat equation with the time-lapsed
+diffusivity k·α_ice (the variance of a point release grows as 2·k·α·t, exactly for the explicit lattice scheme
+until it reaches the row's ends), the heat is conserved, and two touching particles of different materials come
+to one skin temperature θ = S/(k·m·c). The air is held at T_m with no vapour flux, so the dry patches lose no
+heat of their own and only the conduction moves the store.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from glaze_core import SceneBuilderAPI
+
+R_D = 5e-4
+K = 300.0  # time-lapse
+DT = 0.004
+N = 41  # particles in the row
+
+
+def row_scene(device, phases, skin_conduction=True):
+    s = 2 * R_D
+    pos = [(0.004 + i * s, 0.012, 0.012) for i in range(len(phases))]
+    return (SceneBuilderAPI(dt=DT, steps=1, grid=(16, 6, 6), cell_size=0.004, device=device)
+            .particles(len(pos), R_D)
+            .scene("placed", T_air=273.15, positions=pos, phases=phases, hold_air=True, time_lapse=K)
+            .stage("freeze", "heat_balance", preset="physical", balance="surface", delta_rho_v=0.0,
+                   skin_conduction=skin_conduction)
+            .build())
+
+
+def test_store_diffuses_as_the_heat_equation(device):
+    sim = row_scene(device, ["ice"] * N)
+    sim.step()  # the patches
+    st = sim.state
+    m = st.particle_mass.numpy()[:N].astype(np.float64)
+    assert np.allclose(m, 917.0 * 4.0 / 3.0 * math.pi * R_D**3, rtol=1e-6)  # ρV_0: the lattice's exact diffusivity
+    s0 = np.zeros(st.capacity, dtype=np.float32)
+    s0[N // 2] = 1.0  # 1 J of cold at the middle
+    st.particle_surface_heat.assign(s0)
+    steps = 6  # σ = √(2·k·α·t) ≈ 4 mm: the row's ends (20 mm) stay ~5σ away
+    for _ in range(steps):
+        sim.step()
+    s = st.particle_surface_heat.numpy()[:N].astype(np.float64)
+    x = st.particle_x.numpy()[:N, 0].astype(np.float64)
+    x = x - x[N // 2]
+    D = K * 2.22 / (917.0 * 2050.0)  # k·α_ice [m²/s]
+    assert s.sum() == pytest.approx(1.0, rel=1e-5)  # conserved
+    assert s[[0, -1]].max() < 1e-5  # the ends not reached: an infinite row
+    assert np.sum(s * x**2) == pytest.approx(2.0 * D * steps * DT, rel=1e-3)
+    assert np.all(s >= 0.0) and s[N // 2] == s.max()  # monotone: no oscillation
+
+
+def test_store_stays_put_without_conduction(device):
+    sim = row_scene(device, ["ice"] * 5, skin_conduction=False)
+    sim.step()
+    s0 = np.zeros(sim.state.capacity, dtype=np.float32)
+    s0[2] = 1.0
+    sim.state.particle_surface_heat.assign(s0)
+    for _ in range(5):
+        sim.step()
+    assert np.array_equal(sim.state.particle_surface_heat.numpy(), s0)
+
+
+def test_touching_ice_and_branch_reach_one_skin_temperature(device):
+    sim = row_scene(device, ["ice", "solid"])
+    sim.step()
+    st = sim.state
+    s0 = np.zeros(st.capacity, dtype=np.float32)
+    s0[0] = 2.0
+    st.particle_surface_heat.assign(s0)
+    for _ in range(400):
+        sim.step()
+    s = st.particle_surface_heat.numpy()[:2].astype(np.float64)
+    m = st.particle_mass.numpy()[:2].astype(np.float64)
+    theta = s / (K * m * np.array([2050.0, 2000.0]))  # ice, solid (default materials) [K]
+    assert s.sum() == pytest.approx(2.0, rel=1e-5)
+    assert theta[0] == pytest.approx(theta[1], rel=1e-3)
