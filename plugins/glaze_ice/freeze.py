@@ -29,8 +29,10 @@ with the stage's *criterion* — a ``@wp.func`` — fused in):
   when it leaves the contact distance, back to the nearest fixed particle's store: the run-off
   carries no heat off. A dry patch goes on losing q·A_i·dt into its store, the cold its skin keeps
   for the next water (at most k·m·c·(T_m − T_air), k the time-lapse; ``freeze_surface``), so a film
-  that comes and goes still freezes the heat the whole surface it visits loses. The integral and the
-  store are counters towards the freeze, not energy stocks, so the energy ledger is unchanged;
+  that comes and goes still freezes the heat the whole surface it visits loses; with ``skin_conduction``
+  (default) the stores diffuse between touching skin particles at the time-lapsed k·α, so the cold of a
+  patch the film does not visit reaches the water on its neighbours (``freeze_surface.SkinConduction``).
+  The integral and the store are counters towards the freeze, not energy stocks, so the energy ledger is unchanged;
   ``diagnostics`` says where the surface's heat went.
 - **criterion** (the swappable law): ``heat_balance`` freezes when the integral reaches
   H_f (eq. 14); ``threshold`` freezes an attached liquid particle whose temperature is

@@ -25,7 +25,9 @@ cold the skin can hold, m·c·(T_m − T_air) of the fixed particle (m, c its ma
 particle deep), times the time-lapse k: the surface fluxes run k times faster while the skin's heat capacity is
 the storm's, and the cap keeps the storm's ratio of the skin's buffer time m·c·(T_m − T_air)/(q·A) (≈ 110 s for an
 ice particle at −5 °C) to the time the film takes to come back. Within that time a patch the film visits gives all
-it lost; one that stays dry longer stops at the cap (it would cool towards T_air and lose less).
+it lost; one that stays dry longer stops at the cap (it would cool towards T_air and lose less). With
+``skin_conduction`` (the default) the stores also diffuse between touching skin particles, as the deposit's and the
+branch's conduction carries a dry patch's cold to the water on its neighbours (``SkinConduction``).
 """
 
 from __future__ import annotations
