@@ -79,3 +79,29 @@ def test_touching_ice_and_branch_reach_one_skin_temperature(device):
     theta = s / (K * m * np.array([2050.0, 2000.0]))  # ice, solid (default materials) [K]
     assert s.sum() == pytest.approx(2.0, rel=1e-5)
     assert theta[0] == pytest.approx(theta[1], rel=1e-3)
+
+
+def test_covered_top_freezes_the_whole_slabs_heat_loss(device):
+    """``test_surface_balance``'s two-layer slab under a still two-layer film on its top, with the skin conducting:
+    the dry underside's and rim's cold reaches the film within a few substeps (k·α_ice at k = 1000 crosses the 6 mm
+    slab in ~0.03 s), so the ice follows the heat-limited k·q·A·t/L_f of the *whole* slab's surface (A: every
+    patch; twice the top's), within one layer of particles; without conduction only the top's loss freezes."""
+    from .test_surface_balance import K as K_SLAB, L_F, M, Q, SIDE, film_scene, run_film
+
+    sim = film_scene(device, "surface", skin_conduction=True)
+    sim.step()
+    a_all = float(sim.state.particle_surface_area.numpy()[:].astype(np.float64).sum())
+    a_top = float(sim.state.particle_surface_area.numpy()[:SIDE * SIDE].astype(np.float64).sum())
+    assert a_all > 1.5 * a_top  # underside and rim: 1.98 times the top
+    film = 2 * SIDE * SIDE * M
+    dt = sim.config.simulation.dt
+    steps = int(math.ceil(film * L_F / (K_SLAB * Q * a_all) / dt)) + 4
+    t = dt * np.arange(1, steps + 1)
+    expected = np.minimum(K_SLAB * Q * a_all * t / L_F, film)
+    for conduct in (True, False):
+        sim = film_scene(device, "surface", skin_conduction=conduct)
+        ice, held, given = run_film(sim, 0.0, 10**9, steps)
+        assert np.allclose(ice * L_F + held, given[:, 1], rtol=1e-5)  # the surface's heat: frozen or held
+        within = np.abs(ice - expected) <= SIDE * SIDE * M * 1.0001
+        assert within.all() == conduct, (conduct, ice / film, expected / film)
+    assert ice[-1] < 0.75 * film  # without conduction: the top's loss alone, not all of the film yet
