@@ -1,8 +1,10 @@
 """Wet growth on a cylinder with the FLIP pipeline and the surface heat balance (docs/ice.md, *Wet growth on the
 cylinder*): in the wet regime the water that does not freeze runs off and drips, the surface's heat goes into the
 ice (or waits at the surface) and does not leave with the run-off, and the ice grows at a rate bounded by the
-heat-limited k·q·2π(R + r_d)/L_f (Makkonen 2000). The 4 s run is the suite's; the 8 s and 24 s measurements
-(0.61, 0.56 of the heat-limited rate: the FLIP film wets ~10 % of the surface at a time) are documented commands.
+heat-limited k·q·2π(R + r_d)/L_f (Makkonen 2000). The 4 s runs are the suite's; the 8 s and 24 s measurements
+(FLIP: 0.93 and 2.00 of the bare cylinder's heat-limited rate, 0.62 and 0.54 of its deposit's own surface's; the
+film wets 2–3 % of the surface at a time) are documented commands. Where the film covers the surface (the
+particle pipeline's), the ice grows at the heat-limited rate of the surface its deposit has, within 10 %.
 """
 
 from __future__ import annotations
@@ -24,6 +26,20 @@ def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
     # that left with liquid leaving the domain, is under a tenth of it
     assert r["surface_heat_frozen_J"] > 0.0
     assert abs(r["surface_heat_carried_off_J"]) < 0.1 * r["surface_heat_lost_J"]
-    # measured 0.45 at 4 s on the CPU (0.04 over 24 s when only the wetted patches gave heat, before the dry store;
-    # the bound is loose for other devices' atomics order)
+    # measured 0.555 at 4 s on the CPU (0.45 without the skin's conduction; 0.04 over 24 s when only the wetted
+    # patches gave heat, before the dry store; the bound is loose for other devices' atomics order)
     assert 0.2 <= r["ratio"] <= 1.1
+
+
+def test_wet_growth_under_a_covering_film_is_heat_limited(device):
+    """The particle pipeline's packed film covers the cylinder (wetted patches ~0.7 of its surface over the second
+    half): with the skin conducting the dry patches' cold to it, the ice grows at the heat-limited rate of the
+    deposit's own surface, k·q·ΣA/L_f (all patches), within 10 % (measured 0.985 at 4 s, 0.944 at 8 s, 0.92 at
+    24 s; 0.76 and 0.64 at 8 and 24 s without the conduction). Against the bare cylinder it is 1.25: the
+    deposit's surface is 1.27 times the cylinder's (docs/ice.md, Wet growth)."""
+    r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=4.0, dt=0.004, pipeline="particles",
+                            device=device)
+    assert r["n"] < 1.0
+    assert r["wet_area_over_nominal"] > 0.5
+    assert r["emitted_kg"] == pytest.approx(r["ice_kg"] + r["liquid_kg"] + r["removed_kg"], rel=1e-6)
+    assert r["ratio_own_surface"] == pytest.approx(1.0, abs=0.1)
