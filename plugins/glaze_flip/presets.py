@@ -73,7 +73,8 @@ def flip_document(*, shape, cell_size: float, dt: float, steps: int, substeps: i
 def fuse_g2p(doc: dict[str, Any]) -> dict[str, Any]:
     """The same scene with G2P fused into the advection: the pipeline's ``g2p/flip`` entry removed and its
     ``flip_ratio`` given to ``advect/rk`` with ``gather = "flip"`` (one particle kernel instead of two; the same
-    result to float32 round-off). Raises ``ValueError`` naming what is missing when the pipeline has no
+    result to float32 round-off; slower on an H100 all the same, 19.05 against 13.05 ms a step for the bench's
+    4.2 M-particle dam break: docs/performance.md). Raises ``ValueError`` naming what is missing when the pipeline has no
     ``g2p/flip`` followed directly by ``advect/rk``."""
     pipe = doc["pipeline"]
     at = next((i for i, st in enumerate(pipe) if st["slot"] == "g2p"), None)
