@@ -448,7 +448,9 @@ class FreezeStage(Stage):
         return {"surface_heat_lost_J": lost, "surface_heat_given_J": float(L[9]),
                 "surface_heat_stored_dry_J": float(L[11]), "surface_heat_frozen_J": float(L[10]),
                 "surface_heat_held_by_liquid_J": liquid, "surface_heat_held_by_surface_J": surface,
-                "surface_heat_carried_off_J": lost - float(L[10]) - liquid - surface}
+                "surface_heat_carried_off_J": lost - float(L[10]) - liquid - surface,
+                **({"skin_conduction_substeps": self.conduct.steps,
+                    "skin_diffusivity_m2_s": self.conduct.diffusivity} if self.conduct is not None else {})}
 
 
 class HeatBalanceFreeze(FreezeStage):
