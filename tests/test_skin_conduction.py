@@ -105,3 +105,30 @@ def test_covered_top_freezes_the_whole_slabs_heat_loss(device):
         within = np.abs(ice - expected) <= SIDE * SIDE * M * 1.0001
         assert within.all() == conduct, (conduct, ice / film, expected / film)
     assert ice[-1] < 0.75 * film  # without conduction: the top's loss alone, not all of the film yet
+
+
+def test_a_particle_with_too_many_neighbours_conducts_to_none(device):
+    """18 ice particles on a sphere of radius r_d (overlapping: every pair closer than 1.2·2r_d, each with more than
+    MAX_LINKS skin neighbours): none conducts, the overflow is counted, the heat stays where it is (conserved)."""
+    from glaze_ice.freeze_surface import MAX_LINKS
+
+    k = np.arange(18) + 0.5
+    z = 1.0 - 2.0 * k / 18
+    r = np.sqrt(1.0 - z * z)
+    th = k * math.pi * (3.0 - math.sqrt(5.0))
+    c = np.array([0.012, 0.012, 0.012])
+    pos = [tuple(c + R_D * np.array(p)) for p in np.stack([r * np.cos(th), r * np.sin(th), z], axis=1)]
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(6, 6, 6), cell_size=0.004, device=device)
+           .particles(len(pos), R_D)
+           .scene("placed", T_air=273.15, positions=pos, phases=["ice"] * len(pos), hold_air=True, time_lapse=K)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface", delta_rho_v=0.0)
+           .build())
+    sim.step()
+    assert np.all(sim.state.particle_surface_area.numpy()[:18] > 0.0)  # all of them skin
+    assert 17 > MAX_LINKS
+    s0 = np.zeros(sim.state.capacity, dtype=np.float32)
+    s0[0] = 1.0
+    sim.state.particle_surface_heat.assign(s0)
+    sim.step()
+    assert np.array_equal(sim.state.particle_surface_heat.numpy(), s0)
+    assert sim.stages[0].diagnostics(sim.state)["skin_link_overflows"] >= 18

@@ -344,7 +344,7 @@ class FreezeStage(Stage):
         self.conduct = None
         if self.surface and getattr(self.params, "skin_conduction", False):
             self.conduct = SkinConduction(ctx, self.time_lapse, self.skin, ctx.dt)
-            self.conduct_scratch = state.scratch.borrow(self, (max(1, state.capacity),), wp.float32, name="skin")
+            self.conduct.borrow(state, self)
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
@@ -359,7 +359,7 @@ class FreezeStage(Stage):
         if self.surface:
             self.patches.update(state, self.bins)  # the first substep: every patch; later: none (done below)
             if self.conduct is not None:
-                self.conduct.step(state, self.bins, self.conduct_scratch)
+                self.conduct.step(state, self.bins)
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
@@ -449,8 +449,8 @@ class FreezeStage(Stage):
                 "surface_heat_stored_dry_J": float(L[11]), "surface_heat_frozen_J": float(L[10]),
                 "surface_heat_held_by_liquid_J": liquid, "surface_heat_held_by_surface_J": surface,
                 "surface_heat_carried_off_J": lost - float(L[10]) - liquid - surface,
-                **({"skin_conduction_substeps": self.conduct.steps,
-                    "skin_diffusivity_m2_s": self.conduct.diffusivity} if self.conduct is not None else {})}
+                **({"skin_conduction_substeps": self.conduct.steps, "skin_diffusivity_m2_s": self.conduct.diffusivity,
+                    "skin_link_overflows": int(self.conduct.overflows.numpy()[0])} if self.conduct is not None else {})}
 
 
 class HeatBalanceFreeze(FreezeStage):

@@ -248,14 +248,54 @@ class SurfacePatches:
                           state.particle_surface_area], device=self.device)
 
 
+MAX_LINKS = 16
+"""Skin neighbours a particle keeps (``skin_links``); one with more conducts to none (``over``), so that every link
+stays in both particles' lists."""
+
+
+@wp.kernel
+def skin_links(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+               head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+               reach: int, link2: float, patch: wp.array(dtype=wp.float32), links: wp.array2d(dtype=wp.int32),
+               over: wp.array(dtype=wp.int32), overflows: wp.array(dtype=wp.int32)):
+    """The skin neighbours of every skin particle (a fixed particle with a patch): the skin particles closer than
+    √``link2`` [m], into ``links`` (capacity, MAX_LINKS) int32, −1 after the last. A particle with more than
+    MAX_LINKS is marked in ``over`` and counted in ``overflows[0]`` (particle-substeps; a diagnostic)."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    over[i] = 0
+    n = int(0)
+    if is_fixed(phase[i]) and patch[i] > 0.0:
+        xi = x[i]
+        c = cell_in(head, xi, origin, inv_h)
+        w = 2 * reach + 1
+        for o in range(w * w * w):
+            j = block_head(head, c, o, reach)
+            while j >= 0:
+                if j != i and j < count[0] and is_fixed(phase[j]) and patch[j] > 0.0:
+                    d = x[j] - xi
+                    dd = wp.dot(d, d)
+                    if dd < link2 and dd > 0.0:
+                        if n < MAX_LINKS:
+                            links[i, n] = j
+                        n += 1
+                j = nxt[j]
+    if n > MAX_LINKS:
+        over[i] = 1
+        wp.atomic_add(overflows, 0, 1)
+        n = MAX_LINKS
+    for k in range(n, MAX_LINKS):
+        links[i, k] = -1
+
+
 @wp.kernel
 def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                    head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
-                    reach: int, link2: float, patch: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32),
-                    skin: wp.vec2, kappa: wp.vec2, g0: float, src: wp.array(dtype=wp.float32),
-                    dst: wp.array(dtype=wp.float32)):
+                    links: wp.array2d(dtype=wp.int32), over: wp.array(dtype=wp.int32),
+                    mass: wp.array(dtype=wp.float32), skin: wp.vec2, kappa: wp.vec2, g0: float,
+                    src: wp.array(dtype=wp.float32), dst: wp.array(dtype=wp.float32)):
     """One explicit step of the skin's lateral conduction (``SkinConduction``): ``dst`` = ``src`` [J] plus the heat
-    the skin particle i gets from every skin neighbour j closer than √``link2`` [m],
+    the skin particle i gets from every linked neighbour j (``skin_links``; none when either is ``over``),
     G_ij·(θ_j − θ_i) with θ = S/(m·c_skin) the skin's deficit below T_m [K] (``skin`` = k·(c_ice, c_solid)
     [J/(kg·K)]) and G_ij·dt = ``g0``·κ_ij/d_ij² (``g0`` = k²·V_0·dt_sub [m³·s], κ_ij the harmonic mean of the two
     conductivities ``kappa`` = (κ_ice, κ_solid) [W/(m·K)]). Each pair's exchange is limited to 1/12 of what
@@ -266,7 +306,7 @@ def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
         return
     s_i = src[i]
     dst[i] = s_i
-    if not is_fixed(phase[i]) or patch[i] <= 0.0:
+    if over[i] != 0 or links[i, 0] < 0:
         return
     c_i = mass[i] * skin[1]
     k_i = kappa[1]
@@ -277,27 +317,23 @@ def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
         return
     th_i = s_i / c_i
     xi = x[i]
-    c = cell_in(head, xi, origin, inv_h)
-    w = 2 * reach + 1
     flow = float(0.0)
-    for o in range(w * w * w):
-        j = block_head(head, c, o, reach)
-        while j >= 0:
-            if j != i and j < count[0] and is_fixed(phase[j]) and patch[j] > 0.0:
+    for k in range(MAX_LINKS):
+        j = links[i, k]
+        if j < 0:
+            break
+        if over[j] == 0:
+            c_j = mass[j] * skin[1]
+            k_j = kappa[1]
+            if phase[j] == ICE:
+                c_j = mass[j] * skin[0]
+                k_j = kappa[0]
+            if c_j > 0.0:
                 d = x[j] - xi
-                dd = wp.dot(d, d)
-                if dd < link2 and dd > 0.0:
-                    c_j = mass[j] * skin[1]
-                    k_j = kappa[1]
-                    if phase[j] == ICE:
-                        c_j = mass[j] * skin[0]
-                        k_j = kappa[0]
-                    if c_j > 0.0:
-                        dth = src[j] / c_j - th_i
-                        e = g0 * (2.0 * k_i * k_j / (k_i + k_j)) / dd * dth
-                        lim = wp.abs(dth) * c_i * c_j / (c_i + c_j) / 12.0
-                        flow += wp.clamp(e, -lim, lim)
-            j = nxt[j]
+                dth = src[j] / c_j - th_i
+                e = g0 * (2.0 * k_i * k_j / (k_i + k_j)) / wp.dot(d, d) * dth
+                lim = wp.abs(dth) * c_i * c_j / (c_i + c_j) / 12.0
+                flow += wp.clamp(e, -lim, lim)
     dst[i] = s_i + flow
 
 
@@ -317,7 +353,9 @@ class SkinConduction:
 
     Explicit, ``steps`` substeps of dt/steps per freeze substep, an even number (``src`` → ``scratch`` → ``src``),
     chosen at assembly so that dt_sub·12·k·α_max/(2r_d)² ≤ 1/2 (stable for particles of full mass; the pair limit
-    keeps lighter ones stable)."""
+    keeps lighter ones stable). The neighbours are found once per freeze substep (``skin_links``: the positions and
+    phases do not change between the sub-steps), at most ``MAX_LINKS`` each; a particle with more (overlapping
+    particles) conducts to none that substep, and ``overflows`` counts it."""
 
     LINK = 1.2
     """Skin neighbours are closer than this × 2·r_d [1]."""
@@ -339,13 +377,25 @@ class SkinConduction:
         self.reach = max(1, int(math.ceil(self.LINK * d0 / g.cell_size)))
         self.origin = wp.vec3(*g.origin)
         self.inv_h = 1.0 / g.cell_size
+        self.overflows = wp.zeros(1, dtype=wp.int32, device=ctx.device)  # particle-substeps over MAX_LINKS [1]
 
-    def step(self, state, bins, scratch) -> None:
-        """``steps`` explicit conduction steps of the store, ping-ponging through ``scratch`` (float32 (capacity,))."""
-        a, b = state.particle_surface_heat, scratch
+    def borrow(self, state, holder) -> None:
+        """In setup: the ping-pong store (float32 (capacity,)), the links (int32 (capacity, MAX_LINKS)) and the
+        overflow marks (int32 (capacity,)) from the scratch pool: their contents live only within a step."""
+        n = max(1, state.capacity)
+        self.tmp = state.scratch.borrow(holder, (n,), wp.float32, name="skin.store")
+        self.links = state.scratch.borrow(holder, (n, MAX_LINKS), wp.int32, name="skin.links")
+        self.over = state.scratch.borrow(holder, (n,), wp.int32, name="skin.over")
+
+    def step(self, state, bins) -> None:
+        """The links, then ``steps`` explicit conduction steps of the store, ping-ponging through ``tmp``."""
+        wp.launch(skin_links, dim=state.capacity,
+                  inputs=[state.particle_x, state.particle_phase, state.particle_count, bins.head, bins.next,
+                          self.origin, self.inv_h, self.reach, self.link2, state.particle_surface_area, self.links,
+                          self.over, self.overflows], device=self.device)
+        a, b = state.particle_surface_heat, self.tmp
         for _ in range(self.steps):
             wp.launch(skin_conduction, dim=state.capacity,
-                      inputs=[state.particle_x, state.particle_phase, state.particle_count, bins.head, bins.next,
-                              self.origin, self.inv_h, self.reach, self.link2, state.particle_surface_area,
+                      inputs=[state.particle_x, state.particle_phase, state.particle_count, self.links, self.over,
                               state.particle_mass, self.skin, self.kappa, self.g0, a, b], device=self.device)
             a, b = b, a
