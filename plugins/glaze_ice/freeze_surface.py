@@ -351,7 +351,7 @@ class SkinConduction:
     Time-lapse). A closer packing links more neighbours (up to 12 in 3-D, 6 on a sheet): up to 2× (1.5× on a
     sheet) the lattice's diffusivity. Neighbours are the fixed particles closer than 1.2·2r_d.
 
-    Explicit, ``steps`` substeps of dt/steps per freeze substep, an even number (``src`` → ``scratch`` → ``src``),
+    Explicit, ``steps`` substeps of dt/steps per freeze substep, an even number (the store → ``tmp`` → the store),
     chosen at assembly so that dt_sub·12·k·α_max/(2r_d)² ≤ 1/2 (stable for particles of full mass; the pair limit
     keeps lighter ones stable). The neighbours are found once per freeze substep (``skin_links``: the positions and
     phases do not change between the sub-steps), at most ``MAX_LINKS`` each; a particle with more (overlapping
