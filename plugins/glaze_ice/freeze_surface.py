@@ -56,15 +56,31 @@ def sample_directions(device) -> wp.array:
 
 
 @wp.func
-def block_head(head: wp.array3d(dtype=wp.int32), c: wp.vec3i, o: int, reach: int) -> int:
-    """First particle of cell o = 0..(2·reach+1)³ − 1 of the block within ``reach`` cells of cell c (per axis), −1 for
-    an empty cell or one outside the grid: the patch walks reach 2ρ = 4r_d, more than the 3×3×3 cells of the core's
-    ``first_neighbour`` when cells are smaller than 4r_d (FLIP's 1.25 mm cells at r_d = 0.5 mm)."""
+def next_in_block(c: wp.vec3i, at: wp.vec2i, reach: int, head: wp.array3d(dtype=wp.int32),
+                  nxt: wp.array(dtype=wp.int32)) -> wp.vec2i:
+    """The walk over the particles listed in the block of cells within ``reach`` cells of cell c (per axis), one
+    particle a call: from the cursor ``at`` = (block cell o, particle j) to the next one, (o, −1) at the end; cells
+    beyond the grid are skipped (the core's ``next_neighbour`` over a wider block). The patch walks reach
+    2ρ = 4r_d, more than the core's 3×3×3 cells when cells are smaller than 4r_d (FLIP's 1.25 mm cells at
+    r_d = 0.5 mm). Start with :func:`first_in_block`."""
     w = 2 * reach + 1
-    cc = c + wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
-    if in_grid(cc, head.shape[0], head.shape[1], head.shape[2]):
-        return head[cc[0], cc[1], cc[2]]
-    return -1
+    o = at[0]
+    j = at[1]
+    if j >= 0:
+        j = nxt[j]
+    while j < 0 and o < w * w * w - 1:
+        o += 1
+        cc = c + wp.vec3i(o % w - reach, (o / w) % w - reach, o / (w * w) - reach)
+        if in_grid(cc, head.shape[0], head.shape[1], head.shape[2]):
+            j = head[cc[0], cc[1], cc[2]]
+    return wp.vec2i(o, j)
+
+
+@wp.func
+def first_in_block(c: wp.vec3i, reach: int, head: wp.array3d(dtype=wp.int32),
+                   nxt: wp.array(dtype=wp.int32)) -> wp.vec2i:
+    """The cursor at the first particle of :func:`next_in_block`'s walk."""
+    return next_in_block(c, wp.vec2i(-1, -1), reach, head, nxt)
 
 
 @wp.func
@@ -94,15 +110,14 @@ def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), ne
     dirty[i] = 1
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
-    w = 2 * reach + 1
-    for o in range(w * w * w):
-        j = block_head(head, c, o, reach)
-        while j >= 0:
-            if j < count[0] and is_fixed(phase[j]):
-                d = x[j] - xi
-                if wp.dot(d, d) < overlap2:
-                    dirty[j] = 1
-            j = nxt[j]
+    at = first_in_block(c, reach, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < count[0] and is_fixed(phase[j]):
+            d = x[j] - xi
+            if wp.dot(d, d) < overlap2:
+                dirty[j] = 1
+        at = next_in_block(c, at, reach, head, nxt)
 
 
 @wp.kernel
@@ -129,19 +144,18 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
                 or p[2] > box_hi[2]:
             mask = hide(mask, s)
     c = cell_in(head, xi, origin, inv_h)
-    w = 2 * reach + 1
-    for o in range(w * w * w):
-        j = block_head(head, c, o, reach)
-        while j >= 0:
-            if j != i and j < count[0] and is_fixed(phase[j]):
-                d = x[j] - xi
-                dd = wp.dot(d, d)
-                if dd < 4.0 * rho * rho:
-                    lim = 0.5 * dd / rho  # |xi + ρu − x_j| < ρ  ⇔  u·d > |d|²/(2ρ)
-                    for s in range(SAMPLES):
-                        if wp.dot(dirs[s], d) > lim:
-                            mask = hide(mask, s)
-            j = nxt[j]
+    at = first_in_block(c, reach, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j != i and j < count[0] and is_fixed(phase[j]):
+            d = x[j] - xi
+            dd = wp.dot(d, d)
+            if dd < 4.0 * rho * rho:
+                lim = 0.5 * dd / rho  # |xi + ρu − x_j| < ρ  ⇔  u·d > |d|²/(2ρ)
+                for s in range(SAMPLES):
+                    if wp.dot(dirs[s], d) > lim:
+                        mask = hide(mask, s)
+        at = next_in_block(c, at, reach, head, nxt)
     n1 = wp.vec3(0.0)
     for s in range(SAMPLES):
         if not hidden(mask, s):
@@ -269,18 +283,17 @@ def skin_links(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
     if is_fixed(phase[i]) and patch[i] > 0.0:
         xi = x[i]
         c = cell_in(head, xi, origin, inv_h)
-        w = 2 * reach + 1
-        for o in range(w * w * w):
-            j = block_head(head, c, o, reach)
-            while j >= 0:
-                if j != i and j < count[0] and is_fixed(phase[j]) and patch[j] > 0.0:
-                    d = x[j] - xi
-                    dd = wp.dot(d, d)
-                    if dd < link2 and dd > 0.0:
-                        if n < MAX_LINKS:
-                            links[i, n] = j
-                        n += 1
-                j = nxt[j]
+        at = first_in_block(c, reach, head, nxt)
+        while at[1] >= 0:
+            j = at[1]
+            if j != i and j < count[0] and is_fixed(phase[j]) and patch[j] > 0.0:
+                d = x[j] - xi
+                dd = wp.dot(d, d)
+                if dd < link2 and dd > 0.0:
+                    if n < MAX_LINKS:
+                        links[i, n] = j
+                    n += 1
+            at = next_in_block(c, at, reach, head, nxt)
     if n > MAX_LINKS:
         over[i] = 1
         wp.atomic_add(overflows, 0, 1)
