@@ -35,7 +35,7 @@ def test_wet_growth_under_a_covering_film_is_heat_limited(device):
     """The particle pipeline's packed film covers the cylinder (wetted patches ~0.7 of its surface over the second
     half): with the skin conducting the dry patches' cold to it, the ice grows at the heat-limited rate of the
     deposit's own surface, k·q·ΣA/L_f (all patches), within 10 % (measured 0.985 at 4 s, 0.944 at 8 s, 0.92 at
-    24 s; 0.76 and 0.64 at 8 and 24 s without the conduction). Against the bare cylinder it is 1.25: the
+    24 s; 0.86, 0.76 and 0.64 at 4, 8 and 24 s without the conduction, so the test fails without it). Against the bare cylinder it is 1.25: the
     deposit's surface is 1.27 times the cylinder's (docs/ice.md, Wet growth)."""
     r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=4.0, dt=0.004, pipeline="particles",
                             device=device)
