@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from glaze_core.phases import ICE, SOLID
-from glaze_ice.validation import find_icicles, icicle_growth
+from glaze_ice.validation import before_floor, find_icicles, icicle_growth
 
 R_D = 5e-4  # particle radius [m]
 
@@ -66,3 +66,14 @@ def test_icicle_scenes_validate(glaze_cli):
     for name in ("icicles/icicles_cold.toml", "icicles/icicles_flip.toml"):
         r = glaze_cli("validate", str(EXAMPLES / name))
         assert r.returncode == 0, (name, r.stdout, r.stderr)
+
+
+def test_growth_fit_stops_before_the_ice_reaches_the_floor():
+    """An icicle growing 5 mm/s from 10 mm, under a branch whose underside is at y = −r_d, on a grid whose floor
+    is at −24.5 mm: its lowest particle, at −21 mm at t = 2 s and −23 mm at 2.5 s, comes within 4·r_d = 2 mm of the
+    floor at 2.5 s, so the snapshots kept are those before (t ≤ 2 s of 0, 0.5, …, 4 s); with none near the floor
+    all are kept."""
+    snaps = [snapshot(t, [(0.01, 0.005, 0.004, 0.0), (0.006, 0.0, 0.003, 0.0)]) for t in np.linspace(0.0, 4.0, 9)]
+    kept = before_floor(snaps, floor=-0.0245, r_d=R_D)
+    assert [s["time"] for s in kept] == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+    assert len(before_floor(snaps, floor=-0.1, r_d=R_D)) == len(snaps)

@@ -18,7 +18,7 @@ import numpy as np
 
 from glaze_core.output import read_snapshots
 from glaze_ice.freeze import FreezeParams
-from glaze_ice.validation import find_icicles, icicle_growth
+from glaze_ice.validation import before_floor, find_icicles, icicle_growth
 
 
 def scene_numbers(config: dict) -> tuple[float, float, float]:
@@ -29,6 +29,12 @@ def scene_numbers(config: dict) -> tuple[float, float, float]:
                                                      FreezeParams.model_fields["contact_distance"].default))
     k = float(config["scene"]["params"].get("time_lapse", 1.0))
     return r_d, contact * 2.0 * r_d, k
+
+
+def fitted_snapshots(config: dict, snaps: list, r_d: float) -> list:
+    """The snapshots a growth fit may use: those before the ice comes within 4·r_d of the grid's floor
+    (``before_floor``), where an icicle can no longer lengthen."""
+    return before_floor(snaps, float(config["grid"]["origin"][1]), r_d)
 
 
 def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
@@ -91,9 +97,13 @@ def main() -> None:
     config, snaps = read_snapshots(a.run)
     r_d, link, k = scene_numbers(config)
     link = a.link or link
-    icicles = icicle_growth(snaps, r_d, link, t_from=a.t_from, time_lapse=k)
+    fit = fitted_snapshots(config, snaps, r_d)
+    icicles = icicle_growth(fit, r_d, link, t_from=a.t_from, time_lapse=k)
     print(f"{a.run}: {len(snaps)} snapshots to t = {snaps[-1]['time']:.2f} s, time-lapse k = {k:g}, "
           f"r_d = {r_d * 1e3:.2f} mm, link {link * 1e3:.2f} mm")
+    if len(fit) < len(snaps):
+        print(f"the ice reaches the domain's floor after t = {fit[-1]['time']:.2f} s: the icicles are those of that "
+              f"snapshot, fitted up to it ({len(fit)} snapshots)")
     print("| icicle | x mm | z mm | L mm | D half-length mm | D root mm | dL/dt mm/s | dD/dt mm/s | dL/dt mm/storm h "
           "| dD/dt mm/storm h | ratio (Maeno 8–32) | ratio, root D |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -112,7 +122,7 @@ def main() -> None:
     if not icicles:
         print("no icicles (no hanging ice at least 3 particle diameters long)")
     if a.png:
-        draw(snaps, icicles, r_d, link, a.png)
+        draw(fit, icicles, r_d, link, a.png)
         print(f"picture: {a.png}")
 
 

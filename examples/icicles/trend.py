@@ -40,7 +40,7 @@ from glaze_ice.rain import MM_PER_H, jones_flux
 from glaze_ice.sticking import nusselt_wall_friction
 from glaze_ice.timelapse import freezing_fraction, surface_heat_flux
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
-from growth import scene_numbers  # examples/icicles/growth.py, next to this script
+from growth import fitted_snapshots, scene_numbers  # examples/icicles/growth.py, next to this script
 
 PHYSICAL = PRESETS["physical"]  # the freeze stage's physical coefficients
 L_E, DELTA_RHO_V, L_F = PHYSICAL["L_e"], PHYSICAL["delta_rho_v"], PHYSICAL["L_f"]  # [J/kg], [kg/m³], [J/kg]
@@ -153,9 +153,10 @@ def main() -> None:
             simulate(document(a.scene, v, a.steps, path, a.refine, a.seed)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
+        last = snaps[-1]  # the run's end, for its ice
+        snaps = fitted_snapshots(config, snaps, r_d)  # the growth fits: up to the ice reaching the domain's floor
         ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], L_E, v["h_v"], DELTA_RHO_V, L_F)
-        last = snaps[-1]
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
         g = rates(snaps, r_d, v["k"])
         deep, hang, rain, under = g["depth"], g["hang"], g["emitted"], g["under"]

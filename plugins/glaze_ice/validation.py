@@ -436,6 +436,21 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
     return {"y_b": y_b, "icicles": out}
 
 
+def before_floor(snaps, floor: float, r_d: float, margin: float = 4.0) -> list:
+    """The snapshots (oldest first) up to the last one before any ICE particle's centre comes within
+    ``margin``·r_d of ``floor`` [m], the lowest y of the grid: an icicle that reaches the domain's floor cannot
+    lengthen, so a growth fit that includes those snapshots reads the domain's depth, not the icicle's growth.
+    All of them when none comes that near."""
+    from glaze_core.phases import ICE
+
+    for k, s in enumerate(snaps):
+        x, ph = np.asarray(s["particle_x"]), np.asarray(s["particle_phase"])
+        ice = ph == int(ICE)
+        if ice.any() and float(x[ice, 1].min()) < floor + margin * r_d:
+            return list(snaps[:k])
+    return list(snaps)
+
+
 def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = None, t_from: float = 0.0,
                   time_lapse: float = 1.0, **kw) -> list[dict]:
     """Length and diameters over time of the icicles of the last snapshot, and their growth rates.
