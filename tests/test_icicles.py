@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from glaze_core.phases import ICE, SOLID
-from glaze_ice.validation import before_floor, find_icicles, icicle_growth
+from glaze_ice.validation import before_floor, find_icicles, hanging_strands, icicle_growth
 
 R_D = 5e-4  # particle radius [m]
 
@@ -77,3 +77,21 @@ def test_growth_fit_stops_before_the_ice_reaches_the_floor():
     kept = before_floor(snaps, floor=-0.0245, r_d=R_D)
     assert [s["time"] for s in kept] == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
     assert len(before_floor(snaps, floor=-0.1, r_d=R_D)) == len(snaps)
+
+
+def test_hanging_strands_measure_slanted_icicles_by_their_mass():
+    """Two icicles of known L and D whose particles carry a solid ice cylinder's mass (ρ_ice·πD²/4 per length),
+    one of them slanted by half a particle per layer (1 in 2): both are one strand each, of length L and
+    mass-equivalent diameter D to 1e-6, the slant included."""
+    rho, L, D = 917.0, 0.012, 0.004
+    s = snapshot(0.0, [(L, 0.0, D, 0.0), (L, 0.0, D, 0.0)])
+    x, ph = s["particle_x"], s["particle_phase"]
+    ice = ph == ICE
+    slanted = ice & (x[:, 0] > 0.0)
+    x[slanted, 0] += 0.5 * (x[slanted, 1].max() - x[slanted, 1])  # half a particle to the side per layer
+    per_layer = np.sum(ice & (x[:, 0] < 0.0) & np.isclose(x[:, 1], x[ice, 1].max()))
+    s["particle_mass"] = np.where(ice, rho * np.pi * D * D / 4.0 * 2 * R_D / per_layer, 1e-6)
+    got = hanging_strands(s, R_D, link=1.5 * 2 * R_D, depth=0.0, rho_ice=rho)
+    assert len(got["length"]) == 2
+    assert got["length"] == pytest.approx([L, L], rel=1e-6)
+    assert got["diameter"] == pytest.approx([D, D], rel=1e-6)

@@ -18,7 +18,7 @@ import numpy as np
 
 from glaze_core.output import read_snapshots
 from glaze_ice.freeze import FreezeParams
-from glaze_ice.validation import before_floor, find_icicles, icicle_growth
+from glaze_ice.validation import before_floor, find_icicles, hanging_strands, icicle_growth
 
 
 def scene_numbers(config: dict) -> tuple[float, float, float]:
@@ -35,6 +35,24 @@ def fitted_snapshots(config: dict, snaps: list, r_d: float) -> list:
     """The snapshots a growth fit may use: those before the ice comes within 4·r_d of the grid's floor
     (``before_floor``), where an icicle can no longer lengthen."""
     return before_floor(snaps, float(config["grid"]["origin"][1]), r_d)
+
+
+def strand_growth(snaps, r_d: float, link: float, t_from: float, k: float) -> dict:
+    """The hanging ice as strands (``hanging_strands``: connected sets, no tracking), per snapshot from t_from [s]:
+    time [s], their number, mean length and mean mass-equivalent diameter [m]; and the least-squares slopes of
+    the two means per storm hour [mm/h] (the time-lapse k)."""
+    rows = []
+    for s in snaps:
+        if s["time"] >= t_from:
+            st = hanging_strands(s, r_d, link)
+            if len(st["length"]):
+                rows.append((s["time"], len(st["length"]), st["length"].mean(), st["diameter"].mean()))
+    out = {"rows": rows}
+    if len(rows) >= 2:
+        t, _, ell, dia = (np.array(c, dtype=float) for c in zip(*rows))
+        out["dL_mm_per_storm_h"], out["dD_mm_per_storm_h"] = (float(np.polyfit(t, v, 1)[0]) * 1e3 * 3600.0 / k
+                                                              for v in (ell, dia))
+    return out
 
 
 def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
@@ -121,6 +139,12 @@ def main() -> None:
               f"{len(fin)} with a resolved diameter growth: {spread}")
     if not icicles:
         print("no icicles (no hanging ice at least 3 particle diameters long)")
+    sg = strand_growth(fit, r_d, link, a.t_from, k)
+    if "dL_mm_per_storm_h" in sg:
+        (t0, n0, l0, d0), (t1, n1, l1, d1) = sg["rows"][0], sg["rows"][-1]
+        print(f"strands (connected hanging ice, no tracking; D: mass-equivalent): t = {t0:.1f} s: {n0}, mean length "
+              f"{l0 * 1e3:.1f} mm, mean D {d0 * 1e3:.2f} mm; t = {t1:.1f} s: {n1}, {l1 * 1e3:.1f} mm, {d1 * 1e3:.2f} mm; "
+              f"fitted: mean length {sg['dL_mm_per_storm_h']:.2f}, mean D {sg['dD_mm_per_storm_h']:.2f} mm per storm hour")
     if a.png:
         draw(fit, icicles, r_d, link, a.png)
         print(f"picture: {a.png}")

@@ -436,6 +436,46 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
     return {"y_b": y_b, "icicles": out}
 
 
+def hanging_strands(snap, r_d: float, link: float, depth: float | None = None, rho_ice: float = 917.0,
+                    min_particles: int = 6) -> dict:
+    """The hanging ice of one snapshot as strands, with no icicle tracking: the connected sets (particles within
+    ``link`` [m]) of ICE more than ``depth`` (default 2·r_d) below the branch's underside y_b (as
+    ``find_icicles``), of at least ``min_particles``. Per strand its length ℓ [m] (vertical span + 2r_d) and its
+    mass-equivalent diameter D = √(4M/(π·ρ_ice·ℓ)) [m], the diameter of a solid ice cylinder of the strand's
+    mass M [kg] and length (``particle_mass`` required; ρ_ice [kg/m³]): a thickening icicle's D grows whatever
+    its slant or branching, where ``find_icicles``' cross-sections follow a vertical. Returns
+    ``{"length": (n,) m, "diameter": (n,) m, "mass": (n,) kg}`` (empty arrays without hanging ice)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from glaze_core.phases import ICE, SOLID
+
+    depth = 2.0 * r_d if depth is None else depth
+    x, ph = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"])
+    m = np.asarray(snap["particle_mass"], np.float64)
+    y_b = float(x[ph == int(SOLID), 1].min()) - r_d
+    hang = (ph == int(ICE)) & (x[:, 1] < y_b - depth)
+    pts, mass = x[hang], m[hang]
+    empty = {"length": np.zeros(0), "diameter": np.zeros(0), "mass": np.zeros(0)}
+    if len(pts) < min_particles:
+        return empty
+    pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts), len(pts)))
+    n, label = connected_components(graph, directed=False)
+    count = np.bincount(label, minlength=n)
+    keep = np.flatnonzero(count >= min_particles)
+    if not len(keep):
+        return empty
+    top = np.full(n, -np.inf)
+    bottom = np.full(n, np.inf)
+    np.maximum.at(top, label, pts[:, 1])
+    np.minimum.at(bottom, label, pts[:, 1])
+    length = (top - bottom + 2.0 * r_d)[keep]
+    M = np.bincount(label, weights=mass, minlength=n)[keep]
+    return {"length": length, "diameter": np.sqrt(4.0 * M / (math.pi * rho_ice * length)), "mass": M}
+
+
 def before_floor(snaps, floor: float, r_d: float, margin: float = 4.0) -> list:
     """The snapshots (oldest first) up to the last one before any ICE particle's centre comes within
     ``margin``·r_d of ``floor`` [m], the lowest y of the grid: an icicle that reaches the domain's floor cannot
