@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ from glaze_ice.rain import MM_PER_H, jones_flux
 from glaze_ice.sticking import nusselt_wall_friction
 from glaze_ice.timelapse import freezing_fraction, surface_heat_flux
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
-from growth import fitted_snapshots, scene_numbers  # examples/icicles/growth.py, next to this script
+from growth import fitted_snapshots, scene_numbers, strand_growth  # examples/icicles/growth.py, next to this script
 
 PHYSICAL = PRESETS["physical"]  # the freeze stage's physical coefficients
 L_E, DELTA_RHO_V, L_F = PHYSICAL["L_e"], PHYSICAL["delta_rho_v"], PHYSICAL["L_f"]  # [J/kg], [kg/m³], [J/kg]
@@ -68,6 +69,15 @@ def held_runoff_rain(T: float, T_ref: float, R_ref: float, h_a: float, h_v: floa
         return -surface_heat_flux(T_air, h_a, L_E, h_v, DELTA_RHO_V)
     runoff = jones_flux(R_ref * MM_PER_H, 0.0) - cooling(T_ref) / L_F  # kg/(m²·s)
     return (runoff + cooling(T) / L_F) / jones_flux(MM_PER_H, 0.0)
+
+
+def heat_limited_thickening(T: float, h_a: float, h_v: float) -> float:
+    """dD/dt [mm per storm hour] of an icicle whose whole side is wet and at T_m, its heat loss all going into
+    ice there (Makkonen 1988, J. Glaciol. 34:64, radial growth): ρ_ice·L_f·dR/dt = q, q = −(Qs+Qi)/π per unit
+    surface (eqs. 10–11, the freeze stage's physical coefficients, at the variant's h_a and h_v: the branch's,
+    where a thinner icicle's would be larger), so dD/dt = 2q/(ρ_ice·L_f); ρ_ice = 917 kg/m³."""
+    q = -surface_heat_flux(T, h_a, L_E, h_v, DELTA_RHO_V) / math.pi
+    return 2.0 * q / (917.0 * L_F) * 1e3 * 3600.0
 
 
 def slug(name: str) -> str:
@@ -142,8 +152,8 @@ def main() -> None:
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
-          "to the underside g/storm h |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "to the underside g/storm h | strands: mean D mm/storm h | heat-limited dD/dt mm/storm h |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
@@ -160,6 +170,8 @@ def main() -> None:
         ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
         g = rates(snaps, r_d, v["k"])
         deep, hang, rain, under = g["depth"], g["hang"], g["emitted"], g["under"]
+        strands = strand_growth(snaps, r_d, link, 2.0, v["k"]).get("dD_mm_per_storm_h", float("nan"))
+        tail = f" {strands:.2f} | {heat_limited_thickening(v['T'], v['h_a'], v['h_v']):.2f} |"
         if ics:
             r = np.array([c["ratio"] for c in ics])
             r = r[np.isfinite(r)]  # the icicles whose diameter growth the particles resolve
@@ -167,10 +179,10 @@ def main() -> None:
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} ({len(r)}) | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
                   f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
-                  f"{deep:.2f} | {hang:.3f} | {ice:.3f} | {rain:.2f} | {under:.2f} |", flush=True)
+                  f"{deep:.2f} | {hang:.3f} | {ice:.3f} | {rain:.2f} | {under:.2f} |" + tail, flush=True)
         else:
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | {deep:.2f} | {hang:.3f} | "
-                  f"{ice:.3f} | {rain:.2f} | {under:.2f} |", flush=True)
+                  f"{ice:.3f} | {rain:.2f} | {under:.2f} |" + tail, flush=True)
 
 if __name__ == "__main__":
     main()
