@@ -6,7 +6,9 @@
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
 each at a storm time-lapse that keeps Makkonen's freezing fraction n (docs/ice.md, Time-lapse), and prints
-the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour:
+the icicles' growth (``glaze_ice.validation.icicle_growth``) per storm hour, with the strands' thickening
+(``hanging_strands``: connected hanging ice, mass-equivalent diameter, no tracking) and the heat balance's
+radial growth of a wet icicle side (``heat_limited_thickening``) to compare it with:
 
 - temperature pair, still air (h_a = 5.69 W/(m²·K)), 5 mm/h, k = 300: air −2 °C (n = 0.21) and −4 °C (n = 0.29);
 - wind pair, −2 °C, 15 mm/h, k = 60: the heat transfer of a 1 and a 2 m/s cross wind on the 10 mm twig
