@@ -20,7 +20,7 @@ import pytest
 
 from glaze_core import SceneBuilderAPI
 from glaze_core.phases import WATER
-from glaze_ice.sticking import nusselt_wall_friction
+from glaze_ice.sticking import WATER_NU, nusselt_film_thickness, nusselt_wall_friction
 
 H = 1.0e-3  # cell [m]
 R_D = 0.25e-3  # particle radius [m]: 2 x 2 film particles per cell
@@ -222,3 +222,12 @@ def test_face_open_fractions_are_exact_for_a_plane():
         pts = np.stack([i + s[:, 0], np.full(len(s), j), k + s[:, 1]], axis=1)
         ref = float(((pts @ normal - c) > 0).mean())
         assert w.numpy()[i, j, k] == pytest.approx(ref, abs=0.01), (i, j, k)
+
+
+def test_nusselt_film_thickness_carries_its_flux():
+    """The film of Nusselt's thickness for a flux Γ, at Nusselt's mean speed g·δ²/(3ν), carries Γ; ten times
+    the flux thickens it by 10^⅓."""
+    for flux in (1e-4, 2.5e-3):
+        d = nusselt_film_thickness(flux)
+        assert 1000.0 * 9.81 * d**2 / (3 * WATER_NU) * d == pytest.approx(flux, rel=1e-12)
+    assert nusselt_film_thickness(2.5e-2) / nusselt_film_thickness(2.5e-3) == pytest.approx(10 ** (1 / 3), rel=1e-12)

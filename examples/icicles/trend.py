@@ -1,7 +1,7 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
-                                     [--measure-only] [--refine 2] [--seed N]
+                                     [--measure-only] [--refine 2] [--seed N] [--film-shear]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
@@ -24,7 +24,8 @@ radial growth of a wet icicle side (``heat_limited_thickening``) to compare it w
 Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
 diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats the runs with another base seed
-(outputs in glaze-out/<scene>_trend_seedN/)."""
+(outputs in glaze-out/<scene>_trend_seedN/). ``--film-shear`` gives the film the wall shear of the water's own
+Nusselt film (``film_shear``; outputs in …_film/)."""
 
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ from glaze_core.config import read_document
 from glaze_core.output import read_snapshots
 from glaze_ice.freeze import PRESETS
 from glaze_ice.rain import MM_PER_H, jones_flux
-from glaze_ice.sticking import nusselt_wall_friction
+from glaze_ice.sticking import nusselt_film_thickness, nusselt_wall_friction
 from glaze_ice.timelapse import freezing_fraction, surface_heat_flux
 from glaze_ice.validation import cylinder_heat_transfer, icicle_growth
 from growth import fitted_snapshots, scene_numbers, strand_growth  # examples/icicles/growth.py, next to this script
@@ -87,7 +88,18 @@ def slug(name: str) -> str:
     return name.replace("-", "minus").replace(" °", "").replace(",", "").replace("/", "_").replace(" ", "_")
 
 
-def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None) -> dict:
+def film_shear(doc: dict, rain_rate: float, k: float) -> float:
+    """``wall_friction`` of the water's own film (``--film-shear``): Nusselt's film for the flux that reaches the
+    branch's side, Γ = R·k·w (the rain on the upper half of a branch of radius R, each side taking half; w the
+    storm's impinging flux, ``rain_rate`` [m/s], time-lapsed by k), through ``nusselt_wall_friction`` at the
+    scene's dt, in place of the film one particle radius thick."""
+    radius = float(doc["scene"]["params"]["radius"])
+    delta = nusselt_film_thickness(radius * k * jones_flux(rain_rate, 0.0))
+    return nusselt_wall_friction(doc["simulation"]["dt"], delta)
+
+
+def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None,
+             shear: bool = False) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     if seed is not None:
@@ -104,6 +116,9 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
                                                                       doc["particles"]["radius"])
     p = doc["scene"]["params"]
     p.update(T_air=v["T"], T_solid=v["T"], T_rain=v["T"], rain_rate=v["R"] * MM_PER_H, time_lapse=v["k"])
+    if shear:
+        sticking = next(s for s in doc["pipeline"] if s["slot"] == "sticking")
+        sticking.setdefault("params", {})["wall_friction"] = film_shear(doc, v["R"] * MM_PER_H, v["k"])
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
     freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
     doc["observers"] = []
@@ -151,6 +166,8 @@ def main() -> None:
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     ap.add_argument("--refine", type=int, default=1, help="particles and cells this many times smaller (GPU)")
     ap.add_argument("--seed", type=int, default=None, help="the runs' base seed (default: the scene's)")
+    ap.add_argument("--film-shear", action="store_true",
+                    help="the wall shear of the water's own Nusselt film (film_shear), not of one particle radius")
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
@@ -159,10 +176,11 @@ def main() -> None:
     for name, v in variants().items():
         if a.only and not any(s in name for s in a.only):
             continue
-        tag = ("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
+        tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
+               + ("_film" if a.film_shear else ""))
         path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
         last = snaps[-1]  # the run's end, for its ice

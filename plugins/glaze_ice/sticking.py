@@ -74,6 +74,14 @@ def nusselt_wall_friction(dt: float, r_d: float, nu: float = WATER_NU) -> float:
     return 1.0 - math.exp(-3.0 * nu * dt / r_d**2)
 
 
+def nusselt_film_thickness(flux: float, nu: float = WATER_NU, g: float = 9.81, rho: float = 1000.0) -> float:
+    """Thickness δ [m] of Nusselt's film down a vertical wall that carries ``flux`` Γ [kg/(m·s)] per unit width:
+    its mean speed is ū = g·δ²/(3ν) and Γ = ρ·ū·δ, so δ = (3νΓ/(ρg))^⅓ (nu [m²/s], g [m/s²], rho [kg/m³]).
+    With ``nusselt_wall_friction(dt, δ)`` a film of particles thicker than δ feels the wall shear of the
+    water's own film, and runs at its speed, instead of that of a film one particle radius thick."""
+    return (3.0 * nu * flux / (rho * g)) ** (1.0 / 3.0)
+
+
 SURFACE_TENSION = 0.0756  # N/m, water at 0 °C
 
 
