@@ -93,6 +93,10 @@ def film_shear(doc: dict, rain_rate: float, k: float) -> float:
     branch's side, Γ = R·k·w (the rain on the upper half of a branch of radius R, each side taking half; w the
     storm's impinging flux, ``rain_rate`` [m/s], time-lapsed by k), through ``nusselt_wall_friction`` at the
     scene's dt, in place of the film one particle radius thick."""
+    if "radius" not in doc["scene"]["params"]:
+        raise ValueError(f"--film-shear: the scene (builder {doc['scene'].get('builder')!r}) has no branch radius "
+                         "[scene.params.radius] to take the film's flux from; use a round-branch scene such as "
+                         "examples/icicles/icicles_flip.toml")
     radius = float(doc["scene"]["params"]["radius"])
     delta = nusselt_film_thickness(radius * k * jones_flux(rain_rate, 0.0))
     return nusselt_wall_friction(doc["simulation"]["dt"], delta)
