@@ -165,6 +165,58 @@ def assign_new_ids(state, old_count: wp.array) -> None:
     wp.launch(advance_next_id, dim=1, inputs=[state.particle_next_id, old_count, state.particle_count], device=dev)
 
 
+@wp.kernel
+def remember_count(count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32)):
+    old[0] = count[0]
+
+
+@wp.kernel
+def reset_new_slots(arr: wp.array(dtype=Any), old: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                    value: Any):
+    i = wp.tid()
+    if i >= old[0] and i < count[0]:
+        arr[i] = value
+
+
+class NewSlots:
+    """The bookkeeping of a stage that appends particles to the store (emission, a deposit that becomes a particle).
+
+    ``begin()`` remembers the live count in ``old`` (int32 (1,), on the device); the stage then appends at
+    ``wp.atomic_add(count, 0, n)`` and writes the fields it owns (``own``: field names); ``finish()`` sets every
+    other particle field of the new slots ``[old[0], particle_count[0])`` to its declared fill (a slot freed by
+    compaction may hold a removed particle's data: APIC matrices, cooling integrals, ...) and numbers them with fresh
+    persistent ids (:func:`assign_new_ids`). Build it in ``setup(state)``: the overloads are made then, so nothing
+    is compiled while a graph is captured. Warp launches only."""
+
+    def __init__(self, state, own):
+        self.state = state
+        self.old = wp.zeros(1, dtype=wp.int32, device=state.device)
+        mine = {*own, "particle_id"}  # ids: numbered by assign_new_ids
+        self.resets = []
+        for name, arr in state.fields.items():
+            spec = state.specs[name]
+            if spec.location != "particle" or name in mine:
+                continue
+            if arr.dtype in (wp.float32, wp.float64):
+                value = arr.dtype(spec.fill)
+            elif arr.dtype in (wp.int32, wp.uint8):
+                value = arr.dtype(int(spec.fill))
+            else:
+                value = arr.dtype(*([spec.fill] * arr.dtype._length_))
+            wp.overload(reset_new_slots, {"arr": wp.array(dtype=arr.dtype), "value": arr.dtype})
+            self.resets.append((arr, value))
+
+    def begin(self) -> None:
+        wp.launch(remember_count, dim=1, inputs=[self.state.particle_count, self.old], device=self.state.device)
+
+    def finish(self) -> None:
+        st = self.state
+        for arr, value in self.resets:
+            wp.launch(reset_new_slots, dim=st.capacity, inputs=[arr, self.old, st.particle_count, value],
+                      device=st.device)
+        assign_new_ids(st, self.old)
+
+
 class ParticleScratch:
     """The per-particle temporaries of a store-wide move, in two blocks: ``pair``, int32 of 2 × capacity, and
     ``region``, capacity × (the widest particle field, at least 8) bytes, with typed views of ``region``.

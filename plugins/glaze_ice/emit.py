@@ -38,7 +38,7 @@ Particles per drop (``mass_rule``):
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import warp as wp
@@ -46,7 +46,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.errors import SimulationError
-from glaze_core.particles import assign_new_ids
+from glaze_core.particles import NewSlots
 from glaze_core.phases import SUPERCOOLED, WATER
 
 from .common import from_scene
@@ -209,19 +209,6 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
 
 
 @wp.kernel
-def remember_count(count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32)):
-    old[0] = count[0]
-
-
-@wp.kernel
-def reset_new_slots(arr: wp.array(dtype=Any), old: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                    value: Any):
-    i = wp.tid()
-    if i >= old[0] and i < count[0]:
-        arr[i] = value
-
-
-@wp.kernel
 def finish_emission(count: wp.array(dtype=wp.int32), capacity: int, n_drops: wp.array(dtype=wp.int32),
                     counter: wp.array(dtype=wp.int32), serial: wp.array(dtype=wp.int32),
                     emitted: wp.array(dtype=wp.float64), tallies: wp.array(dtype=wp.float64)):
@@ -306,30 +293,15 @@ class MarshallPalmerRain(Stage):
         # (the energy ledger's rain term, with L_f times the mass)
         self.tallies = wp.zeros(8, dtype=wp.float64, device=dev)
         self.seed = (self.ctx.seed * 1000003 + 7919 * (self.ctx.index + 1)) % (2**31 - 1)
-        self.old_count = wp.zeros(1, dtype=wp.int32, device=dev)
-        # every other particle field (APIC matrices, cooling integrals, ...) is reset to its fill
-        # value in the new slots: a slot freed by compaction may hold a removed particle's data
-        mine = {*self.writes, "particle_id"}  # ids: numbered by assign_new_ids in step()
-        self.resets = []
-        for name, arr in state.fields.items():
-            spec = state.specs[name]
-            if spec.location != "particle" or name in mine:
-                continue
-            value = arr.dtype(spec.fill) if arr.dtype in (wp.float32, wp.float64) else arr.dtype()
-            if arr.dtype == wp.int32:
-                value = wp.int32(int(spec.fill))
-            if arr.dtype not in (wp.float32, wp.int32, wp.float64, wp.uint8):
-                value = arr.dtype(*([spec.fill] * arr.dtype._length_))
-            elif arr.dtype == wp.uint8:
-                value = wp.uint8(int(spec.fill))
-            wp.overload(reset_new_slots, {"arr": wp.array(dtype=arr.dtype), "value": arr.dtype})
-            self.resets.append((arr, value))
+        # every other particle field (APIC matrices, cooling integrals, ...) is reset to its fill value in the new
+        # slots, and the new slots get ids
+        self.slots = NewSlots(state, self.writes)
 
     def step(self, state) -> None:
         if self.mass_rate <= 0.0:
             return
         dev, dt, p = self.ctx.device, self.ctx.dt, self.params
-        wp.launch(remember_count, dim=1, inputs=[state.particle_count, self.old_count], device=dev)
+        self.slots.begin()
         wp.launch(plan_drops, dim=1, inputs=[self.account, wp.float64(self.mass_rate * dt),
                                              wp.float64(self.mean_mass), self.max_drops, self.n_drops,
                                              self.throttled], device=dev)
@@ -344,10 +316,7 @@ class MarshallPalmerRain(Stage):
                   device=dev)
         wp.launch(finish_emission, dim=1, inputs=[state.particle_count, state.capacity, self.n_drops, self.counter,
                                                   self.serial, state.rain_mass_emitted, self.tallies], device=dev)
-        for arr, value in self.resets:
-            wp.launch(reset_new_slots, dim=state.capacity, inputs=[arr, self.old_count, state.particle_count, value],
-                      device=dev)
-        assign_new_ids(state, self.old_count)
+        self.slots.finish()
 
     def check(self, state=None) -> None:
         """Raise if the particle store overflowed and ``on_overflow = "error"`` (host; between steps)."""
