@@ -96,19 +96,11 @@ def hide(mask: wp.vec2ul, s: int) -> wp.vec2ul:
     return out
 
 
-@wp.kernel
-def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), new_phase: wp.array(dtype=wp.int32),
-                 count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
-                 origin: wp.vec3, inv_h: float, reach: int, overlap2: float, dirty: wp.array(dtype=wp.int32)):
-    """A particle that becomes fixed (freezes) or stops being fixed (melts) this substep marks itself and the fixed
-    particles whose balls overlap its own (closer than 2ρ, ``overlap2`` = (2ρ)² [m²]): their patches change."""
-    i = wp.tid()
-    if i >= count[0]:
-        return
-    if is_fixed(phase[i]) == is_fixed(new_phase[i]):
-        return
-    dirty[i] = 1
-    xi = x[i]
+@wp.func
+def mark_overlapping(xi: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                     count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                     origin: wp.vec3, inv_h: float, reach: int, overlap2: float, dirty: wp.array(dtype=wp.int32)):
+    """Mark the fixed particles whose balls overlap one at ``xi`` (closer than 2ρ, ``overlap2`` = (2ρ)² [m²])."""
     c = cell_in(head, xi, origin, inv_h)
     at = first_in_block(c, reach, head, nxt)
     while at[1] >= 0:
@@ -121,21 +113,26 @@ def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), ne
 
 
 @wp.kernel
-def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                       head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
-                       inv_h: float, reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3,
-                       dirty: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32)):
-    """Recompute the patch area [m²] of every marked particle (module docstring): 0 for a particle that is not fixed
-    or whose ball lies inside the others'."""
+def mark_patches(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), new_phase: wp.array(dtype=wp.int32),
+                 count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                 origin: wp.vec3, inv_h: float, reach: int, overlap2: float, dirty: wp.array(dtype=wp.int32)):
+    """A particle that becomes fixed (freezes) or stops being fixed (melts) this substep marks itself and the fixed
+    particles whose balls overlap its own: their patches change."""
     i = wp.tid()
     if i >= count[0]:
         return
-    if dirty[i] == 0:
+    if is_fixed(phase[i]) == is_fixed(new_phase[i]):
         return
-    dirty[i] = 0
-    area[i] = 0.0
-    if not is_fixed(phase[i]):
-        return
+    dirty[i] = 1
+    mark_overlapping(x[i], x, phase, count, head, nxt, origin, inv_h, reach, overlap2, dirty)
+
+
+@wp.func
+def exposed_cap(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3) -> wp.vec4:
+    """Fixed particle i's patch (module docstring): (its cap's normal n, unit, xyz; its area [m²], w); all zero for
+    a ball that lies inside the others'."""
     xi = x[i]
     mask = wp.vec2ul(wp.uint64(0), wp.uint64(0))
     for s in range(SAMPLES):  # outside the grid's box: behind a wall, not a surface of the object
@@ -165,13 +162,31 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
         if not hidden(mask, s) and wp.dot(dirs[s], n1) > 0.0:
             n2 += dirs[s]
     if wp.length(n2) == 0.0:
-        return
+        return wp.vec4(0.0)
     n = wp.normalize(n2)
     a = float(0.0)
     for s in range(SAMPLES):
         if not hidden(mask, s):
             a += wp.max(0.0, wp.dot(dirs[s], n))
-    area[i] = a * 4.0 * 3.14159265358979 * rho * rho / float(SAMPLES)
+    return wp.vec4(n[0], n[1], n[2], a * 4.0 * 3.14159265358979 * rho * rho / float(SAMPLES))
+
+
+@wp.kernel
+def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                       head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                       inv_h: float, reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3,
+                       dirty: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32)):
+    """Recompute the patch area [m²] of every marked particle (module docstring): 0 for a particle that is not fixed
+    or whose ball lies inside the others'."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if dirty[i] == 0:
+        return
+    dirty[i] = 0
+    area[i] = 0.0
+    if is_fixed(phase[i]):
+        area[i] = exposed_cap(i, x, phase, count, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)[3]
 
 
 @wp.kernel
