@@ -34,7 +34,7 @@ L_F = 333.4e3
 DT = 0.02
 
 
-def film_scene(device, balance, skin_conduction=False):
+def film_scene(device, balance, skin_conduction=False, growth="whole"):
     s = 2 * R_D
     x0, y0 = 0.004, 0.004
     grid = [(x0 + i * s, y0, x0 + j * s) for i in range(SIDE) for j in range(SIDE)]
@@ -45,7 +45,8 @@ def film_scene(device, balance, skin_conduction=False):
             .particles(len(pos), R_D)
             .scene("placed", T_air=T_AIR, positions=pos, phases=phases, hold_air=True, time_lapse=K)
             .stage("freeze", "heat_balance", preset="physical", balance=balance, latent_heat_to="surface_flux",
-                   skin_conduction=skin_conduction)  # off: each patch's own heat, the exact answers below
+                   skin_conduction=skin_conduction,  # off: each patch's own heat, the exact answers below
+                   **({"growth": growth} if balance == "surface" else {}))
             .build())
 
 

@@ -1,7 +1,7 @@
 """Colder air, more wind: icicle growth rates of two runs each (issue 8, Maeno et al. 1994).
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
-                                     [--measure-only] [--refine 2] [--seed N] [--film-shear]
+                                     [--measure-only] [--refine 2] [--seed N] [--film-shear] [--layer]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
@@ -25,7 +25,8 @@ Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the par
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
 diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats the runs with another base seed
 (outputs in glaze-out/<scene>_trend_seedN/). ``--film-shear`` gives the film the wall shear of the water's own
-Nusselt film (``film_shear``; outputs in …_film/)."""
+Nusselt film (``film_shear``; outputs in …_film/). ``--layer`` runs the surface heat balance with layer growth
+(``glaze_ice.freeze_layer``: each wet patch freezes its own loss out of the water on it; outputs in …_layer/)."""
 
 from __future__ import annotations
 
@@ -103,7 +104,7 @@ def film_shear(doc: dict, rain_rate: float, k: float) -> float:
 
 
 def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None,
-             shear: bool = False) -> dict:
+             shear: bool = False, layer: bool = False) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     if seed is not None:
@@ -125,6 +126,11 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
         sticking.setdefault("params", {})["wall_friction"] = film_shear(doc, v["R"] * MM_PER_H, v["k"])
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
     freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
+    if layer:  # the surface balance's layer growth: the ice forms where the surface loses its heat (freeze_layer)
+        freeze["params"].update(balance="surface", growth="layer")
+        fields = doc["output"].get("fields")
+        if fields and "particle_deposit" not in fields:
+            fields.append("particle_deposit")
     doc["observers"] = []
     doc["output"]["path"] = path
     return doc
@@ -141,6 +147,8 @@ def series(snaps, r_d: float, t_from: float = 2.0) -> dict[str, np.ndarray]:
         if s["time"] < t_from:
             continue
         x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
+        if "particle_deposit" in s:  # layer growth's ice below a particle's mass
+            m = m + s["particle_deposit"]
         y_b = x[ph == 3, 1].min() - r_d
         hang = (ph == 2) & (x[:, 1] < y_b - 2 * r_d)
         below = ((ph == 1) | (ph == 2)) & (x[:, 1] < y_b)
@@ -172,6 +180,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=None, help="the runs' base seed (default: the scene's)")
     ap.add_argument("--film-shear", action="store_true",
                     help="the wall shear of the water's own Nusselt film (film_shear), not of one particle radius")
+    ap.add_argument("--layer", action="store_true",
+                    help="the surface balance with layer growth (freeze_layer): the side of an icicle freezes its own "
+                         "heat loss")
     a = ap.parse_args()
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
@@ -181,17 +192,18 @@ def main() -> None:
         if a.only and not any(s in name for s in a.only):
             continue
         tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
-               + ("_film" if a.film_shear else ""))
+               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else ""))
         path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer)).run(progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
         last = snaps[-1]  # the run's end, for its ice
         snaps = fitted_snapshots(config, snaps, r_d)  # the growth fits: up to the ice reaching the domain's floor
         ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], L_E, v["h_v"], DELTA_RHO_V, L_F)
-        ice = float(np.sum(last["particle_mass"][last["particle_phase"] == 2])) * 1e3
+        ice = (float(np.sum(last["particle_mass"][last["particle_phase"] == 2]))
+               + float(np.sum(last.get("particle_deposit", 0.0)))) * 1e3
         g = rates(snaps, r_d, v["k"])
         deep, hang, rain, under = g["depth"], g["hang"], g["emitted"], g["under"]
         strands = strand_growth(snaps, r_d, link, 2.0, v["k"]).get("dD_mm_per_storm_h", float("nan"))

@@ -19,3 +19,13 @@ def from_scene(value, ctx, key: str, param: str, default=None):
     if default is not None:
         return default
     raise ValueError(f"parameter {param!r} is not given and the scene builder publishes no {key!r}")
+
+
+def ice_mass(state) -> float:
+    """The ice of a state [kg]: the ICE particles' mass plus the deposits layer growth holds below a particle's
+    mass (``particle_deposit``, when allocated; host, between steps)."""
+    ph = state.live_particles("particle_phase")
+    ice = float(state.live_particles("particle_mass").astype("float64")[ph == 2].sum())
+    if state.has("particle_deposit"):
+        ice += float(state.live_particles("particle_deposit").astype("float64").sum())
+    return ice

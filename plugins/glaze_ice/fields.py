@@ -18,6 +18,9 @@ ICE_FIELDS = (
     FieldSpec("particle_surface_area", "particle", wp.float32, "m^2",
               "fixed particles (freeze/heat_balance with balance = \"surface\"): the particle's patch of the surface "
               "liquid touches (its exposed cap of radius 2·r_d, projected on the cap's normal; 0 if buried)"),
+    FieldSpec("particle_deposit", "particle", wp.float32, "kg",
+              "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
+              "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
     FieldSpec("particle_anchor", "particle", wp.vec4, "m",
               "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),

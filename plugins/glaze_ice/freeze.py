@@ -69,13 +69,14 @@ from typing import Literal
 
 import numpy as np
 import warp as wp
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_in
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
-from .common import L_FUSION, T_MELT, from_scene
+from .common import L_FUSION, T_MELT, from_scene, ice_mass
+from .freeze_layer import LayerGrowth
 from .freeze_surface import SkinConduction, SurfacePatches, surface_heat_to_liquid
 from glaze_core.neighbours import nearest_fixed, nearest_fixed_index, shared_bins
 from .rain import jones_flux
@@ -129,6 +130,18 @@ class HeatBalanceParams(FreezeParams):
         True, description="balance = \"surface\": the cold a dry patch stores spreads to its neighbours by the "
                           "deposit's and the branch's conduction at the storm's time-lapse (freeze_surface."
                           "SkinConduction); false: each patch keeps its own")
+    growth: Literal["whole", "layer"] = Field(
+        "whole", description="balance = \"surface\": how the surface's heat loss makes ice: \"whole\" (the covering "
+                             "liquid collects it and freezes whole at its own m·L_f) or \"layer\" (each wet patch "
+                             "freezes its loss out of the water on it, below a particle's mass, and the deposit becomes "
+                             "an ICE particle on the patch at a full particle's mass; freeze_layer, docs/ice.md)")
+
+    @model_validator(mode="after")
+    def _layer_needs_surface(self):
+        if self.growth == "layer" and self.balance != "surface":
+            raise ValueError(f"growth = \"layer\" freezes the wetted surface's heat loss and needs balance = "
+                             f"\"surface\" (got balance = {self.balance!r})")
+        return self
 
 
 class ThresholdParams(FreezeParams):
@@ -174,7 +187,7 @@ def make_freeze_kernel(criterion):
                          q_surface: float, area: float, h_a: float, L_f: float, c_ice: float, C_cell: float,
                          c_liq: float, convective: int, latent_to_air: int, crit: wp.vec4, surface: int,
                          gain: wp.array(dtype=wp.float32), surface_store: wp.array(dtype=wp.float32),
-                         new_phase: wp.array(dtype=wp.int32),
+                         deposit: wp.array(dtype=wp.float32), new_phase: wp.array(dtype=wp.int32),
                          ledger: wp.array(dtype=wp.float64)):
         i = wp.tid()
         if i >= count[0]:
@@ -272,12 +285,16 @@ def make_freeze_kernel(criterion):
             warm = wp.min(store, m * c_ice * (273.15 - T[i]))
             T[i] = T[i] + warm / (m * c_ice)
             store -= warm
-        if store >= m * L_f:
+        dep = deposit[i]  # layer growth: the ice the particle holds below a particle's mass, at T_m, melts with it
+        if store >= (m + dep) * L_f:
             new_phase[i] = WATER
-            store = store - m * L_f
-            T[i] = 273.15 + store / (m * c_liq)
+            store = store - (m + dep) * L_f
+            if dep > 0.0:
+                mass[i] = m + dep
+                deposit[i] = 0.0
+            T[i] = 273.15 + store / ((m + dep) * c_liq)
             store = 0.0
-            wp.atomic_add(ledger, 1, wp.float64(m) * wp.float64(L_f))  # latent heat taken up by melting
+            wp.atomic_add(ledger, 1, wp.float64(m + dep) * wp.float64(L_f))  # latent heat taken up by melting
             wp.atomic_add(ledger, 5, wp.float64(1.0))
         cooling[i] = store / area
 
@@ -322,8 +339,11 @@ class FreezeStage(Stage):
         self.r = ctx.particle_radius
         self.area = 4.0 * math.pi * self.r**2
         self.surface = int(getattr(p, "balance", "particle") == "surface")
+        self.layer = self.surface and getattr(p, "growth", "whole") == "layer"
         if self.surface:
             self.writes = (*self.writes, "particle_surface_heat", "particle_surface_area")
+        if self.layer:  # layer growth moves mass, appends ICE particles and removes spent liquid (freeze_layer)
+            self.writes = (*self.writes, "particle_mass", "particle_deposit", "particles_removed")
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
@@ -345,12 +365,16 @@ class FreezeStage(Stage):
         if self.surface and getattr(self.params, "skin_conduction", False):
             self.conduct = SkinConduction(ctx, self.time_lapse, self.skin, ctx.dt)
             self.conduct.borrow(state, self)
+        # layer growth's deposits [kg] (float32 (capacity,)); without it a zero array stands in the freeze kernel
+        self.deposit = state.particle_deposit if self.layer else wp.zeros(max(1, state.capacity), dtype=wp.float32,
+                                                                          device=dev)
         self.kernels = make_freeze_kernel(type(self).criterion)
         self.C_cell = ctx.materials.medium.volumetric_heat_capacity * ctx.grid.cell_volume
         self.origin = wp.vec3(*ctx.grid.origin)
         self.inv_h = 1.0 / ctx.grid.cell_size
         self.contact2 = (self.params.contact_distance * 2.0 * self.r) ** 2
         self.crit = wp.vec4(*self.criterion_constants())
+        self.grower = LayerGrowth(self, state) if self.layer else None
 
     def step(self, state) -> None:
         dev, p = self.ctx.device, self.params
@@ -360,6 +384,9 @@ class FreezeStage(Stage):
             self.patches.update(state, self.bins)  # the first substep: every patch; later: none (done below)
             if self.conduct is not None:
                 self.conduct.step(state, self.bins)
+        if self.layer:
+            self.grower.grow(state, self.bins)
+        elif self.surface:
             wp.launch(surface_heat_to_liquid, dim=state.capacity,
                       inputs=[state.particle_x, state.particle_phase, state.particle_count, self.bins.head,
                               self.bins.next, state.cell_T, self.origin, self.inv_h, self.contact2, self.ctx.dt,
@@ -373,7 +400,7 @@ class FreezeStage(Stage):
                           self.ctx.dt, self.Qi, self.area, self.h_a, self.L_f, self.ctx.materials.ice.specific_heat,
                           self.C_cell, self.ctx.materials.liquid.specific_heat, int(p.convective_melting),
                           int(p.latent_heat_to == "air"), self.crit, self.surface, self.gain,
-                          state.particle_surface_heat if self.surface else self.gain, self.new_phase,
+                          state.particle_surface_heat if self.surface else self.gain, self.deposit, self.new_phase,
                           self.ledger], device=dev)
         if self.surface:
             self.patches.mark(state, self.bins, self.new_phase)
@@ -381,6 +408,8 @@ class FreezeStage(Stage):
                   device=dev)
         if self.surface:
             self.patches.update(state, self.bins)
+        if self.layer:
+            self.grower.settle(state, self.bins, self.patches)
 
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
@@ -418,7 +447,7 @@ class FreezeStage(Stage):
             "surface_out_J": float(L[8]),
             "freeze_events": float(L[4]),
             "melt_events": float(L[5]),
-            "ice_mass_kg": float(m[ph == int(ICE)].sum()),
+            "ice_mass_kg": ice_mass(state),
             "liquid_mass_kg": float(m[ph <= 1].sum()),
             "Qi_W_m2": self.Qi,
             "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - (self.ctx.scene.T_air or 273.15)),
@@ -432,6 +461,7 @@ class FreezeStage(Stage):
             "enthalpy_J": sensible + latent + cells,
             "L_f_J_per_kg": self.L_f,
             **self.surface_diagnostics(state, L),
+            **(self.grower.diagnostics(state) if self.layer else {}),
         }
 
     def surface_diagnostics(self, state, L) -> dict[str, float]:

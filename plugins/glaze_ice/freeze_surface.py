@@ -189,6 +189,22 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
         area[i] = exposed_cap(i, x, phase, count, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)[3]
 
 
+@wp.func
+def store_dry_loss(i: int, T_air: float, phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
+                   patch: wp.array(dtype=wp.float32), dt: float, h_a: float, q_vapour: float, skin: wp.vec2,
+                   store: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+    """A dry patch's loss in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J], into its store, up to
+    the cold its skin holds, m·k·c·(T_m − T_air) (``skin`` = k·(c_ice, c_solid); module docstring)."""
+    c_skin = skin[1]
+    if phase[i] == ICE:
+        c_skin = skin[0]
+    room = mass[i] * c_skin * (273.15 - T_air) - store[i]
+    if room > 0.0:
+        e_dry = wp.min(room, wp.max(0.0, h_a * (273.15 - T_air) + q_vapour) * patch[i] * dt)
+        store[i] = store[i] + e_dry
+        wp.atomic_add(ledger, 11, wp.float64(e_dry))  # surface heat loss a dry patch stored [J]
+
+
 @wp.kernel
 def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                            count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
@@ -227,15 +243,7 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                 wet = j
         at = next_neighbour(c, at, CUBE, head, nxt)
     if wet < 0:
-        T_i = cell_T[c[0], c[1], c[2]]
-        c_skin = skin[1]
-        if phase[i] == ICE:
-            c_skin = skin[0]
-        room = mass[i] * c_skin * (273.15 - T_i) - store[i]
-        if room > 0.0:
-            e_dry = wp.min(room, wp.max(0.0, h_a * (273.15 - T_i) + q_vapour) * patch[i] * dt)
-            store[i] = store[i] + e_dry
-            wp.atomic_add(ledger, 11, wp.float64(e_dry))  # surface heat loss a dry patch stored [J]
+        store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
     cw = cell_in(head, x[wet], origin, inv_h)
     q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface

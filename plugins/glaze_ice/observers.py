@@ -12,7 +12,7 @@ from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.observers import stage_diagnostics
 
-from .common import T_MELT
+from .common import T_MELT, ice_mass
 
 PHASE_COLOURS = ("#17a398", "#9fd8ff", "#1f4fbf", "#7a4a21")  # supercooled (teal), water (light blue), ice, solid (paper Fig. 7)
 PHASE_NAMES = ("supercooled", "water", "ice", "solid")
@@ -32,7 +32,7 @@ def mass_ledger(state) -> dict[str, float]:
     else:
         removed = float(state.particles_removed_mass.numpy()[0]) if state.has("particles_removed_mass") else 0.0
     liquid = float(m[ph <= 1].sum())
-    ice = float(m[ph == 2].sum())
+    ice = ice_mass(state)
     return {"emitted_kg": emitted, "liquid_kg": liquid, "ice_kg": ice, "removed_kg": removed,
             "residual_kg": emitted - liquid - ice - removed}
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from glaze_core import SceneBuilderAPI, simulate
 
+from .common import ice_mass
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
 from .sticking import nusselt_wall_friction
 
@@ -188,7 +189,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
                         adhesion: bool = True, balance: str = "surface", D_min: float | None = None,
-                        skin_conduction: bool = True):
+                        skin_conduction: bool = True, growth: str = "whole"):
     """The scene of :func:`wet_growth_cylinder` (its arguments), up to ``build()``: a SceneBuilderAPI whose
     ``steps`` are the first half of ``time``."""
     h = cell_size
@@ -226,7 +227,7 @@ def wet_growth_scene(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H, T_
     else:
         raise ValueError(f"pipeline {pipeline!r}: 'particles' or 'flip'")
     b = b.stage("freeze", "heat_balance", preset="physical", contact_distance=contact_distance, balance=balance,
-                   **({"skin_conduction": skin_conduction} if balance == "surface" else {}))
+                   **({"skin_conduction": skin_conduction, "growth": growth} if balance == "surface" else {}))
     return b
 
 
@@ -235,7 +236,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
                         particle_radius: float = 5e-4, cell_size: float = 4e-3, device: str = "cpu",
                         seed: int = 0, pipeline: str = "particles", contact_distance: float = 1.25,
                         adhesion: bool = True, balance: str = "surface", D_min: float | None = None,
-                        skin_conduction: bool = True) -> dict:
+                        skin_conduction: bool = True, growth: str = "whole") -> dict:
     """Rain on a horizontal cylinder (axis z) in the wet regime (n < 1) with the physical heat balance, and the
     ice rate next to the heat-limited one. ``pipeline``: ``"particles"`` (advect/ballistic, sticking with
     ``liquid_push``) or ``"flip"`` (the paper's: emit → p2g (level-set solid) → forces → exchange/fourier →
@@ -245,7 +246,8 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
     ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"surface"``, the wetted surface's
     heat loss, or the paper's ``"particle"``); ``skin_conduction``: the surface balance's lateral conduction of
-    the dry patches' cold (``freeze_surface.SkinConduction``). The rain's drops are at least ``D_min`` (default
+    the dry patches' cold (``freeze_surface.SkinConduction``); ``growth``: its ``"whole"``-particle or ``"layer"``
+    growth (``freeze_layer``; the ice then includes the deposits below a particle's mass). The rain's drops are at least ``D_min`` (default
     2r_d) across: a smaller drop is one particle of full size and little mass, which freezes into a full sphere of ice and puffs
     the deposit (and its surface) up; the heat-limited rate does not depend on the drop size.
 
@@ -263,7 +265,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     from .timelapse import freezing_fraction, surface_heat_flux
 
     b = wet_growth_scene(radius, rain_rate, T_air, time_lapse, length, time, dt, particle_radius, cell_size, device,
-                         seed, pipeline, contact_distance, adhesion, balance, D_min, skin_conduction)
+                         seed, pipeline, contact_distance, adhesion, balance, D_min, skin_conduction, growth)
     h = cell_size
     nz = max(1, int(round(length / h)))
     L = nz * h
@@ -271,9 +273,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     sim = b.build()
     sim.run(progress=False)
 
-    def ice(st):
-        ph = st.live_particles("particle_phase")
-        return float(st.live_particles("particle_mass").astype(np.float64)[ph == 2].sum())
+    ice = ice_mass
 
     freeze = next(s for s in sim.stages if s.slot == "freeze")
     reach = freeze.params.contact_distance * 2.0 * particle_radius
@@ -442,7 +442,7 @@ def hanging_strands(snap, r_d: float, link: float, depth: float | None = None, r
     ``link`` [m]) of ICE more than ``depth`` (default 2·r_d) below the branch's underside y_b (as
     ``find_icicles``), of at least ``min_particles``. Per strand its length ℓ [m] (vertical span + 2r_d) and its
     mass-equivalent diameter D = √(4M/(π·ρ_ice·ℓ)) [m], the diameter of a solid ice cylinder of the strand's
-    mass M [kg] and length (``particle_mass`` required; ρ_ice [kg/m³]): a thickening icicle's D grows whatever
+    mass M [kg] and length (``particle_mass`` required, plus ``particle_deposit`` when stored; ρ_ice [kg/m³]): a thickening icicle's D grows whatever
     its slant or branching, where ``find_icicles``' cross-sections follow a vertical. Returns
     ``{"length": (n,) m, "diameter": (n,) m, "mass": (n,) kg}`` (empty arrays without hanging ice)."""
     import scipy.sparse as sp
@@ -454,6 +454,8 @@ def hanging_strands(snap, r_d: float, link: float, depth: float | None = None, r
     depth = 2.0 * r_d if depth is None else depth
     x, ph = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"])
     m = np.asarray(snap["particle_mass"], np.float64)
+    if "particle_deposit" in snap:  # layer growth: the ice a particle holds below a particle's mass
+        m = m + np.asarray(snap["particle_deposit"], np.float64)
     y_b = float(x[ph == int(SOLID), 1].min()) - r_d
     hang = (ph == int(ICE)) & (x[:, 1] < y_b - depth)
     pts, mass = x[hang], m[hang]

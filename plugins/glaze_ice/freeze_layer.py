@@ -1,0 +1,307 @@
+"""Layer growth: the surface balance's ice forms where the surface loses its heat, in amounts below one particle
+(``freeze/heat_balance`` with ``balance = "surface"`` and ``growth = "layer"``).
+
+Why: with whole-particle freezing (``growth = "whole"``) the heat a patch loses goes to the liquid covering it, which
+carries it on and freezes where it has collected its own m·L_f. On a wet surface that the film crosses quickly (an
+icicle's side) the ice then forms downstream of where the heat was lost (at the icicle's tip), so the side does
+not thicken; and within a run a deposit thinner than a particle (0.5 mm over a 40-minute storm on the wet-growth
+cylinder) cannot form at all. In wet growth the film freezes where the heat leaves it (Makkonen 2000, Phil.
+Trans. R. Soc. A 358:2913; an icicle's radial growth, Makkonen 1988, J. Glaciol. 34:64): layer growth does that.
+
+Each substep (``LayerGrowth.step``), for every fixed particle i (ICE, SOLID) with a patch A_i
+(``freeze_surface``):
+
+- **wet** (a liquid particle j within the contact distance; the nearest with mass): the patch's loss
+  e = q·A_i·dt plus its store S_i freezes dm = (e + S_i)/L_j of j's water onto the patch, L_j =
+  L_f + c_liq·(T_j − T_m) the heat that turns water at T_j into ice at T_m (Kirchhoff: the enthalpy is conserved
+  exactly). dm is taken from ``particle_mass[j]`` (atomically; what j cannot give stays in S_i) and added to
+  ``particle_deposit[i]`` [kg], the ice the patch holds that is not yet a particle. The heat dm·L_j is released
+  where whole-particle freezing puts it (``latent_heat_to``: j's cell, or carried off by the surface flux).
+- **dry**: its loss goes to its store, up to the skin's cap, as with whole-particle growth.
+- a liquid particle left with less than ``SPENT`` of a full particle's mass m_0 is **spent**: its rest joins the
+  deposit of its nearest fixed particle (paid from that patch's store, which may go below zero: a debt its next
+  loss repays) and the particle is removed (mass 0; ``particles_removed`` counts it).
+- a deposit that reaches m_0 becomes an **ICE particle** of mass m_0 at T_m, at x_i + 2r_d·n_i (n_i the patch's
+  normal: the new particle touches i on the side the water is), when that point is inside the grid's box and no
+  other fixed particle lies within ``CROWD``·2r_d of it; otherwise the deposit passes to that crowding particle
+  (it grows there) or, at the box, stays. The new particles' patches and their neighbours' are recomputed.
+
+Ice = ICE particles + deposits (``observers.ice_mass``): the mass ledger is exact. Limits: a deposit is not
+drawn (the surfaces and renders show ICE particles); a partly drained liquid particle still fills a particle's
+volume in the FLIP grid; a SOLID particle's deposit does not melt (an ICE particle's melts with it); two patches
+may place particles at nearly the same point in one substep (not checked against each other).
+"""
+
+from __future__ import annotations
+
+import math
+
+import warp as wp
+
+from glaze_core.gridfuncs import cell_in
+from glaze_core.neighbours import CUBE, first_neighbour, nearest_fixed_index, next_neighbour
+from glaze_core.particles import NewSlots, ParticleCompactor, remove_particle
+from glaze_core.phases import ICE, is_fixed, is_liquid
+
+from .freeze_surface import exposed_cap, mark_overlapping, sample_directions, store_dry_loss
+
+SPENT = 0.05
+"""A liquid particle with less than this fraction of a full particle's mass is spent [1]."""
+
+FULL = 1.0e-4
+"""A deposit within this fraction of a full particle's mass is full [1] (the float32 sum of one particle's mass)."""
+
+CROWD = 0.75
+"""A new ICE particle needs no other fixed particle within this × 2r_d of its place [1]."""
+
+
+@wp.func
+def release_latent(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
+                   fixed_cell: wp.array3d(dtype=wp.uint8), C_cell: float, latent_to_air: int,
+                   ledger: wp.array(dtype=wp.float64)):
+    """Freezing's latent heat e [J] into cell c (held: the reservoir takes it) or to the surface flux (the freeze
+    stage's ledger slots 0, 2, 3, 8)."""
+    wp.atomic_add(ledger, 0, wp.float64(e))
+    if latent_to_air != 0:
+        if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
+            wp.atomic_add(ledger, 3, wp.float64(e))
+        else:
+            wp.atomic_add(ledger, 2, wp.float64(e))
+            wp.atomic_add(cell_T, c[0], c[1], c[2], e / C_cell)
+    else:
+        wp.atomic_add(ledger, 8, wp.float64(e))
+
+
+@wp.kernel
+def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
+                 fixed_cell: wp.array3d(dtype=wp.uint8), origin: wp.vec3, inv_h: float, contact2: float, dt: float,
+                 h_a: float, q_vapour: float, L_f: float, c_liq: float, C_cell: float, latent_to_air: int,
+                 skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+                 mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
+                 deposit: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+    """A wet patch freezes its loss and store out of the liquid covering it into its deposit; a dry one stores its
+    loss (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat spent freezing [J]."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_fixed(phase[i]) or patch[i] <= 0.0:
+        return
+    xi = x[i]
+    c = cell_in(head, xi, origin, inv_h)
+    best = contact2
+    wet = int(-1)
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < count[0] and is_liquid(phase[j]) and mass[j] > 0.0:
+            d = x[j] - xi
+            dd = wp.dot(d, d)
+            if dd < best:
+                best = dd
+                wet = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
+    if wet < 0:
+        store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
+        return
+    cw = cell_in(head, x[wet], origin, inv_h)
+    e = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour) * patch[i] * dt  # W/m² of surface
+    wp.atomic_add(ledger, 9, wp.float64(e))
+    avail = e + store[i]
+    L_w = wp.max(L_f + c_liq * (T[wet] - 273.15), 0.5 * L_f)  # water at T_w to ice at T_m [J/kg]
+    if avail <= 0.0:
+        store[i] = avail
+        return
+    want = avail / L_w
+    old = wp.atomic_sub(mass, wet, want)
+    got = wp.clamp(old, 0.0, want)
+    if got < want:
+        wp.atomic_add(mass, wet, want - got)  # j had less: it gives what it had
+    spent = got * L_w
+    store[i] = avail - spent
+    deposit[i] = deposit[i] + got
+    wp.atomic_add(ledger, 10, wp.float64(spent))
+    release_latent(spent, cw, cell_T, fixed_cell, C_cell, latent_to_air, ledger)
+
+
+@wp.kernel
+def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
+                 fixed_cell: wp.array3d(dtype=wp.uint8), origin: wp.vec3, inv_h: float, L_f: float, c_liq: float,
+                 C_cell: float, latent_to_air: int, spent_mass: float, T: wp.array(dtype=wp.float32),
+                 mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
+                 deposit: wp.array(dtype=wp.float32), keep: wp.array(dtype=wp.int32),
+                 tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
+    """A liquid particle lighter than ``spent_mass`` [kg] gives its rest to its nearest fixed particle's deposit, at
+    that patch's store's expense, and is marked for removal (tallies: 0 spent particles)."""
+    i = wp.tid()
+    if i >= count[0]:
+        return
+    if not is_liquid(phase[i]) or mass[i] >= spent_mass:
+        return
+    xi = x[i]
+    k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+    if k < 0:
+        return
+    m = mass[i]
+    if m > 0.0:
+        e = m * wp.max(L_f + c_liq * (T[i] - 273.15), 0.5 * L_f)
+        wp.atomic_add(deposit, k, m)
+        wp.atomic_sub(store, k, e)
+        wp.atomic_add(ledger, 10, wp.float64(e))
+        release_latent(e, cell_in(head, xi, origin, inv_h), cell_T, fixed_cell, C_cell, latent_to_air, ledger)
+    mass[i] = 0.0
+    remove_particle(keep, i)
+    wp.atomic_add(tallies, 0, wp.float64(1.0))
+
+
+@wp.kernel
+def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
+                   phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
+                   deposit: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
+                   old: wp.array(dtype=wp.int32), capacity: int, head: wp.array3d(dtype=wp.int32),
+                   nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, reach: int, rho: float,
+                   dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3, margin: float, crowd2: float, m0: float,
+                   tallies: wp.array(dtype=wp.float64)):
+    """A deposit of ``m0`` [kg] (to a relative ``FULL``: float32 sums of a particle's mass) becomes an ICE particle at
+    x_i + ρ·n_i, or passes to the fixed particle
+    crowding that point (module docstring). Only particles live before the launch (``old``) take part. Tallies:
+    1 particles made, 2 deposits passed on, 3 particles the store had no room for."""
+    i = wp.tid()
+    if i >= old[0]:
+        return
+    if not is_fixed(phase[i]) or deposit[i] < m0 * (1.0 - FULL):
+        return
+    m_new = wp.min(deposit[i], m0)
+    cap = exposed_cap(i, x, phase, old, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)
+    if cap[3] <= 0.0:
+        return
+    p = x[i] + rho * wp.vec3(cap[0], cap[1], cap[2])
+    if p[0] < origin[0] + margin or p[1] < origin[1] + margin or p[2] < origin[2] + margin \
+            or p[0] > box_hi[0] - margin or p[1] > box_hi[1] - margin or p[2] > box_hi[2] - margin:
+        return
+    c = cell_in(head, p, origin, inv_h)
+    near = int(-1)
+    best = crowd2
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j != i and j < old[0] and is_fixed(phase[j]):
+            d = x[j] - p
+            dd = wp.dot(d, d)
+            if dd < best:
+                best = dd
+                near = j
+        at = next_neighbour(c, at, CUBE, head, nxt)
+    if near >= 0:
+        wp.atomic_sub(deposit, i, m_new)
+        wp.atomic_add(deposit, near, m_new)
+        wp.atomic_add(tallies, 2, wp.float64(1.0))
+        return
+    s = wp.atomic_add(count, 0, 1)
+    if s >= capacity:
+        wp.atomic_add(tallies, 3, wp.float64(1.0))
+        return
+    wp.atomic_sub(deposit, i, m_new)
+    x[s] = p
+    v[s] = wp.vec3(0.0)
+    T[s] = 273.15
+    phase[s] = ICE
+    mass[s] = m_new
+    wp.atomic_add(tallies, 1, wp.float64(1.0))
+
+
+@wp.kernel
+def finish_growth(count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32), capacity: int,
+                  made: wp.array(dtype=wp.int32)):
+    """Clamp the count to the store and remember how many particles were made (the last ``made[0]`` slots)."""
+    if count[0] > capacity:
+        count[0] = capacity
+    made[0] = count[0] - old[0]
+
+
+@wp.kernel
+def mark_made(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+              made: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+              origin: wp.vec3, inv_h: float, reach: int, overlap2: float, dirty: wp.array(dtype=wp.int32)):
+    """Mark the patches of the particles just made (the last ``made[0]`` slots) and of those they overlap for
+    recomputation."""
+    i = wp.tid()
+    if i >= count[0] or i < count[0] - made[0]:
+        return
+    dirty[i] = 1
+    mark_overlapping(x[i], x, phase, count, head, nxt, origin, inv_h, reach, overlap2, dirty)
+
+
+class LayerGrowth:
+    """The launches of layer growth for a freeze stage (module docstring); built in the stage's ``setup``."""
+
+    def __init__(self, stage, state):
+        ctx = stage.ctx
+        g = ctx.grid
+        r = ctx.particle_radius
+        self.stage = stage
+        self.device = ctx.device
+        self.rho = 2.0 * r
+        self.m0 = ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * r**3  # a full particle [kg]
+        self.reach = max(1, int(math.ceil(2.0 * self.rho / g.cell_size)))
+        self.dirs = sample_directions(ctx.device)
+        self.origin = wp.vec3(*g.origin)
+        self.box_hi = wp.vec3(*(o + n * g.cell_size for o, n in zip(g.origin, g.shape)))
+        self.inv_h = 1.0 / g.cell_size
+        self.compactor = ParticleCompactor(state, holder=stage)
+        self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass"))
+        self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
+        # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 deposits passed on, 3 particles
+        # the store had no room for (their deposits stay)
+        self.tallies = wp.zeros(4, dtype=wp.float64, device=ctx.device)
+
+    def grow(self, state, bins) -> None:
+        """Before the freeze kernel: the wet patches freeze their loss into their deposits (``layer_growth``)."""
+        st, s = state, self.stage
+        mats = s.ctx.materials
+        latent_to_air = int(s.params.latent_heat_to == "air")
+        wp.launch(layer_growth, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
+                          st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.ctx.dt, s.h_a, -s.Qi / math.pi, s.L_f,
+                          mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
+                          st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
+                          s.ledger], device=self.device)
+
+    def settle(self, state, bins, patches) -> None:
+        """After the phase commit: retire the spent liquid and compact the store (freeing its slots), turn full
+        deposits into particles, rebuild the neighbour bins around both and recompute the patches the new particles
+        change."""
+        st, s = state, self.stage
+        mats = s.ctx.materials
+        latent_to_air = int(s.params.latent_heat_to == "air")
+        wp.launch(retire_spent, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
+                          st.cell_T_fixed, s.origin, s.inv_h, s.L_f, mats.liquid.specific_heat, s.C_cell,
+                          latent_to_air, SPENT * self.m0, st.particle_T, st.particle_mass, st.particle_surface_heat,
+                          st.particle_deposit, self.compactor.keep, self.tallies, s.ledger], device=self.device)
+        self.compactor.compact()
+        bins.build(st)
+        self.slots.begin()
+        r = s.ctx.particle_radius
+        wp.launch(grow_particles, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
+                          st.particle_deposit, st.particle_count, self.slots.old, st.capacity, bins.head, bins.next,
+                          self.origin, self.inv_h, self.reach, self.rho, self.dirs, self.box_hi, r,
+                          (CROWD * 2.0 * r) ** 2, self.m0, self.tallies], device=self.device)
+        wp.launch(finish_growth, dim=1, inputs=[st.particle_count, self.slots.old, st.capacity, self.made],
+                  device=self.device)
+        self.slots.finish()
+        bins.build(st)
+        wp.launch(mark_made, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, self.made, bins.head, bins.next,
+                          self.origin, self.inv_h, self.reach, (2.0 * self.rho) ** 2, patches.dirty],
+                  device=self.device)
+        patches.update(st, bins)
+
+    def diagnostics(self, state) -> dict[str, float]:
+        t = self.tallies.numpy()
+        dep = state.live_particles("particle_deposit")
+        return {"layer_deposit_kg": float(dep.astype("float64").sum()), "layer_spent_particles": float(t[0]),
+                "layer_particles_made": float(t[1]), "layer_deposits_passed": float(t[2]),
+                "layer_store_full": float(t[3])}

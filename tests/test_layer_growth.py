@@ -1,0 +1,125 @@
+"""Layer growth (``freeze/heat_balance`` with ``balance = "surface"``, ``growth = "layer"``; ``glaze_ice.freeze_layer``)
+on the flat slab of ``test_surface_balance`` with an exact answer.
+
+A still film of two liquid layers over a slab of SOLID particles: every patch the film covers freezes its own loss,
+k·q·A_i·dt, out of the water on it into its deposit, at L_w = L_f + c_liq·(T_w − T_m) per kilogram (water at T_w
+to ice at T_m), so the ice (ICE particles + deposits) is the heat-limited k·q·A·t/L_w at every substep, not in
+steps of a whole particle; the water on the patch loses that mass, and a spent particle leaves the store. A full
+deposit becomes an ICE particle on the patch's side, where the first liquid layer was, and the next layer freezes
+on it. Mass is exact and the heat the surface lost is frozen or still held by its stores.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from glaze_core import SceneBuilderAPI
+from glaze_core.errors import ConfigError
+from glaze_core.phases import ICE, SOLID, WATER
+from glaze_ice.common import ice_mass
+
+from .test_capture_contract import guarded_substep
+from .test_surface_balance import DT, K, L_F, M, Q, R_D, SIDE, T_AIR, film_scene
+
+C_LIQ = 4217.0  # the default liquid's specific heat [J/(kg K)]
+L_W = L_F + C_LIQ * (T_AIR - 273.15)  # supercooled water at T_air to ice at T_m [J/kg]
+
+
+def run_still(sim, steps):
+    """Step the still film; per step: the ice (ICE + deposits) [kg], the liquid [kg], the stage's diagnostics."""
+    ice, liquid, diags = [], [], []
+    for _ in range(steps):
+        sim.step()
+        st = sim.state
+        ph = st.live_particles("particle_phase")
+        ice.append(ice_mass(st))
+        liquid.append(float(st.live_particles("particle_mass").astype(np.float64)[ph <= WATER].sum()))
+        diags.append(sim.stages[0].diagnostics(st))
+    return np.array(ice), np.array(liquid), diags
+
+
+def test_still_film_freezes_layer_by_layer_at_the_heat_limited_rate(device):
+    sim = film_scene(device, "surface", growth="layer")
+    n = SIDE * SIDE
+    first = sim.state.particle_x.numpy()[n:2 * n].copy()  # the film's first layer, on the slab's top
+    steps = int(math.ceil(1.3 * M * L_W / (K * Q * (2 * R_D) ** 2) / DT))  # an interior patch's particle, and more
+    ice, liquid, diags = run_still(sim, steps)
+    t = DT * np.arange(1, steps + 1)
+    # mass is exact at every substep: the liquid lost what the ice gained
+    assert np.allclose(ice + liquid, 2 * n * M, rtol=1e-6)
+    # the surface's heat is frozen (at L_w a kilogram) or held by its stores; none is lost
+    frozen = np.array([d["surface_heat_frozen_J"] for d in diags])
+    lost = np.array([d["surface_heat_lost_J"] for d in diags])
+    held = np.array([d["surface_heat_held_by_surface_J"] for d in diags])
+    assert np.allclose(ice * L_W, frozen, rtol=1e-4)
+    assert np.allclose(frozen + held, lost, rtol=1e-5)
+    # until the first water on a patch is spent, every top patch is wet and freezes its whole loss as it goes: the
+    # ice is the heat-limited k·q·A_top·t/L_w, continuously (a whole particle would be 1/36 of the layer a step)
+    a_top = diags[0]["surface_heat_given_J"] / (K * Q * DT)  # the wet patches' area [m²] from the first substep
+    assert n * (2 * R_D) ** 2 < a_top < 2 * n * (2 * R_D) ** 2  # the top face, and the rim the film's edge touches
+    before = np.array([d["layer_spent_particles"] == 0 for d in diags])
+    assert before.sum() > 10
+    assert np.allclose(ice[before], K * Q * a_top * t[before] / L_W, rtol=1e-4)
+    assert np.all(np.diff(ice[before]) > 0.0) and ice[before][-1] > 10 * M  # ten particles of ice, none whole yet
+    # by the end the first layer's water is spent and frozen into ICE particles in its place
+    d = diags[-1]
+    assert d["layer_spent_particles"] == n and d["layer_particles_made"] == n
+    ph = sim.state.live_particles("particle_phase")
+    x = sim.state.live_particles("particle_x")
+    made = x[ph == ICE]
+    assert len(made) == n
+    dist = np.linalg.norm(made[:, None, :] - first[None, :, :], axis=2)
+    # each at x_i + 2r_d·n_i: over an interior patch (normal up) the first layer's place; at the rim, whose caps
+    # face up and out, beside the slab's edge, within a particle diameter of it
+    inner = ((np.arange(n) // SIDE) % (SIDE - 1) != 0) & ((np.arange(n) % SIDE) % (SIDE - 1) != 0)
+    assert np.all(dist[:, inner].min(axis=0) < 0.1 * R_D)
+    assert np.all(dist.min(axis=1) < 2 * R_D)
+    ids = sim.state.live_particles("particle_id")
+    assert len(np.unique(ids)) == len(ids)  # the new particles have ids of their own
+    # the new layer's patches face the film; the slab's top, buried under it, has nearly none left
+    patch = sim.state.live_particles("particle_surface_area")
+    assert patch[ph == ICE].sum() > 0.9 * a_top
+    assert patch[(ph == SOLID) & (x[:, 1] > first[:, 1].min() - 3 * R_D)].sum() < 0.2 * a_top
+
+
+def test_layer_growth_needs_the_surface_balance():
+    with pytest.raises((ConfigError, ValueError), match="growth"):
+        (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device="cpu")
+         .particles(4, R_D)
+         .scene("placed", T_air=T_AIR, positions=[(0.008, 0.008, 0.008)], phases=["solid"], hold_air=True)
+         .stage("freeze", "heat_balance", preset="physical", balance="particle", growth="layer")
+         .build())
+
+
+def test_layer_growth_step_is_capturable(monkeypatch):
+    """Layer growth's step (growth, retirement, new particles, compaction, bins, patches) is launches only."""
+    sim = film_scene("cpu", "surface", growth="layer")
+    sim.step()
+    guarded_substep(sim, monkeypatch)
+
+
+@pytest.mark.parametrize("latent_heat_to, tol", [("surface_flux", 2e-5), ("air", 5e-5)])
+def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat_to, tol):
+    """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with layer growth: the ledger closes,
+    mass is exact (deposits counted as ice) and ice formed. Measured on the CPU: residual 1–3e-6 with the latent
+    heat carried off by the surface flux; 1.7–2.4e-5 with it put into the air (whole-particle growth: 0.8–1.2e-5),
+    where every wet patch adds a little heat to its cell's float32 temperature each substep."""
+    from . import test_energy
+
+    stage = SceneBuilderAPI.stage
+
+    def with_layer_growth(self, slot, impl, **params):
+        if slot == "freeze":
+            params.update(balance="surface", growth="layer")
+        return stage(self, slot, impl, **params)
+
+    monkeypatch.setattr(SceneBuilderAPI, "stage", with_layer_growth)
+    rows = test_energy.rain_on_cylinder(device, hold_air=False, freeze="heat_balance", latent_heat_to=latent_heat_to,
+                                        time_lapse=2000.0)
+    assert rows[-1]["ice_kg"] > 0.0
+    for r in rows:
+        assert abs(r["energy_residual_rel"]) < tol, r
+        assert abs(r["residual_kg"]) <= 1e-6 * max(r["emitted_kg"], 1e-12)
