@@ -5,8 +5,8 @@ A still film of two liquid layers over a slab of SOLID particles: every patch th
 k·q·A_i·dt, out of the water on it into its deposit, at L_w = L_f + c_liq·(T_w − T_m) per kilogram (water at T_w
 to ice at T_m), so the ice (ICE particles + deposits) is the heat-limited k·q·A·t/L_w at every substep, not in
 steps of a whole particle; the water on the patch loses that mass, and a spent particle leaves the store. A full
-deposit becomes an ICE particle on the patch's side, where the first liquid layer was, and the next layer freezes
-on it. Mass is exact and the heat the surface lost is frozen or still held by its stores.
+deposit becomes an ICE particle in a hollow of the slab's surface beside its patch, touching the most ice, never
+overlapping it. Mass is exact and the heat the surface lost is frozen or still held by its stores.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 from glaze_core import SceneBuilderAPI
 from glaze_core.errors import ConfigError
-from glaze_core.phases import ICE, SOLID, WATER
+from glaze_core.phases import ICE, WATER
 from glaze_ice.common import ice_mass
 
 from .test_capture_contract import guarded_substep
@@ -64,25 +64,28 @@ def test_still_film_freezes_layer_by_layer_at_the_heat_limited_rate(device):
     assert before.sum() > 10
     assert np.allclose(ice[before], K * Q * a_top * t[before] / L_W, rtol=1e-4)
     assert np.all(np.diff(ice[before]) > 0.0) and ice[before][-1] > 10 * M  # ten particles of ice, none whole yet
-    # by the end the first layer's water is spent and frozen into ICE particles in its place
+    # by the end the first layer's water is spent, and the deposits became ICE particles in the slab's hollow sites:
+    # each touches the slab (four particles below it, over the interior; the rim's wrap its edge), none overlaps
+    # another fixed particle, and each has an id of its own
     d = diags[-1]
-    assert d["layer_spent_particles"] == n and d["layer_particles_made"] == n
-    ph = sim.state.live_particles("particle_phase")
-    x = sim.state.live_particles("particle_x")
-    made = x[ph == ICE]
-    assert len(made) == n
-    dist = np.linalg.norm(made[:, None, :] - first[None, :, :], axis=2)
-    # each at x_i + 2r_d·n_i: over an interior patch (normal up) the first layer's place; at the rim, whose caps
-    # face up and out, beside the slab's edge, within a particle diameter of it
-    inner = ((np.arange(n) // SIDE) % (SIDE - 1) != 0) & ((np.arange(n) % SIDE) % (SIDE - 1) != 0)
-    assert np.all(dist[:, inner].min(axis=0) < 0.1 * R_D)
-    assert np.all(dist.min(axis=1) < 2 * R_D)
-    ids = sim.state.live_particles("particle_id")
-    assert len(np.unique(ids)) == len(ids)  # the new particles have ids of their own
-    # the new layer's patches face the film; the slab's top, buried under it, has nearly none left
-    patch = sim.state.live_particles("particle_surface_area")
-    assert patch[ph == ICE].sum() > 0.9 * a_top
-    assert patch[(ph == SOLID) & (x[:, 1] > first[:, 1].min() - 3 * R_D)].sum() < 0.2 * a_top
+    assert d["layer_spent_particles"] == n and d["layer_particles_made"] >= n / 2
+    st = sim.state
+    ph, x = st.live_particles("particle_phase"), st.live_particles("particle_x").astype(np.float64)
+    fixed, made = x[ph >= ICE], x[ph == ICE]
+    assert len(made) == d["layer_particles_made"]
+    dist = np.linalg.norm(made[:, None, :] - fixed[None, :, :], axis=2)
+    dist[dist == 0.0] = np.inf
+    assert dist.min() > 2 * R_D * (1 - 1e-3)  # touching, not overlapping
+    touching = (dist < 1.2 * 2 * R_D).sum(axis=1)
+    assert np.all(touching >= 3)
+    slab_top = first[0, 1] - 2 * R_D
+    over = made[:, 1] > slab_top  # over the top face: in its hollows, √2·r_d above it (to the 128 directions' spacing)
+    assert over.sum() >= 9 and np.allclose(made[over, 1], slab_top + math.sqrt(2) * R_D, atol=0.25 * R_D)
+    ids = st.live_particles("particle_id")
+    assert len(np.unique(ids)) == len(ids)
+    # the new particles have patches of their own (they face the film now), recomputed as they came
+    patch = st.live_particles("particle_surface_area")
+    assert np.all(patch[ph == ICE] > 0.0)
 
 
 def test_layer_growth_needs_the_surface_balance():

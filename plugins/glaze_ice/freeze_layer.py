@@ -43,7 +43,8 @@ from glaze_core.neighbours import CUBE, first_neighbour, nearest_fixed_index, ne
 from glaze_core.particles import NewSlots, ParticleCompactor, remove_particle
 from glaze_core.phases import ICE, is_fixed, is_liquid
 
-from .freeze_surface import exposed_cap, mark_overlapping, sample_directions, store_dry_loss
+from .freeze_surface import (SAMPLES, exposed_cap, first_in_block, mark_overlapping, next_in_block,
+                             sample_directions, store_dry_loss)
 
 SPENT = 0.05
 """A liquid particle with less than this fraction of a full particle's mass is spent [1]."""
@@ -51,8 +52,8 @@ SPENT = 0.05
 FULL = 1.0e-4
 """A deposit within this fraction of a full particle's mass is full [1] (the float32 sum of one particle's mass)."""
 
-CROWD = 0.75
-"""A new ICE particle needs no other fixed particle within this × 2r_d of its place [1]."""
+TOUCH = 1.2
+"""A new particle's site touches the fixed particles closer than this × 2r_d [1]."""
 
 
 @wp.func
@@ -156,54 +157,99 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 
 
 @wp.kernel
+def mark_ready(phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), patch: wp.array(dtype=wp.float32),
+               deposit: wp.array(dtype=wp.float32), m0: float, ready: wp.array(dtype=wp.int32)):
+    """1 where a fixed particle with a patch holds a full deposit, ``m0`` [kg] to a relative ``FULL`` (the float32 sum
+    of a particle's mass), before any new particle is placed this substep."""
+    i = wp.tid()
+    r = int(0)
+    if i < count[0]:
+        if is_fixed(phase[i]) and patch[i] > 0.0 and deposit[i] >= m0 * (1.0 - FULL):
+            r = 1
+    ready[i] = r
+
+
+@wp.func
+def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
+    """The place of patch i's new particle (module docstring): of the points x_i + ρ·u (u: the ``dirs`` on the
+    cap's side, u·n > 0) inside the box [lo, hi] and no closer than ρ to any other fixed particle, the one touching
+    the most fixed particles (closer than ``TOUCH``·ρ), the nearest to the normal n among equals. (xyz; w = 1, or
+    0 when there is none)."""
+    xi = x[i]
+    best = float(-1.0)
+    site = wp.vec4(0.0)
+    for s in range(SAMPLES):
+        u = dirs[s]
+        up = wp.dot(u, n)
+        if up > 0.0:
+            p = xi + rho * u
+            if p[0] >= lo[0] and p[1] >= lo[1] and p[2] >= lo[2] and p[0] <= hi[0] and p[1] <= hi[1] \
+                    and p[2] <= hi[2]:
+                touching = int(1)
+                free = int(1)
+                c = cell_in(head, p, origin, inv_h)
+                at = first_in_block(c, reach, head, nxt)
+                while at[1] >= 0 and free != 0:
+                    j = at[1]
+                    if j != i and j < live and is_fixed(phase[j]):
+                        d = x[j] - p
+                        dd = wp.dot(d, d)
+                        if dd < rho * rho * (1.0 - 1.0e-4):
+                            free = 0
+                        elif dd < TOUCH * TOUCH * rho * rho:
+                            touching += 1
+                    at = next_in_block(c, at, reach, head, nxt)
+                score = float(touching) + 0.5 * up
+                if free != 0 and score > best:
+                    best = score
+                    site = wp.vec4(p[0], p[1], p[2], 1.0)
+    return site
+
+
+@wp.kernel
 def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                    phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
-                   deposit: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
-                   old: wp.array(dtype=wp.int32), capacity: int, head: wp.array3d(dtype=wp.int32),
-                   nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, reach: int, rho: float,
-                   dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3, margin: float, crowd2: float, m0: float,
-                   tallies: wp.array(dtype=wp.float64)):
-    """A deposit of ``m0`` [kg] (to a relative ``FULL``: float32 sums of a particle's mass) becomes an ICE particle at
-    x_i + ρ·n_i, or passes to the fixed particle
-    crowding that point (module docstring). Only particles live before the launch (``old``) take part. Tallies:
-    1 particles made, 2 deposits passed on, 3 particles the store had no room for."""
+                   deposit: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32),
+                   count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32), capacity: int,
+                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                   reach: int, reach_touch: int, reach_turn: int, rho: float, dirs: wp.array(dtype=wp.vec3),
+                   box_hi: wp.vec3, margin: float, m0: float, tallies: wp.array(dtype=wp.float64)):
+    """A full deposit (``ready``) becomes an ICE particle of mass ``m0`` [kg] at its patch's hollow site
+    (:func:`hollow_site`). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
+    2r_d) only the ready particle of the lowest slot places its particle this substep; the others wait. Only
+    particles live before the launch (``old``) take part. Tallies: 1 particles made, 2 ready deposits with no site
+    (particle-substeps), 3 particles the store had no room for."""
     i = wp.tid()
     if i >= old[0]:
         return
-    if not is_fixed(phase[i]) or deposit[i] < m0 * (1.0 - FULL):
+    if ready[i] == 0:
         return
-    m_new = wp.min(deposit[i], m0)
-    cap = exposed_cap(i, x, phase, old, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)
-    if cap[3] <= 0.0:
-        return
-    p = x[i] + rho * wp.vec3(cap[0], cap[1], cap[2])
-    if p[0] < origin[0] + margin or p[1] < origin[1] + margin or p[2] < origin[2] + margin \
-            or p[0] > box_hi[0] - margin or p[1] > box_hi[1] - margin or p[2] > box_hi[2] - margin:
-        return
-    c = cell_in(head, p, origin, inv_h)
-    near = int(-1)
-    best = crowd2
-    at = first_neighbour(c, CUBE, head, nxt)
+    xi = x[i]
+    c = cell_in(head, xi, origin, inv_h)
+    at = first_in_block(c, reach_turn, head, nxt)
     while at[1] >= 0:
         j = at[1]
-        if j != i and j < old[0] and is_fixed(phase[j]):
-            d = x[j] - p
-            dd = wp.dot(d, d)
-            if dd < best:
-                best = dd
-                near = j
-        at = next_neighbour(c, at, CUBE, head, nxt)
-    if near >= 0:
-        wp.atomic_sub(deposit, i, m_new)
-        wp.atomic_add(deposit, near, m_new)
+        if j < i and ready[j] != 0:
+            d = x[j] - xi
+            if wp.dot(d, d) < 9.0 * rho * rho:
+                return  # j goes first
+        at = next_in_block(c, at, reach_turn, head, nxt)
+    cap = exposed_cap(i, x, phase, old, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)
+    lo = origin + wp.vec3(margin)
+    site = hollow_site(i, wp.vec3(cap[0], cap[1], cap[2]), x, phase, old[0], head, nxt, origin, inv_h, reach_touch,
+                       rho, dirs, lo, box_hi - wp.vec3(margin))
+    if cap[3] <= 0.0 or site[3] == 0.0:
         wp.atomic_add(tallies, 2, wp.float64(1.0))
         return
     s = wp.atomic_add(count, 0, 1)
     if s >= capacity:
         wp.atomic_add(tallies, 3, wp.float64(1.0))
         return
-    wp.atomic_sub(deposit, i, m_new)
-    x[s] = p
+    m_new = wp.min(deposit[i], m0)
+    deposit[i] = deposit[i] - m_new
+    x[s] = wp.vec3(site[0], site[1], site[2])
     v[s] = wp.vec3(0.0)
     T[s] = 273.15
     phase[s] = ICE
@@ -244,7 +290,10 @@ class LayerGrowth:
         self.device = ctx.device
         self.rho = 2.0 * r
         self.m0 = ctx.materials.liquid.density * 4.0 / 3.0 * math.pi * r**3  # a full particle [kg]
-        self.reach = max(1, int(math.ceil(2.0 * self.rho / g.cell_size)))
+        self.reach = max(1, int(math.ceil(2.0 * self.rho / g.cell_size)))  # the patch's occluders, within 2ρ
+        self.reach_touch = max(1, int(math.ceil(TOUCH * self.rho / g.cell_size)))  # a site's neighbours
+        self.reach_turn = max(1, int(math.ceil(3.0 * self.rho / g.cell_size)))  # new particles that could overlap
+        self.ready = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=ctx.device)  # mark_ready, per substep
         self.dirs = sample_directions(ctx.device)
         self.origin = wp.vec3(*g.origin)
         self.box_hi = wp.vec3(*(o + n * g.cell_size for o, n in zip(g.origin, g.shape)))
@@ -252,8 +301,8 @@ class LayerGrowth:
         self.compactor = ParticleCompactor(state, holder=stage)
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass"))
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
-        # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 deposits passed on, 3 particles
-        # the store had no room for (their deposits stay)
+        # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
+        # (particle-substeps), 3 particles the store had no room for (their deposits stay)
         self.tallies = wp.zeros(4, dtype=wp.float64, device=ctx.device)
 
     def grow(self, state, bins) -> None:
@@ -283,12 +332,13 @@ class LayerGrowth:
         self.compactor.compact()
         bins.build(st)
         self.slots.begin()
-        r = s.ctx.particle_radius
+        wp.launch(mark_ready, dim=st.capacity, inputs=[st.particle_phase, st.particle_count, st.particle_surface_area,
+                                                       st.particle_deposit, self.m0, self.ready], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
-                          st.particle_deposit, st.particle_count, self.slots.old, st.capacity, bins.head, bins.next,
-                          self.origin, self.inv_h, self.reach, self.rho, self.dirs, self.box_hi, r,
-                          (CROWD * 2.0 * r) ** 2, self.m0, self.tallies], device=self.device)
+                          st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
+                          bins.next, self.origin, self.inv_h, self.reach, self.reach_touch, self.reach_turn, self.rho,
+                          self.dirs, self.box_hi, s.ctx.particle_radius, self.m0, self.tallies], device=self.device)
         wp.launch(finish_growth, dim=1, inputs=[st.particle_count, self.slots.old, st.capacity, self.made],
                   device=self.device)
         self.slots.finish()
@@ -303,5 +353,5 @@ class LayerGrowth:
         t = self.tallies.numpy()
         dep = state.live_particles("particle_deposit")
         return {"layer_deposit_kg": float(dep.astype("float64").sum()), "layer_spent_particles": float(t[0]),
-                "layer_particles_made": float(t[1]), "layer_deposits_passed": float(t[2]),
+                "layer_particles_made": float(t[1]), "layer_deposits_without_site": float(t[2]),
                 "layer_store_full": float(t[3])}
