@@ -31,6 +31,21 @@ def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
     assert 0.2 <= r["ratio"] <= 1.1
 
 
+def test_wet_growth_flip_layer_is_heat_limited(device):
+    """With layer growth (``growth = "layer"``: each wet patch freezes its own loss out of the water on it, below a
+    particle's mass) the FLIP film's ice grows at the heat-limited rate of the deposit's own surface within 10 %
+    over 8 s (measured on the CPU, seeds 0 and 2: 1.043 and 1.036; 0.94 over 24 s), freezing nearly all the
+    heat its surface loses (0.97 at 8 s), where whole-particle growth freezes 0.54–0.63 of it."""
+    r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=8.0, dt=0.004, pipeline="flip",
+                            cell_size=1.25e-3, device=device, growth="layer")
+    assert r["n"] < 1.0
+    assert r["emitted_kg"] == pytest.approx(r["ice_kg"] + r["liquid_kg"] + r["removed_kg"], rel=1e-6)
+    assert r["ratio_own_surface"] == pytest.approx(1.0, abs=0.1)
+    assert r["surface_heat_frozen_J"] > 0.9 * r["surface_heat_lost_J"]
+    assert r["layer_particles_made"] > 0 and r["layer_spent_particles"] > 0
+    assert r["runoff_rate_kg_m_s"] >= 0.4 * (r["impinging_kg_m_s"] - r["ice_rate_kg_m_s"])  # the rest runs off
+
+
 def test_wet_growth_under_a_covering_film_is_heat_limited(device):
     """The particle pipeline's packed film covers the cylinder (wetted patches ~0.7 of its surface over the second
     half): with the skin conducting the dry patches' cold to it, the ice grows at the heat-limited rate of the

@@ -6,7 +6,10 @@ coloured by the heat their patch holds per unit area (``particle_surface_heat`` 
 over k·q·t, what a patch never wetted would hold), with the liquid on top; and, against the angle from the top,
 the fraction of the surface wetted (liquid within the contact distance), averaged over the second half of the run.
 
-    python examples/cylinder/wet_growth_map.py OUT.png [--time 12] [--device cpu]
+    python examples/cylinder/wet_growth_map.py OUT.png [--time 12] [--device cpu] [--growth layer]
+
+``--growth layer``: the surface balance's layer growth (``glaze_ice.freeze_layer``), whose stores are drawn the same
+way; the default is whole-particle growth.
 """
 
 from __future__ import annotations
@@ -32,10 +35,11 @@ def main() -> None:
     ap.add_argument("out")
     ap.add_argument("--time", type=float, default=12.0, help="simulated seconds")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--growth", choices=("whole", "layer"), default="whole", help="the surface balance's growth")
     a = ap.parse_args()
     dt, r_d = 0.004, 5e-4
     sim = wet_growth_scene(rain_rate=5 * MM_PER_H, time_lapse=K, T_air=T_AIR, time=a.time, dt=dt, pipeline="flip",
-                           cell_size=1.25e-3, device=a.device).build()
+                           cell_size=1.25e-3, device=a.device, growth=a.growth).build()
     st = sim.state
     steps = int(round(a.time / dt))
     edges = np.linspace(-180.0, 180.0, 25)
@@ -71,7 +75,7 @@ def main() -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
-    ax.set_title(f"end view at {a.time:g} s: heat held per patch area / k·q·t")
+    ax.set_title(f"end view at {a.time:g} s ({a.growth} growth): heat held per patch area / k·q·t")
     ax.legend(loc="lower right")
     fig.colorbar(sc, ax=ax, label="held / never wetted (0: given to water)")
     mid = 0.5 * (edges[1:] + edges[:-1])

@@ -332,7 +332,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
             "wet_area_over_nominal": float(np.mean([a[2] for a in samples])) / nominal,
             "patch_area_over_nominal": float(np.mean([a[3] for a in samples])) / nominal,
             "ratio_own_surface": rate / heat_limited / max(float(np.mean([a[3] for a in samples])) / nominal, 1e-30),
-            **{k: v for k, v in d.items() if k.startswith("surface_heat")},
+            **{k: v for k, v in d.items() if k.startswith(("surface_heat", "layer_"))},
             "emitted_kg": float(st.rain_mass_emitted.numpy()[0]), "ice_kg": m1,
             "liquid_kg": float(st.live_particles("particle_mass").astype(np.float64)[st.live_particles("particle_phase") <= 1].sum())}
 
