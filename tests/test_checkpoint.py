@@ -3,7 +3,8 @@
 Two tiny scenes cover the state beyond the fields: the branch (rain emitter's RNG counter
 and mass account, particle compaction, cell bins, the freeze ledger, the mass-ledger
 observer's rows; once more with the store sorted by cell every 3 steps) and the disc with particles (the Crank–Nicolson CG solver's vectors and
-its substep counter, the disc-error observer's rows).
+its substep counter, the disc-error observer's rows); and the branch with the surface balance's layer growth (its
+deposits, tallies and compactor).
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ def scene_file(tmp_path, kind: str, out: str) -> str:
         doc = small_branch(steps=STEPS)
         if kind == "branch_sorted":  # the store sorted by cell every 3 steps (glaze_core.particles.ParticleSorter)
             doc["particles"]["sort_every"] = 3
+        if kind == "branch_layer":  # the surface balance's layer growth: deposits, its tallies, its compactor
+            freeze = next(st for st in doc["pipeline"] if st["slot"] == "freeze")
+            freeze["params"].update(balance="surface", growth="layer", H_f=None, preset="physical")
         doc["observers"] = [{"name": "ice_ledger", "params": {"every": 5, "csv": "ledger.csv"}}]  # in the run folder
     else:
         doc = small_disc(n=12, particles=60, steps=STEPS, dt=10.0)
@@ -84,9 +88,9 @@ def killed(scene: str, step: int, cwd, resume_from: str | None = None) -> None:
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
 
 
-@pytest.mark.parametrize("kind", ["branch", "branch_sorted", "disc"])
+@pytest.mark.parametrize("kind", ["branch", "branch_sorted", "branch_layer", "disc"])
 def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
-    rng = np.random.default_rng({"branch": 11, "branch_sorted": 13}.get(kind, 12))
+    rng = np.random.default_rng({"branch": 11, "branch_sorted": 13, "branch_layer": 17}.get(kind, 12))
     k1 = int(rng.integers(4, STEPS // 2))  # a random step after the first checkpoint (4), then another
     k2 = int(rng.integers(k1 + 5, STEPS - 1))
     ref = scene_file(tmp_path, kind, "ref")
