@@ -8,7 +8,7 @@ not thicken; and within a run a deposit thinner than a particle (0.5 mm over a 4
 cylinder) cannot form at all. In wet growth the film freezes where the heat leaves it (Makkonen 2000, Phil.
 Trans. R. Soc. A 358:2913; an icicle's radial growth, Makkonen 1988, J. Glaciol. 34:64): layer growth does that.
 
-Each substep (``LayerGrowth.step``), for every fixed particle i (ICE, SOLID) with a patch A_i
+Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settle`` after the phase commit), for every fixed particle i (ICE, SOLID) with a patch A_i
 (``freeze_surface``):
 
 - **wet** (a liquid particle j within the contact distance; the nearest with mass): the patch's loss
@@ -21,15 +21,18 @@ Each substep (``LayerGrowth.step``), for every fixed particle i (ICE, SOLID) wit
 - a liquid particle left with less than ``SPENT`` of a full particle's mass m_0 is **spent**: its rest joins the
   deposit of its nearest fixed particle (paid from that patch's store, which may go below zero: a debt its next
   loss repays) and the particle is removed (mass 0; ``particles_removed`` counts it).
-- a deposit that reaches m_0 becomes an **ICE particle** of mass m_0 at T_m, at x_i + 2r_d·n_i (n_i the patch's
-  normal: the new particle touches i on the side the water is), when that point is inside the grid's box and no
-  other fixed particle lies within ``CROWD``·2r_d of it; otherwise the deposit passes to that crowding particle
-  (it grows there) or, at the box, stays. The new particles' patches and their neighbours' are recomputed.
+- a deposit that reaches m_0 becomes an **ICE particle** of mass m_0 at T_m at its patch's hollow site
+  (:func:`hollow_site`): of the points x_i + ρ·u (ρ = 2r_d; u the ``SAMPLES`` directions on the cap's side)
+  inside the grid's box and no closer than ρ to any other fixed particle, the one touching the most fixed
+  particles, so a layer fills in compactly (on a flat square lattice: the hollow between four particles) instead of
+  standing on its patches as bumps, which would roughen the deposit and its surface. Two new particles whose sites
+  could overlap (patches within 3ρ) do not come in the same substep: the lower slot goes first. The new particles'
+  patches and their neighbours' are recomputed.
 
-Ice = ICE particles + deposits (``observers.ice_mass``): the mass ledger is exact. Limits: a deposit is not
-drawn (the surfaces and renders show ICE particles); a partly drained liquid particle still fills a particle's
-volume in the FLIP grid; a SOLID particle's deposit does not melt (an ICE particle's melts with it); two patches
-may place particles at nearly the same point in one substep (not checked against each other).
+Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact. Limits: a deposit is not drawn
+(the surfaces and renders show ICE particles); a partly drained liquid particle still fills a particle's volume in
+the FLIP grid; a SOLID particle's deposit does not melt (an ICE particle's melts with it); a full deposit with no
+site (a patch hemmed in, or facing the box's wall) stays where it is.
 """
 
 from __future__ import annotations
