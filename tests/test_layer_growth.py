@@ -126,3 +126,29 @@ def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat
     for r in rows:
         assert abs(r["energy_residual_rel"]) < tol, r
         assert abs(r["residual_kg"]) <= 1e-6 * max(r["emitted_kg"], 1e-12)
+
+
+def test_ice_melts_with_its_deposit(device):
+    """An ICE particle holding a deposit (ice below a particle's mass, at T_m) in held air at +5 °C melts when it has
+    taken up the latent heat of both, (m + deposit)·L_f, through h_a·(T_air − T_m)·4πr_d² (k times), not at its own
+    m·L_f, and becomes WATER of mass m + deposit."""
+    T_warm, dep = 278.15, 0.5 * M
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(4, R_D)
+           .scene("placed", T_air=T_warm, positions=[(0.008, 0.008, 0.008)], phases=["ice"],
+                  temperatures=[273.15], hold_air=True, time_lapse=K)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer")
+           .build())
+    sim.state.particle_deposit.assign(np.array([dep, 0, 0, 0], dtype=np.float32))
+    per_step = K * 5.69 * (T_warm - 273.15) * 4 * math.pi * R_D**2 * DT  # J a substep
+    m_ice = float(sim.state.particle_mass.numpy()[0])
+    own, both = m_ice * L_F / per_step, (m_ice + dep) * L_F / per_step  # substeps to melt
+    assert both - own > 3
+    phases = []
+    for _ in range(int(both) + 2):
+        sim.step()
+        phases.append(int(sim.state.particle_phase.numpy()[0]))
+    assert phases[int(own) + 1] == ICE  # its own m·L_f is not enough
+    assert phases[-1] == WATER and phases.index(WATER) == pytest.approx(both - 1, abs=1.01)
+    assert float(sim.state.particle_mass.numpy()[0]) == pytest.approx(m_ice + dep, rel=1e-6)
+    assert float(sim.state.particle_deposit.numpy()[0]) == 0.0
