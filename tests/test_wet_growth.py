@@ -4,7 +4,8 @@ ice (or waits at the surface) and does not leave with the run-off, and the ice g
 heat-limited k·q·2π(R + r_d)/L_f (Makkonen 2000). The 4 s runs are the suite's; the 8 s and 24 s measurements
 (FLIP: 0.93 and 2.00 of the bare cylinder's heat-limited rate, 0.62 and 0.54 of its deposit's own surface's; the
 film wets 2–3 % of the surface at a time) are documented commands. Where the film covers the surface (the
-particle pipeline's), the ice grows at the heat-limited rate of the surface its deposit has, within 10 %.
+particle pipeline's), the ice grows at the heat-limited rate of the surface its deposit has, within 10 %; with the
+FLIP film it does so with layer growth (``growth = "layer"``: each wet patch freezes its own loss), over 8 s.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
 def test_wet_growth_flip_layer_is_heat_limited(device):
     """With layer growth (``growth = "layer"``: each wet patch freezes its own loss out of the water on it, below a
     particle's mass) the FLIP film's ice grows at the heat-limited rate of the deposit's own surface within 10 %
-    over 8 s (measured on the CPU, seeds 0 and 2: 1.043 and 1.036; 0.94 over 24 s), freezing nearly all the
+    over 8 s (measured on the CPU, seeds 0, 1, 2: 1.043, 1.035, 1.036; 0.94 over 24 s), freezing nearly all the
     heat its surface loses (0.97 at 8 s), where whole-particle growth freezes 0.54–0.63 of it."""
     r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=8.0, dt=0.004, pipeline="flip",
                             cell_size=1.25e-3, device=device, growth="layer")
