@@ -206,3 +206,19 @@ def test_up_is_against_the_runs_gravity():
     np.testing.assert_allclose(up_of([{"slot": "forces", "impl": "gravity_wind",
                                        "params": {"gravity": [0.0, 0.0, -9.81]}}]), [0.0, 0.0, 1.0])
     np.testing.assert_allclose(up_of([{"slot": "emit", "impl": "marshall_palmer", "params": {}}]), [0.0, 1.0, 0.0])
+
+
+def test_ice_mesh_holds_the_layer_deposits(device):
+    """Layer growth's deposits (``particle_deposit``, ice held below a particle's mass) are meshed with the ice: on
+    ICE particles they add to their mass, on the slab's samples they are ice of their own; the mesh holds both."""
+    x, phase, m, mass = porous_layer_on_slab()
+    mats = Materials()
+    deposit = np.zeros(len(x))
+    deposit[phase == ICE] = 0.25 * mass  # a quarter more on every ice particle
+    top = (phase == SOLID) & (x[:, 1] == x[phase == SOLID, 1].max())
+    deposit[top] = 0.5 * mass[0]  # and half a particle's on every sample of the slab's top
+    ice = mesh_frame(Frame(0, 0.0, x, phase, m, deposit=deposit), SurfaceParams(phases=["ice", "solid"]), 0.001,
+                     mats, device)["ice"]
+    check_closed(ice)
+    assert ice.volume == pytest.approx((mass.sum() + deposit.sum()) / mats.ice.density, rel=0.05)
+    assert deposit.sum() > 0.25 * mass.sum()  # over a fifth of the ice: without them the volume is off by that

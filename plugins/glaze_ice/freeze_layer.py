@@ -29,8 +29,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   could overlap (patches within 3ρ) do not come in the same substep: the lower slot goes first. The new particles'
   patches and their neighbours' are recomputed.
 
-Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact. Limits: a deposit is not drawn
-(the surfaces and renders show ICE particles); a partly drained liquid particle still fills a particle's volume in
+Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
+deposits too (``glaze_surface.meshing``). Limits: the particle previews do not show them; a partly drained liquid particle still fills a particle's volume in
 the FLIP grid; a SOLID particle's deposit does not melt (an ICE particle's melts with it); a full deposit with no
 site (a patch hemmed in, or facing the box's wall) stays where it is.
 """

@@ -3,7 +3,8 @@
 Phases meshed (``glaze_core.phases``): ``ice`` (ICE), ``liquid`` (SUPERCOOLED and WATER),
 ``solid`` (SOLID, the branch). Each surface encloses its particles' volume: m/ρ per ice
 or liquid particle with ρ from the run's ``[materials]`` (the ice mesh holds the ice mass
-over ρ_ice), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
+over ρ_ice, with the deposits of layer growth, ``particle_deposit``, where stored: an ICE particle's
+adds to its own, a branch sample's is ice at the sample), d³ per solid sample (:func:`solid_volumes`). The ice is meshed as a layer on
 the branch (``Reconstructor.surface_on``): its inner face is the branch's surface; its porous
 particles are first pressed onto the bark, never upwards (``compact``, ``Reconstructor.compacted``),
 and its thin features (lone drops, icicles) are kept at their own volume (``Reconstructor.thin_field``). Ice and
@@ -67,6 +68,7 @@ class Frame:
     T: np.ndarray | None = None
     v: np.ndarray | None = None
     ids: np.ndarray | None = None
+    deposit: np.ndarray | None = None  # (N,) float32 [kg]: layer growth's ice on fixed particles (particle_deposit)
     surfaces: dict[str, Surface] = field(default_factory=dict)
 
 
@@ -115,7 +117,13 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
             vol = frame.mass[sel].astype(np.float64) / rho[name]
         else:  # no masses stored: a particle stands for a sphere of the particle radius
             vol = np.full(int(sel.sum()), 4.0 / 3.0 * np.pi * particle_radius**3)
-        parts[name] = (frame.x[sel], vol)
+        x = frame.x[sel]
+        if name == "ice" and frame.deposit is not None:  # layer growth: the ice held below a particle's mass
+            dep = frame.deposit.astype(np.float64)
+            vol = vol + dep[sel] / rho["ice"]
+            held = (dep > 0.0) & ~sel & np.isin(frame.phase, PHASE_GROUPS["solid"])  # on the branch's samples
+            x, vol = np.concatenate([x, frame.x[held]]), np.concatenate([vol, dep[held] / rho["ice"]])
+        parts[name] = (x, vol)
     out = {}
     if "ice" in parts and "solid" in parts:  # the ice grows on the branch (reconstruct.Reconstructor.surface_on)
         out["ice"], out["solid"] = rec.surface_on(*parts["ice"], *parts["solid"])
@@ -166,7 +174,7 @@ def read_run(run: str | Path, frames: list[int] | None = None) -> tuple[dict, li
 
             out.append(Frame(int(g.attrs["step"]), float(g.attrs["time"]), g["particle_x"][()],
                              g["particle_phase"][()], opt("particle_mass"), opt("particle_T"), opt("particle_v"),
-                             opt("particle_id")))
+                             opt("particle_id"), opt("particle_deposit")))
     return config, out
 
 

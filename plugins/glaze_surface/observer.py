@@ -39,7 +39,8 @@ class SurfaceObserver(Observer):
         st = sim.state
         get = st.live_particles
         frame = Frame(step, sim.time, get("particle_x"), get("particle_phase"),
-                      get("particle_mass") if st.has("particle_mass") else None)
+                      get("particle_mass") if st.has("particle_mass") else None,
+                      deposit=get("particle_deposit") if st.has("particle_deposit") else None)
         cfg = sim.config
         mesh_frame(frame, self.params, cfg.particles.radius, cfg.materials, device=sim.device, up=up_of(cfg.pipeline))
         if self.params.ply:
