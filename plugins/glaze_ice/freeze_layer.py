@@ -18,8 +18,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   ``particle_deposit[i]`` [kg], the ice the patch holds that is not yet a particle. The heat dm·L_j is released
   where whole-particle freezing puts it (``latent_heat_to``: j's cell, or carried off by the surface flux).
 - **dry**: its loss goes to its store, up to the skin's cap, as with whole-particle growth.
-- a liquid particle left with less than ``SPENT`` of a full particle's mass m_0 is **spent**: its rest joins the
-  deposit of its nearest fixed particle (paid from that patch's store, which may go below zero: a debt its next
+- a liquid particle on the surface (within the contact distance) left with less than ``SPENT`` of a full
+  particle's mass m_0 is **spent**: its rest joins the deposit of its nearest fixed particle (paid from that patch's store, which may go below zero: a debt its next
   loss repays) and the particle is removed (mass 0; ``particles_removed`` counts it).
 - a deposit that reaches m_0 becomes an **ICE particle** of mass m_0 at T_m at its patch's hollow site
   (:func:`hollow_site`): of the points x_i + ρ·u (ρ = 2r_d; u the ``SAMPLES`` directions on the cap's side)
@@ -131,13 +131,15 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 @wp.kernel
 def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
-                 fixed_cell: wp.array3d(dtype=wp.uint8), origin: wp.vec3, inv_h: float, L_f: float, c_liq: float,
-                 C_cell: float, latent_to_air: int, spent_mass: float, T: wp.array(dtype=wp.float32),
+                 fixed_cell: wp.array3d(dtype=wp.uint8), origin: wp.vec3, inv_h: float, contact2: float, L_f: float,
+                 c_liq: float, C_cell: float, latent_to_air: int, spent_mass: float, T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), keep: wp.array(dtype=wp.int32),
                  tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
-    """A liquid particle lighter than ``spent_mass`` [kg] gives its rest to its nearest fixed particle's deposit, at
-    that patch's store's expense, and is marked for removal (tallies: 0 spent particles)."""
+    """A liquid particle lighter than ``spent_mass`` [kg] and within the contact distance (``contact2`` [m²]) of a
+    fixed particle gives its rest to the nearest one's deposit, at that patch's store's expense, and is marked for
+    removal (tallies: 0 spent particles). A light rain particle still in flight, or near the ice but not touching
+    it, is left alone: only water on the surface freezes."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -146,6 +148,9 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     xi = x[i]
     k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
     if k < 0:
+        return
+    d = x[k] - xi
+    if wp.dot(d, d) >= contact2:
         return
     m = mass[i]
     if m > 0.0:
@@ -329,7 +334,7 @@ class LayerGrowth:
         latent_to_air = int(s.params.latent_heat_to == "air")
         wp.launch(retire_spent, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
-                          st.cell_T_fixed, s.origin, s.inv_h, s.L_f, mats.liquid.specific_heat, s.C_cell,
+                          st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.L_f, mats.liquid.specific_heat, s.C_cell,
                           latent_to_air, SPENT * self.m0, st.particle_T, st.particle_mass, st.particle_surface_heat,
                           st.particle_deposit, self.compactor.keep, self.tallies, s.ledger], device=self.device)
         self.compactor.compact()

@@ -142,9 +142,9 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     m = st.live_particles("particle_mass").astype(np.float64)
     x = st.live_particles("particle_x").astype(np.float64)
     ice = ph == 2
-    ice_mass = float(m[ice].sum())
+    frozen = float(m[ice].sum())
     t_hours = steps * dt / 3600.0
-    per_m_h = ice_mass / L / t_hours
+    per_m_h = frozen / L / t_hours
     r_eff = radius + particle_radius  # a drop particle touches when its centre is r_d from the surface
     jones_w = jones_flux(rain_rate, abs(wind))
     jones_per_m_h = jones_w * 2 * r_eff * 3600.0
@@ -156,7 +156,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     flux_tilt = math.degrees(math.atan2(-wind, vbar))  # the ice faces into the flux: upwind of the top
     liquid = float(m[ph <= 1].sum())
     out = {
-        "ice_mass_kg": ice_mass, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
+        "ice_mass_kg": frozen, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
         "ratio": per_m_h / jones_per_m_h, "thickness_mm_per_h": thickness * 1e3,
         "jones_thickness_mm_per_h": jones_thickness_rate(rain_rate, abs(wind)) * 1e3 * 3600.0,
         "thickness_nominal_radius_mm_per_h": per_m_h / (math.pi * 2 * radius * 900.0) * 1e3,
@@ -177,7 +177,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
             "jones_own_W_kg_per_m_per_h": own_w * 2 * r_eff * 3600.0,
             "ratio_own_W": per_m_h / (own_w * 2 * r_eff * 3600.0),
             "ballistic_kg_per_m_per_h": rain["ballistic_kg_per_m"] / t_hours,
-            "ratio_ballistic": ice_mass / L / rain["ballistic_kg_per_m"],
+            "ratio_ballistic": frozen / L / rain["ballistic_kg_per_m"],
             "ice_off_path_kg": float(m[ice & ~caught].sum()), "on_path_not_ice_kg": float(
                 rain["ballistic_kg_per_m"] * L - m[ice & caught].sum()),
         })
@@ -273,8 +273,6 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     sim = b.build()
     sim.run(progress=False)
 
-    ice = ice_mass
-
     freeze = next(s for s in sim.stages if s.slot == "freeze")
     reach = freeze.params.contact_distance * 2.0 * particle_radius
 
@@ -301,13 +299,13 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     def removed(st):  # liquid that left the domain (dripped off the floor or the open sides) [kg]
         return float(st.particles_removed_heat.numpy()[0][0])
 
-    m0, out0 = ice(sim.state), removed(sim.state)
+    m0, out0 = ice_mass(sim.state), removed(sim.state)
     samples = []
     for i in range(steps - steps // 2):
         sim.step()
         if i % 25 == 0:
             samples.append(attached_liquid(sim.state))
-    m1 = ice(sim.state)
+    m1 = ice_mass(sim.state)
     span = (steps - steps // 2) * dt
     rate = (m1 - m0) / L / span  # kg/(m s), simulated
     r_eff = radius + particle_radius
