@@ -152,3 +152,69 @@ def test_ice_melts_with_its_deposit(device):
     assert phases[-1] == WATER and phases.index(WATER) == pytest.approx(both - 1, abs=1.01)
     assert float(sim.state.particle_mass.numpy()[0]) == pytest.approx(m_ice + dep, rel=1e-6)
     assert float(sim.state.particle_deposit.numpy()[0]) == 0.0
+
+
+def solid_slab_with_deposit(device, T_air, dep):
+    """A 3 × 3 × 2 slab of SOLID particles in held air at ``T_air`` [K] with layer growth; the middle particle of
+    the top layer (slot 4) holds a deposit of ``dep`` [kg]."""
+    s = 2 * R_D
+    top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
+    pos = top + [(x, y - s, z) for x, y, z in top]
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(len(pos) + 2, R_D)
+           .scene("placed", T_air=T_air, positions=pos, phases=["solid"] * len(pos), hold_air=True, time_lapse=K)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer")
+           .build())
+    deposit = np.zeros(len(pos) + 2, dtype=np.float32)
+    deposit[4] = dep
+    sim.state.particle_deposit.assign(deposit)
+    return sim, pos
+
+
+def test_solid_deposit_melts_in_warm_air_and_refreezes_in_cold(device):
+    """A deposit on the branch (a SOLID particle's) in held air at +5 °C takes up k·h_a·(T_air − T_m) over the patch
+    it covers each substep and melts when it holds deposit·L_f: it becomes a WATER particle of its mass in a hollow
+    beside its patch, and stays water although lighter than a spent particle (warm air: nothing freezes it). Heat
+    it stored and did not use flows back to colder air at the same rate, and the deposit stays ice."""
+    dep = 0.03 * M  # below SPENT: the melt water must not be retired into a deposit again
+    sim, pos = solid_slab_with_deposit(device, 278.15, dep)
+    sim.step()
+    patch = float(sim.state.particle_surface_area.numpy()[4])
+    assert 0.5 * (2 * R_D) ** 2 < patch < 2.0 * (2 * R_D) ** 2  # the top face's share
+    per_step = K * 5.69 * 5.0 * patch * DT  # J a substep, from the cell into the deposit
+    melt = dep * L_F / per_step  # substeps to melt
+    assert melt > 5
+    n = len(pos)
+    counts = [int(sim.state.particle_count.numpy()[0])]
+    for _ in range(int(melt) + 3):
+        sim.step()
+        counts.append(int(sim.state.particle_count.numpy()[0]))
+    first = counts.index(n + 1)  # the substep (counting the first) whose settle made the water
+    assert first == pytest.approx(melt, abs=1.01)
+    st = sim.state
+    ph, m = st.live_particles("particle_phase"), st.live_particles("particle_mass")
+    assert ph[n] == WATER and m[n] == pytest.approx(dep, rel=1e-6)
+    assert float(st.particle_deposit.numpy()[4]) == 0.0 and float(st.particle_cooling.numpy()[4]) == 0.0
+    assert st.live_particles("particle_x")[n][1] > pos[4][1]  # above the slab's top layer
+    d = sim.stages[0].diagnostics(st)
+    assert d["layer_deposits_melted"] == 1 and d["melt_events"] == 1 and d["layer_spent_particles"] == 0
+    assert d["latent_absorbed_J"] == pytest.approx(dep * L_F, rel=1e-6)
+    # the heat came from the held air: what the deposit took up is its latent heat plus the water's warmth
+    water_heat = dep * C_LIQ * (float(st.live_particles("particle_T")[n]) - 273.15)
+    assert -d["heat_to_held_cells_J"] == pytest.approx(dep * L_F + water_heat, rel=1e-4)
+
+    # half-way to melting, colder air takes the stored heat back at the same rate; the deposit stays
+    sim, pos = solid_slab_with_deposit(device, 278.15, dep)
+    warm = int(melt / 2)
+    for _ in range(warm):
+        sim.step()
+    area = 4 * math.pi * R_D**2
+    stored = float(sim.state.particle_cooling.numpy()[4]) * area
+    assert stored == pytest.approx(warm * per_step, rel=1e-4)
+    sim.state.cell_T.fill_(268.15)  # held cells: the run keeps this temperature
+    for _ in range(warm + 2):
+        sim.step()
+    assert float(sim.state.particle_cooling.numpy()[4]) == 0.0
+    assert float(sim.state.particle_deposit.numpy()[4]) == pytest.approx(dep, rel=1e-6)
+    assert int(sim.state.particle_count.numpy()[0]) == len(pos)
+    assert sim.stages[0].diagnostics(sim.state)["heat_to_held_cells_J"] == pytest.approx(0.0, abs=1e-6 * dep * L_F)

@@ -413,13 +413,14 @@ class FreezeStage(Stage):
 
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
-        Σ L_f·m over liquid particles + the heat partly melted ice has stored (host, between steps)."""
+        Σ L_f·m over liquid particles + the heat partly melted ice, or a SOLID particle's melting deposit
+        (layer growth), has stored (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
-        stored = state.live_particles("particle_cooling").astype(np.float64)[ph == int(ICE)] * self.area
+        stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
         return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum())
 
     def cell_enthalpy(self, state) -> float:

@@ -28,11 +28,17 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   standing on its patches as bumps, which would roughen the deposit and its surface. Two new particles whose sites
   could overlap (patches within 3ρ) do not come in the same substep: the lower slot goes first. The new particles'
   patches and their neighbours' are recomputed.
+- **melting**: an ICE particle melts with its deposit, at (m + deposit)·L_f (the freeze kernel). A SOLID particle's
+  deposit (ice on the branch) takes up h_a·(T_air − T_m)·A_i·dt from a cell warmer than T_m, k times, over the
+  patch it covers (``convective_melting``; in colder air the stored heat flows back), and once it holds
+  deposit·L_f becomes a WATER particle of the deposit's mass at its hollow site. A spent liquid particle in a cell
+  where the surface gains heat is not retired: melt water in warm air stays water.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``). Limits: the particle previews do not show them; a partly drained liquid particle still fills a particle's volume in
-the FLIP grid; a SOLID particle's deposit does not melt (an ICE particle's melts with it); a full deposit with no
-site (a patch hemmed in, or facing the box's wall) stays where it is.
+the FLIP grid; a SOLID particle's deposit takes up the air's heat only, not the branch's (a warm branch does not melt
+it from below); a full or melted deposit with no site (a patch hemmed in, or facing the box's wall) stays where it
+is.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ import warp as wp
 from glaze_core.gridfuncs import cell_in
 from glaze_core.neighbours import CUBE, first_neighbour, nearest_fixed_index, next_neighbour
 from glaze_core.particles import NewSlots, ParticleCompactor, remove_particle
-from glaze_core.phases import ICE, is_fixed, is_liquid
+from glaze_core.phases import ICE, SOLID, WATER, is_fixed, is_liquid
 
 from .freeze_surface import (SAMPLES, exposed_cap, first_in_block, mark_overlapping, next_in_block,
                              sample_directions, store_dry_loss)
@@ -76,6 +82,29 @@ def release_latent(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
         wp.atomic_add(ledger, 8, wp.float64(e))
 
 
+@wp.func
+def warm_solid_deposit(i: int, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
+                       fixed_cell: wp.array3d(dtype=wp.uint8), dt: float, h_a: float, C_cell: float, area: float,
+                       patch: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
+                       cooling: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+    """SOLID particle i's deposit (ice at T_m on the branch) takes up h_a·(T_air − T_m)·A_i·dt [J] from a cell warmer
+    than T_m (its patch A_i: the surface the deposit covers), stored in ``cooling[i]`` [J/m² of 4πr_d², as an ICE
+    particle's]; in colder air the stored heat flows back at the same rate (partly melted ice refreezes). The heat
+    comes from the cell (held: the reservoir; freeze-ledger slots 2, 3). ``mark_ready`` melts the deposit once it
+    holds deposit·L_f."""
+    stored = cooling[i] * area
+    flux = h_a * (cell_T[c[0], c[1], c[2]] - 273.15) * patch[i] * dt  # > 0: from the cell into the deposit
+    if flux < 0.0:
+        flux = -wp.min(-flux, stored)
+    if flux != 0.0:
+        cooling[i] = (stored + flux) / area
+        if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
+            wp.atomic_add(ledger, 3, wp.float64(-flux))
+        else:
+            wp.atomic_add(ledger, 2, wp.float64(-flux))
+            wp.atomic_sub(cell_T, c[0], c[1], c[2], flux / C_cell)
+
+
 @wp.kernel
 def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
@@ -83,9 +112,12 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  h_a: float, q_vapour: float, L_f: float, c_liq: float, C_cell: float, latent_to_air: int,
                  skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
-                 deposit: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
+                 deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
+                 ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit; a dry one stores its
-    loss (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat spent freezing [J]."""
+    loss; a SOLID particle's deposit takes up a warm cell's heat (``melting``: the stage's ``convective_melting``;
+    :func:`warm_solid_deposit`) (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat
+    spent freezing [J]."""
     i = wp.tid()
     if i >= count[0]:
         return
@@ -93,6 +125,8 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         return
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
+    if melting != 0 and phase[i] == SOLID and deposit[i] > 0.0:
+        warm_solid_deposit(i, c, cell_T, fixed_cell, dt, h_a, C_cell, area, patch, deposit, cooling, ledger)
     best = contact2
     wet = int(-1)
     at = first_neighbour(c, CUBE, head, nxt)
@@ -132,20 +166,24 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
                  fixed_cell: wp.array3d(dtype=wp.uint8), origin: wp.vec3, inv_h: float, contact2: float, L_f: float,
-                 c_liq: float, C_cell: float, latent_to_air: int, spent_mass: float, T: wp.array(dtype=wp.float32),
-                 mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
+                 c_liq: float, C_cell: float, latent_to_air: int, spent_mass: float, h_a: float, q_vapour: float,
+                 T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), keep: wp.array(dtype=wp.int32),
                  tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
     """A liquid particle lighter than ``spent_mass`` [kg] and within the contact distance (``contact2`` [m²]) of a
     fixed particle gives its rest to the nearest one's deposit, at that patch's store's expense, and is marked for
     removal (tallies: 0 spent particles). A light rain particle still in flight, or near the ice but not touching
-    it, is left alone: only water on the surface freezes."""
+    it, is left alone: only water on the surface freezes; so is one in a cell where the surface gains heat
+    (h_a·(T_m − T_air) + q_vapour ≤ 0, ``h_a`` and ``q_vapour`` as in ``layer_growth``): melt water in warm air."""
     i = wp.tid()
     if i >= count[0]:
         return
     if not is_liquid(phase[i]) or mass[i] >= spent_mass:
         return
     xi = x[i]
+    ci = cell_in(head, xi, origin, inv_h)
+    if h_a * (273.15 - cell_T[ci[0], ci[1], ci[2]]) + q_vapour <= 0.0:
+        return
     k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
     if k < 0:
         return
@@ -158,7 +196,7 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         wp.atomic_add(deposit, k, m)
         wp.atomic_sub(store, k, e)
         wp.atomic_add(ledger, 10, wp.float64(e))
-        release_latent(e, cell_in(head, xi, origin, inv_h), cell_T, fixed_cell, C_cell, latent_to_air, ledger)
+        release_latent(e, ci, cell_T, fixed_cell, C_cell, latent_to_air, ledger)
     mass[i] = 0.0
     remove_particle(keep, i)
     wp.atomic_add(tallies, 0, wp.float64(1.0))
@@ -166,14 +204,21 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 
 @wp.kernel
 def mark_ready(phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), patch: wp.array(dtype=wp.float32),
-               deposit: wp.array(dtype=wp.float32), m0: float, ready: wp.array(dtype=wp.int32)):
-    """1 where a fixed particle with a patch holds a full deposit, ``m0`` [kg] to a relative ``FULL`` (the float32 sum
-    of a particle's mass), before any new particle is placed this substep."""
+               deposit: wp.array(dtype=wp.float32), cooling: wp.array(dtype=wp.float32), area: float, L_f: float,
+               m0: float, ready: wp.array(dtype=wp.int32)):
+    """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
+    ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
+    taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
+    melts."""
     i = wp.tid()
     r = int(0)
     if i < count[0]:
-        if is_fixed(phase[i]) and patch[i] > 0.0 and deposit[i] >= m0 * (1.0 - FULL):
-            r = 1
+        if is_fixed(phase[i]) and patch[i] > 0.0:
+            dep = deposit[i]
+            if phase[i] == SOLID and dep > 0.0 and cooling[i] * area >= dep * L_f:
+                r = 2
+            elif dep >= m0 * (1.0 - FULL):
+                r = 1
     ready[i] = r
 
 
@@ -223,12 +268,15 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
                    count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32), capacity: int,
                    head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                    reach: int, reach_touch: int, reach_turn: int, rho: float, dirs: wp.array(dtype=wp.vec3),
-                   box_hi: wp.vec3, margin: float, m0: float, tallies: wp.array(dtype=wp.float64)):
-    """A full deposit (``ready``) becomes an ICE particle of mass ``m0`` [kg] at its patch's hollow site
-    (:func:`hollow_site`). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
+                   box_hi: wp.vec3, margin: float, m0: float, cooling: wp.array(dtype=wp.float32), area: float,
+                   L_f: float, c_liq: float, tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
+    """A full deposit (``ready`` 1) becomes an ICE particle of mass ``m0`` [kg] at its patch's hollow site
+    (:func:`hollow_site`); a melted one (``ready`` 2, on a SOLID particle) a WATER particle of the deposit's mass
+    there, at T_m + (stored − deposit·L_f)/(deposit·c_liq) (freeze-ledger slots 1, 5: latent heat taken up by
+    melting, melt events). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
     2r_d) only the ready particle of the lowest slot places its particle this substep; the others wait. Only
-    particles live before the launch (``old``) take part. Tallies: 1 particles made, 2 ready deposits with no site
-    (particle-substeps), 3 particles the store had no room for."""
+    particles live before the launch (``old``) take part. Tallies: 1 ICE particles made, 2 ready deposits with no
+    site (particle-substeps), 3 particles the store had no room for, 4 deposits melted."""
     i = wp.tid()
     if i >= old[0]:
         return
@@ -255,10 +303,22 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     if s >= capacity:
         wp.atomic_add(tallies, 3, wp.float64(1.0))
         return
-    m_new = wp.min(deposit[i], m0)
-    deposit[i] = deposit[i] - m_new
     x[s] = wp.vec3(site[0], site[1], site[2])
     v[s] = wp.vec3(0.0)
+    if ready[i] == 2:
+        dep = deposit[i]
+        deposit[i] = 0.0
+        excess = cooling[i] * area - dep * L_f
+        cooling[i] = 0.0
+        T[s] = 273.15 + excess / (dep * c_liq)
+        phase[s] = WATER
+        mass[s] = dep
+        wp.atomic_add(ledger, 1, wp.float64(dep) * wp.float64(L_f))
+        wp.atomic_add(ledger, 5, wp.float64(1.0))
+        wp.atomic_add(tallies, 4, wp.float64(1.0))
+        return
+    m_new = wp.min(deposit[i], m0)
+    deposit[i] = deposit[i] - m_new
     T[s] = 273.15
     phase[s] = ICE
     mass[s] = m_new
@@ -310,8 +370,9 @@ class LayerGrowth:
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass"))
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
-        # (particle-substeps), 3 particles the store had no room for (their deposits stay)
-        self.tallies = wp.zeros(4, dtype=wp.float64, device=ctx.device)
+        # (particle-substeps), 3 particles the store had no room for (their deposits stay), 4 SOLID particles'
+        # deposits melted into WATER particles
+        self.tallies = wp.zeros(5, dtype=wp.float64, device=ctx.device)
 
     def grow(self, state, bins) -> None:
         """Before the freeze kernel: the wet patches freeze their loss into their deposits (``layer_growth``)."""
@@ -323,7 +384,7 @@ class LayerGrowth:
                           st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.ctx.dt, s.h_a, -s.Qi / math.pi, s.L_f,
                           mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
                           st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
-                          s.ledger], device=self.device)
+                          int(s.params.convective_melting), s.area, st.particle_cooling, s.ledger], device=self.device)
 
     def settle(self, state, bins, patches) -> None:
         """After the phase commit: retire the spent liquid and compact the store (freeing its slots), turn full
@@ -335,18 +396,21 @@ class LayerGrowth:
         wp.launch(retire_spent, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
                           st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.L_f, mats.liquid.specific_heat, s.C_cell,
-                          latent_to_air, SPENT * self.m0, st.particle_T, st.particle_mass, st.particle_surface_heat,
+                          latent_to_air, SPENT * self.m0, s.h_a, -s.Qi / math.pi, st.particle_T, st.particle_mass,
+                          st.particle_surface_heat,
                           st.particle_deposit, self.compactor.keep, self.tallies, s.ledger], device=self.device)
         self.compactor.compact()
         bins.build(st)
         self.slots.begin()
-        wp.launch(mark_ready, dim=st.capacity, inputs=[st.particle_phase, st.particle_count, st.particle_surface_area,
-                                                       st.particle_deposit, self.m0, self.ready], device=self.device)
+        wp.launch(mark_ready, dim=st.capacity,
+                  inputs=[st.particle_phase, st.particle_count, st.particle_surface_area, st.particle_deposit,
+                          st.particle_cooling, s.area, s.L_f, self.m0, self.ready], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
                           st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
                           bins.next, self.origin, self.inv_h, self.reach, self.reach_touch, self.reach_turn, self.rho,
-                          self.dirs, self.box_hi, s.ctx.particle_radius, self.m0, self.tallies], device=self.device)
+                          self.dirs, self.box_hi, s.ctx.particle_radius, self.m0, st.particle_cooling, s.area, s.L_f,
+                          mats.liquid.specific_heat, self.tallies, s.ledger], device=self.device)
         wp.launch(finish_growth, dim=1, inputs=[st.particle_count, self.slots.old, st.capacity, self.made],
                   device=self.device)
         self.slots.finish()
@@ -362,4 +426,4 @@ class LayerGrowth:
         dep = state.live_particles("particle_deposit")
         return {"layer_deposit_kg": float(dep.astype("float64").sum()), "layer_spent_particles": float(t[0]),
                 "layer_particles_made": float(t[1]), "layer_deposits_without_site": float(t[2]),
-                "layer_store_full": float(t[3])}
+                "layer_store_full": float(t[3]), "layer_deposits_melted": float(t[4])}
