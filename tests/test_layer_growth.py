@@ -154,18 +154,18 @@ def test_ice_melts_with_its_deposit(device):
     assert float(sim.state.particle_deposit.numpy()[0]) == 0.0
 
 
-def solid_slab_with_deposit(device, T_air, dep):
-    """A 3 × 3 × 2 slab of SOLID particles in held air at ``T_air`` [K] with layer growth; the middle particle of
-    the top layer (slot 4) holds a deposit of ``dep`` [kg]."""
+def solid_slab_with_deposit(device, T_air, dep, spare=2, steps=1):
+    """A 3 × 3 × 2 slab of SOLID particles in held air at ``T_air`` [K] with layer growth, a store of ``spare``
+    slots more; the middle particle of the top layer (slot 4) holds a deposit of ``dep`` [kg]."""
     s = 2 * R_D
     top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
     pos = top + [(x, y - s, z) for x, y, z in top]
-    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
-           .particles(len(pos) + 2, R_D)
+    sim = (SceneBuilderAPI(dt=DT, steps=steps, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(len(pos) + spare, R_D)
            .scene("placed", T_air=T_air, positions=pos, phases=["solid"] * len(pos), hold_air=True, time_lapse=K)
            .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer")
            .build())
-    deposit = np.zeros(len(pos) + 2, dtype=np.float32)
+    deposit = np.zeros(len(pos) + spare, dtype=np.float32)
     deposit[4] = dep
     sim.state.particle_deposit.assign(deposit)
     return sim, pos
@@ -218,3 +218,15 @@ def test_solid_deposit_melts_in_warm_air_and_refreezes_in_cold(device):
     assert float(sim.state.particle_deposit.numpy()[4]) == pytest.approx(dep, rel=1e-6)
     assert int(sim.state.particle_count.numpy()[0]) == len(pos)
     assert sim.stages[0].diagnostics(sim.state)["heat_to_held_cells_J"] == pytest.approx(0.0, abs=1e-6 * dep * L_F)
+
+
+def test_full_store_stops_layer_growth_with_a_clear_error(device):
+    """A full deposit with no free slot for its ICE particle stops the run at the next check, naming the capacity;
+    the deposit stays counted as ice."""
+    from glaze_core.errors import SimulationError
+
+    sim, pos = solid_slab_with_deposit(device, T_AIR, M, spare=0, steps=3)
+    with pytest.raises(SimulationError, match="capacity"):
+        sim.run(progress=False)
+    assert int(sim.state.particle_count.numpy()[0]) == len(pos)
+    assert ice_mass(sim.state) == pytest.approx(M, rel=1e-6)

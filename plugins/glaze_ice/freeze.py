@@ -72,6 +72,7 @@ import warp as wp
 from pydantic import Field, model_validator
 
 from glaze_core import Stage, StageParams
+from glaze_core.errors import SimulationError
 from glaze_core.gridfuncs import cell_in
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
@@ -410,6 +411,14 @@ class FreezeStage(Stage):
             self.patches.update(state, self.bins)
         if self.layer:
             self.grower.settle(state, self.bins, self.patches)
+
+    def check(self, state) -> None:
+        """Layer growth: raise if a full deposit found the particle store full (host; between steps). Its ice stays
+        counted as the deposit, but the run would go on growing ice that cannot take its place."""
+        if self.layer and self.grower.tallies.numpy()[3] > 0:
+            raise SimulationError(f"freeze/{self.name}: layer growth found the particle store full "
+                                  f"(particles.capacity = {self.ctx.capacity}) when a deposit became an ICE "
+                                  f"particle; raise the capacity")
 
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and

@@ -27,7 +27,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   particles, so a layer fills in compactly (on a flat square lattice: the hollow between four particles) instead of
   standing on its patches as bumps, which would roughen the deposit and its surface. Two new particles whose sites
   could overlap (patches within 3ρ) do not come in the same substep: the lower slot goes first. The new particles'
-  patches and their neighbours' are recomputed.
+  patches and their neighbours' are recomputed. A full deposit that finds the particle store full stays where it is
+  and the stage's ``check`` stops the run, naming the capacity.
 - **melting**: an ICE particle melts with its deposit, at (m + deposit)·L_f (the freeze kernel). A SOLID particle's
   deposit (ice on the branch) takes up h_a·(T_air − T_m)·A_i·dt from a cell warmer than T_m, k times, over the
   patch it covers (``convective_melting``; in colder air the stored heat flows back), and once it holds
