@@ -208,6 +208,28 @@ def test_up_is_against_the_runs_gravity():
     np.testing.assert_allclose(up_of([{"slot": "emit", "impl": "marshall_palmer", "params": {}}]), [0.0, 1.0, 0.0])
 
 
+@pytest.mark.parametrize("share", [0.002, 0.01])
+def test_a_coat_thinner_than_a_voxel_is_not_blown_up(device, share):
+    """Deposits of ``share`` of a particle's mass on every sample of a slab's top (no ICE particles: a coat of a few
+    µm) are below the level set's resolution, which keeps only fragments. The smoothing's volume restoration moves
+    vertices at most a voxel a pass and never past the target volume, so the mesh stays on the slab (before, the
+    fragments were offset by (V_target − V)/A and enclosed 1.7e9 times the deposits' volume at 0.2 %)."""
+    g = np.arange(0.0, 0.04, 0.002)
+    slab = np.stack(np.meshgrid(g, np.arange(0.0, 0.008, 0.002), g[:5], indexing="ij"), -1).reshape(-1, 3)
+    phase = np.full(len(slab), SOLID, dtype=np.int32)
+    mats = Materials()
+    deposit = np.zeros(len(slab))
+    deposit[slab[:, 1] == slab[:, 1].max()] = share * mats.liquid.density * 4 / 3 * np.pi * 0.001**3
+    ice = mesh_frame(Frame(0, 0.0, slab, phase, np.full(len(slab), 1e-6), deposit=deposit),
+                     SurfaceParams(phases=["ice", "solid"]), 0.001, mats, device)["ice"]
+    target = deposit.sum() / mats.ice.density
+    assert ice.level_set_volume < 0.2 * target  # the level set misses most of a coat this thin
+    assert 0.0 < ice.volume <= target * (1 + 1e-6)
+    reach = 2 * ice.voxel + 0.002  # a sample's reach above the top, and the two restoring passes
+    assert np.all(ice.vertices.min(axis=0) >= slab.min(axis=0) - reach)
+    assert np.all(ice.vertices.max(axis=0) <= slab.max(axis=0) + reach)
+
+
 def test_ice_mesh_holds_the_layer_deposits(device):
     """Layer growth's deposits (``particle_deposit``, ice held below a particle's mass) are meshed with the ice: on
     ICE particles they add to their mass, on the slab's samples they are ice of their own; the mesh holds both."""

@@ -8,6 +8,14 @@ mesh stays closed and manifold. What little volume the filter changes is given b
 every free vertex along its normal by δ = (V_target − V)/A (A the area of the faces that
 move), twice, so that the mesh again encloses the particles' volume. Vertices of the faces
 on the base (ice on the branch) stay where they are: they lie on the bark.
+
+The offset is restoration, not reconstruction: each pass moves a vertex at most one voxel
+(``Surface.voxel``) and never past the target volume (δ found by bisection where the first-order
+step would overshoot). Where the level set holds far less than its particles' volume (a coat of
+layer growth's deposits thinner than a voxel, which marching cubes keeps only as fragments), an
+unbounded δ would blow those fragments up into a shape many times the scene (1.7e9 times the
+deposits' volume on a test slab); the mesh then keeps the volume it reaches, and
+``level_set_volume``/``target_volume`` says how much the level set missed.
 """
 
 from __future__ import annotations
@@ -39,6 +47,26 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return vn / np.maximum(np.linalg.norm(vn, axis=1), 1e-30)[:, None], fn
 
 
+def _offset(v: np.ndarray, f: np.ndarray, step: np.ndarray, target: float, area: float, voxel: float) -> float:
+    """The normal offset δ [m] of one restoring pass (module docs): (V_target − V)/A, at most one voxel either way,
+    and where the mesh would pass its target volume on the way (a fragment far smaller than its volume grows faster
+    than A·δ), the δ that reaches it, by bisection; ``step`` (V, 3): each vertex's move per metre of δ."""
+    v0 = _volume(v, f)
+    delta = (target - v0) / area
+    if voxel > 0:
+        delta = float(np.clip(delta, -voxel, voxel))
+    if (_volume(v + delta * step, f) - target) * (v0 - target) >= 0.0:
+        return delta  # still short of the target (or on it): the whole step
+    lo, hi = 0.0, delta
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if (_volume(v + mid * step, f) - target) * (v0 - target) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def taubin(s: Surface, iterations: int = 10, lam: float = 0.5, mu: float = -0.53) -> Surface:
     """The surface smoothed by ``iterations`` λ|μ passes, its enclosed volume restored (module docs)."""
     if len(s.faces) == 0 or iterations <= 0:
@@ -62,6 +90,6 @@ def taubin(s: Surface, iterations: int = 10, lam: float = 0.5, mu: float = -0.53
         area = float(np.linalg.norm(fn[moving], axis=1).sum())
         if area <= 0:
             break
-        v = v + w * vn * ((target - _volume(v, f)) / area)
+        v = v + w * vn * _offset(v, f, w * vn, target, area, s.voxel)
     return Surface(v.astype(np.float32), s.faces, s.level, _volume(v, f), s.target_volume, s.particles, s.voxel,
                    s.on_base, s.level_set_volume)
