@@ -14,8 +14,8 @@ The offset is restoration, not reconstruction: each pass moves a vertex at most 
 step would overshoot). Where the level set holds far less than its particles' volume (a coat of
 layer growth's deposits thinner than a voxel, which marching cubes keeps only as fragments), an
 unbounded δ would blow those fragments up into a shape many times the scene (1.7e9 times the
-deposits' volume on a test slab); the mesh then keeps the volume it reaches, and
-``level_set_volume``/``target_volume`` says how much the level set missed.
+deposits' volume on a test slab); the fragments then grow by at most two voxels towards the
+target, and ``level_set_volume``/``target_volume`` says how much the level set missed.
 """
 
 from __future__ import annotations
