@@ -97,6 +97,15 @@ def test_layer_growth_needs_the_surface_balance():
          .build())
 
 
+def test_layer_growth_rejects_an_h_f_it_would_ignore():
+    with pytest.raises((ConfigError, ValueError), match="H_f"):
+        (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device="cpu")
+         .particles(4, R_D)
+         .scene("placed", T_air=T_AIR, positions=[(0.008, 0.008, 0.008)], phases=["solid"], hold_air=True)
+         .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer", H_f=5.0e4)
+         .build())
+
+
 def test_layer_growth_step_is_capturable(monkeypatch):
     """Layer growth's step (growth, retirement, new particles, compaction, bins, patches) is launches only."""
     sim = film_scene("cpu", "surface", growth="layer")

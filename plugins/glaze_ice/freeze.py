@@ -142,6 +142,9 @@ class HeatBalanceParams(FreezeParams):
         if self.growth == "layer" and self.balance != "surface":
             raise ValueError(f"growth = \"layer\" freezes the wetted surface's heat loss and needs balance = "
                              f"\"surface\" (got balance = {self.balance!r})")
+        if self.growth == "layer" and self.H_f is not None:
+            raise ValueError(f"H_f = {self.H_f:g} has no effect with growth = \"layer\": each wet patch freezes "
+                             f"its loss at L_f + c_liq·(T − T_m) per kilogram, not at H_f; leave H_f unset")
         return self
 
 
