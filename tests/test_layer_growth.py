@@ -163,17 +163,20 @@ def test_ice_melts_with_its_deposit(device):
     assert float(sim.state.particle_deposit.numpy()[0]) == 0.0
 
 
-def solid_slab_with_deposit(device, T_air, dep, spare=2, steps=1):
+def solid_slab_with_deposit(device, T_air, dep, spare=2, steps=1, preview=None):
     """A 3 × 3 × 2 slab of SOLID particles in held air at ``T_air`` [K] with layer growth, a store of ``spare``
-    slots more; the middle particle of the top layer (slot 4) holds a deposit of ``dep`` [kg]."""
+    slots more; the middle particle of the top layer (slot 4) holds a deposit of ``dep`` [kg]. ``preview``: a
+    folder for an ``ice_preview`` observer drawing every step."""
     s = 2 * R_D
     top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
     pos = top + [(x, y - s, z) for x, y, z in top]
-    sim = (SceneBuilderAPI(dt=DT, steps=steps, grid=(4, 4, 4), cell_size=0.004, device=device)
-           .particles(len(pos) + spare, R_D)
-           .scene("placed", T_air=T_air, positions=pos, phases=["solid"] * len(pos), hold_air=True, time_lapse=K)
-           .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer")
-           .build())
+    b = (SceneBuilderAPI(dt=DT, steps=steps, grid=(4, 4, 4), cell_size=0.004, device=device)
+         .particles(len(pos) + spare, R_D)
+         .scene("placed", T_air=T_air, positions=pos, phases=["solid"] * len(pos), hold_air=True, time_lapse=K)
+         .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer"))
+    if preview is not None:
+        b = b.observer("ice_preview", every=1, directory=str(preview), prefix="slab", montage=0)
+    sim = b.build()
     deposit = np.zeros(len(pos) + spare, dtype=np.float32)
     deposit[4] = dep
     sim.state.particle_deposit.assign(deposit)
@@ -239,3 +242,26 @@ def test_full_store_stops_layer_growth_with_a_clear_error(device):
         sim.run(progress=False)
     assert int(sim.state.particle_count.numpy()[0]) == len(pos)
     assert ice_mass(sim.state) == pytest.approx(M, rel=1e-6)
+
+
+def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
+    """The phase previews draw a branch particle's deposit as an ice dot of the deposit's mass (area ∝ mass^(2/3))
+    over the branch, so a coat thinner than a particle shows; a branch particle without one has no dot."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sim, pos = solid_slab_with_deposit("cpu", T_AIR, 0.5 * M, steps=1, preview=tmp_path)
+    sim.run(progress=False)
+    preview = sim.observers[0]
+    snap = preview.frames[-1][1]
+    assert snap["held"][4] == pytest.approx(0.5, rel=1e-3) and np.count_nonzero(snap["held"]) == 1
+    fig, ax = plt.subplots()
+    preview._draw(ax, snap, "slab")
+    coat = [c for c in ax.collections if c.get_label() == "ice on the branch (deposit)"]
+    assert len(coat) == 1
+    assert np.allclose(coat[0].get_offsets(), [[pos[4][0], pos[4][1]]])
+    assert coat[0].get_sizes() == pytest.approx([preview.params.point_size * 0.5 ** (2 / 3)], rel=1e-3)
+    plt.close(fig)
+    assert (tmp_path / "slab_000001.png").stat().st_size > 5000

@@ -36,7 +36,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   where the surface gains heat is not retired: melt water in warm air stays water.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
-deposits too (``glaze_surface.meshing``). Limits: the particle previews do not show them; a partly drained liquid particle still fills a particle's volume in
+deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
+point exports do not show them; a partly drained liquid particle still fills a particle's volume in
 the FLIP grid; a SOLID particle's deposit takes up the air's heat only, not the branch's (a warm branch does not melt
 it from below); a full or melted deposit with no site (a patch hemmed in, or facing the box's wall) stays where it
 is.

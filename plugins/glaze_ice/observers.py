@@ -237,7 +237,13 @@ class IcePreview(Observer):
         x = st.live_particles("particle_x")
         ph = st.live_particles("particle_phase")
         T = st.live_particles("particle_T") if st.has("particle_T") else None
-        return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy(), "T": None if T is None else T.copy()}
+        held = None  # layer growth's deposits in full particles' masses [1] (freeze_layer), where stored
+        if st.has("particle_deposit"):
+            cfg = sim.config
+            m0 = cfg.materials.liquid.density * 4.0 / 3.0 * np.pi * cfg.particles.radius**3
+            held = st.live_particles("particle_deposit").astype(np.float64) / m0
+        return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy(), "T": None if T is None else T.copy(),
+                "held": held}
 
     def _frame(self, ax, title) -> None:
         a, b = self.axes
@@ -249,11 +255,24 @@ class IcePreview(Observer):
         _mm_axes(ax, a, b)
 
     def _draw(self, ax, snap, title) -> None:
+        """The particles by phase; with layer growth's deposits (``held``, in full particles' masses) an ICE
+        particle's marker holds its deposit's too (area ∝ mass^(2/3)), and a branch particle's deposit is drawn
+        over it as an ice dot of the deposit's mass, so a coat below a particle's mass shows."""
+        held = snap.get("held")
         for code in (3, 2, 1, 0):
             sel = snap["phase"] == code
             if sel.any():
-                ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=self.params.point_size, c=PHASE_COLOURS[code],
+                size = self.params.point_size
+                if held is not None and code == 2:
+                    size = size * (1.0 + np.maximum(held[sel], 0.0)) ** (2.0 / 3.0)
+                ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=size, c=PHASE_COLOURS[code],
                            linewidths=0, label=PHASE_NAMES[code])
+        if held is not None:
+            coat = (snap["phase"] == 3) & (held > 0.0)
+            if coat.any():
+                ax.scatter(snap["x"][coat, 0], snap["x"][coat, 1], c=PHASE_COLOURS[2], linewidths=0,
+                           s=self.params.point_size * np.minimum(held[coat], 1.0) ** (2.0 / 3.0),
+                           label="ice on the branch (deposit)")
         self._frame(ax, title)
 
     def _draw_T(self, ax, snap, title, cmap, norm):
