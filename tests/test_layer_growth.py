@@ -173,7 +173,8 @@ def solid_slab_with_deposit(device, T_air, dep, spare=2, steps=1, preview=None):
     b = (SceneBuilderAPI(dt=DT, steps=steps, grid=(4, 4, 4), cell_size=0.004, device=device)
          .particles(len(pos) + spare, R_D)
          .scene("placed", T_air=T_air, positions=pos, phases=["solid"] * len(pos), hold_air=True, time_lapse=K)
-         .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer"))
+         .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer",
+                skin_conduction=False))  # each patch keeps its own store: the exact answers below
     if preview is not None:
         b = b.observer("ice_preview", every=1, directory=str(preview), prefix="slab", montage=0)
     sim = b.build()
@@ -184,16 +185,18 @@ def solid_slab_with_deposit(device, T_air, dep, spare=2, steps=1, preview=None):
 
 
 def test_solid_deposit_melts_in_warm_air_and_refreezes_in_cold(device):
-    """A deposit on the branch (a SOLID particle's) in held air at +5 °C takes up k·h_a·(T_air − T_m) over the patch
-    it covers each substep and melts when it holds deposit·L_f: it becomes a WATER particle of its mass in a hollow
-    beside its patch, and stays water although lighter than a spent particle (warm air: nothing freezes it). Heat
-    it stored and did not use flows back to colder air at the same rate, and the deposit stays ice."""
+    """A deposit on the branch (a SOLID particle's) in held air at +5 °C takes up the heat its patch gains,
+    k·(h_a·(T_air − T_m) − L_e·h_v·Δρ_v) over the patch it covers each substep (the surface balance's loss, negative),
+    and melts when it holds deposit·L_f: it becomes a WATER particle of its mass in a hollow beside its patch, and
+    stays water although lighter than a spent particle (the surface gains heat: nothing freezes it). Heat it stored
+    and did not use flows back to colder air at the rate the surface loses heat there, and the deposit stays ice."""
     dep = 0.03 * M  # below SPENT: the melt water must not be retired into a deposit again
     sim, pos = solid_slab_with_deposit(device, 278.15, dep)
     sim.step()
     patch = float(sim.state.particle_surface_area.numpy()[4])
     assert 0.5 * (2 * R_D) ** 2 < patch < 2.0 * (2 * R_D) ** 2  # the top face's share
-    per_step = K * 5.69 * 5.0 * patch * DT  # J a substep, from the cell into the deposit
+    per_step = K * (5.69 * 5.0 - (Q - 5.69 * 5.0)) * patch * DT  # J a substep into the deposit: convection less
+    # evaporation (Q: the loss at -5 °C, convection 5.69 × 5 K plus evaporation)
     melt = dep * L_F / per_step  # substeps to melt
     assert melt > 5
     n = len(pos)
@@ -224,12 +227,26 @@ def test_solid_deposit_melts_in_warm_air_and_refreezes_in_cold(device):
     stored = float(sim.state.particle_cooling.numpy()[4]) * area
     assert stored == pytest.approx(warm * per_step, rel=1e-4)
     sim.state.cell_T.fill_(268.15)  # held cells: the run keeps this temperature
-    for _ in range(warm + 2):
+    back = K * Q * patch * DT  # J a substep: the surface's loss at -5 °C
+    for _ in range(int(stored / back) + 2):
         sim.step()
     assert float(sim.state.particle_cooling.numpy()[4]) == 0.0
     assert float(sim.state.particle_deposit.numpy()[4]) == pytest.approx(dep, rel=1e-6)
     assert int(sim.state.particle_count.numpy()[0]) == len(pos)
     assert sim.stages[0].diagnostics(sim.state)["heat_to_held_cells_J"] == pytest.approx(0.0, abs=1e-6 * dep * L_F)
+
+    # the cold the patch's skin stored (a dry patch's store, k times the skin's cold) is spent first, at k times
+    # the gain: the deposit melts that much later
+    sim, pos = solid_slab_with_deposit(device, 278.15, dep)
+    skin = np.zeros(len(pos) + 2, dtype=np.float32)
+    skin[4] = 10.0 * K * per_step
+    sim.state.particle_surface_heat.assign(skin)
+    counts = []
+    for _ in range(int(melt) + 14):
+        sim.step()
+        counts.append(int(sim.state.particle_count.numpy()[0]))
+    assert counts.index(len(pos) + 1) + 1 == pytest.approx(melt + 10, abs=1.01)
+    assert float(sim.state.particle_surface_heat.numpy()[4]) == 0.0
 
 
 def test_full_store_stops_layer_growth_with_a_clear_error(device):

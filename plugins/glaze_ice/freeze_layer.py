@@ -29,11 +29,15 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   could overlap (patches within 3ρ) do not come in the same substep: the lower slot goes first. The new particles'
   patches and their neighbours' are recomputed. A full deposit that finds the particle store full stays where it is
   and the stage's ``check`` stops the run, naming the capacity.
-- **melting**: an ICE particle melts with its deposit, at (m + deposit)·L_f (the freeze kernel). A SOLID particle's
-  deposit (ice on the branch) takes up h_a·(T_air − T_m)·A_i·dt from a cell warmer than T_m, k times, over the
-  patch it covers (``convective_melting``; in colder air the stored heat flows back), and once it holds
-  deposit·L_f becomes a WATER particle of the deposit's mass at its hollow site. A spent liquid particle in a cell
-  where the surface gains heat is not retired: melt water in warm air stays water.
+- **melting**: an ICE particle melts with its deposit, at (m + deposit)·L_f (the freeze kernel's convective rule). A
+  SOLID particle's deposit (ice on the branch) takes up the heat its patch gains, −q·A_i·dt with the q above
+  (k times; ``convective_melting``; where the surface loses heat the stored heat flows back), and once it holds
+  deposit·L_f becomes a WATER particle of the deposit's mass at its hollow site; first the gain empties the patch's
+  store (the cold a dry skin kept: it warms to T_m before the ice on it melts; the store holds k times the skin's
+  cold, ``freeze_surface``, so it empties at k times the gain, in the time-lapsed storm's time). A spent liquid
+  particle in a cell
+  where the surface gains heat (q ≤ 0) is not retired: melt water in warm air stays water. One sign decides both,
+  so a deposit never melts where its melt water would be frozen back.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
@@ -85,26 +89,31 @@ def release_latent(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
 
 
 @wp.func
-def warm_solid_deposit(i: int, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
-                       fixed_cell: wp.array3d(dtype=wp.uint8), dt: float, h_a: float, C_cell: float, area: float,
-                       patch: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
-                       cooling: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
-    """SOLID particle i's deposit (ice at T_m on the branch) takes up h_a·(T_air − T_m)·A_i·dt [J] from a cell warmer
-    than T_m (its patch A_i: the surface the deposit covers), stored in ``cooling[i]`` [J/m² of 4πr_d², as an ICE
-    particle's]; in colder air the stored heat flows back at the same rate (partly melted ice refreezes). The heat
-    comes from the cell (held: the reservoir; freeze-ledger slots 2, 3). ``mark_ready`` melts the deposit once it
-    holds deposit·L_f."""
+def warm_solid_deposit(i: int, c: wp.vec3i, flux: float, cell_T: wp.array3d(dtype=wp.float32),
+                       fixed_cell: wp.array3d(dtype=wp.uint8), C_cell: float, area: float,
+                       cooling: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)) -> int:
+    """SOLID particle i's deposit (ice at T_m on the branch) takes up ``flux`` [J], the heat its patch gains this
+    substep (−q·A_i·dt, q the surface balance's loss that layer growth freezes by: a deposit melts only where a wet
+    patch would not freeze, and melt water is not retired as spent, one sign for both; what the skin's stored cold
+    took is already off), into ``cooling[i]`` [J/m² of 4πr_d², as an ICE particle's]. Where the surface loses heat
+    (``flux`` < 0) the stored heat flows back at that rate (partly melted ice refreezes), and that substep's loss is
+    spent on it (returns 1: the patch neither freezes nor stores this substep). The heat comes from the cell (held:
+    the reservoir; freeze-ledger slots 2, 3). ``mark_ready`` melts the deposit once it holds deposit·L_f."""
     stored = cooling[i] * area
-    flux = h_a * (cell_T[c[0], c[1], c[2]] - 273.15) * patch[i] * dt  # > 0: from the cell into the deposit
-    if flux < 0.0:
-        flux = -wp.min(-flux, stored)
-    if flux != 0.0:
-        cooling[i] = (stored + flux) / area
+    e = flux
+    refreezing = int(0)
+    if e < 0.0:
+        e = -wp.min(-e, stored)
+        if e < 0.0:
+            refreezing = 1
+    if e != 0.0:
+        cooling[i] = (stored + e) / area
         if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
-            wp.atomic_add(ledger, 3, wp.float64(-flux))
+            wp.atomic_add(ledger, 3, wp.float64(-e))
         else:
-            wp.atomic_add(ledger, 2, wp.float64(-flux))
-            wp.atomic_sub(cell_T, c[0], c[1], c[2], flux / C_cell)
+            wp.atomic_add(ledger, 2, wp.float64(-e))
+            wp.atomic_sub(cell_T, c[0], c[1], c[2], e / C_cell)
+    return refreezing
 
 
 @wp.kernel
@@ -115,9 +124,11 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
-                 ledger: wp.array(dtype=wp.float64)):
+                 lapse: float, ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit; a dry one stores its
-    loss; a SOLID particle's deposit takes up a warm cell's heat (``melting``: the stage's ``convective_melting``;
+    loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k times
+    the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's time), and
+    then a SOLID particle's deposit takes up the heat (``melting``: the stage's ``convective_melting``;
     :func:`warm_solid_deposit`) (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat
     spent freezing [J]."""
     i = wp.tid()
@@ -127,8 +138,14 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         return
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
+    gain = -(h_a * (273.15 - cell_T[c[0], c[1], c[2]]) + q_vapour) * patch[i] * dt  # > 0: the surface gains heat
+    if gain > 0.0 and store[i] > 0.0:  # the cold the skin stored goes first: it warms to T_m before ice melts
+        spend = wp.min(store[i], lapse * gain)  # the store is k times the skin's cold (freeze_surface): k·gain
+        store[i] = store[i] - spend
+        gain -= spend / lapse
     if melting != 0 and phase[i] == SOLID and deposit[i] > 0.0:
-        warm_solid_deposit(i, c, cell_T, fixed_cell, dt, h_a, C_cell, area, patch, deposit, cooling, ledger)
+        if warm_solid_deposit(i, c, gain, cell_T, fixed_cell, C_cell, area, cooling, ledger) != 0:
+            return
     best = contact2
     wet = int(-1)
     at = first_neighbour(c, CUBE, head, nxt)
@@ -386,7 +403,8 @@ class LayerGrowth:
                           st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.ctx.dt, s.h_a, -s.Qi / math.pi, s.L_f,
                           mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
                           st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
-                          int(s.params.convective_melting), s.area, st.particle_cooling, s.ledger], device=self.device)
+                          int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, s.ledger],
+                  device=self.device)
 
     def settle(self, state, bins, patches) -> None:
         """After the phase commit: retire the spent liquid and compact the store (freeing its slots), turn full
