@@ -420,8 +420,8 @@ class FreezeStage(Stage):
         counted as the deposit, but the run would go on growing ice that cannot take its place."""
         if self.layer and self.grower.tallies.numpy()[3] > 0:
             raise SimulationError(f"freeze/{self.name}: layer growth found the particle store full "
-                                  f"(particles.capacity = {self.ctx.capacity}) when a deposit became an ICE "
-                                  f"particle; raise the capacity")
+                                  f"(particles.capacity = {self.ctx.capacity}) when a deposit became a "
+                                  f"particle (ICE when full, WATER when melted); raise the capacity")
 
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and

@@ -72,18 +72,26 @@ TOUCH = 1.2
 
 
 @wp.func
+def heat_into_cell(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
+                   fixed_cell: wp.array3d(dtype=wp.uint8), C_cell: float, ledger: wp.array(dtype=wp.float64)):
+    """e [J] into cell c (negative: taken from it); a held cell is a reservoir that keeps its temperature (the freeze
+    stage's ledger slots 3 held, 2 free)."""
+    if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
+        wp.atomic_add(ledger, 3, wp.float64(e))
+    else:
+        wp.atomic_add(ledger, 2, wp.float64(e))
+        wp.atomic_add(cell_T, c[0], c[1], c[2], e / C_cell)
+
+
+@wp.func
 def release_latent(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
                    fixed_cell: wp.array3d(dtype=wp.uint8), C_cell: float, latent_to_air: int,
                    ledger: wp.array(dtype=wp.float64)):
-    """Freezing's latent heat e [J] into cell c (held: the reservoir takes it) or to the surface flux (the freeze
-    stage's ledger slots 0, 2, 3, 8)."""
+    """Freezing's latent heat e [J] into cell c (:func:`heat_into_cell`) or to the surface flux (the freeze stage's
+    ledger slots 0, 2, 3, 8)."""
     wp.atomic_add(ledger, 0, wp.float64(e))
     if latent_to_air != 0:
-        if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
-            wp.atomic_add(ledger, 3, wp.float64(e))
-        else:
-            wp.atomic_add(ledger, 2, wp.float64(e))
-            wp.atomic_add(cell_T, c[0], c[1], c[2], e / C_cell)
+        heat_into_cell(e, c, cell_T, fixed_cell, C_cell, ledger)
     else:
         wp.atomic_add(ledger, 8, wp.float64(e))
 
@@ -108,11 +116,7 @@ def warm_solid_deposit(i: int, c: wp.vec3i, flux: float, cell_T: wp.array3d(dtyp
             refreezing = 1
     if e != 0.0:
         cooling[i] = (stored + e) / area
-        if fixed_cell[c[0], c[1], c[2]] != wp.uint8(0):
-            wp.atomic_add(ledger, 3, wp.float64(-e))
-        else:
-            wp.atomic_add(ledger, 2, wp.float64(-e))
-            wp.atomic_sub(cell_T, c[0], c[1], c[2], e / C_cell)
+        heat_into_cell(-e, c, cell_T, fixed_cell, C_cell, ledger)
     return refreezing
 
 
