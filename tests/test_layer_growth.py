@@ -263,7 +263,8 @@ def test_full_store_stops_layer_growth_with_a_clear_error(device):
 
 def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
     """The phase previews draw a branch particle's deposit as an ice dot of the deposit's mass (area ∝ mass^(2/3))
-    over the branch, so a coat thinner than a particle shows; a branch particle without one has no dot."""
+    over the branch, so a coat thinner than a particle shows; a branch particle without one has no dot; an ICE
+    particle's marker holds its deposit's mass with its own."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -280,5 +281,12 @@ def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
     assert len(coat) == 1
     assert np.allclose(coat[0].get_offsets(), [[pos[4][0], pos[4][1]]])
     assert coat[0].get_sizes() == pytest.approx([preview.params.point_size * 0.5 ** (2 / 3)], rel=1e-3)
+    plt.close(fig)
+    # an ICE particle holding half its own mass again as deposit: its marker holds both
+    fig, ax = plt.subplots()
+    preview._draw(ax, {"x": np.zeros((1, 2)), "phase": np.array([ICE]), "T": None, "held": np.array([0.5]),
+                       "grown": np.array([1.5])}, "ice")
+    ice = [c for c in ax.collections if c.get_label() == "ice"]
+    assert ice[0].get_sizes() == pytest.approx([preview.params.point_size * 1.5 ** (2 / 3)], rel=1e-6)
     plt.close(fig)
     assert (tmp_path / "slab_000001.png").stat().st_size > 5000

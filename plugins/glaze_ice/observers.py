@@ -237,13 +237,17 @@ class IcePreview(Observer):
         x = st.live_particles("particle_x")
         ph = st.live_particles("particle_phase")
         T = st.live_particles("particle_T") if st.has("particle_T") else None
-        held = None  # layer growth's deposits in full particles' masses [1] (freeze_layer), where stored
+        held = grown = None  # layer growth's deposits (freeze_layer), where stored
         if st.has("particle_deposit"):
             cfg = sim.config
             m0 = cfg.materials.liquid.density * 4.0 / 3.0 * np.pi * cfg.particles.radius**3
-            held = st.live_particles("particle_deposit").astype(np.float64) / m0
+            dep = st.live_particles("particle_deposit").astype(np.float64)
+            held = dep / m0  # in full particles' masses [1]
+            m = st.live_particles("particle_mass").astype(np.float64) if st.has("particle_mass") else np.full_like(
+                dep, m0)
+            grown = (m + dep) / np.maximum(m, 1e-30)  # a particle's mass with its deposit over its own [1]
         return {"x": x[:, list(self.axes)].copy(), "phase": ph.copy(), "T": None if T is None else T.copy(),
-                "held": held}
+                "held": held, "grown": grown}
 
     def _frame(self, ax, title) -> None:
         a, b = self.axes
@@ -255,16 +259,16 @@ class IcePreview(Observer):
         _mm_axes(ax, a, b)
 
     def _draw(self, ax, snap, title) -> None:
-        """The particles by phase; with layer growth's deposits (``held``, in full particles' masses) an ICE
-        particle's marker holds its deposit's too (area ∝ mass^(2/3)), and a branch particle's deposit is drawn
-        over it as an ice dot of the deposit's mass, so a coat below a particle's mass shows."""
-        held = snap.get("held")
+        """The particles by phase; with layer growth's deposits an ICE particle's marker holds its deposit's mass too
+        (``grown``: (m + deposit)/m; area ∝ mass^(2/3)), and a branch particle's deposit is drawn over it as an ice
+        dot of the deposit's mass (``held``, in full particles' masses), so a coat below a particle's mass shows."""
+        held, grown = snap.get("held"), snap.get("grown")
         for code in (3, 2, 1, 0):
             sel = snap["phase"] == code
             if sel.any():
                 size = self.params.point_size
-                if held is not None and code == 2:
-                    size = size * (1.0 + np.maximum(held[sel], 0.0)) ** (2.0 / 3.0)
+                if grown is not None and code == 2:
+                    size = size * np.maximum(grown[sel], 1.0) ** (2.0 / 3.0)
                 ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=size, c=PHASE_COLOURS[code],
                            linewidths=0, label=PHASE_NAMES[code])
         if held is not None:
