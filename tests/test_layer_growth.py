@@ -290,3 +290,89 @@ def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
     assert ice[0].get_sizes() == pytest.approx([preview.params.point_size * 1.5 ** (2 / 3)], rel=1e-6)
     plt.close(fig)
     assert (tmp_path / "slab_000001.png").stat().st_size > 5000
+
+
+def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop_mass=1.2):
+    """The 3 × 3 × 2 SOLID slab of ``solid_slab_with_deposit`` in held air at T_AIR with layer growth and the given
+    ``tip``, and one liquid particle (slot 18) of ``drop_mass`` × M at ``T_drop`` [K] touching slab particle ``at``
+    (default: the middle of the bottom layer) from the direction ``offset`` (unit; default: hanging straight below
+    it)."""
+    s = 2 * R_D
+    top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
+    pos = top + [(x, y - s, z) for x, y, z in top]
+    x, y, z = pos[at]
+    pos.append((x + s * offset[0], y + s * offset[1], z + s * offset[2]))
+    sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
+           .particles(len(pos) + 2, R_D)
+           .scene("placed", T_air=T_AIR, positions=pos, phases=["solid"] * 18 + ["supercooled"], hold_air=True,
+                  time_lapse=K)
+           .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer", tip=tip,
+                  skin_conduction=False)
+           .build())
+    mass = sim.state.particle_mass.numpy()
+    mass[18] = drop_mass * M
+    sim.state.particle_mass.assign(mass)
+    T = sim.state.particle_T.numpy()
+    T[18] = T_drop
+    sim.state.particle_T.assign(T)
+    return sim, pos
+
+
+def steps_to_new_particle(sim, n, most):
+    """Substeps (counting the first) until the store holds more than ``n`` particles; None within ``most``."""
+    for k in range(1, most + 1):
+        sim.step()
+        if int(sim.state.particle_count.numpy()[0]) > n:
+            return k
+    return None
+
+
+def test_a_spongy_tip_lengthens_by_the_ice_of_the_dendrites_and_holds_the_drop(device):
+    """A supercooled drop hanging from the ice (tip = "spongy", Maeno et al. 1994): the patch freezes its loss
+    k·q·A·dt out of the drop at L_w a kilogram, and once that deposit is the ice of dendrites grown through water
+    at T_w, φ·M with φ = c_liq·(T_m − T_w)/L_f, the tip lengthens by a particle of mass M below the patch that
+    holds the rest of M from the drop as water: its stored heat is that water's (M − deposit)·L_w (enthalpy
+    exact), and it freezes at the convective rate k·h_a·(T_m − T_air)·4πr_d² (partly melted ice's rule). A dense tip
+    (tip = "dense") needs a whole M of deposit, 1/φ times as long; water beside the ice, or at T_m, makes no
+    sponge."""
+    phi = C_LIQ * (273.15 - T_AIR) / L_F
+    sim, pos = hanging_drop(device, "spongy")
+    sim.step()
+    patch = float(sim.state.particle_surface_area.numpy()[13])
+    assert 0.5 * (2 * R_D) ** 2 < patch < 2.0 * (2 * R_D) ** 2  # the bottom face's share
+    per_step = K * Q * patch * DT / L_W  # kg of deposit a substep
+    first = steps_to_new_particle(sim, 19, 200)
+    assert first is not None and first + 1 == pytest.approx(phi * M / per_step, abs=1.01)
+    st = sim.state
+    ph, m, x = st.live_particles("particle_phase"), st.live_particles("particle_mass"), st.live_particles("particle_x")
+    dep = (first + 1) * per_step  # the deposit that made it
+    assert ph[19] == ICE and m[19] == pytest.approx(M, rel=1e-6) and x[19][1] < pos[13][1]
+    assert float(st.particle_deposit.numpy()[13]) == 0.0
+    assert m[18] == pytest.approx(1.2 * M - M, rel=1e-4)  # the drop gave the deposit and the held water
+    area = 4 * math.pi * R_D**2
+    held = float(st.particle_cooling.numpy()[19]) * area
+    assert held == pytest.approx((M - dep) * L_W, rel=1e-3)
+    d = sim.stages[0].diagnostics(st)
+    assert d["layer_spongy_tips"] == 1 and d["layer_particles_made"] == 1
+    assert d["water_held_in_ice_kg"] == pytest.approx(held / L_F, rel=1e-6)
+    assert ice_mass(st) + float(m[ph <= WATER].sum()) == pytest.approx(1.2 * M, rel=1e-5)  # mass is exact
+    sim.step()
+    back = K * 5.69 * (273.15 - T_AIR) * area * DT  # J a substep: the held water freezes
+    assert float(st.particle_cooling.numpy()[19]) * area == pytest.approx(held - back, rel=1e-4)
+
+    dense, _ = hanging_drop(device, "dense")
+    assert steps_to_new_particle(dense, 19, int(1.5 * first) + 2) is None
+    beside, _ = hanging_drop(device, "spongy", at=10, offset=(-1.0, 0.0, 0.0))  # on the slab's -x side
+    assert steps_to_new_particle(beside, 19, int(1.5 * first) + 2) is None
+    assert float(beside.state.particle_deposit.numpy()[10]) > 1.2 * phi * M  # it froze, but no sponge
+    at_melting, _ = hanging_drop(device, "spongy", T_drop=273.15)
+    assert steps_to_new_particle(at_melting, 19, int(1.5 * first) + 2) is None
+    assert float(at_melting.state.particle_deposit.numpy()[13]) > 1.2 * phi * M
+
+
+def test_a_spongy_tip_needs_layer_growth():
+    """tip = "spongy" is a way of layer growth; without it the config error names both."""
+    from glaze_ice.freeze import HeatBalanceParams
+
+    with pytest.raises(ValueError, match="tip.*growth"):
+        HeatBalanceParams(balance="surface", tip="spongy")

@@ -2,6 +2,7 @@
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
                                      [--measure-only] [--refine 2] [--seed N] [--film-shear] [--layer]
+                                     [--spongy]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
@@ -26,7 +27,9 @@ same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to
 diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats the runs with another base seed
 (outputs in glaze-out/<scene>_trend_seedN/). ``--film-shear`` gives the film the wall shear of the water's own
 Nusselt film (``film_shear``; outputs in …_film/). ``--layer`` runs the surface heat balance with layer growth
-(``glaze_ice.freeze_layer``: each wet patch freezes its own loss out of the water on it; outputs in …_layer/)."""
+(``glaze_ice.freeze_layer``: each wet patch freezes its own loss out of the water on it; outputs in …_layer/);
+``--spongy`` adds the spongy tip to it (``tip = "spongy"``: an icicle's tip lengthens by dendrites that hold the
+pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/)."""
 
 from __future__ import annotations
 
@@ -104,7 +107,7 @@ def film_shear(doc: dict, rain_rate: float, k: float) -> float:
 
 
 def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None,
-             shear: bool = False, layer: bool = False) -> dict:
+             shear: bool = False, layer: bool = False, spongy: bool = False) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     if seed is not None:
@@ -127,7 +130,7 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
     freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
     if layer:  # the surface balance's layer growth: the ice forms where the surface loses its heat (freeze_layer)
-        freeze["params"].update(balance="surface", growth="layer")
+        freeze["params"].update(balance="surface", growth="layer", **({"tip": "spongy"} if spongy else {}))
         fields = doc["output"].get("fields")
         if fields and "particle_deposit" not in fields:
             fields.append("particle_deposit")
@@ -183,7 +186,12 @@ def main() -> None:
     ap.add_argument("--layer", action="store_true",
                     help="the surface balance with layer growth (freeze_layer): the side of an icicle freezes its own "
                          "heat loss")
+    ap.add_argument("--spongy", action="store_true",
+                    help="with --layer: the spongy tip (tip = \"spongy\"): the tip lengthens by dendrites holding the "
+                         "pendant drop's water")
     a = ap.parse_args()
+    if a.spongy and not a.layer:
+        ap.error("--spongy is a kind of layer growth: give --layer too")
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
           "to the underside g/storm h | strands: mean D mm/storm h | heat-limited dD/dt mm/storm h |")
@@ -192,10 +200,11 @@ def main() -> None:
         if a.only and not any(s in name for s in a.only):
             continue
         tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
-               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else ""))
+               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("_spongy" if a.spongy else ""))
         path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer)).run(progress=False)
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer, a.spongy)).run(
+                progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
         last = snaps[-1]  # the run's end, for its ice

@@ -137,11 +137,21 @@ class HeatBalanceParams(FreezeParams):
                              "freezes its loss out of the water on it, below a particle's mass, and the deposit becomes "
                              "an ICE particle on the patch at a full particle's mass; freeze_layer, docs/ice.md)")
 
+    tip: Literal["dense", "spongy"] = Field(
+        "dense", description="growth = \"layer\": how an icicle's tip lengthens: \"dense\" (by a full particle of "
+                             "ice each m_0 its patch freezes) or \"spongy\" (Maeno et al. 1994: dendrites grow into "
+                             "the supercooled pendant drop and hold its water: a new tip particle once the patch has "
+                             "frozen φ·m_0, φ = c_liq·(T_m − T_w)/L_f, holding m_0 − φ·m_0 of the drop's water, which "
+                             "its later losses freeze; freeze_layer, docs/ice.md)")
+
     @model_validator(mode="after")
     def _layer_needs_surface(self):
         if self.growth == "layer" and self.balance != "surface":
             raise ValueError(f"growth = \"layer\" freezes the wetted surface's heat loss and needs balance = "
                              f"\"surface\" (got balance = {self.balance!r})")
+        if self.tip == "spongy" and self.growth != "layer":
+            raise ValueError(f"tip = \"spongy\" is how layer growth lengthens an icicle and needs growth = \"layer\" "
+                             f"(got growth = {self.growth!r})")
         if self.growth == "layer" and self.H_f is not None:
             raise ValueError(f"H_f = {self.H_f:g} has no effect with growth = \"layer\": each wet patch freezes "
                              f"its loss at L_f + c_liq·(T − T_m) per kilogram, not at H_f; leave H_f unset")

@@ -70,6 +70,10 @@ FULL = 1.0e-4
 TOUCH = 1.2
 """A new particle's site touches the fixed particles closer than this × 2r_d [1]."""
 
+PENDANT = 0.7071067811865476
+"""Water hangs from a patch (a pendant drop, ``tip = "spongy"``) when it lies within 45° of straight below the patch's
+particle: d·(−ŷ) ≥ this × |d| (glaze's y axis is up, the scenes' gravity −y) [1]."""
+
 
 @wp.func
 def heat_into_cell(e: float, c: wp.vec3i, cell_T: wp.array3d(dtype=wp.float32),
@@ -118,6 +122,14 @@ def warm_solid_deposit(i: int, c: wp.vec3i, flux: float, cell_T: wp.array3d(dtyp
         cooling[i] = (stored + e) / area
         heat_into_cell(-e, c, cell_T, fixed_cell, C_cell, ledger)
     return refreezing
+
+
+@wp.func
+def pendant(d: wp.vec3) -> int:
+    """1 when water at offset d [m] from a fixed particle hangs from it (:data:`PENDANT`)."""
+    if -d[1] >= PENDANT * wp.length(d):
+        return 1
+    return 0
 
 
 @wp.kernel
@@ -226,15 +238,22 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 
 
 @wp.kernel
-def mark_ready(phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), patch: wp.array(dtype=wp.float32),
-               deposit: wp.array(dtype=wp.float32), cooling: wp.array(dtype=wp.float32), area: float, L_f: float,
-               m0: float, ready: wp.array(dtype=wp.int32)):
+def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+               head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+               contact2: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+               mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
+               cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float, m0: float, spongy: int,
+               ready: wp.array(dtype=wp.int32), tip_water: wp.array(dtype=wp.int32)):
     """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
     ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
     taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
-    melts."""
+    melts; 3 (``spongy``) where supercooled water hangs from the patch (:func:`pendant`; the nearest liquid particle
+    within the contact distance, ``tip_water[i]``) and the deposit holds the sponge's ice, φ·m0 with
+    φ = c_liq·(T_m − T_w)/L_f, and that water the rest, m0 − deposit: an icicle's tip lengthens by a spongy
+    particle."""
     i = wp.tid()
     r = int(0)
+    w = int(-1)
     if i < count[0]:
         if is_fixed(phase[i]) and patch[i] > 0.0:
             dep = deposit[i]
@@ -242,7 +261,29 @@ def mark_ready(phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                 r = 2
             elif dep >= m0 * (1.0 - FULL):
                 r = 1
+            elif spongy != 0 and dep > 0.0:
+                xi = x[i]
+                c = cell_in(head, xi, origin, inv_h)
+                best = contact2
+                at = first_neighbour(c, CUBE, head, nxt)
+                while at[1] >= 0:
+                    j = at[1]
+                    if j < count[0] and is_liquid(phase[j]) and mass[j] > 0.0:
+                        d = x[j] - xi
+                        dd = wp.dot(d, d)
+                        if dd < best:
+                            best = dd
+                            w = j
+                    at = next_neighbour(c, at, CUBE, head, nxt)
+                if w >= 0:
+                    phi = c_liq * (273.15 - T[w]) / L_f  # the ice of dendrites grown through water at T_w [1]
+                    if pendant(x[w] - xi) != 0 and phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) \
+                            and mass[w] >= m0 - dep:
+                        r = 3
+                    else:
+                        w = -1
     ready[i] = r
+    tip_water[i] = w
 
 
 @wp.func
@@ -288,18 +329,23 @@ def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(
 def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                    phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                    deposit: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32),
-                   count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32), capacity: int,
-                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
-                   reach: int, reach_touch: int, reach_turn: int, rho: float, dirs: wp.array(dtype=wp.vec3),
-                   box_hi: wp.vec3, margin: float, m0: float, cooling: wp.array(dtype=wp.float32), area: float,
-                   L_f: float, c_liq: float, tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
+                   tip_water: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32),
+                   capacity: int, head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
+                   inv_h: float, reach: int, reach_touch: int, reach_turn: int, rho: float,
+                   dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3, margin: float, m0: float,
+                   cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float,
+                   tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
     """A full deposit (``ready`` 1) becomes an ICE particle of mass ``m0`` [kg] at its patch's hollow site
     (:func:`hollow_site`); a melted one (``ready`` 2, on a SOLID particle) a WATER particle of the deposit's mass
     there, at T_m + (stored − deposit·L_f)/(deposit·c_liq) (freeze-ledger slots 1, 5: latent heat taken up by
-    melting, melt events). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
-    2r_d) only the ready particle of the lowest slot places its particle this substep; the others wait. Only
-    particles live before the launch (``old``) take part. Tallies: 1 ICE particles made, 2 ready deposits with no
-    site (particle-substeps), 3 particles the store had no room for, 4 deposits melted."""
+    melting, melt events); a spongy tip's (``ready`` 3) an ICE particle of mass ``m0`` at T_m of the deposit and
+    m0 − deposit of the pendant water ``tip_water[i]``, which it holds: its ``cooling`` keeps that water's latent
+    heat, (m0 − deposit)·(L_f + c_liq·(T_w − T_m)) (the enthalpy is conserved exactly; its later losses freeze it,
+    ``layer_growth``). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
+    2r_d) only the ready particle of the lowest slot places its particle this substep; the others wait (so no two
+    take the same water). Only particles live before the launch (``old``) take part. Tallies: 1 ICE particles
+    made, 2 ready deposits with no site (particle-substeps), 3 particles the store had no room for, 4 deposits
+    melted, 5 spongy tip particles made (also counted in 1)."""
     i = wp.tid()
     if i >= old[0]:
         return
@@ -322,12 +368,22 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     if cap[3] <= 0.0 or site[3] == 0.0:
         wp.atomic_add(tallies, 2, wp.float64(1.0))
         return
+    w = tip_water[i]
+    held = float(0.0)  # the pendant water a spongy tip takes in [kg]
+    if ready[i] == 3:
+        held = m0 - deposit[i]
+        if wp.atomic_sub(mass, w, held) < held:  # another tip took from w first (a contact distance above 1.5)
+            wp.atomic_add(mass, w, held)
+            return  # it waits
     s = wp.atomic_add(count, 0, 1)
     if s >= capacity:
+        if held > 0.0:
+            wp.atomic_add(mass, w, held)
         wp.atomic_add(tallies, 3, wp.float64(1.0))
         return
     x[s] = wp.vec3(site[0], site[1], site[2])
     v[s] = wp.vec3(0.0)
+    cooling[s] = 0.0
     if ready[i] == 2:
         dep = deposit[i]
         deposit[i] = 0.0
@@ -341,7 +397,13 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
         wp.atomic_add(tallies, 4, wp.float64(1.0))
         return
     m_new = wp.min(deposit[i], m0)
-    deposit[i] = deposit[i] - m_new
+    if ready[i] == 3:
+        m_new = m0
+        cooling[s] = held * wp.max(L_f + c_liq * (T[w] - 273.15), 0.5 * L_f) / area
+        deposit[i] = 0.0
+        wp.atomic_add(tallies, 5, wp.float64(1.0))
+    else:
+        deposit[i] = deposit[i] - m_new
     T[s] = 273.15
     phase[s] = ICE
     mass[s] = m_new
@@ -390,12 +452,15 @@ class LayerGrowth:
         self.box_hi = wp.vec3(*(o + n * g.cell_size for o, n in zip(g.origin, g.shape)))
         self.inv_h = 1.0 / g.cell_size
         self.compactor = ParticleCompactor(state, holder=stage)
-        self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass"))
+        self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
+                                      "particle_cooling"))
+        self.tip_water = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=ctx.device)  # mark_ready's
+        self.spongy = int(stage.params.tip == "spongy")
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
         # (particle-substeps), 3 particles the store had no room for (their deposits stay), 4 SOLID particles'
-        # deposits melted into WATER particles
-        self.tallies = wp.zeros(5, dtype=wp.float64, device=ctx.device)
+        # deposits melted into WATER particles, 5 spongy tip particles made (also in 1)
+        self.tallies = wp.zeros(6, dtype=wp.float64, device=ctx.device)
 
     def grow(self, state, bins) -> None:
         """Before the freeze kernel: the wet patches freeze their loss into their deposits (``layer_growth``)."""
@@ -427,11 +492,14 @@ class LayerGrowth:
         bins.build(st)
         self.slots.begin()
         wp.launch(mark_ready, dim=st.capacity,
-                  inputs=[st.particle_phase, st.particle_count, st.particle_surface_area, st.particle_deposit,
-                          st.particle_cooling, s.area, s.L_f, self.m0, self.ready], device=self.device)
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, self.origin,
+                          self.inv_h, s.contact2, st.particle_surface_area, st.particle_T, st.particle_mass,
+                          st.particle_deposit, st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.m0,
+                          self.spongy, self.ready, self.tip_water], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
-                          st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
+                          st.particle_deposit, self.ready, self.tip_water, st.particle_count, self.slots.old,
+                          st.capacity, bins.head,
                           bins.next, self.origin, self.inv_h, self.reach, self.reach_touch, self.reach_turn, self.rho,
                           self.dirs, self.box_hi, s.ctx.particle_radius, self.m0, st.particle_cooling, s.area, s.L_f,
                           mats.liquid.specific_heat, self.tallies, s.ledger], device=self.device)
@@ -450,4 +518,11 @@ class LayerGrowth:
         dep = state.live_particles("particle_deposit")
         return {"layer_deposit_kg": float(dep.astype("float64").sum()), "layer_spent_particles": float(t[0]),
                 "layer_particles_made": float(t[1]), "layer_deposits_without_site": float(t[2]),
-                "layer_store_full": float(t[3]), "layer_deposits_melted": float(t[4])}
+                "layer_store_full": float(t[3]), "layer_deposits_melted": float(t[4]),
+                "layer_spongy_tips": float(t[5]), "water_held_in_ice_kg": self.held_water(state)}
+
+    def held_water(self, state) -> float:
+        """The water ICE particles hold [kg]: a spongy tip's, or partly melted ice's, stored heat over L_f (host)."""
+        ph = state.live_particles("particle_phase")
+        stored = state.live_particles("particle_cooling").astype("float64")[ph == int(ICE)]
+        return float(stored.sum() * self.stage.area / self.stage.L_f)
