@@ -237,23 +237,45 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     wp.atomic_add(tallies, 0, wp.float64(1.0))
 
 
+@wp.func
+def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                 contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32)) -> wp.vec2:
+    """The water hanging from fixed particle i (:func:`pendant`, within the contact distance): (its mass [kg], its
+    mass-weighted temperature [K]; 0 and T_m when none)."""
+    xi = x[i]
+    c = cell_in(head, xi, origin, inv_h)
+    m = float(0.0)
+    mT = float(0.0)
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < live and is_liquid(phase[j]) and mass[j] > 0.0:
+            d = x[j] - xi
+            if wp.dot(d, d) < contact2 and pendant(d) != 0:
+                m += mass[j]
+                mT += mass[j] * T[j]
+        at = next_neighbour(c, at, CUBE, head, nxt)
+    if m > 0.0:
+        return wp.vec2(m, mT / m)
+    return wp.vec2(0.0, 273.15)
+
+
 @wp.kernel
 def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                contact2: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
                cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float, m0: float, spongy: int,
-               ready: wp.array(dtype=wp.int32), tip_water: wp.array(dtype=wp.int32)):
+               ready: wp.array(dtype=wp.int32)):
     """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
     ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
     taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
-    melts; 3 (``spongy``) where supercooled water hangs from the patch (:func:`pendant`; the nearest liquid particle
-    within the contact distance, ``tip_water[i]``) and the deposit holds the sponge's ice, φ·m0 with
-    φ = c_liq·(T_m − T_w)/L_f, and that water the rest, m0 − deposit: an icicle's tip lengthens by a spongy
-    particle."""
+    melts; 3 (``spongy``) where supercooled water hangs from the patch (:func:`pendant_drop`, at T_w, its mass
+    at least m0 − deposit) and the deposit holds the ice of dendrites grown through it, φ·m0 with
+    φ = c_liq·(T_m − T_w)/L_f: an icicle's tip lengthens by a spongy particle."""
     i = wp.tid()
     r = int(0)
-    w = int(-1)
     if i < count[0]:
         if is_fixed(phase[i]) and patch[i] > 0.0:
             dep = deposit[i]
@@ -262,28 +284,11 @@ def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
             elif dep >= m0 * (1.0 - FULL):
                 r = 1
             elif spongy != 0 and dep > 0.0:
-                xi = x[i]
-                c = cell_in(head, xi, origin, inv_h)
-                best = contact2
-                at = first_neighbour(c, CUBE, head, nxt)
-                while at[1] >= 0:
-                    j = at[1]
-                    if j < count[0] and is_liquid(phase[j]) and mass[j] > 0.0:
-                        d = x[j] - xi
-                        dd = wp.dot(d, d)
-                        if dd < best:
-                            best = dd
-                            w = j
-                    at = next_neighbour(c, at, CUBE, head, nxt)
-                if w >= 0:
-                    phi = c_liq * (273.15 - T[w]) / L_f  # the ice of dendrites grown through water at T_w [1]
-                    if pendant(x[w] - xi) != 0 and phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) \
-                            and mass[w] >= m0 - dep:
-                        r = 3
-                    else:
-                        w = -1
+                drop = pendant_drop(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass)
+                phi = c_liq * (273.15 - drop[1]) / L_f  # the ice of dendrites grown through water at T_w [1]
+                if phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) and drop[0] >= m0 - dep:
+                    r = 3
     ready[i] = r
-    tip_water[i] = w
 
 
 @wp.func
@@ -329,9 +334,9 @@ def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(
 def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                    phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                    deposit: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32),
-                   tip_water: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32),
-                   capacity: int, head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3,
-                   inv_h: float, reach: int, reach_touch: int, reach_turn: int, rho: float,
+                   count: wp.array(dtype=wp.int32), old: wp.array(dtype=wp.int32), capacity: int,
+                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                   contact2: float, reach: int, reach_touch: int, reach_turn: int, rho: float,
                    dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3, margin: float, m0: float,
                    cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float,
                    tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
@@ -339,13 +344,13 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     (:func:`hollow_site`); a melted one (``ready`` 2, on a SOLID particle) a WATER particle of the deposit's mass
     there, at T_m + (stored − deposit·L_f)/(deposit·c_liq) (freeze-ledger slots 1, 5: latent heat taken up by
     melting, melt events); a spongy tip's (``ready`` 3) an ICE particle of mass ``m0`` at T_m of the deposit and
-    m0 − deposit of the pendant water ``tip_water[i]``, which it holds: its ``cooling`` keeps that water's latent
-    heat, (m0 − deposit)·(L_f + c_liq·(T_w − T_m)) (the enthalpy is conserved exactly; its later losses freeze it,
-    ``layer_growth``). Two new particles must not overlap, so within 3ρ (where their sites could be closer than
-    2r_d) only the ready particle of the lowest slot places its particle this substep; the others wait (so no two
-    take the same water). Only particles live before the launch (``old``) take part. Tallies: 1 ICE particles
-    made, 2 ready deposits with no site (particle-substeps), 3 particles the store had no room for, 4 deposits
-    melted, 5 spongy tip particles made (also counted in 1)."""
+    m0 − deposit of the water hanging from the patch (:func:`pendant_drop`), which it holds: its ``cooling`` keeps
+    that water's latent heat, Σ m_j·(L_f + c_liq·(T_j − T_m)) (the enthalpy is conserved exactly; it freezes as
+    partly melted ice refreezes, the freeze kernel's convective rule). Two new particles must not overlap, so within
+    3ρ (where their sites could be closer than 2r_d) only the ready particle of the lowest slot places its particle
+    this substep; the others wait (so no two take the same water). Only particles live before the launch (``old``) take
+    part. Tallies: 1 ICE particles made, 2 ready deposits with no site (particle-substeps), 3 particles the store had no
+    room for, 4 deposits melted, 5 spongy tip particles made (also counted in 1)."""
     i = wp.tid()
     if i >= old[0]:
         return
@@ -368,17 +373,8 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     if cap[3] <= 0.0 or site[3] == 0.0:
         wp.atomic_add(tallies, 2, wp.float64(1.0))
         return
-    w = tip_water[i]
-    held = float(0.0)  # the pendant water a spongy tip takes in [kg]
-    if ready[i] == 3:
-        held = m0 - deposit[i]
-        if wp.atomic_sub(mass, w, held) < held:  # another tip took from w first (a contact distance above 1.5)
-            wp.atomic_add(mass, w, held)
-            return  # it waits
     s = wp.atomic_add(count, 0, 1)
     if s >= capacity:
-        if held > 0.0:
-            wp.atomic_add(mass, w, held)
         wp.atomic_add(tallies, 3, wp.float64(1.0))
         return
     x[s] = wp.vec3(site[0], site[1], site[2])
@@ -397,9 +393,24 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
         wp.atomic_add(tallies, 4, wp.float64(1.0))
         return
     m_new = wp.min(deposit[i], m0)
-    if ready[i] == 3:
-        m_new = m0
-        cooling[s] = held * wp.max(L_f + c_liq * (T[w] - 273.15), 0.5 * L_f) / area
+    if ready[i] == 3:  # the pendant drop's water, up to m0 − deposit, goes into the sponge
+        need = m0 - deposit[i]
+        heat = float(0.0)
+        at = first_neighbour(c, CUBE, head, nxt)
+        while at[1] >= 0 and need > 0.0:
+            j = at[1]
+            if j < old[0] and is_liquid(phase[j]) and mass[j] > 0.0:
+                d = x[j] - xi
+                if wp.dot(d, d) < contact2 and pendant(d) != 0:
+                    was = wp.atomic_sub(mass, j, need)
+                    got = wp.clamp(was, 0.0, need)
+                    if got < need:
+                        wp.atomic_add(mass, j, need - got)  # j had less: it gives what it had
+                    need -= got
+                    heat += got * wp.max(L_f + c_liq * (T[j] - 273.15), 0.5 * L_f)
+            at = next_neighbour(c, at, CUBE, head, nxt)
+        m_new = m0 - need  # m0 unless another tip took some of the water first (a contact distance above 1.5)
+        cooling[s] = heat / area
         deposit[i] = 0.0
         wp.atomic_add(tallies, 5, wp.float64(1.0))
     else:
@@ -454,7 +465,6 @@ class LayerGrowth:
         self.compactor = ParticleCompactor(state, holder=stage)
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
                                       "particle_cooling"))
-        self.tip_water = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=ctx.device)  # mark_ready's
         self.spongy = int(stage.params.tip == "spongy")
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
@@ -495,14 +505,14 @@ class LayerGrowth:
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, self.origin,
                           self.inv_h, s.contact2, st.particle_surface_area, st.particle_T, st.particle_mass,
                           st.particle_deposit, st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.m0,
-                          self.spongy, self.ready, self.tip_water], device=self.device)
+                          self.spongy, self.ready], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
-                          st.particle_deposit, self.ready, self.tip_water, st.particle_count, self.slots.old,
-                          st.capacity, bins.head,
-                          bins.next, self.origin, self.inv_h, self.reach, self.reach_touch, self.reach_turn, self.rho,
-                          self.dirs, self.box_hi, s.ctx.particle_radius, self.m0, st.particle_cooling, s.area, s.L_f,
-                          mats.liquid.specific_heat, self.tallies, s.ledger], device=self.device)
+                          st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
+                          bins.next, self.origin, self.inv_h, s.contact2, self.reach, self.reach_touch,
+                          self.reach_turn, self.rho, self.dirs, self.box_hi, s.ctx.particle_radius, self.m0,
+                          st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.tallies, s.ledger],
+                  device=self.device)
         wp.launch(finish_growth, dim=1, inputs=[st.particle_count, self.slots.old, st.capacity, self.made],
                   device=self.device)
         self.slots.finish()
