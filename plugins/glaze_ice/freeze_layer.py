@@ -38,6 +38,13 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   particle in a cell
   where the surface gains heat (q ≤ 0) is not retired: melt water in warm air stays water. One sign decides both,
   so a deposit never melts where its melt water would be frozen back.
+- **a spongy tip** (``tip = "spongy"``; Maeno et al. 1994, J. Glaciol. 40:319: an icicle lengthens by dendrites
+  growing into the supercooled pendant drop at its tip, which is a hollow tube holding water, Makkonen 1988): where
+  supercooled water hangs from a patch (:func:`pendant_drop`, at T_w), its deposit becomes an ICE particle of mass
+  m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
+  T_m − T_w that freezes as it nucleates, warming the rest to T_m), the rest of m_0 taken from the drop and held
+  as water: its latent heat is the new particle's ``particle_cooling``, given up as partly melted ice refreezes
+  (the freeze kernel's convective rule). The tip then lengthens 1/φ times as fast as a dense one.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
