@@ -113,19 +113,21 @@ def test_layer_growth_step_is_capturable(monkeypatch):
     guarded_substep(sim, monkeypatch)
 
 
-@pytest.mark.parametrize("latent_heat_to, tol", [("surface_flux", 2e-5), ("air", 5e-5)])
-def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat_to, tol):
+@pytest.mark.parametrize("latent_heat_to, tip, tol", [("surface_flux", "dense", 2e-5), ("air", "dense", 5e-5),
+                                                       ("air", "spongy", 5e-5)])
+def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat_to, tip, tol):
     """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with layer growth: the ledger closes,
     mass is exact (deposits counted as ice) and ice formed. Measured on the CPU: residual 1–3e-6 with the latent
     heat carried off by the surface flux; 1.7–2.4e-5 with it put into the air (whole-particle growth: 0.8–1.2e-5),
-    where every wet patch adds a little heat to its cell's float32 temperature each substep."""
+    where every wet patch adds a little heat to its cell's float32 temperature each substep. With the spongy tip
+    the water the new particles hold is in the ledger as their stored heat."""
     from . import test_energy
 
     stage = SceneBuilderAPI.stage
 
     def with_layer_growth(self, slot, impl, **params):
         if slot == "freeze":
-            params.update(balance="surface", growth="layer")
+            params.update(balance="surface", growth="layer", tip=tip)
         return stage(self, slot, impl, **params)
 
     monkeypatch.setattr(SceneBuilderAPI, "stage", with_layer_growth)
@@ -368,6 +370,13 @@ def test_a_spongy_tip_lengthens_by_the_ice_of_the_dendrites_and_holds_the_drop(d
     at_melting, _ = hanging_drop(device, "spongy", T_drop=273.15)
     assert steps_to_new_particle(at_melting, 19, int(1.5 * first) + 2) is None
     assert float(at_melting.state.particle_deposit.numpy()[13]) > 1.2 * phi * M
+
+
+def test_a_spongy_tip_step_is_capturable(monkeypatch):
+    """The spongy tip's step (the pendant drop, the new particle holding its water) is launches only."""
+    sim, _ = hanging_drop("cpu", "spongy")
+    sim.step()
+    guarded_substep(sim, monkeypatch)
 
 
 def test_a_spongy_tip_needs_layer_growth():
