@@ -372,6 +372,37 @@ def test_a_spongy_tip_lengthens_by_the_ice_of_the_dendrites_and_holds_the_drop(d
     assert float(at_melting.state.particle_deposit.numpy()[13]) > 1.2 * phi * M
 
 
+def test_a_cold_spongy_tip_freezes_only_the_dendrites_out_of_a_drop(device):
+    """A tip whose dry skin stored far more cold than a particle's latent heat (the patch's store) freezes no more
+    than the dendrites' ice, φ·M, out of a drop that reaches it, and holds the rest of M as water; the rest of the
+    store waits for the next drop. A dense tip freezes the drop solid with the same store."""
+    phi = C_LIQ * (273.15 - T_AIR) / L_F
+    stored = 3.0 * M * L_W  # three particles' latent heat
+    area = 4 * math.pi * R_D**2
+    for tip in ("spongy", "dense"):
+        sim, _ = hanging_drop(device, tip)
+        store = np.zeros(21, dtype=np.float32)
+        store[13] = stored
+        sim.state.particle_surface_heat.assign(store)
+        sim.step()
+        st = sim.state
+        ph, m = st.live_particles("particle_phase"), st.live_particles("particle_mass")
+        if tip == "spongy":
+            assert int(st.particle_count.numpy()[0]) == 20 and ph[19] == ICE
+            held = float(st.particle_cooling.numpy()[19]) * area
+            assert m[19] == pytest.approx(M, rel=1e-5) and m[18] == pytest.approx(0.2 * M, rel=1e-3)
+            assert held == pytest.approx((1.0 - phi) * M * L_W, rel=1e-3)
+            twin, _ = hanging_drop(device, tip)  # no store: no particle yet after a substep, the patch as it was
+            twin.step()
+            e = K * Q * float(twin.state.particle_surface_area.numpy()[13]) * DT  # the substep's loss
+            assert float(st.particle_surface_heat.numpy()[13]) == pytest.approx(stored + e - phi * M * L_W, rel=1e-5)
+        else:  # all 1.2·M of the drop froze into the deposit at once (the spent drop left the store): a particle
+            # of ice in its slot, holding no water, and 0.2·M left over in the deposit
+            assert int(st.particle_count.numpy()[0]) == 19 and ph[18] == ICE and m[18] == pytest.approx(M, rel=1e-5)
+            assert float(st.particle_cooling.numpy()[18]) == 0.0
+            assert float(st.particle_deposit.numpy()[13]) == pytest.approx(0.2 * M, rel=1e-3)
+
+
 def test_a_spongy_tip_step_is_capturable(monkeypatch):
     """The spongy tip's step (the pendant drop, the new particle holding its water) is launches only."""
     sim, _ = hanging_drop("cpu", "spongy")

@@ -42,7 +42,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   growing into the supercooled pendant drop at its tip, which is a hollow tube holding water, Makkonen 1988): where
   supercooled water hangs from a patch (:func:`pendant_drop`, at T_w), its deposit becomes an ICE particle of mass
   m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
-  T_m − T_w that freezes as it nucleates, warming the rest to T_m), the rest of m_0 taken from the drop and held
+  T_m − T_w that freezes as it nucleates, warming the rest to T_m; the patch freezes no more than that out of a
+  drop, the rest of its loss and store waiting as a dry patch's), the rest of m_0 taken from the drop and held
   as water: its latent heat is the new particle's ``particle_cooling``, given up as partly melted ice refreezes
   (the freeze kernel's convective rule). The tip then lengthens 1/φ times as fast as a dense one.
 
@@ -147,9 +148,11 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
-                 lapse: float, ledger: wp.array(dtype=wp.float64)):
-    """A wet patch freezes its loss and store out of the liquid covering it into its deposit; a dry one stores its
-    loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k times
+                 lapse: float, spongy: int, m0: float, ledger: wp.array(dtype=wp.float64)):
+    """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
+    liquid is supercooled and hangs from the patch, :func:`pendant`: no more than the ice of the dendrites grown
+    through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f; the rest of its loss and store wait, as a dry patch's, for
+    the drop's water to make the spongy particle, ``mark_ready``); a dry one stores its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k times
     the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's time), and
     then a SOLID particle's deposit takes up the heat (``melting``: the stage's ``convective_melting``;
     :func:`warm_solid_deposit`) (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat
@@ -184,6 +187,14 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     if wet < 0:
         store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
+    room = float(1.0e30)  # the ice the patch may freeze into its deposit this substep [kg]
+    if spongy != 0 and T[wet] < 273.15:
+        if pendant(x[wet] - xi) != 0:  # a drop hangs from it: it freezes the dendrites' ice, then holds the water
+            room = c_liq * (273.15 - T[wet]) / L_f * m0 - deposit[i]
+            if room <= 0.0:  # the deposit waits for the drop's water (mark_ready): the patch stores as a dry one
+                store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store,
+                               ledger)
+                return
     cw = cell_in(head, x[wet], origin, inv_h)
     e = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour) * patch[i] * dt  # W/m² of surface
     wp.atomic_add(ledger, 9, wp.float64(e))
@@ -192,7 +203,7 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     if avail <= 0.0:
         store[i] = avail
         return
-    want = avail / L_w
+    want = wp.min(avail / L_w, room)
     old = wp.atomic_sub(mass, wet, want)
     got = wp.clamp(old, 0.0, want)
     if got < want:
@@ -489,7 +500,8 @@ class LayerGrowth:
                           st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.ctx.dt, s.h_a, -s.Qi / math.pi, s.L_f,
                           mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
                           st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
-                          int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, s.ledger],
+                          int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, self.spongy,
+                          self.m0, s.ledger],
                   device=self.device)
 
     def settle(self, state, bins, patches) -> None:
