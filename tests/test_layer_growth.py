@@ -411,8 +411,11 @@ def test_a_spongy_tip_step_is_capturable(monkeypatch):
 
 
 def test_a_spongy_tip_needs_layer_growth():
-    """tip = "spongy" is a way of layer growth; without it the config error names both."""
+    """tip = "spongy" is a way of layer growth; without it the config error names both. Without convective_melting
+    (the rule its held water freezes by) it is a config error too."""
     from glaze_ice.freeze import HeatBalanceParams
 
     with pytest.raises(ValueError, match="tip.*growth"):
         HeatBalanceParams(balance="surface", tip="spongy")
+    with pytest.raises(ValueError, match="convective_melting"):  # its held water would never freeze
+        HeatBalanceParams(balance="surface", growth="layer", tip="spongy", convective_melting=False)

@@ -152,6 +152,9 @@ class HeatBalanceParams(FreezeParams):
         if self.tip == "spongy" and self.growth != "layer":
             raise ValueError(f"tip = \"spongy\" is how layer growth lengthens an icicle and needs growth = \"layer\" "
                              f"(got growth = {self.growth!r})")
+        if self.tip == "spongy" and not self.convective_melting:
+            raise ValueError("tip = \"spongy\" needs convective_melting = true: the water a spongy particle holds "
+                             "freezes by that rule, as partly melted ice refreezes, and would stay water without it")
         if self.growth == "layer" and self.H_f is not None:
             raise ValueError(f"H_f = {self.H_f:g} has no effect with growth = \"layer\": each wet patch freezes "
                              f"its loss at L_f + c_liq·(T − T_m) per kilogram, not at H_f; leave H_f unset")

@@ -140,6 +140,30 @@ def pendant(d: wp.vec3) -> int:
     return 0
 
 
+@wp.func
+def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                 contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32)) -> wp.vec2:
+    """The water hanging from fixed particle i (:func:`pendant`, within the contact distance): (its mass [kg], its
+    mass-weighted temperature [K]; 0 and T_m when none)."""
+    xi = x[i]
+    c = cell_in(head, xi, origin, inv_h)
+    m = float(0.0)
+    mT = float(0.0)
+    at = first_neighbour(c, CUBE, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j < live and is_liquid(phase[j]) and mass[j] > 0.0:
+            d = x[j] - xi
+            if wp.dot(d, d) < contact2 and pendant(d) != 0:
+                m += mass[j]
+                mT += mass[j] * T[j]
+        at = next_neighbour(c, at, CUBE, head, nxt)
+    if m > 0.0:
+        return wp.vec2(m, mT / m)
+    return wp.vec2(0.0, 273.15)
+
+
 @wp.kernel
 def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
@@ -150,11 +174,12 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
                  lapse: float, spongy: int, m0: float, ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
-    liquid is supercooled and hangs from the patch, :func:`pendant`: no more than the ice of the dendrites grown
-    through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f; the rest of its loss and store wait, as a dry patch's, for
-    the drop's water to make the spongy particle, ``mark_ready``); a dry one stores its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k times
-    the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's time), and
-    then a SOLID particle's deposit takes up the heat (``melting``: the stage's ``convective_melting``;
+    liquid hangs from the patch, :func:`pendant_drop`, supercooled at T_w: no more than the ice of the dendrites
+    grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
+    its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle); a dry one stores
+    its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
+    times the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's
+    time), and then a SOLID particle's deposit takes up the heat (``melting``: the stage's ``convective_melting``;
     :func:`warm_solid_deposit`) (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat
     spent freezing [J]."""
     i = wp.tid()
@@ -188,10 +213,11 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
     room = float(1.0e30)  # the ice the patch may freeze into its deposit this substep [kg]
-    if spongy != 0 and T[wet] < 273.15:
-        if pendant(x[wet] - xi) != 0:  # a drop hangs from it: it freezes the dendrites' ice, then holds the water
-            room = c_liq * (273.15 - T[wet]) / L_f * m0 - deposit[i]
-            if room <= 0.0:  # the deposit waits for the drop's water (mark_ready): the patch stores as a dry one
+    if spongy != 0 and pendant(x[wet] - xi) != 0:  # a drop hangs from it: it freezes the dendrites' ice ...
+        drop = pendant_drop(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass)
+        if drop[1] < 273.15:
+            room = c_liq * (273.15 - drop[1]) / L_f * m0 - deposit[i]
+            if room <= 0.0:  # ... and waits for the drop's water (mark_ready), storing as a dry patch
                 store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store,
                                ledger)
                 return
@@ -253,30 +279,6 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     mass[i] = 0.0
     remove_particle(keep, i)
     wp.atomic_add(tallies, 0, wp.float64(1.0))
-
-
-@wp.func
-def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
-                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
-                 contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32)) -> wp.vec2:
-    """The water hanging from fixed particle i (:func:`pendant`, within the contact distance): (its mass [kg], its
-    mass-weighted temperature [K]; 0 and T_m when none)."""
-    xi = x[i]
-    c = cell_in(head, xi, origin, inv_h)
-    m = float(0.0)
-    mT = float(0.0)
-    at = first_neighbour(c, CUBE, head, nxt)
-    while at[1] >= 0:
-        j = at[1]
-        if j < live and is_liquid(phase[j]) and mass[j] > 0.0:
-            d = x[j] - xi
-            if wp.dot(d, d) < contact2 and pendant(d) != 0:
-                m += mass[j]
-                mT += mass[j] * T[j]
-        at = next_neighbour(c, at, CUBE, head, nxt)
-    if m > 0.0:
-        return wp.vec2(m, mT / m)
-    return wp.vec2(0.0, 273.15)
 
 
 @wp.kernel
