@@ -3,6 +3,8 @@ whose icicles have known lengths and diameters."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -95,3 +97,34 @@ def test_hanging_strands_measure_slanted_icicles_by_their_mass():
     assert len(got["length"]) == 2
     assert got["length"] == pytest.approx([L, L], rel=1e-6)
     assert got["diameter"] == pytest.approx([D, D], rel=1e-6)
+
+
+def test_mass_equivalent_diameter_follows_a_slanted_icicle_that_thickens_below_a_particle():
+    """A one-particle chain slanting 0.8 sideways per unit of depth lengthens 5 mm/s while its layer-growth
+    deposits thicken it: each particle holds m_0 plus a deposit making the chain's mass-equivalent diameter
+    D_eq = √(4M/(πρ_ice ℓ)) grow 0.25 mm/s from 1 mm (about half a particle radius in all, less than the r_d/2
+    the particle cross-sections resolve). D_eq and its rate are recovered within 2 %, so ratio_eq is 20
+    within 3 %, where the cross-section along the final tip's vertical finds no ice at half length."""
+    rho, m0, dL, D0, dD, s = 917.0, 5.2e-7, 0.005, 0.001, 0.00025, 2 * R_D
+    branch = np.array([(x, 0.0, z) for x in np.arange(-0.03, 0.03, s) for z in (-R_D, R_D)])
+
+    def snap(t: float) -> dict:
+        L, D = 0.004 + dL * t, D0 + dD * t
+        n = int(round((L - s) / s))  # the chain's particles: its top one 2r_d below the underside (y_b = −r_d)
+        y = -R_D - s - R_D - s * np.arange(n)
+        chain = np.stack([0.8 * (y[0] - y), y, np.zeros(n)], axis=1)
+        x = np.concatenate([branch, chain])
+        per = math.pi * rho * s * D * D / 4.0  # each particle's ice: the chain's n·2r_d of a cylinder of D
+        phase = np.concatenate([np.full(len(branch), SOLID), np.full(n, ICE)])
+        mass = np.concatenate([np.full(len(branch), 1e-6), np.full(n, m0)])
+        deposit = np.concatenate([np.zeros(len(branch)), np.full(n, per - m0)])
+        return {"particle_x": x, "particle_phase": phase, "particle_mass": mass, "particle_deposit": deposit,
+                "time": t}
+
+    snaps = [snap(t) for t in np.linspace(0.0, 2.0, 11)]
+    last = find_icicles(snaps[-1], R_D, link=1.5 * s)["icicles"]
+    assert len(last) == 1 and last[0]["D_eq"] == pytest.approx(D0 + 2.0 * dD, rel=0.02)
+    [got] = icicle_growth(snaps, R_D, link=1.5 * s)
+    assert got["dD_eq_dt"] == pytest.approx(dD, rel=0.02)
+    assert got["ratio_eq"] == pytest.approx(dL / dD, rel=0.03)
+    assert np.any(got["D_mid"] == 0.0)  # the vertical cross-section loses the slanted chain

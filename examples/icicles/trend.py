@@ -177,7 +177,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scene", default="examples/icicles/icicles_cold.toml")
     ap.add_argument("--steps", type=int, default=4000)
-    ap.add_argument("--only", nargs="*", help="run only the variants whose name contains one of these")
+    ap.add_argument("--only", nargs="*", help="run only the variants named so, or whose name contains one of these")
     ap.add_argument("--measure-only", action="store_true", help="measure the existing outputs, do not run")
     ap.add_argument("--refine", type=int, default=1, help="particles and cells this many times smaller (GPU)")
     ap.add_argument("--seed", type=int, default=None, help="the runs' base seed (default: the scene's)")
@@ -196,8 +196,9 @@ def main() -> None:
           "(quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
           "to the underside g/storm h | strands: mean D mm/storm h | heat-limited dD/dt mm/storm h |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, v in variants().items():
-        if a.only and not any(s in name for s in a.only):
+    every = variants()
+    for name, v in every.items():
+        if a.only and not any(s == name or (s not in every and s in name) for s in a.only):
             continue
         tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
                + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("_spongy" if a.spongy else ""))

@@ -381,8 +381,41 @@ def _bottom_of(pts: np.ndarray, i: int, link: float, slab: float) -> np.ndarray:
     return near[label == label[np.flatnonzero(near == i)[0]]]
 
 
+def _strand_labels(pts: np.ndarray, link: float) -> tuple[int, np.ndarray]:
+    """The connected sets of ``pts`` [(n, 3) m] (particles within ``link`` [m]): their number and each particle's
+    label."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts), len(pts)))
+    return connected_components(graph, directed=False)
+
+
+def _strand_sizes(pts: np.ndarray, mass: np.ndarray, n: int, label: np.ndarray, r_d: float, rho_ice: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per connected set (``_strand_labels``): its length ℓ [m] (vertical span + 2r_d), mass M [kg] and
+    mass-equivalent diameter √(4M/(π·ρ_ice·ℓ)) [m]."""
+    top = np.full(n, -np.inf)
+    bottom = np.full(n, np.inf)
+    np.maximum.at(top, label, pts[:, 1])
+    np.minimum.at(bottom, label, pts[:, 1])
+    length = top - bottom + 2.0 * r_d
+    M = np.bincount(label, weights=mass, minlength=n)
+    return length, M, np.sqrt(4.0 * M / (math.pi * rho_ice * length))
+
+
+def _ice_mass(snap) -> np.ndarray:
+    """Each particle's ice [kg]: ``particle_mass`` plus, with layer growth, ``particle_deposit``."""
+    m = np.asarray(snap["particle_mass"], np.float64)
+    if "particle_deposit" in snap:  # layer growth: the ice a particle holds below a particle's mass
+        m = m + np.asarray(snap["particle_deposit"], np.float64)
+    return m
+
+
 def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab: float | None = None,
-                 separation: float | None = None, tips: np.ndarray | None = None) -> dict:
+                 separation: float | None = None, tips: np.ndarray | None = None, rho_ice: float = 917.0) -> dict:
     """The icicles of one snapshot (a mapping with ``particle_x`` [m, (n, 3)] and ``particle_phase``).
 
     The branch's underside is y_b = min(y of the SOLID particles) − r_d ("up" is +y); hanging ice is every ICE
@@ -393,8 +426,13 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
     icicle: its length L = y_b − (tip y − r_d) [m], from the branch's underside to the tip, and its diameters
     at half its length (``D_mid``) and at its root, y_b − depth (``D_root``) [m]: the equal-area diameter of the
     x–z connected set of the hanging ice in a ``slab`` (default 4·r_d) nearest the tip's vertical
-    (``_cross_section``: adjacent icicles that merge at the root give one wide root). Returns
-    ``{"y_b": y_b, "icicles": [{"x", "z", "L", "D_mid", "D_root"}, ...]}`` (deepest first when searching)."""
+    (``_cross_section``: adjacent icicles that merge at the root give one wide root). With ``particle_mass``
+    (and layer growth's ``particle_deposit``) in the snapshot, also ``D_eq`` [m]: the mass-equivalent diameter
+    √(4M/(π·ρ_ice·ℓ)) of the connected hanging ice (particles within ``link``) that holds the tip, of mass M
+    and length ℓ (its vertical span + 2r_d; ``hanging_strands``' strand), which follows a slanted or branching
+    icicle and resolves a thickening below a particle (0 where no icicle is found). Returns
+    ``{"y_b": y_b, "icicles": [{"x", "z", "L", "D_mid", "D_root"[, "D_eq"]}, ...]}`` (deepest first when
+    searching)."""
     from glaze_core.phases import ICE, SOLID
 
     depth = 2.0 * r_d if depth is None else depth
@@ -402,8 +440,9 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
     separation = 8.0 * r_d if separation is None else separation
     x, ph = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"])
     y_b = float(x[ph == int(SOLID), 1].min()) - r_d
-    pts = x[(ph == int(ICE)) & (x[:, 1] < y_b - depth)]
-    found = []
+    hang = (ph == int(ICE)) & (x[:, 1] < y_b - depth)
+    pts = x[hang]
+    found = []  # the index in pts of each icicle's tip particle, None where none
     if tips is None:
         from scipy.spatial import cKDTree
 
@@ -413,24 +452,31 @@ def find_icicles(snap, r_d: float, link: float, depth: float | None = None, slab
             covered |= np.asarray(lower) < pts[:, 1] - 1e-9
         for i in np.argsort(pts[:, 1]):
             p = pts[i]
-            if covered[i] or any(np.hypot(p[0] - q[0], p[2] - q[2]) <= separation for q in found):
+            if covered[i] or any(np.hypot(p[0] - pts[j, 0], p[2] - pts[j, 2]) <= separation for j in found):
                 continue
-            found.append(p)
+            found.append(i)
             covered[_bottom_of(pts, i, link, slab)] = True  # a flat or blunt tip is one tip
     else:
         for t in np.asarray(tips, np.float64).reshape(-1, 2):
-            near = pts[np.hypot(pts[:, 0] - t[0], pts[:, 2] - t[1]) <= 0.5 * separation] if len(pts) else pts
-            found.append(near[np.argmin(near[:, 1])] if len(near) else None)
+            near = np.flatnonzero(np.hypot(pts[:, 0] - t[0], pts[:, 2] - t[1]) <= 0.5 * separation)
+            found.append(int(near[np.argmin(pts[near, 1])]) if len(near) else None)
+    with_mass = "particle_mass" in snap
+    if with_mass and len(pts):
+        n, label = _strand_labels(pts, link)
+        D_eq = _strand_sizes(pts, _ice_mass(snap)[hang], n, label, r_d, rho_ice)[2]
     out = []
-    for p in found:
-        if p is None:
-            out.append({"x": math.nan, "z": math.nan, "L": 0.0, "D_mid": 0.0, "D_root": 0.0})
+    for i in found:
+        if i is None:
+            out.append({"x": math.nan, "z": math.nan, "L": 0.0, "D_mid": 0.0, "D_root": 0.0}
+                       | ({"D_eq": 0.0} if with_mass else {}))
             continue
+        p = pts[i]
         L = y_b - (p[1] - r_d)
         axis = p[[0, 2]]
         out.append({"x": float(p[0]), "z": float(p[2]), "L": L,
                     "D_mid": _cross_section(pts, y_b - 0.5 * L, axis, r_d, link, slab),
-                    "D_root": _cross_section(pts, y_b - depth - 0.5 * slab, axis, r_d, link, slab)})
+                    "D_root": _cross_section(pts, y_b - depth - 0.5 * slab, axis, r_d, link, slab)}
+                   | ({"D_eq": float(D_eq[label[i]])} if with_mass else {}))
     return {"y_b": y_b, "icicles": out}
 
 
@@ -443,37 +489,23 @@ def hanging_strands(snap, r_d: float, link: float, depth: float | None = None, r
     mass M [kg] and length (``particle_mass`` required, plus ``particle_deposit`` when stored; ρ_ice [kg/m³]): a thickening icicle's D grows whatever
     its slant or branching, where ``find_icicles``' cross-sections follow a vertical. Returns
     ``{"length": (n,) m, "diameter": (n,) m, "mass": (n,) kg}`` (empty arrays without hanging ice)."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
     from glaze_core.phases import ICE, SOLID
 
     depth = 2.0 * r_d if depth is None else depth
     x, ph = np.asarray(snap["particle_x"], np.float64), np.asarray(snap["particle_phase"])
-    m = np.asarray(snap["particle_mass"], np.float64)
-    if "particle_deposit" in snap:  # layer growth: the ice a particle holds below a particle's mass
-        m = m + np.asarray(snap["particle_deposit"], np.float64)
+    m = _ice_mass(snap)
     y_b = float(x[ph == int(SOLID), 1].min()) - r_d
     hang = (ph == int(ICE)) & (x[:, 1] < y_b - depth)
     pts, mass = x[hang], m[hang]
     empty = {"length": np.zeros(0), "diameter": np.zeros(0), "mass": np.zeros(0)}
     if len(pts) < min_particles:
         return empty
-    pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
-    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts), len(pts)))
-    n, label = connected_components(graph, directed=False)
-    count = np.bincount(label, minlength=n)
-    keep = np.flatnonzero(count >= min_particles)
+    n, label = _strand_labels(pts, link)
+    keep = np.flatnonzero(np.bincount(label, minlength=n) >= min_particles)
     if not len(keep):
         return empty
-    top = np.full(n, -np.inf)
-    bottom = np.full(n, np.inf)
-    np.maximum.at(top, label, pts[:, 1])
-    np.minimum.at(bottom, label, pts[:, 1])
-    length = (top - bottom + 2.0 * r_d)[keep]
-    M = np.bincount(label, weights=mass, minlength=n)[keep]
-    return {"length": length, "diameter": np.sqrt(4.0 * M / (math.pi * rho_ice * length)), "mass": M}
+    length, M, D = _strand_sizes(pts, mass, n, label, r_d, rho_ice)
+    return {"length": length[keep], "diameter": D[keep], "mass": M[keep]}
 
 
 def before_floor(snaps, floor: float, r_d: float, margin: float = 4.0) -> list:
@@ -500,8 +532,11 @@ def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = Non
     at an earlier time an icicle is the lowest hanging ice within separation/2 of the final tip's x–z (ice does
     not move). dL/dt and dD/dt [m/s, simulated time] are least-squares slopes over the snapshots from ``t_from``
     [s] on where the icicle has length; ``ratio`` = (dL/dt)/(dD_mid/dt), ``ratio_root`` with D_root (∞ where
-    the diameter grew by less than r_d/2 over the fit: a growth the particles do not resolve).
-    ``time_lapse`` k converts to the storm's time: rates per storm hour are 3600/k times the simulated ones."""
+    the diameter grew by less than r_d/2 over the fit: a growth the particles do not resolve). With particle
+    masses in the snapshots, also ``dD_eq_dt`` and ``ratio_eq`` = (dL/dt)/(dD_eq/dt) of the mass-equivalent
+    diameter (``find_icicles``' ``D_eq``; ∞ where D_eq did not grow), which counts layer growth's deposits and
+    follows a slanted icicle. ``time_lapse`` k converts to the storm's time: rates per storm hour are 3600/k
+    times the simulated ones."""
     min_length = 6.0 * r_d if min_length is None else min_length
     final = [c for c in find_icicles(snaps[-1], r_d, link, **kw)["icicles"] if c["L"] >= min_length]
     if not final:
@@ -521,10 +556,16 @@ def icicle_growth(snaps, r_d: float, link: float, min_length: float | None = Non
         def ratio(dD):
             return dL / dD if dD > resolved else math.inf
 
-        result.append({"x": ic["x"], "z": ic["z"], "t": t, "L": L, "D_mid": Dm, "D_root": Dr, "dL_dt": dL,
-                       "dD_mid_dt": dDm, "dD_root_dt": dDr, "ratio": ratio(dDm), "ratio_root": ratio(dDr),
-                       "dL_dt_mm_per_storm_h": dL * 1e3 * 3600.0 / time_lapse,
-                       "dD_mid_dt_mm_per_storm_h": dDm * 1e3 * 3600.0 / time_lapse})
+        per_h = 1e3 * 3600.0 / time_lapse  # [m/s simulated] → [mm per storm hour]
+        one = {"x": ic["x"], "z": ic["z"], "t": t, "L": L, "D_mid": Dm, "D_root": Dr, "dL_dt": dL,
+               "dD_mid_dt": dDm, "dD_root_dt": dDr, "ratio": ratio(dDm), "ratio_root": ratio(dDr),
+               "dL_dt_mm_per_storm_h": dL * per_h, "dD_mid_dt_mm_per_storm_h": dDm * per_h}
+        if "D_eq" in ic:
+            De = np.array([r[1]["D_eq"] for r in rows])
+            dDe = float(np.polyfit(t, De, 1)[0])
+            one |= {"D_eq": De, "dD_eq_dt": dDe, "ratio_eq": dL / dDe if dDe > 0.0 else math.inf,
+                    "dD_eq_dt_mm_per_storm_h": dDe * per_h}
+        result.append(one)
     return result
 
 
