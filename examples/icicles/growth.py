@@ -91,8 +91,10 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     ax = axes[0, -1]
     for k, ic in enumerate(icicles[:4]):
         ax.plot(ic["t"], np.asarray(ic["L"]) * 1e3, "o-", ms=3, label=f"#{k + 1} L, ratio " + (f"{ic['ratio']:.1f}" if np.isfinite(ic["ratio"]) else "– (D steady)"))
-        ax.plot(ic["t"], np.asarray(ic["D_mid"]) * 1e3, "s--", ms=3, color=ax.lines[-1].get_color(),
-                label=f"#{k + 1} D at half length")
+        c = ax.lines[-1].get_color()
+        ax.plot(ic["t"], np.asarray(ic["D_mid"]) * 1e3, "s--", ms=3, color=c, label=f"#{k + 1} D at half length")
+        ax.plot(ic["t"], np.asarray(ic["D_eq"]) * 1e3, ":", color=c,
+                label=f"#{k + 1} D_eq (mass), ratio " + (f"{ic['ratio_eq']:.1f}" if np.isfinite(ic["ratio_eq"]) else "–"))
     ax.set_xlabel("simulated time [s]")
     ax.set_ylabel("length L, diameter D [mm]")
     ax.legend(fontsize=7, loc="upper left")
@@ -123,13 +125,14 @@ def main() -> None:
         print(f"the ice reaches the domain's floor after t = {fit[-1]['time']:.2f} s: the icicles are those of that "
               f"snapshot, fitted up to it ({len(fit)} snapshots)")
     print("| icicle | x mm | z mm | L mm | D half-length mm | D root mm | dL/dt mm/s | dD/dt mm/s | dL/dt mm/storm h "
-          "| dD/dt mm/storm h | ratio (Maeno 8–32) | ratio, root D |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| dD/dt mm/storm h | ratio (Maeno 8–32) | ratio, root D | D_eq mm | dD_eq/dt mm/storm h | ratio, D_eq |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for i, ic in enumerate(icicles):
         print(f"| {i + 1} | {ic['x'] * 1e3:.1f} | {ic['z'] * 1e3:.1f} | {ic['L'][-1] * 1e3:.1f} | "
               f"{ic['D_mid'][-1] * 1e3:.1f} | {ic['D_root'][-1] * 1e3:.1f} | {ic['dL_dt'] * 1e3:.3f} | "
               f"{ic['dD_mid_dt'] * 1e3:.3f} | {ic['dL_dt_mm_per_storm_h']:.2f} | {ic['dD_mid_dt_mm_per_storm_h']:.2f} | "
-              f"{ic['ratio']:.1f} | {ic['ratio_root']:.1f} |")
+              f"{ic['ratio']:.1f} | {ic['ratio_root']:.1f} | {ic['D_eq'][-1] * 1e3:.2f} | "
+              f"{ic['dD_eq_dt_mm_per_storm_h']:.2f} | {ic['ratio_eq']:.1f} |")
     if icicles:
         rl = np.array([ic["ratio"] for ic in icicles])
         fin = rl[np.isfinite(rl)]
@@ -137,6 +140,12 @@ def main() -> None:
         print(f"{len(icicles)} icicles: mean dL/dt {np.mean([ic['dL_dt_mm_per_storm_h'] for ic in icicles]):.2f} mm per "
               f"storm hour, mean dD/dt {np.mean([ic['dD_mid_dt_mm_per_storm_h'] for ic in icicles]):.2f}; ratio over the "
               f"{len(fin)} with a resolved diameter growth: {spread}")
+        re = np.array([ic["ratio_eq"] for ic in icicles])
+        fe = re[np.isfinite(re)]
+        print(f"mass-equivalent diameter D_eq: mean dD_eq/dt "
+              f"{np.mean([ic['dD_eq_dt_mm_per_storm_h'] for ic in icicles]):.2f} mm per storm hour; ratio over the "
+              f"{len(fe)} whose D_eq grew: " + (f"median {np.median(fe):.1f}, quartiles "
+                                                f"{np.percentile(fe, 25):.1f}–{np.percentile(fe, 75):.1f}" if len(fe) else "–"))
     if not icicles:
         print("no icicles (no hanging ice at least 3 particle diameters long)")
     sg = strand_growth(fit, r_d, link, a.t_from, k)
