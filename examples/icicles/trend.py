@@ -107,7 +107,7 @@ def film_shear(doc: dict, rain_rate: float, k: float) -> float:
 
 
 def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None,
-             shear: bool = False, layer: bool = False, spongy: bool = False) -> dict:
+             shear: bool = False, layer: bool = False, spongy: bool = False, adhere: bool = False) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     if seed is not None:
@@ -127,6 +127,10 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
     if shear:
         sticking = next(s for s in doc["pipeline"] if s["slot"] == "sticking")
         sticking.setdefault("params", {})["wall_friction"] = film_shear(doc, v["R"] * MM_PER_H, v["k"])
+    if adhere:  # the water wets the ice at a particle's scale: sticking/smooth, κ_solid of the physical preset
+        sticking = next(s for s in doc["pipeline"] if s["slot"] == "sticking")
+        sticking["impl"] = "smooth"
+        sticking.setdefault("params", {}).update(preset="physical", kappa_liquid=0.0)
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
     freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
     if layer:  # the surface balance's layer growth: the ice forms where the surface loses its heat (freeze_layer)
@@ -154,7 +158,7 @@ def series(snaps, r_d: float, t_from: float = 2.0) -> dict[str, np.ndarray]:
             m = m + s["particle_deposit"]
         y_b = x[ph == 3, 1].min() - r_d
         hang = (ph == 2) & (x[:, 1] < y_b - 2 * r_d)
-        below = ((ph == 1) | (ph == 2)) & (x[:, 1] < y_b)
+        below = (ph <= 2) & (x[:, 1] < y_b)  # liquid (supercooled or not) and ice
         out["t"].append(s["time"])
         out["depth"].append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
         out["hang"].append(float(m[hang].sum()))
@@ -189,6 +193,9 @@ def main() -> None:
     ap.add_argument("--spongy", action="store_true",
                     help="with --layer: the spongy tip (tip = \"spongy\"): the tip lengthens by dendrites holding the "
                          "pendant drop's water")
+    ap.add_argument("--adhere", action="store_true",
+                    help="the water wets the ice at a particle's scale (sticking/smooth with the physical preset's "
+                         "κ_solid, no liquid–liquid force)")
     a = ap.parse_args()
     if a.spongy and not a.layer:
         ap.error("--spongy is a kind of layer growth: give --layer too")
@@ -201,10 +208,10 @@ def main() -> None:
         if a.only and not any(s == name or (s not in every and s in name) for s in a.only):
             continue
         tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
-               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("_spongy" if a.spongy else ""))
+               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("_spongy" if a.spongy else "") + ("_adhere" if a.adhere else ""))
         path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer, a.spongy)).run(
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer, a.spongy, a.adhere)).run(
                 progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)
