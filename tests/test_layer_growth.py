@@ -294,19 +294,22 @@ def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
     assert (tmp_path / "slab_000001.png").stat().st_size > 5000
 
 
-def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop_mass=1.2):
+def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop_mass=1.2, extra=None):
     """The 3 × 3 × 2 SOLID slab of ``solid_slab_with_deposit`` in held air at T_AIR with layer growth and the given
     ``tip``, and one liquid particle (slot 18) of ``drop_mass`` × M at ``T_drop`` [K] touching slab particle ``at``
     (default: the middle of the bottom layer) from the direction ``offset`` (unit; default: hanging straight below
-    it)."""
+    it); with ``extra`` (unit), one more SOLID particle (slot 19) touching ``at`` from that direction."""
     s = 2 * R_D
     top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
     pos = top + [(x, y - s, z) for x, y, z in top]
     x, y, z = pos[at]
     pos.append((x + s * offset[0], y + s * offset[1], z + s * offset[2]))
+    if extra is not None:
+        pos.append((x + s * extra[0], y + s * extra[1], z + s * extra[2]))
     sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
            .particles(len(pos) + 2, R_D)
-           .scene("placed", T_air=T_AIR, positions=pos, phases=["solid"] * 18 + ["supercooled"], hold_air=True,
+           .scene("placed", T_air=T_AIR, positions=pos,
+                  phases=["solid"] * 18 + ["supercooled"] + ["solid"] * (extra is not None), hold_air=True,
                   time_lapse=K)
            .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer", tip=tip,
                   skin_conduction=False)
@@ -370,6 +373,21 @@ def test_a_spongy_tip_lengthens_by_the_ice_of_the_dendrites_and_holds_the_drop(d
     at_melting, _ = hanging_drop(device, "spongy", T_drop=273.15)
     assert steps_to_new_particle(at_melting, 19, int(1.5 * first) + 2) is None
     assert float(at_melting.state.particle_deposit.numpy()[13]) > 1.2 * phi * M
+
+
+def test_only_a_tip_holds_a_pendant_drop(device):
+    """A drop hanging 40° off straight below the slab's bottom corner makes a sponge there (the corner is a tip).
+    With another fixed particle hanging 40° below the corner on the other side (the ice goes on down, as along an
+    icicle's side) the corner is no tip and the drop, beside that particle, hangs from neither: no sponge in 1.5
+    times as long, though the corner still freezes the water on it into its deposit."""
+    phi = C_LIQ * (273.15 - T_AIR) / L_F
+    down = (-0.45, -0.77, -0.45) / np.linalg.norm((0.45, 0.77, 0.45))  # 39.4° off straight below, outward
+    lone, _ = hanging_drop(device, "spongy", at=9, offset=down)
+    first = steps_to_new_particle(lone, 19, 200)
+    assert first is not None and lone.state.live_particles("particle_phase")[19] == ICE
+    side, _ = hanging_drop(device, "spongy", at=9, offset=down, extra=down * np.array([-1.0, 1.0, -1.0]))
+    assert steps_to_new_particle(side, 20, int(1.5 * first) + 2) is None
+    assert float(side.state.particle_deposit.numpy()[9]) > 1.2 * phi * M  # it froze, but no sponge
 
 
 def test_a_cold_spongy_tip_freezes_only_the_dendrites_out_of_a_drop(device):

@@ -40,7 +40,8 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   so a deposit never melts where its melt water would be frozen back.
 - **a spongy tip** (``tip = "spongy"``; Maeno et al. 1994, J. Glaciol. 40:319: an icicle lengthens by dendrites
   growing into the supercooled pendant drop at its tip, which is a hollow tube holding water, Makkonen 1988): where
-  supercooled water hangs from a patch (:func:`pendant_drop`, at T_w), its deposit becomes an ICE particle of mass
+  supercooled water hangs from a tip (:func:`pendant_drop`, at T_w: a patch from which no other ice hangs), its
+  deposit becomes an ICE particle of mass
   m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
   T_m − T_w that freezes as it nucleates, warming the rest to T_m; the patch freezes no more than that out of a
   drop, the rest of its loss and store waiting as a dry patch's), the rest of m_0 taken from the drop and held
@@ -145,7 +146,9 @@ def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.in
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                  contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32)) -> wp.vec2:
     """The water hanging from fixed particle i (:func:`pendant`, within the contact distance): (its mass [kg], its
-    mass-weighted temperature [K]; 0 and T_m when none)."""
+    mass-weighted temperature [K]; 0 and T_m when none). Only a tip holds a pendant drop: where another fixed
+    particle hangs from i within the contact distance (the ice goes on down, as along a branch's flank or an
+    icicle's side), the water is the film on its way to the tip below, and none hangs from i."""
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
     m = float(0.0)
@@ -153,11 +156,14 @@ def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.in
     at = first_neighbour(c, CUBE, head, nxt)
     while at[1] >= 0:
         j = at[1]
-        if j < live and is_liquid(phase[j]) and mass[j] > 0.0:
+        if j < live and j != i:
             d = x[j] - xi
             if wp.dot(d, d) < contact2 and pendant(d) != 0:
-                m += mass[j]
-                mT += mass[j] * T[j]
+                if is_fixed(phase[j]):
+                    return wp.vec2(0.0, 273.15)
+                if is_liquid(phase[j]) and mass[j] > 0.0:
+                    m += mass[j]
+                    mT += mass[j] * T[j]
         at = next_neighbour(c, at, CUBE, head, nxt)
     if m > 0.0:
         return wp.vec2(m, mT / m)
