@@ -180,7 +180,7 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
                  lapse: float, spongy: int, m0: float, ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
-    liquid hangs from the patch, :func:`pendant_drop`, supercooled at T_w: no more than the ice of the dendrites
+    liquid hangs from the patch, a tip (:func:`pendant_drop`), supercooled at T_w: no more than the ice of the dendrites
     grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
     its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle); a dry one stores
     its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
@@ -297,7 +297,7 @@ def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
     """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
     ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
     taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
-    melts; 3 (``spongy``) where supercooled water hangs from the patch (:func:`pendant_drop`, at T_w, its mass
+    melts; 3 (``spongy``) where supercooled water hangs from the patch, a tip (:func:`pendant_drop`, at T_w, its mass
     at least m0 − deposit) and the deposit holds the ice of dendrites grown through it, φ·m0 with
     φ = c_liq·(T_m − T_w)/L_f: an icicle's tip lengthens by a spongy particle."""
     i = wp.tid()
