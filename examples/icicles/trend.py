@@ -2,7 +2,7 @@
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
                                      [--measure-only] [--refine 2] [--seed N] [--film-shear] [--layer]
-                                     [--spongy]
+                                     [--spongy] [--adhere]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
@@ -29,7 +29,10 @@ diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats 
 Nusselt film (``film_shear``; outputs in …_film/). ``--layer`` runs the surface heat balance with layer growth
 (``glaze_ice.freeze_layer``: each wet patch freezes its own loss out of the water on it; outputs in …_layer/);
 ``--spongy`` adds the spongy tip to it (``tip = "spongy"``: an icicle's tip lengthens by dendrites that hold the
-pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/)."""
+pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/). ``--adhere`` makes the water wet the ice at a
+particle's scale (``sticking/smooth`` with the physical preset's κ_solid and no liquid–liquid force; outputs in
+…_adhere/), an experiment docs/ice.md reports. The table's "D_eq" ratio uses each icicle's mass-equivalent
+diameter (``icicle_growth``'s ``ratio_eq``)."""
 
 from __future__ import annotations
 
