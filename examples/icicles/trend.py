@@ -203,9 +203,9 @@ def main() -> None:
     if a.spongy and not a.layer:
         ap.error("--spongy is a kind of layer growth: give --layer too")
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
-          "(quartiles) | ratio median, D_eq (quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
+          "(quartiles) | mean dD_eq/dt mm/storm h | ratio median, D_eq (quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
           "to the underside g/storm h | strands: mean D mm/storm h | heat-limited dD/dt mm/storm h |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     every = variants()
     for name, v in every.items():
         if a.only and not any(s == name or (s not in every and s in name) for s in a.only):
@@ -238,10 +238,10 @@ def main() -> None:
             print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | {len(ics)} ({len(r)}) | "
                   f"{np.mean([c['dL_dt_mm_per_storm_h'] for c in ics]):.2f} | "
                   f"{np.mean([c['dD_mid_dt_mm_per_storm_h'] for c in ics]):.2f} | {q2:.1f} ({q1:.1f}–{q3:.1f}) | "
-                  f"{e2:.1f} ({e1:.1f}–{e3:.1f}) | "
+                  f"{np.mean([c['dD_eq_dt_mm_per_storm_h'] for c in ics]):.2f} | {e2:.1f} ({e1:.1f}–{e3:.1f}) | "
                   f"{deep:.2f} | {hang:.3f} | {ice:.3f} | {rain:.2f} | {under:.2f} |" + tail, flush=True)
         else:
-            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | – | {deep:.2f} | {hang:.3f} | "
+            print(f"| {name} | {v['h_a']:.1f} | {n:.2f} | {v['k']:g} | 0 | – | – | – | – | – | {deep:.2f} | {hang:.3f} | "
                   f"{ice:.3f} | {rain:.2f} | {under:.2f} |" + tail, flush=True)
 
 if __name__ == "__main__":
