@@ -102,9 +102,9 @@ def test_hanging_strands_measure_slanted_icicles_by_their_mass():
 def test_mass_equivalent_diameter_follows_a_slanted_icicle_that_thickens_below_a_particle():
     """A one-particle chain slanting 0.8 sideways per unit of depth lengthens 5 mm/s while its layer-growth
     deposits thicken it: each particle holds m_0 plus a deposit making the chain's mass-equivalent diameter
-    D_eq = √(4M/(πρ_ice ℓ)) grow 0.25 mm/s from 1 mm (about half a particle radius in all, less than the r_d/2
-    the particle cross-sections resolve). D_eq and its rate are recovered within 2 %, so ratio_eq is 20
-    within 3 %, where the cross-section along the final tip's vertical finds no ice at half length."""
+    D_eq = √(4M/(πρ_ice ℓ)) grow 0.25 mm/s from 1 mm (one particle radius in all, with no particle added: a
+    thickening the particle cross-sections cannot see). D_eq and its rate are recovered within 2 %, so ratio_eq
+    is 20 within 3 %, where the cross-section along the final tip's vertical finds no ice at half length."""
     rho, m0, dL, D0, dD, s = 917.0, 5.2e-7, 0.005, 0.001, 0.00025, 2 * R_D
     branch = np.array([(x, 0.0, z) for x in np.arange(-0.03, 0.03, s) for z in (-R_D, R_D)])
 
