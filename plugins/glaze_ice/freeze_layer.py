@@ -41,8 +41,7 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
 - **a spongy tip** (``tip = "spongy"``; Maeno et al. 1994, J. Glaciol. 40:319: an icicle lengthens by dendrites
   growing into the supercooled pendant drop at its tip, which is a hollow tube holding water, Makkonen 1988): where
   supercooled water hangs from a tip (:func:`pendant_drop`, at T_w: a patch from which no other ice hangs), its
-  deposit becomes an ICE particle of mass
-  m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
+  deposit becomes an ICE particle of mass m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
   T_m − T_w that freezes as it nucleates, warming the rest to T_m; the patch freezes no more than that out of a
   drop, the rest of its loss and store waiting as a dry patch's), the rest of m_0 taken from the drop and held
   as water: its latent heat is the new particle's ``particle_cooling``, given up as partly melted ice refreezes
@@ -180,8 +179,8 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
                  lapse: float, spongy: int, m0: float, ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
-    liquid hangs from the patch, a tip (:func:`pendant_drop`), supercooled at T_w: no more than the ice of the dendrites
-    grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
+    liquid hangs from the patch, a tip (:func:`pendant_drop`), supercooled at T_w: no more than the ice of the
+    dendrites grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
     its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle); a dry one stores
     its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
     times the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's
