@@ -294,11 +294,12 @@ def test_previews_show_a_deposit_below_a_particles_mass(tmp_path):
     assert (tmp_path / "slab_000001.png").stat().st_size > 5000
 
 
-def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop_mass=1.2, extra=None):
+def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop_mass=1.2, extra=None, later=None):
     """The 3 × 3 × 2 SOLID slab of ``solid_slab_with_deposit`` in held air at T_AIR with layer growth and the given
     ``tip``, and one liquid particle (slot 18) of ``drop_mass`` × M at ``T_drop`` [K] touching slab particle ``at``
     (default: the middle of the bottom layer) from the direction ``offset`` (unit; default: hanging straight below
-    it); with ``extra`` (unit), one more SOLID particle (slot 19) touching ``at`` from that direction."""
+    it); with ``extra`` (unit), one more SOLID particle (slot 19) touching ``at`` from that direction; with ``later``
+    (× M), one more liquid particle at T_drop in the last slot, far from the slab (a drop still to come)."""
     s = 2 * R_D
     top = [(0.006 + i * s, 0.008, 0.006 + j * s) for i in range(3) for j in range(3)]
     pos = top + [(x, y - s, z) for x, y, z in top]
@@ -306,16 +307,20 @@ def hanging_drop(device, tip, T_drop=T_AIR, at=13, offset=(0.0, -1.0, 0.0), drop
     pos.append((x + s * offset[0], y + s * offset[1], z + s * offset[2]))
     if extra is not None:
         pos.append((x + s * extra[0], y + s * extra[1], z + s * extra[2]))
+    if later is not None:
+        pos.append((0.013, 0.002, 0.013))  # 8 mm from the slab
     sim = (SceneBuilderAPI(dt=DT, steps=1, grid=(4, 4, 4), cell_size=0.004, device=device)
            .particles(len(pos) + 2, R_D)
            .scene("placed", T_air=T_AIR, positions=pos,
-                  phases=["solid"] * 18 + ["supercooled"] + ["solid"] * (extra is not None), hold_air=True,
-                  time_lapse=K)
+                  phases=["solid"] * 18 + ["supercooled"] + ["solid"] * (extra is not None)
+                  + ["supercooled"] * (later is not None), hold_air=True, time_lapse=K)
            .stage("freeze", "heat_balance", preset="physical", balance="surface", growth="layer", tip=tip,
                   skin_conduction=False)
            .build())
     mass = sim.state.particle_mass.numpy()
     mass[18] = drop_mass * M
+    if later is not None:
+        mass[len(pos) - 1] = later * M
     sim.state.particle_mass.assign(mass)
     T = sim.state.particle_T.numpy()
     T[18] = T_drop
@@ -388,6 +393,67 @@ def test_only_a_tip_holds_a_pendant_drop(device):
     side, _ = hanging_drop(device, "spongy", at=9, offset=down, extra=down * np.array([-1.0, 1.0, -1.0]))
     assert steps_to_new_particle(side, 20, int(1.5 * first) + 2) is None
     assert float(side.state.particle_deposit.numpy()[9]) > 1.2 * phi * M  # it froze, but no sponge
+
+
+def test_a_spongy_tip_gathers_drops_lighter_than_a_particle(device):
+    """Water reaches a tip drained by the patches it crossed, in drops lighter than a particle. A tip takes such a
+    drop into the pendant drop it holds (``particle_pendant_mass``, ``particle_pendant_heat``: m·L_w), so a drop that
+    only passes by still feeds it; the tip freezes its dendrites' ice out of that water, and when the next drop
+    comes the two make the spongy particle of mass M (held water first), straight below the tip, where the drop
+    hangs (a dense particle would fill a hollow beside it). Mass is exact with the held drop counted
+    as liquid, and the sponge holds the water's heat, (M − φ·M)·L_w. (The old rule needed drops of M − deposit
+    hanging from the tip at once: one that had passed on left it nothing.) A drop at a patch from which ice hangs on
+    down is film on its way to the tip: not held. A liquid particle holding such water (a tip that melted) takes it
+    back, its temperature from the enthalpy."""
+    from glaze_ice.common import liquid_mass
+
+    phi = C_LIQ * (273.15 - T_AIR) / L_F
+    area = 4 * math.pi * R_D**2
+    sim, pos = hanging_drop(device, "spongy", drop_mass=0.5, later=0.6)
+    total = 1.1 * M
+    sim.step()
+    st = sim.state
+    held = st.particle_pendant_mass.numpy()
+    assert held[13] == pytest.approx(0.5 * M - float(st.particle_deposit.numpy()[13]), rel=1e-4)
+    assert int(st.particle_count.numpy()[0]) == 19  # the drop left the store for the tip's pendant drop
+    assert sim.stages[0].diagnostics(st)["layer_drops_held_at_tips"] == 1
+    assert ice_mass(st) + liquid_mass(st) == pytest.approx(total, rel=1e-5)
+    per_step = K * Q * float(st.particle_surface_area.numpy()[13]) * DT / L_W  # kg of deposit a substep
+    for _ in range(int(math.ceil(phi * M / per_step)) + 3):  # the held water is all the tip has: it freezes the
+        sim.step()  # dendrites' ice out of it and no more
+    dep = float(st.particle_deposit.numpy()[13])
+    assert dep == pytest.approx(phi * M, rel=1e-3)
+    assert float(st.particle_pendant_heat.numpy()[13]) == pytest.approx((0.5 * M - dep) * L_W, rel=1e-3)
+    assert int(st.particle_count.numpy()[0]) == 19
+    x = st.particle_x.numpy()  # the next drop comes to where the first one hung
+    x[18] = (pos[13][0], pos[13][1] - 2 * R_D, pos[13][2])
+    st.particle_x.assign(x)
+    sim.step()
+    ph, m = st.live_particles("particle_phase"), st.live_particles("particle_mass")
+    assert int(st.particle_count.numpy()[0]) == 20 and ph[19] == ICE and m[19] == pytest.approx(M, rel=1e-5)
+    below = st.live_particles("particle_x")[19] - np.array(pos[13])  # down into the drop, not into a hollow beside
+    assert below[1] < -0.95 * 2 * R_D and math.hypot(below[0], below[2]) < 0.3 * 2 * R_D
+    assert float(st.particle_pendant_mass.numpy()[13]) == 0.0 and float(st.particle_deposit.numpy()[13]) == 0.0
+    assert m[18] == pytest.approx(total - M, rel=1e-3)  # the second drop gave the rest
+    assert float(st.particle_cooling.numpy()[19]) * area == pytest.approx((M - dep) * L_W, rel=1e-3)
+    assert ice_mass(st) + liquid_mass(st) == pytest.approx(total, rel=1e-5)
+
+    side, _ = hanging_drop(device, "spongy", drop_mass=0.5, extra=(1.0, -1.0, 0.0) / np.sqrt(2.0))
+    side.step()  # ice hangs on below the patch, 45° off: the drop is film, not held
+    assert float(side.state.particle_pendant_mass.numpy().sum()) == 0.0
+
+    melted, pos = hanging_drop(device, "spongy", later=1.0)
+    st = melted.state
+    far = len(pos) - 1
+    held_m, held_H = np.zeros(st.capacity, np.float32), np.zeros(st.capacity, np.float32)
+    held_m[far], held_H[far] = 0.3 * M, 0.3 * M * L_F  # water at T_m
+    st.particle_pendant_mass.assign(held_m)
+    st.particle_pendant_heat.assign(held_H)
+    melted.step()
+    i = int(np.argmin(np.abs(st.live_particles("particle_mass") - 1.3 * M)))
+    assert st.live_particles("particle_mass")[i] == pytest.approx(1.3 * M, rel=1e-6)
+    assert st.live_particles("particle_T")[i] == pytest.approx((T_AIR - 273.15) / 1.3 + 273.15, abs=1e-3)
+    assert float(st.particle_pendant_mass.numpy().sum()) == 0.0
 
 
 def test_a_cold_spongy_tip_freezes_only_the_dendrites_out_of_a_drop(device):

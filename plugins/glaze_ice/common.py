@@ -29,3 +29,13 @@ def ice_mass(state) -> float:
     if state.has("particle_deposit"):
         ice += float(state.live_particles("particle_deposit").astype("float64").sum())
     return ice
+
+
+def liquid_mass(state) -> float:
+    """The liquid water of a state [kg]: the liquid particles' mass plus the pendant drops spongy tips hold below a
+    particle's mass (``particle_pendant_mass``, when allocated; host, between steps)."""
+    ph = state.live_particles("particle_phase")
+    liquid = float(state.live_particles("particle_mass").astype("float64")[ph <= 1].sum())
+    if state.has("particle_pendant_mass"):
+        liquid += float(state.live_particles("particle_pendant_mass").astype("float64").sum())
+    return liquid

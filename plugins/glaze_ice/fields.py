@@ -21,6 +21,13 @@ ICE_FIELDS = (
     FieldSpec("particle_deposit", "particle", wp.float32, "kg",
               "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
               "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
+    FieldSpec("particle_pendant_mass", "particle", wp.float32, "kg",
+              "fixed particles (freeze/heat_balance with tip = \"spongy\"): water hanging from the particle, an "
+              "icicle's tip, as a pendant drop below a particle's mass (it and the dendrites' ice in the deposit become "
+              "a spongy particle at a full particle's mass; freeze_layer); liquid in the mass ledger"),
+    FieldSpec("particle_pendant_heat", "particle", wp.float32, "J",
+              "fixed particles (tip = \"spongy\"): the heat that turns the pendant drop's water (particle_pendant_mass) "
+              "into ice at T_m, Σ m·(L_f + c_liq·(T_w − T_m)) over the drops it took in"),
     FieldSpec("particle_anchor", "particle", wp.vec4, "m",
               "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "
               "fixed particle (sticking's no-slip hold, allocated only when hold > 0)"),

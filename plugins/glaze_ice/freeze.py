@@ -76,7 +76,7 @@ from glaze_core.errors import SimulationError
 from glaze_core.gridfuncs import cell_in
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
-from .common import L_FUSION, T_MELT, from_scene, ice_mass
+from .common import L_FUSION, T_MELT, from_scene, ice_mass, liquid_mass
 from .freeze_layer import LayerGrowth
 from .freeze_surface import SkinConduction, SurfacePatches, surface_heat_to_liquid
 from glaze_core.neighbours import nearest_fixed, nearest_fixed_index, shared_bins
@@ -361,6 +361,8 @@ class FreezeStage(Stage):
             self.writes = (*self.writes, "particle_surface_heat", "particle_surface_area")
         if self.layer:  # layer growth moves mass, appends ICE particles and removes spent liquid (freeze_layer)
             self.writes = (*self.writes, "particle_mass", "particle_deposit", "particles_removed")
+            if getattr(p, "tip", "dense") == "spongy":  # a tip's pendant drop below a particle's mass
+                self.writes = (*self.writes, "particle_pendant_mass", "particle_pendant_heat")
 
     def setup(self, state) -> None:
         ctx, dev = self.ctx, self.ctx.device
@@ -439,14 +441,17 @@ class FreezeStage(Stage):
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
         Σ L_f·m over liquid particles + the heat partly melted ice, or a SOLID particle's melting deposit
-        (layer growth), has stored (host, between steps)."""
+        (layer growth), has stored + the heat of a spongy tip's pendant drops, ``particle_pendant_heat`` (the water's
+        sensible heat is in it too) (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
         T = state.live_particles("particle_T").astype(np.float64)
         m = state.live_particles("particle_mass").astype(np.float64)
         c = np.array([mt.specific_heat for mt in mats])[ph]
         stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
-        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum())
+        pendant = (float(state.live_particles("particle_pendant_heat").astype(np.float64).sum())
+                   if state.has("particle_pendant_heat") else 0.0)  # a spongy tip's pendant drops (freeze_layer)
+        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum() + pendant)
 
     def cell_enthalpy(self, state) -> float:
         """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
@@ -460,8 +465,6 @@ class FreezeStage(Stage):
 
     def diagnostics(self, state) -> dict[str, float]:
         L = self.ledger.numpy()
-        ph = state.live_particles("particle_phase")
-        m = state.live_particles("particle_mass").astype(np.float64)
         cool = L[7] / L[6] if L[6] > 0 else 0.0  # mass-weighted mean -(Qs+Qi) [W/m^2]
         sensible, latent = self.particle_enthalpy(state)
         cells = self.cell_enthalpy(state)
@@ -474,7 +477,7 @@ class FreezeStage(Stage):
             "freeze_events": float(L[4]),
             "melt_events": float(L[5]),
             "ice_mass_kg": ice_mass(state),
-            "liquid_mass_kg": float(m[ph <= 1].sum()),
+            "liquid_mass_kg": liquid_mass(state),
             "Qi_W_m2": self.Qi,
             "Qs_W_m2_at_T_air": -math.pi * self.h_a * (273.15 - (self.ctx.scene.T_air or 273.15)),
             "Qf_W_m2": self.Qf,

@@ -141,17 +141,28 @@ def pendant(d: wp.vec3) -> int:
 
 
 @wp.func
-def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
-                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
-                 contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32)) -> wp.vec2:
-    """The water hanging from fixed particle i (:func:`pendant`, within the contact distance): (its mass [kg], its
-    mass-weighted temperature [K]; 0 and T_m when none). Only a tip holds a pendant drop: where another fixed
-    particle hangs from i within the contact distance (the ice goes on down, as along a branch's flank or an
-    icicle's side), the water is the film on its way to the tip below, and none hangs from i."""
+def held_temperature(m: float, H: float, L_f: float, c_liq: float) -> float:
+    """The temperature [K] of a tip's pendant drop held below a particle's mass: ``m`` [kg] of water that ``H`` [J]
+    turns into ice at T_m (``particle_pendant_mass``, ``particle_pendant_heat``)."""
+    return 273.15 + (H / m - L_f) / c_liq
+
+
+@wp.func
+def pendant_water(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                  contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32), held_m: float,
+                  held_H: float, L_f: float, c_liq: float) -> wp.vec3:
+    """The water hanging from fixed particle i (:func:`pendant`, within the contact distance) with the pendant drop
+    it holds below a particle's mass (``held_m`` [kg], ``held_H`` [J]; 0, 0 without): (its mass [kg], its
+    mass-weighted temperature [K], 1). Only a tip holds a pendant drop: where another fixed particle hangs from i
+    within the contact distance (the ice goes on down, as along a branch's flank or an icicle's side), the water
+    is the film on its way to the tip below, and none hangs from i: (0, T_m, 0)."""
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
-    m = float(0.0)
+    m = held_m
     mT = float(0.0)
+    if held_m > 0.0:
+        mT = held_m * held_temperature(held_m, held_H, L_f, c_liq)
     at = first_neighbour(c, CUBE, head, nxt)
     while at[1] >= 0:
         j = at[1]
@@ -159,14 +170,32 @@ def pendant_drop(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.in
             d = x[j] - xi
             if wp.dot(d, d) < contact2 and pendant(d) != 0:
                 if is_fixed(phase[j]):
-                    return wp.vec2(0.0, 273.15)
+                    return wp.vec3(0.0, 273.15, 0.0)
                 if is_liquid(phase[j]) and mass[j] > 0.0:
                     m += mass[j]
                     mT += mass[j] * T[j]
         at = next_neighbour(c, at, CUBE, head, nxt)
     if m > 0.0:
-        return wp.vec2(m, mT / m)
-    return wp.vec2(0.0, 273.15)
+        return wp.vec3(m, mT / m, 1.0)
+    return wp.vec3(0.0, 273.15, 1.0)
+
+
+@wp.func
+def take_held(i: int, dm: float, held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32)) -> float:
+    """Take dm [kg] (at most what it holds) of fixed particle i's pendant drop, at its mean heat per kilogram;
+    returns that heat [J]. A drop taken whole leaves 0, 0 (no float32 crumbs)."""
+    m = held_m[i]
+    if m <= 0.0:
+        return 0.0
+    if dm >= m * (1.0 - FULL):
+        H = held_H[i]
+        held_m[i] = 0.0
+        held_H[i] = 0.0
+        return H
+    H = held_H[i] * dm / m
+    held_m[i] = m - dm
+    held_H[i] = held_H[i] - H
+    return H
 
 
 @wp.kernel
@@ -177,9 +206,10 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
-                 lapse: float, spongy: int, m0: float, ledger: wp.array(dtype=wp.float64)):
+                 lapse: float, spongy: int, m0: float, held_m: wp.array(dtype=wp.float32),
+                 held_H: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
-    liquid hangs from the patch, a tip (:func:`pendant_drop`), supercooled at T_w: no more than the ice of the
+    liquid hangs from the patch, a tip (:func:`pendant_water`), supercooled at T_w: no more than the ice of the
     dendrites grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
     its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle); a dry one stores
     its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
@@ -214,31 +244,45 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                 best = dd
                 wet = j
         at = next_neighbour(c, at, CUBE, head, nxt)
-    if wet < 0:
+    held = int(0)  # 1: the patch freezes the pendant drop it holds (a tip's, below a particle's mass)
+    if spongy != 0 and held_m[i] > 0.0:
+        held = 1
+    elif wet < 0:
         store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
     room = float(1.0e30)  # the ice the patch may freeze into its deposit this substep [kg]
-    if spongy != 0 and pendant(x[wet] - xi) != 0:  # a drop hangs from it: it freezes the dendrites' ice ...
-        drop = pendant_drop(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass)
+    if spongy != 0 and (held != 0 or pendant(x[wet] - xi) != 0):  # a drop hangs from it: the dendrites' ice ...
+        drop = pendant_water(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, held_m[i], held_H[i],
+                             L_f, c_liq)
         if drop[1] < 273.15:
             room = c_liq * (273.15 - drop[1]) / L_f * m0 - deposit[i]
             if room <= 0.0:  # ... and waits for the drop's water (mark_ready), storing as a dry patch
                 store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store,
                                ledger)
                 return
-    cw = cell_in(head, x[wet], origin, inv_h)
+    cw = c
+    L_w = float(0.0)  # water at T_w to ice at T_m [J/kg]
+    if held != 0:
+        room = wp.min(room, held_m[i])
+        L_w = held_H[i] / held_m[i]
+    else:
+        cw = cell_in(head, x[wet], origin, inv_h)
+        L_w = wp.max(L_f + c_liq * (T[wet] - 273.15), 0.5 * L_f)
     e = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour) * patch[i] * dt  # W/m² of surface
     wp.atomic_add(ledger, 9, wp.float64(e))
     avail = e + store[i]
-    L_w = wp.max(L_f + c_liq * (T[wet] - 273.15), 0.5 * L_f)  # water at T_w to ice at T_m [J/kg]
     if avail <= 0.0:
         store[i] = avail
         return
     want = wp.min(avail / L_w, room)
-    old = wp.atomic_sub(mass, wet, want)
-    got = wp.clamp(old, 0.0, want)
-    if got < want:
-        wp.atomic_add(mass, wet, want - got)  # j had less: it gives what it had
+    got = want
+    if held != 0:  # only this patch changes its own drop in this launch
+        take_held(i, got, held_m, held_H)
+    else:
+        old = wp.atomic_sub(mass, wet, want)
+        got = wp.clamp(old, 0.0, want)
+        if got < want:
+            wp.atomic_add(mass, wet, want - got)  # j had less: it gives what it had
     spent = got * L_w
     store[i] = avail - spent
     deposit[i] = deposit[i] + got
@@ -287,17 +331,70 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 
 
 @wp.kernel
+def hold_pendant(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
+                 origin: wp.vec3, inv_h: float, contact2: float, L_f: float, c_liq: float, h_a: float,
+                 q_vapour: float, m0: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+                 mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
+                 held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32),
+                 keep: wp.array(dtype=wp.int32), tallies: wp.array(dtype=wp.float64)):
+    """``tip = "spongy"``: a supercooled liquid particle lighter than a full particle ``m0`` [kg] (drained on its
+    way by the patches it crossed) that hangs from a tip (:func:`pendant`, :func:`pendant_water`; its nearest fixed
+    particle, within the contact distance, in a cell where the surface loses heat) joins the pendant drop the tip
+    holds below a particle's mass (``held_m`` [kg], ``held_H`` [J]: the heat that turns it into ice at T_m,
+    m·(L_f + c_liq·(T − T_m))), if it fits beside the deposit's ice (held + deposit ≤ m0), and is marked for
+    removal (tallies: 6 drops taken in). So a tip fed drop by drop makes its spongy particle once the water it
+    gathered and its dendrites' ice come to m0, as a real icicle's pendant drop gathers the film (Maeno et al.
+    1994). A liquid particle that holds such water itself (a tip that melted) takes it back into its mass, its
+    temperature from the enthalpy."""
+    j = wp.tid()
+    if j >= count[0] or not is_liquid(phase[j]):
+        return
+    mj = mass[j]
+    if held_m[j] > 0.0:  # a melted tip: its drop rejoins it
+        H = held_H[j] + mj * (L_f + c_liq * (T[j] - 273.15))
+        mass[j] = mj + held_m[j]
+        T[j] = held_temperature(mj + held_m[j], H, L_f, c_liq)
+        held_m[j] = 0.0
+        held_H[j] = 0.0
+        return
+    if mj <= 0.0 or mj >= m0 * (1.0 - FULL) or T[j] >= 273.15:
+        return
+    xj = x[j]
+    cj = cell_in(head, xj, origin, inv_h)
+    if h_a * (273.15 - cell_T[cj[0], cj[1], cj[2]]) + q_vapour <= 0.0:
+        return
+    k = nearest_fixed_index(xj, x, phase, head, nxt, origin, inv_h)
+    if k < 0 or patch[k] <= 0.0:
+        return
+    d = xj - x[k]
+    if wp.dot(d, d) >= contact2 or pendant(d) == 0:
+        return
+    if pendant_water(k, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, 0.0, 0.0, L_f, c_liq)[2] == 0.0:
+        return  # ice hangs on below k: the drop is film on its way to a tip
+    limit = m0 - deposit[k]
+    old = wp.atomic_add(held_m, k, mj)
+    if old + mj > limit:
+        wp.atomic_sub(held_m, k, mj)  # it does not fit (or another drop filled the tip first): it stays a particle
+        return
+    wp.atomic_add(held_H, k, mj * wp.max(L_f + c_liq * (T[j] - 273.15), 0.5 * L_f))
+    mass[j] = 0.0
+    remove_particle(keep, j)
+    wp.atomic_add(tallies, 6, wp.float64(1.0))
+
+
+@wp.kernel
 def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                contact2: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
                cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float, m0: float, spongy: int,
-               ready: wp.array(dtype=wp.int32)):
+               held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32)):
     """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
     ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
     taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
-    melts; 3 (``spongy``) where supercooled water hangs from the patch, a tip (:func:`pendant_drop`, at T_w, its mass
-    at least m0 − deposit) and the deposit holds the ice of dendrites grown through it, φ·m0 with
+    melts; 3 (``spongy``) where supercooled water hangs from the patch, a tip (:func:`pendant_water`, with the pendant
+    drop the tip holds, ``held_m`` [kg] and ``held_H`` [J]; at T_w, its mass at least m0 − deposit) and the deposit holds the ice of dendrites grown through it, φ·m0 with
     φ = c_liq·(T_m − T_w)/L_f: an icicle's tip lengthens by a spongy particle."""
     i = wp.tid()
     r = int(0)
@@ -309,11 +406,36 @@ def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
             elif dep >= m0 * (1.0 - FULL):
                 r = 1
             elif spongy != 0 and dep > 0.0:
-                drop = pendant_drop(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass)
+                drop = pendant_water(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, held_m[i],
+                                     held_H[i], L_f, c_liq)
                 phi = c_liq * (273.15 - drop[1]) / L_f  # the ice of dendrites grown through water at T_w [1]
-                if phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) and drop[0] >= m0 - dep:
+                if phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) and drop[0] >= (m0 - dep) * (1.0 - FULL):
                     r = 3
     ready[i] = r
+
+
+@wp.func
+def site_contacts(i: int, p: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                  reach: int, rho: float, lo: wp.vec3, hi: wp.vec3) -> int:
+    """The fixed particles a new particle of patch i at p [m] would touch (closer than ``TOUCH``·ρ; i counted), or
+    −1 where p is outside the box [lo, hi] or closer than ρ to a fixed particle other than i."""
+    if p[0] < lo[0] or p[1] < lo[1] or p[2] < lo[2] or p[0] > hi[0] or p[1] > hi[1] or p[2] > hi[2]:
+        return -1
+    touching = int(1)
+    c = cell_in(head, p, origin, inv_h)
+    at = first_in_block(c, reach, head, nxt)
+    while at[1] >= 0:
+        j = at[1]
+        if j != i and j < live and is_fixed(phase[j]):
+            d = x[j] - p
+            dd = wp.dot(d, d)
+            if dd < rho * rho * (1.0 - 1.0e-4):
+                return -1
+            if dd < TOUCH * TOUCH * rho * rho:
+                touching += 1
+        at = next_in_block(c, at, reach, head, nxt)
+    return touching
 
 
 @wp.func
@@ -324,34 +446,38 @@ def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(
     cap's side, u·n > 0) inside the box [lo, hi] and no closer than ρ to any other fixed particle, the one touching
     the most fixed particles (closer than ``TOUCH``·ρ), the nearest to the normal n among equals. (xyz; w = 1, or
     0 when there is none)."""
-    xi = x[i]
     best = float(-1.0)
     site = wp.vec4(0.0)
     for s in range(SAMPLES):
         u = dirs[s]
         up = wp.dot(u, n)
         if up > 0.0:
-            p = xi + rho * u
-            if p[0] >= lo[0] and p[1] >= lo[1] and p[2] >= lo[2] and p[0] <= hi[0] and p[1] <= hi[1] \
-                    and p[2] <= hi[2]:
-                touching = int(1)
-                free = int(1)
-                c = cell_in(head, p, origin, inv_h)
-                at = first_in_block(c, reach, head, nxt)
-                while at[1] >= 0 and free != 0:
-                    j = at[1]
-                    if j != i and j < live and is_fixed(phase[j]):
-                        d = x[j] - p
-                        dd = wp.dot(d, d)
-                        if dd < rho * rho * (1.0 - 1.0e-4):
-                            free = 0
-                        elif dd < TOUCH * TOUCH * rho * rho:
-                            touching += 1
-                    at = next_in_block(c, at, reach, head, nxt)
-                score = float(touching) + 0.5 * up
-                if free != 0 and score > best:
-                    best = score
-                    site = wp.vec4(p[0], p[1], p[2], 1.0)
+            p = x[i] + rho * u
+            touching = site_contacts(i, p, x, phase, live, head, nxt, origin, inv_h, reach, rho, lo, hi)
+            score = float(touching) + 0.5 * up
+            if touching >= 0 and score > best:
+                best = score
+                site = wp.vec4(p[0], p[1], p[2], 1.0)
+    return site
+
+
+@wp.func
+def hanging_site(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                 reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
+    """The place of a tip's spongy particle: of the points x_i + ρ·u within 45° of straight below (u·(−ŷ) ≥
+    :data:`PENDANT`, where the pendant drop hangs) inside the box [lo, hi] and no closer than ρ to any other fixed
+    particle, the lowest: the tip grows down into its drop (Maeno et al. 1994), where :func:`hollow_site` would fill
+    a hollow beside it. (xyz; w = 1, or 0 when there is none.)"""
+    best = float(-1.0)
+    site = wp.vec4(0.0)
+    for s in range(SAMPLES):
+        u = dirs[s]
+        if -u[1] >= PENDANT and -u[1] > best:
+            p = x[i] + rho * u
+            if site_contacts(i, p, x, phase, live, head, nxt, origin, inv_h, reach, rho, lo, hi) >= 0:
+                best = -u[1]
+                site = wp.vec4(p[0], p[1], p[2], 1.0)
     return site
 
 
@@ -364,12 +490,14 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
                    contact2: float, reach: int, reach_touch: int, reach_turn: int, rho: float,
                    dirs: wp.array(dtype=wp.vec3), box_hi: wp.vec3, margin: float, m0: float,
                    cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float,
+                   held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32),
                    tallies: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
     """A full deposit (``ready`` 1) becomes an ICE particle of mass ``m0`` [kg] at its patch's hollow site
     (:func:`hollow_site`); a melted one (``ready`` 2, on a SOLID particle) a WATER particle of the deposit's mass
     there, at T_m + (stored − deposit·L_f)/(deposit·c_liq) (freeze-ledger slots 1, 5: latent heat taken up by
     melting, melt events); a spongy tip's (``ready`` 3) an ICE particle of mass ``m0`` at T_m of the deposit and
-    m0 − deposit of the water hanging from the patch (:func:`pendant_drop`), which it holds: its ``cooling`` keeps
+    m0 − deposit of the water hanging from the patch (the pendant drop the tip holds, ``held_m`` [kg] and ``held_H``
+    [J], first, then the liquid particles hanging from it: :func:`pendant_water`), which it holds: its ``cooling`` keeps
     that water's latent heat, Σ m_j·(L_f + c_liq·(T_j − T_m)) (the enthalpy is conserved exactly; it freezes as
     partly melted ice refreezes, the freeze kernel's convective rule). Two new particles must not overlap, so within
     3ρ (where their sites could be closer than 2r_d) only the ready particle of the lowest slot places its particle
@@ -393,8 +521,13 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
         at = next_in_block(c, at, reach_turn, head, nxt)
     cap = exposed_cap(i, x, phase, old, head, nxt, origin, inv_h, reach, rho, dirs, box_hi)
     lo = origin + wp.vec3(margin)
-    site = hollow_site(i, wp.vec3(cap[0], cap[1], cap[2]), x, phase, old[0], head, nxt, origin, inv_h, reach_touch,
-                       rho, dirs, lo, box_hi - wp.vec3(margin))
+    hi = box_hi - wp.vec3(margin)
+    site = wp.vec4(0.0)
+    if ready[i] == 3:  # a spongy tip grows down into its pendant drop
+        site = hanging_site(i, x, phase, old[0], head, nxt, origin, inv_h, reach_touch, rho, dirs, lo, hi)
+    if site[3] == 0.0:
+        site = hollow_site(i, wp.vec3(cap[0], cap[1], cap[2]), x, phase, old[0], head, nxt, origin, inv_h,
+                           reach_touch, rho, dirs, lo, hi)
     if cap[3] <= 0.0 or site[3] == 0.0:
         wp.atomic_add(tallies, 2, wp.float64(1.0))
         return
@@ -420,7 +553,9 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     m_new = wp.min(deposit[i], m0)
     if ready[i] == 3:  # the pendant drop's water, up to m0 − deposit, goes into the sponge
         need = m0 - deposit[i]
-        heat = float(0.0)
+        got_held = wp.min(held_m[i], need)  # the drop the tip holds goes first
+        heat = take_held(i, got_held, held_m, held_H)
+        need -= got_held
         at = first_neighbour(c, CUBE, head, nxt)
         while at[1] >= 0 and need > 0.0:
             j = at[1]
@@ -491,11 +626,16 @@ class LayerGrowth:
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
                                       "particle_cooling"))
         self.spongy = int(stage.params.tip == "spongy")
+        # a tip's pendant drop below a particle's mass [kg], [J] (float32 (capacity,)); without a spongy tip a
+        # zero array of one element stands in (the kernels read it only when spongy)
+        self.held_m = state.particle_pendant_mass if self.spongy else wp.zeros(1, dtype=wp.float32, device=ctx.device)
+        self.held_H = state.particle_pendant_heat if self.spongy else wp.zeros(1, dtype=wp.float32, device=ctx.device)
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
         # (particle-substeps), 3 particles the store had no room for (their deposits stay), 4 SOLID particles'
-        # deposits melted into WATER particles, 5 spongy tip particles made (also in 1)
-        self.tallies = wp.zeros(6, dtype=wp.float64, device=ctx.device)
+        # deposits melted into WATER particles, 5 spongy tip particles made (also in 1), 6 drops a tip took into the
+        # pendant drop it holds
+        self.tallies = wp.zeros(7, dtype=wp.float64, device=ctx.device)
 
     def grow(self, state, bins) -> None:
         """Before the freeze kernel: the wet patches freeze their loss into their deposits (``layer_growth``)."""
@@ -508,7 +648,7 @@ class LayerGrowth:
                           mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
                           st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
                           int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, self.spongy,
-                          self.m0, s.ledger],
+                          self.m0, self.held_m, self.held_H, s.ledger],
                   device=self.device)
 
     def settle(self, state, bins, patches) -> None:
@@ -524,6 +664,12 @@ class LayerGrowth:
                           latent_to_air, SPENT * self.m0, s.h_a, -s.Qi / math.pi, st.particle_T, st.particle_mass,
                           st.particle_surface_heat,
                           st.particle_deposit, self.compactor.keep, self.tallies, s.ledger], device=self.device)
+        if self.spongy:
+            wp.launch(hold_pendant, dim=st.capacity,
+                      inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
+                              s.origin, s.inv_h, s.contact2, s.L_f, mats.liquid.specific_heat, s.h_a, -s.Qi / math.pi,
+                              self.m0, st.particle_surface_area, st.particle_T, st.particle_mass, st.particle_deposit,
+                              self.held_m, self.held_H, self.compactor.keep, self.tallies], device=self.device)
         self.compactor.compact()
         bins.build(st)
         self.slots.begin()
@@ -531,13 +677,14 @@ class LayerGrowth:
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, self.origin,
                           self.inv_h, s.contact2, st.particle_surface_area, st.particle_T, st.particle_mass,
                           st.particle_deposit, st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.m0,
-                          self.spongy, self.ready], device=self.device)
+                          self.spongy, self.held_m, self.held_H, self.ready], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
                           st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
                           bins.next, self.origin, self.inv_h, s.contact2, self.reach, self.reach_touch,
                           self.reach_turn, self.rho, self.dirs, self.box_hi, s.ctx.particle_radius, self.m0,
-                          st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.tallies, s.ledger],
+                          st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.held_m, self.held_H,
+                          self.tallies, s.ledger],
                   device=self.device)
         wp.launch(finish_growth, dim=1, inputs=[st.particle_count, self.slots.old, st.capacity, self.made],
                   device=self.device)
@@ -555,7 +702,10 @@ class LayerGrowth:
         return {"layer_deposit_kg": float(dep.astype("float64").sum()), "layer_spent_particles": float(t[0]),
                 "layer_particles_made": float(t[1]), "layer_deposits_without_site": float(t[2]),
                 "layer_store_full": float(t[3]), "layer_deposits_melted": float(t[4]),
-                "layer_spongy_tips": float(t[5]), "water_held_in_ice_kg": self.held_water(state)}
+                "layer_spongy_tips": float(t[5]), "water_held_in_ice_kg": self.held_water(state),
+                **({"layer_drops_held_at_tips": float(t[6]),
+                    "water_held_at_tips_kg": float(state.live_particles("particle_pendant_mass").astype("float64")
+                                                   .sum())} if self.spongy else {})}
 
     def held_water(self, state) -> float:
         """The water ICE particles hold [kg]: a spongy tip's, or partly melted ice's, stored heat over L_f (host)."""

@@ -12,7 +12,7 @@ from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.observers import stage_diagnostics
 
-from .common import T_MELT, ice_mass
+from .common import T_MELT, ice_mass, liquid_mass
 
 PHASE_COLOURS = ("#17a398", "#9fd8ff", "#1f4fbf", "#7a4a21")  # supercooled (teal), water (light blue), ice, solid (paper Fig. 7)
 PHASE_NAMES = ("supercooled", "water", "ice", "solid")
@@ -23,15 +23,13 @@ def mass_ledger(state) -> dict[str, float]:
 
     The removed mass is the float64 tally of ``particles_removed_heat`` when it is allocated (the
     float32 ``particles_removed_mass`` otherwise)."""
-    ph = state.live_particles("particle_phase")
-    m = state.live_particles("particle_mass").astype(np.float64)
     emitted = float(state.rain_mass_emitted.numpy()[0]) if state.has("rain_mass_emitted") else 0.0
     if state.has("particles_removed_heat"):
         r = state.particles_removed_heat.numpy()[0]
         removed = float(r[0] + r[2])
     else:
         removed = float(state.particles_removed_mass.numpy()[0]) if state.has("particles_removed_mass") else 0.0
-    liquid = float(m[ph <= 1].sum())
+    liquid = liquid_mass(state)
     ice = ice_mass(state)
     return {"emitted_kg": emitted, "liquid_kg": liquid, "ice_kg": ice, "removed_kg": removed,
             "residual_kg": emitted - liquid - ice - removed}
