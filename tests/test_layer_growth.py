@@ -399,8 +399,8 @@ def test_a_spongy_tip_gathers_drops_lighter_than_a_particle(device):
     """Water reaches a tip drained by the patches it crossed, in drops lighter than a particle. A tip takes such a
     drop into the pendant drop it holds (``particle_pendant_mass``, ``particle_pendant_heat``: m·L_w), so a drop that
     only passes by still feeds it; the tip freezes its dendrites' ice out of that water, and when the next drop
-    comes the two make the spongy particle of mass M (held water first), straight below the tip, where the drop
-    hangs (a dense particle would fill a hollow beside it). Mass is exact with the held drop counted
+    comes the two make the spongy particle of mass M (held water first), 2r_d straight below the tip, where the
+    drop hangs plumb (a dense particle would fill a hollow beside it). Mass is exact with the held drop counted
     as liquid, and the sponge holds the water's heat, (M − φ·M)·L_w. (The old rule needed drops of M − deposit
     hanging from the tip at once: one that had passed on left it nothing.) A drop at a patch from which ice hangs on
     down is film on its way to the tip: not held. A liquid particle holding such water (a tip that melted) takes it
@@ -432,7 +432,7 @@ def test_a_spongy_tip_gathers_drops_lighter_than_a_particle(device):
     ph, m = st.live_particles("particle_phase"), st.live_particles("particle_mass")
     assert int(st.particle_count.numpy()[0]) == 20 and ph[19] == ICE and m[19] == pytest.approx(M, rel=1e-5)
     below = st.live_particles("particle_x")[19] - np.array(pos[13])  # down into the drop, not into a hollow beside
-    assert below[1] < -0.95 * 2 * R_D and math.hypot(below[0], below[2]) < 0.3 * 2 * R_D
+    assert below == pytest.approx([0.0, -2 * R_D, 0.0], abs=1e-7)
     assert float(st.particle_pendant_mass.numpy()[13]) == 0.0 and float(st.particle_deposit.numpy()[13]) == 0.0
     assert m[18] == pytest.approx(total - M, rel=1e-3)  # the second drop gave the rest
     assert float(st.particle_cooling.numpy()[19]) * area == pytest.approx((M - dep) * L_W, rel=1e-3)

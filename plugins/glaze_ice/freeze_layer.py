@@ -465,10 +465,14 @@ def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(
 def hanging_site(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                  reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
-    """The place of a tip's spongy particle: of the points x_i + ρ·u within 45° of straight below (u·(−ŷ) ≥
-    :data:`PENDANT`, where the pendant drop hangs) inside the box [lo, hi] and no closer than ρ to any other fixed
-    particle, the lowest: the tip grows down into its drop (Maeno et al. 1994), where :func:`hollow_site` would fill
-    a hollow beside it. (xyz; w = 1, or 0 when there is none.)"""
+    """The place of a tip's spongy particle: x_i − ρ·ŷ, straight below, where the pendant drop hangs plumb, if it is
+    inside the box [lo, hi] and no closer than ρ to any other fixed particle; else, of the points x_i + ρ·u within
+    45° of straight below (u·(−ŷ) ≥ :data:`PENDANT`; u the ``dirs``) that are, the lowest: the tip grows down into
+    its drop (Maeno et al. 1994), where :func:`hollow_site` would fill a hollow beside it. (xyz; w = 1, or 0 when
+    there is none.)"""
+    p = x[i] - wp.vec3(0.0, rho, 0.0)
+    if site_contacts(i, p, x, phase, live, head, nxt, origin, inv_h, reach, rho, lo, hi) >= 0:
+        return wp.vec4(p[0], p[1], p[2], 1.0)
     best = float(-1.0)
     site = wp.vec4(0.0)
     for s in range(SAMPLES):
