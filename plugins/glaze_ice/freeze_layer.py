@@ -40,12 +40,18 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   so a deposit never melts where its melt water would be frozen back.
 - **a spongy tip** (``tip = "spongy"``; Maeno et al. 1994, J. Glaciol. 40:319: an icicle lengthens by dendrites
   growing into the supercooled pendant drop at its tip, which is a hollow tube holding water, Makkonen 1988): where
-  supercooled water hangs from a tip (:func:`pendant_drop`, at T_w: a patch from which no other ice hangs), its
+  supercooled water hangs from a tip (:func:`pendant_water`, at T_w: a patch from which no other ice hangs), its
   deposit becomes an ICE particle of mass m_0 once it holds the dendrites' ice, φ·m_0 with φ = c_liq·(T_m − T_w)/L_f (the part of water supercooled by
   T_m − T_w that freezes as it nucleates, warming the rest to T_m; the patch freezes no more than that out of a
   drop, the rest of its loss and store waiting as a dry patch's), the rest of m_0 taken from the drop and held
   as water: its latent heat is the new particle's ``particle_cooling``, given up as partly melted ice refreezes
-  (the freeze kernel's convective rule). The tip then lengthens 1/φ times as fast as a dense one.
+  (the freeze kernel's convective rule). The tip then lengthens 1/φ times as fast as a dense one. The new particle
+  goes 2r_d straight below the tip, where the drop hangs plumb (:func:`hanging_site`; the lowest free site within
+  45° of it if that one is taken), not into a hollow beside it. Water reaches a tip drained by the patches it
+  crossed, in drops lighter than a particle: the tip takes such a drop into the **pendant drop it holds** below a
+  particle's mass (``particle_pendant_mass`` [kg], ``particle_pendant_heat`` [J]: m·L_w; liquid in the mass
+  ledger, heat in the energy ledger; :func:`hold_pendant`), so that water running past still feeds it; it freezes
+  its dendrites' ice out of that water too, and the held water goes into the sponge first.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
