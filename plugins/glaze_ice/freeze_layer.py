@@ -296,6 +296,27 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     release_latent(spent, cw, cell_T, fixed_cell, C_cell, latent_to_air, ledger)
 
 
+@wp.func
+def touched_fixed(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
+                  cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3, inv_h: float, contact2: float, h_a: float,
+                  q_vapour: float) -> int:
+    """The fixed particle liquid particle i lies on: its nearest, if within the contact distance (``contact2``
+    [m²]) and i's cell is one where the surface loses heat (h_a·(T_m − T_air) + q_vapour > 0, as in
+    ``layer_growth``); −1 otherwise (in flight, near the ice but not touching it, or melt water in warm air)."""
+    xi = x[i]
+    ci = cell_in(head, xi, origin, inv_h)
+    if h_a * (273.15 - cell_T[ci[0], ci[1], ci[2]]) + q_vapour <= 0.0:
+        return -1
+    k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+    if k < 0:
+        return -1
+    d = x[k] - xi
+    if wp.dot(d, d) >= contact2:
+        return -1
+    return k
+
+
 @wp.kernel
 def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
@@ -314,16 +335,10 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         return
     if not is_liquid(phase[i]) or mass[i] >= spent_mass:
         return
-    xi = x[i]
-    ci = cell_in(head, xi, origin, inv_h)
-    if h_a * (273.15 - cell_T[ci[0], ci[1], ci[2]]) + q_vapour <= 0.0:
-        return
-    k = nearest_fixed_index(xi, x, phase, head, nxt, origin, inv_h)
+    k = touched_fixed(i, x, phase, head, nxt, cell_T, origin, inv_h, contact2, h_a, q_vapour)
     if k < 0:
         return
-    d = x[k] - xi
-    if wp.dot(d, d) >= contact2:
-        return
+    ci = cell_in(head, x[i], origin, inv_h)
     m = mass[i]
     if m > 0.0:
         e = m * wp.max(L_f + c_liq * (T[i] - 273.15), 0.5 * L_f)
@@ -366,15 +381,8 @@ def hold_pendant(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         return
     if mj <= 0.0 or mj >= m0 * (1.0 - FULL) or T[j] >= 273.15:
         return
-    xj = x[j]
-    cj = cell_in(head, xj, origin, inv_h)
-    if h_a * (273.15 - cell_T[cj[0], cj[1], cj[2]]) + q_vapour <= 0.0:
-        return
-    k = nearest_fixed_index(xj, x, phase, head, nxt, origin, inv_h)
-    if k < 0 or patch[k] <= 0.0:
-        return
-    d = xj - x[k]
-    if wp.dot(d, d) >= contact2 or pendant(d) == 0:
+    k = touched_fixed(j, x, phase, head, nxt, cell_T, origin, inv_h, contact2, h_a, q_vapour)
+    if k < 0 or patch[k] <= 0.0 or pendant(x[j] - x[k]) == 0:
         return
     if pendant_water(k, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, 0.0, 0.0, L_f, c_liq)[2] == 0.0:
         return  # ice hangs on below k: the drop is film on its way to a tip
