@@ -142,7 +142,8 @@ class HeatBalanceParams(FreezeParams):
                              "ice each m_0 its patch freezes) or \"spongy\" (Maeno et al. 1994: dendrites grow into "
                              "the supercooled pendant drop and hold its water: a new tip particle once the patch has "
                              "frozen φ·m_0, φ = c_liq·(T_m − T_w)/L_f, holding m_0 − φ·m_0 of the drop's water, which "
-                             "its later losses freeze; freeze_layer, docs/ice.md)")
+                             "its later losses freeze, 2r_d straight below the tip; a tip gathers the drops lighter "
+                             "than a particle that reach it; freeze_layer, docs/ice.md)")
 
     @model_validator(mode="after")
     def _layer_needs_surface(self):
