@@ -456,6 +456,29 @@ def test_a_spongy_tip_gathers_drops_lighter_than_a_particle(device):
     assert float(st.particle_pendant_mass.numpy().sum()) == 0.0
 
 
+def test_a_spongy_particle_beside_a_taken_plumb_site_goes_to_the_lowest_free_one(device):
+    """Where another fixed particle sits closer than 2r_d to the site straight below the tip (0.98·2r_d from it,
+    1.66·2r_d from the tip: beyond the contact distance, so the patch is still a tip), the spongy particle goes
+    to the lowest free site within 45° of straight below (here the lowest of the sampled directions, which leans
+    away from the blocker; the hollow site a dense particle would take is higher), overlapping no fixed
+    particle."""
+    sim, pos = hanging_drop(device, "spongy", extra=(0.9, -1.4, 0.0), drop_mass=3.0)  # more than the patches drain
+    assert steps_to_new_particle(sim, 20, 200) is not None
+    st = sim.state
+    assert sim.stages[0].diagnostics(st)["layer_spongy_tips"] == 1
+    x, ph = st.live_particles("particle_x"), st.live_particles("particle_phase")
+    new = x[20]
+    assert ph[20] == ICE
+    d = new - np.array(pos[13])
+    assert -d[1] >= 0.7071 * np.linalg.norm(d) - 1e-6 and np.linalg.norm(d) == pytest.approx(2 * R_D, rel=1e-4)
+    assert math.hypot(d[0], d[2]) > 1e-4  # not the plumb site, which is taken
+    from glaze_ice.freeze_surface import sample_directions
+    lowest = float(np.max(-sample_directions("cpu").numpy()[:, 1]))  # free here: it leans away from the blocker
+    assert -d[1] / np.linalg.norm(d) == pytest.approx(lowest, abs=1e-4)  # a hollow site beside the tip is higher
+    fixed = x[:20][ph[:20] >= ICE]
+    assert np.min(np.linalg.norm(fixed - new, axis=1)) >= 2 * R_D * (1 - 1e-3)
+
+
 def test_a_cold_spongy_tip_freezes_only_the_dendrites_out_of_a_drop(device):
     """A tip whose dry skin stored far more cold than a particle's latent heat (the patch's store) freezes no more
     than the dendrites' ice, φ·M, out of a drop that reaches it, and holds the rest of M as water; the rest of the

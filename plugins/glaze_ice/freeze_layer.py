@@ -217,8 +217,9 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
     liquid hangs from the patch, a tip (:func:`pendant_water`), supercooled at T_w: no more than the ice of the
     dendrites grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
-    its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle); a dry one stores
-    its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
+    its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle; the pendant drop the
+    tip holds, ``held_m`` [kg] and ``held_H`` [J], is that water first, and a patch that holds one but is no tip
+    freezes all of it); a dry one stores its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
     times the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's
     time), and then a SOLID particle's deposit takes up the heat (``melting``: the stage's ``convective_melting``;
     :func:`warm_solid_deposit`) (module docstring). Freeze-ledger slots: 9 the loss of wet patches [J], 10 the heat
