@@ -510,6 +510,42 @@ def test_a_cold_spongy_tip_freezes_only_the_dendrites_out_of_a_drop(device):
             assert float(st.particle_deposit.numpy()[13]) == pytest.approx(0.2 * M, rel=1e-3)
 
 
+def test_a_tube_tip_lengthens_at_makkonens_rate_whatever_the_waters_temperature(device):
+    """tip = "tube" (Makkonen 1988: the tip grows as a hollow tube of ice, wall δ and width W, round the pendant
+    drop, out of the drop's loss): the patch freezes its loss k·q·A·dt out of the hanging drop, and once the deposit
+    is the wall of 2r_d of tube that its part A of the drop's surface π·W²/2 grows, 4·ρ_i·δ·r_d·A/W, the tip
+    lengthens by a particle of mass M below it holding the rest of M as water. So the tip lengthens at
+    k·q·W/(2·ρ_i·L_f·δ), the patch's area gone, the same for a drop at T_m (not supercooled: a spongy tip makes no
+    sponge from it) as for one at T_air, whose cold freezes a little more a joule. Mass is exact; a wall as thick as
+    half the width is a config error naming it."""
+    from glaze_ice.freeze import HeatBalanceParams
+
+    rho_i, wall, width = 917.0, 1.0e-4, 5.0e-3
+    steps = {}
+    for T_drop, L_w in ((273.15, L_F), (T_AIR, L_W)):
+        sim, pos = hanging_drop(device, "tube", T_drop=T_drop)
+        sim.step()
+        patch = float(sim.state.particle_surface_area.numpy()[13])
+        tube = 4.0 * rho_i * wall * R_D * patch / width  # the tube's ice before the next particle [kg]
+        assert 0.02 * M < tube < 0.5 * M
+        per_step = K * Q * patch * DT / L_w  # kg of deposit a substep
+        first = steps_to_new_particle(sim, 19, 400)
+        assert first is not None and first + 1 == pytest.approx(tube / per_step, abs=1.01)
+        st = sim.state
+        ph, m, x = st.live_particles("particle_phase"), st.live_particles("particle_mass"), st.live_particles("particle_x")
+        assert ph[19] == ICE and m[19] == pytest.approx(M, rel=1e-6)
+        assert x[19] == pytest.approx(np.asarray(pos[13]) - np.array([0.0, 2 * R_D, 0.0]), abs=1e-7)  # plumb below
+        held = float(st.particle_cooling.numpy()[19]) * 4 * math.pi * R_D**2
+        assert held == pytest.approx((M - tube) * L_w, rel=1e-3)  # the deposit froze no more than the tube's ice
+        assert ice_mass(st) + float(m[ph <= WATER].sum()) == pytest.approx(1.2 * M, rel=1e-5)
+        steps[T_drop] = first + 1
+    rate = 2 * R_D / (steps[273.15] * DT)  # m/s of length, from the drop at T_m
+    assert rate == pytest.approx(K * Q * width / (2.0 * rho_i * L_F * wall), rel=1.5 / steps[273.15])
+    assert steps[T_AIR] <= steps[273.15]  # supercooled water freezes a little more a joule
+    with pytest.raises(ValueError, match="tube_wall"):
+        HeatBalanceParams(balance="surface", growth="layer", tip="tube", tube_wall=2.5e-3, tube_width=5e-3)
+
+
 def test_a_spongy_tip_step_is_capturable(monkeypatch):
     """The spongy tip's step (the pendant drop, the new particle holding its water) is launches only."""
     sim, _ = hanging_drop("cpu", "spongy")

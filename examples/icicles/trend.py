@@ -2,7 +2,7 @@
 
     python examples/icicles/trend.py [--scene examples/icicles/icicles_cold.toml] [--steps 4000] [--only NAME ...]
                                      [--measure-only] [--refine 2] [--seed N] [--film-shear] [--layer]
-                                     [--spongy] [--adhere]
+                                     [--spongy | --tube] [--adhere]
 
 Runs an icicle scene (default ``examples/icicles/icicles_cold.toml``, particle-only, the OBJ twig;
 ``examples/icicles/icicles_flip.toml``: the FLIP film on a round branch) in seven variants,
@@ -29,7 +29,8 @@ diameters, which at r_d = 0.5 mm are one or two particles. ``--seed N`` repeats 
 Nusselt film (``film_shear``; outputs in …_film/). ``--layer`` runs the surface heat balance with layer growth
 (``glaze_ice.freeze_layer``: each wet patch freezes its own loss out of the water on it; outputs in …_layer/);
 ``--spongy`` adds the spongy tip to it (``tip = "spongy"``: an icicle's tip lengthens by dendrites that hold the
-pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/). ``--adhere`` makes the water wet the ice at a
+pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/); ``--tube`` the tube tip instead (``tip = "tube"``:
+the tip grows as a hollow tube of ice round the pendant drop, Makkonen 1988; outputs in …_layer_tube/). ``--adhere`` makes the water wet the ice at a
 particle's scale (``sticking/smooth`` with the physical preset's κ_solid and no liquid–liquid force; outputs in
 …_adhere/), an experiment docs/ice.md reports. The table's "D_eq" ratio uses each icicle's mass-equivalent
 diameter (``icicle_growth``'s ``ratio_eq``)."""
@@ -110,7 +111,7 @@ def film_shear(doc: dict, rain_rate: float, k: float) -> float:
 
 
 def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: int | None = None,
-             shear: bool = False, layer: bool = False, spongy: bool = False, adhere: bool = False) -> dict:
+             shear: bool = False, layer: bool = False, tip: str = "dense", adhere: bool = False) -> dict:
     doc = copy.deepcopy(read_document(scene))
     doc["simulation"]["steps"] = steps
     if seed is not None:
@@ -137,7 +138,7 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
     freeze = next(s for s in doc["pipeline"] if s["slot"] == "freeze")
     freeze["params"].update(h_a=v["h_a"], h_v=v["h_v"])
     if layer:  # the surface balance's layer growth: the ice forms where the surface loses its heat (freeze_layer)
-        freeze["params"].update(balance="surface", growth="layer", **({"tip": "spongy"} if spongy else {}))
+        freeze["params"].update(balance="surface", growth="layer", tip=tip)
         fields = doc["output"].get("fields")
         if fields and "particle_deposit" not in fields:
             fields.append("particle_deposit")
@@ -196,12 +197,18 @@ def main() -> None:
     ap.add_argument("--spongy", action="store_true",
                     help="with --layer: the spongy tip (tip = \"spongy\"): the tip lengthens by dendrites holding the "
                          "pendant drop's water")
+    ap.add_argument("--tube", action="store_true",
+                    help="with --layer: the tube tip (tip = \"tube\"): the tip grows as a hollow tube of ice round the "
+                         "pendant drop (Makkonen 1988)")
     ap.add_argument("--adhere", action="store_true",
                     help="the water wets the ice at a particle's scale (sticking/smooth with the physical preset's "
                          "κ_solid, no liquid–liquid force)")
     a = ap.parse_args()
-    if a.spongy and not a.layer:
-        ap.error("--spongy is a kind of layer growth: give --layer too")
+    if (a.spongy or a.tube) and not a.layer:
+        ap.error("--spongy and --tube are kinds of layer growth: give --layer too")
+    if a.spongy and a.tube:
+        ap.error("give one tip: --spongy or --tube")
+    tip = "tube" if a.tube else "spongy" if a.spongy else "dense"
     print("| run | h_a W/(m²K) | n | k | icicles (with a resolved dD/dt) | mean dL/dt mm/storm h | mean dD/dt mm/storm h | ratio median "
           "(quartiles) | mean dD_eq/dt mm/storm h | ratio median, D_eq (quartiles) | deepest tip: dL/dt mm/storm h | hanging ice g/storm h | ice g | rain g/storm h | "
           "to the underside g/storm h | strands: mean D mm/storm h | heat-limited dD/dt mm/storm h |")
@@ -211,10 +218,10 @@ def main() -> None:
         if a.only and not any(s == name or (s not in every and s in name) for s in a.only):
             continue
         tag = (("" if a.refine == 1 else f"_x{a.refine}") + ("" if a.seed is None else f"_seed{a.seed}")
-               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("_spongy" if a.spongy else "") + ("_adhere" if a.adhere else ""))
+               + ("_film" if a.film_shear else "") + ("_layer" if a.layer else "") + ("" if tip == "dense" else f"_{tip}") + ("_adhere" if a.adhere else ""))
         path = f"glaze-out/{Path(a.scene).stem}_trend{tag}/{slug(name)}.h5"
         if not a.measure_only:
-            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer, a.spongy, a.adhere)).run(
+            simulate(document(a.scene, v, a.steps, path, a.refine, a.seed, a.film_shear, a.layer, tip, a.adhere)).run(
                 progress=False)
         config, snaps = read_snapshots(path)
         r_d, link, _ = scene_numbers(config)

@@ -137,25 +137,38 @@ class HeatBalanceParams(FreezeParams):
                              "freezes its loss out of the water on it, below a particle's mass, and the deposit becomes "
                              "an ICE particle on the patch at a full particle's mass; freeze_layer, docs/ice.md)")
 
-    tip: Literal["dense", "spongy"] = Field(
+    tip: Literal["dense", "spongy", "tube"] = Field(
         "dense", description="growth = \"layer\": how an icicle's tip lengthens: \"dense\" (by a full particle of "
-                             "ice each m_0 its patch freezes) or \"spongy\" (Maeno et al. 1994: dendrites grow into "
+                             "ice each m_0 its patch freezes), \"spongy\" (Maeno et al. 1994: dendrites grow into "
                              "the supercooled pendant drop and hold its water: a new tip particle once the patch has "
                              "frozen φ·m_0, φ = c_liq·(T_m − T_w)/L_f, holding m_0 − φ·m_0 of the drop's water, which "
                              "its later losses freeze, 2r_d straight below the tip; a tip gathers the drops lighter "
-                             "than a particle that reach it; freeze_layer, docs/ice.md)")
+                             "than a particle that reach it) or \"tube\" (Makkonen 1988: the tip grows as a hollow "
+                             "tube of ice, tube_wall thick and tube_width wide, round the pendant drop, out of the "
+                             "drop's heat loss: as \"spongy\", but a new tip particle once the patch has frozen "
+                             "4·ρ_i·tube_wall·r_d·A/tube_width (A its patch), so the tip lengthens at "
+                             "q·tube_width/(2·ρ_i·L_f·tube_wall); freeze_layer, docs/ice.md)")
+    tube_wall: float = Field(1.0e-4, gt=0.0, le=1.0e-2,
+                             description="tip = \"tube\": the wall thickness δ of the ice tube an icicle's tip grows "
+                                         "as [m] (Makkonen 1988: about 0.1 mm)")
+    tube_width: float = Field(5.0e-3, gt=0.0, le=0.1,
+                              description="tip = \"tube\": the width W of that tube, the pendant drop's [m] "
+                                          "(Makkonen 1988: about 5 mm)")
 
     @model_validator(mode="after")
     def _layer_needs_surface(self):
         if self.growth == "layer" and self.balance != "surface":
             raise ValueError(f"growth = \"layer\" freezes the wetted surface's heat loss and needs balance = "
                              f"\"surface\" (got balance = {self.balance!r})")
-        if self.tip == "spongy" and self.growth != "layer":
-            raise ValueError(f"tip = \"spongy\" is how layer growth lengthens an icicle and needs growth = \"layer\" "
+        if self.tip != "dense" and self.growth != "layer":
+            raise ValueError(f"tip = {self.tip!r} is how layer growth lengthens an icicle and needs growth = \"layer\" "
                              f"(got growth = {self.growth!r})")
-        if self.tip == "spongy" and not self.convective_melting:
-            raise ValueError("tip = \"spongy\" needs convective_melting = true: the water a spongy particle holds "
+        if self.tip != "dense" and not self.convective_melting:
+            raise ValueError(f"tip = {self.tip!r} needs convective_melting = true: the water a tip particle holds "
                              "freezes by that rule, as partly melted ice refreezes, and would stay water without it")
+        if 2.0 * self.tube_wall >= self.tube_width:
+            raise ValueError(f"tube_wall = {self.tube_wall:g} m is at least half of tube_width = {self.tube_width:g} m: "
+                             f"the tip's tube would be solid; give a wall thinner than half the width")
         if self.growth == "layer" and self.H_f is not None:
             raise ValueError(f"H_f = {self.H_f:g} has no effect with growth = \"layer\": each wet patch freezes "
                              f"its loss at L_f + c_liq·(T − T_m) per kilogram, not at H_f; leave H_f unset")
@@ -362,7 +375,7 @@ class FreezeStage(Stage):
             self.writes = (*self.writes, "particle_surface_heat", "particle_surface_area")
         if self.layer:  # layer growth moves mass, appends ICE particles and removes spent liquid (freeze_layer)
             self.writes = (*self.writes, "particle_mass", "particle_deposit", "particles_removed")
-            if getattr(p, "tip", "dense") == "spongy":  # a tip's pendant drop below a particle's mass
+            if getattr(p, "tip", "dense") != "dense":  # a tip's pendant drop below a particle's mass
                 self.writes = (*self.writes, "particle_pendant_mass", "particle_pendant_heat")
 
     def setup(self, state) -> None:

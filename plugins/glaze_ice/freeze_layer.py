@@ -84,6 +84,9 @@ FULL = 1.0e-4
 TOUCH = 1.2
 """A new particle's site touches the fixed particles closer than this × 2r_d [1]."""
 
+TIPS = {"dense": 0, "spongy": 1, "tube": 2}
+"""The kernels' code of the freeze stage's ``tip`` parameter (:func:`tip_ice`)."""
+
 PENDANT = 0.7071067811865476
 """Water hangs from a patch (a pendant drop, ``tip = "spongy"``) when it lies within 45° of straight below the patch's
 particle: d·(−ŷ) ≥ this × |d| (glaze's y axis is up, the scenes' gravity −y) [1]."""
@@ -154,6 +157,18 @@ def held_temperature(m: float, H: float, L_f: float, c_liq: float) -> float:
 
 
 @wp.func
+def tip_ice(tip: int, T_w: float, patch_i: float, m0: float, tube: float, L_f: float, c_liq: float) -> float:
+    """The ice [kg] a tip's patch freezes out of the water hanging from it, at T_w [K], before it makes its next
+    particle: ``tip`` 1 (spongy), the dendrites' φ·m0 [kg], φ = c_liq·(T_m − T_w)/L_f (≤ 0: the water is not
+    supercooled, and the tip is dense); ``tip`` 2 (tube), ``tube``·A_i, A_i = ``patch_i`` [m²] and ``tube`` =
+    4·ρ_i·δ·r_d/W [kg/m²]: the wall of 2r_d of Makkonen's tube, δ thick and W wide, grown from the loss of the part
+    A_i of the drop's surface π·W²/2 (a hemisphere) that the patch stands for; at most m0 (a dense tip)."""
+    if tip == 2:
+        return wp.min(tube * patch_i, m0)
+    return c_liq * (273.15 - T_w) / L_f * m0
+
+
+@wp.func
 def pendant_water(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                   contact2: float, T: wp.array(dtype=wp.float32), mass: wp.array(dtype=wp.float32), held_m: float,
@@ -212,12 +227,12 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                  skin: wp.vec2, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), store: wp.array(dtype=wp.float32),
                  deposit: wp.array(dtype=wp.float32), melting: int, area: float, cooling: wp.array(dtype=wp.float32),
-                 lapse: float, spongy: int, m0: float, held_m: wp.array(dtype=wp.float32),
+                 lapse: float, tip: int, tube: float, m0: float, held_m: wp.array(dtype=wp.float32),
                  held_H: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
-    """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``spongy``, where the
-    liquid hangs from the patch, a tip (:func:`pendant_water`), supercooled at T_w: no more than the ice of the
-    dendrites grown through it, φ·``m0`` with φ = c_liq·(T_m − T_w)/L_f, the same drop and φ as ``mark_ready``'s; the rest of
-    its loss and store wait, as a dry patch's, for the drop's water to make the spongy particle; the pendant drop the
+    """A wet patch freezes its loss and store out of the liquid covering it into its deposit (``tip`` 1 spongy or 2
+    tube, where the liquid hangs from the patch, a tip (:func:`pendant_water`): no more than the tip's ice,
+    :func:`tip_ice` of the same drop as ``mark_ready``'s; the rest of
+    its loss and store wait, as a dry patch's, for the drop's water to make the tip particle; the pendant drop the
     tip holds, ``held_m`` [kg] and ``held_H`` [J], is that water first, and a patch that holds one but is no tip
     freezes all of it); a dry one stores its loss; where the surface gains heat the skin's stored cold is spent first (the store holds ``lapse`` = k
     times the skin's cold, so it empties at k times the gain: the skin warms to T_m on the time-lapsed storm's
@@ -252,17 +267,20 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                 wet = j
         at = next_neighbour(c, at, CUBE, head, nxt)
     held = int(0)  # 1: the patch freezes the pendant drop it holds (a tip's, below a particle's mass)
-    if spongy != 0 and held_m[i] > 0.0:
+    if tip != 0 and held_m[i] > 0.0:
         held = 1
     elif wet < 0:
         store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
     room = float(1.0e30)  # the ice the patch may freeze into its deposit this substep [kg]
-    if spongy != 0 and (held != 0 or pendant(x[wet] - xi) != 0):  # a drop hangs from it: the dendrites' ice ...
+    if tip != 0 and (held != 0 or pendant(x[wet] - xi) != 0):  # a drop hangs from it: the tip's ice ...
         drop = pendant_water(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, held_m[i], held_H[i],
                              L_f, c_liq)
-        if drop[1] < 273.15:
-            room = c_liq * (273.15 - drop[1]) / L_f * m0 - deposit[i]
+        ice = float(0.0)
+        if drop[2] != 0.0:
+            ice = tip_ice(tip, drop[1], patch[i], m0, tube, L_f, c_liq)
+        if ice > 0.0:
+            room = ice - deposit[i]
             if room <= 0.0:  # ... and waits for the drop's water (mark_ready), storing as a dry patch
                 store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store,
                                ledger)
@@ -356,17 +374,17 @@ def retire_spent(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
 def hold_pendant(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32),
                  origin: wp.vec3, inv_h: float, contact2: float, L_f: float, c_liq: float, h_a: float,
-                 q_vapour: float, m0: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
+                 q_vapour: float, m0: float, tip: int, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                  mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
                  held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32),
                  keep: wp.array(dtype=wp.int32), tallies: wp.array(dtype=wp.float64)):
-    """``tip = "spongy"``: a supercooled liquid particle lighter than a full particle ``m0`` [kg] (drained on its
+    """``tip`` 1 (spongy) or 2 (tube): a liquid particle (supercooled, for the spongy tip) lighter than a full particle ``m0`` [kg] (drained on its
     way by the patches it crossed) that hangs from a tip (:func:`pendant`, :func:`pendant_water`; its nearest fixed
     particle, within the contact distance, in a cell where the surface loses heat) joins the pendant drop the tip
     holds below a particle's mass (``held_m`` [kg], ``held_H`` [J]: the heat that turns it into ice at T_m,
     m·(L_f + c_liq·(T − T_m))), if it fits beside the deposit's ice (held + deposit ≤ m0), and is marked for
-    removal (tallies: 6 drops taken in). So a tip fed drop by drop makes its spongy particle once the water it
-    gathered and its dendrites' ice come to m0, as a real icicle's pendant drop gathers the film (Maeno et al.
+    removal (tallies: 6 drops taken in). So a tip fed drop by drop makes its particle once the water it
+    gathered and its ice (:func:`tip_ice`) come to m0, as a real icicle's pendant drop gathers the film (Maeno et al.
     1994). A liquid particle that holds such water itself (a tip that melted) takes it back into its mass, its
     temperature from the enthalpy."""
     j = wp.tid()
@@ -380,7 +398,7 @@ def hold_pendant(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         held_m[j] = 0.0
         held_H[j] = 0.0
         return
-    if mj <= 0.0 or mj >= m0 * (1.0 - FULL) or T[j] >= 273.15:
+    if mj <= 0.0 or mj >= m0 * (1.0 - FULL) or (tip == 1 and T[j] >= 273.15):
         return
     k = touched_fixed(j, x, phase, head, nxt, cell_T, origin, inv_h, contact2, h_a, q_vapour)
     if k < 0 or patch[k] <= 0.0 or pendant(x[j] - x[k]) == 0:
@@ -403,14 +421,16 @@ def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
                head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                contact2: float, patch: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                mass: wp.array(dtype=wp.float32), deposit: wp.array(dtype=wp.float32),
-               cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float, m0: float, spongy: int,
+               cooling: wp.array(dtype=wp.float32), area: float, L_f: float, c_liq: float, m0: float, tip: int,
+               tube: float,
                held_m: wp.array(dtype=wp.float32), held_H: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32)):
     """Before any new particle is placed this substep: 1 where a fixed particle with a patch holds a full deposit,
     ``m0`` [kg] to a relative ``FULL`` (the float32 sum of a particle's mass); 2 where a SOLID particle's deposit has
     taken up its latent heat, deposit·L_f (its ``cooling`` [J/m² of ``area``]: :func:`warm_solid_deposit`), and
-    melts; 3 (``spongy``) where supercooled water hangs from the patch, a tip (:func:`pendant_water`, with the pendant
-    drop the tip holds, ``held_m`` [kg] and ``held_H`` [J]; at T_w, its mass at least m0 − deposit) and the deposit holds the ice of dendrites grown through it, φ·m0 with
-    φ = c_liq·(T_m − T_w)/L_f: an icicle's tip lengthens by a spongy particle."""
+    melts; 3 (``tip`` 1 spongy or 2 tube) where water hangs from the patch, a tip (:func:`pendant_water`, with the
+    pendant drop the tip holds, ``held_m`` [kg] and ``held_H`` [J]; at T_w, its mass at least m0 − deposit) and the
+    deposit holds the tip's ice (:func:`tip_ice`: the dendrites' φ·m0, or the tube's wall): an icicle's tip lengthens
+    by a particle that holds the drop's water."""
     i = wp.tid()
     r = int(0)
     if i < count[0]:
@@ -420,11 +440,13 @@ def mark_ready(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), coun
                 r = 2
             elif dep >= m0 * (1.0 - FULL):
                 r = 1
-            elif spongy != 0 and dep > 0.0:
+            elif tip != 0 and dep > 0.0:
                 drop = pendant_water(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, held_m[i],
                                      held_H[i], L_f, c_liq)
-                phi = c_liq * (273.15 - drop[1]) / L_f  # the ice of dendrites grown through water at T_w [1]
-                if phi > 0.0 and dep >= phi * m0 * (1.0 - FULL) and drop[0] >= (m0 - dep) * (1.0 - FULL):
+                ice = float(0.0)  # the tip's ice before its next particle [kg]
+                if drop[2] != 0.0:
+                    ice = tip_ice(tip, drop[1], patch[i], m0, tube, L_f, c_liq)
+                if ice > 0.0 and dep >= ice * (1.0 - FULL) and drop[0] >= (m0 - dep) * (1.0 - FULL):
                     r = 3
     ready[i] = r
 
@@ -644,11 +666,14 @@ class LayerGrowth:
         self.compactor = ParticleCompactor(state, holder=stage)
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
                                       "particle_cooling"))
-        self.spongy = int(stage.params.tip == "spongy")
-        # a tip's pendant drop below a particle's mass [kg], [J] (float32 (capacity,)); without a spongy tip a
-        # zero array of one element stands in (the kernels read it only when spongy)
-        self.held_m = state.particle_pendant_mass if self.spongy else wp.zeros(1, dtype=wp.float32, device=ctx.device)
-        self.held_H = state.particle_pendant_heat if self.spongy else wp.zeros(1, dtype=wp.float32, device=ctx.device)
+        p = stage.params
+        self.tip = TIPS[p.tip]
+        # the tube's wall per patch area, 4·ρ_i·δ·r_d/W [kg/m²] (tip_ice; 0 unless tip = "tube")
+        self.tube = 4.0 * ctx.materials.ice.density * p.tube_wall * r / p.tube_width if p.tip == "tube" else 0.0
+        # a tip's pendant drop below a particle's mass [kg], [J] (float32 (capacity,)); with a dense tip a zero array
+        # of one element stands in (the kernels read it only with a spongy or tube tip)
+        self.held_m = state.particle_pendant_mass if self.tip else wp.zeros(1, dtype=wp.float32, device=ctx.device)
+        self.held_H = state.particle_pendant_heat if self.tip else wp.zeros(1, dtype=wp.float32, device=ctx.device)
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
         # (particle-substeps), 3 particles the store had no room for (their deposits stay), 4 SOLID particles'
@@ -666,8 +691,8 @@ class LayerGrowth:
                           st.cell_T_fixed, s.origin, s.inv_h, s.contact2, s.ctx.dt, s.h_a, -s.Qi / math.pi, s.L_f,
                           mats.liquid.specific_heat, s.C_cell, latent_to_air, s.skin, st.particle_surface_area,
                           st.particle_T, st.particle_mass, st.particle_surface_heat, st.particle_deposit,
-                          int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, self.spongy,
-                          self.m0, self.held_m, self.held_H, s.ledger],
+                          int(s.params.convective_melting), s.area, st.particle_cooling, s.time_lapse, self.tip,
+                          self.tube, self.m0, self.held_m, self.held_H, s.ledger],
                   device=self.device)
 
     def settle(self, state, bins, patches) -> None:
@@ -683,11 +708,12 @@ class LayerGrowth:
                           latent_to_air, SPENT * self.m0, s.h_a, -s.Qi / math.pi, st.particle_T, st.particle_mass,
                           st.particle_surface_heat,
                           st.particle_deposit, self.compactor.keep, self.tallies, s.ledger], device=self.device)
-        if self.spongy:
+        if self.tip:
             wp.launch(hold_pendant, dim=st.capacity,
                       inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, st.cell_T,
                               s.origin, s.inv_h, s.contact2, s.L_f, mats.liquid.specific_heat, s.h_a, -s.Qi / math.pi,
-                              self.m0, st.particle_surface_area, st.particle_T, st.particle_mass, st.particle_deposit,
+                              self.m0, self.tip, st.particle_surface_area, st.particle_T, st.particle_mass,
+                              st.particle_deposit,
                               self.held_m, self.held_H, self.compactor.keep, self.tallies], device=self.device)
         self.compactor.compact()
         bins.build(st)
@@ -696,7 +722,7 @@ class LayerGrowth:
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, bins.head, bins.next, self.origin,
                           self.inv_h, s.contact2, st.particle_surface_area, st.particle_T, st.particle_mass,
                           st.particle_deposit, st.particle_cooling, s.area, s.L_f, mats.liquid.specific_heat, self.m0,
-                          self.spongy, self.held_m, self.held_H, self.ready], device=self.device)
+                          self.tip, self.tube, self.held_m, self.held_H, self.ready], device=self.device)
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
                           st.particle_deposit, self.ready, st.particle_count, self.slots.old, st.capacity, bins.head,
@@ -724,7 +750,7 @@ class LayerGrowth:
                 "layer_spongy_tips": float(t[5]), "water_held_in_ice_kg": self.held_water(state),
                 **({"layer_drops_held_at_tips": float(t[6]),
                     "water_held_at_tips_kg": float(state.live_particles("particle_pendant_mass").astype("float64")
-                                                   .sum())} if self.spongy else {})}
+                                                   .sum())} if self.tip else {})}
 
     def held_water(self, state) -> float:
         """The water ICE particles hold [kg]: a spongy tip's, or partly melted ice's, stored heat over L_f (host)."""
