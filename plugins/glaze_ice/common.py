@@ -32,7 +32,7 @@ def ice_mass(state) -> float:
 
 
 def liquid_mass(state) -> float:
-    """The liquid water of a state [kg]: the liquid particles' mass plus the pendant drops spongy tips hold below a
+    """The liquid water of a state [kg]: the liquid particles' mass plus the pendant drops spongy or tube tips hold below a
     particle's mass (``particle_pendant_mass``, when allocated; host, between steps)."""
     ph = state.live_particles("particle_phase")
     liquid = float(state.live_particles("particle_mass").astype("float64")[ph <= 1].sum())

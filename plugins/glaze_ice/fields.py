@@ -22,11 +22,11 @@ ICE_FIELDS = (
               "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
               "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
     FieldSpec("particle_pendant_mass", "particle", wp.float32, "kg",
-              "fixed particles (freeze/heat_balance with tip = \"spongy\"): water hanging from the particle, an "
-              "icicle's tip, as a pendant drop below a particle's mass (it and the dendrites' ice in the deposit become "
-              "a spongy particle at a full particle's mass; freeze_layer); liquid in the mass ledger"),
+              "fixed particles (freeze/heat_balance with tip = \"spongy\" or \"tube\"): water hanging from the particle, "
+              "an icicle's tip, as a pendant drop below a particle's mass (it and the tip's ice in the deposit become "
+              "a tip particle at a full particle's mass; freeze_layer); liquid in the mass ledger"),
     FieldSpec("particle_pendant_heat", "particle", wp.float32, "J",
-              "fixed particles (tip = \"spongy\"): the heat that turns the pendant drop's water (particle_pendant_mass) "
+              "fixed particles (tip = \"spongy\" or \"tube\"): the heat that turns the pendant drop's water (particle_pendant_mass) "
               "into ice at T_m, Σ m·(L_f + c_liq·(T_w − T_m)) over the drops it took in"),
     FieldSpec("particle_anchor", "particle", wp.vec4, "m",
               "xyz: position at the end of the last sticking substep; w: 1 if the particle was then wet on a "

@@ -455,7 +455,7 @@ class FreezeStage(Stage):
     def particle_enthalpy(self, state) -> tuple[float, float]:
         """(sensible, latent) heat of the particles [J], relative to ice at T_m: Σ m·c·(T − T_m) and
         Σ L_f·m over liquid particles + the heat partly melted ice, or a SOLID particle's melting deposit
-        (layer growth), has stored + the heat of a spongy tip's pendant drops, ``particle_pendant_heat`` (the water's
+        (layer growth), has stored + the heat of a spongy or tube tip's pendant drops, ``particle_pendant_heat`` (the water's
         sensible heat is in it too) (host, between steps)."""
         mats = self.ctx.materials.by_phase()
         ph = state.live_particles("particle_phase")
@@ -464,7 +464,7 @@ class FreezeStage(Stage):
         c = np.array([mt.specific_heat for mt in mats])[ph]
         stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
         pendant = (float(state.live_particles("particle_pendant_heat").astype(np.float64).sum())
-                   if state.has("particle_pendant_heat") else 0.0)  # a spongy tip's pendant drops (freeze_layer)
+                   if state.has("particle_pendant_heat") else 0.0)  # a spongy or tube tip's pendant drops (freeze_layer)
         return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum() + pendant)
 
     def cell_enthalpy(self, state) -> float:

@@ -52,6 +52,15 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   particle's mass (``particle_pendant_mass`` [kg], ``particle_pendant_heat`` [J]: m·L_w; liquid in the mass
   ledger, heat in the energy ledger; :func:`hold_pendant`), so that water running past still feeds it; it freezes
   its dendrites' ice out of that water too, and the held water goes into the sponge first.
+- **a tube tip** (``tip = "tube"``; Makkonen 1988, J. Glaciol. 34:64: an icicle elongates as a hollow tube of ice
+  growing into the pendant drop, with the drop's water trapped inside; the tube's wall is about δ = 0.1 mm thick
+  and W = 5 mm wide, the drop's width, the parameters ``tube_wall`` and ``tube_width``): as the spongy tip, but its
+  ice before the next particle is the wall of 2r_d of that tube, ρ_i·π·W·δ·2r_d, grown from the loss of the
+  drop's surface π·W²/2 (a hemisphere), in the share A_i/(π·W²/2) of it that the patch stands for:
+  4·ρ_i·δ·r_d·A_i/W (:func:`tip_ice`; at most m_0). The tip then lengthens at q·W/(2·ρ_i·L_f·δ), whatever the
+  patch's area and the particles' size, and whatever the water's temperature (water at T_m makes a tube too: the
+  drop's loss freezes the wall), so colder air or more wind, a larger q, lengthens it faster; beside a side that
+  thickens at the heat-limited 2q/(ρ_i·L_f), the tip's length grows W/(4δ) = 12.5 times as fast as the diameter.
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
@@ -544,7 +553,7 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     3ρ (where their sites could be closer than 2r_d) only the ready particle of the lowest slot places its particle
     this substep; the others wait (so no two take the same water). Only particles live before the launch (``old``) take
     part. Tallies: 1 ICE particles made, 2 ready deposits with no site (particle-substeps), 3 particles the store had no
-    room for, 4 deposits melted, 5 spongy tip particles made (also counted in 1)."""
+    room for, 4 deposits melted, 5 tip particles made, spongy or tube (also counted in 1)."""
     i = wp.tid()
     if i >= old[0]:
         return
@@ -677,7 +686,7 @@ class LayerGrowth:
         self.made = wp.zeros(1, dtype=wp.int32, device=ctx.device)
         # 0 spent liquid particles removed, 1 ICE particles made from deposits, 2 full deposits with no site
         # (particle-substeps), 3 particles the store had no room for (their deposits stay), 4 SOLID particles'
-        # deposits melted into WATER particles, 5 spongy tip particles made (also in 1), 6 drops a tip took into the
+        # deposits melted into WATER particles, 5 spongy or tube tip particles made (also in 1), 6 drops a tip took into the
         # pendant drop it holds
         self.tallies = wp.zeros(7, dtype=wp.float64, device=ctx.device)
 
