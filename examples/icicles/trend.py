@@ -13,14 +13,16 @@ radial growth of a wet icicle side (``heat_limited_thickening``) to compare it w
 
 - temperature pair, still air (h_a = 5.69 W/(m²·K)), 5 mm/h, k = 300: air −2 °C (n = 0.21) and −4 °C (n = 0.29);
 - wind pair, −2 °C, 15 mm/h, k = 60: the heat transfer of a 1 and a 2 m/s cross wind on the 10 mm twig
-  (``cylinder_heat_transfer``: Churchill–Bernstein, h_v by Chilton–Colburn; n = 0.40 and 0.56). The rain
+  (``cylinder_heat_transfer``: Churchill–Bernstein, h_v by Chilton–Colburn; n = 0.41 and 0.58). The rain
   itself falls vertically (water supply held fixed, as in Maeno et al.'s laboratory runs), so the wind acts
   through the heat transfer only;
 - held-runoff pair (Maeno et al.'s set-up: the water fed to the icicles at a set rate), still air, k = 300: air
   −2 °C at 5 mm/h (n = 0.21) and −5 °C at 5.58 mm/h (n = 0.29), the rain rate for which the heat balance's runoff
   w − (−(Qs+Qi))/L_f is the same (``held_runoff_rain``); meant for ``examples/icicles/icicles_flip_feed.toml``
   (rain only onto the branch, drop sizes fixed), where the table's last column measures the water that reached
-  the underside; with the control "-5 °C, still air, same rain" (5 mm/h, n = 0.33).
+  the underside; with the control "-5 °C, still air, same rain" (5 mm/h, n = 0.33);
+- held-runoff wind pair, the same for the wind, k = 60: −2 °C with the 1 m/s cross wind's heat transfer at
+  15 mm/h (n = 0.40) and with the 2 m/s one's at the rain rate that gives the same runoff (``held_runoff_rain``).
 
 Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
@@ -65,21 +67,27 @@ def variants() -> dict[str, dict]:
         h_a, h_v = cylinder_heat_transfer(V, 0.01)
         out[f"-2 °C, wind {V:g} m/s"] = dict(T=271.15, R=15.0, k=60.0, h_a=h_a, h_v=h_v)
     for T in (271.15, 268.15):  # Maeno et al.'s set-up: the same water supply to the icicles, colder air
-        out[f"{T - 273.15:g} °C, still air, held runoff"] = dict(T=T, R=held_runoff_rain(T, 271.15, 5.0, **still),
-                                                                 k=300.0, **still)
+        out[f"{T - 273.15:g} °C, still air, held runoff"] = dict(
+            T=T, R=held_runoff_rain(T, still, 271.15, 5.0, still), k=300.0, **still)
+    breeze = out["-2 °C, wind 1 m/s"]
+    for V in (1.0, 2.0):  # ... and more wind: the 1 m/s run's water supply
+        h_a, h_v = cylinder_heat_transfer(V, 0.01)
+        h = {"h_a": h_a, "h_v": h_v}
+        out[f"-2 °C, wind {V:g} m/s, held runoff"] = dict(
+            T=271.15, R=held_runoff_rain(271.15, h, 271.15, breeze["R"], {k: breeze[k] for k in h}), k=60.0, **h)
     out["-5 °C, still air, same rain"] = dict(T=268.15, R=5.0, k=300.0, **still)  # the control: rain held, not runoff
     return out
 
 
-def held_runoff_rain(T: float, T_ref: float, R_ref: float, h_a: float, h_v: float) -> float:
-    """The storm's rain rate [mm/h] at air temperature T [K] whose heat-balance runoff w − (−(Qs+Qi))/L_f
-    (eqs. 10–13 per projected area, the freeze stage's physical coefficients, still air) equals that of
-    R_ref [mm/h] at T_ref [K]: what reaches the underside is then the same, as in Maeno et al.'s (1994)
-    runs with the water fed to the icicles at a set rate."""
-    def cooling(T_air: float) -> float:  # −(Qs + Qi) [W/m²]
-        return -surface_heat_flux(T_air, h_a, L_E, h_v, DELTA_RHO_V)
-    runoff = jones_flux(R_ref * MM_PER_H, 0.0) - cooling(T_ref) / L_F  # kg/(m²·s)
-    return (runoff + cooling(T) / L_F) / jones_flux(MM_PER_H, 0.0)
+def held_runoff_rain(T: float, h: dict, T_ref: float, R_ref: float, h_ref: dict) -> float:
+    """The storm's rain rate [mm/h] at air temperature T [K] and heat transfer ``h`` (``h_a`` [W/(m²·K)], ``h_v``
+    [m/s]) whose heat-balance runoff w − (−(Qs+Qi))/L_f (eqs. 10–13 per projected area, the freeze stage's
+    physical coefficients) equals that of R_ref [mm/h] at T_ref [K] and ``h_ref``: what reaches the underside is
+    then the same, as in Maeno et al.'s (1994) runs with the water fed to the icicles at a set rate."""
+    def cooling(T_air: float, c: dict) -> float:  # −(Qs + Qi) [W/m²]
+        return -surface_heat_flux(T_air, c["h_a"], L_E, c["h_v"], DELTA_RHO_V)
+    runoff = jones_flux(R_ref * MM_PER_H, 0.0) - cooling(T_ref, h_ref) / L_F  # kg/(m²·s)
+    return (runoff + cooling(T, h) / L_F) / jones_flux(MM_PER_H, 0.0)
 
 
 def heat_limited_thickening(T: float, h_a: float, h_v: float) -> float:
