@@ -516,14 +516,19 @@ def test_a_tube_tip_lengthens_at_makkonens_rate_whatever_the_waters_temperature(
     is the wall of 2r_d of tube that its part A of the drop's surface π·W²/2 grows, 4·ρ_i·δ·r_d·A/W, the tip
     lengthens by a particle of mass M below it holding the rest of M as water. So the tip lengthens at
     k·q·W/(2·ρ_i·L_f·δ), the patch's area gone, the same for a drop at T_m (not supercooled: a spongy tip makes no
-    sponge from it) as for one at T_air, whose cold freezes a little more a joule. Mass is exact; a wall as thick as
-    half the width is a config error naming it."""
+    sponge from it) as for one at T_air, whose cold freezes a little more a joule. The tube grows from the drop's own
+    loss: a tip whose skin stored three particles' latent heat makes its particle at the same substep, and the store
+    waits, less none of it (to 1e-5). Mass is exact; a wall as thick as half the width is a config error naming it."""
     from glaze_ice.freeze import HeatBalanceParams
 
     rho_i, wall, width = 917.0, 1.0e-4, 5.0e-3
     steps = {}
-    for T_drop, L_w in ((273.15, L_F), (T_AIR, L_W)):
+    stored = 3.0 * M * L_F  # three particles' latent heat in the tip's store [J]
+    for T_drop, L_w, cold in ((273.15, L_F, 0.0), (T_AIR, L_W, 0.0), (273.15, L_F, stored)):
         sim, pos = hanging_drop(device, "tube", T_drop=T_drop)
+        store = np.zeros(21, dtype=np.float32)
+        store[13] = cold
+        sim.state.particle_surface_heat.assign(store)
         sim.step()
         patch = float(sim.state.particle_surface_area.numpy()[13])
         tube = 4.0 * rho_i * wall * R_D * patch / width  # the tube's ice before the next particle [kg]
@@ -538,7 +543,12 @@ def test_a_tube_tip_lengthens_at_makkonens_rate_whatever_the_waters_temperature(
         held = float(st.particle_cooling.numpy()[19]) * 4 * math.pi * R_D**2
         assert held == pytest.approx((M - tube) * L_w, rel=1e-3)  # the deposit froze no more than the tube's ice
         assert ice_mass(st) + float(m[ph <= WATER].sum()) == pytest.approx(1.2 * M, rel=1e-5)
-        steps[T_drop] = first + 1
+        if cold:
+            assert first + 1 == steps[273.15]  # the stored cold did not hasten the tube
+            kept = float(st.particle_surface_heat.numpy()[13])
+            assert kept == pytest.approx(stored + (first + 1) * per_step * L_w - tube * L_w, rel=1e-5)
+        else:
+            steps[T_drop] = first + 1
     rate = 2 * R_D / (steps[273.15] * DT)  # m/s of length, from the drop at T_m
     assert rate == pytest.approx(K * Q * width / (2.0 * rho_i * L_F * wall), rel=1.5 / steps[273.15])
     assert steps[T_AIR] <= steps[273.15]  # supercooled water freezes a little more a joule

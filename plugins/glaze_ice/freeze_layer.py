@@ -61,6 +61,10 @@ Each substep (``LayerGrowth.grow`` before the freeze kernel, ``LayerGrowth.settl
   patch's area and the particles' size, and whatever the water's temperature (water at T_m makes a tube too: the
   drop's loss freezes the wall), so colder air or more wind, a larger q, lengthens it faster; beside a side that
   thickens at the heat-limited 2q/(ρ_i·L_f), the tip's length grows W/(4δ) = 12.5 times as fast as the diameter.
+  The tube grows from the drop's own loss, the patch's q·A_i·dt of the substep: the cold its skin stored (its own
+  while it waited for water, or its neighbours' by ``skin_conduction``) is ice below T_m, on which water freezes
+  dense, not a tube into the drop, so it waits, and the particle spends it on the film once it is a tip no more
+  (with it, the branch's and the chain's stored cold ran the first tips down at up to 3 times the tube's rate).
 
 Ice = ICE particles + deposits (``common.ice_mass``): the mass ledger is exact, and the ice surfaces mesh the
 deposits too (``glaze_surface.meshing``), and so do the phase previews (``observers.IcePreview``). Limits: the
@@ -282,6 +286,7 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
         return
     room = float(1.0e30)  # the ice the patch may freeze into its deposit this substep [kg]
+    kept = float(0.0)  # the part of the store that waits this substep [J]
     if tip != 0 and (held != 0 or pendant(x[wet] - xi) != 0):  # a drop hangs from it: the tip's ice ...
         drop = pendant_water(i, x, phase, count[0], head, nxt, origin, inv_h, contact2, T, mass, held_m[i], held_H[i],
                              L_f, c_liq)
@@ -294,6 +299,8 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                 store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store,
                                ledger)
                 return
+            if tip == 2:  # a tube grows from the drop's own loss: the skin's stored cold waits (module docstring)
+                kept = store[i]
     cw = c
     L_w = float(0.0)  # water at T_w to ice at T_m [J/kg]
     if held != 0:
@@ -304,9 +311,9 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         L_w = wp.max(L_f + c_liq * (T[wet] - 273.15), 0.5 * L_f)
     e = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour) * patch[i] * dt  # W/m² of surface
     wp.atomic_add(ledger, 9, wp.float64(e))
-    avail = e + store[i]
+    avail = e + store[i] - kept
     if avail <= 0.0:
-        store[i] = avail
+        store[i] = kept + avail
         return
     want = wp.min(avail / L_w, room)
     got = want
@@ -318,7 +325,7 @@ def layer_growth(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         if got < want:
             wp.atomic_add(mass, wet, want - got)  # j had less: it gives what it had
     spent = got * L_w
-    store[i] = avail - spent
+    store[i] = kept + avail - spent
     deposit[i] = deposit[i] + got
     wp.atomic_add(ledger, 10, wp.float64(spent))
     release_latent(spent, cw, cell_T, fixed_cell, C_cell, latent_to_air, ledger)
