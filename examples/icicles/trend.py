@@ -150,6 +150,8 @@ def document(scene: str, v: dict, steps: int, path: str, refine: int = 1, seed: 
         fields = doc["output"].get("fields")
         if fields and "particle_deposit" not in fields:
             fields.append("particle_deposit")
+    else:  # whole-particle growth with the particle balance, whatever the scene chooses
+        freeze["params"].update(balance="particle", growth="whole", tip="dense")
     doc["observers"] = []
     doc["output"]["path"] = path
     return doc
