@@ -4,7 +4,6 @@ own variants and measurement, shortened to 30 storm minutes."""
 
 from __future__ import annotations
 
-import pytest
 
 from glaze_core import simulate
 from glaze_core.output import read_snapshots
