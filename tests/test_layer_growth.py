@@ -114,13 +114,14 @@ def test_layer_growth_step_is_capturable(monkeypatch):
 
 
 @pytest.mark.parametrize("latent_heat_to, tip, tol", [("surface_flux", "dense", 2e-5), ("air", "dense", 5e-5),
-                                                       ("air", "spongy", 5e-5)])
+                                                       ("air", "spongy", 5e-5), ("air", "tube", 5e-5)])
 def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat_to, tip, tol):
     """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with layer growth: the ledger closes,
     mass is exact (deposits counted as ice) and ice formed. Measured on the CPU: residual 1–3e-6 with the latent
     heat carried off by the surface flux; 1.7–2.4e-5 with it put into the air (whole-particle growth: 0.8–1.2e-5),
-    where every wet patch adds a little heat to its cell's float32 temperature each substep. With the spongy tip
-    the water the new particles hold is in the ledger as their stored heat."""
+    where every wet patch adds a little heat to its cell's float32 temperature each substep. With the spongy or the
+    tube tip the water the new particles hold is in the ledger as their stored heat, and so is the cold a tube tip's
+    store keeps waiting."""
     from . import test_energy
 
     stage = SceneBuilderAPI.stage
@@ -556,9 +557,10 @@ def test_a_tube_tip_lengthens_at_makkonens_rate_whatever_the_waters_temperature(
         HeatBalanceParams(balance="surface", growth="layer", tip="tube", tube_wall=2.5e-3, tube_width=5e-3)
 
 
-def test_a_spongy_tip_step_is_capturable(monkeypatch):
-    """The spongy tip's step (the pendant drop, the new particle holding its water) is launches only."""
-    sim, _ = hanging_drop("cpu", "spongy")
+@pytest.mark.parametrize("tip", ["spongy", "tube"])
+def test_a_spongy_tip_step_is_capturable(monkeypatch, tip):
+    """The spongy and the tube tip's step (the pendant drop, the new particle holding its water) is launches only."""
+    sim, _ = hanging_drop("cpu", tip)
     sim.step()
     guarded_substep(sim, monkeypatch)
 

@@ -22,7 +22,8 @@ radial growth of a wet icicle side (``heat_limited_thickening``) to compare it w
   (rain only onto the branch, drop sizes fixed), where the table's last column measures the water that reached
   the underside; with the control "-5 °C, still air, same rain" (5 mm/h, n = 0.33);
 - held-runoff wind pair, the same for the wind, k = 60: −2 °C with the 1 m/s cross wind's heat transfer at
-  15 mm/h (n = 0.40) and with the 2 m/s one's at the rain rate that gives the same runoff (``held_runoff_rain``).
+  15 mm/h (n = 0.41) and with the 2 m/s one's at 17.6 mm/h, the rain rate that gives the same runoff
+  (``held_runoff_rain``; n = 0.50).
 
 Each run writes glaze-out/<scene>_trend/<name>.h5. ``--refine 2`` halves the particles and the cells over the
 same domain (8 times the particles; a GPU run: the scenes' device is "auto"), to resolve the icicles'
