@@ -31,3 +31,24 @@ class SceneFacts(StrictModel):
     particles_per_axis: int | None = Field(None, ge=1, le=16,
                                            description="particles per cell and axis a block of liquid was seeded "
                                                        "with [1] (each stands for cell volume / ppa^dim)")
+
+    @property
+    def lapse(self) -> float:
+        """The storm compression k [1] every stage applies: the published ``time_lapse``, or 1 (real time)
+        when the scene publishes none. The one default; the one bound check is the field's."""
+        return 1.0 if self.time_lapse is None else float(self.time_lapse)
+
+    def resolve(self, key: str, value=None, *, param: str | None = None, default=None):
+        """A stage parameter that may be left to the scene: ``value`` if given, else this scene's fact ``key``,
+        else ``default``.
+
+        :raises ValueError: naming ``param`` (or ``key``) when none of the three is available.
+        """
+        if value is not None:
+            return value
+        published = getattr(self, key)
+        if published is not None:
+            return published
+        if default is not None:
+            return default
+        raise ValueError(f"parameter {param or key!r} is not given and the scene builder publishes no {key!r}")
