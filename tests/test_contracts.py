@@ -323,15 +323,15 @@ def test_scene_facts_are_read_as_attributes():
 
 
 def test_readme_phase_codes_and_law_base_classes_are_the_codes():
-    """The README's plugin section states the phase codes and the law-only base classes; both are read here
-    from the README as printed and checked against the code (a renumbered phase or a renamed hook fails)."""
+    """The plugin recipe (docs/plugins.md) states the phase codes and the law-only base classes; both are read
+    here from the page as printed and checked against the code (a renumbered phase or a renamed hook fails)."""
     import re
     from pathlib import Path
 
     import glaze_core.phases as phases
     from glaze_ice import FreezeStage, StickingStage
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "plugins.md").read_text()
     printed = {name: int(code) for name, code in re.findall(r"`(SUPERCOOLED|WATER|ICE|SOLID) = (\d)`", readme)}
     assert printed == {name.upper(): int(getattr(phases, name.upper())) for name in phases.NAMES}
     assert "`glaze_ice.StickingStage`: set `law`" in readme and "`glaze_ice.FreezeStage`: set `criterion`" in readme

@@ -143,7 +143,7 @@ def test_film_freezes_at_the_heat_limited_rate(device, speed):
 
 def test_particle_balance_restarts_in_a_turning_film(device):
     """The paper's rule on the same film: every particle leaves the contact distance before its integral reaches
-    H_f, which then restarts, so nothing freezes (the FLIP film's shortfall in docs/ice.md, Wet growth)."""
+    H_f, which then restarts, so nothing freezes (the FLIP film's shortfall: docs/results/2026-12-24-wet-growth-cylinder-cpu/)."""
     sim = film_scene(device, "particle")
     area = SIDE * SIDE * (2 * R_D) ** 2  # the film's top face
     t_all = 2 * SIDE * SIDE * M * L_F / (K * Q * area)

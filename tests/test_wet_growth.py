@@ -1,5 +1,6 @@
-"""Wet growth on a cylinder with the FLIP pipeline and the surface heat balance (docs/ice.md, *Wet growth on the
-cylinder*): in the wet regime the water that does not freeze runs off and drips, the surface's heat goes into the
+"""Wet growth on a cylinder with the FLIP pipeline and the surface heat balance
+(docs/results/2026-12-24-wet-growth-cylinder-cpu/): in the wet regime the water that does not freeze runs off and
+drips, the surface's heat goes into the
 ice (or waits at the surface) and does not leave with the run-off, and the ice grows at a rate bounded by the
 heat-limited k·q·2π(R + r_d)/L_f (Makkonen 2000). The 4 s runs are the suite's; the 8 s and 24 s measurements
 (FLIP: 0.93 and 2.00 of the bare cylinder's heat-limited rate, 0.62 and 0.54 of its deposit's own surface's; the
@@ -52,7 +53,8 @@ def test_wet_growth_under_a_covering_film_is_heat_limited(device):
     half): with the skin conducting the dry patches' cold to it, the ice grows at the heat-limited rate of the
     deposit's own surface, k·q·ΣA/L_f (all patches), within 10 % (measured 0.985 at 4 s, 0.944 at 8 s, 0.92 at
     24 s; 0.86, 0.76 and 0.64 at 4, 8 and 24 s without the conduction, so the test fails without it). Against the bare cylinder it is 1.25: the
-    deposit's surface is 1.27 times the cylinder's (docs/ice.md, Wet growth)."""
+    deposit's surface is 1.27 times the cylinder's
+    (docs/results/2026-12-24-wet-growth-cylinder-cpu/)."""
     r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=4.0, dt=0.004, pipeline="particles",
                             device=device)
     assert r["n"] < 1.0

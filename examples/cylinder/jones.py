@@ -1,4 +1,4 @@
-"""Cylinder in uniform rain vs Jones (1998): the tables of docs/ice.md.
+"""Cylinder in uniform rain vs Jones (1998): the tables of docs/results/2026-12-16-glaze-scenes-jones-cpu/.
 
 Runs ``glaze_ice.validation.jones_cylinder`` (every impinging drop frozen) for two radii
 without wind and for 5 and 10 m/s of wind, on the CPU unless ``--device`` says otherwise,

@@ -1,4 +1,5 @@
-"""Where the FLIP film wets the cylinder, and where the surface's cold waits (docs/ice.md, *Wet growth*).
+"""Where the FLIP film wets the cylinder, and where the surface's cold waits
+(docs/results/2026-12-24-wet-growth-cylinder-cpu/).
 
 Runs the wet-growth scene of ``glaze_ice.validation.wet_growth_scene`` (FLIP + adhesion/wetting, 1.25 mm cells,
 the surface heat balance; −5 °C, 5 mm/h, k = 300) and draws, at the end, the end view of the fixed particles

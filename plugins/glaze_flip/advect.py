@@ -36,7 +36,7 @@ that would do. After every inner step:
   ∇φ is continuous: the trilinear interpolation of the cell centres' central differences. The
   trilinear φ's own gradient jumps at every cell-centre plane, and a film that the grid velocity
   presses onto the solid every substep was ratcheted by it onto the cell centres (measured on the
-  default branch without ``hold``: ice Rayleigh R 0.21 → 0.07; docs/ice.md, *Grid alignment*);
+  default branch without ``hold``: ice Rayleigh R 0.21 → 0.07; docs/results/2026-12-23-default-scene-two-pipelines/);
   with staircase solids (``solid = "cells"``) a particle inside a SOLID cell is pushed
   through the nearest face of that cell into a non-solid neighbour (10⁻³·h past the face).
   A particle that ends inside the solid anyway is counted in ``diagnostics()["stuck_in_solid"]``.

@@ -25,8 +25,9 @@ curved held boundary second-order accurate instead of first-order (staircase).
   e⁻¹⁴ ≈ 1e-6 of its source — and a free cell outside the rows holds δ = 0 (a Dirichlet face
   for the rows beside it); uniform free air costs one pass, not a solve. Measured on the CPU
   (a 10 K hot spot in a 128² disc, s = 0.2, 40 substeps): 3,456 rows instead of 8,224, the
-  temperatures within one float32 ulp (3e-5 K) of the solve on every free cell (docs/performance.md:
-  in a scene where rain crosses the whole box the band soon covers it). The loop is a
+  temperatures within one float32 ulp (3e-5 K) of the solve on every free cell
+  (docs/performance.md, docs/results/2026-12-16-issue10-cpu/: in a scene where rain crosses the whole box the
+  band soon covers it). The loop is a
   ``wp.capture_while`` on a device flag that the solver clears on convergence (‖r‖ ≤ ``tolerance``·‖b‖, or the RMS residual ≤
   ``absolute_tolerance``) or after ``max_iterations``: inside a CUDA graph it is a
   conditional node (no host read-back); run eagerly it reads the flag. CG starts from the
