@@ -33,9 +33,15 @@ FENCE = re.compile(r"^(```|~~~)")
 
 
 def tracked_markdown() -> list[str]:
-    out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "*.md"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stdout.split()
-    return sorted(f for f in set(out) if (ROOT / f).is_file())
+    """The repository's Markdown files (tracked, or new and not ignored); a tree without git: every .md in it.
+    Virtual environments and hidden folders inside the tree are not the project's pages."""
+    try:
+        out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "*.md"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        out = [str(p.relative_to(ROOT)) for p in ROOT.rglob("*.md")]
+    return sorted(f for f in set(out) if (ROOT / f).is_file()
+                  and not any(part.startswith(".") or part == "site-packages" for part in Path(f).parts))
 
 
 def prose_lines(text: str):
