@@ -473,7 +473,7 @@ def test_a_spongy_particle_beside_a_taken_plumb_site_goes_to_the_lowest_free_one
     d = new - np.array(pos[13])
     assert -d[1] >= 0.7071 * np.linalg.norm(d) - 1e-6 and np.linalg.norm(d) == pytest.approx(2 * R_D, rel=1e-4)
     assert math.hypot(d[0], d[2]) > 1e-4  # not the plumb site, which is taken
-    from glaze_ice.freeze_surface import sample_directions
+    from glaze_ice.freeze.surface import sample_directions
     lowest = float(np.max(-sample_directions("cpu").numpy()[:, 1]))  # free here: it leans away from the blocker
     assert -d[1] / np.linalg.norm(d) == pytest.approx(lowest, abs=1e-4)  # a hollow site beside the tip is higher
     fixed = x[:20][ph[:20] >= ICE]

@@ -110,7 +110,7 @@ def test_covered_top_freezes_the_whole_slabs_heat_loss(device):
 def test_a_particle_with_too_many_neighbours_conducts_to_none(device):
     """18 ice particles on a sphere of radius r_d (overlapping: every pair closer than 1.2·2r_d, each with more than
     MAX_LINKS skin neighbours): none conducts, the overflow is counted, the heat stays where it is (conserved)."""
-    from glaze_ice.freeze_surface import MAX_LINKS
+    from glaze_ice.freeze.surface import MAX_LINKS
 
     k = np.arange(18) + 0.5
     z = 1.0 - 2.0 * k / 18

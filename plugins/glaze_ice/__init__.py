@@ -19,6 +19,22 @@ __all__ = ["FreezeStage", "StickingStage"]
 
 
 @hookimpl
+def glaze_addhooks(pluginmanager):
+    """Add the hook of the freezing laws, ``glaze_freeze_laws`` (``glaze_ice.freeze.hookspecs``)."""
+    from .freeze import hookspecs
+
+    pluginmanager.add_hookspecs(hookspecs)
+
+
+@hookimpl
+def glaze_freeze_laws():
+    """The built-in balance, growth and tip laws of ``freeze/heat_balance`` (docs/freeze-laws.md)."""
+    from .freeze.laws import builtin_laws
+
+    return builtin_laws()
+
+
+@hookimpl
 def glaze_fields():
     return list(ICE_FIELDS)
 

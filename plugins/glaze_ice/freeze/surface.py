@@ -39,7 +39,9 @@ import warp as wp
 
 from glaze_core.gridfuncs import cell_in
 from glaze_core.neighbours import CUBE, first_neighbour, in_grid, next_neighbour
-from glaze_core.phases import ICE, is_fixed, is_liquid
+
+from .kernels import FreezeConstants
+from .physics import PI, T_MELT, is_fixed, is_ice, is_liquid, surface_heat_flux
 
 SAMPLES = 128
 """Directions of the cap sampling (two 64-bit masks)."""
@@ -168,7 +170,7 @@ def exposed_cap(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int
     for s in range(SAMPLES):
         if not hidden(mask, s):
             a += wp.max(0.0, wp.dot(dirs[s], n))
-    return wp.vec4(n[0], n[1], n[2], a * 4.0 * 3.14159265358979 * rho * rho / float(SAMPLES))
+    return wp.vec4(n[0], n[1], n[2], a * 4.0 * PI * rho * rho / float(SAMPLES))
 
 
 @wp.kernel
@@ -191,16 +193,18 @@ def surface_patch_area(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int3
 
 @wp.func
 def store_dry_loss(i: int, T_air: float, phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
-                   patch: wp.array(dtype=wp.float32), dt: float, h_a: float, q_vapour: float, skin: wp.vec2,
-                   store: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
-    """A dry patch's loss in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J], into its store, up to
-    the cold its skin holds, m·k·c·(T_m − T_air) (``skin`` = k·(c_ice, c_solid); module docstring)."""
+                   patch: wp.array(dtype=wp.float32), k: FreezeConstants, store: wp.array(dtype=wp.float32),
+                   ledger: wp.array(dtype=wp.float64)):
+    """A dry patch's loss in the substep, max(0, q)·patch·dt [J] (q: :func:`~glaze_ice.freeze.physics.
+    surface_heat_flux`), into its store, up to the cold its skin holds, m·k·c·(T_m − T_air) (``k.skin`` =
+    k·(c_ice, c_solid); module docstring)."""
+    skin = k.skin
     c_skin = skin[1]
-    if phase[i] == ICE:
+    if is_ice(phase[i]):
         c_skin = skin[0]
-    room = mass[i] * c_skin * (273.15 - T_air) - store[i]
+    room = mass[i] * c_skin * (T_MELT - T_air) - store[i]
     if room > 0.0:
-        e_dry = wp.min(room, wp.max(0.0, h_a * (273.15 - T_air) + q_vapour) * patch[i] * dt)
+        e_dry = wp.min(room, wp.max(0.0, surface_heat_flux(k.h_a, T_air, k.q_vapour)) * patch[i] * k.dt)
         store[i] = store[i] + e_dry
         wp.atomic_add(ledger, 11, wp.float64(e_dry))  # surface heat loss a dry patch stored [J]
 
@@ -208,26 +212,26 @@ def store_dry_loss(i: int, T_air: float, phase: wp.array(dtype=wp.int32), mass: 
 @wp.kernel
 def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
                            count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
-                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), origin: wp.vec3,
-                           inv_h: float, contact2: float, dt: float, h_a: float, q_vapour: float,
-                           patch: wp.array(dtype=wp.float32), area: float, cooling: wp.array(dtype=wp.float32),
+                           nxt: wp.array(dtype=wp.int32), cell_T: wp.array3d(dtype=wp.float32), k: FreezeConstants,
+                           patch: wp.array(dtype=wp.float32), cooling: wp.array(dtype=wp.float32),
                            store: wp.array(dtype=wp.float32), gain: wp.array(dtype=wp.float32),
-                           mass: wp.array(dtype=wp.float32), skin: wp.vec2, ledger: wp.array(dtype=wp.float64)):
+                           mass: wp.array(dtype=wp.float32), ledger: wp.array(dtype=wp.float64)):
     """Every fixed particle that is wet — a liquid particle within the contact distance — gives the heat its patch
-    (``patch`` [m²]) loses in the substep, max(0, h_a·(T_m − T_air) + q_vapour)·patch·dt [J] (per unit *surface*:
-    eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid that left the surface gave back to it
-    (``store`` [J]), to the liquid within reach furthest on towards freezing (largest ``cooling``; the nearest among
-    equals): ``gain`` [J/m² of the liquid particle's area 4πr_d² = ``area``]. The heat goes to the water that is
-    freezing, not spread over the whole film. A **dry** patch goes on losing heat (T_air: its own cell) into its
-    store, the cold its skin holds for the next water, up to k·m·c·(T_m − T_air) (``skin`` = k·(c_ice, c_solid)
-    [J/(kg·K)], m the particle's mass; module docstring)."""
+    (``patch`` [m²]) loses in the substep, max(0, q)·patch·dt [J] (q: :func:`~glaze_ice.freeze.physics.
+    surface_heat_flux`, per unit *surface*: eqs. 10–11 over their π; T_air: the liquid's cell), and what liquid
+    that left the surface gave back to it (``store`` [J]), to the liquid within reach furthest on towards freezing
+    (largest ``cooling``; the nearest among equals): ``gain`` [J/m² of the liquid particle's area 4πr_d² =
+    ``k.area``]. The heat goes to the water that is freezing, not spread over the whole film. A **dry** patch goes
+    on losing heat (T_air: its own cell) into its store, the cold its skin holds for the next water, up to
+    k·m·c·(T_m − T_air) (:func:`store_dry_loss`; module docstring)."""
     i = wp.tid()
     if i >= count[0]:
         return
     if not is_fixed(phase[i]):
         return
     xi = x[i]
-    c = cell_in(head, xi, origin, inv_h)
+    c = cell_in(head, xi, k.origin, k.inv_h)
+    contact2 = k.contact2
     best = contact2
     lead = float(-1.0)
     wet = int(-1)
@@ -243,12 +247,12 @@ def surface_heat_to_liquid(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.
                 wet = j
         at = next_neighbour(c, at, CUBE, head, nxt)
     if wet < 0:
-        store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, dt, h_a, q_vapour, skin, store, ledger)
+        store_dry_loss(i, cell_T[c[0], c[1], c[2]], phase, mass, patch, k, store, ledger)
         return
-    cw = cell_in(head, x[wet], origin, inv_h)
-    q = wp.max(0.0, h_a * (273.15 - cell_T[cw[0], cw[1], cw[2]]) + q_vapour)  # W/m² of surface
-    e = q * patch[i] * dt
-    wp.atomic_add(gain, wet, (e + store[i]) / area)
+    cw = cell_in(head, x[wet], k.origin, k.inv_h)
+    q = wp.max(0.0, surface_heat_flux(k.h_a, cell_T[cw[0], cw[1], cw[2]], k.q_vapour))  # W/m² of surface
+    e = q * patch[i] * k.dt
+    wp.atomic_add(gain, wet, (e + store[i]) / k.area)
     store[i] = 0.0
     wp.atomic_add(ledger, 9, wp.float64(e))  # surface heat loss given to the covering liquid [J]
 
@@ -346,7 +350,7 @@ def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
         return
     c_i = mass[i] * skin[1]
     k_i = kappa[1]
-    if phase[i] == ICE:
+    if is_ice(phase[i]):
         c_i = mass[i] * skin[0]
         k_i = kappa[0]
     if c_i <= 0.0:
@@ -361,7 +365,7 @@ def skin_conduction(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
         if over[j] == 0:
             c_j = mass[j] * skin[1]
             k_j = kappa[1]
-            if phase[j] == ICE:
+            if is_ice(phase[j]):
                 c_j = mass[j] * skin[0]
                 k_j = kappa[0]
             if c_j > 0.0:
