@@ -1,8 +1,11 @@
-"""Example third-party glaze laws: a sticking law and a freezing criterion.
+"""Example third-party glaze laws: a sticking law, a freezing criterion and an icicle tip law.
 
 Each law is a Warp ``@wp.func`` with the signature the glaze_ice kernel factories expect;
-a Stage subclass of ``glaze_ice.StickingStage`` / ``glaze_ice.FreezeStage`` names it, and
-the factory fuses it into the kernel when the pipeline is assembled (no cost per step).
+a Stage subclass of ``glaze_ice.StickingStage`` / ``glaze_ice.FreezeStage`` names it (the
+sticking law, the criterion), or a ``glaze_ice.freeze.laws.TipLaw`` registered through the
+hook ``glaze_freeze_laws`` does (the tip law, chosen by ``tip = "fixed_sponge"`` on
+``freeze/heat_balance``), and the factory fuses it into the kernel when the pipeline is
+assembled (no cost per step, no kernel edit; docs/freeze-laws.md).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from pydantic import Field
 from glaze_core import hookimpl
 from glaze_ice import FreezeStage, StickingStage
 from glaze_ice.freeze import FreezeParams
+from glaze_ice.freeze.laws import TipLaw, nothing_waits, takes_any_drop
 
 __version__ = "0.1.0"
 
@@ -59,8 +63,34 @@ class NucleationFreeze(FreezeStage):
         return (self.params.H_f, self.params.scale_temperature, 0.0, 0.0)
 
 
+SPONGE_ICE = 0.25
+"""The fixed-sponge tip's ice fraction [1]: a demonstration value, not a measured one."""
+
+
+@wp.func
+def fixed_sponge_ice(T_w: float, patch: float, m0: float, L_f: float, c_liq: float, c: wp.vec4) -> float:
+    """A sponge of fixed ice fraction c[0]: the tip's ice before its next particle is c[0]·m0 [kg], whatever the
+    water's temperature T_w and the patch's area (the built-in spongy tip's is c_liq·(T_m − T_w)/L_f·m0)."""
+    return c[0] * m0
+
+
+def fixed_sponge_constants(params, ctx):
+    """(SPONGE_ICE, 0, 0, 0)."""
+    return (SPONGE_ICE, 0.0, 0.0, 0.0)
+
+
+FIXED_SPONGE = TipLaw("fixed_sponge", pendant=True, ice=fixed_sponge_ice, takes=takes_any_drop, waits=nothing_waits,
+                      constants=fixed_sponge_constants,
+                      doc="a tip particle once the patch has frozen SPONGE_ICE·m_0, holding the rest of m_0 as water")
+
+
 @hookimpl
 def glaze_stages():
     return [CapillarySticking, NucleationFreeze]
+
+
+@hookimpl
+def glaze_freeze_laws():
+    return [FIXED_SPONGE]
 
 

@@ -222,14 +222,17 @@ KINDS = {BalanceLaw: "balance", GrowthLaw: "growth", TipLaw: "tip"}
 
 def collect(registry) -> dict[str, dict[str, tuple[Any, str]]]:
     """Every registered law: ``kind -> name -> (law, plugin)``, from the hook ``glaze_freeze_laws`` of every plugin
-    of ``registry``. A law of no known type, or a name two plugins give the same kind, is a PluginError naming
-    the plugin."""
+    of ``registry``, in registration order. A law of no known type, or a name two plugins give the same kind, is a
+    PluginError naming the plugin (the later of the two)."""
     from glaze_core.errors import PluginError
 
     out: dict[str, dict[str, tuple[Any, str]]] = {kind: {} for kind in KINDS.values()}
     if not hasattr(registry.pm.hook, "glaze_freeze_laws"):
         return out
-    for plugin, laws in registry.call_each("glaze_freeze_laws"):
+    order = list(registry.plugins)  # registration order: the later of two plugins giving a name is the one named
+    results = sorted(registry.call_each("glaze_freeze_laws"),
+                     key=lambda r: order.index(r[0]) if r[0] in order else len(order))
+    for plugin, laws in results:
         where = registry.plugins[plugin].distribution if plugin in registry.plugins else "?"
         for law in laws:
             kind = KINDS.get(type(law))
