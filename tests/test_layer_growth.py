@@ -1,4 +1,4 @@
-"""Layer growth (``freeze/heat_balance`` with ``balance = "surface"``, ``growth = "layer"``; ``glaze_ice.freeze_layer``)
+"""Layer growth (``freeze/heat_balance`` with ``balance = "surface"``, ``growth = "layer"``; ``glaze_ice.freeze.layer``)
 on the flat slab of ``test_surface_balance`` with an exact answer.
 
 A still film of two liquid layers over a slab of SOLID particles: every patch the film covers freezes its own loss,
