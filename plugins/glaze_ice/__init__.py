@@ -12,10 +12,26 @@ from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
 from .observers import IceLedger, IcePreview
-from .freeze import FreezeStage, HeatBalanceFreeze, ThresholdFreeze
+from .freeze import FreezeParams, FreezeStage, HeatBalanceFreeze, ThresholdFreeze
 from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
 
-__all__ = ["FreezeStage", "StickingStage"]
+__all__ = ["FreezeParams", "FreezeStage", "StickingStage"]
+
+
+@hookimpl
+def glaze_addhooks(pluginmanager):
+    """Add the hook of the freezing laws, ``glaze_freeze_laws`` (``glaze_ice.freeze.hookspecs``)."""
+    from .freeze import hookspecs
+
+    pluginmanager.add_hookspecs(hookspecs)
+
+
+@hookimpl
+def glaze_freeze_laws():
+    """The built-in balance, growth and tip laws of ``freeze/heat_balance`` (docs/freeze-laws.md)."""
+    from .freeze.laws import builtin_laws
+
+    return builtin_laws()
 
 
 @hookimpl
