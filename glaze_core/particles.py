@@ -52,6 +52,7 @@ from typing import Any
 import warp as wp
 
 from .gridfuncs import cell_of
+from .physics import is_liquid
 
 REMOVED_COUNT = "particles_removed"
 REMOVED_MASS = "particles_removed_mass"
@@ -90,12 +91,12 @@ def accumulate_removed_mass(flag: wp.array(dtype=wp.int32), count: wp.array(dtyp
 def accumulate_removed_heat(flag: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                             mass: wp.array(dtype=wp.float32), T: wp.array(dtype=wp.float32),
                             phase: wp.array(dtype=wp.int32), removed: wp.array(dtype=wp.vec4d)):
-    """(m, m·T) of removed liquid (phases 0, 1) and of removed ice/solid, in float64."""
+    """(m, m·T) of removed liquid (SUPERCOOLED, WATER) and of removed ice/solid, in float64."""
     i = wp.tid()
     if i < count[0] and flag[i] == 0:
         m = wp.float64(mass[i])
         mT = m * wp.float64(T[i])
-        if phase[i] <= 1:
+        if is_liquid(phase[i]):
             wp.atomic_add(removed, 0, wp.vec4d(m, mT, wp.float64(0.0), wp.float64(0.0)))
         else:
             wp.atomic_add(removed, 0, wp.vec4d(wp.float64(0.0), wp.float64(0.0), m, mT))

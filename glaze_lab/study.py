@@ -36,6 +36,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from glaze_core.phases import SUPERCOOLED, WATER
+
 from .cases import Cell, StabilityScene, Trial, collect
 from .engine import Job, run_jobs, worker_device
 
@@ -163,7 +165,7 @@ def _geometry_checks(sim, geo, cell: Cell) -> str:
         msgs.append(f"{int(out.sum())} particle(s) outside the domain (e.g. {x[out][0].round(5).tolist()})")
     if geo is not None and st.has("particle_phase"):
         ph = st.live_particles("particle_phase")
-        liq = ph <= 1
+        liq = np.isin(ph, (SUPERCOOLED, WATER))
         r_d = sim.plan.context.particle_radius
         r = np.hypot(x[:, 0] - geo["centre"][0], x[:, 1] - geo["centre"][1])
         # depth below the centres of the branch's outer sample layer (radius R − r_d); a liquid particle resting

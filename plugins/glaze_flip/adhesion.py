@@ -59,14 +59,12 @@ from glaze_core import FieldSpec, Stage, StageParams
 
 from . import common
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import is_fixed
+from glaze_core.physics import G, is_fixed
 
 from .common import axis_step, padded
 from .faces import liquid_face_kernel
 from .fields import FACE_FIELDS, FACE_MARK_FIELDS, LIST_FIELDS, FaceMarks
 
-
-G0 = 9.81  # [m/s²] standard gravity of the capillary length
 
 OUTSIDE_BAND = wp.constant(1.0e3)
 """``cell_wetting_phi`` of a cell beyond the band [m]."""
@@ -161,7 +159,7 @@ def adhesion_acceleration(surface_tension: float, contact_angle_deg: float, dens
 
 def capillary_length(surface_tension: float, density: float) -> float:
     """l_c = √(γ/(ρ g₀)) [m]."""
-    return math.sqrt(surface_tension / (density * G0))
+    return math.sqrt(surface_tension / (density * G))
 
 
 class WettingAdhesion(Stage):

@@ -69,7 +69,7 @@ from glaze_core.particles import REMOVED_COUNT, REMOVED_MASS, ParticleCompactor
 from glaze_core.gridfuncs import cell_of
 from glaze_core.neighbours import (CUBE, FAR, fall_velocity, first_contact, first_neighbour, nearest_fixed,
                                    next_neighbour, shared_bins)
-from glaze_core.phases import is_fixed, is_liquid
+from glaze_core.physics import G, is_fixed, is_liquid
 
 from .common import axis_step, kind_at, sample_velocity, tri_weight, wall_open
 from .fields import FACE_FIELDS, FACE_MARK_FIELDS, FACE_P2G_FIELDS, SOLID_CELL, FaceMarks
@@ -87,7 +87,7 @@ class AdvectParams(StageParams):
         "ballistic", description="emitted drops: 'ballistic' = in flight (gravity, drag to the wind, swept contact) "
                                  "until they touch a solid, the ice or the film, then liquid on the grid; 'fluid' = "
                                  "on the grid from the start")
-    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravity on drops in flight [m/s²], each |g_i| ≤ 1000")
+    gravity: Acceleration = Field((0.0, -G, 0.0), description="gravity on drops in flight [m/s²], each |g_i| ≤ 1000")
     drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
                              description="τ of the linear drag of a drop in flight toward the wind [s] (0: none); "
                                          "τ·|g| is its terminal fall speed (0.7 s: 6.9 m/s, a 2 mm raindrop)")

@@ -19,6 +19,7 @@ from pydantic import Field, field_validator
 
 from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
+from glaze_core.physics import T_MELT
 
 from glaze_core.model import Position, Velocity
 
@@ -43,7 +44,7 @@ class BlocksParams(StageParams):
     jitter: float = Field(0.0, ge=0.0, lt=1.0, description="random displacement, fraction of the particle spacing [1]")
     velocity: Velocity = Field((0.0, 0.0, 0.0), description="initial liquid velocity [m/s]")
     liquid_phase: Literal["water", "supercooled"] = Field("water", description="phase of the liquid particles")
-    temperature: float = Field(273.15, gt=0.0, le=2000.0, description="initial particle temperature [K]")
+    temperature: float = Field(T_MELT, gt=0.0, le=2000.0, description="initial particle temperature [K]")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="seed of the jitter [1]")
     particle_mass: float | None = Field(None, gt=0.0, le=1.0e3,
                                         description="when set, the scene provides the particle_mass field with this "

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from glaze_core.physics import G
+
 DATA = Path(__file__).resolve().parent / "data"
 SCENE = Path(__file__).resolve().parent / "scenes" / "dam_break.toml"
-G = 9.81  # [m/s²]
 
 
 def load_experiment(a_inch: float = 2.25) -> tuple[np.ndarray, np.ndarray]:

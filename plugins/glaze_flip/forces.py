@@ -41,10 +41,11 @@ from .faces import interior_face_kernel, liquid_face_kernel
 from .fields import FACE_FIELDS, FACE_MARK_FIELDS, LIST_FIELDS, FaceMarks
 
 from glaze_core.model import Acceleration, Velocity
+from glaze_core.physics import G
 
 
 class ForcesParams(StageParams):
-    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravitational acceleration g [m/s²], each |g_i| ≤ 1000")
+    gravity: Acceleration = Field((0.0, -G, 0.0), description="gravitational acceleration g [m/s²], each |g_i| ≤ 1000")
     wind: Velocity = Field((0.0, 0.0, 0.0), description="wind velocity U (at the reference height for 'power') "
                                                       "[m/s], each |U_i| ≤ 200")
     wind_profile: Literal["uniform", "power"] = Field("uniform", description="shape of the wind field")

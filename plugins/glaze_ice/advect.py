@@ -22,7 +22,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.particles import ParticleCompactor, remove_particle
-from glaze_core.phases import is_liquid
+from glaze_core.physics import G, is_liquid
 
 from .common import from_scene
 from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
@@ -31,7 +31,7 @@ from glaze_core.model import Acceleration, Velocity
 
 
 class BallisticParams(StageParams):
-    gravity: Acceleration = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    gravity: Acceleration = Field((0.0, -G, 0.0), description="gravitational acceleration [m/s²]")
     drag_time: float = Field(0.7, ge=0.0, le=1.0e4,
                              description="τ of the linear drag toward the wind [s] (0: no drag, no gravity "
                                          "limit); τ·|g| is the terminal fall speed")

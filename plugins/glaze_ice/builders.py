@@ -25,6 +25,7 @@ from pydantic import Field
 from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
 from glaze_core.model import Coordinate, Position, Temperature, Velocity
 from glaze_core.phases import SOLID
+from glaze_core.physics import T_MELT
 
 from . import geometry
 
@@ -63,7 +64,7 @@ class WeatherScene(SceneBuilder):
 
     def facts(self) -> SceneFacts:
         p = self.params
-        T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, 273.15 - 2.0)
+        T_rain = p.T_rain if p.T_rain is not None else min(p.T_air, T_MELT - 2.0)
         return SceneFacts(T_air=p.T_air, T_rain=T_rain, rain_rate=p.rain_rate, wind=tuple(p.wind),
                           time_lapse=p.time_lapse)
 

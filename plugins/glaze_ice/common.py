@@ -1,33 +1,35 @@
-"""Shared helpers of the glaze-ice stages: scene facts, constants."""
+"""Shared helpers of the glaze-ice stages: the ice and liquid mass of a state, and the names the freeze
+stage imports from here.
+
+``T_MELT`` and ``GRAVITY`` are ``glaze_core.physics``' ``T_MELT`` and ``G`` (the one home of the physical
+constants), re-exported for the freeze stage's modules; new code imports them from ``glaze_core.physics``.
+"up" is +y in every glaze-ice stage (a 2-D scene is x-y, one cell thick in z).
+"""
 
 from __future__ import annotations
 
-T_MELT = 273.15  # K
+import numpy as np
+
+from glaze_core.phases import ICE, SUPERCOOLED, WATER
+from glaze_core.physics import G as GRAVITY
+from glaze_core.physics import T_MELT
+
 L_FUSION = 333.4e3  # J/kg, latent heat of fusion of water (paper Table 2)
-GRAVITY = 9.81  # m/s^2; "up" is +y in every glaze-ice stage (a 2-D scene is x-y, one cell thick in z)
 
 
 def from_scene(value, ctx, key: str, param: str, default=None):
-    """A stage parameter that may be left to the scene: the param if given, else the scene
-    builder's published fact ``key`` (a field of ``glaze_core.facts.SceneFacts``), else ``default``; raises naming the parameter when
-    none is available."""
-    if value is not None:
-        return value
-    published = getattr(ctx.scene, key)
-    if published is not None:
-        return published
-    if default is not None:
-        return default
-    raise ValueError(f"parameter {param!r} is not given and the scene builder publishes no {key!r}")
+    """``ctx.scene.resolve(key, value, param=param, default=default)``, under the name the freeze stage's modules
+    still call (the other stages call ``ctx.scene.resolve``)."""
+    return ctx.scene.resolve(key, value, param=param, default=default)
 
 
 def ice_mass(state) -> float:
     """The ice of a state [kg]: the ICE particles' mass plus the deposits layer growth holds below a particle's
     mass (``particle_deposit``, when allocated; host, between steps)."""
     ph = state.live_particles("particle_phase")
-    ice = float(state.live_particles("particle_mass").astype("float64")[ph == 2].sum())
+    ice = float(state.live_particles("particle_mass").astype(np.float64)[ph == ICE].sum())
     if state.has("particle_deposit"):
-        ice += float(state.live_particles("particle_deposit").astype("float64").sum())
+        ice += float(state.live_particles("particle_deposit").astype(np.float64).sum())
     return ice
 
 
@@ -35,7 +37,7 @@ def liquid_mass(state) -> float:
     """The liquid water of a state [kg]: the liquid particles' mass plus the pendant drops spongy or tube tips hold below a
     particle's mass (``particle_pendant_mass``, when allocated; host, between steps)."""
     ph = state.live_particles("particle_phase")
-    liquid = float(state.live_particles("particle_mass").astype("float64")[ph <= 1].sum())
+    liquid = float(state.live_particles("particle_mass").astype(np.float64)[np.isin(ph, (SUPERCOOLED, WATER))].sum())
     if state.has("particle_pendant_mass"):
-        liquid += float(state.live_particles("particle_pendant_mass").astype("float64").sum())
+        liquid += float(state.live_particles("particle_pendant_mass").astype(np.float64).sum())
     return liquid

@@ -48,6 +48,7 @@ from glaze_core import Stage, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.particles import NewSlots
 from glaze_core.phases import SUPERCOOLED, WATER
+from glaze_core.physics import PI, T_MELT
 
 from .common import from_scene
 from .rain import FluxDistribution, implied_rain_rate, marshall_palmer_slope
@@ -155,7 +156,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
         ux = wp.randf(state)
         uD = wp.randf(state)
     D = lookup_diameter(table, uD)
-    m_drop = rho * 3.14159265358979 / 6.0 * D * D * D
+    m_drop = rho * PI / 6.0 * D * D * D
     wp.atomic_sub(account, 0, wp.float64(m_drop))
     wp.atomic_add(tallies, 0, wp.float64(m_drop))  # rain mass that crossed the emitter
     vel = wind + wp.vec3(0.0, -atlas(D), 0.0)
@@ -183,7 +184,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
         m_p = m_drop / float(n)
     start = wp.atomic_add(count, 0, n)
     phase_code = SUPERCOOLED
-    if T_rain >= 273.15:
+    if T_rain >= T_MELT:
         phase_code = WATER
     spread = wp.max(0.5 * D - r_d, 0.0)
     wp.atomic_add(tallies, 4, wp.float64(1.0))
@@ -205,7 +206,7 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
             phase[s] = phase_code
             mass[s] = m_p
             wp.atomic_add(tallies, 2, wp.float64(m_p))
-            wp.atomic_add(tallies, 5, wp.float64(m_p) * wp.float64(c_liq * (T_rain - 273.15)))
+            wp.atomic_add(tallies, 5, wp.float64(m_p) * wp.float64(c_liq * (T_rain - T_MELT)))
 
 
 @wp.kernel

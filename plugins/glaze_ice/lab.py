@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from glaze_core.physics import kelvin
+
 PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
 PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
 PAPER_TIME_LAPSE = 50.0  # storm time-lapse of the paper-sized scene (scene.params.time_lapse)
@@ -120,7 +122,7 @@ def stability_scenes(quick: bool) -> dict:
             sub = int(math.ceil(dt / 0.01 - 1e-9))
             glaze("dt [s] + substeps", f"{dt:g} / {sub}", dt=dt, substeps=sub, steps=2 if quick else 10)
     for T in ((-40, 0, 10) if quick else (-40, -20, -5, 0, 5, 10)):
-        glaze("air [°C]", f"{T:+d}", T_air=273.15 + T)
+        glaze("air [°C]", f"{T:+d}", T_air=kelvin(T))
     for V in ((0, 40) if quick else (0, 5, 10, 20, 40)):
         glaze("wind [m/s]", f"{V:g}", wind=float(V))
     for R in ((0, 200) if quick else (0, 1, 25, 100, 200)):

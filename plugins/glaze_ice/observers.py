@@ -12,7 +12,10 @@ from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.observers import stage_diagnostics
 
-from .common import T_MELT, ice_mass, liquid_mass
+from glaze_core.phases import SOLID
+from glaze_core.physics import T_MELT
+
+from .common import ice_mass, liquid_mass
 
 PHASE_COLOURS = ("#17a398", "#9fd8ff", "#1f4fbf", "#7a4a21")  # supercooled (teal), water (light blue), ice, solid (paper Fig. 7)
 PHASE_NAMES = ("supercooled", "water", "ice", "solid")
@@ -270,7 +273,7 @@ class IcePreview(Observer):
                 ax.scatter(snap["x"][sel, 0], snap["x"][sel, 1], s=size, c=PHASE_COLOURS[code],
                            linewidths=0, label=PHASE_NAMES[code])
         if held is not None:
-            coat = (snap["phase"] == 3) & (held > 0.0)
+            coat = (snap["phase"] == SOLID) & (held > 0.0)
             if coat.any():
                 ax.scatter(snap["x"][coat, 0], snap["x"][coat, 1], c=PHASE_COLOURS[2], linewidths=0,
                            s=self.params.point_size * np.minimum(held[coat], 1.0) ** (2.0 / 3.0),
@@ -278,9 +281,9 @@ class IcePreview(Observer):
         self._frame(ax, title)
 
     def _draw_T(self, ax, snap, title, cmap, norm):
-        order = np.argsort(snap["phase"] == 3)[::-1]  # branch first, rain on top
+        order = np.argsort(snap["phase"] == SOLID)[::-1]  # branch first, rain on top
         art = ax.scatter(snap["x"][order, 0], snap["x"][order, 1], s=self.params.point_size,
-                         c=snap["T"][order] - 273.15, cmap=cmap, norm=norm, linewidths=0)
+                         c=snap["T"][order] - T_MELT, cmap=cmap, norm=norm, linewidths=0)
         self._frame(ax, title)
         return art
 
@@ -337,7 +340,7 @@ class IcePreview(Observer):
         handles = [Line2D([], [], ls="", marker="o", color=PHASE_COLOURS[c], label=PHASE_NAMES[c]) for c in range(4)]
         fig.legend(handles=handles, loc="outside upper center", ncol=4, fontsize=8, frameon=False)
         if with_T:
-            cmap, norm, ticks = temperature_scale(np.concatenate([self.frames[i][1]["T"] for i in pick]) - 273.15)
+            cmap, norm, ticks = temperature_scale(np.concatenate([self.frames[i][1]["T"] for i in pick]) - T_MELT)
             for ax, idx in zip(axes[1], pick):
                 t, snap = self.frames[idx]
                 art = self._draw_T(ax, snap, f"temperature, t = {t:.3g} s", cmap, norm)

@@ -57,7 +57,8 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.gridfuncs import cell_of
-from glaze_core.phases import is_fixed, is_liquid
+from glaze_core.phases import SUPERCOOLED, WATER
+from glaze_core.physics import G, is_fixed, is_liquid
 
 from glaze_core.neighbours import CUBE, FACES, first_neighbour, nearest_fixed, next_neighbour, shared_bins
 
@@ -74,7 +75,7 @@ def nusselt_wall_friction(dt: float, r_d: float, nu: float = WATER_NU) -> float:
     return 1.0 - math.exp(-3.0 * nu * dt / r_d**2)
 
 
-def nusselt_film_thickness(flux: float, nu: float = WATER_NU, g: float = 9.81, rho: float = 1000.0) -> float:
+def nusselt_film_thickness(flux: float, nu: float = WATER_NU, g: float = G, rho: float = 1000.0) -> float:
     """Thickness δ [m] of Nusselt's film down a vertical wall that carries ``flux`` Γ [kg/(m·s)] per unit width:
     its mean speed is ū = g·δ²/(3ν) and Γ = ρ·ū·δ, so δ = (3νΓ/(ρg))^⅓ (nu [m²/s], g [m/s²], rho [kg/m³]).
     With ``nusselt_wall_friction(dt, δ)`` a film of particles thicker than δ feels the wall shear of the
@@ -369,7 +370,7 @@ class StickingStage(Stage):
         n = int(state.particle_count.numpy()[0])
         f = self.force.numpy()[:n]
         ph = state.live_particles("particle_phase")
-        liq = ph <= 1
+        liq = np.isin(ph, (SUPERCOOLED, WATER))
         mag = np.linalg.norm(f[liq], axis=1) if liq.any() else np.zeros(1)
         return {"mean_force_N": float(mag.mean()), "max_force_N": float(mag.max()), "kappa_liquid": self.kl,
                 "kappa_solid": self.ks}

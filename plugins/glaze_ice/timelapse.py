@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import math
 
+from glaze_core.physics import T_MELT
+
 from .rain import jones_flux
 
 
@@ -45,7 +47,7 @@ def storm_time_lapse(ctx) -> float:
 
 
 def surface_heat_flux(T_air: float, h_a: float, L_e: float, h_v: float, delta_rho_v: float,
-                      T_surface: float = 273.15) -> float:
+                      T_surface: float = T_MELT) -> float:
     """Qs + Qi [W/m², per unit projected area, < 0 = cooling] of a surface at T_surface
     (eqs. 10–11): −π·h_a·(T_surface − T_air) − π·L_e·h_v·Δρ_v."""
     return -math.pi * h_a * (T_surface - T_air) - math.pi * L_e * h_v * delta_rho_v

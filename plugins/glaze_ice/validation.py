@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from glaze_core import SceneBuilderAPI, simulate
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 from .common import ice_mass
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
@@ -141,7 +142,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     ph = st.live_particles("particle_phase")
     m = st.live_particles("particle_mass").astype(np.float64)
     x = st.live_particles("particle_x").astype(np.float64)
-    ice = ph == 2
+    ice = ph == ICE
     frozen = float(m[ice].sum())
     t_hours = steps * dt / 3600.0
     per_m_h = frozen / L / t_hours
@@ -154,7 +155,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     emitter = next(s for s in sim.stages if s.slot == "emit")
     vbar = emitter.dist.mean_fall_speed_mass_weighted()
     flux_tilt = math.degrees(math.atan2(-wind, vbar))  # the ice faces into the flux: upwind of the top
-    liquid = float(m[ph <= 1].sum())
+    liquid = float(m[np.isin(ph, (SUPERCOOLED, WATER))].sum())
     out = {
         "ice_mass_kg": frozen, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
         "ratio": per_m_h / jones_per_m_h, "thickness_mm_per_h": thickness * 1e3,
@@ -283,16 +284,17 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
 
         ph = st.live_particles("particle_phase")
         x = st.live_particles("particle_x").astype(np.float64)
-        liq = ph <= 1
+        liq = np.isin(ph, (SUPERCOOLED, WATER))
+        fixed = np.isin(ph, (ICE, SOLID))
         if not liq.any():
             return 0.0, 0.0, 0.0, 0.0
-        d, _ = cKDTree(x[ph >= 2]).query(x[liq], distance_upper_bound=reach)
+        d, _ = cKDTree(x[fixed]).query(x[liq], distance_upper_bound=reach)
         m = st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)]
         cooling = st.live_particles("particle_cooling").astype(np.float64)[liq][np.isfinite(d)]
         wet_area = all_area = 0.0
         if "particle_surface_area" in st.fields:
-            patch = st.live_particles("particle_surface_area").astype(np.float64)[ph >= 2]
-            dw, _ = cKDTree(x[liq]).query(x[ph >= 2], distance_upper_bound=reach)
+            patch = st.live_particles("particle_surface_area").astype(np.float64)[fixed]
+            dw, _ = cKDTree(x[liq]).query(x[fixed], distance_upper_bound=reach)
             wet_area, all_area = float(patch[np.isfinite(dw)].sum()), float(patch.sum())
         return float(m.sum()), float(np.sum(m * cooling) / max(m.sum(), 1e-30)), wet_area, all_area
 

@@ -48,6 +48,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.physics import T_MELT
 from glaze_core.solvers import Operator, OperatorFuncs, make_solver
 from glaze_core.solvers.stencil import neighbour_flat
 from glaze_core.tiles import TILE, ActiveTiles, mark_around
@@ -57,7 +58,7 @@ class ConductionParams(StageParams):
     diffusivity: float | None = Field(None, gt=0.0, le=1.0,
                                       description="thermal diffusivity a [m²/s]; default: the medium's k/(ρc)")
     walls: Literal["insulated", "held"] = Field("insulated", description="domain-wall condition")
-    wall_temperature: float = Field(273.15, gt=0.0, le=2000.0, description="temperature of held walls [K]")
+    wall_temperature: float = Field(T_MELT, gt=0.0, le=2000.0, description="temperature of held walls [K]")
     held_boundary: Literal["cell", "subcell"] = Field(
         "cell", description="where a held cell's value applies: its centre, or the surface cell_phi = 0")
 
