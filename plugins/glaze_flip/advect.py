@@ -251,17 +251,56 @@ def push_out_of_cells(p: wp.vec3, pn: wp.vec3, vel: wp.vec3, kind: wp.array3d(dt
     return out
 
 
+@wp.struct
+class FlipFaces:
+    """The face arrays the film's velocity is sampled from (the MAC grid of ``glaze_flip.fields``)."""
+
+    u: wp.array3d(dtype=wp.float32)  # projected face velocity, x faces [m/s]
+    v: wp.array3d(dtype=wp.float32)  # y faces [m/s]
+    w: wp.array3d(dtype=wp.float32)  # z faces [m/s]
+    u0: wp.array3d(dtype=wp.float32)  # P2G's copy, x faces (the fused gather's; else the velocity again) [m/s]
+    v0: wp.array3d(dtype=wp.float32)  # y faces [m/s]
+    w0: wp.array3d(dtype=wp.float32)  # z faces [m/s]
+    mark_u: FaceMarks  # valid faces, x
+    mark_v: FaceMarks  # y
+    mark_w: FaceMarks  # z
+    alpha: float  # FLIP/PIC blend of the fused gather [1]
+
+
+@wp.func
+def face_velocity(p: wp.vec3, vel: wp.vec3, f: FlipFaces, origin: wp.vec3, inv_h: float) -> wp.vec3:
+    """The grid velocity at p over the valid faces (``sample_velocity``) [m/s]."""
+    return sample_velocity(p, vel, f.u, f.v, f.w, f.mark_u, f.mark_v, f.mark_w, origin, inv_h)
+
+
+@wp.func
+def gathered_velocity(p: wp.vec3, vel: wp.vec3, f: FlipFaces, origin: wp.vec3, inv_h: float) -> wp.vec3:
+    """G2P's FLIP/PIC blend at p of a particle with velocity vel (``g2p.flip_velocity``) [m/s]."""
+    return flip_velocity(p, vel, f.u, f.v, f.w, f.u0, f.v0, f.w0, f.mark_u, f.mark_v, f.mark_w, origin, inv_h,
+                         f.alpha)
+
+
+@wp.struct
+class FilmConstants:
+    """What ``advect_particles`` needs of the stage, fixed at setup (SI units)."""
+
+    use_phi: int  # 1: the solid is P2G's level set (cell_solid_phi); 0: staircase SOLID cells
+    r_d: float  # particle radius [m]
+    origin: wp.vec3  # lower corner of the domain [m]
+    inv_h: float  # 1 / cell size [1/m]
+    dt: float  # inner step: substep / inner [s]
+    inner: int  # inner steps per substep [1]
+    vmax: float  # velocity bound [m/s]
+    rk3: int  # 1: Ralston's RK3; 0: midpoint RK2
+    gather: int  # 1: G2P fused in (the film's velocity is first the FLIP/PIC blend)
+
+
 @wp.kernel
-def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                     count: wp.array(dtype=wp.int32), u: wp.array3d(dtype=wp.float32),
-                     vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-                     mu: FaceMarks, mv: FaceMarks,
-                     mw: FaceMarks, kind: wp.array3d(dtype=wp.int32),
-                     phi: wp.array3d(dtype=wp.float32), use_phi: int, r_d: float,
-                     open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float, dt: float, inner: int,
-                     vmax: float, rk3: int, in_flight: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32),
-                     stuck: wp.array(dtype=wp.int32), gather: int, u0: wp.array3d(dtype=wp.float32),
-                     v0: wp.array3d(dtype=wp.float32), w0: wp.array3d(dtype=wp.float32), alpha: float):
+def advect_particles(c: FilmConstants, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                     phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                     kind: wp.array3d(dtype=wp.int32), phi: wp.array3d(dtype=wp.float32),
+                     open_walls: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32),
+                     keep: wp.array(dtype=wp.int32), stuck: wp.array(dtype=wp.int32), f: FlipFaces):
     """Liquid on the grid: RK through the face velocity, walls, and the solid (level set or cells); with
     ``gather`` ≠ 0 the particle's velocity is first G2P's FLIP/PIC blend (u0, v0, w0: P2G's copy; α)."""
     i = wp.tid()
@@ -270,60 +309,57 @@ def advect_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), pha
     if not is_liquid(phase[i]) or in_flight[i] != 0:
         return
     ow = open_walls[0]
-    h = 1.0 / inv_h
+    h = 1.0 / c.inv_h
     eps = 1.0e-3 * h
-    hi = origin + wp.vec3(float(kind.shape[0]), float(kind.shape[1]), float(kind.shape[2])) * h
+    hi = c.origin + wp.vec3(float(kind.shape[0]), float(kind.shape[1]), float(kind.shape[2])) * h
     p = x[i]
     vel = v[i]
-    if gather != 0:
-        vel = flip_velocity(p, vel, u, vv, w, u0, v0, w0, mu, mv, mw, origin, inv_h, alpha)
-    vel = clamp_speed(vel, vmax)
-    for _s in range(inner):
-        k1 = clamp_speed(sample_velocity(p, vel, u, vv, w, mu, mv, mw, origin, inv_h), vmax)
+    if c.gather != 0:
+        vel = gathered_velocity(p, vel, f, c.origin, c.inv_h)
+    vel = clamp_speed(vel, c.vmax)
+    for _s in range(c.inner):
+        k1 = clamp_speed(face_velocity(p, vel, f, c.origin, c.inv_h), c.vmax)
         pn = p
-        if rk3 != 0:
-            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, origin, inv_h),
-                             vmax)
-            k3 = clamp_speed(sample_velocity(p + 0.75 * dt * k2, k2, u, vv, w, mu, mv, mw, origin, inv_h),
-                             vmax)
-            pn = p + dt * ((2.0 / 9.0) * k1 + (1.0 / 3.0) * k2 + (4.0 / 9.0) * k3)
+        if c.rk3 != 0:
+            k2 = clamp_speed(face_velocity(p + 0.5 * c.dt * k1, k1, f, c.origin, c.inv_h), c.vmax)
+            k3 = clamp_speed(face_velocity(p + 0.75 * c.dt * k2, k2, f, c.origin, c.inv_h), c.vmax)
+            pn = p + c.dt * ((2.0 / 9.0) * k1 + (1.0 / 3.0) * k2 + (4.0 / 9.0) * k3)
         else:
-            k2 = clamp_speed(sample_velocity(p + 0.5 * dt * k1, k1, u, vv, w, mu, mv, mw, origin, inv_h),
-                             vmax)
-            pn = p + dt * k2
-        if leaves_domain(pn, origin, hi, ow):
+            k2 = clamp_speed(face_velocity(p + 0.5 * c.dt * k1, k1, f, c.origin, c.inv_h), c.vmax)
+            pn = p + c.dt * k2
+        if leaves_domain(pn, c.origin, hi, ow):
             x[i] = pn
             v[i] = vel
             keep[i] = 0
             return
-        inside = into_box(pn, origin, hi, eps)
+        inside = into_box(pn, c.origin, hi, eps)
         vel = stop_at_walls(vel, pn, inside)
         pn = inside
-        if use_phi != 0:
+        if c.use_phi != 0:
             # sub-cell solid: a liquid centre stays r_d outside the solid's surface (φ ≥ r_d), pushed along the
             # continuous ∇φ (the trilinear φ's own gradient jumps at the cell centres and ratchets the film onto them)
-            s = sample_phi_normal(phi, pn, origin, inv_h)
-            if s[0] < r_d:
+            s = sample_phi_normal(phi, pn, c.origin, c.inv_h)
+            if s[0] < c.r_d:
                 g = wp.vec3(s[1], s[2], s[3])
                 lg = wp.length(g)
                 if lg > 1.0e-6:
                     n = g / lg
-                    pn = pn + (r_d - s[0]) / lg * n
+                    pn = pn + (c.r_d - s[0]) / lg * n
                     vn = wp.dot(vel, n)
                     if vn < 0.0:
                         vel = vel - vn * n
                 else:
                     pn = p
         else:
-            moved = push_out_of_cells(p, pn, vel, kind, ow, origin, inv_h, eps)
+            moved = push_out_of_cells(p, pn, vel, kind, ow, c.origin, c.inv_h, eps)
             vel = stop_at_walls(vel, pn, moved)
             pn = moved
         p = pn
-    if use_phi != 0:
-        if sample_phi(phi, p, origin, inv_h) < 0.0:
+    if c.use_phi != 0:
+        if sample_phi(phi, p, c.origin, c.inv_h) < 0.0:
             wp.atomic_add(stuck, 0, 1)
     else:
-        qe = (p - origin) * inv_h
+        qe = (p - c.origin) * c.inv_h
         ce = wp.vec3i(wp.clamp(int(wp.floor(qe[0])), 0, kind.shape[0] - 1),
                       wp.clamp(int(wp.floor(qe[1])), 0, kind.shape[1] - 1),
                       wp.clamp(int(wp.floor(qe[2])), 0, kind.shape[2] - 1))
@@ -365,17 +401,34 @@ def film_attached(xj: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype
     return nearest_fixed(xj, x, phase, head, nxt, origin, inv_h)[3] < FAR
 
 
+@wp.struct
+class FlightConstants:
+    """What ``fly_rain`` needs of the stage, fixed at setup (SI units)."""
+
+    origin: wp.vec3  # lower corner of the domain [m]
+    hi: wp.vec3  # upper corner of the domain [m]
+    inv_h: float  # 1 / cell size [1/m]
+    dt: float  # substep [s]
+    g: wp.vec3  # gravity on drops in flight [m/s²]
+    wind: wp.vec3  # the scene's wind [m/s]
+    tau: float  # drag time τ [s]
+    contact: float  # contact distance 2·r_d [m]
+    step_max: float  # longest swept micro-move [m]
+    mu: float  # Coulomb coefficient of an impact on the solid [1]
+    max_moves: int  # micro-moves per substep at most [1]
+    planar: int  # 1: a 2-D scene (one cell in z), motion in x-y only
+    use_mass: int  # 1: particle_mass is allocated (the landed rain is tallied)
+    use_wet: int  # 1: the adhesion band (cell_wetting_phi) tells attached film
+    gather: int  # 1: G2P fused in (a drop onto attached film takes its blended velocity)
+
+
 @wp.kernel
-def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-             count: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32),
-             nxt: wp.array(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32), origin: wp.vec3, hi: wp.vec3,
-             inv_h: float, dt: float, g: wp.vec3, wind: wp.vec3, tau: float, contact: float, step_max: float,
-             mu: float, max_moves: int, planar: int, mass: wp.array(dtype=wp.float32), use_mass: int,
-             landed: wp.array(dtype=wp.int32), landed_mass: wp.array(dtype=wp.float64),
-             keep: wp.array(dtype=wp.int32), wet_phi: wp.array3d(dtype=wp.float32), use_wet: int, gather: int,
-             u: wp.array3d(dtype=wp.float32), vv: wp.array3d(dtype=wp.float32), w: wp.array3d(dtype=wp.float32),
-             u0: wp.array3d(dtype=wp.float32), v0: wp.array3d(dtype=wp.float32), w0: wp.array3d(dtype=wp.float32),
-             fmu: FaceMarks, fmv: FaceMarks, fmw: FaceMarks, alpha: float):
+def fly_rain(c: FlightConstants, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+             phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), in_flight: wp.array(dtype=wp.int32),
+             head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), open_walls: wp.array(dtype=wp.int32),
+             mass: wp.array(dtype=wp.float32), landed: wp.array(dtype=wp.int32),
+             landed_mass: wp.array(dtype=wp.float64), keep: wp.array(dtype=wp.int32),
+             wet_phi: wp.array3d(dtype=wp.float32), f: FlipFaces):
     """Drops in flight: dv/dt = g + (U − v)/τ integrated exactly; the path is swept in micro-moves against the
     ICE/SOLID particles and the film; at the first contact the drop stops there and joins the liquid with its
     momentum (into a solid it hit: its velocity into the surface is lost, and Coulomb friction μ acts; onto film
@@ -388,35 +441,35 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
     if not is_liquid(phase[i]) or in_flight[i] == 0:
         return
     vi = v[i]
-    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
-    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
-    if planar != 0:
+    v_mean = fall_velocity(vi, c.g, c.wind, c.tau, c.dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, c.g, c.wind, c.tau, c.dt, 0)
+    if c.planar != 0:
         v_mean = wp.vec3(v_mean[0], v_mean[1], 0.0)
         v_end = wp.vec3(v_end[0], v_end[1], 0.0)
     xi = x[i]
-    n_moves = wp.clamp(int(wp.ceil(wp.length(v_mean) * dt / step_max)), 1, max_moves)
-    step = v_mean * (dt / float(n_moves))
+    n_moves = wp.clamp(int(wp.ceil(wp.length(v_mean) * c.dt / c.step_max)), 1, c.max_moves)
+    step = v_mean * (c.dt / float(n_moves))
     s = int(0)
     done = int(0)
     while s < n_moves and done == 0:
         s += 1
-        hit = first_contact(xi, xi + step, contact, i, x, phase, in_flight, 1, head, nxt, origin, inv_h)
+        hit = first_contact(xi, xi + step, c.contact, i, x, phase, in_flight, 1, head, nxt, c.origin, c.inv_h)
         j = int(hit[1])
         if j >= 0:
             xi = xi + hit[0] * step
             done = 1
             landed[i] = 1
-            if use_mass != 0:
+            if c.use_mass != 0:
                 wp.atomic_add(landed_mass, 0, wp.float64(mass[i]))  # rain intercepted by the branch, ice or film
             nrm = wp.vec3(0.0)
             if is_fixed(phase[j]):
-                nrm = surface_normal(xi, x, phase, head, nxt, origin, inv_h, 2.0 * contact)
-            elif film_attached(x[j], x, phase, head, nxt, origin, inv_h, wet_phi, use_wet):
+                nrm = surface_normal(xi, x, phase, head, nxt, c.origin, c.inv_h, 2.0 * c.contact)
+            elif film_attached(x[j], x, phase, head, nxt, c.origin, c.inv_h, wet_phi, c.use_wet):
                 v_end = v[j]  # onto film attached to the solid: inelastic, through the film, against the solid
-                if gather != 0:  # the velocity G2P gives that film particle in this substep
-                    v_end = flip_velocity(x[j], v_end, u, vv, w, u0, v0, w0, fmu, fmv, fmw, origin, inv_h, alpha)
+                if c.gather != 0:  # the velocity G2P gives that film particle in this substep
+                    v_end = gathered_velocity(x[j], v_end, f, c.origin, c.inv_h)
             if wp.length(nrm) > 0.0:
-                if planar != 0:
+                if c.planar != 0:
                     nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                 ln = wp.length(nrm)
                 if ln > 1.0e-12:
@@ -426,17 +479,17 @@ def fly_rain(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.a
                         vt = v_end - vn * nrm
                         lt = wp.length(vt)
                         if lt > 0.0:  # Coulomb friction of the impact
-                            vt = vt * wp.max(0.0, 1.0 - mu * (-vn) / lt)
+                            vt = vt * wp.max(0.0, 1.0 - c.mu * (-vn) / lt)
                         v_end = vt
         else:
             xi = xi + step
-        if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] > hi[0] or xi[1] > hi[1] or \
-                xi[2] > hi[2]:
+        if xi[0] < c.origin[0] or xi[1] < c.origin[1] or xi[2] < c.origin[2] or xi[0] > c.hi[0] or xi[1] > c.hi[1] or \
+                xi[2] > c.hi[2]:
             done = 1
     ow = open_walls[0]
-    if leaves_domain(xi, origin, hi, ow):
+    if leaves_domain(xi, c.origin, c.hi, ow):
         keep[i] = 0
-    inside = into_box(xi, origin, hi, 1.0e-3 / inv_h)
+    inside = into_box(xi, c.origin, c.hi, 1.0e-3 / c.inv_h)
     v[i] = stop_at_walls(v_end, xi, inside)
     x[i] = inside
 
@@ -500,38 +553,50 @@ class RungeKuttaAdvection(Stage):
         self.use_wet = int(state.has("cell_wetting_phi"))
         self.wet_phi = state.cell_wetting_phi if self.use_wet else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.ballistic = self.params.rain == "ballistic"
-        self.wind = wp.vec3(*(ctx.scene.wind or (0.0, 0.0, 0.0)))
-        self.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
         self.bins = shared_bins(state)
         self.bins.maintain(self.key, state)
         self.gather = int(self.params.gather == "flip")
+        p = self.params
+        fc = self.flight = FlightConstants()
+        fc.origin, fc.hi, fc.inv_h, fc.dt = self.origin, self.hi, self.inv_h, ctx.dt
+        fc.g = wp.vec3(*p.gravity)
+        fc.wind = wp.vec3(*ctx.scene.resolve("wind", default=(0.0, 0.0, 0.0)))
+        fc.tau, fc.contact = p.drag_time, self.contact
+        fc.step_max = min(0.5 * g.cell_size, g.cell_size - self.contact)
+        fc.mu, fc.max_moves, fc.planar = p.impact_friction, p.max_flight_moves, int(g.shape[2] == 1)
+        fc.use_mass, fc.use_wet, fc.gather = self.use_mass, self.use_wet, self.gather
+        film = self.film = FilmConstants()
+        film.use_phi, film.r_d, film.origin, film.inv_h = self.use_phi, ctx.particle_radius, self.origin, self.inv_h
+        film.dt, film.inner, film.vmax = ctx.dt / self.inner, self.inner, p.max_speed
+        film.rk3, film.gather = 1 if p.scheme == "rk3" else 0, self.gather
 
-    def _faces(self, state) -> list:
+    def _faces(self, state) -> FlipFaces:
         """The arrays of the fused gather: the face velocity, P2G's copy (the velocity again, unread, without the
-        gather), the face marks."""
-        vel = [state.face_u, state.face_v, state.face_w]
-        old = [state.face_u_p2g, state.face_v_p2g, state.face_w_p2g] if self.gather else vel
-        return [*vel, *old, state.face_mark_u, state.face_mark_v, state.face_mark_w]
+        gather), the face marks, and the blend α."""
+        f = FlipFaces()
+        f.u, f.v, f.w = state.face_u, state.face_v, state.face_w
+        if self.gather:
+            f.u0, f.v0, f.w0 = state.face_u_p2g, state.face_v_p2g, state.face_w_p2g
+        else:
+            f.u0, f.v0, f.w0 = f.u, f.v, f.w
+        f.mark_u, f.mark_v, f.mark_w = state.face_mark_u, state.face_mark_v, state.face_mark_w
+        f.alpha = self.params.flip_ratio
+        return f
 
     def step(self, state) -> None:
-        p, ctx, dev = self.params, self.ctx, self.ctx.device
+        dev = self.ctx.device
         self.stuck.zero_()
+        faces = self._faces(state)
         if self.ballistic:
             wp.launch(fly_rain, dim=state.capacity,
-                      inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                              state.particle_in_flight, self.bins.head, self.bins.next, state.grid_open_walls,
-                              self.origin, self.hi, self.inv_h, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
-                              self.contact, self.step_max, p.impact_friction, p.max_flight_moves, int(ctx.grid.shape[2] == 1),
-                              self.mass, self.use_mass, self.landed, self.landed_mass, self.compactor.keep,
-                              self.wet_phi, self.use_wet, self.gather, *self._faces(state), p.flip_ratio],
-                      device=dev)
+                      inputs=[self.flight, state.particle_x, state.particle_v, state.particle_phase,
+                              state.particle_count, state.particle_in_flight, self.bins.head, self.bins.next,
+                              state.grid_open_walls, self.mass, self.landed, self.landed_mass, self.compactor.keep,
+                              self.wet_phi, faces], device=dev)
         wp.launch(advect_particles, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          state.face_u, state.face_v, state.face_w, state.face_mark_u, state.face_mark_v,
-                          state.face_mark_w, state.cell_kind, self.phi, self.use_phi, ctx.particle_radius,
-                          state.grid_open_walls, self.origin, self.inv_h, ctx.dt / self.inner, self.inner,
-                          p.max_speed, 1 if p.scheme == "rk3" else 0, state.particle_in_flight, self.compactor.keep,
-                          self.stuck, self.gather, *self._faces(state)[3:6], p.flip_ratio], device=dev)
+                  inputs=[self.film, state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                          state.cell_kind, self.phi, state.grid_open_walls, state.particle_in_flight,
+                          self.compactor.keep, self.stuck, faces], device=dev)
         if self.ballistic:
             wp.launch(join_landed, dim=state.capacity,
                       inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)

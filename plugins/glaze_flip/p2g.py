@@ -100,12 +100,23 @@ def splat_component(mom: wp.array3d(dtype=wp.float32), mass: wp.array3d(dtype=wp
                                 wp.atomic_add(mom, ii, jj, kk, mw * (vel + wp.dot(affine, dx)))
 
 
+@wp.struct
+class SplatConstants:
+    """What ``transfer_particles`` needs of the stage, fixed at setup (SI units)."""
+
+    use_apic: int  # 1: add each particle's affine velocity (p2g/apic)
+    m_p: float  # particle mass when particle_mass is not read [kg]
+    use_mass_field: int  # 1: each particle's own particle_mass
+    solid_cells: int  # 1: fixed particles mark their cells SOLID (staircase); 0: the level set does
+    origin: wp.vec3  # lower corner of the domain [m]
+    inv_h: float  # 1 / cell size [1/m]
+
+
 @wp.kernel
-def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                       count: wp.array(dtype=wp.int32), cu: wp.array(dtype=wp.vec3), cv: wp.array(dtype=wp.vec3),
-                       cw: wp.array(dtype=wp.vec3), use_apic: int, m_p: float, mass_p: wp.array(dtype=wp.float32),
-                       use_mass_field: int, in_flight: wp.array(dtype=wp.int32), solid_cells: int,
-                       origin: wp.vec3, inv_h: float, kind: wp.array3d(dtype=wp.int32),
+def transfer_particles(sc: SplatConstants, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                       phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), cu: wp.array(dtype=wp.vec3),
+                       cv: wp.array(dtype=wp.vec3), cw: wp.array(dtype=wp.vec3), mass_p: wp.array(dtype=wp.float32),
+                       in_flight: wp.array(dtype=wp.int32), kind: wp.array3d(dtype=wp.int32),
                        mom_u: wp.array3d(dtype=wp.float32), mass_u: wp.array3d(dtype=wp.float32),
                        mom_v: wp.array3d(dtype=wp.float32), mass_v: wp.array3d(dtype=wp.float32),
                        mom_w: wp.array3d(dtype=wp.float32), mass_w: wp.array3d(dtype=wp.float32)):
@@ -114,27 +125,27 @@ def transfer_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), p
         return
     p = x[i]
     ph = phase[i]
-    c = cell_of(p, origin, inv_h, kind.shape[0], kind.shape[1], kind.shape[2])
+    c = cell_of(p, sc.origin, sc.inv_h, kind.shape[0], kind.shape[1], kind.shape[2])
     if is_fixed(ph):
-        if solid_cells != 0:
+        if sc.solid_cells != 0:
             wp.atomic_max(kind, c[0], c[1], c[2], SOLID_CELL)
         return
     if not is_liquid(ph) or in_flight[i] != 0:  # rain in flight is not on the grid
         return
     wp.atomic_max(kind, c[0], c[1], c[2], LIQUID)
-    m = m_p
-    if use_mass_field != 0:
+    m = sc.m_p
+    if sc.use_mass_field != 0:
         m = mass_p[i]
-    q = (p - origin) * inv_h
+    q = (p - sc.origin) * sc.inv_h
     vel = v[i]
     a_u = wp.vec3(0.0, 0.0, 0.0)
     a_v = wp.vec3(0.0, 0.0, 0.0)
     a_w = wp.vec3(0.0, 0.0, 0.0)
-    if use_apic != 0:
+    if sc.use_apic != 0:
         a_u = cu[i]
         a_v = cv[i]
         a_w = cw[i]
-    h = 1.0 / inv_h
+    h = 1.0 / sc.inv_h
     splat_component(mom_u, mass_u, q - wp.vec3(0.0, 0.5, 0.5), vel[0], a_u, m, h)
     splat_component(mom_v, mass_v, q - wp.vec3(0.5, 0.0, 0.5), vel[1], a_v, m, h)
     splat_component(mom_w, mass_w, q - wp.vec3(0.5, 0.5, 0.0), vel[2], a_w, m, h)
@@ -390,6 +401,9 @@ class _P2G(Stage):
         self.fixed_sum = self.geometry.fixed_sum if self.levelset else wp.zeros(2, dtype=wp.int64, device=dev)
         none = wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         self.weights = [getattr(state, n) for n in FACE_WEIGHT_FIELDS] if self.levelset else [none] * 3
+        sc = self.splat = SplatConstants()
+        sc.use_apic, sc.m_p, sc.use_mass_field = self.use_apic, self.m_p, self.use_mass_field
+        sc.solid_cells, sc.origin, sc.inv_h = 0 if self.levelset else 1, self.origin, self.inv_h
 
     def step(self, state) -> None:
         dev, tiles = self.ctx.device, self.tiles
@@ -405,9 +419,8 @@ class _P2G(Stage):
         tiles.update()
         tiles.cells(clear_tiles, state.cell_kind, *mom, *masses)
         wp.launch(transfer_particles, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          *self.affine, self.use_apic, self.m_p, self.mass_p, self.use_mass_field,
-                          state.particle_in_flight, 0 if self.levelset else 1, self.origin, self.inv_h, state.cell_kind,
+                  inputs=[self.splat, state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
+                          *self.affine, self.mass_p, state.particle_in_flight, state.cell_kind,
                           mom[0], masses[0], mom[1], masses[1], mom[2], masses[2]], device=dev)
         if self.geometry is not None:
             self.geometry.update(state)

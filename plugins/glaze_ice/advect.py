@@ -24,7 +24,6 @@ from glaze_core import Stage, StageParams
 from glaze_core.particles import ParticleCompactor, remove_particle
 from glaze_core.physics import G, is_liquid
 
-from .common import from_scene
 from glaze_core.neighbours import fall_velocity, first_contact, shared_bins
 
 from glaze_core.model import Acceleration, Velocity
@@ -49,38 +48,56 @@ class BallisticParams(StageParams):
                                              "domain stops moving, so the count is bounded by the domain size)")
 
 
+@wp.struct
+class BallisticConstants:
+    """What ``move_ballistic`` needs of the stage, fixed at setup (SI units)."""
+
+    origin: wp.vec3  # lower corner of the domain [m]
+    upper: wp.vec3  # upper corner of the domain [m]
+    inv_h: float  # 1 / cell size [1/m]
+    h: float  # cell size [m]
+    dt: float  # substep [s]
+    g: wp.vec3  # gravitational acceleration [m/s²]
+    wind: wp.vec3  # air velocity the drag pulls toward [m/s]
+    tau: float  # drag time τ [s] (0: no drag)
+    contact: float  # contact distance 2·r_d [m]
+    friction: float  # fraction of tangential velocity lost at a contact [1]
+    mu: float  # Coulomb coefficient of an impact [1]
+    planar: int  # 1: a 2-D scene (one cell in z), motion in x-y only
+    max_moves: int  # micro-moves per substep at most [1]
+    stop: int  # 1: stop at a contact; 0: slide on along the surface
+
+
 @wp.kernel
-def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32),
-                   count: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
-                   origin: wp.vec3, upper: wp.vec3, inv_h: float, h: float, dt: float, g: wp.vec3, wind: wp.vec3,
-                   tau: float, contact: float, friction: float, mu: float, planar: int, max_moves: int,
-                   stop: int, keep: wp.array(dtype=wp.int32)):
+def move_ballistic(c: BallisticConstants, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                   phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                   head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32)):
     i = wp.tid()
     if i >= count[0]:
         return
     if not is_liquid(phase[i]):
         return
     vi = v[i]
-    v_mean = fall_velocity(vi, g, wind, tau, dt, 1)  # dv/dt = g + (U - v)/tau, exact
-    v_end = fall_velocity(vi, g, wind, tau, dt, 0)
+    v_mean = fall_velocity(vi, c.g, c.wind, c.tau, c.dt, 1)  # dv/dt = g + (U - v)/tau, exact
+    v_end = fall_velocity(vi, c.g, c.wind, c.tau, c.dt, 0)
     xi = x[i]
-    travel = wp.length(v_mean) * dt
-    n_moves = wp.clamp(int(wp.ceil(travel / wp.min(0.5 * h, h - contact))), 1, max_moves)
-    step = v_mean * (dt / float(n_moves))
+    travel = wp.length(v_mean) * c.dt
+    n_moves = wp.clamp(int(wp.ceil(travel / wp.min(0.5 * c.h, c.h - c.contact))), 1, c.max_moves)
+    step = v_mean * (c.dt / float(n_moves))
     vcur = v_end
     stopped = int(0)
     s = int(0)
     while s < n_moves and stopped == 0:
         s += 1
         target = xi + step
-        hit_j = first_contact(xi, target, contact, i, x, phase, phase, 0, head, nxt, origin, inv_h)
+        hit_j = first_contact(xi, target, c.contact, i, x, phase, phase, 0, head, nxt, c.origin, c.inv_h)
         best = hit_j[0]
         best_j = int(hit_j[1])
         if best_j >= 0:
             hit = xi + best * step
             nrm = hit - x[best_j]
             ln = wp.length(nrm)
-            if planar != 0:
+            if c.planar != 0:
                 nrm = wp.vec3(nrm[0], nrm[1], 0.0)
                 ln = wp.length(nrm)
             if ln > 1.0e-12:
@@ -88,44 +105,44 @@ def move_ballistic(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), phase
             else:
                 nrm = wp.vec3(0.0, 1.0, 0.0)
             z_hit = hit[2]
-            hit = x[best_j] + nrm * contact * 1.0001
-            if planar != 0:
+            hit = x[best_j] + nrm * c.contact * 1.0001
+            if c.planar != 0:
                 hit = wp.vec3(hit[0], hit[1], z_hit)
             # the rest of the micro-move and the velocity lose their normal part
             vn = wp.dot(vcur, nrm)
             if vn < 0.0:
                 vt = vcur - vn * nrm
                 lt = wp.length(vt)
-                keep_t = 1.0 - friction
+                keep_t = 1.0 - c.friction
                 if lt > 0.0 and -vn > 0.3:
-                    keep_t = keep_t * wp.max(0.0, 1.0 - mu * (-vn) / lt)
+                    keep_t = keep_t * wp.max(0.0, 1.0 - c.mu * (-vn) / lt)
                 vcur = vt * keep_t
                 sn0 = wp.dot(step, nrm)
                 if sn0 < 0.0 and -vn > 0.3:
                     st = step - sn0 * nrm
                     ls = wp.length(st)
                     if ls > 0.0:
-                        step = st * wp.max(0.0, 1.0 - mu * (-sn0) / ls)
+                        step = st * wp.max(0.0, 1.0 - c.mu * (-sn0) / ls)
             sn = wp.dot(step, nrm)
             if sn < 0.0:
-                step = (step - sn * nrm) * (1.0 - friction)
+                step = (step - sn * nrm) * (1.0 - c.friction)
             rest = step * (1.0 - best)
-            if stop != 0:
+            if c.stop != 0:
                 xi = hit
                 stopped = 1
             else:
-                xi = hit + rest * (1.0 - friction)
+                xi = hit + rest * (1.0 - c.friction)
         else:
             xi = target
-        if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] >= upper[0] or \
-                xi[1] >= upper[1] or xi[2] >= upper[2]:
+        if xi[0] < c.origin[0] or xi[1] < c.origin[1] or xi[2] < c.origin[2] or xi[0] >= c.upper[0] or \
+                xi[1] >= c.upper[1] or xi[2] >= c.upper[2]:
             stopped = 1
-    if planar != 0:
+    if c.planar != 0:
         vcur = wp.vec3(vcur[0], vcur[1], 0.0)
     x[i] = xi
     v[i] = vcur
-    if xi[0] < origin[0] or xi[1] < origin[1] or xi[2] < origin[2] or xi[0] >= upper[0] or xi[1] >= upper[1] \
-            or xi[2] >= upper[2]:
+    if xi[0] < c.origin[0] or xi[1] < c.origin[1] or xi[2] < c.origin[2] or xi[0] >= c.upper[0] or xi[1] >= c.upper[1] \
+            or xi[2] >= c.upper[2]:
         remove_particle(keep, i)
 
 
@@ -150,19 +167,21 @@ class BallisticAdvect(Stage):
         self.bins = shared_bins(state)
         self.compactor = ParticleCompactor(state, holder=self)  # its move buffers: borrowed scratch
         self.bins.maintain(self.key, state)
-        self.origin = wp.vec3(*g.origin)
-        self.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
-        self.wind = wp.vec3(*from_scene(self.params.wind, ctx, "wind", "wind", (0.0, 0.0, 0.0)))
+        p = self.params
+        c = self.constants = BallisticConstants()
+        c.origin = wp.vec3(*g.origin)
+        c.upper = wp.vec3(*[g.origin[d] + g.extent[d] for d in range(3)])
+        c.inv_h, c.h, c.dt = 1.0 / g.cell_size, g.cell_size, ctx.dt
+        c.g = wp.vec3(*p.gravity)
+        c.wind = wp.vec3(*ctx.scene.resolve("wind", p.wind, param="wind", default=(0.0, 0.0, 0.0)))
+        c.tau, c.contact = p.drag_time, 2.0 * ctx.particle_radius
+        c.friction, c.mu = p.friction, p.impact_friction
+        c.planar, c.max_moves, c.stop = int(g.shape[2] == 1), p.max_micro_moves, int(p.on_contact == "stop")
 
     def step(self, state) -> None:
-        p, ctx = self.params, self.ctx
         wp.launch(move_ballistic, dim=state.capacity,
-                  inputs=[state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
-                          self.bins.head, self.bins.next, self.origin, self.upper, 1.0 / ctx.grid.cell_size,
-                          ctx.grid.cell_size, ctx.dt, wp.vec3(*p.gravity), self.wind, p.drag_time,
-                          2.0 * ctx.particle_radius, p.friction, p.impact_friction,
-                          int(ctx.grid.shape[2] == 1), p.max_micro_moves, int(p.on_contact == "stop"),
-                          self.compactor.keep],
-                  device=ctx.device)
+                  inputs=[self.constants, state.particle_x, state.particle_v, state.particle_phase,
+                          state.particle_count, self.bins.head, self.bins.next, self.compactor.keep],
+                  device=self.ctx.device)
         self.compactor.compact()
         self.bins.moved(self.key, state)  # the later stages of this substep and the next advect read them

@@ -130,12 +130,31 @@ def plan_drops(account: wp.array(dtype=wp.float64), mass_per_substep: wp.float64
     n_drops[0] = n
 
 
+@wp.struct
+class EmitConstants:
+    """What ``emit_drops`` needs of the stage, fixed at setup (SI units)."""
+
+    seed: int  # random seed of the stage [1]
+    max_drops: int  # drops launched per substep at most [1]
+    quasi: int  # 1: R2 low-discrepancy position and size; 0: independent random draws
+    emin: wp.vec3  # emitter box, lower corner [m]
+    emax: wp.vec3  # emitter box, upper corner [m]; drops enter at y = emax[1]
+    wind: wp.vec3  # wind the drops carry [m/s]
+    dt: float  # substep [s]
+    rho: float  # water density [kg/m³]
+    r_d: float  # particle radius [m]
+    paper_rule: int  # 1: eq. 4 particles per drop, each of paper_mass; 0: mass kept
+    paper_mass: float  # particle mass under the paper rule [kg]
+    max_per_drop: int  # particles per drop at most [1]
+    T_rain: float  # rain temperature [K]
+    c_liq: float  # specific heat of the liquid [J/(kg K)]
+    capacity: int  # particle store capacity [1]
+    max_offset: float  # most a drop is placed below the emitter: one cell [m]
+
+
 @wp.kernel
-def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
-               serial: wp.array(dtype=wp.int32), seed: int, max_drops: int, quasi: int,
-               table: wp.array(dtype=wp.float32), emin: wp.vec3, emax: wp.vec3, wind: wp.vec3, dt: float,
-               rho: float, r_d: float, paper_rule: int, paper_mass: float, max_per_drop: int, T_rain: float,
-               c_liq: float, capacity: int, max_offset: float, count: wp.array(dtype=wp.int32),
+def emit_drops(c: EmitConstants, n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
+               serial: wp.array(dtype=wp.int32), table: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
                x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
                phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32),
                account: wp.array(dtype=wp.float64), tallies: wp.array(dtype=wp.float64),
@@ -143,11 +162,11 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
     d = wp.tid()
     if d >= n_drops[0]:
         return
-    state = wp.rand_init(seed, counter[0] * (max_drops + 1) * 64 + d * 64)
+    state = wp.rand_init(c.seed, counter[0] * (c.max_drops + 1) * 64 + d * 64)
     g = wp.uint32(serial[0] + d)
-    if quasi != 0:
+    if c.quasi != 0:
         # the rotation is the same for every drop of the run: derived from the seed only
-        st0 = wp.rand_init(seed, 7)
+        st0 = wp.rand_init(c.seed, 7)
         rot1 = wp.uint32(wp.randi(st0))
         rot2 = wp.uint32(wp.randi(st0))
         ux = fixed_unit(g * R2_A1_W + rot1)
@@ -156,41 +175,42 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
         ux = wp.randf(state)
         uD = wp.randf(state)
     D = lookup_diameter(table, uD)
-    m_drop = rho * PI / 6.0 * D * D * D
+    m_drop = c.rho * PI / 6.0 * D * D * D
     wp.atomic_sub(account, 0, wp.float64(m_drop))
     wp.atomic_add(tallies, 0, wp.float64(m_drop))  # rain mass that crossed the emitter
-    vel = wind + wp.vec3(0.0, -atlas(D), 0.0)
+    vel = c.wind + wp.vec3(0.0, -atlas(D), 0.0)
     frac = wp.randf(state)
-    centre = wp.vec3(emin[0] + ux * (emax[0] - emin[0]), emax[1], emin[2] + wp.randf(state) * (emax[2] - emin[2]))
+    centre = wp.vec3(c.emin[0] + ux * (c.emax[0] - c.emin[0]), c.emax[1],
+                     c.emin[2] + wp.randf(state) * (c.emax[2] - c.emin[2]))
     # spread the drops below the emitter as if they had crossed it during the substep, but by at
     # most one cell: a longer jump would skip the collision test of the advect stage (a drop
     # born inside an object just below the emitter)
-    travel = wp.length(vel) * dt
-    if travel > max_offset:
-        centre = centre + vel * (frac * dt * max_offset / travel)
+    travel = wp.length(vel) * c.dt
+    if travel > c.max_offset:
+        centre = centre + vel * (frac * c.dt * c.max_offset / travel)
     else:
-        centre = centre + vel * (frac * dt)
-    ratio = D * D * D / (8.0 * r_d * r_d * r_d)
+        centre = centre + vel * (frac * c.dt)
+    ratio = D * D * D / (8.0 * c.r_d * c.r_d * c.r_d)
     n = int(0)
     m_p = float(0.0)
-    if paper_rule != 0:
-        n = wp.min(int(wp.floor(ratio)), max_per_drop)
-        m_p = paper_mass
+    if c.paper_rule != 0:
+        n = wp.min(int(wp.floor(ratio)), c.max_per_drop)
+        m_p = c.paper_mass
         if n == 0:
             wp.atomic_add(tallies, 1, wp.float64(m_drop))  # discarded (eq. 4 gives no particle)
             return
     else:
-        n = wp.clamp(int(wp.round(ratio)), 1, max_per_drop)
+        n = wp.clamp(int(wp.round(ratio)), 1, c.max_per_drop)
         m_p = m_drop / float(n)
     start = wp.atomic_add(count, 0, n)
     phase_code = SUPERCOOLED
-    if T_rain >= T_MELT:
+    if c.T_rain >= T_MELT:
         phase_code = WATER
-    spread = wp.max(0.5 * D - r_d, 0.0)
+    spread = wp.max(0.5 * D - c.r_d, 0.0)
     wp.atomic_add(tallies, 4, wp.float64(1.0))
     for k in range(n):
         s = start + k
-        if s >= capacity:
+        if s >= c.capacity:
             overflow[0] = 1
             wp.atomic_add(tallies, 3, wp.float64(m_p))
         else:
@@ -199,14 +219,14 @@ def emit_drops(n_drops: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int
                 offset = wp.sample_unit_sphere(state) * spread
             q = centre + offset
             # the emitter's z-range bounds every particle (a 2-D scene is one cell thick in z)
-            q = wp.vec3(q[0], wp.clamp(q[1], -1.0e30, emax[1]), wp.clamp(q[2], emin[2], emax[2]))
+            q = wp.vec3(q[0], wp.clamp(q[1], -1.0e30, c.emax[1]), wp.clamp(q[2], c.emin[2], c.emax[2]))
             x[s] = q
             v[s] = vel
-            T[s] = T_rain
+            T[s] = c.T_rain
             phase[s] = phase_code
             mass[s] = m_p
             wp.atomic_add(tallies, 2, wp.float64(m_p))
-            wp.atomic_add(tallies, 5, wp.float64(m_p) * wp.float64(c_liq * (T_rain - T_MELT)))
+            wp.atomic_add(tallies, 5, wp.float64(m_p) * wp.float64(c.c_liq * (c.T_rain - T_MELT)))
 
 
 @wp.kernel
@@ -297,24 +317,27 @@ class MarshallPalmerRain(Stage):
         # every other particle field (APIC matrices, cooling integrals, ...) is reset to its fill value in the new
         # slots, and the new slots get ids
         self.slots = NewSlots(state, self.writes)
+        c = self.constants = EmitConstants()
+        c.seed, c.max_drops, c.quasi = self.seed, self.max_drops, int(self.params.sampling == "quasi")
+        c.emin, c.emax, c.wind = wp.vec3(*self.emin), wp.vec3(*self.emax), wp.vec3(*self.wind)
+        c.dt, c.rho, c.r_d = self.ctx.dt, self.rho, self.ctx.particle_radius
+        c.paper_rule, c.paper_mass = int(self.mass_rule == "paper"), self.paper_mass
+        c.max_per_drop, c.T_rain = self.params.max_particles_per_drop, self.T_rain
+        c.c_liq, c.capacity = self.ctx.materials.liquid.specific_heat, state.capacity
+        c.max_offset = self.ctx.grid.cell_size
 
     def step(self, state) -> None:
         if self.mass_rate <= 0.0:
             return
-        dev, dt, p = self.ctx.device, self.ctx.dt, self.params
+        dev, dt = self.ctx.device, self.ctx.dt
         self.slots.begin()
         wp.launch(plan_drops, dim=1, inputs=[self.account, wp.float64(self.mass_rate * dt),
                                              wp.float64(self.mean_mass), self.max_drops, self.n_drops,
                                              self.throttled], device=dev)
         wp.launch(emit_drops, dim=self.max_drops,
-                  inputs=[self.n_drops, self.counter, self.serial, self.seed, self.max_drops,
-                          int(p.sampling == "quasi"), self.table, wp.vec3(*self.emin), wp.vec3(*self.emax),
-                          wp.vec3(*self.wind), dt, self.rho, self.ctx.particle_radius, int(self.mass_rule == "paper"),
-                          self.paper_mass, p.max_particles_per_drop, self.T_rain,
-                          self.ctx.materials.liquid.specific_heat, state.capacity, self.ctx.grid.cell_size,
-                          state.particle_count, state.particle_x, state.particle_v, state.particle_T,
-                          state.particle_phase, state.particle_mass, self.account, self.tallies, self.overflow],
-                  device=dev)
+                  inputs=[self.constants, self.n_drops, self.counter, self.serial, self.table, state.particle_count,
+                          state.particle_x, state.particle_v, state.particle_T, state.particle_phase,
+                          state.particle_mass, self.account, self.tallies, self.overflow], device=dev)
         wp.launch(finish_emission, dim=1, inputs=[state.particle_count, state.capacity, self.n_drops, self.counter,
                                                   self.serial, state.rain_mass_emitted, self.tallies], device=dev)
         self.slots.finish()
