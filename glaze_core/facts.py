@@ -11,6 +11,7 @@ and adds a field (with bounds and a unit), rather than passing free-form keys.
 from __future__ import annotations
 
 from pydantic import Field
+from pydantic.fields import FieldInfo
 
 from .model import StrictModel
 
@@ -52,3 +53,11 @@ class SceneFacts(StrictModel):
         if default is not None:
             return default
         raise ValueError(f"parameter {param or key!r} is not given and the scene builder publishes no {key!r}")
+
+
+def fact_field(key: str, default=None, description: str | None = None) -> FieldInfo:
+    """The pydantic field of scene fact ``key`` (its type's bounds and description), for the parameter of a builder
+    that publishes that fact or of a stage that may leave it to the scene: the bound is written once, here.
+    ``default``: the parameter's (None: unset); ``description``: replaces the fact's."""
+    extra = {} if description is None else {"description": description}
+    return FieldInfo.merge_field_infos(SceneFacts.model_fields[key], default=default, **extra)

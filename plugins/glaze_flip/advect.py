@@ -531,7 +531,7 @@ class RungeKuttaAdvection(Stage):
                 f"max_substeps = {params.max_substeps}; use substeps of at most {dt_ok:.4g} s "
                 f"(raise simulation.substeps), a larger max_substeps or a lower max_speed")
         self.contact = 2.0 * ctx.particle_radius
-        if params.rain == "ballistic" and ctx.scene.rain_rate and h <= self.contact:  # only a scene with rain flies
+        if params.rain == "ballistic" and ctx.scene.resolve("rain_rate", default=0.0) > 0.0 and h <= self.contact:  # only a scene with rain flies
             raise ValueError(f"rain = 'ballistic' sweeps drops against the particles of the 3×3×3 cells around "
                              f"them, which needs grid.cell_size ({h:g} m) > 2·particles.radius "
                              f"({self.contact:g} m); use larger cells, smaller particles or rain = 'fluid'")

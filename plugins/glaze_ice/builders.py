@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import Field
 
 from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
+from glaze_core.facts import fact_field
 from glaze_core.model import Coordinate, Position, Temperature, Velocity
 from glaze_core.phases import SOLID
 from glaze_core.physics import T_MELT
@@ -40,13 +41,14 @@ class WeatherParams(StageParams):
                                                                         "(default T_air)")
     T_rain: float | None = Field(None, gt=150.0, le=400.0,
                                  description="rain temperature at the emitter [K] (default min(T_air, 273.15 − 2))")
-    rain_rate: float = Field(6.944e-6, ge=0.0, le=1.0e-4,
-                             description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
+    rain_rate: float = fact_field("rain_rate", 6.944e-6,
+                                  description="rain rate R [m/s of water] (25 mm/h = 6.944e-6 m/s), 0..1e-4")
     wind: Velocity = Field((0.0, 0.0, 0.0), description="uniform wind velocity [m/s]")
     hold_air: bool = Field(True, description="hold every cell's air temperature (an infinite reservoir)")
-    time_lapse: float = Field(1.0, ge=1.0, le=1.0e6,
-                              description="storm compression k: rain flux and every heat flux run k times faster, "
-                                          "so the freezing fraction is the storm's (docs/ice.md, Time-lapse) [1]")
+    time_lapse: float | None = fact_field("time_lapse",
+                                          description="storm compression k, 1..1e6: rain flux and every heat flux "
+                                                      "run k times faster, so the freezing fraction is the storm's "
+                                                      "(docs/ice.md, Time-lapse); unset: 1, real time [1]")
     spacing: float = Field(2.0, gt=0.5, le=4.0, description="solid sample spacing in particle radii [1]")
     layers: int = Field(0, ge=0, le=1000, description="solid sample layers below the surface (0 = filled) [1]")
 

@@ -3,7 +3,7 @@
 Every substep, on the device:
 
 1. ``plan_drops`` (one thread): the target mass ṁ·dt (ṁ = k·ρ_w·R·A, A the emitter's
-   horizontal area, k the storm's time-lapse, ``glaze_ice.timelapse``) is added to a mass account; n = ⌊account / m̄⌋ drops are emitted (m̄
+   horizontal area, k the storm's time-lapse ``ctx.scene.lapse``, ``glaze_ice.timelapse``) is added to a mass account; n = ⌊account / m̄⌋ drops are emitted (m̄
    the mean drop mass of the flux distribution), at most ``max_drops`` per substep. Each
    emitted drop withdraws its own mass from the account, so the emitted mass tracks R·A·t
    within a few drop masses at every time, with no shot noise in the drop count.
@@ -45,14 +45,13 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.facts import fact_field
 from glaze_core.errors import SimulationError
 from glaze_core.particles import NewSlots
 from glaze_core.phases import SUPERCOOLED, WATER
 from glaze_core.physics import PI, T_MELT
 
-from .common import from_scene
 from .rain import FluxDistribution, implied_rain_rate, marshall_palmer_slope
-from .timelapse import storm_time_lapse
 
 from glaze_core.model import Position, Velocity
 
@@ -68,9 +67,8 @@ class EmitParams(StageParams):
     preset: Literal["paper", "physical"] = Field("physical",
                                                  description="'paper': Table 2 as printed (λ = 119.2 /m, eq. 4 "
                                                              "particles per drop); 'physical': Λ(R), mass kept")
-    rain_rate: float | None = Field(None, ge=0.0, le=1.0e-4,
-                                    description="rain rate R [m/s of water depth] (25 mm/h = 6.944e-6), 0..1e-4; "
-                                                "default: the scene's 'rain_rate'")
+    rain_rate: float | None = fact_field("rain_rate", description="rain rate R [m/s of water depth] (25 mm/h = "
+                                                                  "6.944e-6), 0..1e-4; default: the scene's 'rain_rate'")
     slope: float | None = Field(None, gt=0.0, le=1.0e5,
                                 description="Marshall–Palmer slope Λ [1/m]; default 4.1·R[mm/h]^−0.21 mm⁻¹")
     N0: float = Field(8.0e6, gt=0.0, le=1.0e12,
@@ -259,9 +257,7 @@ class MarshallPalmerRain(Stage):
         p = params
         if p.D_max <= p.D_min:
             raise ValueError(f"D_max ({p.D_max}) must exceed D_min ({p.D_min})")
-        self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate"))
-        if not (0.0 <= self.rain_rate <= 1.0e-4):
-            raise ValueError(f"rain_rate {self.rain_rate} m/s is outside 0..1e-4 m/s")
+        self.rain_rate = float(ctx.scene.resolve("rain_rate", p.rain_rate, param="rain_rate"))
         self.mass_rule = p.mass_rule or ("paper" if p.preset == "paper" else "conserve")
         if p.slope is not None:
             self.slope = p.slope
@@ -269,8 +265,8 @@ class MarshallPalmerRain(Stage):
             self.slope = 0.1192e3  # Table 2 as printed (Marshall–Palmer gives 2.09e3 /m at 25 mm/h)
         else:
             self.slope = marshall_palmer_slope(max(self.rain_rate, 1e-9))
-        self.T_rain = float(from_scene(p.temperature, ctx, "T_rain", "temperature", 268.15))
-        self.wind = tuple(from_scene(p.wind, ctx, "wind", "wind", (0.0, 0.0, 0.0)))
+        self.T_rain = float(ctx.scene.resolve("T_rain", p.temperature, param="temperature", default=268.15))
+        self.wind = tuple(ctx.scene.resolve("wind", p.wind, param="wind", default=(0.0, 0.0, 0.0)))
         g = ctx.grid
         lo = np.asarray(g.origin, float)
         hi = lo + np.asarray(g.extent, float)
@@ -290,7 +286,7 @@ class MarshallPalmerRain(Stage):
         self.mean_mass = self.dist.mean_drop_mass(self.rho)
         # the storm's time-lapse k (the scene's fact, shared with freeze, exchange, conduction): rain k
         # times denser than R, drop sizes still those of R
-        self.time_lapse = storm_time_lapse(ctx)
+        self.time_lapse = ctx.scene.lapse
         self.mass_rate = self.rho * self.rain_rate * self.area * self.time_lapse  # kg/s
         r = ctx.particle_radius
         self.paper_mass = p.particle_mass if p.particle_mass is not None else self.rho * 4.0 / 3.0 * math.pi * r**3

@@ -78,9 +78,10 @@ def bench_cases() -> dict:
 def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, substeps: int = 1,
                 T_air: float = 268.15, wind: float = 0.0, rain_rate: float = 1.0e-4, kappa_factor: float = 1.0,
                 sticking: str = "paper", freeze: str = "heat_balance", particles: int | None = None,
-                time_lapse: float = 1.0) -> tuple[dict, dict]:
+                time_lapse: float | None = None) -> tuple[dict, dict]:
     """A small glaze scene with every stage on (``paper_branch`` at n³ cells), with the weather, dt, κ and
-    laws set; returns the document and the branch geometry (centre, radius)."""
+    laws set (``time_lapse`` None: real time, the scene's default); returns the document and the branch geometry
+    (centre, radius)."""
     doc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device).doc
     doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
     p = doc["scene"]["params"]

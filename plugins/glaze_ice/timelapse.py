@@ -39,11 +39,9 @@ from .rain import jones_flux
 
 
 def storm_time_lapse(ctx) -> float:
-    """The scene's time-lapse factor k ≥ 1 [1] (1 when the scene publishes none)."""
-    k = float(ctx.scene.time_lapse or 1.0)
-    if not k >= 1.0:
-        raise ValueError(f"scene time_lapse = {k}: the compression factor must be ≥ 1")
-    return k
+    """``ctx.scene.lapse`` (the time-lapse factor k [1], 1 when the scene publishes none), under the name the freeze
+    stage still calls; the other stages read ``ctx.scene.lapse``."""
+    return ctx.scene.lapse
 
 
 def surface_heat_flux(T_air: float, h_a: float, L_e: float, h_v: float, delta_rho_v: float,

@@ -272,6 +272,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     L = nz * h
     steps = int(round(time / dt))
     sim = b.build()
+    lapse = sim.plan.context.scene.lapse  # the storm compression k the run applies (the scene's time_lapse)
     sim.run(progress=False)
 
     freeze = next(s for s in sim.stages if s.slot == "freeze")
@@ -311,22 +312,22 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     span = (steps - steps // 2) * dt
     rate = (m1 - m0) / L / span  # kg/(m s), simulated
     r_eff = radius + particle_radius
-    w_sim = time_lapse * jones_flux(rain_rate, 0.0)
+    w_sim = lapse * jones_flux(rain_rate, 0.0)
     c = PRESETS["physical"]
     q = -surface_heat_flux(T_air, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"]) / math.pi  # W/m² of surface
-    heat_limited = time_lapse * q * 2 * math.pi * r_eff / c["L_f"]
+    heat_limited = lapse * q * 2 * math.pi * r_eff / c["L_f"]
     n = freezing_fraction(T_air, rain_rate, 0.0, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"], c["L_f"])
     st = sim.state
     # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
     # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
     m_att = float(np.mean([a[0] for a in samples]))
     progress = float(np.mean([a[1] for a in samples])) / freeze.H_f  # 1/2 if attached water stays until it freezes
-    implied = m_att * time_lapse * math.pi * q / freeze.H_f / L
+    implied = m_att * lapse * math.pi * q / freeze.H_f / L
     nominal = 2 * math.pi * r_eff * L  # the cylinder's surface, where a touching liquid particle's centre lies [m²]
     d = freeze.diagnostics(sim.state)
     return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
             "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied, "attached_cooling_over_H_f": progress,
-            "attached_needed_kg": heat_limited * L * freeze.H_f / (time_lapse * math.pi * q),
+            "attached_needed_kg": heat_limited * L * freeze.H_f / (lapse * math.pi * q),
             "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
             "removed_kg": removed(st), "runoff_rate_kg_m_s": (removed(st) - out0) / L / span,
             "wet_area_over_nominal": float(np.mean([a[2] for a in samples])) / nominal,

@@ -332,7 +332,7 @@ class _Conduction(Stage):
     def diffusivity(self) -> float:
         """a [m²/s], times the storm's time-lapse k (the scene's ``time_lapse``; docs/ice.md)."""
         a = self.params.diffusivity or self.ctx.materials.medium.diffusivity
-        return a * float(self.ctx.scene.time_lapse or 1.0)
+        return a * self.ctx.scene.lapse
 
     @property
     def held(self) -> int:

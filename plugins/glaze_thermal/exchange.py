@@ -113,7 +113,7 @@ class FourierExchange(Stage):
         r = ctx.particle_radius
         mats = ctx.materials.by_phase()
         assert len(mats) == PHASE_COUNT
-        self.time_lapse = float(ctx.scene.time_lapse or 1.0)
+        self.time_lapse = ctx.scene.lapse
         k = self.params.conductance_scale * self.time_lapse
         g = [k * 4.0 * math.pi * m.conductivity * r for m in mats]  # W/K
         C = [m.volumetric_heat_capacity * 4.0 / 3.0 * math.pi * r**3 for m in mats]  # J/K
