@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from glaze_core.physics import kelvin
+
 PAPER_H = 2.5e-3  # [m] cell size of the paper-sized branch scene
 PAPER_RADIUS = 1.0e-3  # [m] particle radius r_d (the paper's)
 PAPER_TIME_LAPSE = 50.0  # storm time-lapse of the paper-sized scene (scene.params.time_lapse)
@@ -76,9 +78,10 @@ def bench_cases() -> dict:
 def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, substeps: int = 1,
                 T_air: float = 268.15, wind: float = 0.0, rain_rate: float = 1.0e-4, kappa_factor: float = 1.0,
                 sticking: str = "paper", freeze: str = "heat_balance", particles: int | None = None,
-                time_lapse: float = 1.0) -> tuple[dict, dict]:
+                time_lapse: float | None = None) -> tuple[dict, dict]:
     """A small glaze scene with every stage on (``paper_branch`` at n³ cells), with the weather, dt, κ and
-    laws set; returns the document and the branch geometry (centre, radius)."""
+    laws set (``time_lapse`` None: real time, the scene's default); returns the document and the branch geometry
+    (centre, radius)."""
     doc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device).doc
     doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
     p = doc["scene"]["params"]
@@ -120,7 +123,7 @@ def stability_scenes(quick: bool) -> dict:
             sub = int(math.ceil(dt / 0.01 - 1e-9))
             glaze("dt [s] + substeps", f"{dt:g} / {sub}", dt=dt, substeps=sub, steps=2 if quick else 10)
     for T in ((-40, 0, 10) if quick else (-40, -20, -5, 0, 5, 10)):
-        glaze("air [°C]", f"{T:+d}", T_air=273.15 + T)
+        glaze("air [°C]", f"{T:+d}", T_air=kelvin(T))
     for V in ((0, 40) if quick else (0, 5, 10, 20, 40)):
         glaze("wind [m/s]", f"{V:g}", wind=float(V))
     for R in ((0, 200) if quick else (0, 1, 25, 100, 200)):

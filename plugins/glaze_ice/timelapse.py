@@ -33,19 +33,19 @@ from __future__ import annotations
 
 import math
 
+from glaze_core.physics import T_MELT
+
 from .rain import jones_flux
 
 
 def storm_time_lapse(ctx) -> float:
-    """The scene's time-lapse factor k ≥ 1 [1] (1 when the scene publishes none)."""
-    k = float(ctx.scene.time_lapse or 1.0)
-    if not k >= 1.0:
-        raise ValueError(f"scene time_lapse = {k}: the compression factor must be ≥ 1")
-    return k
+    """``ctx.scene.lapse`` (the time-lapse factor k [1], 1 when the scene publishes none), under the name the freeze
+    stage still calls; the other stages read ``ctx.scene.lapse``."""
+    return ctx.scene.lapse
 
 
 def surface_heat_flux(T_air: float, h_a: float, L_e: float, h_v: float, delta_rho_v: float,
-                      T_surface: float = 273.15) -> float:
+                      T_surface: float = T_MELT) -> float:
     """Qs + Qi [W/m², per unit projected area, < 0 = cooling] of a surface at T_surface
     (eqs. 10–11): −π·h_a·(T_surface − T_air) − π·L_e·h_v·Δρ_v."""
     return -math.pi * h_a * (T_surface - T_air) - math.pi * L_e * h_v * delta_rho_v

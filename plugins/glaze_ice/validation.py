@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from glaze_core import SceneBuilderAPI, simulate
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 from .common import ice_mass
 from .rain import MM_PER_H, jones_flux, jones_thickness_rate
@@ -141,7 +142,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     ph = st.live_particles("particle_phase")
     m = st.live_particles("particle_mass").astype(np.float64)
     x = st.live_particles("particle_x").astype(np.float64)
-    ice = ph == 2
+    ice = ph == ICE
     frozen = float(m[ice].sum())
     t_hours = steps * dt / 3600.0
     per_m_h = frozen / L / t_hours
@@ -154,7 +155,7 @@ def jones_cylinder(radius: float = 0.01, rain_rate: float = 25 * MM_PER_H, wind:
     emitter = next(s for s in sim.stages if s.slot == "emit")
     vbar = emitter.dist.mean_fall_speed_mass_weighted()
     flux_tilt = math.degrees(math.atan2(-wind, vbar))  # the ice faces into the flux: upwind of the top
-    liquid = float(m[ph <= 1].sum())
+    liquid = float(m[np.isin(ph, (SUPERCOOLED, WATER))].sum())
     out = {
         "ice_mass_kg": frozen, "ice_kg_per_m_per_h": per_m_h, "jones_kg_per_m_per_h": jones_per_m_h,
         "ratio": per_m_h / jones_per_m_h, "thickness_mm_per_h": thickness * 1e3,
@@ -271,6 +272,7 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     L = nz * h
     steps = int(round(time / dt))
     sim = b.build()
+    lapse = sim.plan.context.scene.lapse  # the storm compression k the run applies (the scene's time_lapse)
     sim.run(progress=False)
 
     freeze = next(s for s in sim.stages if s.slot == "freeze")
@@ -283,16 +285,17 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
 
         ph = st.live_particles("particle_phase")
         x = st.live_particles("particle_x").astype(np.float64)
-        liq = ph <= 1
+        liq = np.isin(ph, (SUPERCOOLED, WATER))
+        fixed = np.isin(ph, (ICE, SOLID))
         if not liq.any():
             return 0.0, 0.0, 0.0, 0.0
-        d, _ = cKDTree(x[ph >= 2]).query(x[liq], distance_upper_bound=reach)
+        d, _ = cKDTree(x[fixed]).query(x[liq], distance_upper_bound=reach)
         m = st.live_particles("particle_mass").astype(np.float64)[liq][np.isfinite(d)]
         cooling = st.live_particles("particle_cooling").astype(np.float64)[liq][np.isfinite(d)]
         wet_area = all_area = 0.0
         if "particle_surface_area" in st.fields:
-            patch = st.live_particles("particle_surface_area").astype(np.float64)[ph >= 2]
-            dw, _ = cKDTree(x[liq]).query(x[ph >= 2], distance_upper_bound=reach)
+            patch = st.live_particles("particle_surface_area").astype(np.float64)[fixed]
+            dw, _ = cKDTree(x[liq]).query(x[fixed], distance_upper_bound=reach)
             wet_area, all_area = float(patch[np.isfinite(dw)].sum()), float(patch.sum())
         return float(m.sum()), float(np.sum(m * cooling) / max(m.sum(), 1e-30)), wet_area, all_area
 
@@ -309,22 +312,22 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     span = (steps - steps // 2) * dt
     rate = (m1 - m0) / L / span  # kg/(m s), simulated
     r_eff = radius + particle_radius
-    w_sim = time_lapse * jones_flux(rain_rate, 0.0)
+    w_sim = lapse * jones_flux(rain_rate, 0.0)
     c = PRESETS["physical"]
     q = -surface_heat_flux(T_air, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"]) / math.pi  # W/m² of surface
-    heat_limited = time_lapse * q * 2 * math.pi * r_eff / c["L_f"]
+    heat_limited = lapse * q * 2 * math.pi * r_eff / c["L_f"]
     n = freezing_fraction(T_air, rain_rate, 0.0, c["h_a"], c["L_e"], c["h_v"], c["delta_rho_v"], c["L_f"])
     st = sim.state
     # an attached particle freezes after H_f/(k·|Qs+Qi|) of attachment whatever its mass, so attached liquid
     # M_att that stays attached freezes at M_att·k·|Qs+Qi|/H_f: the rate the freeze law implies
     m_att = float(np.mean([a[0] for a in samples]))
     progress = float(np.mean([a[1] for a in samples])) / freeze.H_f  # 1/2 if attached water stays until it freezes
-    implied = m_att * time_lapse * math.pi * q / freeze.H_f / L
+    implied = m_att * lapse * math.pi * q / freeze.H_f / L
     nominal = 2 * math.pi * r_eff * L  # the cylinder's surface, where a touching liquid particle's centre lies [m²]
     d = freeze.diagnostics(sim.state)
     return {"ice_rate_kg_m_s": rate, "heat_limited_kg_m_s": heat_limited, "ratio": rate / heat_limited,
             "attached_liquid_kg": m_att, "attached_implied_kg_m_s": implied, "attached_cooling_over_H_f": progress,
-            "attached_needed_kg": heat_limited * L * freeze.H_f / (time_lapse * math.pi * q),
+            "attached_needed_kg": heat_limited * L * freeze.H_f / (lapse * math.pi * q),
             "impinging_kg_m_s": w_sim * 2 * r_eff, "n": n, "H_f": freeze.H_f,
             "removed_kg": removed(st), "runoff_rate_kg_m_s": (removed(st) - out0) / L / span,
             "wet_area_over_nominal": float(np.mean([a[2] for a in samples])) / nominal,
