@@ -14,13 +14,7 @@ from glaze_core.phases import ICE, SUPERCOOLED, WATER
 from glaze_core.physics import G as GRAVITY
 from glaze_core.physics import T_MELT
 
-L_FUSION = 333.4e3  # J/kg, latent heat of fusion of water (paper Table 2)
-
-
-def from_scene(value, ctx, key: str, param: str, default=None):
-    """``ctx.scene.resolve(key, value, param=param, default=default)``, under the name the freeze stage's modules
-    still call (the other stages call ``ctx.scene.resolve``)."""
-    return ctx.scene.resolve(key, value, param=param, default=default)
+from .freeze.physics import L_FUSION  # noqa: F401  (re-exported: the one home is freeze.physics)
 
 
 def ice_mass(state) -> float:

@@ -38,12 +38,6 @@ from glaze_core.physics import T_MELT
 from .rain import jones_flux
 
 
-def storm_time_lapse(ctx) -> float:
-    """``ctx.scene.lapse`` (the time-lapse factor k [1], 1 when the scene publishes none), under the name the freeze
-    stage still calls; the other stages read ``ctx.scene.lapse``."""
-    return ctx.scene.lapse
-
-
 def surface_heat_flux(T_air: float, h_a: float, L_e: float, h_v: float, delta_rho_v: float,
                       T_surface: float = T_MELT) -> float:
     """Qs + Qi [W/m², per unit projected area, < 0 = cooling] of a surface at T_surface

@@ -72,11 +72,10 @@ import warp as wp
 from glaze_core import Stage
 from glaze_core.errors import SimulationError
 from glaze_core.neighbours import shared_bins
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, WATER
 
-from ..common import from_scene, ice_mass, liquid_mass
+from ..common import ice_mass, liquid_mass
 from ..rain import jones_flux
-from ..timelapse import storm_time_lapse
 from . import laws
 from .kernels import FreezeConstants, commit_phase, make_freeze_kernel
 from .laws import heat_balance_criterion, threshold_criterion
@@ -103,12 +102,12 @@ class FreezeStage(Stage):
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
         p = params
-        self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
-        wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
+        self.rain_rate = float(ctx.scene.resolve("rain_rate", p.rain_rate, param="rain_rate", default=0.0))
+        wind = ctx.scene.resolve("wind", param="wind_speed", default=(0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
         # the storm's time-lapse k: every surface heat flux and the impinging water flux run k times
         # faster (docs/ice.md, Time-lapse), so the freezing fraction n = -(Qs+Qi)/Qf is the storm's
-        self.time_lapse = k = storm_time_lapse(ctx)
+        self.time_lapse = k = ctx.scene.lapse
         self.h_a = k * p.coefficient("h_a")
         self.L_f = p.coefficient("L_f")
         self.Qi = -k * math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
@@ -231,7 +230,7 @@ class FreezeStage(Stage):
         stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
         pendant = (float(state.live_particles("particle_pendant_heat").astype(np.float64).sum())
                    if state.has("particle_pendant_heat") else 0.0)  # a spongy or tube tip's pendant drops (freeze.layer)
-        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum() + pendant)
+        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= int(WATER)].sum() + stored.sum() + pendant)
 
     def cell_enthalpy(self, state) -> float:
         """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
@@ -281,7 +280,7 @@ class FreezeStage(Stage):
         if not self.surface:
             return {}
         ph = state.live_particles("particle_phase")
-        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= int(WATER)].sum() * self.area)
         surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
         lost = float(L[9] + L[11])
         return {"surface_heat_lost_J": lost, "surface_heat_given_J": float(L[9]),
