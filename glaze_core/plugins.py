@@ -1,10 +1,10 @@
 """The plugin registry: loads plugins through pluggy and indexes what they provide.
 
 Loading order (as in pytest/tox/conda): every entry point of the ``glaze`` group, the
-built-in ones of the ``glaze`` distribution included, is imported and registered under
+built-in ones of the ``glazesim`` distribution included, is imported and registered under
 its entry-point name; then ``check_pending()`` rejects hook implementations that match
 no spec (a misspelled ``glaze_stagse``). Set ``GLAZE_DISABLE_PLUGIN_AUTOLOAD=1`` to load
-only the built-in plugins (those of the ``glaze`` distribution); plugins can still be
+only the built-in plugins (those of the ``glazesim`` distribution); plugins can still be
 registered explicitly with :meth:`Registry.register`.
 """
 
@@ -26,7 +26,15 @@ from .scene import SceneBuilder
 from .stage import Stage
 
 AUTOLOAD_ENV = "GLAZE_DISABLE_PLUGIN_AUTOLOAD"
-BUILTIN_DISTRIBUTION = "glaze"
+
+
+def _builtin_distribution() -> str:
+    """The distribution that installed ``glaze_core`` (``glazesim`` on PyPI; ``glaze`` is another project there)."""
+    names = metadata.packages_distributions().get("glaze_core", [])
+    return names[0] if names else "glazesim"
+
+
+BUILTIN_DISTRIBUTION = _builtin_distribution()
 GROUP = "glaze"
 
 

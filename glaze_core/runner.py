@@ -10,13 +10,13 @@ from .checkpoint import CheckpointWriter, locate, restore, saved_settings
 from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
-from .plugins import Registry, default_registry
+from .plugins import BUILTIN_DISTRIBUTION, Registry, default_registry
 from .scheduler import Simulation
 
 
 def glaze_version() -> str:
     try:
-        return metadata.version("glaze")
+        return metadata.version(BUILTIN_DISTRIBUTION)
     except metadata.PackageNotFoundError:  # pragma: no cover - running from an uninstalled tree
         return "0+unknown"
 
