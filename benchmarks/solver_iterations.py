@@ -59,9 +59,10 @@ def main() -> None:
     a = ap.parse_args()
     if a.study:
         from glaze_flip.lab import dam_break_trials
+        from glaze_lab import cases
 
         tols = [float(t) for t in a.tolerances.split(",")]
-        for t in dam_break_trials(a.device, False, tuple(f"{p}-pcg tol {tol:g}" for tol in tols
+        for t in dam_break_trials(cases, a.device, False, tuple(f"{p}-pcg tol {tol:g}" for tol in tols
                                                           for p in ("jacobi", "multigrid"))):
             m = t.metrics or {}
             print(json.dumps({"setting": t.setting, "cost_s": t.cost_s, "ms_per_step": t.ms_per_step,

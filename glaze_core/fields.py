@@ -89,4 +89,14 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec("particles_removed_heat", "global", wp.vec4d, "kg, kg*K",
               "removed particles (left the domain): (mass, Σ m·T) of the liquid, then (mass, Σ m·T) of the ice; "
               "accumulated by the core's ParticleCompactor (when allocated: glaze_ice's emit lists it), read by the ice_ledger's energy and mass terms"),
+    # glaze_flip's stages read and write it; glaze_ice's builders place their film at 0
+    FieldSpec("particle_in_flight", "particle", wp.int32, "1",
+              "1 for a rain drop in flight (ballistic: gravity and drag, swept contact; not on the grid), 0 for "
+              "liquid that has joined the film (P2G, G2P and the grid advection move it). A new particle starts at "
+              "the fill 1 (the emitter resets new slots to it); scene builders place their liquid at 0",
+              fill=1),
+    # glaze_ice's layer growth writes it; glaze_surface's meshes read it
+    FieldSpec("particle_deposit", "particle", wp.float32, "kg",
+              "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
+              "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
 )

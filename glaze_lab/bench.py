@@ -51,12 +51,13 @@ import subprocess
 import sys
 import time
 import traceback
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .cases import BenchOptions, BenchScene, collect
+from .cases import BenchOptions, BenchScene, Target, collect
 from .kernels import kernel_profile
 
 
@@ -82,7 +83,9 @@ def shipped_scene_group(registry=None) -> dict:
         doc["simulation"]["device"] = device
         g = doc["grid"]["shape"]
         return [BenchScene("default_scene", f"the shipped default scene ({path.name}: {doc.get('title', '')}), "
-                                            f"{'×'.join(map(str, g))} cells, as shipped", doc)]
+                                            f"{'×'.join(map(str, g))} cells, as shipped", doc,
+                           targets=(Target("default 3-D scene (film on a branch): plain ms per step",
+                                           "ms_per_step_plain", None, "ms", "runs"),))]
 
     return {"default_scene": make}
 
@@ -362,7 +365,7 @@ def run_scene(scene: BenchScene, warmup: int, steps: int, copy_bw: float | None)
 
     tracker = _tracker()
     row: dict[str, Any] = {"scene": scene.name, "description": scene.description, "series": scene.series,
-                           "series_value": scene.series_value}
+                           "series_value": scene.series_value, "targets": [asdict(t) for t in scene.targets]}
     doc = copy.deepcopy(scene.doc)
     doc["simulation"].update(timing=True, steps=warmup + steps)
     if tracker is not None:
@@ -654,10 +657,66 @@ def run_bench(opt: BenchOptions, out_dir: Path | None = None, log=print, command
     return result
 
 
+MEMORY_BUDGET = (100.0, 64.0)
+"""Issue 10's memory budget: bytes per particle slot and per cell (``memory.tracked_peak_over_budget``)."""
+
+
+def _where(r: dict) -> str:
+    return f"{r['scene']}, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles"
+
+
+def _peer_ratio(r: dict, peers) -> tuple | None:
+    p = next((p for p in peers if p.get("compared_with") == r["scene"] and "ms_per_step" in p), None)
+    if p is None:
+        return None
+    return (p["ratio_throughput_glaze_over_peer"],
+            f"particles·steps/s; the peer at {p['particles']} particles, {p['ms_per_step']:.3g} ms/step", {})
+
+
+def _tracked_peak(r: dict, peers) -> tuple | None:
+    m = r["memory"]
+    if m.get("tracked_peak_bytes") is None:
+        return None
+    budget = MEMORY_BUDGET[0] * r["capacity"] + MEMORY_BUDGET[1] * r["cells"]
+    return m["tracked_peak_bytes"] / budget, r["scene"], {}
+
+
+def _bandwidth(slot: str):
+    def metric(r: dict, peers) -> tuple | None:
+        key, bw = next(((k, b) for k, b in r["particle_bandwidth"].items() if k.split("/")[0] == slot), (None, None))
+        if bw is None or bw.get("fraction_of_copy") is None:
+            return None
+        return bw["fraction_of_copy"], f"{r['scene']}, {key}", {}
+    return metric
+
+
+def _solve(key: str):
+    def metric(r: dict, peers) -> tuple | None:
+        proj = next((v for k, v in r.get("solvers", {}).items() if k.startswith("projection/")), None)
+        if proj is None:
+            return None
+        return proj[key], f"{r['scene']}, cold solve, {proj['preconditioner']}, {proj['unknowns']} unknowns", proj
+    return metric
+
+
+METRICS = {
+    "ms_per_step_plain": lambda r, peers: (r["ms_per_step_plain"], _where(r), {}),
+    "peer.throughput_ratio": _peer_ratio,
+    "memory.bytes_per_particle": lambda r, peers: (r["memory"]["bytes_per_particle"], r["scene"], {}),
+    "memory.bytes_per_cell": lambda r, peers: (r["memory"]["bytes_per_cell"], r["scene"], {}),
+    "memory.tracked_peak_over_budget": _tracked_peak,
+    **{f"bandwidth.{slot}": _bandwidth(slot) for slot in ("p2g", "g2p", "advect")},
+    "solver.cold_iterations": _solve("cold_iterations"),
+    "solver.cold_solve_ms": _solve("cold_solve_ms"),
+}
+"""What a :class:`glaze_lab.cases.Target` can name: ``metric(row, peer runs) -> (value, where it came from,
+fields for the target's name)``, or None where the row lacks it (no peer ran, no tracker, no solver)."""
+
+
 def check_targets(rows: list[dict], peers: list[dict] | tuple = ()) -> list[dict]:
-    """Issue 10's targets (for one H100), each with the value measured in these rows and peer runs; a target whose
-    scene was not run is left out. ``bound`` is "max" (value ≤ limit), "min" (value ≥ limit) or "runs" (the
-    scene ran with finite results; the value is reported)."""
+    """The targets each row's scene declared (``BenchScene.targets``, kept in the row), each with the value
+    measured in these rows and peer runs, then those of the scaling series (every ×8 step of the grid series,
+    10 M particles). A target whose scene was not run, or whose metric the row lacks, is left out."""
     ok = {r["scene"]: r for r in rows if "error" not in r}
     out = []
 
@@ -670,38 +729,15 @@ def check_targets(rows: list[dict], peers: list[dict] | tuple = ()) -> list[dict
         out.append({"target": name, "value": value, "limit": limit, "unit": unit, "bound": bound, "met": met,
                     "from": note})
 
-    def where(r):
-        return f"{r['scene']}, {'x'.join(map(str, r['grid']))} cells, {r['particles']} particles"
-
-    if "paper_branch" in ok:
-        r = ok["paper_branch"]
-        add("paper-sized scene, plain ms per step", r["ms_per_step_plain"], 0.5, "ms", where(r))
-    if "dam_break" in ok:
-        r = ok["dam_break"]
-        add("dam break, plain ms per step", r["ms_per_step_plain"], 4.0, "ms", where(r))
-        peer = next((p for p in peers if p.get("compared_with") == "dam_break" and "ms_per_step" in p), None)
-        if peer is not None:  # particles·steps/s, as the two particle counts differ a little
-            add("dam break, throughput / Warp's APIC example's", peer["ratio_throughput_glaze_over_peer"], 12.0, "×",
-                f"particles·steps/s; the peer at {peer['particles']} particles, {peer['ms_per_step']:.3g} ms/step",
-                bound="min")
-        m = r["memory"]
-        add("bytes per particle (allocated)", m["bytes_per_particle"], 100.0, "B", "dam_break")
-        add("bytes per cell (allocated)", m["bytes_per_cell"], 64.0, "B", "dam_break")
-        if m.get("tracked_peak_bytes") is not None:
-            budget = 100.0 * r["capacity"] + 64.0 * r["cells"]
-            add("tracked peak / (100 B·capacity + 64 B·cells)", m["tracked_peak_bytes"] / budget, 1.0, "", "dam_break")
-        for slot in ("p2g", "g2p", "advect"):
-            key, bw = next(((k, b) for k, b in r["particle_bandwidth"].items() if k.split("/")[0] == slot),
-                           (None, None))
-            if bw is not None and bw.get("fraction_of_copy") is not None:
-                add(f"{slot} particle traffic / copy bandwidth", bw["fraction_of_copy"], 0.5, "", f"dam_break, {key}",
-                    bound="min")
-        proj = next((v for k, v in r.get("solvers", {}).items() if k.startswith("projection/")), None)
-        if proj is not None:
-            how = f"dam_break, cold solve, {proj['preconditioner']}, {proj['unknowns']} unknowns"
-            add(f"pressure solve, iterations to ‖r‖/‖b‖ ≤ {proj['cold_tolerance']:g}", proj["cold_iterations"], 15,
-                "", how)
-            add("pressure solve, ms", proj["cold_solve_ms"], 2.0, "ms", how)
+    for r in ok.values():
+        for t in r.get("targets", []):
+            if t["metric"] not in METRICS:
+                raise KeyError(f"bench scene {r['scene']!r}: target {t['name']!r} names an unknown metric "
+                               f"{t['metric']!r}; known: {', '.join(METRICS)}")
+            got = METRICS[t["metric"]](r, peers)
+            if got is not None:
+                value, note, fields = got
+                add(t["name"].format(**fields), value, t["limit"], t["unit"], note, t["bound"])
     grid = sorted((r for r in ok.values() if r["series"] == "grid"), key=lambda r: r["cells"])
     pairs = [(a, b) for a in grid for b in grid if b["cells"] == 8 * a["cells"]]
     for a, b in pairs:  # every ×8 step of the series (issue 10's is 128³ → 256³)
@@ -715,11 +751,7 @@ def check_targets(rows: list[dict], peers: list[dict] | tuple = ()) -> list[dict
     for r in ok.values():
         if r["series"] == "particles" and r["particles"] >= 10_000_000 and r["finite"]:
             add("10 M particles on 256³ cells fit and run: plain ms per step", r["ms_per_step_plain"], None, "ms",
-                where(r), bound="runs")
-    if "default_scene" in ok:
-        r = ok["default_scene"]
-        add("default 3-D scene (film on a branch): plain ms per step", r["ms_per_step_plain"], None, "ms", where(r),
-            bound="runs")
+                _where(r), bound="runs")
     return out
 
 

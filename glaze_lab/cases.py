@@ -40,8 +40,24 @@ class BenchOptions:
 
 
 @dataclass
+class Target:
+    """A figure a bench scene must reach, declared with the scene by the plugin that owns it.
+
+    ``metric`` names a measurement of the scene's row (``glaze_lab.bench.METRICS``: ``ms_per_step_plain``,
+    ``memory.bytes_per_particle``, ``bandwidth.p2g``, ``solver.cold_iterations``...); ``bound`` is "max"
+    (value ≤ limit), "min" (value ≥ limit) or "runs" (the scene ran with finite results; the value is reported).
+    ``name`` may hold ``{fields}`` of what the metric measured (``{cold_tolerance:g}`` of a solve)."""
+
+    name: str
+    metric: str
+    limit: float | None = None
+    unit: str = ""
+    bound: str = "max"
+
+
+@dataclass
 class BenchScene:
-    """A named benchmark case: a scene document and what it is."""
+    """A named benchmark case: a scene document, what it is, and the targets it is held to."""
 
     name: str
     description: str
@@ -49,6 +65,7 @@ class BenchScene:
     series: str = ""  # "particles" / "grid" for the scaling series, "" for the named scenes
     series_value: float = 0.0
     prepare: Any = None  # optional host function(sim) applied to the built state before timing
+    targets: tuple[Target, ...] = ()
 
 
 @dataclass
@@ -119,12 +136,22 @@ def timed_run(doc: dict):
     return sim, summary
 
 
+LAB_HOOKS = ("glaze_bench_cases", "glaze_study_problems", "glaze_stability_scenes")
+"""The hooks of ``glaze_lab.hookspecs``: :func:`collect` hands them this module as ``lab``."""
+
+
 def collect(hook: str, registry=None, **kwargs) -> dict[str, Any]:
-    """Merge the ``name -> value`` mappings every plugin returns from ``hook``; a name given twice is an error."""
+    """Merge the ``name -> value`` mappings every plugin returns from ``hook``; a name given twice is an error.
+
+    The lab's own hooks (:data:`LAB_HOOKS`) get this module as ``lab``, so that plugins build cases without
+    importing ``glaze_lab``."""
+    import sys
     from glaze_core.errors import PluginError
     from glaze_core.plugins import default_registry
 
     reg = registry or default_registry()
+    if hook in LAB_HOOKS:
+        kwargs["lab"] = sys.modules[__name__]
     out: dict[str, Any] = {}
     owner: dict[str, str] = {}
     for plugin, mapping in reg.call_each(hook, **kwargs):

@@ -57,8 +57,12 @@ def disc_doc():
 
 
 def run_glaze(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
-    """Run the installed ``glaze`` CLI in a subprocess (a fresh plugin registry)."""
-    full_env = {**os.environ, **(env or {})}
+    """Run the installed ``glaze`` CLI in a subprocess (a fresh plugin registry). A ``PYTHONPATH`` in ``env`` goes
+    before the caller's, so that a test's extra plugin adds to the tree under test instead of hiding it."""
+    env = dict(env or {})
+    if env.get("PYTHONPATH") and os.environ.get("PYTHONPATH"):
+        env["PYTHONPATH"] += os.pathsep + os.environ["PYTHONPATH"]
+    full_env = {**os.environ, **env}
     return subprocess.run([sys.executable, "-m", "glaze_core.cli", *args], cwd=cwd, env=full_env,
                           capture_output=True, text=True, timeout=600)
 

@@ -12,6 +12,7 @@ import warp as wp
 
 from glaze_core import simulate
 from glaze_flip.lab import cube_scene, reorder_particles
+from glaze_lab import cases
 from glaze_lab import bench
 from glaze_core.errors import GlazeError
 
@@ -93,7 +94,7 @@ def test_quick_bench_is_well_formed(quick_result):
 
 
 def test_allocated_bytes_counts_fields_and_scratch():
-    doc = cube_scene(8, 500, "cpu").doc
+    doc = cube_scene(cases, 8, 500, "cpu").doc
     sim = simulate(doc)
     m = bench.allocated_bytes(sim)
     size = lambda a: a.size * wp.types.type_size_in_bytes(a.dtype)  # noqa: E731
@@ -105,7 +106,7 @@ def test_allocated_bytes_counts_fields_and_scratch():
 
 
 def test_reorder_particles_permutes_every_particle_field_alike():
-    sim = simulate(cube_scene(8, 500, "cpu").doc)
+    sim = simulate(cube_scene(cases, 8, 500, "cpu").doc)
     n = int(sim.state.particle_count.numpy()[0])
     x0 = sim.state.live_particles("particle_x").copy()
     sim.state.fields["particle_v"].assign(np.concatenate([x0, np.zeros((sim.state.capacity - n, 3))]).astype(np.float32))

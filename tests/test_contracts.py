@@ -28,6 +28,45 @@ def test_fields_shared_by_plugins_are_declared_by_the_core():
         assert owner == "core" or who == {owner}, f"field {f!r} declared by {owner!r} is used by {sorted(who)}"
 
 
+def _field_names_in_source(package_dir) -> dict[str, set[str]]:
+    """field-like names a package's code uses → the files: string constants (not docstrings), attribute names
+    (``state.particle_deposit``) and keyword names (``particle_in_flight=...``), by AST."""
+    import ast
+
+    out: dict[str, set[str]] = defaultdict(set)
+    for path in sorted(package_dir.rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+                      and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+                out[node.value].add(path.name)
+            elif isinstance(node, ast.Attribute):
+                out[node.attr].add(path.name)
+            elif isinstance(node, ast.keyword) and node.arg:
+                out[node.arg].add(path.name)
+    return out
+
+
+def test_no_plugin_uses_a_field_another_plugin_declares():
+    """A plugin's code names only fields of the core or its own (in reads/writes, builder arrays, observers,
+    ``state.X``): a field one plugin uses but another declares must move to ``glaze_core.fields.CORE_FIELDS``."""
+    from pathlib import Path
+
+    reg = builtin_registry()
+    bad = []
+    for name in reg.plugins:
+        root = Path(reg.pm.get_plugin(name).__file__).parent  # the built-in plugins are modules
+        if root.name == "glaze_core":
+            continue
+        for word, files in _field_names_in_source(root).items():
+            owner = reg.field_owner(word) if word in reg.fields else None
+            if owner not in (None, "core", name):
+                bad.append(f"plugin {name!r} ({', '.join(sorted(files))}) uses {word!r}, declared by {owner!r}")
+    assert not bad, "\n".join(bad)
+
+
 def test_scene_facts_are_typed_and_validated():
     import pytest
     from pydantic import ValidationError

@@ -9,10 +9,11 @@ import numpy as np
 from glaze_core import simulate
 from glaze_core.particles import SORT_HOLDER
 from glaze_flip.lab import dam_break_scene, reorder_particles
+from glaze_lab import cases
 
 
 def _run(every: int, steps: int = 8, poison: bool = False, device: str = "cpu"):
-    doc = copy.deepcopy(dam_break_scene(8, device).doc)
+    doc = copy.deepcopy(dam_break_scene(cases, 8, device).doc)
     doc["particles"]["sort_every"] = every
     doc["simulation"].update(steps=steps, poison_scratch=poison)
     sim = simulate(doc)
@@ -34,7 +35,7 @@ def _cell_keys(sim):
 
 
 def test_sort_orders_the_store_and_moves_every_field_alike(device):
-    doc = copy.deepcopy(dam_break_scene(8, device).doc)
+    doc = copy.deepcopy(dam_break_scene(cases, 8, device).doc)
     doc["particles"]["sort_every"] = 1
     sim = simulate(doc)
     reorder_particles(sim, "shuffled")

@@ -39,6 +39,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import transfer
 from .reduce import add_to_shard
 
 MAX_THREADS = 1 << 18
@@ -90,8 +91,6 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     """The list kernels of an operator kind (built once per kind, in a module of their own)."""
     if fn in _KERNELS:
         return _KERNELS[fn]
-    from . import multigrid  # the coarsening and transfer helpers (multigrid imports this module)
-
     Data, cell, face, across = fn.data, fn.cell, fn.face, fn.across
     module = f"glaze_solver_{Data.key}_{face.key}"  # one Warp module per operator kind (one compile), stable name
 
@@ -199,16 +198,16 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
         for a in range(wp.tid(), count[0], stride):
             flat = cell(op, a)
             c = cell_of_flat(flat, fine_shape[1], fine_shape[2])
-            multigrid.mark_parent(kind_c, c, coarsened, 1)
+            transfer.mark_parent(kind_c, c, coarsened, 1)
             for f in range(6):
                 gs = face(op, a, flat, f)
                 if gs[0] > 0.0 and (gs[1] == 0.0 or (gs[1] > 0.0 and f % 2 == 0)):
-                    multigrid.coarsen_face(c, f, gs[0], fine_shape, coarsened, gxc, gyc, gzc)
+                    transfer.coarsen_face(c, f, gs[0], fine_shape, coarsened, gxc, gyc, gzc)
                 if gs[0] > 0.0 and gs[1] == 0.0:
                     n = c
                     n[f // 2] = n[f // 2] + 2 * (f % 2) - 1
-                    if multigrid.same_parent(c, n, coarsened):  # a Dirichlet child in the same coarse cell
-                        multigrid.mark_parent(kind_c, c, coarsened, 2)
+                    if transfer.same_parent(c, n, coarsened):  # a Dirichlet child in the same coarse cell
+                        transfer.mark_parent(kind_c, c, coarsened, 2)
 
     @wp.kernel(module=module)
     def residual_restrict(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
@@ -220,14 +219,14 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
             flat = cell(op, a)
             res = b[a] - row_apply(op, x, a, flat, diag, mass, stored)[0]
             if res != 0.0:
-                multigrid.scatter_restrict(bc, cell_of_flat(flat, ny, nz), coarsened, res)
+                transfer.scatter_restrict(bc, cell_of_flat(flat, ny, nz), coarsened, res)
 
     @wp.kernel(module=module)
     def prolong(op: Data, count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.float32), ny: int, nz: int,
                 coarsened: wp.vec3i, xc: wp.array3d(dtype=wp.float32), stride: int):
         """x += P x_c."""
         for a in range(wp.tid(), count[0], stride):
-            x[a] = x[a] + multigrid.gather_prolong(xc, cell_of_flat(cell(op, a), ny, nz), coarsened)
+            x[a] = x[a] + transfer.gather_prolong(xc, cell_of_flat(cell(op, a), ny, nz), coarsened)
 
     k = SimpleNamespace(prepare_diagonal=prepare_diagonal, residual=residual, apply_dot=apply_dot, sweep=sweep,
                         coarsen=coarsen, residual_restrict=residual_restrict, prolong=prolong)

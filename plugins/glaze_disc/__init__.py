@@ -5,6 +5,7 @@ are held at ``T_boundary``; the disc starts at ``T_disc``. ``disc_error`` compar
 run against the exact Bessel-series solution of the heat equation on the disc.
 """
 
+from functools import partial
 from pathlib import Path
 
 from glaze_core import hookimpl
@@ -30,8 +31,8 @@ def glaze_scenes():
 
 
 @hookimpl
-def glaze_study_problems():
+def glaze_study_problems(lab):
     """The disc problem of ``glaze study`` (a glaze_lab hook; see lab.py)."""
     from .lab import disc_trials
 
-    return {"disc": disc_trials}
+    return {"disc": partial(disc_trials, lab)}

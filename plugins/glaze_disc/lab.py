@@ -11,9 +11,8 @@ from __future__ import annotations
 from .convergence import T_REFINE, documents, refined, run
 
 
-def disc_trials(device: str, quick: bool) -> list:
-    from glaze_lab.cases import Trial
-
+def disc_trials(lab, device: str, quick: bool) -> list:
+    """``lab``: the tools' case types (``glaze_lab.cases``, handed over by the hook)."""
     docs = documents()
     base_n = 25 if quick else 50
     plan: list[tuple[str, str, str, int, dict]] = []  # knob, setting, method, n, changes
@@ -34,7 +33,7 @@ def disc_trials(device: str, quick: bool) -> list:
     plan.append(("held boundary", "cell (staircase)", "grid", base_n, {"held_boundary": "cell"}))
     out = []
     for knob, setting, method, n, ch in plan:
-        t = Trial("disc", knob, setting, error_name="RMSE at τ = 0.1 [K]")
+        t = lab.Trial("disc", knob, setting, error_name="RMSE at τ = 0.1 [K]")
         try:
             doc = refined(docs[method], n)
             f = ch.get("dt_factor", 1.0)

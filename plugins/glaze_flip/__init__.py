@@ -15,6 +15,7 @@ Scene builder ``flip_blocks`` (liquid/solid boxes, drops); observer ``flip_monit
 See ``docs/flip.md``.
 """
 
+from functools import partial
 from pathlib import Path
 
 from glaze_core import hookimpl
@@ -59,21 +60,21 @@ def glaze_scenes():
 
 # glaze_lab's hooks (bench scenes, study problem, stability matrix): see lab.py
 @hookimpl
-def glaze_bench_cases():
+def glaze_bench_cases(lab):
     from .lab import bench_cases
 
-    return bench_cases()
+    return bench_cases(lab)
 
 
 @hookimpl
-def glaze_study_problems():
+def glaze_study_problems(lab):
     from .lab import dam_break_trials
 
-    return {"dam_break": dam_break_trials}
+    return {"dam_break": partial(dam_break_trials, lab)}
 
 
 @hookimpl
-def glaze_stability_scenes(quick):
+def glaze_stability_scenes(quick, lab):
     from .lab import stability_scenes
 
-    return stability_scenes(quick)
+    return stability_scenes(lab, quick)

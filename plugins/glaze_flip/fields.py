@@ -56,11 +56,6 @@ FLIP_FIELDS: tuple[FieldSpec, ...] = (
               "signed distance from each cell centre to the solid (the union of the ICE and SOLID particles' "
               "spheres of radius r_d): > 0 outside, < 0 inside; capped at h − r_d (P2G with solid = 'levelset')",
               fill=1.0e3),
-    FieldSpec("particle_in_flight", "particle", wp.int32, "1",
-              "1 for a rain drop in flight (ballistic: gravity and drag, swept contact; not on the grid), 0 for "
-              "liquid that has joined the film (P2G, G2P and the grid advection move it). A new particle starts at "
-              "the fill 1 (the emitter resets new slots to it); scene builders place their liquid at 0",
-              fill=1),
     FieldSpec("cell_kind", "cell", wp.int32, "enum", "cell classification: 0 air, 1 liquid, 2 solid"),
     FieldSpec("cell_p", "cell", wp.float32, "Pa", "pressure of the last projection in liquid cells (0 elsewhere)"),
     FieldSpec("cell_liquid_slot", "cell", wp.int32, "1",

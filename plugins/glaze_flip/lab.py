@@ -24,6 +24,7 @@ Moyce (1952). Stability scene ``flip_cube``: grid size and particle count axes.
 from __future__ import annotations
 
 import copy
+from functools import partial
 
 import numpy as np
 
@@ -44,12 +45,26 @@ DAM_BREAK_LIQUID_BOUND = 3 / 8
 0.265 of the box; 3/8 leaves 40 % more. A run that needed more stops with an error naming the parameter."""
 
 
-def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str = "pcg",
-                    preconditioner: str | None = None):
-    """The dam break; ``preconditioner`` overrides the PCG's (default: the stage's, multigrid). The projection's
-    vectors hold ``DAM_BREAK_LIQUID_BOUND`` of the cells (``max_liquid_cells``)."""
-    from glaze_lab.cases import BenchScene
+def dam_break_targets(lab) -> tuple:
+    """Issue 10's targets (one H100) held by the dam break: ms per step, throughput against Warp's APIC example,
+    memory per particle and cell, the particle kernels' share of the copy bandwidth, the pressure solve."""
+    T = lab.Target
+    return (T("dam break, plain ms per step", "ms_per_step_plain", 4.0, "ms"),
+            T("dam break, throughput / Warp's APIC example's", "peer.throughput_ratio", 12.0, "×", "min"),
+            T("bytes per particle (allocated)", "memory.bytes_per_particle", 100.0, "B"),
+            T("bytes per cell (allocated)", "memory.bytes_per_cell", 64.0, "B"),
+            T("tracked peak / (100 B·capacity + 64 B·cells)", "memory.tracked_peak_over_budget", 1.0),
+            *(T(f"{slot} particle traffic / copy bandwidth", f"bandwidth.{slot}", 0.5, "", "min")
+              for slot in ("p2g", "g2p", "advect")),
+            T("pressure solve, iterations to ‖r‖/‖b‖ ≤ {cold_tolerance:g}", "solver.cold_iterations", 15),
+            T("pressure solve, ms", "solver.cold_solve_ms", 2.0, "ms"))
 
+
+def dam_break_scene(lab, n: int, device: str, transfer: str = "flip", projection: str = "pcg",
+                    preconditioner: str | None = None):
+    """The dam break as a ``lab.BenchScene`` (``lab``: ``glaze_lab.cases``, handed over by the hook);
+    ``preconditioner`` overrides the PCG's (default: the stage's, multigrid). The projection's
+    vectors hold ``DAM_BREAK_LIQUID_BOUND`` of the cells (``max_liquid_cells``)."""
     h = 1.0 / n
     L = n * h
     pparams = {"max_liquid_cells": int(DAM_BREAK_LIQUID_BOUND * n**3)}
@@ -58,38 +73,36 @@ def dam_break_scene(n: int, device: str, transfer: str = "flip", projection: str
     doc = _doc(n, h, device, transfer, projection, liquid=[((0.0, 0.0, 0.0), (0.5 * L, 0.5 * L, L))],
                projection_params=pparams)
     name = "dam_break" if projection == "pcg" else f"dam_break_{projection}"
-    return BenchScene(name + (f"_{preconditioner}_pcg" if preconditioner else ""),
+    name += f"_{preconditioner}_pcg" if preconditioner else ""
+    return lab.BenchScene(name,
                       f"dam break, column ½×½×1 of a {n}³ box, 8 particles per liquid cell, "
                       f"{transfer.upper()} + {projection.upper()}"
-                      f"{f' ({preconditioner} preconditioner)' if preconditioner else ''}, dt 2 ms", doc)
+                      f"{f' ({preconditioner} preconditioner)' if preconditioner else ''}, dt 2 ms", doc,
+                          targets=dam_break_targets(lab) if name == "dam_break" else ())
 
 
 def fused_scene(scene):
     """``scene`` with G2P fused into the advection (``presets.fuse_g2p``), named ``<name>_fused``."""
     from dataclasses import replace
 
-    return replace(scene, name=f"{scene.name}_fused", doc=fuse_g2p(scene.doc),
+    return replace(scene, name=f"{scene.name}_fused", doc=fuse_g2p(scene.doc), targets=(),
                    description=f"{scene.description}; G2P fused into advect/rk (gather = 'flip')")
 
 
-def cube_scene(n: int, particles: int, device: str, h: float | None = None, name: str = "cube",
+def cube_scene(lab, n: int, particles: int, device: str, h: float | None = None, name: str = "cube",
                series: str = "", value: float = 0.0):
     """A liquid cube of k³ cells (8 particles per cell, k³·8 ≈ ``particles``) on the floor of an n³ box."""
-    from glaze_lab.cases import BenchScene
-
     h = h if h is not None else 1.0 / n
     k = max(1, min(n, round((particles / 8.0) ** (1.0 / 3.0))))
     c = 0.5 * n * h
     lo = tuple(round(v / h) * h for v in (c - 0.5 * k * h, 0.0, c - 0.5 * k * h))  # on cell faces: k³ cells
     doc = _doc(n, h, device, liquid=[(lo, (lo[0] + k * h, lo[1] + k * h, lo[2] + k * h))])
-    return BenchScene(name, f"liquid cube {k}³ cells ({8 * k**3} particles) in a {n}³ box, h = {h:.4g} m, "
+    return lab.BenchScene(name, f"liquid cube {k}³ cells ({8 * k**3} particles) in a {n}³ box, h = {h:.4g} m, "
                             "FLIP + PCG, dt 2 ms", doc, series, value)
 
 
-def falling_block_scene(n: int, particles: int, device: str, empty: bool = False):
+def falling_block_scene(lab, n: int, particles: int, device: str, empty: bool = False):
     """A liquid block of ~``particles`` falling onto a solid bar; ``empty``: the same cells in a (2n)³ box."""
-    from glaze_lab.cases import BenchScene
-
     h = 1.0 / n
     L = n * h
     cells = max(1, particles // 8)
@@ -101,7 +114,7 @@ def falling_block_scene(n: int, particles: int, device: str, empty: bool = False
     solid = [((c - h, 0.4 * L, 0.0), (c + h, 0.4 * L + 2 * h, L))]
     n_box = 2 * n if empty else n
     doc = _doc(n_box, h, device, liquid=liquid, solid=solid)
-    return BenchScene("falling_block_empty" if empty else "falling_block",
+    return lab.BenchScene("falling_block_empty" if empty else "falling_block",
                       f"liquid block of {8 * side * side * depth} particles falling onto a 2×2-cell bar, "
                       f"{n_box}³ box of h = {h:.4g} m, FLIP + PCG, dt 2 ms", doc)
 
@@ -133,13 +146,13 @@ SORT_INTERVALS = (1, 10)
 is the difference to ``dam_break_sorted``), and every 10 steps (that cost spread)."""
 
 
-def particle_order_scenes(opt, device: str) -> list:
+def particle_order_scenes(lab, opt, device: str) -> list:
     """The dam break with its particles shuffled in memory, sorted by cell (once, on the host), and shuffled then
     sorted on the device every k steps (``particles.sort_every``): does sorting pay, and what does the sort cost?"""
     out = []
     for order in ("shuffled", "sorted", *(f"sort_every_{k}" for k in SORT_INTERVALS)):
-        sc = dam_break_scene(opt.n, device)
-        sc.name = f"dam_break_{order}"
+        sc = dam_break_scene(lab, opt.n, device)
+        sc.name, sc.targets = f"dam_break_{order}", ()
         if order.startswith("sort_every_"):
             k = int(order.rsplit("_", 1)[1])
             sc.doc["particles"]["sort_every"] = k
@@ -154,66 +167,66 @@ def particle_order_scenes(opt, device: str) -> list:
     return out
 
 
-def bench_cases() -> dict:
+def bench_cases(lab) -> dict:
+    """The bench groups (``lab``: ``glaze_lab.cases``, handed over by the hook)."""
     def scale_grid(opt, device):
         h = 1.0 / max(opt.grid_series)  # the cube's cells are the same in every box
-        return [cube_scene(m, opt.grid_series_particles, device, h=h, name=f"scale_grid_{m}", series="grid", value=m)
+        return [cube_scene(lab, m, opt.grid_series_particles, device, h=h, name=f"scale_grid_{m}", series="grid", value=m)
                 for m in opt.grid_series]
 
     return {
-        "dam_break": lambda opt, device: [dam_break_scene(opt.n, device)],
-        "dam_break_fused": lambda opt, device: [fused_scene(dam_break_scene(opt.n, device))],
-        "dam_break_jacobi": lambda opt, device: [dam_break_scene(opt.n, device, projection="jacobi")],
-        "dam_break_jacobi_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="jacobi")],
-        "dam_break_multigrid_pcg": lambda opt, device: [dam_break_scene(opt.n, device, preconditioner="multigrid")],
+        "dam_break": lambda opt, device: [dam_break_scene(lab, opt.n, device)],
+        "dam_break_fused": lambda opt, device: [fused_scene(dam_break_scene(lab, opt.n, device))],
+        "dam_break_jacobi": lambda opt, device: [dam_break_scene(lab, opt.n, device, projection="jacobi")],
+        "dam_break_jacobi_pcg": lambda opt, device: [dam_break_scene(lab, opt.n, device, preconditioner="jacobi")],
+        "dam_break_multigrid_pcg": lambda opt, device: [dam_break_scene(lab, opt.n, device, preconditioner="multigrid")],
         "scale_particles": lambda opt, device: [
-            cube_scene(opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
+            cube_scene(lab, opt.n, N, device, name=f"scale_particles_{N}", series="particles", value=N)
             for N in opt.particle_series],
         "scale_grid": scale_grid,
-        "particle_order": particle_order_scenes,
-        "falling_block": lambda opt, device: [falling_block_scene(opt.n, opt.paper_particles, device)],
-        "falling_block_empty": lambda opt, device: [falling_block_scene(opt.n, opt.paper_particles, device, True)],
+        "particle_order": partial(particle_order_scenes, lab),
+        "falling_block": lambda opt, device: [falling_block_scene(lab, opt.n, opt.paper_particles, device)],
+        "falling_block_empty": lambda opt, device: [falling_block_scene(lab, opt.n, opt.paper_particles, device, True)],
     }
 
 
 # ----------------------------------------------------------------------------- stability matrix
 
 
-def cube_document(params: dict, device: str) -> tuple[dict, None]:
+def cube_document(lab, params: dict, device: str) -> tuple[dict, None]:
     """A matrix cell's FLIP scene: an empty box (0 particles), one drop (1) or a liquid cube of N particles."""
     n, particles, steps = params["n"], params["particles"], params["steps"]
     if particles <= 1:
         doc = flip_document(shape=(n, n, n), cell_size=1.0 / n, dt=2e-3, steps=steps, device=device, liquid=[],
                             drops=[(0.5, 0.5, 0.5)] if particles else [], advect_params=dict(ADVECT))
     else:
-        doc = cube_scene(n, particles, device).doc
+        doc = cube_scene(lab, n, particles, device).doc
     doc["simulation"].update(steps=steps, check_every=max(1, steps))
     return doc, None
 
 
-def stability_scenes(quick: bool) -> dict:
-    from glaze_lab.cases import Cell, StabilityScene
+def stability_scenes(lab, quick: bool) -> dict:
+    """The ``flip_cube`` matrix (``lab``: ``glaze_lab.cases``, handed over by the hook)."""
+    Cell = lab.Cell
 
     steps = 8 if quick else 40
     cells = [Cell("grid [n³]", f"{g}", "flip_cube", {"n": g, "particles": 4000 if quick else 20_000, "steps": steps})
              for g in ((8, 16) if quick else (8, 32, 64, 128, 256))]
     cells += [Cell("particles", f"{N}", "flip_cube", {"n": 16 if quick else 128, "particles": N, "steps": steps})
               for N in ((0, 1, 1000) if quick else (0, 1, 1000, 100_000, 1_000_000, 4_000_000))]
-    return {"flip_cube": StabilityScene(cells, cube_document)}
+    return {"flip_cube": lab.StabilityScene(cells, partial(cube_document, lab))}
 
 
 # ----------------------------------------------------------------------------- study: dam break
 
 
-def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None = None) -> list:
+def dam_break_trials(lab, device: str, quick: bool, settings: tuple[str, ...] | None = None) -> list:
     """Knobs: cells across the column, particles per cell, FLIP ratio / PIC / APIC, projection (PCG tolerance, the same
     with the Jacobi and the multigrid preconditioner forced, Jacobi sweeps). Error: mean |relative deviation| of the surge front from Martin & Moyce's; also the RMS
     divergence left by the last projection, the volume error (liquid cells × h³ against the particles' volume)
     and the front against the finest resolution's (self-convergence). ``settings``: run only the trials of these
     setting names (e.g. ``("pcg tol 1e-05", "jacobi-pcg tol 1e-05")``)."""
     from glaze_core.config import read_document
-    from glaze_lab.cases import Trial, timed_run
-
     from .dam_break import SCENE, deviation, front_series, load_experiment, vary
 
     base_doc = read_document(SCENE)
@@ -242,7 +255,7 @@ def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None 
     out = []
     fronts: dict[int, tuple] = {}
     for knob, setting, ch in plan:
-        t = Trial("dam_break", knob, setting, error_name="mean |front deviation| vs Martin & Moyce [1]")
+        t = lab.Trial("dam_break", knob, setting, error_name="mean |front deviation| vs Martin & Moyce [1]")
         try:
             doc = vary(copy.deepcopy(base_doc), cells_per_a=ch.get("cpa", base_cpa), transfer=ch.get("transfer"),
                        projection=ch.get("projection"), flip_ratio=ch.get("flip_ratio"))
@@ -260,7 +273,7 @@ def dam_break_trials(device: str, quick: bool, settings: tuple[str, ...] | None 
             for ob in doc.get("observers", []):
                 if ob["name"] == "flip_monitor":
                     ob["params"]["csv"] = None
-            sim, summary = timed_run(doc)
+            sim, summary = lab.timed_run(doc)
             mon = next(o for o in sim.observers if o.name == "flip_monitor")
             liquid = doc["scene"]["params"]["liquid"][0]
             a = liquid[1][0] - liquid[0][0]

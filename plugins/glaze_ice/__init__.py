@@ -3,6 +3,7 @@
 Registered through the ``glaze`` entry point ``ice``. See ``docs/ice.md``.
 """
 
+from functools import partial
 from pathlib import Path
 
 from glaze_core import hookimpl
@@ -41,24 +42,25 @@ def glaze_observers():
 
 # glaze_lab's hooks (bench scene, study problems, stability matrix): see lab.py
 @hookimpl
-def glaze_bench_cases():
+def glaze_bench_cases(lab):
     from .lab import bench_cases
 
-    return bench_cases()
+    return bench_cases(lab)
 
 
 @hookimpl
-def glaze_study_problems():
+def glaze_study_problems(lab):
     from .lab import cylinder_trials, laws_trials
 
-    return {"cylinder": cylinder_trials, "laws": laws_trials}
+    return {"cylinder": partial(cylinder_trials, lab),
+            "laws": partial(laws_trials, lab)}
 
 
 @hookimpl
-def glaze_stability_scenes(quick):
+def glaze_stability_scenes(quick, lab):
     from .lab import stability_scenes
 
-    return stability_scenes(quick)
+    return stability_scenes(lab, quick)
 
 
 @hookimpl

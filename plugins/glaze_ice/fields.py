@@ -18,9 +18,6 @@ ICE_FIELDS = (
     FieldSpec("particle_surface_area", "particle", wp.float32, "m^2",
               "fixed particles (freeze/heat_balance with balance = \"surface\"): the particle's patch of the surface "
               "liquid touches (its exposed cap of radius 2·r_d, projected on the cap's normal; 0 if buried)"),
-    FieldSpec("particle_deposit", "particle", wp.float32, "kg",
-              "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
-              "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
     FieldSpec("particle_pendant_mass", "particle", wp.float32, "kg",
               "fixed particles (freeze/heat_balance with tip = \"spongy\" or \"tube\"): water hanging from the particle, "
               "an icicle's tip, as a pendant drop below a particle's mass (it and the tip's ice in the deposit become "

@@ -28,10 +28,9 @@ def branch_radius_for(particles: int, length: float, r: float = PAPER_RADIUS, sp
     return math.sqrt(particles * (spacing * r) ** 3 / (math.pi * length))
 
 
-def paper_branch_scene(n: int, particles: int, device: str):
-    """The paper-sized scene: n³ cells of 2.5 mm, a branch of ~0.6·``particles`` SOLID particles, rain, every stage."""
-    from glaze_lab.cases import BenchScene
-
+def paper_branch_document(n: int, particles: int, device: str) -> tuple[dict, str]:
+    """The paper-sized scene's document and description: n³ cells of 2.5 mm, a branch of ~0.6·``particles``
+    SOLID particles, rain, every stage."""
     h = PAPER_H
     L = n * h
     # ~60 % of the particles in the branch, the rest rain: a time-lapse rain (×50 denser than 360 mm/h) that
@@ -63,14 +62,20 @@ def paper_branch_scene(n: int, particles: int, device: str):
         ],
         "observers": [],
     }
-    return BenchScene("paper_branch", f"paper-sized branch scene: {n}³ cells of {h * 1e3:g} mm, a branch of "
+    return doc, (f"paper-sized branch scene: {n}³ cells of {h * 1e3:g} mm, a branch of "
                                       f"radius {R * 1e3:.1f} mm (~{int(0.6 * particles)} SOLID particles), "
                                       f"360 mm/h rain ×{PAPER_TIME_LAPSE:g} time-lapse at −5 °C, every stage on, "
-                                      "dt 2 ms", doc)
+                                      "dt 2 ms")
 
 
-def bench_cases() -> dict:
-    return {"paper_branch": lambda opt, device: [paper_branch_scene(opt.n, opt.paper_particles, device)]}
+def bench_cases(lab) -> dict:
+    """The bench group ``paper_branch`` (``lab``: ``glaze_lab.cases``, handed over by the hook)."""
+    def paper_branch(opt, device):
+        doc, description = paper_branch_document(opt.n, opt.paper_particles, device)
+        return [lab.BenchScene("paper_branch", description, doc, targets=(
+            lab.Target("paper-sized scene, plain ms per step", "ms_per_step_plain", 0.5, "ms"),))]
+
+    return {"paper_branch": paper_branch}
 
 
 def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, substeps: int = 1,
@@ -79,7 +84,7 @@ def glaze_scene(n: int, device: str, *, dt: float = 2.0e-3, steps: int = 10, sub
                 time_lapse: float = 1.0) -> tuple[dict, dict]:
     """A small glaze scene with every stage on (``paper_branch`` at n³ cells), with the weather, dt, κ and
     laws set; returns the document and the branch geometry (centre, radius)."""
-    doc = paper_branch_scene(n, particles if particles is not None else max(200, 4 * n * n), device).doc
+    doc, _ = paper_branch_document(n, particles if particles is not None else max(200, 4 * n * n), device)
     doc["simulation"].update(dt=dt, steps=steps, substeps=substeps, check_every=max(1, steps))
     p = doc["scene"]["params"]
     p.update(T_air=T_air, T_solid=T_air, rain_rate=rain_rate, wind=[wind, 0.0, 0.0], time_lapse=time_lapse)
@@ -105,14 +110,14 @@ def _glaze_cell_document(params: dict, device: str) -> tuple[dict, dict]:
     return glaze_scene(params["n"], device, steps=params["steps"], **kw)
 
 
-def stability_scenes(quick: bool) -> dict:
-    from glaze_lab.cases import Cell, StabilityScene
+def stability_scenes(lab, quick: bool) -> dict:
+    """The ``glaze`` matrix (``lab``: ``glaze_lab.cases``, handed over by the hook)."""
 
     base = {"n": 12 if quick else 32, "steps": 8 if quick else 40}
-    cells: list[Cell] = []
+    cells: list = []
 
     def glaze(axis, value, **kw):
-        cells.append(Cell(axis, value, "glaze", {**base, **kw}))
+        cells.append(lab.Cell(axis, value, "glaze", {**base, **kw}))
 
     for dt in ((1e-4, 1e-2, 1.0) if quick else (1e-4, 1e-3, 1e-2, 0.1, 1.0)):
         glaze("dt [s]", f"{dt:g}", dt=dt)
@@ -129,15 +134,13 @@ def stability_scenes(quick: bool) -> dict:
         glaze("κ [× paper]", f"{k:g}", kappa_factor=float(k))
     for g in ((8, 16) if quick else (8, 32, 64, 128, 256)):
         glaze("grid [n³] (glaze)", f"{g}", n=g)
-    return {"glaze": StabilityScene(cells, _glaze_cell_document)}
+    return {"glaze": lab.StabilityScene(cells, _glaze_cell_document)}
 
 
 # ----------------------------------------------------------------------------- study problems
 
 
-def cylinder_trials(device: str, quick: bool) -> list:
-    from glaze_lab.cases import Trial
-
+def cylinder_trials(lab, device: str, quick: bool) -> list:
     from .validation import jones_cylinder
 
     base = dict(time=4.0, length=0.05) if quick else dict(time=40.0, length=0.2)
@@ -158,7 +161,7 @@ def cylinder_trials(device: str, quick: bool) -> list:
     plan.append(("wind", "5 m/s, Marshall–Palmer sizes", {"wind": 5.0, "slope": None}))
     out = []
     for knob, setting, ch in plan:
-        t = Trial("cylinder", knob, setting, error_name="|ice mass / Jones 1998 − 1| [1]")
+        t = lab.Trial("cylinder", knob, setting, error_name="|ice mass / Jones 1998 − 1| [1]")
         try:
             kw = {**base, **ch}
             r = jones_cylinder(device=device, **kw)
@@ -186,18 +189,16 @@ def water_balance(sim) -> dict:
             "ice_fraction": m["ice_kg"] / emitted if emitted > 0 else None}
 
 
-def laws_trials(device: str, quick: bool) -> list:
-    from glaze_lab.cases import Trial, timed_run
-
+def laws_trials(lab, device: str, quick: bool) -> list:
     n, steps = (12, 60) if quick else (32, 400)
     out = []
     for sticking in ("paper", "smooth", "none"):
         for freeze in ("heat_balance", "threshold"):
-            t = Trial("laws", "sticking×freeze", f"{sticking} × {freeze}",
+            t = lab.Trial("laws", "sticking×freeze", f"{sticking} × {freeze}",
                       error_name="|emitted − (ice + liquid + removed)| / emitted [1]")
             try:
                 doc, _ = glaze_scene(n, device, steps=steps, sticking=sticking, freeze=freeze)
-                sim, summary = timed_run(doc)
+                sim, summary = lab.timed_run(doc)
                 t.metrics = water_balance(sim)
                 t.error = t.metrics["relative_residual"]
                 t.timed(summary)

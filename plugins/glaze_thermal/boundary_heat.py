@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .conduction import face_link
+from .links import face_link
 
 
 @wp.kernel

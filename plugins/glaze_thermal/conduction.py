@@ -52,6 +52,9 @@ from glaze_core.solvers import Operator, OperatorFuncs, make_solver
 from glaze_core.solvers.stencil import neighbour_flat
 from glaze_core.tiles import TILE, ActiveTiles, mark_around
 
+from .boundary_heat import held_link_heat
+from .links import face_link
+
 
 class ConductionParams(StageParams):
     diffusivity: float | None = Field(None, gt=0.0, le=1.0,
@@ -85,39 +88,8 @@ class ExplicitParams(ConductionParams):
     safety: float = Field(0.9, gt=0.0, le=1.0, description="fraction of the stability limit used per substep [1]")
 
 
-THETA_MIN = wp.constant(0.01)
 HALF_ULP = wp.constant(2.0**-24)
 """Half a unit in the last place of a float32, relative: an increment below |T|·HALF_ULP does not change T."""
-
-
-@wp.func
-def face_link(fixed: wp.array3d(dtype=wp.uint8), phi: wp.array3d(dtype=wp.float32), subcell: int, held: int,
-              i: int, j: int, k: int, f: int) -> wp.vec2:
-    """(weight, what is across) of face f (= 2·axis + side) of free cell (i, j, k), weight in units of 1/h².
-
-    Across: 1 a free cell (weight 1), 0 a held value — a held cell (weight 1, or 1/θ with
-    ``subcell``) or a held wall (weight 2: the wall is h/2 away) — and −1 nothing (an
-    insulated wall, or the missing z-neighbours of a 2-D scene)."""
-    axis = f // 2
-    step = 2 * (f % 2) - 1
-    n = fixed.shape[axis]
-    c = wp.vec3i(i, j, k)
-    c[axis] = c[axis] + step
-    if c[axis] < 0 or c[axis] >= n:
-        if held != 0 and n > 1:
-            return wp.vec2(2.0, 0.0)
-        return wp.vec2(0.0, -1.0)
-    if fixed[c[0], c[1], c[2]] == wp.uint8(0):
-        return wp.vec2(1.0, 1.0)
-    wgt = float(1.0)
-    if subcell != 0:
-        pi = phi[i, j, k]
-        pj = phi[c[0], c[1], c[2]]
-        theta = float(1.0)
-        if pi < 0.0 and pj > 0.0:
-            theta = wp.clamp(pi / (pi - pj), THETA_MIN, 1.0)
-        wgt = 1.0 / theta
-    return wp.vec2(wgt, 0.0)
 
 
 @wp.func
@@ -320,8 +292,6 @@ class _Conduction(Stage):
 
     def record_reservoir_heat(self, state, delta, theta) -> None:
         """Add the heat the free cells received through held links this substep (energy ledger)."""
-        from .boundary_heat import held_link_heat
-
         C_s = self.ctx.materials.medium.volumetric_heat_capacity * self.ctx.grid.cell_volume * self.s
         wp.launch(held_link_heat, dim=self.ctx.grid.shape,
                   inputs=[state.cell_T, delta, theta, state.cell_T_fixed, self.phi(state), self.subcell, self.held,
