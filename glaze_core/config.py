@@ -171,9 +171,13 @@ def validate_strict(model, data: Any):
     return model.model_validate_json(json.dumps(data, default=str))
 
 
-def pydantic_problems(exc: ValidationError, prefix: tuple = ()) -> list[tuple[str, str]]:
-    """(location, message) pairs of a pydantic error, locations prefixed (``pipeline[2].params``)."""
-    return [(format_loc(prefix + tuple(e["loc"])), e["msg"]) for e in exc.errors()]
+def pydantic_problems(exc: ValidationError, prefix: tuple = (), model: type | None = None,
+                      who: str | None = None) -> list[tuple[str, str]]:
+    """(location, message) pairs of a pydantic error of ``model``, locations prefixed (``pipeline[2].params``),
+    messages with units on bounds and the accepted keys on an unknown one (:func:`glaze_core.explain.explain`)."""
+    from .explain import explain
+
+    return [(format_loc(prefix + tuple(e["loc"])), explain(e, model, who)) for e in exc.errors()]
 
 
 def parse_document(data: Any, source: str = "<python>") -> SceneConfig:
@@ -187,7 +191,7 @@ def parse_document(data: Any, source: str = "<python>") -> SceneConfig:
     try:
         return validate_strict(SceneConfig, data)
     except ValidationError as exc:
-        raise ConfigError(source, pydantic_problems(exc)) from None
+        raise ConfigError(source, pydantic_problems(exc, model=SceneConfig)) from None
 
 
 MAX_DEPTH = 32  # tables/arrays; the deepest built-in structure (polylines in scene.params) is 6 deep

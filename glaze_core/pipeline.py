@@ -90,12 +90,25 @@ def checkpoint_folder(config: SceneConfig, base_dir: Path) -> Path | None:
     return index.with_name(index.name + ".ckpt")
 
 
-def _validate_params(model, params: dict, prefix: tuple, problems: list):
+def _validate_params(model, params: dict, prefix: tuple, problems: list, who: str | None = None):
     try:
         return validate_strict(model, params)
     except ValidationError as exc:
-        problems.extend(pydantic_problems(exc, prefix))
+        problems.extend(pydantic_problems(exc, prefix, model, who))
         return None
+
+
+def plugin_fault(reg: Registry, owner: str, what: str, params_model: type, params, exc: Exception) -> PluginError:
+    """The :class:`PluginError` for a stage that raised while it was assembled: the plugin, its distribution and
+    what was raised. A read of a parameter its ``Params`` model lacks (a law subclass that kept the base
+    ``StageParams``) says which model lacks which field."""
+    info = reg.plugins.get(owner)
+    where = f"{info.distribution} {info.version}".strip() if info else "?"
+    if isinstance(exc, AttributeError) and getattr(exc, "obj", None) is params and getattr(exc, "name", None):
+        return PluginError(owner, where, f"{what} reads parameter {exc.name!r}, which its Params model "
+                                         f"{params_model.__module__}.{params_model.__qualname__} does not declare: "
+                                         "give the stage a Params that does (its base stage's, or a subclass of it)")
+    return PluginError(owner, where, f"{what} raised {type(exc).__name__} while it was assembled: {exc}")
 
 
 def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<python>",
@@ -118,7 +131,8 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
     if bcls is None:
         problems.append(("scene.builder", _unknown("scene builder", config.scene.builder, reg.builders)))
     else:
-        bparams = _validate_params(bcls.Params, config.scene.params, ("scene", "params"), problems)
+        bparams = _validate_params(bcls.Params, config.scene.params, ("scene", "params"), problems,
+                                   f"scene builder {config.scene.builder!r}")
         if bparams is not None:
             try:
                 builder = bcls(bparams)
@@ -147,7 +161,8 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
             problems.append((f"pipeline[{i}].impl",
                              _unknown(f"{entry.slot} implementation", entry.impl, slots[entry.slot])))
             continue
-        params = _validate_params(cls.Params, entry.params, ("pipeline", i, "params"), problems)
+        params = _validate_params(cls.Params, entry.params, ("pipeline", i, "params"), problems,
+                                  f"{cls.slot}/{cls.name} (plugin {reg.stage_owner(cls.slot, cls.name)!r})")
         if params is None or builder is None:  # without a scene, its facts are unknown: no spurious errors
             continue
         try:
@@ -156,6 +171,9 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
             problems.extend(exc.problems)  # a plugin's ConfigError: this file's problems
         except ValueError as exc:  # a stage rejecting a parameter combination
             problems.append((f"pipeline[{i}]", f"{cls.slot}/{cls.name}: {exc}"))
+        except Exception as exc:  # a bug of the plugin (not of the scene): name the plugin, exit 2
+            raise plugin_fault(reg, reg.stage_owner(cls.slot, cls.name), f"stage {cls.slot}/{cls.name}", cls.Params,
+                               params, exc) from exc
 
     observers: list[Observer] = []
     for i, ref in enumerate(config.observers):

@@ -13,10 +13,10 @@ from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
 from .observers import IceLedger, IcePreview
-from .freeze import FreezeStage, HeatBalanceFreeze, ThresholdFreeze
+from .freeze import FreezeParams, FreezeStage, HeatBalanceFreeze, ThresholdFreeze
 from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
 
-__all__ = ["FreezeStage", "StickingStage"]
+__all__ = ["FreezeParams", "FreezeStage", "StickingStage"]
 
 
 @hookimpl

@@ -11,8 +11,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import hookimpl
-from glaze_ice import FreezeStage, StickingStage
-from glaze_ice.freeze import FreezeParams
+from glaze_ice import FreezeParams, FreezeStage, StickingStage
 
 __version__ = "0.1.0"
 
