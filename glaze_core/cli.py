@@ -127,20 +127,29 @@ def validate(scene: str = typer.Argument(..., help="scene file to check")) -> No
                     f"({', '.join(s.key for s in p.stages)}), fields: {', '.join(p.fields)}"), soft_wrap=True)
 
 
+def scene_grid(doc: dict) -> str:
+    """``48×44×1 (2-D)``: a scene's cells, and 2-D where one axis is a single cell thick."""
+    shape = list(doc.get("grid", {}).get("shape", []))
+    if len(shape) != 3:
+        return ""
+    return f"{'×'.join(map(str, shape))} ({'2-D' if 1 in shape else '3-D'})"
+
+
 @app.command()
 def scenes() -> None:
-    """List the shipped scenes (glaze run NAME runs one): name, title and file."""
+    """List the shipped scenes (glaze run NAME runs one): name, grid (2-D or 3-D), title and file."""
     with user_errors():
         reg = default_registry()
         rows = []
         for name, path in sorted(reg.scenes.items()):
             try:
-                title = read_document(path).get("title", "")
+                doc = read_document(path)
+                title, grid = doc.get("title", ""), scene_grid(doc)
             except GlazeError as exc:
-                title = f"(unreadable: {exc})"
-            rows.append((name, title, path))
+                title, grid = f"(unreadable: {exc})", ""
+            rows.append((name, grid, title, path))
     table = Table(title="glaze scenes")
-    for col in ("scene", "title", "file"):
+    for col in ("scene", "grid", "title", "file"):
         table.add_column(col)
     for row in rows:
         table.add_row(*(plain(x) for x in row))

@@ -17,7 +17,7 @@ from pydantic import BaseModel
 from .physics import T_MELT
 
 BOUNDS = {"greater_than": "gt", "greater_than_equal": "ge", "less_than": "lt", "less_than_equal": "le"}
-UNIT = re.compile(r"\[([^\]]+)\]\s*$")
+UNIT = re.compile(r"\[([^\]]+)\]")
 CELSIUS_RANGE = (-90.0, 60.0)
 """Values read as a probable °C where kelvin was asked: air and water on Earth."""
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import replace
+import difflib
 from importlib import metadata
 from pathlib import Path
 
 from .checkpoint import CheckpointWriter, locate, restore, saved_settings
+from .errors import GlazeError
 from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
@@ -33,7 +35,13 @@ def resolve_scene_path(name_or_path: str | None, registry: Registry | None = Non
         name_or_path = "default"
     if name_or_path in reg.scenes:
         return Path(reg.scenes[name_or_path])
-    return Path(name_or_path).expanduser()  # missing: read_document reports "no such file" naming it
+    path = Path(name_or_path).expanduser()
+    if not path.exists() and not path.suffix and len(path.parts) == 1:  # meant a shipped name: say which
+        close = difflib.get_close_matches(name_or_path, sorted(reg.scenes), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise GlazeError(f"no shipped scene {name_or_path!r} and no such file: {hint}"
+                         f"shipped scenes: {', '.join(sorted(reg.scenes))} (glaze scenes lists them)")
+    return path  # missing: read_document reports "no such file" naming it
 
 
 def plan_file(path: str | Path, registry: Registry | None = None) -> Plan:
