@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from glaze_core import simulate
+from glaze_core.devices import NO_DRIVER
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 
 from .conftest import run_glaze
@@ -39,7 +40,21 @@ def tiny_run(tmp_path_factory):
 def export(run, to, *extra):
     r = run_glaze("export", str(run), "--to", to, *extra)
     assert r.returncode == 0, r.stderr + r.stdout
+    assert NO_DRIVER not in r.stderr  # Warp's start-up line on a CPU-only machine stays out
     return r
+
+
+def test_glaze_mesh_prints_a_table_of_short_rows_and_no_driver_line(tmp_path):
+    run = tmp_path / "m.h5"
+    simulate(tiny_run_doc(run)).run(progress=False)
+    r = run_glaze("mesh", str(run))
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert NO_DRIVER not in r.stderr, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].split()[:3] == ["step", "surface", "triangles"] and lines[-1].startswith("wrote ")
+    rows = lines[1:-1]
+    assert rows and all(len(ln) <= 100 for ln in lines[:-1]), lines
+    assert {ln.split()[1] for ln in rows if "(no particles)" not in ln} >= {"ice"}, rows
 
 
 def test_usd_stage_opens_validates_and_holds_time_samples(tiny_run):

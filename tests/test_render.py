@@ -80,6 +80,9 @@ def test_render_and_skip_observer_from_the_command_line(tmp_path):
     names = sorted(p.name for p in (tmp_path / "r_render").iterdir())
     assert names == ["render.gif", "render_000000.png", "render_000003.png"]
     assert "Mitsuba variant" in r.stdout and "chosen for device 'cpu'" in r.stdout
+    from glaze_core.devices import NO_DRIVER
+
+    assert NO_DRIVER not in r.stderr
     r = run_glaze("render", str(tmp_path / "r.h5"), "--width", "24", "--height", "16", "--spp", "1",
                   "--variant", "scalar_rgb", "--out", str(tmp_path / "forced"))
     assert r.returncode == 0, r.stderr

@@ -45,6 +45,7 @@ def glaze_observers():
 def glaze_commands(app: typer.Typer) -> None:
     """Add ``mesh``, ``export`` and ``render`` to the ``glaze`` command line."""
     from glaze_core.cli import user_errors
+    from glaze_core.devices import init as init_warp  # drops Warp's no-CUDA-driver line on a CPU machine
 
     @app.command()
     def mesh(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),
@@ -56,6 +57,7 @@ def glaze_commands(app: typer.Typer) -> None:
         from .export import mesh_device, mesh_run
         from .meshing import SurfaceParams
 
+        init_warp()
         with user_errors():
             mesh_run(run, device=mesh_device(device), params=SurfaceParams(compact=compact, smooth=smooth))
 
@@ -69,6 +71,7 @@ def glaze_commands(app: typer.Typer) -> None:
         """Write a run's particles and surfaces as USD, VTKHDF, PLY or OBJ."""
         from .export import export_run, mesh_device, parse_frames
 
+        init_warp()
         with user_errors():
             export_run(run, to, out, parse_frames(frames), device=mesh_device(device))
 
@@ -87,6 +90,7 @@ def glaze_commands(app: typer.Typer) -> None:
         """Render a run's surfaces physically based (Mitsuba 3): clear ice on the branch, PNG per frame."""
         from .export import parse_frames, render_run
 
+        init_warp()
         with user_errors():
             render_run(run, out, parse_frames(frames), width, height, spp, gif, device, variant,
                        _vec(eye, "eye"), _vec(target, "target"))

@@ -84,24 +84,32 @@ def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | 
     return folder
 
 
+MESH_HEADER = (f"{'step':>8}  {'surface':<8} {'triangles':>9}  {'V/particles':>11}  {'level set':>9}  {'pieces':>6}  "
+               f"{'largest':>7}  {'|H| [1/mm]':>10}  {'A/V [1/mm]':>10}")
+"""The columns ``glaze mesh`` prints, one row per surface and snapshot: the surface's volume against its
+particles' (and the level set's, before smoothing), its connected pieces and the largest one's share of V,
+the mean |mean curvature| and the area per volume."""
+
+
+def mesh_row(step: int, name: str, s, q: dict) -> str:
+    """One row of :data:`MESH_HEADER` for surface ``s`` (``q``: its ``quality.smoothness``)."""
+    return (f"{step:>8}  {name:<8} {len(s.faces):>9}  {s.volume / s.target_volume:>11.4f}  "
+            f"{s.level_set_volume / s.target_volume:>9.4f}  {q['components']:>6}  {q['largest_share']:>7.3f}  "
+            f"{q['mean_abs_curvature'] * 1e-3:>10.3f}  {q['area_per_volume'] * 1e-3:>10.3f}")
+
+
 def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None, log=print) -> Path:
     """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass
-    and how smooth it is (``quality.smoothness``)."""
+    and how smooth it is (``quality.smoothness``), as a table of short rows (:data:`MESH_HEADER`)."""
     from .quality import smoothness
 
     t0 = time.perf_counter()
     _, fr = load_meshed(run, None, params=params, device=device, remesh=True, log=None)
+    log(MESH_HEADER)
     for f in fr:
-        parts = []
-        for k, s in f.surfaces.items():
-            if not s.particles:
-                continue
-            q = smoothness(s)
-            parts.append(f"{k} {len(s.faces)} tris, V = {s.volume:.4g} m³ ({s.volume / s.target_volume:.4f} × the "
-                         f"particles'; the level set before smoothing {s.level_set_volume / s.target_volume:.4f}), "
-                         f"{q['components']} piece(s), largest {q['largest_share']:.3f} of V, "
-                         f"mean |H| {q['mean_abs_curvature'] * 1e-3:.3f}/mm, A/V {q['area_per_volume'] * 1e-3:.3f}/mm")
-        log(f"step {f.step}: " + ("; ".join(parts) or "no particles"))
+        rows = [mesh_row(f.step, k, s, smoothness(s)) for k, s in f.surfaces.items() if s.particles]
+        for row in rows or [f"{f.step:>8}  (no particles)"]:
+            log(row)
     path = run_paths(run)[1]
     log(f"wrote {path} ({len(fr)} frames, {time.perf_counter() - t0:.2f} s)")
     return path
@@ -146,6 +154,9 @@ def mesh_device(device: str) -> str:
     """The Warp device to mesh on for a ``--device`` of auto, cpu or cuda[:N]."""
     import warp as wp
 
+    from glaze_core.devices import init
+
+    init()  # Warp started by the core: without the no-driver line on a CPU-only machine
     if device == "cpu" or not wp.is_cuda_available():
         return "cpu"
     return "cuda:0" if device in ("auto", "cuda") else device
