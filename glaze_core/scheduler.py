@@ -174,6 +174,7 @@ class Simulation:
                     self._observe(ob, "on_resume", self.resume_states.get(i, {}))
             if self.rewind.step != self.step_index:  # resumed: trace NaN back from here, not step 0
                 self.rewind.save(self.step_index)
+            bar.first_step(self.step_index + 1)
             for k in range(self.step_index + 1, total + 1):
                 self.step()
                 due = [ob for ob in self.observers if self.step_index % ob.every == 0]

@@ -135,10 +135,13 @@ def test_nan_during_run_is_named():
 
 def test_progress_in_a_log_file_is_a_periodic_line(capsys):
     p = Progress(10, 1.0)  # stderr is captured: not a TTY, so a log: a line every log_every_s and at the end
+    p.update(1)
     p.update(5)
     p.close()
     assert capsys.readouterr().err == ""  # 5 of 10 steps, well within the 30 s period
     p = Progress(10, 1.0, log_every_s=0.0, hz=1e9)
+    p.update(1)  # the first step (its kernels' compile) is the rates' start: nothing printed yet
+    assert capsys.readouterr().err == ""
     p.update(3)
     p.update(10)
     p.close()
@@ -148,10 +151,57 @@ def test_progress_in_a_log_file_is_a_periodic_line(capsys):
     p.update(10)
     assert capsys.readouterr().err == ""
     p = Progress(10, 1.0, enabled=True, hz=1e9)
+    p.update(1)
     p.update(5)
     p.close()
     err = capsys.readouterr().err
     assert "step 5/10" in err and "ETA" in err and "t = 5 s" in err
+
+
+def test_eta_leaves_out_the_first_step_and_follows_a_slowing_rate(monkeypatch):
+    """A first step of 100 s (compiling), then 1 step/s for 60 s, then 0.25 step/s: the ETA is the recent rate's."""
+    clock = [0.0]
+    monkeypatch.setattr("glaze_core.progress.time.perf_counter", lambda: clock[0])
+    p = Progress(1000, 1.0, enabled=False, hz=1e9, window_s=30.0)
+    clock[0] = 100.0
+    p.update(1)
+    for k in range(2, 62):
+        clock[0] += 1.0
+        p.update(k)
+    info = p.info(61, clock[0])
+    assert info.rate == pytest.approx(1.0) and info.eta_s == pytest.approx(939.0)  # not 1000/160 s
+    for k in range(62, 92):
+        clock[0] += 4.0
+        p.update(k)
+    info = p.info(91, clock[0])
+    assert info.rate == pytest.approx(0.25, rel=0.05) and info.eta_s == pytest.approx(909 * 4.0, rel=0.05)
+
+
+def test_a_slow_first_step_says_once_that_kernels_are_compiling(capsys):
+    import time
+
+    from glaze_core.progress import COMPILING
+
+    p = Progress(3, 1.0, notice_after_s=0.05)  # a log (stderr captured)
+    p.first_step(1)
+    time.sleep(0.3)
+    p.update(1)
+    p.update(2)
+    p.update(3)
+    p.close()
+    err = capsys.readouterr().err
+    assert err.count(COMPILING) == 1 and err.index(COMPILING) < err.index("step 3/3"), err
+    p = Progress(3, 1.0, notice_after_s=5.0)  # a quick first step: nothing said
+    p.first_step(1)
+    p.update(1)
+    p.close()
+    time.sleep(0.05)
+    assert COMPILING not in capsys.readouterr().err
+    p = Progress(3, 1.0, enabled=False, notice_after_s=0.0)  # progress off: silent
+    p.first_step(1)
+    time.sleep(0.05)
+    p.close()
+    assert capsys.readouterr().err == ""
 
 
 def test_run_reports_progress_to_a_callback():
