@@ -181,10 +181,12 @@ def temperature_scale(T_celsius: np.ndarray):
     """``(cmap, norm, ticks)`` of a temperature colour bar [°C] that spans the data and no more.
 
     The range is the data's, widened to whole degrees (at least 1 °C wide). Colours are the
-    ``coolwarm`` map's with white at the melting point, 0 °C: a run that stays below it is
-    drawn in the blue half only (no red that no particle has), one above it in the red half,
-    one across it in both. Ticks: both ends and at most four round values between them, none
-    closer than 12 % of the range to an end (so that labels never collide)."""
+    ``coolwarm`` map's with white at the melting point, 0 °C. A run across it is drawn in both
+    halves; a run below it in the whole blue half, stretched over its range (deep blue at the
+    coldest, pale blue at the warmest, white only if that is 0 °C), so that ice warmed a degree
+    above rain and branch at −10 °C stands out instead of the whole row being one blue; a run
+    above it likewise in the red half. Ticks: both ends and at most four round values between
+    them, none closer than 12 % of the range to an end (so that labels never collide)."""
     import matplotlib as mpl
     from matplotlib.colors import ListedColormap, Normalize, TwoSlopeNorm
     from matplotlib.ticker import MaxNLocator
@@ -196,12 +198,28 @@ def temperature_scale(T_celsius: np.ndarray):
     if lo < 0.0 < hi:
         cmap, norm = full, TwoSlopeNorm(0.0, lo, hi)
     else:
-        ref = max(abs(lo), abs(hi))  # the coolwarm position of T: 0.5 (1 + T/ref)
-        cmap = ListedColormap(full(np.linspace(0.5 * (1 + lo / ref), 0.5 * (1 + hi / ref), 256)))
+        below = hi <= 0.0
+        near = 0.5 if (hi == 0.0 if below else lo == 0.0) else (PALE_BELOW if below else 1.0 - PALE_BELOW)
+        ends = (0.0, near) if below else (near, 1.0)
+        cmap = ListedColormap(full(np.linspace(*ends, 256)))
         norm = Normalize(lo, hi)
     inner = [t for t in MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
              if lo + 0.12 * (hi - lo) < t < hi - 0.12 * (hi - lo)]
     return cmap, norm, [lo, *inner, hi]
+
+
+PALE_BELOW = 0.42
+"""The coolwarm position of the warmest end of a range below freezing that does not reach 0 °C: pale blue, short of
+the map's white (0.5), which means the melting point."""
+
+TALLEST_FRAME = 1.5
+"""Height over width of a preview frame at most: a taller view (the icicles' z-y plane, 2.5) is drawn at its own
+aspect inside a frame of this shape, its legend beside it, instead of a sliver 2.5 times as tall as wide."""
+
+
+def frame_size(width: float, aspect: float) -> tuple[float, float]:
+    """(width, height) [inch] of a preview frame for a view ``aspect`` = height/width of the box."""
+    return width, width * min(max(aspect, 0.3), TALLEST_FRAME)
 
 
 class IcePreview(Observer):
@@ -297,9 +315,12 @@ class IcePreview(Observer):
         lo, hi = self.box
         a, b = self.axes
         aspect = (hi[b] - lo[b]) / max(hi[a] - lo[a], 1e-12)
-        fig, ax = plt.subplots(figsize=(self.params.size, self.params.size * min(max(aspect, 0.3), 3.0)))
+        fig, ax = plt.subplots(figsize=frame_size(self.params.size, aspect))
         self._draw(ax, snap, f"step {step}, t = {sim.time:.3g} s")
-        ax.legend(loc="upper right", fontsize=7, markerscale=3)
+        if aspect > TALLEST_FRAME:  # a narrow view: its legend in the room beside it
+            ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, markerscale=3, frameon=False)
+        else:
+            ax.legend(loc="upper right", fontsize=7, markerscale=3)
         fig.tight_layout()
         fig.savefig(self.dir / f"{self.params.prefix}_{step:06d}.png", dpi=110)
         plt.close(fig)
