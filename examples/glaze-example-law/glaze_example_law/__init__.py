@@ -14,8 +14,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import hookimpl
-from glaze_ice import FreezeStage, StickingStage
-from glaze_ice.freeze import FreezeParams
+from glaze_ice import FreezeParams, FreezeStage, StickingStage
 from glaze_ice.freeze.laws import TipLaw, nothing_waits, takes_any_drop
 
 __version__ = "0.1.0"
