@@ -53,9 +53,13 @@ def user_errors():
         raise typer.Exit(exc.exit_code) from None
 
 
-def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=(), force: bool = False):
     from .runner import resolve_scene_path
+    from .safe_files import name_problem
 
+    output = overrides.get(("output", "path"))
+    if output is not None and (why := name_problem(output)) is not None:  # before it meets JSON
+        raise GlazeError(f"--output: {why}")
     reg = default_registry()
     path = resolve_scene_path(scene, reg)
     doc = read_document(path)
@@ -67,7 +71,7 @@ def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
             if isinstance(doc[section], dict):  # else validation names the section
                 doc[section][key] = value
     cfg = parse_document(doc, str(path))
-    return plan(cfg, reg, source=str(path))
+    return plan(cfg, reg, source=str(path), force=force)
 
 
 @app.command()
@@ -86,7 +90,9 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                                              help="continue the run with output index OUT (or checkpoint folder or "
                                                   "file OUT) from its newest complete checkpoint"),
         checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
-                                                       help="write a checkpoint every N steps (checkpoint.every)")
+                                                       help="write a checkpoint every N steps (checkpoint.every)"),
+        force: bool = typer.Option(False, "--force", help="replace files glaze did not write at the run's paths "
+                                                          "(docs/files.md)")
         ) -> None:
     """Run a scene and write its output (or resume it from a checkpoint)."""
     from .runner import resume as resume_run
@@ -98,7 +104,7 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
-                  skip_observers=skip)
+                  skip_observers=skip, force=force)
         sim = resume_run(p, resume) if resume else simulation_from_plan(p)
         try:
             summary = sim.run()
@@ -149,7 +155,8 @@ def scenes() -> None:
 
 @app.command()
 def schema(out_dir: Path = typer.Option(Path("schemas"), "--out", help="folder to write the schemas to"),
-           check: bool = typer.Option(False, "--check", help="exit 1 if the files there are stale")) -> None:
+           check: bool = typer.Option(False, "--check", help="exit 1 if the files there are stale"),
+           force: bool = typer.Option(False, "--force", help="replace files there that glaze did not write")) -> None:
     """Write (or check) the JSON Schemas of the config files."""
     from . import schema as schema_mod
 
@@ -163,8 +170,10 @@ def schema(out_dir: Path = typer.Option(Path("schemas"), "--out", help="folder t
             raise typer.Exit(1)
         out.print(f"schemas in {out_dir} are up to date")
         return
-    for path in schema_mod.write(reg, out_dir):
-        out.print(f"wrote {path}")
+    with user_errors():
+        written = schema_mod.write(reg, out_dir, force=force)
+    for path in written:
+        out.print(plain(f"wrote {path}"))
 
 
 @app.command()

@@ -10,6 +10,7 @@ is simply absent.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -64,6 +65,28 @@ class Observer:
             return None
         p = Path(value).expanduser()
         return p if p.is_absolute() else self.run_dir / p
+
+    def existing_outputs(self) -> list[tuple[Path, str]]:
+        """The files already there that this run would replace, as ``(path, kind)`` (kinds of
+        ``glaze_core.safe_files``): checked before the run, so that a file glaze did not write, or
+        another run's preview, stops the run before it starts. Default: the existing files of
+        the ``"file"`` parameters of :attr:`paths` (kind by suffix: ``.csv`` a table, ``.png`` an
+        image); an observer writing into a folder lists its own."""
+        kinds = {".csv": "csv", ".png": "png"}
+        out = []
+        for param, (kind, _) in self.paths.items():
+            p = self.path(param) if kind == "file" else None
+            if p is not None and p.suffix.lower() in kinds and os.path.lexists(p):
+                out.append((p, kinds[p.suffix.lower()]))
+        return out
+
+    def file_rule(self, sim) -> dict:
+        """Keyword arguments of ``glaze_core.safe_files.writing`` for a file this observer writes: owned by
+        the run (its index), so that another run's file of the same name is not replaced, and the
+        run's ``--force``."""
+        plan = getattr(sim, "plan", None)
+        index = plan.output_path() if plan is not None else None
+        return {"owner": str(index) if index is not None else None, "force": bool(getattr(plan, "force", False))}
 
     @property
     def every(self) -> int:

@@ -13,16 +13,18 @@ Layout for ``run.h5``:
 
 What is guaranteed:
 
-- Every file is first written as an unnamed file in its target folder (``O_TMPFILE``;
+- Every file is first written (``safe_files.atomic_file``) as an unnamed file in its target folder (``O_TMPFILE``;
   where the file system lacks it, an ``O_EXCL`` file with a random name) and given its
   name only when complete, so a reader always sees a valid index whose links all point
   at complete files, and a killed run leaves no temporary file behind. Two exceptions,
   both removed by the next run to the same path: a named fallback, and a kill in the
   instant between naming a new index and renaming it over the old one (two system calls).
-- A new run writes beside the previous one (its own ``<run>`` folder) and replaces the
-  previous index only when its first snapshot is complete; only then is the previous
-  run's folder removed. A run that fails before its first snapshot leaves the previous
-  run byte-identical.
+- A new run writes beside the previous one (its own ``<run>`` folder, holding the marker
+  ``.glaze-run``) and replaces the previous index only when its first snapshot is complete;
+  only then is the previous run's folder removed. Only marked run folders are ever removed
+  (``safe_files.prune_run_folder``): a user's own ``RUN.h5.d`` folder, or the folder a
+  symlink ``RUN.h5.d`` points at, keeps everything glaze did not put there. A run that
+  fails before its first snapshot leaves the previous run byte-identical.
 - Each snapshot appends one link to the index (the index is copied and extended, never
   rebuilt from its list of steps) and the extended index replaces the old one atomically.
 - ``keep_last = N`` keeps the N newest snapshots: older ones are unlinked from the index,
@@ -36,15 +38,12 @@ h5py follows the links transparently: ``h5py.File("run.h5")["snapshots/step_0000
 from __future__ import annotations
 
 import contextlib
-import errno
 import fcntl
-import io
 import json
 import os
 import secrets
-import shutil
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 
 import h5py
@@ -54,115 +53,12 @@ from pydantic import Field
 from .errors import GlazeError
 from .model import StageParams
 from .observers import Observer
+from .safe_files import TMP_MARK, atomic_file  # noqa: F401  (re-exported: checkpoint.py and tests import them here)
+from .safe_files import (HDF5_SIGNATURE, glaze_kind, is_run_folder, mark_run_folder, name_problem, open_unnamed,
+                         prune_run_folder, remove_stale_temporaries)
 
 FORMAT = "glaze-snapshots-2"
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-TMP_MARK = ".tmp-"  # named temporaries: ".<target name>.tmp-<random hex>"
 RUN_PREFIX = "run-"
-
-
-# -- atomic files -----------------------------------------------------------------------------------
-
-_AT_FDCWD, _AT_EMPTY_PATH = -100, 0x1000
-_unnamed_works: bool | None = None  # probed once: O_TMPFILE and a way to name such a file
-
-
-def _link_unnamed(fd: int, dest: Path) -> None:
-    """Give the unnamed file ``fd`` the name ``dest`` (fails if it exists): linkat(AT_EMPTY_PATH),
-    else through /proc/self/fd."""
-    import ctypes
-
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.linkat(fd, b"", _AT_FDCWD, os.fsencode(dest), _AT_EMPTY_PATH) == 0:
-        return
-    err = ctypes.get_errno()
-    if err == errno.EEXIST:
-        raise FileExistsError(err, os.strerror(err), str(dest))
-    os.link(f"/proc/self/fd/{fd}", dest, follow_symlinks=True)
-
-
-def _unnamed_supported(folder: Path) -> bool:
-    global _unnamed_works
-    if _unnamed_works is None:
-        try:
-            fd = os.open(folder, os.O_TMPFILE | os.O_RDWR, 0o600)
-        except (AttributeError, OSError):
-            _unnamed_works = False
-        else:
-            probe = folder / f".probe{TMP_MARK}{secrets.token_hex(8)}"
-            try:
-                _link_unnamed(fd, probe)
-                os.unlink(probe)
-                _unnamed_works = True
-            except OSError:
-                _unnamed_works = False
-            finally:
-                os.close(fd)
-    return _unnamed_works
-
-
-def _open_unnamed(folder: Path) -> tuple[int, Path | None]:
-    """An fd of a new file in ``folder``: unnamed (O_TMPFILE), else named at random with O_EXCL."""
-    if _unnamed_supported(folder):
-        try:
-            return os.open(folder, os.O_TMPFILE | os.O_RDWR, 0o666), None
-        except OSError as exc:
-            if exc.errno not in (errno.EOPNOTSUPP, errno.EISDIR, errno.EINVAL):
-                raise
-    name = folder / f".tmp{TMP_MARK}{secrets.token_hex(8)}"
-    return os.open(name, os.O_CREAT | os.O_EXCL | os.O_RDWR | getattr(os, "O_NOFOLLOW", 0), 0o666), name
-
-
-@contextlib.contextmanager
-def atomic_file(target: str | Path, replace: bool = True, durable: bool = False) -> Iterator[io.BufferedRandom]:
-    """Write ``target`` all at once: yields a binary file in the target's folder that gets the
-    target's name only when the block ends without an exception (an existing target is
-    replaced atomically when ``replace``; else it must not exist). On any exception the
-    unfinished file is gone. ``durable`` also fsyncs the file and then its folder (survives
-    a power cut, not only a kill). Snapshots, the index and checkpoints use it.
-    """
-    target = Path(target)
-    fd, named = _open_unnamed(target.parent)
-    f = os.fdopen(fd, "w+b")
-    try:
-        yield f
-        f.flush()
-        if durable:
-            os.fsync(fd)
-        if named is None:  # give the unnamed file a name: straight to a new target, else beside it and rename
-            if not replace:
-                _link_unnamed(fd, target)
-            else:
-                named = target.with_name(f".{target.name}{TMP_MARK}{secrets.token_hex(8)}")
-                _link_unnamed(fd, named)
-        if named is not None:
-            if replace:
-                os.replace(named, target)
-            else:
-                os.link(named, target)  # fails if the target exists
-                os.unlink(named)
-            named = None
-        if durable:
-            dfd = os.open(target.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-    finally:
-        f.close()
-        if named is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(named)
-
-
-def remove_stale_temporaries(folder: Path) -> None:
-    """Delete named temporaries (``.*.tmp-*``) a killed run left in ``folder``."""
-    with contextlib.suppress(FileNotFoundError):
-        for p in folder.iterdir():
-            if p.name.startswith(".") and TMP_MARK in p.name and p.is_file():
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
-
 
 def is_glaze_index(path: Path) -> bool:
     """True when ``path`` is an HDF5 file whose ``format`` attribute names a glaze snapshot index."""
@@ -182,7 +78,7 @@ def is_glaze_index(path: Path) -> bool:
 def _probe_writable(folder: Path) -> str | None:
     """Why files cannot be created in ``folder`` (None if they can); leaves nothing behind."""
     try:
-        fd, named = _open_unnamed(folder)
+        fd, named = open_unnamed(folder)
     except OSError as exc:
         return f"cannot create files in {str(folder)!r}: {exc.strerror or exc}"
     os.close(fd)
@@ -208,14 +104,18 @@ def _same(a: Path, b: Path | None) -> bool:
         return False
 
 
-def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect: tuple[Path, ...] = ()
-                 ) -> str | None:
+def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect: tuple[Path, ...] = (),
+                 force: bool = False) -> str | None:
     """Why ``path`` cannot be written by a run (None when it can).
 
-    ``kind`` is ``"file"`` or ``"dir"``. A file must end in one of ``suffixes`` (when
-    given), must not be a directory or one of ``protect`` (the scene file), and its folder
-    must be creatable and writable; a folder must not be a file.
+    ``kind`` is ``"file"`` or ``"dir"``. The name must be one glaze can write
+    (``safe_files.name_problem``). A file must end in one of ``suffixes`` (when given), must
+    not be a directory, one of ``protect`` (the scene file) or a file glaze did not write
+    (``safe_files.glaze_kind``; ``force`` allows one), and its folder must be creatable and
+    writable; a folder must not be a file.
     """
+    if (why := name_problem(path)) is not None:
+        return why
     if kind == "file":
         if path.is_dir():
             return f"{str(path)!r} is a directory"
@@ -228,6 +128,8 @@ def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect:
     for other in protect:
         if _same(path, other):
             return f"{str(path)!r} is the scene file itself; refusing to overwrite it"
+    if kind == "file" and not force and os.path.lexists(path) and glaze_kind(path) is None:
+        return f"{str(path)!r} exists and glaze did not write it; refusing to replace it (--force replaces it)"
     folder = path.parent if kind == "file" else path
     base = _nearest_existing(folder)
     if not base.is_dir():
@@ -235,15 +137,16 @@ def check_target(path: Path, kind: str, suffixes: tuple[str, ...] = (), protect:
     return _probe_writable(base)
 
 
-def check_output_index(path: Path, protect: tuple[Path, ...] = ()) -> str | None:
+def check_output_index(path: Path, protect: tuple[Path, ...] = (), force: bool = False) -> str | None:
     """Why ``path`` cannot be a run's index (None when it can): :func:`check_target`, plus an
-    existing file must be a glaze index (any other file, HDF5 or not, is never replaced),
-    and ``path.d`` must not be a file."""
-    why = check_target(path, "file", (".h5",), protect)
+    existing file must be a glaze index (another glaze file, a checkpoint say, is never replaced;
+    a file glaze did not write only with ``force``), and ``path.d`` must not be a file."""
+    if name_problem(path) is None and path.is_file() and not is_glaze_index(path) and not any(
+            _same(path, p) for p in protect) and (not force or glaze_kind(path) is not None):
+        return f"{str(path)!r} exists and is not a glaze snapshot index; refusing to replace it"
+    why = check_target(path, "file", (".h5",), protect, force)
     if why:
         return why
-    if path.is_file() and not is_glaze_index(path):
-        return f"{str(path)!r} exists and is not a glaze snapshot index; refusing to replace it"
     snap_dir = path.with_name(path.name + ".d")
     if os.path.lexists(snap_dir) and not snap_dir.is_dir():
         return f"{str(snap_dir)!r} (the snapshot folder) exists and is not a directory"
@@ -288,10 +191,10 @@ class HDF5Writer(Observer):
         remove_stale_temporaries(self.path.parent)
         remove_stale_temporaries(self.snap_dir)
         keep = self._indexed_run()
-        for p in self.snap_dir.iterdir():  # runs killed before their first snapshot
-            if p.is_dir() and p.name.startswith(RUN_PREFIX) and p.name != keep:
-                shutil.rmtree(p, ignore_errors=True)
-        self.run_folder.mkdir()
+        for p in self.snap_dir.iterdir():  # runs killed before their first snapshot (marked run folders only)
+            if p.name.startswith(RUN_PREFIX) and p.name != keep:
+                prune_run_folder(p)
+        mark_run_folder(self.run_folder, self.run_id)
 
     def _choose_fields(self, sim) -> None:
         self.device = str(sim.device)
@@ -314,7 +217,7 @@ class HDF5Writer(Observer):
         remove_stale_temporaries(self.snap_dir)
         self.run_id = str(data.get("run_id", self.run_id))
         self.run_folder = self.snap_dir / self.run_id
-        self.run_folder.mkdir(exist_ok=True)
+        mark_run_folder(self.run_folder, self.run_id)
         for old in self.run_folder.glob("step_*.h5"):
             if int(old.stem.split("_")[1]) > sim.step_index:
                 old.unlink()
@@ -357,8 +260,8 @@ class HDF5Writer(Observer):
 
     def close(self) -> None:
         """Release the lock; an empty run folder (no snapshot written) is removed."""
-        if not self.steps and self.run_folder.is_dir():
-            shutil.rmtree(self.run_folder, ignore_errors=True)
+        if not self.steps:
+            prune_run_folder(self.run_folder)
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
@@ -381,9 +284,11 @@ class HDF5Writer(Observer):
         return run if isinstance(run, str) else None
 
     def _drop_other_runs(self) -> None:
+        """Delete the earlier runs' folders: marked run folders only (``safe_files.is_run_folder``), so a
+        user's files in ``RUN.h5.d`` (or in the folder it links to) are never touched."""
         for p in self.snap_dir.iterdir():
-            if p.name != self.run_id:
-                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+            if p.name != self.run_id and is_run_folder(p):
+                prune_run_folder(p)
 
     def _append_index(self, new: list[int], dropped: list[int]) -> None:
         """Add links to the snapshots of ``new`` (and unlink ``dropped``) in a copy of the index,
@@ -422,21 +327,42 @@ class HDF5Writer(Observer):
 
 # -- reading ---------------------------------------------------------------------------------------
 
+def _contained(file: Path, what: str) -> list[str]:
+    """The names of the datasets in a snapshot file; any member that is not a dataset stored in the file
+    itself (an external or soft link, external raw storage, a virtual dataset) is refused."""
+    names = []
+    try:
+        f = h5py.File(file, "r")
+    except OSError as exc:
+        raise GlazeError(f"{what}: {str(file)!r} is not a readable HDF5 snapshot ({exc})") from None
+    with f:
+        for name in f:
+            link = f.get(name, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                raise GlazeError(f"{what}/{name} is a link ({type(link).__name__}); a snapshot holds its data itself")
+            obj = f.get(name)
+            if isinstance(obj, h5py.Dataset):
+                if obj.external is not None or obj.is_virtual:
+                    raise GlazeError(f"{what}/{name} keeps its data outside the snapshot file (external or virtual "
+                                     "storage); refused")
+                names.append(name)
+        if "time" not in f.attrs:
+            raise GlazeError(f"{what}: {str(file)!r} has no 'time' attribute; not a glaze snapshot")
+    return names
+
+
 class Snapshot(Mapping):
     """One snapshot, read lazily: ``snap["cell_T"]`` reads that dataset when asked for;
-    ``snap["step"]`` and ``snap["time"]`` [s] come from the file's attributes."""
+    ``snap["step"]`` and ``snap["time"]`` [s] come from the file's attributes; ``snap.attrs`` holds
+    the file's attributes (``step``, ``time``, ``particle_count``)."""
 
-    def __init__(self, file: Path, step: int):
+    def __init__(self, file: Path, step: int, what: str = ""):
         self.file = file
         self.step = step
+        self._names = _contained(file, what or str(file))
         with h5py.File(file, "r") as f:
-            self.time = float(f.attrs["time"])
-            self._names = []
-            for name in f:
-                link = f.get(name, getlink=True)
-                obj = f.get(name) if isinstance(link, h5py.HardLink) else None
-                if isinstance(obj, h5py.Dataset) and obj.external is None and not obj.is_virtual:
-                    self._names.append(name)
+            self.attrs = dict(f.attrs)
+        self.time = float(self.attrs["time"])
 
     def __getitem__(self, key: str):
         if key == "step":
@@ -456,30 +382,48 @@ class Snapshot(Mapping):
 
 
 def read_snapshots(path: str | Path) -> tuple[dict, list[Snapshot]]:
-    """A run's config and its snapshots (lazy :class:`Snapshot` mappings), oldest first.
+    """A run's config and its snapshots (lazy :class:`Snapshot` mappings), oldest first: the one
+    reader of run files (``glaze mesh``, ``export`` and ``render`` read through it too).
 
-    Safe on a file from elsewhere: it must be a glaze index, every link must be an
-    external link to a file inside this index's own ``.d`` folder (no absolute path, no
-    ``..``, no symlink out of it), and datasets with external or virtual storage are
-    skipped. Anything else is refused with :class:`GlazeError` naming the link.
+    Safe on a file from elsewhere: it must be a glaze index whose ``config`` is a JSON object,
+    with a ``snapshots`` group and a ``steps`` dataset; every listed step must be an external
+    link to an existing file inside this index's own ``.d`` folder (no absolute path, no
+    ``..``, no symlink out of it); a snapshot's members must be datasets stored in it (no
+    link, no external raw storage, no virtual dataset). Anything else is refused with a
+    :class:`GlazeError` naming the index and the link or dataset.
     """
     path = Path(path)
+    if not path.is_file():
+        raise GlazeError(f"{str(path)!r}: no such run index (the file `glaze run` writes, e.g. glaze-out/default.h5)")
     if not is_glaze_index(path):
         raise GlazeError(f"{str(path)!r}: not a glaze snapshot index")
     root = os.path.realpath(path.with_name(path.name + ".d"))
     out = []
     with h5py.File(path, "r") as f:
-        config = json.loads(f.attrs["config"])
+        try:
+            config = json.loads(f.attrs["config"])
+        except (KeyError, TypeError, ValueError):
+            raise GlazeError(f"{str(path)!r}: its 'config' attribute is missing or not JSON") from None
+        if not isinstance(config, dict):
+            raise GlazeError(f"{str(path)!r}: its 'config' attribute is not a JSON object")
+        g = f.get("snapshots", getlink=True)
+        if not isinstance(g, h5py.HardLink) or not isinstance(f.get("snapshots"), h5py.Group):
+            raise GlazeError(f"{str(path)!r}: no 'snapshots' group")
         g = f["snapshots"]
-        for s in f["steps"][()]:
+        steps = f.get("steps") if isinstance(f.get("steps", getlink=True), h5py.HardLink) else None
+        if not isinstance(steps, h5py.Dataset) or steps.ndim != 1 or steps.dtype.kind not in "iu":
+            raise GlazeError(f"{str(path)!r}: no 'steps' dataset (1-D, integers)")
+        for s in steps[()]:
             name = f"step_{int(s):06d}"
+            what = f"{str(path)!r}: snapshots/{name}"
             link = g.get(name, getlink=True)
             if not isinstance(link, h5py.ExternalLink) or link.path != "/":
-                raise GlazeError(f"{str(path)!r}: snapshots/{name} is not an external link to a snapshot file")
+                raise GlazeError(f"{what} is not an external link to a snapshot file")
             rel = Path(link.filename)
             target = os.path.realpath(path.parent / rel)
             if rel.is_absolute() or ".." in rel.parts or not target.startswith(root + os.sep):
-                raise GlazeError(f"{str(path)!r}: snapshots/{name} points outside {str(path)!r}.d: "
-                                 f"{link.filename!r}")
-            out.append(Snapshot(Path(target), int(s)))
+                raise GlazeError(f"{what} points outside {str(path)!r}.d: {link.filename!r}")
+            if not os.path.isfile(target):
+                raise GlazeError(f"{what} points at {link.filename!r}, which does not exist (a dangling link)")
+            out.append(Snapshot(Path(target), int(s), what))
     return config, out

@@ -25,6 +25,7 @@ from .devices import free_memory, resolve_device
 from .errors import ConfigError, GlazeError, PluginError, named_fault
 from .facts import SceneFacts
 from .output import check_output_index, check_target
+from .safe_files import replace_problem
 from .grid import Grid
 from .observers import Observer
 from .particles import ParticleSorter
@@ -55,6 +56,8 @@ class Plan:
     observers: list[Observer]
     fields: list[str] = field(default_factory=list)
     context: StageContext | None = None
+    #: ``--force``: files glaze did not write may be replaced (``glaze_core.safe_files``)
+    force: bool = False
 
     def output_path(self) -> Path | None:
         """The index file (``~`` expanded; relative: to ``base_dir``), None without ``[output]``."""
@@ -99,8 +102,9 @@ def _validate_params(model, params: dict, prefix: tuple, problems: list):
 
 
 def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<python>",
-         base_dir: str | Path | None = None) -> Plan:
-    """Check a config against the installed plugins and return the assembled (unallocated) plan."""
+         base_dir: str | Path | None = None, force: bool = False) -> Plan:
+    """Check a config against the installed plugins and return the assembled (unallocated) plan;
+    ``force``: the run may replace files glaze did not write (``--force``)."""
     reg = registry or default_registry()
     base = Path(base_dir) if base_dir else Path.cwd()
     problems: list[tuple[str, str]] = []
@@ -167,7 +171,7 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
         if oparams is not None:
             observers.append(ocls(oparams))
 
-    problems.extend(_path_problems(config, observers, base, source))
+    problems.extend(_path_problems(config, observers, base, source, force))
     if problems:
         raise ConfigError(source, problems)
     for i, ob in enumerate(observers):
@@ -236,19 +240,21 @@ def plan(config: SceneConfig, registry: Registry | None = None, source: str = "<
                                                        f"{config.particles.capacity}"))
     if problems:
         raise ConfigError(source, problems)
-    out = Plan(config, source, base, reg, grid, builder, stages, observers, fields, ctx)
+    out = Plan(config, source, base, reg, grid, builder, stages, observers, fields, ctx, force)
     for ob in observers:
         ob.run_dir = out.run_dir
     return out
 
 
-def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, source: str) -> list:
-    """Every file or folder the run would write: writable, the right kind, not the scene file."""
+def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, source: str,
+                   force: bool = False) -> list:
+    """Every file or folder the run would write: writable, the right kind, not the scene file, not a
+    file glaze did not write (unless ``force``)."""
     protect = (Path(source),) if source and not source.startswith("<") else ()
     problems = []
     index = output_path(config, base)
     if index is not None:
-        if (why := check_output_index(index, protect)) is not None:
+        if (why := check_output_index(index, protect, force)) is not None:
             problems.append(("output.path", why))
         protect = (*protect, index)
     folder = checkpoint_folder(config, base)
@@ -259,8 +265,13 @@ def _path_problems(config: SceneConfig, observers: list[Observer], base: Path, s
         ob.run_dir = run_dir
         for param, (kind, suffixes) in ob.paths.items():
             p = ob.path(param)
-            if p is not None and (why := check_target(p, kind, suffixes, protect)) is not None:
+            if p is not None and (why := check_target(p, kind, suffixes, protect, force)) is not None:
                 problems.append((f"observers[{i}].params.{param}", why))
+        if not any(loc.startswith(f"observers[{i}]") for loc, _ in problems):
+            for p, kind in ob.existing_outputs():
+                if (why := replace_problem(p, kind, str(index) if index else None, force)) is not None:
+                    problems.append((f"observers[{i}]", why))
+                    break
     return problems
 
 

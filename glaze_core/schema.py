@@ -12,6 +12,7 @@ from pathlib import Path
 
 from .config import SceneConfig
 from .plugins import BUILTIN_DISTRIBUTION, Registry
+from .safe_files import check_replace, ensure_folder, write_bytes
 
 
 def scene_schema() -> dict:
@@ -39,11 +40,12 @@ def render(registry: Registry) -> dict[str, str]:
             "params.schema.json": json.dumps(params_schema(registry), indent=2, sort_keys=True) + "\n"}
 
 
-def write(registry: Registry, out_dir: str | Path) -> list[Path]:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, text in render(registry).items():
-        (out / name).write_text(text)
-        written.append(out / name)
-    return written
+def write(registry: Registry, out_dir: str | Path, force: bool = False) -> list[Path]:
+    """Write every schema file into ``out_dir`` by glaze's file rule (``safe_files``: complete or
+    absent; a file there that is not one of glaze's schemas is replaced only with ``force``)."""
+    out = ensure_folder(out_dir, "schema folder")
+    files = render(registry)
+    for name in files:  # refuse before writing any
+        check_replace(out / name, "schema", force=force)
+    return [write_bytes(out / name, text.encode("utf-8"), "schema", force=force, record=False)
+            for name, text in files.items()]

@@ -57,7 +57,7 @@ def test_rerun_replaces_the_earlier_run_once_it_has_a_snapshot(tmp_path):
     _, snaps = read_snapshots(tmp_path / "run.h5")
     assert [s["step"] for s in snaps] == [0, 1, 2]
     (run_dir,) = (tmp_path / "run.h5.d").iterdir()  # the first run's folder is gone
-    assert sorted(p.name for p in run_dir.iterdir()) == [f"step_00000{i}.h5" for i in range(3)]
+    assert sorted(p.name for p in run_dir.iterdir()) == [".glaze-run", *(f"step_00000{i}.h5" for i in range(3))]
     assert not _temporaries(tmp_path)
 
 
@@ -83,7 +83,7 @@ def test_keep_last_keeps_the_newest_snapshots(tmp_path):
     _, snaps = read_snapshots(tmp_path / "run.h5")
     assert [s["step"] for s in snaps] == [5, 6] and summary["snapshots"] == 2
     (run_dir,) = (tmp_path / "run.h5.d").iterdir()
-    assert sorted(p.name for p in run_dir.iterdir()) == ["step_000005.h5", "step_000006.h5"]
+    assert sorted(p.name for p in run_dir.iterdir()) == [".glaze-run", "step_000005.h5", "step_000006.h5"]
 
 
 def test_atomic_file_leaves_nothing_on_error(tmp_path):
@@ -162,7 +162,7 @@ def test_kill_9_at_random_moments_loses_nothing(tmp_path):
         for s in snaps:
             assert s["cell_T"].shape == (24, 24, 1) and np.isfinite(s["cell_T"]).all()
         run_dir = path.with_name("run.h5.d") / last_run
-        files = sorted(p.name for p in run_dir.iterdir())
+        files = sorted(p.name for p in run_dir.iterdir() if p.name != ".glaze-run")
         indexed = [f"step_{k:06d}.h5" for k in steps]
         assert files[: len(indexed)] == indexed and len(files) - len(indexed) <= 1  # at most one not yet indexed
         assert [p.name for p in path.with_name("run.h5.d").iterdir()] == [last_run]  # earlier runs are gone
@@ -215,5 +215,5 @@ def test_kill_9_inside_a_snapshot_write_loses_only_that_snapshot(tmp_path):
         assert s["cell_T"].shape == (24, 24, 1) and np.isfinite(s["cell_T"]).all()
         assert s["particle_T"].shape == (400,)
     (run_dir,) = path.with_name("run.h5.d").iterdir()
-    assert sorted(p.name for p in run_dir.iterdir()) == [f"step_00000{k}.h5" for k in range(5)]
+    assert sorted(p.name for p in run_dir.iterdir()) == [".glaze-run", *(f"step_00000{k}.h5" for k in range(5))]
     assert not _temporaries(tmp_path)

@@ -10,6 +10,7 @@ from pydantic import Field
 
 from glaze_core import Observer, StageParams
 from glaze_core.observers import stage_diagnostics
+from glaze_core.safe_files import writing
 
 from .exact import disc_temperature
 
@@ -90,8 +91,7 @@ class DiscError(Observer):
             summary["disc.rmse_particles_mean_K"] = float(np.mean(rows[:, 2]))
         self.table = rows
         if (path := self.path("csv")) is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with open(path, "w", newline="") as f:
+            with writing(path, "csv", **self.file_rule(sim)) as tmp, open(tmp, "x", newline="") as f:
                 w = csv.writer(f)
                 w.writerow(["time_s", "rmse_cells_K", "rmse_particles_K"])
                 w.writerows(rows.tolist())
@@ -100,5 +100,5 @@ class DiscError(Observer):
             from .plot import plot_rmse
 
             plot_rmse({"cells": rows[:, :2], **({"particles": rows[:, [0, 2]]} if self.params_disc.particles else {})},
-                      str(path), title=sim.plan.source)
+                      str(path), title=sim.plan.source, **self.file_rule(sim))
             summary["disc.plot"] = str(path)

@@ -6,9 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from glaze_core.safe_files import writing
 
-def plot_rmse(curves: dict[str, np.ndarray], path: str, title: str = "") -> None:
-    """curves: label -> array (n, 2) of (time [s], RMSE [K]); writes a PNG."""
+
+def plot_rmse(curves: dict[str, np.ndarray], path: str, title: str = "", **rule) -> None:
+    """curves: label -> array (n, 2) of (time [s], RMSE [K]); writes a PNG by glaze's file rule
+    (``glaze_core.safe_files.writing``; ``rule``: owner, force)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -23,6 +26,8 @@ def plot_rmse(curves: dict[str, np.ndarray], path: str, title: str = "") -> None
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        with writing(Path(path), "png", **rule) as tmp:
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)

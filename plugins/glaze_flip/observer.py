@@ -19,6 +19,7 @@ from pydantic import Field
 
 from glaze_core import Observer, StageParams
 from glaze_core.phases import SUPERCOOLED, WATER
+from glaze_core.safe_files import writing
 
 from .fields import LIQUID
 
@@ -70,8 +71,7 @@ class FlipMonitor(Observer):
 
     def on_end(self, sim, summary: dict) -> None:
         if (path := self.path("csv")) is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with path.open("w", newline="") as f:
+            with writing(path, "csv", **self.file_rule(sim)) as tmp, open(tmp, "x", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=COLUMNS)
                 w.writeheader()
                 w.writerows(self.rows)

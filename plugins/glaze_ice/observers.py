@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import glob
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from pydantic import Field
 from glaze_core import Observer, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.observers import stage_diagnostics
+from glaze_core.safe_files import writing
 
 from .common import T_MELT, ice_mass, liquid_mass
 
@@ -142,9 +144,8 @@ class IceLedger(Observer):
             summary["ledger.max_abs_energy_residual_J"] = max(abs(r["energy_residual_J"]) for r in self.rows)
             summary["ledger.max_abs_energy_residual_rel"] = max(abs(r["energy_residual_rel"]) for r in self.rows)
         if (path := self.path("csv")) is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
             keys = list(dict.fromkeys(k for r in self.rows for k in r))
-            with open(path, "w", newline="") as f:
+            with writing(path, "csv", **self.file_rule(sim)) as tmp, open(tmp, "x", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=keys)
                 w.writeheader()
                 w.writerows(self.rows)
@@ -163,6 +164,18 @@ class PreviewParams(StageParams):
     montage: int = Field(6, ge=0, le=16, description="most panels of the end-of-run montage (several times, as the "
                                                      "paper's Fig. 8; evenly chosen when there are more frames); "
                                                      "0 = none [1]")
+
+
+def _save(fig, path: Path, rule: dict) -> Path:
+    """Save a matplotlib figure as a PNG by glaze's file rule (``glaze_core.safe_files.writing``) and close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with writing(path, "png", **rule) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
 
 
 def _mm_axes(ax, a: int, b: int) -> None:
@@ -218,6 +231,10 @@ class IcePreview(Observer):
     Params = PreviewParams
     paths = {"directory": ("dir", ())}
     final = True
+
+    def existing_outputs(self) -> list[tuple[Path, str]]:
+        folder = self.path("directory")
+        return [(p, "png") for p in sorted(folder.glob(f"{glob.escape(self.params.prefix)}_*.png"))] if folder else []
 
     def on_start(self, sim) -> None:
         self.frames: list[tuple[float, dict]] = []
@@ -301,8 +318,7 @@ class IcePreview(Observer):
         self._draw(ax, snap, f"step {step}, t = {sim.time:.3g} s")
         ax.legend(loc="upper right", fontsize=7, markerscale=3)
         fig.tight_layout()
-        fig.savefig(self.dir / f"{self.params.prefix}_{step:06d}.png", dpi=110)
-        plt.close(fig)
+        _save(fig, self.dir / f"{self.params.prefix}_{step:06d}.png", self.file_rule(sim))
 
     def on_end(self, sim, summary: dict) -> None:
         if not self.frames:
@@ -312,14 +328,15 @@ class IcePreview(Observer):
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        rule = self.file_rule(sim)
         if self.params.montage:
-            summary["preview.montage"] = str(self._montage(plt))
+            summary["preview.montage"] = str(self._montage(plt, rule))
         rows = next((ob.rows for ob in sim.observers if isinstance(ob, IceLedger) and ob.rows), self.ledger)
         if rows:
-            summary["preview.ledger"] = str(self._ledger_plot(plt, rows))
+            summary["preview.ledger"] = str(self._ledger_plot(plt, rows, rule))
         summary["preview.frames"] = len(self.frames)
 
-    def _montage(self, plt) -> Path:
+    def _montage(self, plt, rule: dict) -> Path:
         from matplotlib.lines import Line2D
 
         k = min(self.params.montage, len(self.frames))
@@ -343,12 +360,9 @@ class IcePreview(Observer):
                 art = self._draw_T(ax, snap, f"temperature, t = {t:.3g} s", cmap, norm)
             bar = fig.colorbar(art, ax=axes[1, :], shrink=0.9, label="T [°C]", ticks=ticks)
             bar.ax.set_yticklabels([f"{v:g}" for v in ticks])
-        path = self.dir / f"{self.params.prefix}_montage.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return _save(fig, self.dir / f"{self.params.prefix}_montage.png", rule)
 
-    def _ledger_plot(self, plt, rows: list[dict]) -> Path:
+    def _ledger_plot(self, plt, rows: list[dict], rule: dict) -> Path:
         t = np.array([r["time_s"] for r in rows])
         fig, ax = plt.subplots(figsize=(5.5, 3.2))
         for key, label, colour in (("liquid_kg", "liquid", "#3a9ad9"), ("ice_kg", "ice", PHASE_COLOURS[2]),
@@ -362,7 +376,4 @@ class IcePreview(Observer):
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
         fig.tight_layout()
-        path = self.dir / f"{self.params.prefix}_ledger.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return _save(fig, self.dir / f"{self.params.prefix}_ledger.png", rule)

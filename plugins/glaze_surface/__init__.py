@@ -21,6 +21,8 @@ from glaze_core import hookimpl
 
 from .observer import SurfaceObserver
 
+FORCE_HELP = "replace files glaze did not write at the output paths (never the run's own files; docs/files.md)"
+
 
 def _vec(text: Optional[str], what: str):
     if text is None:
@@ -51,13 +53,15 @@ def glaze_commands(app: typer.Typer) -> None:
              device: str = typer.Option("cpu", help="cpu, cuda, cuda:N, or auto"),
              compact: float = typer.Option(1.0, min=0.0, max=1.0, help="fill at which the ice on the branch counts "
                                                                        "as solid (0: not pressed onto the bark)"),
-             smooth: int = typer.Option(10, min=0, max=1000, help="Taubin smoothing passes (0: none)")) -> None:
+             smooth: int = typer.Option(10, min=0, max=1000, help="Taubin smoothing passes (0: none)"),
+             force: bool = typer.Option(False, "--force", help=FORCE_HELP)) -> None:
         """Mesh every snapshot of a run: one closed surface per phase, into RUN.surface.h5."""
         from .export import mesh_device, mesh_run
         from .meshing import SurfaceParams
 
         with user_errors():
-            mesh_run(run, device=mesh_device(device), params=SurfaceParams(compact=compact, smooth=smooth))
+            mesh_run(run, device=mesh_device(device), params=SurfaceParams(compact=compact, smooth=smooth),
+                     force=force)
 
     @app.command()
     def export(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),
@@ -65,12 +69,13 @@ def glaze_commands(app: typer.Typer) -> None:
                out: Optional[Path] = typer.Option(None, "--out", help="file (usd, vtkhdf) or folder (ply, obj); "
                                                                       "default beside the run"),
                frames: Optional[str] = typer.Option(None, help="comma list of steps, 'last' allowed (default: all)"),
-               device: str = typer.Option("cpu", help="where to mesh: cpu, cuda, cuda:N, or auto")) -> None:
+               device: str = typer.Option("cpu", help="where to mesh: cpu, cuda, cuda:N, or auto"),
+               force: bool = typer.Option(False, "--force", help=FORCE_HELP)) -> None:
         """Write a run's particles and surfaces as USD, VTKHDF, PLY or OBJ."""
         from .export import export_run, mesh_device, parse_frames
 
         with user_errors():
-            export_run(run, to, out, parse_frames(frames), device=mesh_device(device))
+            export_run(run, to, out, parse_frames(frames), device=mesh_device(device), force=force)
 
     @app.command()
     def render(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),
@@ -83,10 +88,11 @@ def glaze_commands(app: typer.Typer) -> None:
                variant: Optional[str] = typer.Option(None, help="force a Mitsuba variant (e.g. scalar_rgb)"),
                eye: Optional[str] = typer.Option(None, help="camera position x,y,z [m] (default: framed "
                                                             "automatically)"),
-               target: Optional[str] = typer.Option(None, help="camera target x,y,z [m]")) -> None:
+               target: Optional[str] = typer.Option(None, help="camera target x,y,z [m]"),
+               force: bool = typer.Option(False, "--force", help=FORCE_HELP)) -> None:
         """Render a run's surfaces physically based (Mitsuba 3): clear ice on the branch, PNG per frame."""
         from .export import parse_frames, render_run
 
         with user_errors():
             render_run(run, out, parse_frames(frames), width, height, spp, gif, device, variant,
-                       _vec(eye, "eye"), _vec(target, "target"))
+                       _vec(eye, "eye"), _vec(target, "target"), force=force)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from glaze_core.errors import GlazeError
+from glaze_core.safe_files import check_folder, check_replace
 
 from .meshing import Frame, SurfaceParams, load_meshed, particle_radius_of, run_paths, up_of
 from .writers import combined, write_obj, write_ply_mesh, write_ply_particles
@@ -36,61 +37,74 @@ def parse_frames(text: str | None) -> list[int] | None:
 def _resolve_last(run: Path, frames: list[int] | None) -> list[int] | None:
     if frames is None or -1 not in frames:
         return frames
-    import h5py
+    from glaze_core.output import read_snapshots
 
-    from .meshing import read_run
-
-    read_run(run, [])  # checks the file
-    with h5py.File(run, "r") as f:
-        last = int(f["steps"][()][-1])
-    return [last if s == -1 else s for s in frames]
+    _, snaps = read_snapshots(run)
+    if not snaps:
+        raise GlazeError(f"{str(run)!r}: the run has no snapshot (0 steps saved); nothing to export or render")
+    return [snaps[-1].step if s == -1 else s for s in frames]
 
 
 def default_out(run: Path, suffix: str) -> Path:
     return run.with_name(run.stem + suffix)
 
 
+def _inputs(run: Path) -> tuple[Path, ...]:
+    """What an export or render reads, and so never replaces: the run's index and its surface file."""
+    return (run, run_paths(run)[1])
+
+
 def export_run(run: Path, to: str, out: Path | None = None, frames: list[int] | None = None, device: str = "cpu",
-               log=print) -> Path:
-    """Write a run's particles and surfaces in one format (``usd``, ``vtkhdf``, ``ply``, ``obj``)."""
+               log=print, force: bool = False) -> Path:
+    """Write a run's particles and surfaces in one format (``usd``, ``vtkhdf``, ``ply``, ``obj``), by glaze's
+    file rule (``glaze_core.safe_files``): the target is checked before anything is meshed, each file
+    replaces the earlier one only once complete, and a file glaze did not write is replaced only with
+    ``force``; the run's own files never. The run's surface file is not written (``glaze mesh`` does)."""
     if to not in FORMATS:
         raise GlazeError(f"--to: unknown format {to!r}; choose one of {', '.join(FORMATS)}")
+    rule = {"owner": str(run), "force": force, "protect": _inputs(run)}
+    if to in ("usd", "vtkhdf"):
+        target = out or default_out(run, ".usdc" if to == "usd" else ".vtkhdf")
+        check_replace(target, to, **rule)
+    else:
+        target = check_folder(out or default_out(run, f"_{to}"), f"--out folder of the {to} files")
     config, fr = load_meshed(run, _resolve_last(run, frames), device=device, log=log)
     r = particle_radius_of(config)
     if to == "usd":
-        from .usd import validation_errors, write_usd
+        from .usd import write_usd
 
-        path = write_usd(out or default_out(run, ".usdc"), fr, r, up_of(config.get("pipeline")))
-        errors = validation_errors(path)
-        if errors:
-            raise GlazeError(f"{path}: USD validation failed: " + "; ".join(errors))
-        log(f"wrote {path} ({len(fr)} frames; USD validation: no errors)")
-        return path
+        write_usd(target, fr, r, up_of(config.get("pipeline")), **rule)
+        log(f"wrote {target} ({len(fr)} frames; USD validation: no errors)")
+        return target
     if to == "vtkhdf":
         from .vtkhdf import write_vtkhdf
 
-        path = write_vtkhdf(out or default_out(run, ".vtkhdf"), fr)
-        log(f"wrote {path} ({len(fr)} time steps)")
-        return path
-    folder = out or default_out(run, f"_{to}")
+        write_vtkhdf(target, fr, **rule)
+        log(f"wrote {target} ({len(fr)} time steps)")
+        return target
+    names = [f"{kind}_{f.step:06d}.{to}" for f in fr for kind in (("surfaces", "particles") if to == "ply"
+                                                                   else ("surfaces",))]
+    for name in names:  # every file checked before the first is written
+        check_replace(target / name, to, **rule)
     for f in fr:
         if to == "ply":
             V, F, P = combined(f.surfaces)
-            write_ply_mesh(folder / f"surfaces_{f.step:06d}.ply", V, F, P)
-            write_ply_particles(folder / f"particles_{f.step:06d}.ply", f)
+            write_ply_mesh(target / f"surfaces_{f.step:06d}.ply", V, F, P, **rule)
+            write_ply_particles(target / f"particles_{f.step:06d}.ply", f, **rule)
         else:
-            write_obj(folder / f"surfaces_{f.step:06d}.obj", f.surfaces, f"step {f.step}, t = {f.time} s")
-    log(f"wrote {len(fr)} frames to {folder}/")
-    return folder
+            write_obj(target / f"surfaces_{f.step:06d}.obj", f.surfaces, f"step {f.step}, t = {f.time} s", **rule)
+    log(f"wrote {len(fr)} frames to {target}/")
+    return target
 
 
-def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None, log=print) -> Path:
-    """Mesh every snapshot of a run into its surface file; report each phase's volume against its mass
-    and how smooth it is (``quality.smoothness``)."""
+def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None, log=print,
+             force: bool = False) -> Path:
+    """Mesh every snapshot of a run into its surface file (``force``: even over a file glaze did not write
+    there); report each phase's volume against its mass and how smooth it is (``quality.smoothness``)."""
     from .quality import smoothness
 
     t0 = time.perf_counter()
-    _, fr = load_meshed(run, None, params=params, device=device, remesh=True, log=None)
+    _, fr = load_meshed(run, None, params=params, device=device, remesh=True, log=None, write=True, force=force)
     for f in fr:
         parts = []
         for k, s in f.surfaces.items():
@@ -109,16 +123,20 @@ def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None
 
 def render_run(run: Path, out: Path | None = None, frames: list[int] | None = None, width: int = 640,
                height: int = 400, spp: int = 64, gif: bool = True, device: str = "auto", variant: str | None = None,
-               eye=None, target=None, log=print) -> list[Path]:
-    """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame."""
+               eye=None, target=None, log=print, force: bool = False) -> list[Path]:
+    """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame.
+    Files by glaze's file rule, like :func:`export_run`."""
     from .render import Camera, check_variant, choose_variant, frame_camera, render_frame, write_animation, write_png
 
     variant_given = variant is not None or bool(os.environ.get("GLAZE_MITSUBA_VARIANT"))
-
+    folder = check_folder(out or default_out(run, "_render"), "--out folder of the renders")
+    rule = {"owner": str(run), "force": force, "protect": _inputs(run)}
     config, fr = load_meshed(run, _resolve_last(run, frames), device=mesh_device(device), log=log)
     fr = [f for f in fr if any(len(s.faces) for s in f.surfaces.values())]
     if not fr:
         raise GlazeError(f"{run}: no frame has a surface to render")
+    for name in [f"render_{f.step:06d}.png" for f in fr] + (["render.gif"] if gif and len(fr) > 1 else []):
+        check_replace(folder / name, "gif" if name.endswith(".gif") else "png", **rule)
     variant = check_variant(variant or choose_variant(device))
     log(f"Mitsuba variant {variant} ({'given' if variant_given else 'chosen for device ' + repr(device)})")
     lo, hi = _union_bounds(fr)
@@ -127,17 +145,16 @@ def render_run(run: Path, out: Path | None = None, frames: list[int] | None = No
                      np.array([0.0, 1.0, 0.0]), 30.0)
     else:
         cam = frame_camera(lo, hi, width, height)
-    folder = out or default_out(run, "_render")
     paths, images = [], []
     for f in fr:
         t0 = time.perf_counter()
         img = render_frame(f.surfaces, width=width, height=height, spp=spp, camera=cam, variant=variant)
-        paths.append(write_png(folder / f"render_{f.step:06d}.png", img))
+        paths.append(write_png(folder / f"render_{f.step:06d}.png", img, **rule))
         images.append(img)
         log(f"rendered step {f.step} ({variant}, {width}×{height}, {spp} spp) in {time.perf_counter() - t0:.2f} s "
             f"-> {paths[-1]}")
     if gif and len(images) > 1:
-        paths.append(write_animation(folder / "render.gif", images))
+        paths.append(write_animation(folder / "render.gif", images, **rule))
         log(f"wrote {paths[-1]}")
     return paths
 

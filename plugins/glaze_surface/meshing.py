@@ -21,8 +21,6 @@ before smoothing, which gives the mesh ``target_volume`` back: the reconstructio
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -33,6 +31,7 @@ from pydantic import Field
 
 from glaze_core import Materials, StageParams
 from glaze_core.errors import GlazeError
+from glaze_core.safe_files import check_replace, glaze_kind, writing
 
 from .reconstruct import Reconstructor, Surface
 from .smoothing import taubin
@@ -142,39 +141,34 @@ def run_paths(run: str | Path) -> tuple[Path, Path]:
     return run, run.with_name(run.stem + ".surface.h5")
 
 
-def read_run(run: str | Path, frames: list[int] | None = None) -> tuple[dict, list[Frame]]:
-    """The config and the chosen snapshots (steps; all when ``None``) of a run's index file."""
+def read_run(run: str | Path, frames: list[int] | None = None, need_frames: bool = False) -> tuple[dict, list[Frame]]:
+    """The config and the chosen snapshots (steps; all when ``None``) of a run's index file, read through
+    ``glaze_core.output.read_snapshots`` (contained links, no external storage, a clear error on a
+    malformed index); ``need_frames``: a run with no snapshot is an error too."""
+    from glaze_core.output import read_snapshots
+
     path = Path(run)
-    if not path.is_file():
-        raise GlazeError(f"{path}: no such run file (the index a `glaze run` writes, e.g. glaze-out/default.h5)")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise GlazeError(f"{path}: not an HDF5 run index ({exc})") from None
-    with f:
-        if "steps" not in f or "config" not in f.attrs:
-            raise GlazeError(f"{path}: not a glaze run index (no 'steps' dataset or 'config' attribute)")
-        config = json.loads(f.attrs["config"])
-        steps = [int(s) for s in f["steps"][()]]
-        if frames is not None:
-            missing = [s for s in frames if s not in steps]
-            if missing:
-                raise GlazeError(f"{path}: no snapshot of step(s) {', '.join(map(str, missing))}; "
-                                 f"saved: {', '.join(map(str, steps))}")
-            steps = [s for s in steps if s in frames]
-        out = []
-        for s in steps:
-            g = f[f"snapshots/step_{s:06d}"]
-            if "particle_x" not in g or "particle_phase" not in g:
-                raise GlazeError(f"{path}: snapshot {s} lacks particle_x or particle_phase (add them to "
-                                 "output.fields)")
+    config, snaps = read_snapshots(path)
+    steps = [s.step for s in snaps]
+    if need_frames and not steps:
+        raise GlazeError(f"{str(path)!r}: the run has no snapshot (0 steps saved); nothing to export or render")
+    if frames is not None:
+        missing = [s for s in frames if s not in steps]
+        if missing:
+            raise GlazeError(f"{str(path)!r}: no snapshot of step(s) {', '.join(map(str, missing))}; "
+                             f"saved: {', '.join(map(str, steps)) or 'none'}")
+        snaps = [s for s in snaps if s.step in frames]
+    out = []
+    for snap in snaps:
+        if "particle_x" not in snap or "particle_phase" not in snap:
+            raise GlazeError(f"{str(path)!r}: snapshot {snap.step} lacks particle_x or particle_phase (add them to "
+                             "output.fields)")
 
-            def opt(name, g=g):
-                return g[name][()] if name in g else None
+        def opt(name, snap=snap):
+            return snap[name] if name in snap else None
 
-            out.append(Frame(int(g.attrs["step"]), float(g.attrs["time"]), g["particle_x"][()],
-                             g["particle_phase"][()], opt("particle_mass"), opt("particle_T"), opt("particle_v"),
-                             opt("particle_id"), opt("particle_deposit")))
+        out.append(Frame(snap.step, snap.time, snap["particle_x"], snap["particle_phase"], opt("particle_mass"),
+                         opt("particle_T"), opt("particle_v"), opt("particle_id"), opt("particle_deposit")))
     return config, out
 
 
@@ -186,11 +180,11 @@ def particle_radius_of(config: dict) -> float:
     return float((config.get("particles") or {}).get("radius", 0.001))
 
 
-def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, particle_radius: float) -> Path:
-    """Write (replace) the surface file with every frame's surfaces (kill-safe: temporary name, rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
+def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, particle_radius: float, **rule) -> Path:
+    """Write (replace) the surface file with every frame's surfaces by glaze's file rule
+    (``glaze_core.safe_files.writing``: complete or absent; a file glaze did not write is replaced only
+    with ``force`` in ``rule``)."""
+    with writing(path, "surfaces", **rule) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = "glaze-surfaces-1"
         f.attrs["radius"] = params.radius * particle_radius
         f.attrs["voxel"] = params.voxel * particle_radius
@@ -207,16 +201,36 @@ def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, parti
                     h.create_dataset("on_base", data=s.on_base.astype(np.uint8), compression="gzip")
                 for k in ("level", "volume", "target_volume", "particles", "voxel", "level_set_volume"):
                     h.attrs[k] = getattr(s, k)
-    os.replace(tmp, path)
     return path
 
 
+def _stored_inside(f: h5py.File) -> bool:
+    """True when every member of ``f`` is a group or dataset stored in the file itself (no link of any
+    kind but hard links, no external or virtual storage)."""
+    inside = True
+
+    def visit(name, link):
+        nonlocal inside
+        if not isinstance(link, h5py.HardLink):
+            inside = False
+            return True
+        obj = f.get(name)
+        if isinstance(obj, h5py.Dataset) and (obj.external is not None or obj.is_virtual):
+            inside = False
+            return True
+        return None
+
+    f.visititems_links(visit)
+    return inside
+
+
 def read_surfaces(path: Path, frames: list[Frame]) -> bool:
-    """Fill ``frames[*].surfaces`` from a surface file; False when it lacks one of them."""
-    if not path.is_file():
+    """Fill ``frames[*].surfaces`` from a surface file; False when it lacks one of them, or is not a glaze
+    surface file holding its data itself (then the frames are meshed again)."""
+    if glaze_kind(path) != "surfaces":
         return False
     with h5py.File(path, "r") as f:
-        if any(f"step_{fr.step:06d}" not in f for fr in frames):
+        if not _stored_inside(f) or any(f"step_{fr.step:06d}" not in f for fr in frames):
             return False
         for fr in frames:
             g = f[f"step_{fr.step:06d}"]
@@ -232,11 +246,15 @@ def read_surfaces(path: Path, frames: list[Frame]) -> bool:
 
 
 def load_meshed(run: str | Path, frames: list[int] | None = None, params: SurfaceParams | None = None,
-                device: str = "cpu", remesh: bool = False, log=None) -> tuple[dict, list[Frame]]:
+                device: str = "cpu", remesh: bool = False, log=None, write: bool = False,
+                force: bool = False) -> tuple[dict, list[Frame]]:
     """The chosen snapshots with their surfaces: from the surface file when it is newer than the run and
-    holds them all, else meshed now (and the surface file rewritten with them)."""
+    holds them all, else meshed now; ``write``: the surface file is (re)written with them (``glaze mesh``;
+    exports and renders never write it unasked), ``force`` replacing a file glaze did not write there."""
     index, spath = run_paths(run)
-    config, fr = read_run(index, frames)
+    if write:  # refused before any meshing
+        check_replace(spath, "surfaces", force=force, protect=(index,))
+    config, fr = read_run(index, frames, need_frames=True)
     if not remesh and spath.is_file() and spath.stat().st_mtime >= index.stat().st_mtime and read_surfaces(spath, fr):
         return config, fr
     params = params or SurfaceParams()
@@ -245,6 +263,6 @@ def load_meshed(run: str | Path, frames: list[int] | None = None, params: Surfac
         mesh_frame(f, params, r, mats, device, up_of(config.get("pipeline")))
         if log:
             log(f"meshed step {f.step}: " + ", ".join(f"{k} {len(s.faces)} triangles" for k, s in f.surfaces.items()))
-    if frames is None:
-        write_surfaces(spath, fr, params, r)
+    if write:
+        write_surfaces(spath, fr, params, r, force=force, protect=(index,), record=False)
     return config, fr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 
 from glaze_core import Observer
@@ -29,6 +31,13 @@ class SurfaceObserver(Observer):
     final = True
     paths = {"directory": ("dir", ())}
 
+    def existing_outputs(self) -> list[tuple[Path, str]]:
+        folder = self.path("directory")
+        if folder is None:
+            return []
+        return [*((p, "ply") for p in sorted(folder.glob("surfaces_*.ply"))),
+                *(((folder / "render.png", "png"),) if (folder / "render.png").exists() else ())]
+
     def on_start(self, sim) -> None:
         self.dir = self.path("directory")
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -45,7 +54,7 @@ class SurfaceObserver(Observer):
         mesh_frame(frame, self.params, cfg.particles.radius, cfg.materials, device=sim.device, up=up_of(cfg.pipeline))
         if self.params.ply:
             V, F, P = combined(frame.surfaces)
-            write_ply_mesh(self.dir / f"surfaces_{step:06d}.ply", V, F, P)
+            write_ply_mesh(self.dir / f"surfaces_{step:06d}.ply", V, F, P, **self.file_rule(sim))
         self.last = frame
         self.meshed += 1
 
@@ -63,4 +72,4 @@ class SurfaceObserver(Observer):
             variant = choose_variant("cpu" if not sim.device.is_cuda else "auto")
             summary["surface.render_variant"] = variant
             img = render_frame(self.last.surfaces, width=p.width, height=p.height, spp=p.spp, variant=variant)
-            summary["surface.render"] = str(write_png(self.dir / "render.png", img))
+            summary["surface.render"] = str(write_png(self.dir / "render.png", img, **self.file_rule(sim)))

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from glaze_core.errors import GlazeError
+from glaze_core.safe_files import writing
 
 from .reconstruct import Surface
 from .writers import write_ply_mesh
@@ -216,18 +217,19 @@ def render_frame(surfaces: dict[str, Surface], *, width: int = 640, height: int 
     return np.asarray(mi.util.convert_to_bitmap(img))[..., :3].copy()
 
 
-def write_png(path: Path, image: np.ndarray) -> Path:
+def write_png(path: Path, image: np.ndarray, **rule) -> Path:
+    """A PNG of ``image`` by glaze's file rule (``glaze_core.safe_files.writing``; ``rule``: owner, force)."""
     import imageio.v3 as iio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, image)
+    with writing(path, "png", **rule) as tmp:
+        iio.imwrite(tmp, image)
     return path
 
 
-def write_animation(path: Path, images: list[np.ndarray], fps: float = 4.0) -> Path:
-    """An animated GIF of the frames (imageio), looping."""
+def write_animation(path: Path, images: list[np.ndarray], fps: float = 4.0, **rule) -> Path:
+    """An animated GIF of the frames (imageio), looping; by glaze's file rule like :func:`write_png`."""
     import imageio.v3 as iio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, np.stack(images), duration=1000.0 / fps, loop=0)
+    with writing(path, "gif", **rule) as tmp:
+        iio.imwrite(tmp, np.stack(images), duration=1000.0 / fps, loop=0)
     return path

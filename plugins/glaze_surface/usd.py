@@ -22,6 +22,10 @@ Stage ``RUN.usdc`` (``metersPerUnit = 1``, ``upAxis = Z`` where the run's gravit
 Every prim between ``/World`` and a gprim is typed (Xform or Scope): an importer applies the
 Y-up to Z-up rotation to the root's transform, and through untyped ``def`` prims that transform
 does not reach the meshes (in Blender they were left Y-up while the particles were turned).
+
+The stage is written by glaze's file rule (``glaze_core.safe_files.writing``): built and
+validated under a temporary name beside the target, which it replaces only once complete and
+valid; a file glaze did not write is never replaced (without ``--force``).
 """
 
 from __future__ import annotations
@@ -29,6 +33,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from glaze_core.errors import GlazeError
+from glaze_core.safe_files import writing
 
 from .render import BARK, IOR
 
@@ -62,13 +69,26 @@ def usd_up_axis(up) -> str:
     return "Z" if float(np.asarray(up, float)[2]) > 0.999 else "Y"
 
 
-def write_usd(path: Path, frames, particle_radius: float, up=(0.0, 1.0, 0.0)) -> Path:
-    """Write the run's stage (module docs); ``up`` (3,) [1]: against the run's gravity; returns its path."""
+def write_usd(path: Path, frames, particle_radius: float, up=(0.0, 1.0, 0.0), **rule) -> Path:
+    """Write the run's stage (module docs) and validate it (:func:`validation_errors`; a GlazeError
+    lists the errors and leaves any earlier file in place); ``up`` (3,) [1]: against the run's
+    gravity; ``rule``: ``safe_files.writing``'s owner, force, protect. Returns its path."""
+    from pxr import Tf
+
+    with writing(path, "usd", **rule) as tmp:
+        try:
+            _build_stage(tmp, frames, particle_radius, up)
+        except Tf.ErrorException as exc:  # USD's own I/O errors (a full disk): the rule names the path
+            raise OSError(" ".join(str(exc).split())[:300]) from None
+        errors = validation_errors(tmp)
+        if errors:
+            raise GlazeError(f"{path}: USD validation failed: " + "; ".join(errors))
+    return path
+
+
+def _build_stage(path: Path, frames, particle_radius: float, up) -> None:
     from pxr import Sdf, Usd, UsdGeom, UsdShade, Vt
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        path.unlink()
     stage = Usd.Stage.CreateNew(str(path))
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if usd_up_axis(up) == "Z" else UsdGeom.Tokens.y)
@@ -132,8 +152,8 @@ def write_usd(path: Path, frames, particle_radius: float, up=(0.0, 1.0, 0.0)) ->
             m.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(tri), t)
             lo, hi = (verts.min(axis=0), verts.max(axis=0)) if len(verts) else (np.zeros(3), np.zeros(3))
             m.GetExtentAttr().Set(_extent(lo, hi), t)
-    stage.GetRootLayer().Save()
-    return path
+    if not stage.GetRootLayer().Save():
+        raise OSError(f"USD could not save {path}")
 
 
 def validation_errors(path: Path) -> list[str]:

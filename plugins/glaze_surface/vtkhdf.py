@@ -9,7 +9,9 @@ particles are ``Vertices`` cells, the surfaces ``Polygons`` (triangles). Point d
 surfaces), ``velocity`` [m/s] (0 on surfaces), ``id`` (persistent particle id, −1 on
 surfaces), ``particle`` (1 particle, 0 surface vertex). Cell data ``phase`` likewise.
 Arrays the run did not store are left out. Layout: the VTKHDF specification (VTK
-documentation, "VTKHDF File Format", temporal data).
+documentation, "VTKHDF File Format", temporal data). The root's attribute ``format =
+"glaze-vtkhdf-1"`` marks the file as glaze's (``glaze_core.safe_files``); it is written by
+glaze's file rule (complete or absent, never over a file glaze did not write).
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+
+from glaze_core.safe_files import writing
+
+FORMAT = "glaze-vtkhdf-1"
 
 SURFACE_PHASE = {"ice": 2, "liquid": 1, "solid": 3}
 TOPOLOGIES = ("Vertices", "Lines", "Polygons", "Strips")
@@ -57,11 +63,12 @@ def _step_arrays(f) -> dict:
     return {"points": np.concatenate(V), "point_data": point_data, "cells": cells, "cell_phase": cell_phase}
 
 
-def write_vtkhdf(path: Path, frames) -> Path:
-    """Write the time series (module docs); returns its path."""
+def write_vtkhdf(path: Path, frames, **rule) -> Path:
+    """Write the time series (module docs; ``rule``: ``safe_files.writing``'s owner, force, protect);
+    returns its path."""
     steps = [_step_arrays(f) for f in frames]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as h:
+    with writing(path, "vtkhdf", **rule) as tmp, h5py.File(tmp, "w") as h:
+        h.attrs["format"] = FORMAT
         root = h.create_group("VTKHDF")
         root.attrs["Version"] = np.array([2, 2], dtype=np.int64)
         root.attrs.create("Type", np.bytes_("PolyData"), dtype=h5py.string_dtype("ascii", len("PolyData")))

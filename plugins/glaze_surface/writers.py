@@ -6,13 +6,21 @@ format): ``surfaces_NNNNNN.ply`` holds every phase's triangles with a per-face `
 vertices with ``phase`` (glaze_core.phases codes), ``temperature`` [K], ``mass`` [kg],
 velocity ``vx, vy, vz`` [m/s] and ``id`` where the run stored them. OBJ:
 ``surfaces_NNNNNN.obj``, one object (``o ice``, ...) per phase.
+
+Every file is written by glaze's file rule (``glaze_core.safe_files.writing``: complete or
+absent, never over a file glaze did not write; ``rule`` passes ``owner``/``force`` on). A PLY's
+header comment starts ``glaze`` and an OBJ's first line ``# glaze``: the marks by which glaze
+knows its own files.
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+
+from glaze_core.safe_files import write_bytes
 
 PHASE_CODES = {"ice": 0, "liquid": 1, "solid": 2}
 
@@ -27,7 +35,7 @@ def _ply_header(elements: list[tuple[str, int, list[tuple[str, str]]]], comment:
 
 
 def write_ply_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray, face_phase: np.ndarray | None = None,
-                   comment: str = "glaze surface, metres, +y up") -> Path:
+                   comment: str = "glaze surface, metres, +y up", **rule) -> Path:
     """A triangle mesh as binary PLY (``vertex``: x y z float32; ``face``: vertex_indices [+ phase uchar])."""
     v = np.ascontiguousarray(vertices, dtype="<f4").reshape(-1, 3)
     f = np.asarray(faces, dtype="<i4").reshape(-1, 3)
@@ -41,12 +49,7 @@ def write_ply_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray, face_pha
         face_props.append(("uchar", "phase"))
     header = _ply_header([("vertex", len(v), [("float", "x"), ("float", "y"), ("float", "z")]),
                           ("face", len(f), face_props)], comment)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
-        fh.write(header)
-        fh.write(v.tobytes())
-        fh.write(rec.tobytes())
-    return path
+    return write_bytes(path, header + v.tobytes() + rec.tobytes(), "ply", **rule)
 
 
 def combined(surfaces: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -62,7 +65,7 @@ def combined(surfaces: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(V), np.concatenate(F), np.concatenate(P)
 
 
-def write_ply_particles(path: Path, frame) -> Path:
+def write_ply_particles(path: Path, frame, **rule) -> Path:
     """The frame's particles as PLY vertices with their attributes (module docs)."""
     n = len(frame.x)
     cols = [("x", "<f4", frame.x[:, 0]), ("y", "<f4", frame.x[:, 1]), ("z", "<f4", frame.x[:, 2]),
@@ -81,24 +84,19 @@ def write_ply_particles(path: Path, frame) -> Path:
     ply_type = {"<f4": "float", "u1": "uchar", "<i4": "int"}
     header = _ply_header([("vertex", n, [(ply_type[t], c) for c, t, _ in cols])],
                          f"glaze particles, step {frame.step}, t = {frame.time} s; SI units")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
-        fh.write(header)
-        fh.write(rec.tobytes())
-    return path
+    return write_bytes(path, header + rec.tobytes(), "ply", **rule)
 
 
-def write_obj(path: Path, surfaces: dict, comment: str = "") -> Path:
+def write_obj(path: Path, surfaces: dict, comment: str = "", **rule) -> Path:
     """The phase surfaces as one OBJ file, an object per phase (1-based, shared vertex list)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     base = 1
-    with open(path, "w") as fh:
-        fh.write(f"# glaze surfaces, metres, +y up. {comment}\n")
-        for name, s in surfaces.items():
-            if len(s.faces) == 0:
-                continue
-            fh.write(f"o {name}\n")
-            np.savetxt(fh, s.vertices, fmt="v %.7g %.7g %.7g")
-            np.savetxt(fh, s.faces + base, fmt="f %d %d %d")
-            base += len(s.vertices)
-    return path
+    fh = io.StringIO()
+    fh.write(f"# glaze surfaces, metres, +y up. {comment}\n")
+    for name, s in surfaces.items():
+        if len(s.faces) == 0:
+            continue
+        fh.write(f"o {name}\n")
+        np.savetxt(fh, s.vertices, fmt="v %.7g %.7g %.7g")
+        np.savetxt(fh, s.faces + base, fmt="f %d %d %d")
+        base += len(s.vertices)
+    return write_bytes(path, fh.getvalue().encode("utf-8"), "obj", **rule)
