@@ -13,7 +13,7 @@
    - by a mark inside it: an HDF5 file whose root attribute ``format`` starts with ``glaze-``
      (the run index ``glaze-snapshots-*``, checkpoints, ``glaze-surfaces-*``,
      ``glaze-vtkhdf-*``), a PLY whose header has a ``comment glaze ...`` line, an OBJ whose
-     first line starts ``# glaze``, a JSON Schema titled as glaze's (``glaze schema``);
+     first line starts ``# glaze``, a JSON Schema (``$defs``) titled as glaze's (``glaze schema``);
    - else by the folder's manifest ``.glaze-files`` (JSON: file name -> kind, the run that
      wrote it, and the inode, size and mtime the file had when written; a file edited or
      replaced since no longer matches and is no longer glaze's). :func:`writing` records
@@ -235,7 +235,7 @@ def _sniff(path: Path) -> str | None:
             doc = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return None
-        if isinstance(doc, dict) and "$schema" in doc and doc.get("title") in SCHEMA_TITLES:
+        if isinstance(doc, dict) and "$defs" in doc and doc.get("title") in SCHEMA_TITLES:
             return "schema"
     return None
 
