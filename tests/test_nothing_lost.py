@@ -290,8 +290,14 @@ def test_an_observer_table_over_a_user_file_is_refused_up_front(tmp_path):
 
 # -- kill -9 and a full disk during each export ------------------------------------------------------
 
-def _export_cmd(run: Path, to: str, out: Path) -> list[str]:
-    return [sys.executable, "-m", "glaze_core.cli", "export", str(run), "--to", to, "--out", str(out)]
+def _export_cmd(run: Path, to: str, out: Path, killed_by_size: bool = False) -> list[str]:
+    """``glaze export``; ``killed_by_size``: SIGXFSZ back at its default (Python ignores it), so that a write
+    past the file-size limit kills the process mid-write."""
+    args = ["export", str(run), "--to", to, "--out", str(out)]
+    if not killed_by_size:
+        return [sys.executable, "-m", "glaze_core.cli", *args]
+    return [sys.executable, "-c", "import runpy, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_DFL); "
+            f"sys.argv = ['glaze', *{args!r}]; runpy.run_module('glaze_core.cli', run_name='__main__')"]
 
 
 def _check_intact(out: Path, before: dict, to: str) -> None:
@@ -325,7 +331,8 @@ def test_kill_9_during_each_export_keeps_the_previous_one(run, to):
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (largest // 2, largest // 2))
 
-    p = subprocess.run(_export_cmd(run, to, out), preexec_fn=limit, capture_output=True, timeout=600)
+    p = subprocess.run(_export_cmd(run, to, out, killed_by_size=True), preexec_fn=limit, capture_output=True,
+                       timeout=600)
     assert p.returncode == -signal.SIGXFSZ, p.stderr[-2000:]
     _check_intact(out, before, to)
     t0 = time.perf_counter()
