@@ -53,7 +53,7 @@ def test_surface_observer_meshes_and_renders_the_last_step(tmp_path):
     doc["observers"] = [{"name": "surface", "params": {"every": 2, "directory": str(tmp_path / "s"), "width": 48,
                                                       "height": 32, "spp": 4}}]
     summary = simulate(doc).run(progress=False)
-    names = sorted(p.name for p in (tmp_path / "s").iterdir())
+    names = sorted(p.name for p in (tmp_path / "s").iterdir() if p.name != ".glaze-files")  # the manifest
     assert names == ["render.png", "surfaces_000000.ply", "surfaces_000002.ply", "surfaces_000004.ply",
                      "surfaces_000005.ply"]
     assert summary["surface.frames"] == 4
@@ -77,7 +77,7 @@ def test_render_and_skip_observer_from_the_command_line(tmp_path):
     r = run_glaze("render", str(tmp_path / "r.h5"), "--frames", "0,last", "--width", "40", "--height", "24",
                   "--spp", "2", "--device", "cpu")
     assert r.returncode == 0, r.stderr
-    names = sorted(p.name for p in (tmp_path / "r_render").iterdir())
+    names = sorted(p.name for p in (tmp_path / "r_render").iterdir() if p.name != ".glaze-files")
     assert names == ["render.gif", "render_000000.png", "render_000003.png"]
     assert "Mitsuba variant" in r.stdout and "chosen for device 'cpu'" in r.stdout
     r = run_glaze("render", str(tmp_path / "r.h5"), "--width", "24", "--height", "16", "--spp", "1",
