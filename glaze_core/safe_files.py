@@ -428,6 +428,18 @@ def write_bytes(target: str | Path, data: bytes, kind: str, **rule) -> Path:
     return Path(target)
 
 
+def write_hdf5(target: str | Path, kind: str, fill, **rule) -> Path:
+    """Write an HDF5 file by the rule: ``fill(h5py.File)`` builds it in memory, then its bytes are written
+    (:func:`write_bytes`). HDF5 writing to a file that fails (a full disk) reports late, from
+    destructors, and can crash the process; bytes in memory fail as one clean ``OSError``."""
+    import h5py
+
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        fill(f)
+    return write_bytes(target, buf.getvalue(), kind, **rule)
+
+
 # -- run folders ------------------------------------------------------------------------------------
 
 def mark_run_folder(folder: Path, run_id: str) -> None:

@@ -31,7 +31,7 @@ from pydantic import Field
 
 from glaze_core import Materials, StageParams
 from glaze_core.errors import GlazeError
-from glaze_core.safe_files import check_replace, glaze_kind, writing
+from glaze_core.safe_files import check_replace, glaze_kind, write_hdf5
 
 from .reconstruct import Reconstructor, Surface
 from .smoothing import taubin
@@ -182,9 +182,10 @@ def particle_radius_of(config: dict) -> float:
 
 def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, particle_radius: float, **rule) -> Path:
     """Write (replace) the surface file with every frame's surfaces by glaze's file rule
-    (``glaze_core.safe_files.writing``: complete or absent; a file glaze did not write is replaced only
-    with ``force`` in ``rule``)."""
-    with writing(path, "surfaces", **rule) as tmp, h5py.File(tmp, "w") as f:
+    (``glaze_core.safe_files.write_hdf5``: built in memory, complete or absent; a file glaze did not write
+    is replaced only with ``force`` in ``rule``)."""
+
+    def fill(f: h5py.File) -> None:
         f.attrs["format"] = "glaze-surfaces-1"
         f.attrs["radius"] = params.radius * particle_radius
         f.attrs["voxel"] = params.voxel * particle_radius
@@ -201,7 +202,8 @@ def write_surfaces(path: Path, frames: list[Frame], params: SurfaceParams, parti
                     h.create_dataset("on_base", data=s.on_base.astype(np.uint8), compression="gzip")
                 for k in ("level", "volume", "target_volume", "particles", "voxel", "level_set_volume"):
                     h.attrs[k] = getattr(s, k)
-    return path
+
+    return write_hdf5(path, "surfaces", fill, **rule)
 
 
 def _stored_inside(f: h5py.File) -> bool:

@@ -21,7 +21,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from glaze_core.safe_files import writing
+from glaze_core.safe_files import write_hdf5
 
 FORMAT = "glaze-vtkhdf-1"
 
@@ -67,44 +67,47 @@ def write_vtkhdf(path: Path, frames, **rule) -> Path:
     """Write the time series (module docs; ``rule``: ``safe_files.writing``'s owner, force, protect);
     returns its path."""
     steps = [_step_arrays(f) for f in frames]
-    with writing(path, "vtkhdf", **rule) as tmp, h5py.File(tmp, "w") as h:
-        h.attrs["format"] = FORMAT
-        root = h.create_group("VTKHDF")
-        root.attrs["Version"] = np.array([2, 2], dtype=np.int64)
-        root.attrs.create("Type", np.bytes_("PolyData"), dtype=h5py.string_dtype("ascii", len("PolyData")))
-        npts = np.array([len(s["points"]) for s in steps], np.int64)
-        root.create_dataset("NumberOfPoints", data=npts)
-        root.create_dataset("Points", data=np.concatenate([s["points"] for s in steps]).astype(np.float32))
-        for topo in TOPOLOGIES:
-            g = root.create_group(topo)
-            g.create_dataset("NumberOfCells", data=np.array([len(s["cells"][topo][0]) - 1 for s in steps], np.int64))
-            g.create_dataset("NumberOfConnectivityIds",
-                             data=np.array([len(s["cells"][topo][1]) for s in steps], np.int64))
-            g.create_dataset("Offsets", data=np.concatenate([s["cells"][topo][0] for s in steps]))
-            g.create_dataset("Connectivity", data=np.concatenate([s["cells"][topo][1] for s in steps]))
-        pd = root.create_group("PointData")
-        names = list(steps[0]["point_data"])
-        for k in names:
-            pd.create_dataset(k, data=np.concatenate([s["point_data"][k] for s in steps]))
-        cd = root.create_group("CellData")
-        cd.create_dataset("phase", data=np.concatenate([s["cell_phase"] for s in steps]))
+    return write_hdf5(path, "vtkhdf", lambda h: _fill(h, frames, steps), **rule)
 
-        st = root.create_group("Steps")
-        st.attrs["NSteps"] = len(steps)
-        st.create_dataset("Values", data=np.array([f.time for f in frames], np.float64))
-        st.create_dataset("PartOffsets", data=np.arange(len(steps), dtype=np.int64))
-        st.create_dataset("NumberOfParts", data=np.ones(len(steps), np.int64))
-        point_off = np.concatenate([[0], np.cumsum(npts)[:-1]]).astype(np.int64)
-        st.create_dataset("PointOffsets", data=point_off)
-        ncells = np.array([[len(s["cells"][t][0]) - 1 for t in TOPOLOGIES] for s in steps], np.int64)
-        nconn = np.array([[len(s["cells"][t][1]) for t in TOPOLOGIES] for s in steps], np.int64)
-        st.create_dataset("CellOffsets", data=np.vstack([np.zeros((1, 4), np.int64), np.cumsum(ncells, 0)[:-1]]))
-        st.create_dataset("ConnectivityIdOffsets",
-                          data=np.vstack([np.zeros((1, 4), np.int64), np.cumsum(nconn, 0)[:-1]]))
-        pdo = st.create_group("PointDataOffsets")
-        for k in names:
-            pdo.create_dataset(k, data=point_off)
-        cdo = st.create_group("CellDataOffsets")
-        cell_tot = ncells.sum(axis=1)
-        cdo.create_dataset("phase", data=np.concatenate([[0], np.cumsum(cell_tot)[:-1]]).astype(np.int64))
-    return path
+
+def _fill(h: h5py.File, frames, steps: list[dict]) -> None:
+    """The VTKHDF layout (module docs) of ``steps`` (``_step_arrays`` of each frame) into the open file ``h``."""
+    h.attrs["format"] = FORMAT
+    root = h.create_group("VTKHDF")
+    root.attrs["Version"] = np.array([2, 2], dtype=np.int64)
+    root.attrs.create("Type", np.bytes_("PolyData"), dtype=h5py.string_dtype("ascii", len("PolyData")))
+    npts = np.array([len(s["points"]) for s in steps], np.int64)
+    root.create_dataset("NumberOfPoints", data=npts)
+    root.create_dataset("Points", data=np.concatenate([s["points"] for s in steps]).astype(np.float32))
+    for topo in TOPOLOGIES:
+        g = root.create_group(topo)
+        g.create_dataset("NumberOfCells", data=np.array([len(s["cells"][topo][0]) - 1 for s in steps], np.int64))
+        g.create_dataset("NumberOfConnectivityIds",
+                         data=np.array([len(s["cells"][topo][1]) for s in steps], np.int64))
+        g.create_dataset("Offsets", data=np.concatenate([s["cells"][topo][0] for s in steps]))
+        g.create_dataset("Connectivity", data=np.concatenate([s["cells"][topo][1] for s in steps]))
+    pd = root.create_group("PointData")
+    names = list(steps[0]["point_data"])
+    for k in names:
+        pd.create_dataset(k, data=np.concatenate([s["point_data"][k] for s in steps]))
+    cd = root.create_group("CellData")
+    cd.create_dataset("phase", data=np.concatenate([s["cell_phase"] for s in steps]))
+
+    st = root.create_group("Steps")
+    st.attrs["NSteps"] = len(steps)
+    st.create_dataset("Values", data=np.array([f.time for f in frames], np.float64))
+    st.create_dataset("PartOffsets", data=np.arange(len(steps), dtype=np.int64))
+    st.create_dataset("NumberOfParts", data=np.ones(len(steps), np.int64))
+    point_off = np.concatenate([[0], np.cumsum(npts)[:-1]]).astype(np.int64)
+    st.create_dataset("PointOffsets", data=point_off)
+    ncells = np.array([[len(s["cells"][t][0]) - 1 for t in TOPOLOGIES] for s in steps], np.int64)
+    nconn = np.array([[len(s["cells"][t][1]) for t in TOPOLOGIES] for s in steps], np.int64)
+    st.create_dataset("CellOffsets", data=np.vstack([np.zeros((1, 4), np.int64), np.cumsum(ncells, 0)[:-1]]))
+    st.create_dataset("ConnectivityIdOffsets",
+                      data=np.vstack([np.zeros((1, 4), np.int64), np.cumsum(nconn, 0)[:-1]]))
+    pdo = st.create_group("PointDataOffsets")
+    for k in names:
+        pdo.create_dataset(k, data=point_off)
+    cdo = st.create_group("CellDataOffsets")
+    cell_tot = ncells.sum(axis=1)
+    cdo.create_dataset("phase", data=np.concatenate([[0], np.cumsum(cell_tot)[:-1]]).astype(np.int64))
