@@ -84,9 +84,12 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
         resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
                                              help="continue the run with output index OUT (or checkpoint folder or "
-                                                  "file OUT) from its newest complete checkpoint"),
+                                                  "file OUT) from its newest checkpoint (verified by its SHA-256)"),
         checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
-                                                       help="write a checkpoint every N steps (checkpoint.every)")
+                                                       help="write a checkpoint every N steps (checkpoint.every)"),
+        fallback: bool = typer.Option(False, "--fallback",
+                                      help="with --resume: if the newest checkpoint is damaged, resume from the "
+                                           "newest intact older one")
         ) -> None:
     """Run a scene and write its output (or resume it from a checkpoint)."""
     from .runner import resume as resume_run
@@ -99,7 +102,10 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
                   skip_observers=skip)
-        sim = resume_run(p, resume) if resume else simulation_from_plan(p)
+        if fallback and not resume:
+            raise GlazeError("--fallback: only with --resume (resume from an older checkpoint)")
+        sim = (resume_run(p, resume, fallback=fallback, log=lambda line: err.print(Text(f"warning: {visible(line)}"), soft_wrap=True))
+               if resume else simulation_from_plan(p))
         try:
             summary = sim.run()
         except KeyboardInterrupt:

@@ -6,7 +6,7 @@ from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 
-from .checkpoint import CheckpointWriter, locate, restore, saved_settings
+from .checkpoint import CheckpointError, CheckpointWriter, locate, restore, saved_settings
 from .config import CheckpointConfig, SceneConfig, load_config, parse_document
 from .output import HDF5Writer, HDF5WriterParams
 from .pipeline import Plan, plan
@@ -57,16 +57,38 @@ def simulation_from_plan(p: Plan) -> Simulation:
     return Simulation(p, extra_observers=extra)
 
 
-def resume(p: Plan, resume_from: str | Path) -> Simulation:
-    """A simulation of plan ``p`` restored from the newest complete checkpoint at ``resume_from``."""
-    path = locate(resume_from, p.checkpoint_folder())
+def resume(p: Plan, resume_from: str | Path, fallback: bool = False, log=None) -> Simulation:
+    """A simulation of plan ``p`` restored from the newest intact checkpoint at ``resume_from``.
+
+    A damaged newest checkpoint is refused unless ``fallback`` (then ``log`` gets one line
+    per checkpoint passed over); so is a resume whose run folder lost snapshots its index
+    lists (:class:`CheckpointError`, exit 2)."""
+    path, notes = locate(resume_from, p.checkpoint_folder(), glaze_version(), fallback=fallback)
+    for note in notes:
+        (log or print)(note)
     if p.config.checkpoint is None:  # go on checkpointing as the interrupted run did (--checkpoint-every)
         saved = saved_settings(path)
         if saved is not None:
             p = replace(p, config=p.config.model_copy(update={"checkpoint": CheckpointConfig(**saved)}))
     sim = simulation_from_plan(p)
-    restore(sim, path, p.config.model_dump_json(), glaze_version())
+    restore(sim, path, p.config.model_dump_json(), glaze_version(), verified=True)
+    _check_run_folder(sim, path)
     return sim
+
+
+def _check_run_folder(sim: Simulation, path: Path) -> None:
+    """Refuse to resume a run whose snapshots up to the checkpoint are gone (its run folder deleted):
+    the index would list only the later steps."""
+    for i, ob in enumerate(sim.observers):
+        data = (sim.resume_states or {}).get(i, {})
+        if isinstance(ob, HDF5Writer) and data.get("steps"):
+            folder = ob.snap_dir / str(data.get("run_id", ""))
+            missing = [int(s) for s in data["steps"]
+                       if int(s) <= sim.step_index and not (folder / f"step_{int(s):06d}.h5").is_file()]
+            if missing:
+                what = "its run folder is gone" if not folder.is_dir() else f"snapshots of steps {missing[:5]} are gone"
+                raise CheckpointError(f"--resume: checkpoint {path} continues the run in {str(folder)!r}, but {what}; "
+                                      f"refusing to resume into an index that would lack them (start the run again)")
 
 
 def simulate(config: SceneConfig | dict, registry: Registry | None = None, base_dir: str | Path | None = None

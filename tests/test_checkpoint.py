@@ -160,3 +160,71 @@ def test_debugging_switches_do_not_make_another_scene():
     debug = {"simulation": {"steps": 10, "timing": True, "poison_scratch": True, "dt": 0.001}}
     other = {"simulation": {"steps": 10, "timing": False, "poison_scratch": False, "dt": 0.002}}
     assert scene_digest(json.dumps(debug)) == scene_digest(json.dumps(doc)) != scene_digest(json.dumps(other))
+
+
+def _flip(path, offset: int) -> None:
+    """Change one byte of ``path`` at ``offset`` (its bits inverted)."""
+    with open(path, "r+b") as f:
+        f.seek(offset)
+        b = f.read(1)
+        f.seek(offset)
+        f.write(bytes([b[0] ^ 0xFF]))
+
+
+def _offsets(path) -> dict[str, int]:
+    """Byte offsets inside a checkpoint: in a field's data, in the config JSON, in an attribute, in the seal."""
+    raw = path.read_bytes()
+    with h5py.File(path, "r") as f:
+        cell_T = f["fields/cell_T"].id.get_offset()
+        config = f.attrs["config"]
+    # the config JSON is stored as text: find it by its opening bytes
+    at_config = raw.find(config[:40].encode())
+    at_ledger = raw.find(b'"run_id"')  # the HDF5 writer's state (an observer group's ``data`` attribute)
+    assert cell_T is not None and at_config > 0 and at_ledger > 0
+    return {"fields/cell_T": cell_T + 8, "config": at_config + 20, "attribute": at_ledger + 2, "seal": 30,
+            "middle": len(raw) // 2, "last": len(raw) - 1}
+
+
+def test_a_byte_changed_anywhere_in_a_checkpoint_is_caught(tmp_path, glaze_cli):
+    """One flipped byte (in a field, the config, an attribute, the seal, the middle, the end) is refused on
+    resume (exit 2) naming the checkpoint; the older intact one is used only with --fallback, saying so."""
+    scene = scene_file(tmp_path, "disc", "c")
+    doc = json.loads(open(scene).read())
+    doc["simulation"]["steps"] = 8
+    (tmp_path / "c.json").write_text(json.dumps(doc))
+    assert glaze_cli("run", "c.json", cwd=tmp_path).returncode == 0
+    folder = tmp_path / "c/run.h5.ckpt"
+    newest = folder / "ckpt_000008.h5"
+    pristine = newest.read_bytes()
+    for where, offset in _offsets(newest).items():
+        newest.write_bytes(pristine)
+        _flip(newest, offset)
+        res = glaze_cli("run", "c.json", "--steps", "10", "--resume", "c/run.h5", cwd=tmp_path)
+        assert res.returncode == 2, (where, res.stderr[-2000:])
+        assert "ckpt_000008.h5 is damaged" in res.stderr and "--fallback" in res.stderr, (where, res.stderr)
+        assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1, (where, res.stderr)
+        if where == "fields/cell_T":
+            assert "changed: fields/cell_T" in res.stderr, res.stderr
+    res = glaze_cli("run", "c.json", "--steps", "10", "--resume", "c/run.h5", "--fallback", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "resuming from the older checkpoint" in res.stderr and "ckpt_000004.h5" in res.stderr
+
+    newest.write_bytes(pristine[: len(pristine) // 3])  # truncated: no silent fall-back either
+    (folder / "ckpt_000010.h5").unlink()
+    res = glaze_cli("run", "c.json", "--steps", "10", "--resume", "c/run.h5", cwd=tmp_path)
+    assert res.returncode == 2 and "ckpt_000008.h5 is damaged" in res.stderr, res.stderr[-2000:]
+
+
+def test_a_resume_whose_run_folder_is_gone_is_refused(tmp_path, glaze_cli):
+    import shutil
+
+    scene = scene_file(tmp_path, "disc", "g")
+    doc = json.loads(open(scene).read())
+    doc["simulation"]["steps"] = 8
+    (tmp_path / "g.json").write_text(json.dumps(doc))
+    assert glaze_cli("run", "g.json", cwd=tmp_path).returncode == 0
+    for run in (tmp_path / "g/run.h5.d").iterdir():
+        shutil.rmtree(run)
+    res = glaze_cli("run", "g.json", "--steps", "12", "--resume", "g/run.h5", cwd=tmp_path)
+    assert res.returncode == 2 and "run folder is gone" in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert not list((tmp_path / "g/run.h5.d").iterdir())  # nothing resumed into it
