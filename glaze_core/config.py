@@ -172,8 +172,9 @@ def validate_strict(model, data: Any):
 
 
 def pydantic_problems(exc: ValidationError, prefix: tuple = ()) -> list[tuple[str, str]]:
-    """(location, message) pairs of a pydantic error, locations prefixed (``pipeline[2].params``)."""
-    return [(format_loc(prefix + tuple(e["loc"])), e["msg"]) for e in exc.errors()]
+    """(location, message) pairs of a pydantic error, locations prefixed (``pipeline[2].params``); a
+    validator's own message is shown without pydantic's "Value error, " in front."""
+    return [(format_loc(prefix + tuple(e["loc"])), e["msg"].removeprefix("Value error, ")) for e in exc.errors()]
 
 
 def parse_document(data: Any, source: str = "<python>") -> SceneConfig:

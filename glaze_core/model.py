@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 
 class StrictModel(BaseModel):
@@ -29,3 +29,21 @@ Temperature = Annotated[float, Field(gt=150.0, le=2000.0)]
 Position = tuple[Coordinate, Coordinate, Coordinate]
 Velocity = tuple[Speed, Speed, Speed]
 Acceleration = tuple[AccelerationComponent, AccelerationComponent, AccelerationComponent]
+
+# A length or radius (a size, never a coordinate): from a nanometre up to a bound of its own. Below
+# a nanometre no grid cell, drop or wall of a scene is meant, and values like 1e-320 (denormal)
+# would pass ``gt=0`` only to divide by zero in a kernel or an observer later. The message gives
+# the unit: ``radius: Length(10.0) = Field(description="disc radius [m]")`` (a length of at most 10 m;
+# also inside a union, ``Length(0.1) | None``).
+MIN_LENGTH = 1.0e-9  # [m]
+
+
+def Length(most: float) -> Any:  # noqa: N802 - used as a type
+    """The type of a length in metres, ``MIN_LENGTH`` <= value <= ``most``, refused with the unit named."""
+
+    def in_range(value):
+        if isinstance(value, int | float) and not isinstance(value, bool) and not MIN_LENGTH <= value <= most:
+            raise ValueError(f"a length must be between {MIN_LENGTH:g} m (1 nm) and {most:g} m, got {value!r} m")
+        return value
+
+    return Annotated[float, Field(ge=MIN_LENGTH, le=most), BeforeValidator(in_range)]

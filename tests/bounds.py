@@ -1,13 +1,16 @@
-"""Schema walk for the bounds test: every number bounded with a unit, every list bounded."""
+"""Schema walk for the bounds test: every number bounded with a unit, every list bounded, every length
+[m] at least a nanometre."""
 
 from __future__ import annotations
 
 import re
 
 from glaze_core.config import SceneConfig
+from glaze_core.model import MIN_LENGTH
 from glaze_core.plugins import BUILTIN_DISTRIBUTION
 
 UNIT = re.compile(r"\[[^\]]+\]")
+METRES = re.compile(r"\[m\]")
 
 
 def _walk(schema: dict, defs: dict, path: str, out: list, desc: str | None = None) -> None:
@@ -18,6 +21,11 @@ def _walk(schema: dict, defs: dict, path: str, out: list, desc: str | None = Non
     for key in ("anyOf", "oneOf", "allOf"):
         for sub in schema.get(key, []):
             _walk(sub, defs, path, out, desc)
+    low = schema.get("minimum", schema.get("exclusiveMinimum"))
+    sized = schema.get("type") == "number" and desc and METRES.search(desc) and low is not None and low >= 0
+    if sized and low < MIN_LENGTH:  # a size in metres (a coordinate may be negative) allowed below 1 nm
+        out.append(f"{path}: a length [m] whose lower bound {low!r} is below {MIN_LENGTH:g} m "
+                   "(use glaze_core.model.Length)")
     kind = schema.get("type")
     if kind == "object":
         for key, sub in schema.get("properties", {}).items():

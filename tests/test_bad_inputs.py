@@ -122,9 +122,23 @@ def test_numbers_out_of_physical_bounds(tmp_path, prev, edit, field):
     check_refused(invoke("run", path), str(path), field, previous=prev)
 
 
+@pytest.mark.parametrize("base, edit, field", [
+    (TINY_DISC, {"scene__params__radius": 1e-320}, "scene.params.radius"),  # was a ZeroDivisionError in disc_error
+    (TINY_DISC, {"scene__params__radius": 0.0}, "scene.params.radius"),
+    (TINY_BRANCH, {"scene__params__radius": 5e-324}, "scene.params.radius"),
+    (TINY_BRANCH, {"pipeline__3__params__tube_width": 1e-310}, "pipeline[3].params.tube_width"),
+    (TINY_BRANCH, {"pipeline__2__params__length": 1e-320}, "pipeline[2].params.length"),
+])
+def test_denormal_and_zero_lengths_are_refused_with_the_unit(tmp_path, prev, base, edit, field):
+    path = bad(tmp_path, prev, base, **edit)
+    res = invoke("run", path)
+    check_refused(res, str(path), field, previous=prev)
+    assert " m" in res.output or "greater than" in res.output, res.output
+
+
 def test_every_number_of_every_builtin_model_is_bounded_with_a_unit():
     """Walk the JSON schema of every built-in model: each number has both bounds and a unit
-    ([...]) in its description, each list a maximum length."""
+    ([...]) in its description, each list a maximum length, each length [m] a lower bound of 1 nm."""
     from .bounds import unbounded
 
     problems = unbounded(default_registry())

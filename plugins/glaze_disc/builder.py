@@ -6,11 +6,12 @@ import numpy as np
 from pydantic import Field
 
 from glaze_core import SceneBuilder, StageParams
+from glaze_core.model import Length
 from glaze_core.phases import SOLID
 
 
 class DiscParams(StageParams):
-    radius: float = Field(gt=0.0, le=100.0, description="disc radius R0 [m]")
+    radius: Length(100.0) = Field( description="disc radius R0 [m]")
     T_disc: float = Field(gt=0.0, le=2000.0, description="initial disc temperature T0 [K]")
     T_boundary: float = Field(gt=0.0, le=2000.0, description="temperature held outside the disc T_b [K]")
     particles: int = Field(0, ge=0, le=10_000_000,

@@ -59,6 +59,7 @@ from glaze_core import FieldSpec, Stage, StageParams
 
 from . import common
 from glaze_core.gridfuncs import cell_of
+from glaze_core.model import Length
 from glaze_core.phases import is_fixed
 
 from .common import axis_step, padded
@@ -85,7 +86,7 @@ class WettingParams(StageParams):
     contact_angle: float = Field(0.0, ge=0.0, le=180.0,
                                  description="contact angle θ_c of the liquid on the solid [degree] (water on ice: "
                                              "≈ 0, fully wetting; 180 = no adhesion)")
-    band: float | None = Field(None, gt=0.0, le=0.1,
+    band: Length(0.1) | None = Field(None,
                                description="thickness δ of the adhesion band [m]; default the capillary length "
                                            "√(γ/(ρ g₀)), g₀ = 9.81 m/s² (2.7 mm for water)")
 

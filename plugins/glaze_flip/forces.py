@@ -40,7 +40,7 @@ from .common import AIR, axis_step, kind_at, padded
 from .faces import interior_face_kernel, liquid_face_kernel
 from .fields import FACE_FIELDS, FACE_MARK_FIELDS, LIST_FIELDS, FaceMarks
 
-from glaze_core.model import Acceleration, Velocity
+from glaze_core.model import Acceleration, Length, Velocity
 
 
 class ForcesParams(StageParams):
@@ -49,7 +49,7 @@ class ForcesParams(StageParams):
                                                       "[m/s], each |U_i| ≤ 200")
     wind_profile: Literal["uniform", "power"] = Field("uniform", description="shape of the wind field")
     wind_ground: float = Field(0.0, ge=-1.0e4, le=1.0e4, description="height y where the power profile is 0 [m]")
-    wind_reference_height: float = Field(1.0, gt=0.0, le=1.0e4,
+    wind_reference_height: Length(1.0e4) = Field(1.0,
                                          description="height above the ground where U = wind (power profile) [m]")
     wind_exponent: float = Field(1.0 / 7.0, ge=0.0, le=1.0, description="power-law exponent α [1]")
     wind_rate: float = Field(1.0, ge=0.0, le=1.0e4, description="drag relaxation rate k toward the wind [1/s]")

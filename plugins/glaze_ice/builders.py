@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import Field
 
 from glaze_core import ConfigError, SceneBuilder, SceneFacts, StageParams
-from glaze_core.model import Coordinate, Position, Temperature, Velocity
+from glaze_core.model import Coordinate, Length, Position, Temperature, Velocity
 from glaze_core.phases import SOLID
 
 from . import geometry
@@ -113,7 +113,7 @@ class _ObjectScene(WeatherScene):
 
 class CylinderParams(WeatherParams):
     centre: tuple[Coordinate, Coordinate] = Field(description="axis position (x, y) [m]; the axis runs along z")
-    radius: float = Field(gt=0.0, le=10.0, description="cylinder radius [m]")
+    radius: Length(10.0) = Field(description="cylinder radius [m]")
     z_range: tuple[Coordinate, Coordinate] | None = Field(None, description="axial extent [m] (default: the whole domain)")
 
 
@@ -143,7 +143,7 @@ class CylinderScene(_ObjectScene):
 class BranchParams(WeatherParams):
     polylines: list[Annotated[list[Position], Field(max_length=1000)]] = Field(min_length=1, max_length=64, description="branch axes: one or more polylines of "
                                                                   "points [m] (a fork: polylines sharing a point)")
-    radius: float = Field(gt=0.0, le=10.0, description="branch radius [m]")
+    radius: Length(10.0) = Field(description="branch radius [m]")
 
 
 class BranchScene(_ObjectScene):
@@ -170,7 +170,7 @@ class BranchScene(_ObjectScene):
 class MeshParams(WeatherParams):
     path: str = Field(min_length=1, max_length=4096, description="OBJ file (relative paths: to the working directory, then to "
                                                 "this plugin's data folder)")
-    scale: float = Field(1.0, gt=0.0, le=1.0e3, description="scale applied to the mesh coordinates [1]")
+    scale: float = Field(1.0, ge=1.0e-9, le=1.0e3, description="scale applied to the mesh coordinates [1] (1e-9: a mesh in nm)")
     translate: Position = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
     fill: bool = Field(True, description="also fill the inside of the (closed) mesh")
 

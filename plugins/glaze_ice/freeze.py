@@ -74,6 +74,7 @@ from pydantic import Field, model_validator
 from glaze_core import Stage, StageParams
 from glaze_core.errors import SimulationError
 from glaze_core.gridfuncs import cell_in
+from glaze_core.model import Length
 from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER, is_liquid
 
 from .common import L_FUSION, T_MELT, from_scene, ice_mass, liquid_mass
@@ -148,10 +149,10 @@ class HeatBalanceParams(FreezeParams):
                              "drop's heat loss: as \"spongy\", but a new tip particle once the patch has frozen "
                              "4·ρ_i·tube_wall·r_d·A/tube_width (A its patch), so the tip lengthens at "
                              "q·tube_width/(2·ρ_i·L_f·tube_wall); freeze_layer, docs/ice.md)")
-    tube_wall: float = Field(1.0e-4, gt=0.0, le=1.0e-2,
+    tube_wall: Length(1.0e-2) = Field(1.0e-4,
                              description="tip = \"tube\": the wall thickness δ of the ice tube an icicle's tip grows "
                                          "as [m] (Makkonen 1988: about 0.1 mm)")
-    tube_width: float = Field(5.0e-3, gt=0.0, le=0.1,
+    tube_width: Length(0.1) = Field(5.0e-3,
                               description="tip = \"tube\": the width W of that tube, the pendant drop's [m] "
                                           "(Makkonen 1988: about 5 mm)")
 

@@ -93,8 +93,8 @@ class StickingParams(StageParams):
     kappa_solid: float | None = Field(None, ge=0.0, le=1.0e4,
                                       description="κ of an ICE or SOLID neighbour [N·m] (paper: 2.0, printed as N)")
     kappa_scale: float = Field(1.0, ge=0.0, le=1.0e6, description="factor on both κ [1]")
-    softening: float = Field(1.0, gt=0.0, le=100.0, description="ε = softening·r_d in |d|² + ε² [1]")
-    length: float = Field(2.0, gt=0.0, le=100.0, description="range ℓ = length·r_d of the smooth law [1]")
+    softening: float = Field(1.0, ge=1.0e-3, le=100.0, description="ε = softening·r_d in |d|² + ε² [1] (≥ 0.001)")
+    length: float = Field(2.0, ge=1.0e-2, le=100.0, description="range ℓ = length·r_d of the smooth law [1] (≥ 0.01)")
     implicit: bool = Field(True, description="linearly implicit velocity update (stable at any dt)")
     contact_push: float = Field(1.0, ge=0.0, le=1.0,
                                 description="fraction of the overlap with fixed particles removed per substep [1]")
