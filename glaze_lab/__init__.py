@@ -78,14 +78,18 @@ def glaze_commands(app: typer.Typer) -> None:
     def sweep(sweep_file: Path = typer.Argument(..., help="sweep file (.toml/.json), see glaze_lab/sweep.py"),
               scheduler: Optional[str] = typer.Option(None, help="address of an existing Dask scheduler "
                                                                  "(tcp://HOST:8786); default: a LocalCluster"),
-              workers: Optional[int] = typer.Option(None, help="LocalCluster workers (default: one per GPU, "
-                                                               "else one per CPU core)"),
+              workers: Optional[int] = typer.Option(None, help="LocalCluster workers, at least 1 (default: one per "
+                                                               "GPU, else one per CPU core)"),
+              steps: Optional[int] = typer.Option(None, help="override the sweep's steps (a quick look first)"),
+              trials: Optional[int] = typer.Option(None, "--trials", metavar="N",
+                                                   help="run only the first N trials"),
               sequential: bool = typer.Option(False, "--sequential",
                                               help="run the trials one after another, without Dask")) -> None:
         """Run a scene many times with parameters varied (product, zip, random) on Dask; table, plots, Pareto."""
         from . import sweep as sweep_mod
 
         with user_errors():
-            rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential)
+            rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential,
+                                       steps=steps, limit=trials)
         if any(r["status"] != "ok" for r in rows):
             raise typer.Exit(1)

@@ -22,6 +22,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
+from glaze_core.errors import GlazeError
+
+CONNECT_TIMEOUT_S = 5  # a scheduler that does not answer by then is an error, not a wait
+
 
 @dataclass
 class Job:
@@ -76,7 +80,13 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, device
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except ValueError as exc:  # a malformed address
+            raise GlazeError(f"--scheduler {scheduler!r}: not a Dask scheduler address ({exc})") from None
+        except (OSError, TimeoutError) as exc:
+            raise GlazeError(f"--scheduler {scheduler!r}: no Dask scheduler answers there within "
+                             f"{CONNECT_TIMEOUT_S} s ({exc})") from None
         log(f"dask: scheduler {scheduler}, {len(client.scheduler_info()['workers'])} workers, "
             f"dashboard {client.dashboard_link}")
         try:

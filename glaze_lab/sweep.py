@@ -26,12 +26,19 @@ A sweep file (strict: unknown keys, wrong types and bad paths are errors naming 
 Every trial is a ``glaze run`` in its own process, with its own folder
 ``OUT/trials/<id>/`` (its scene ``scene.json``, output ``run.h5``, ``run.log``,
 ``result.json``) as its working directory; ``<id>`` is a digest of the trial's scene, so
-running a sweep again skips every trial whose ``result.json`` says ok. Each finished trial
+running a sweep again skips every trial whose ``result.json`` says ok (a repeated trial, the
+same scene twice, gets ``<id>-2``, ``<id>-3``: each its own folder). Each finished trial
 is saved at once, then the table ``OUT/results.csv`` and ``OUT/results.parquet`` (one row
 per trial: parameters, metrics, status, attempts, error), ``OUT/metrics.png`` (each metric
 against each parameter) and, with ``[pareto]``, ``OUT/pareto.png`` are rewritten. Every
 trial scene is validated before anything runs. With ``checkpoint_every``, a trial retried
 after a fault resumes from its newest checkpoint (``glaze run --resume``).
+
+Bounds, checked before any trial is built: at most ``MAX_TRIALS`` trials (the count is
+printed first; ``--trials N`` keeps the first N), no setting reached by two parameters
+(``pipeline[conduction]`` and ``pipeline[0]`` are one entry), ``out`` a folder, ``--workers``
+from 1 to ``MAX_WORKERS``; a scheduler that cannot be reached is an error in seconds. The
+plots show °C, mm/h and g where the parameter or metric is in K, m/s (a rain rate) or kg.
 """
 
 from __future__ import annotations
@@ -55,12 +62,15 @@ import numpy as np
 from pydantic import Field, ValidationError, model_validator
 
 from glaze_core.config import parse_document, pydantic_problems, read_document, validate_strict
-from glaze_core.errors import ConfigError
+from glaze_core.errors import ConfigError, GlazeError
 from glaze_core.model import StrictModel
 
 from .engine import Job, cuda_count, dask_client, run_jobs, worker_device
+from .shown_units import metric_unit, parameter_unit, shown
 
 Scalar = float | int | str | bool
+MAX_TRIALS = 10_000  # trials of one sweep: each is validated up front and gets a folder
+MAX_WORKERS = 1024
 
 
 class Parameter(StrictModel):
@@ -159,8 +169,9 @@ def _select(items: list, sel: tuple[str], where: str) -> int:
     return hits[0]
 
 
-def set_path(doc: dict, path: str, value: Any) -> None:
-    """Set ``value`` at ``path`` in a scene document (missing tables on the way are created)."""
+def set_path(doc: dict, path: str, value: Any) -> str:
+    """Set ``value`` at ``path`` in a scene document (missing tables on the way are created); return
+    where it went, list entries by index (``pipeline[sticking].x`` -> ``pipeline[2].x``)."""
     parts = parse_path(path)
     target: Any = doc
     where = ""
@@ -185,13 +196,45 @@ def set_path(doc: dict, path: str, value: Any) -> None:
                 target[idx] = value
             else:
                 target = target[idx]
+    return where
+
+
+def _aliases(places: list[str]) -> tuple[int, int] | None:
+    """The first pair of parameters (indices) whose settings are the same, or one inside the other."""
+    for j, b in enumerate(places):
+        for i, a in enumerate(places[:j]):
+            if a == b or b.startswith((a + ".", a + "[")) or a.startswith((b + ".", b + "[")):
+                return i, j
+    return None
 
 
 # ------------------------------------------------------------------------------------------- trials
 
 
-def trial_values(cfg: SweepConfig) -> list[dict[str, Any]]:
-    """Each trial's ``{path: value}``."""
+def trial_count(cfg: SweepConfig) -> int:
+    """How many trials the sweep file asks for (computed, not built: a 10¹⁰ product is only a number)."""
+    if cfg.mode == "product":
+        return math.prod(len(p.values) for p in cfg.parameters)
+    if cfg.mode == "zip":
+        return len(cfg.parameters[0].values)
+    return cfg.samples
+
+
+def check_size(cfg: SweepConfig, source: str, limit: int | None = None) -> int:
+    """The number of trials to run (the first ``limit`` of them with ``--trials``); more than
+    ``MAX_TRIALS`` is a ConfigError naming the count."""
+    n = trial_count(cfg)
+    run = n if limit is None else min(n, limit)
+    if run > MAX_TRIALS:
+        shape = " × ".join(str(len(p.values)) for p in cfg.parameters) if cfg.mode == "product" else str(n)
+        raise ConfigError(source, [("parameters" if cfg.mode != "random" else "samples",
+                                    f"{n:,} trials ({shape}), more than the {MAX_TRIALS:,} a sweep may have: use fewer "
+                                    f"values, mode 'random' with samples, or --trials N")])
+    return run
+
+
+def trial_values(cfg: SweepConfig, limit: int | None = None) -> list[dict[str, Any]]:
+    """Each trial's ``{path: value}`` (the first ``limit``)."""
     paths = [p.path for p in cfg.parameters]
     if cfg.mode == "product":
         combos = itertools.product(*(p.values for p in cfg.parameters))
@@ -208,7 +251,7 @@ def trial_values(cfg: SweepConfig) -> list[dict[str, Any]]:
             else:
                 cols.append(rng.uniform(p.low, p.high, cfg.samples).tolist())
         combos = zip(*cols)
-    return [dict(zip(paths, c)) for c in combos]
+    return [dict(zip(paths, c)) for c in itertools.islice(combos, limit)]
 
 
 def trial_id(doc: dict) -> str:
@@ -233,8 +276,9 @@ def load_sweep(path: str | Path) -> tuple[SweepConfig, Path]:
     return cfg, Path(path).resolve().parent
 
 
-def plan_trials(cfg: SweepConfig, base_dir: Path, source: str) -> tuple[list[dict], Path]:
-    """Every trial's scene document, validated against the installed plugins before anything runs."""
+def plan_trials(cfg: SweepConfig, base_dir: Path, source: str, limit: int | None = None) -> tuple[list[dict], Path]:
+    """Every trial's scene document (the first ``limit``), validated against the installed plugins before
+    anything runs."""
     from glaze_core.pipeline import plan
     from glaze_core.plugins import default_registry
     from glaze_core.runner import resolve_scene_path
@@ -245,14 +289,24 @@ def plan_trials(cfg: SweepConfig, base_dir: Path, source: str) -> tuple[list[dic
     base = read_document(scene_path)
     parse_document(base, str(scene_path))  # the base scene itself first: its own errors name its file
     out = Path(cfg.out).resolve()
+    if os.path.lexists(out) and not out.is_dir():
+        raise ConfigError(source, [("out", f"{str(out)!r} exists and is not a folder")])
+    check_size(cfg, source, limit)
     trials = []
-    for i, values in enumerate(trial_values(cfg)):
+    seen: dict[str, int] = {}
+    for i, values in enumerate(trial_values(cfg, limit)):
         doc = copy.deepcopy(base)
+        places = []
         for j, (p, v) in enumerate(values.items()):
             try:
-                set_path(doc, p, v)
+                places.append(set_path(doc, p, v))
             except ValueError as exc:
                 raise ConfigError(source, [(f"parameters[{j}].path", f"{p!r} in {scene_path}: {exc}")]) from None
+        if pair := _aliases(places):
+            a, b = pair
+            raise ConfigError(source, [(f"parameters[{b}].path", f"{cfg.parameters[b].path!r} reaches {places[b]}, "
+                                        f"as parameters[{a}].path {cfg.parameters[a].path!r} does ({places[a]}): "
+                                        f"one setting, varied twice")])
         sim = doc.setdefault("simulation", {})
         if cfg.steps is not None:
             sim["steps"] = cfg.steps
@@ -265,6 +319,9 @@ def plan_trials(cfg: SweepConfig, base_dir: Path, source: str) -> tuple[list[dic
             raise ConfigError(source, [(f"trial {i} ({shown})", f"scene {loc}: {msg}")
                                        for loc, msg in exc.problems]) from None
         tid = trial_id(doc)
+        seen[tid] = seen.get(tid, 0) + 1
+        if seen[tid] > 1:  # the same scene again (repeated values): its own folder all the same
+            tid = f"{tid}-{seen[tid]}"
         trials.append({"index": i, "id": tid, "values": values, "document": doc,
                        "folder": str(out / "trials" / tid)})
     return trials, out
@@ -390,7 +447,9 @@ def write_table(rows: list[dict], out: Path) -> list[Path]:
     cols = {}
     for k in keys:
         vals = [r.get(k) for r in rows]
-        if all(v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in vals):
+        if all(v is None or (isinstance(v, int) and not isinstance(v, bool)) for v in vals):
+            cols[k] = pa.array(vals, pa.int64())  # trial, attempts, integer parameters
+        elif all(v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in vals):
             cols[k] = pa.array([None if v is None else float(v) for v in vals], pa.float64())
         elif all(v is None or isinstance(v, bool) for v in vals):
             cols[k] = pa.array(vals, pa.bool_())
@@ -402,9 +461,21 @@ def write_table(rows: list[dict], out: Path) -> list[Path]:
     return [out / "results.csv", out / "results.parquet"]
 
 
-def plot_metrics(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
+def units_of(cfg: SweepConfig, doc: dict) -> dict[str, str | None]:
+    """The SI unit of each parameter (from the model of the field it sets in scene ``doc``) and metric."""
+    from glaze_core.plugins import default_registry
+
+    reg = default_registry()
+    units = {p.path: parameter_unit(doc, parse_path(p.path), reg) for p in cfg.parameters}
+    units.update({m: metric_unit(m, spec if isinstance(spec, str) else spec.model_dump())
+                  for m, spec in cfg.metrics.items()})
+    units["wall_s"] = "s"
+    return units
+
+
+def plot_metrics(cfg: SweepConfig, rows: list[dict], path: Path, units: dict[str, str | None] | None = None) -> None:
     """Each metric (rows of panels) against each parameter (columns); with two parameters, one line per
-    value of the other."""
+    value of the other. Axes in °C, mm/h and g where the SI unit is K, m/s (rain) or kg (``units``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -412,6 +483,15 @@ def plot_metrics(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
 
     ok = [r for r in rows if r["status"] == "ok"]
     params, metrics = [p for p in cfg.parameters], list(cfg.metrics)
+    show = {k: shown(u, k) for k, u in (units or {}).items()}
+
+    def axis(key: str, v):
+        return show[key][1](v) if key in show and _finite(v) else v
+
+    def label(key: str) -> str:
+        unit = show.get(key, ("",))[0]
+        return f"{key} [{unit}]" if unit else key
+
     fig, axes = plt.subplots(len(metrics), len(params), figsize=(3.6 * len(params), 2.7 * len(metrics)),
                              squeeze=False)
     for j, p in enumerate(params):
@@ -421,16 +501,17 @@ def plot_metrics(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
             ax = axes[i][j]
             for gi, g in enumerate(groups):
                 sel = sorted((r for r in ok if other is None or r[other] == g), key=lambda r: r[p.path])
-                xs = [r[p.path] for r in sel if _finite(r[m])]
-                ys = [r[m] for r in sel if _finite(r[m])]
-                label = f"{other.split('.')[-1]} = {g:.5g}" if other and isinstance(g, float) else (
-                    f"{other.split('.')[-1]} = {g}" if other else None)
-                ax.plot(xs, ys, "o-" if cfg.mode != "random" else "o", ms=4, label=label,
+                xs = [axis(p.path, r[p.path]) for r in sel if _finite(r[m])]
+                ys = [axis(m, r[m]) for r in sel if _finite(r[m])]
+                unit = show.get(other, ("",))[0] if other else ""
+                legend = f"{other.split('.')[-1]} = {axis(other, g):.5g}{' ' + unit if unit else ''}" if (
+                    other and isinstance(g, float)) else (f"{other.split('.')[-1]} = {g}" if other else None)
+                ax.plot(xs, ys, "o-" if cfg.mode != "random" else "o", ms=4, label=legend,
                         color=f"C{gi % 10}")
             if p.log:
                 ax.set_xscale("log")
-            ax.set_xlabel(p.path, fontsize=8)
-            ax.set_ylabel(m, fontsize=8)
+            ax.set_xlabel(label(p.path), fontsize=8)
+            ax.set_ylabel(label(m), fontsize=8)
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3)
             if other and i == 0 and len(groups) <= 8:
@@ -441,7 +522,8 @@ def plot_metrics(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_pareto(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
+def plot_pareto(cfg: SweepConfig, rows: list[dict], path: Path, units: dict[str, str | None] | None = None
+                ) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -451,14 +533,17 @@ def plot_pareto(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
     pts = [r for r in rows if r["status"] == "ok" and _finite(r[c]) and _finite(r[e])]
     front = sorted((r for r in pts if r["pareto"]), key=lambda r: r[c])
     fig, ax = plt.subplots(figsize=(5, 3.8))
-    ax.scatter([r[c] for r in pts], [r[e] for r in pts], s=18, c="0.6", label="trials")
-    ax.plot([r[c] for r in front], [r[e] for r in front], "o-", color="C3", ms=5, label="Pareto front")
+    show = {k: shown(u, k) for k, u in (units or {}).items()}
+    cx, ex = (show.get(k, ("", lambda v: v)) for k in (c, e))
+    ax.scatter([cx[1](r[c]) for r in pts], [ex[1](r[e]) for r in pts], s=18, c="0.6", label="trials")
+    ax.plot([cx[1](r[c]) for r in front], [ex[1](r[e]) for r in front], "o-", color="C3", ms=5, label="Pareto front")
     for r in front:
         ax.annotate(", ".join(f"{k.split('.')[-1]}={v:.3g}" if isinstance(v, float) else f"{k.split('.')[-1]}={v}"
-                              for k, v in ((p.path, r[p.path]) for p in cfg.parameters)),
-                    (r[c], r[e]), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel(f"cost: {c}")
-    ax.set_ylabel(f"error: {e}")
+                              for k, v in ((p.path, show.get(p.path, ("", lambda x: x))[1](r[p.path])
+                                            if _finite(r[p.path]) else r[p.path]) for p in cfg.parameters)),
+                    (cx[1](r[c]), ex[1](r[e])), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel(f"cost: {c}" + (f" [{cx[0]}]" if cx[0] else ""))
+    ax.set_ylabel(f"error: {e}" + (f" [{ex[0]}]" if ex[0] else ""))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -470,10 +555,23 @@ def plot_pareto(cfg: SweepConfig, rows: list[dict], path: Path) -> None:
 
 
 def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | None = None, client=None,
-              sequential: bool = False, log=print) -> list[dict]:
-    """Run (the missing trials of) a sweep; return the table rows. See the module docstring."""
+              sequential: bool = False, log=print, steps: int | None = None, limit: int | None = None) -> list[dict]:
+    """Run (the missing trials of) a sweep; return the table rows. See the module docstring.
+
+    ``steps`` overrides the sweep's ``steps`` (``--steps``), ``limit`` keeps its first trials (``--trials``)."""
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise GlazeError(f"--workers: from 1 to {MAX_WORKERS}, got {workers}")
+    if limit is not None and limit < 1:
+        raise GlazeError(f"--trials: at least 1, got {limit}")
+    if steps is not None and not 0 <= steps <= 100_000_000:
+        raise GlazeError(f"--steps: from 0 to 100000000, got {steps}")
     cfg, base_dir = load_sweep(path)
-    trials, out = plan_trials(cfg, base_dir, str(path))
+    if steps is not None:
+        cfg = cfg.model_copy(update={"steps": steps})
+    n = check_size(cfg, str(path), limit)
+    log(f"sweep {path}: {n} trials" + (f" (the first of {trial_count(cfg)})" if n < trial_count(cfg) else "")
+        + "; validating them")
+    trials, out = plan_trials(cfg, base_dir, str(path), limit)
     out.mkdir(parents=True, exist_ok=True)
     records: dict[int, dict] = {}
     jobs = []
@@ -515,9 +613,10 @@ def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | Non
                 run_jobs(c, run_trial, jobs, save, retries=cfg.retries, log=log, skipped=len(records))
     save(None, None)
     rows = table_rows(cfg, list(records.values()))
-    plot_metrics(cfg, rows, out / "metrics.png")
+    units = units_of(cfg, trials[0]["document"]) if trials else {}
+    plot_metrics(cfg, rows, out / "metrics.png", units)
     if cfg.pareto is not None:
-        plot_pareto(cfg, rows, out / "pareto.png")
+        plot_pareto(cfg, rows, out / "pareto.png", units)
     failed = sum(r["status"] != "ok" for r in rows)
     log(f"sweep done in {time.perf_counter() - t0:.1f} s: {len(rows) - failed} ok, {failed} failed; "
         f"wrote {out / 'results.csv'}, {out / 'results.parquet'}, {out / 'metrics.png'}"

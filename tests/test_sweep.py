@@ -144,3 +144,97 @@ def test_extremes_cells_run_in_parallel_on_the_cluster(client):
     assert [(c.scene, c.axis, c.value) for c in cells] == [("glaze", "grid [n³] (glaze)", "8"),
                                                            ("flip_cube", "grid [n³]", "8")]
     assert [c.status for c in cells] == ["completed", "completed"] and all(c.steps_done == c.steps for c in cells)
+
+
+def _edited(tmp_path, old: str, new: str):
+    return sweep_dir(tmp_path, SWEEP.replace(old, new))
+
+
+def test_a_sweep_too_big_is_refused_at_once_by_its_count(tmp_path):
+    """10 parameters × 10 values (10¹⁰ trials) and 10⁶ random samples are refused by the bound, before
+    any trial is built (no MemoryError); --trials N keeps the first N, and the count is the first line."""
+    params = "".join(f'\n[[parameters]]\npath = "scene.params.p{i}"\nvalues = {list(range(10))}\n' for i in range(10))
+    text = SWEEP.split("[[parameters]]")[0] + params + "\n[metrics]\nemitted_kg = \"ledger.emitted_kg\"\n"
+    path = sweep_dir(tmp_path, text)
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"10,000,000,000 trials \(10 × 10 × 10"):
+        run_sweep(path, log=lambda s: None)
+    rnd = _edited(tmp_path, 'mode = "product"', 'mode = "random"\nsamples = 1000000')
+    with pytest.raises(ConfigError, match=r"samples: 1,000,000 trials"):
+        run_sweep(rnd, log=lambda s: None)
+    assert time.perf_counter() - t0 < 5
+    log: list[str] = []
+    cfg, base = load_sweep(rnd)
+    trials, _ = plan_trials(cfg, base, str(rnd), limit=3)
+    assert len(trials) == 3
+
+
+def test_aliased_parameters_are_refused(tmp_path):
+    """The same setting reached two ways (by slot and by index) is one parameter varied twice."""
+    doc = small_branch(steps=30)
+    index = next(i for i, st in enumerate(doc["pipeline"]) if st["slot"] == "emit")
+    path = _edited(tmp_path, 'path = "scene.params.T_air"', f'path = "pipeline[{index}].params.rain_rate"')
+    cfg, base = load_sweep(path)
+    with pytest.raises(ConfigError, match=rf"parameters\[1\].path: 'pipeline\[emit\].params.rain_rate' reaches "
+                                          rf"pipeline\[{index}\].params.rain_rate"):
+        plan_trials(cfg, base, str(path))
+    inside = sweep_dir(tmp_path, SWEEP.replace('path = "scene.params.T_air"', 'path = "pipeline[emit].params.rain_rate"')
+                       .replace('path = "pipeline[emit].params.rain_rate"\nvalues = [2.5e-5, 5.0e-5]',
+                                f'path = "pipeline[{index}].params"\nvalues = [1]'))
+    cfg, base = load_sweep(inside)
+    with pytest.raises(ConfigError, match="one setting, varied twice"):
+        plan_trials(cfg, base, str(inside))
+
+
+def test_repeated_values_get_their_own_trial_folders(tmp_path):
+    path = _edited(tmp_path, "values = [263.15, 268.15, 271.15]", "values = [263.15, 263.15]")
+    cfg, base = load_sweep(path)
+    trials, _ = plan_trials(cfg, base, str(path))
+    assert len(trials) == 4 and len({t["folder"] for t in trials}) == 4 and len({t["id"] for t in trials}) == 4
+
+
+def test_parquet_keeps_integers_and_plots_show_people_units(tmp_path):
+    from glaze_lab.sweep import units_of, write_table
+    from glaze_lab.shown_units import shown
+
+    rows = [{"trial": 0, "id": "a", "x": 1.5, "attempts": 1, "status": "ok"},
+            {"trial": 1, "id": "b", "x": 2.0, "attempts": 2, "status": "ok"}]
+    write_table(rows, tmp_path)
+    schema = pq.read_table(tmp_path / "results.parquet").schema
+    assert str(schema.field("attempts").type) == "int64" and str(schema.field("trial").type) == "int64"
+    assert str(schema.field("x").type) == "double"
+
+    path = sweep_dir(tmp_path)
+    cfg, base = load_sweep(path)
+    trials, _ = plan_trials(cfg, base, str(path))
+    units = units_of(cfg, trials[0]["document"])
+    assert units["scene.params.T_air"] == "K" and units["emitted_kg"] == "kg" and units["liquid_peak_kg"] == "kg"
+    label, to = shown(units["scene.params.T_air"], "scene.params.T_air")
+    assert label == "°C" and abs(to(263.15) + 10.0) < 1e-9
+    label, to = shown(units["pipeline[emit].params.rain_rate"], "pipeline[emit].params.rain_rate")
+    assert label == "mm/h" and abs(to(2.5e-5) - 90.0) < 1e-9
+    assert shown("kg", "ice_kg")[0] == "g" and shown("kg", "ice_kg")[1](0.0012) == pytest.approx(1.2)
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--workers", "-1"), "--workers: from 1 to"),
+    (("--workers", "0"), "--workers: from 1 to"),
+    (("--scheduler", "tcp://127.0.0.1:1"), "no Dask scheduler answers there"),
+    (("--scheduler", "::bogus::"), "not a Dask scheduler address"),
+    (("--trials", "0"), "--trials: at least 1"),
+])
+def test_bad_sweep_options_exit_2_with_one_line_quickly(tmp_path, glaze_cli, args, message):
+    path = sweep_dir(tmp_path)
+    t0 = time.perf_counter()
+    res = glaze_cli("sweep", str(path), *args, cwd=tmp_path)
+    assert res.returncode == 2 and message in res.stderr and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert time.perf_counter() - t0 < 30  # the scheduler's timeout is 5 s, not Dask's 30
+
+
+def test_sweep_out_at_an_existing_file_exits_2(tmp_path, glaze_cli):
+    path = sweep_dir(tmp_path)
+    (tmp_path / "out").write_text("mine")
+    res = glaze_cli("sweep", str(path), cwd=tmp_path)
+    assert res.returncode == 2 and "out: " in res.stderr and "is not a folder" in res.stderr, res.stderr[-2000:]
+    assert (tmp_path / "out").read_text() == "mine"
