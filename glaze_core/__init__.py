@@ -6,7 +6,11 @@ Public API for plugin authors and notebooks::
     from glaze_core import SceneBuilderAPI, simulate, load_config
 """
 
-from .devices import quiet_warp
+from .interrupts import quiet_start_if_command
+
+quiet_start_if_command()  # first: Ctrl-C during the imports below ends `glaze` with 130 and one line
+
+from .devices import quiet_warp  # noqa: E402
 
 quiet_warp()
 

@@ -24,6 +24,7 @@ from rich.text import Text
 
 from .config import parse_document, read_document
 from .errors import GlazeError, visible
+from .interrupts import INTERRUPTED, Interrupted, finish, install
 from .pipeline import plan
 from .plugins import default_registry
 
@@ -108,9 +109,9 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                if resume else simulation_from_plan(p))
         try:
             summary = sim.run()
-        except KeyboardInterrupt:
+        except Interrupted:
             err.print(Text(f"interrupted at step {sim.step_index}; the snapshots written so far are kept"))
-            raise typer.Exit(130) from None
+            raise typer.Exit(INTERRUPTED) from None
     if as_json:
         out.print_json(json.dumps(summary, default=str))
         return
@@ -220,12 +221,22 @@ def add_plugin_commands(registry=None) -> None:
 
 
 def main() -> None:
+    """The ``glaze`` command. Every way out goes through ``interrupts.finish``: HDF5 files closed,
+    Warp waited for, then the exit status (130 after Ctrl-C, with one line)."""
+    install()
+    code = 0
     try:
         add_plugin_commands()
         app()
+    except SystemExit as exc:  # how typer ends every command
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except GlazeError as exc:  # raised outside a command (registry load in a callback)
         report(exc)
-        sys.exit(exc.exit_code)
+        code = exc.exit_code
+    except Interrupted:
+        err.print("interrupted")
+        code = INTERRUPTED
+    finish(code)
 
 
 if __name__ == "__main__":

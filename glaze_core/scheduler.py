@@ -19,6 +19,7 @@ import warp as wp
 
 from .errors import GlazeError, StageFault, named_fault
 from .health import FiniteCheck, Rewind
+from .interrupts import shielded
 from .particles import SORT_HOLDER
 from .pipeline import Plan, allocate
 from .progress import Progress, ProgressInfo
@@ -149,7 +150,8 @@ class Simulation:
         return f"; replaying from step {start} did not reproduce it, so the stage is not known"
 
     def _observe(self, ob, method: str, *args) -> None:
-        with named_fault(f"observer {ob.name or type(ob).__name__}"):
+        """Call an observer; Ctrl-C waits until it returns (its files are written whole, ``interrupts``)."""
+        with shielded(), named_fault(f"observer {ob.name or type(ob).__name__}"):
             getattr(ob, method)(self, *args)
 
     def run(self, steps: int | None = None, progress: bool | None = None,
@@ -187,9 +189,10 @@ class Simulation:
                     self._observe(ob, "on_step", self.step_index)  # the last state, off the observer's period
             wp.synchronize_device(self.device)
         finally:
-            bar.close()
-            for ob in self.observers:
-                ob.close()
+            with shielded():  # closed in order, also after Ctrl-C
+                bar.close()
+                for ob in self.observers:
+                    ob.close()
         wall = time.perf_counter() - t_start
         summary = {"steps": total, "simulated_time_s": self.time, "wall_s": wall, "device": str(self.device),
                    "stage_ms_per_substep": self.stage_timing_ms()}

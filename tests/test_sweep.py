@@ -94,7 +94,7 @@ def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client, 
     path.write_text(SWEEP.replace("[metrics]", '[metrics]\nremoved_kg = "ledger.removed_kg"'))
     again: list[str] = []
     rows2 = run_sweep(path, client=client, log=again.append)
-    assert "6 done before, 0 to run" in again[0]
+    assert again[0].endswith(": 6 trials; validating them") and "6 done before, 0 to run" in again[1]
     assert [r["emitted_kg"] for r in rows2] == [r["emitted_kg"] for r in rows]
     assert all(r["removed_kg"] is not None and r["removed_kg"] >= 0 for r in rows2)
 
