@@ -84,11 +84,17 @@ def glaze_commands(app: typer.Typer) -> None:
               trials: Optional[int] = typer.Option(None, "--trials", metavar="N",
                                                    help="run only the first N trials"),
               sequential: bool = typer.Option(False, "--sequential",
-                                              help="run the trials one after another, without Dask")) -> None:
+                                              help="run the trials one after another, without Dask"),
+              dry_run: bool = typer.Option(False, "--dry-run", help="validate every trial and print the count; "
+                                                                    "run nothing, write nothing")) -> None:
         """Run a scene many times with parameters varied (product, zip, random) on Dask; table, plots, Pareto."""
         from . import sweep as sweep_mod
 
         with user_errors():
+            if dry_run:
+                _, planned, out = sweep_mod.prepare(sweep_file, steps, trials, workers)
+                print(f"{sweep_file}: ok, {len(planned)} trials -> {out}")
+                return
             rows = sweep_mod.run_sweep(sweep_file, scheduler=scheduler, workers=workers, sequential=sequential,
                                        steps=steps, limit=trials)
         if any(r["status"] != "ok" for r in rows):

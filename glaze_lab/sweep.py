@@ -554,11 +554,11 @@ def plot_pareto(cfg: SweepConfig, rows: list[dict], path: Path, units: dict[str,
 # ------------------------------------------------------------------------------------------- the command
 
 
-def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | None = None, client=None,
-              sequential: bool = False, log=print, steps: int | None = None, limit: int | None = None) -> list[dict]:
-    """Run (the missing trials of) a sweep; return the table rows. See the module docstring.
-
-    ``steps`` overrides the sweep's ``steps`` (``--steps``), ``limit`` keeps its first trials (``--trials``)."""
+def prepare(path: str | Path, steps: int | None = None, limit: int | None = None, workers: int | None = None,
+            log=print) -> tuple[SweepConfig, list[dict], Path]:
+    """Check a sweep and its options, print its trial count at once, then build and validate every
+    trial (``glaze sweep --dry-run`` stops here). ``steps`` overrides the sweep's ``steps``
+    (``--steps``), ``limit`` keeps its first trials (``--trials``)."""
     if workers is not None and not 1 <= workers <= MAX_WORKERS:
         raise GlazeError(f"--workers: from 1 to {MAX_WORKERS}, got {workers}")
     if limit is not None and limit < 1:
@@ -572,6 +572,13 @@ def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | Non
     log(f"sweep {path}: {n} trials" + (f" (the first of {trial_count(cfg)})" if n < trial_count(cfg) else "")
         + "; validating them")
     trials, out = plan_trials(cfg, base_dir, str(path), limit)
+    return cfg, trials, out
+
+
+def run_sweep(path: str | Path, scheduler: str | None = None, workers: int | None = None, client=None,
+              sequential: bool = False, log=print, steps: int | None = None, limit: int | None = None) -> list[dict]:
+    """Run (the missing trials of) a sweep; return the table rows. See the module docstring and :func:`prepare`."""
+    cfg, trials, out = prepare(path, steps, limit, workers, log)
     out.mkdir(parents=True, exist_ok=True)
     records: dict[int, dict] = {}
     jobs = []

@@ -1,8 +1,9 @@
-"""Property-based fuzzing of every shipped scene: mutants (a value replaced by a hostile one
-or scaled, a key removed or added, a value nested deep) go through ``glaze validate`` in-process.
-Each must either pass or be refused the way bad input is promised to be (exit 2, error
-lines naming the file, no traceback, no raw control characters), and an earlier run's
-output beside it stays byte-identical. Validation only: nothing is simulated."""
+"""Property-based fuzzing of every shipped scene and sweep file: mutants (a value replaced by a
+hostile one or scaled, a key removed or added, a value nested deep) go through ``glaze validate``
+(scenes) or ``glaze sweep --dry-run`` (sweeps) in-process. Each must either pass or be refused
+the way bad input is promised to be (exit 2, error lines naming the file, no traceback, no raw
+control characters), and an earlier run's output beside it stays byte-identical. Validation
+only: nothing is simulated."""
 
 from __future__ import annotations
 
@@ -15,12 +16,15 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from glaze_core.cli import add_plugin_commands
 from glaze_core.config import read_document
 from glaze_core.plugins import default_registry
 
 from .bad_inputs import CONTROL, Previous, invoke, make_template
+from .conftest import EXAMPLES as EXAMPLE_FOLDER
 
 SCENES = {name: read_document(path) for name, path in sorted(default_registry().scenes.items())}
+SWEEPS = {path.stem: read_document(path) for path in sorted(EXAMPLE_FOLDER.glob("**/sweeps/*.toml"))}
 
 HOSTILE_TEXT = ["[/x]", "[bold red]X", "\u001b[2J", "a\nerror: forged", "\u202e", "../../etc/passwd", "", " ",
                 "~/x.h5", "/", ".", "nan", "1e308", "\x00"]
@@ -58,9 +62,9 @@ def _at(doc, path):
 
 
 @st.composite
-def mutants(draw):
-    name = draw(st.sampled_from(sorted(SCENES)))
-    doc = copy.deepcopy(SCENES[name])
+def mutants(draw, corpus=SCENES):
+    name = draw(st.sampled_from(sorted(corpus)))
+    doc = copy.deepcopy(corpus[name])
     for _ in range(draw(st.integers(1, 3))):
         paths = _paths(doc)
         if not paths:
@@ -112,3 +116,28 @@ def test_mutants_of_shipped_scenes_are_accepted_or_refused_cleanly(case, previou
         errors = [line for line in out.splitlines() if line.startswith("error: ")]
         assert errors and all(line.startswith(f"error: {path}: ") for line in errors), out
     assert previous.intact()
+
+
+@settings(max_examples=max(EXAMPLES // 10, 10), deadline=None,  # each plans up to 2 trials: ~1 s
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(case=mutants(SWEEPS))
+def test_mutants_of_shipped_sweeps_are_accepted_or_refused_cleanly(case, previous, tmp_path_factory):
+    """A sweep file's mutant, checked with ``glaze sweep --dry-run`` (its first 2 trials at most: the
+    bound on trials has its own test): exit 0 or 2 with error lines, nothing written."""
+    add_plugin_commands()
+    name, doc = case
+    assert SWEEPS, "no shipped sweep file found"
+    base = tmp_path_factory.getbasetemp()
+    if doc.get("out") == SWEEPS[name].get("out"):
+        doc["out"] = str(previous.folder / "sweep")  # a mutant that validates must not create it either
+    path = base / f"sweep_{name}.json"
+    path.write_text(json.dumps(doc))
+    result = invoke("sweep", path, "--dry-run", "--trials", "2")
+    event(f"exit {result.exit_code}")
+    out = result.output
+    assert result.exit_code in (0, 2), out
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in out and not CONTROL.search(out), repr(out)
+    if result.exit_code == 2:
+        assert any(line.startswith("error: ") for line in out.splitlines()), out
+    assert previous.intact() and not (previous.folder / "sweep").exists()
