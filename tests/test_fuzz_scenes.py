@@ -141,3 +141,72 @@ def test_mutants_of_shipped_sweeps_are_accepted_or_refused_cleanly(case, previou
     if result.exit_code == 2:
         assert any(line.startswith("error: ") for line in out.splitlines()), out
     assert previous.intact() and not (previous.folder / "sweep").exists()
+
+
+# -- the surface commands on malformed run indexes ---------------------------------------------------
+
+def _malform(index, how: str) -> None:
+    """Damage a copy of a run's index the way a file from elsewhere may be."""
+    import h5py
+
+    if how == "not_hdf5":
+        index.write_text("not an index")
+        return
+    if how == "truncated":
+        index.write_bytes(index.read_bytes()[:300])
+        return
+    with h5py.File(index, "r+") as f:
+        first = f"snapshots/step_{int(f['steps'][0]):06d}"
+        if how == "config_not_json":
+            f.attrs["config"] = "{not json"
+        elif how == "no_snapshots_group":
+            del f["snapshots"]
+        elif how == "no_steps":
+            del f["steps"]
+        elif how == "dangling_link":
+            del f[first]
+            f[first] = h5py.ExternalLink("run.h5.d/nowhere/step.h5", "/")
+        elif how == "absolute_link":
+            del f[first]
+            f[first] = h5py.ExternalLink("/etc/hostname", "/")
+        elif how == "parent_link":
+            del f[first]
+            f[first] = h5py.ExternalLink("../../outside.h5", "/")
+        elif how == "soft_link":
+            del f[first]
+            f[first] = h5py.SoftLink("/steps")
+        elif how == "no_format":
+            del f.attrs["format"]
+        elif how == "step_without_link":
+            f["steps"].resize((f["steps"].shape[0] + 1,))
+            f["steps"][-1] = 999_999
+
+
+MALFORMED = ["not_hdf5", "truncated", "config_not_json", "no_snapshots_group", "no_steps", "dangling_link",
+             "absolute_link", "parent_link", "soft_link", "no_format", "step_without_link"]
+SURFACE_COMMANDS = [("mesh",), ("export", "--to", "ply"), ("export", "--to", "usd"), ("export", "--to", "vtkhdf"),
+                    ("render", "--width", "16", "--height", "16", "--spp", "1", "--no-gif")]
+
+
+@settings(max_examples=max(EXAMPLES // 10, 10), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(how=st.sampled_from(MALFORMED), command=st.sampled_from(SURFACE_COMMANDS))
+def test_surface_commands_refuse_a_malformed_index_cleanly(how, command, previous, tmp_path_factory):
+    """``glaze mesh``, ``export`` and ``render`` on a damaged copy of a run's index: exit 2 with error lines,
+    no traceback, and nothing written beside it (issue 32: one contained reader for run files)."""
+    import shutil
+
+    add_plugin_commands()
+    folder = tmp_path_factory.mktemp("malformed")
+    shutil.copytree(previous.folder, folder / "run")
+    index = folder / "run" / "run.h5"
+    _malform(index, how)
+    before = sorted(p.relative_to(folder) for p in folder.rglob("*"))
+    out = ["--out", str(folder / "export")] if command[0] in ("export", "render") else []
+    result = invoke(command[0], index, *command[1:], *out)
+    event(f"{how} {command[0]}: exit {result.exit_code}")
+    text = result.output
+    assert result.exit_code == 2, (how, command, text)
+    assert result.exception is None or isinstance(result.exception, SystemExit), (how, command, repr(result.exception))
+    assert "Traceback" not in text and any(line.startswith("error: ") for line in text.splitlines()), text
+    assert sorted(p.relative_to(folder) for p in folder.rglob("*")) == before, (how, command)
