@@ -24,6 +24,7 @@ from rich.text import Text
 
 from .config import parse_document, read_document
 from .errors import GlazeError, visible
+from .interrupts import INTERRUPTED, Interrupted, finish, install
 from .pipeline import plan
 from .plugins import default_registry
 
@@ -88,11 +89,14 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         as_json: bool = typer.Option(False, "--json", help="print the run summary as JSON"),
         resume: Optional[str] = typer.Option(None, "--resume", metavar="OUT",
                                              help="continue the run with output index OUT (or checkpoint folder or "
-                                                  "file OUT) from its newest complete checkpoint"),
+                                                  "file OUT) from its newest checkpoint (verified by its SHA-256)"),
         checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
                                                        help="write a checkpoint every N steps (checkpoint.every)"),
         force: bool = typer.Option(False, "--force", help="replace files glaze did not write at the run's paths "
-                                                          "(docs/files.md)")
+                                                          "(docs/files.md)"),
+        fallback: bool = typer.Option(False, "--fallback",
+                                      help="with --resume: if the newest checkpoint is damaged, resume from the "
+                                           "newest intact older one")
         ) -> None:
     """Run a scene and write its output (or resume it from a checkpoint)."""
     from .runner import resume as resume_run
@@ -105,12 +109,15 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
                   skip_observers=skip, force=force)
-        sim = resume_run(p, resume) if resume else simulation_from_plan(p)
+        if fallback and not resume:
+            raise GlazeError("--fallback: only with --resume (resume from an older checkpoint)")
+        sim = (resume_run(p, resume, fallback=fallback, log=lambda line: err.print(Text(f"warning: {visible(line)}"), soft_wrap=True))
+               if resume else simulation_from_plan(p))
         try:
             summary = sim.run()
-        except KeyboardInterrupt:
+        except Interrupted:
             err.print(Text(f"interrupted at step {sim.step_index}; the snapshots written so far are kept"))
-            raise typer.Exit(130) from None
+            raise typer.Exit(INTERRUPTED) from None
     if as_json:
         out.print_json(json.dumps(summary, default=str))
         return
@@ -232,12 +239,22 @@ def add_plugin_commands(registry=None) -> None:
 
 
 def main() -> None:
+    """The ``glaze`` command. Every way out goes through ``interrupts.finish``: HDF5 files closed,
+    Warp waited for, then the exit status (130 after Ctrl-C, with one line)."""
+    install()
+    code = 0
     try:
         add_plugin_commands()
         app()
+    except SystemExit as exc:  # how typer ends every command
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except GlazeError as exc:  # raised outside a command (registry load in a callback)
         report(exc)
-        sys.exit(exc.exit_code)
+        code = exc.exit_code
+    except Interrupted:
+        err.print("interrupted")
+        code = INTERRUPTED
+    finish(code)
 
 
 if __name__ == "__main__":

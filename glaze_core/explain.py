@@ -55,8 +55,9 @@ def _kelvin_hint(value: Any, bounds: dict) -> str:
 
 def explain(error: dict, model: type | None, who: str | None = None) -> str:
     """The message of one pydantic error of ``model``, with units on bounds and the accepted keys on an
-    unknown one; ``who`` names what the model belongs to (``freeze/early (plugin 'mylaw')``)."""
-    msg, kind, loc = error["msg"], error["type"], tuple(error["loc"])
+    unknown one; ``who`` names what the model belongs to (``freeze/early (plugin 'mylaw')``). A validator's own
+    message is shown without pydantic's "Value error, " in front."""
+    msg, kind, loc = error["msg"].removeprefix("Value error, "), error["type"], tuple(error["loc"])
     if kind in BOUNDS:
         info = field_at(model, loc)
         unit = unit_of(info)
