@@ -2,7 +2,7 @@
 
 A kernel with 30 loose arguments is read and launched by position, and one swapped pair of floats compiles
 and runs. Constants go into a ``wp.struct`` built once at setup, and arrays read together into a struct of
-arrays (``glaze_flip.fields.FaceGather``, ``glaze_ice.emit.EmitConstants``). The test imports every module of
+arrays (``glaze_ice.emit.EmitConstants``, ``glaze_flip.advect.FlipFaces``). The test imports every module of
 every plugin package and counts the arguments Warp sees (``kernel.adj.args``) of every ``wp.Kernel`` the module
 defines; kernels built inside a function (a factory) are counted from the syntax tree, which also checks that
 the import found every kernel written.

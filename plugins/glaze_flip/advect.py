@@ -569,10 +569,12 @@ class RungeKuttaAdvection(Stage):
         film.use_phi, film.r_d, film.origin, film.inv_h = self.use_phi, ctx.particle_radius, self.origin, self.inv_h
         film.dt, film.inner, film.vmax = ctx.dt / self.inner, self.inner, p.max_speed
         film.rk3, film.gather = 1 if p.scheme == "rk3" else 0, self.gather
+        self.faces = self._faces(state)
 
     def _faces(self, state) -> FlipFaces:
-        """The arrays of the fused gather: the face velocity, P2G's copy (the velocity again, unread, without the
-        gather), the face marks, and the blend α."""
+        """The face arrays both kernels sample (built once: the state's arrays live as long as the run): the face
+        velocity, P2G's copy (the velocity again, unread, without the fused gather), the face marks, and the blend
+        α."""
         f = FlipFaces()
         f.u, f.v, f.w = state.face_u, state.face_v, state.face_w
         if self.gather:
@@ -586,17 +588,16 @@ class RungeKuttaAdvection(Stage):
     def step(self, state) -> None:
         dev = self.ctx.device
         self.stuck.zero_()
-        faces = self._faces(state)
         if self.ballistic:
             wp.launch(fly_rain, dim=state.capacity,
                       inputs=[self.flight, state.particle_x, state.particle_v, state.particle_phase,
                               state.particle_count, state.particle_in_flight, self.bins.head, self.bins.next,
                               state.grid_open_walls, self.mass, self.landed, self.landed_mass, self.compactor.keep,
-                              self.wet_phi, faces], device=dev)
+                              self.wet_phi, self.faces], device=dev)
         wp.launch(advect_particles, dim=state.capacity,
                   inputs=[self.film, state.particle_x, state.particle_v, state.particle_phase, state.particle_count,
                           state.cell_kind, self.phi, state.grid_open_walls, state.particle_in_flight,
-                          self.compactor.keep, self.stuck, faces], device=dev)
+                          self.compactor.keep, self.stuck, self.faces], device=dev)
         if self.ballistic:
             wp.launch(join_landed, dim=state.capacity,
                       inputs=[self.landed, state.particle_count, state.particle_in_flight], device=dev)
