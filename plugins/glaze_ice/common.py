@@ -41,3 +41,6 @@ def liquid_mass(state) -> float:
     if state.has("particle_pendant_mass"):
         liquid += float(state.live_particles("particle_pendant_mass").astype(np.float64).sum())
     return liquid
+
+
+__all__ = ["GRAVITY", "L_FUSION", "T_MELT", "from_scene", "ice_mass", "liquid_mass"]
