@@ -37,4 +37,4 @@ def liquid_mass(state) -> float:
     return liquid
 
 
-__all__ = ["GRAVITY", "L_FUSION", "T_MELT", "from_scene", "ice_mass", "liquid_mass"]
+__all__ = ["GRAVITY", "L_FUSION", "T_MELT", "ice_mass", "liquid_mass"]
