@@ -73,6 +73,24 @@ def default_workers(device: str) -> int:
 
 
 @contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while the worker processes start: they (and the trials they start) inherit the
+    ignored signal, so Ctrl-C reaches only this process, which closes the cluster in order; without
+    it each worker printed a KeyboardInterrupt traceback. (A Ctrl-C in these seconds is lost.)"""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None, device: str = "cpu",
                 dashboard: str = ":8787", log: Callable[[str], None] = print) -> Iterator[Any]:
     """A Dask client: of the cluster at ``scheduler``, else of a LocalCluster started (and closed) here."""
@@ -95,7 +113,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, device
             client.close()
         return
     n = workers or default_workers(device)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), _sigint_ignored():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=dashboard,
                                silence_logs=logging.ERROR)
         client = Client(cluster)

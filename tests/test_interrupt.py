@@ -11,6 +11,7 @@ after ``glaze_core`` sets its handler); before that, Python itself is starting a
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -93,3 +94,23 @@ def test_ctrl_c_at_any_moment_ends_with_130_one_line_and_a_valid_index(tmp_path)
         assert finished or (rc == 130 and len(lines) == 1 and "interrupted" in lines[0]), (delay, rc, err)
         assert "Traceback" not in err and "Exception ignored" not in err, (delay, err)
     assert sum(rc == 130 for _, rc, _ in results) >= TRIALS * 0.8
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_a_sweep_and_its_workers_ends_with_130_and_one_line(tmp_path):
+    """Ctrl-C at a terminal reaches the whole process group: the sweep, its Dask workers and their trials.
+    The workers ignore it (they inherit SIGINT ignored), the sweep closes its cluster and says one line."""
+    doc = scene(TINY_DISC, Path("run.h5"), simulation__steps=400)
+    (tmp_path / "base.json").write_text(json.dumps(doc))
+    (tmp_path / "s.toml").write_text('scene = "base.json"\nout = "out"\n[[parameters]]\npath = "scene.params.T_disc"\n'
+                                     'values = [280.0, 285.0, 290.0, 295.0]\n[metrics]\nwall = "wall_s"\n')
+    p = subprocess.Popen([sys.executable, "-m", "glaze_core.cli", "sweep", "s.toml", "--workers", "1"], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not list((tmp_path / "out/trials").glob("*/run.log")):
+        time.sleep(0.2)  # a trial has finished (its log written): the cluster is up and the next one running
+    time.sleep(1.0)
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 130, (out, err)
+    assert err.strip().splitlines() == ["interrupted"], err
