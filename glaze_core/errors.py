@@ -63,6 +63,11 @@ class ConfigError(GlazeError):
         super().__init__("\n".join(lines))
 
 
+class UnsafeWrite(GlazeError):
+    """A write glaze refuses (it would replace or delete a file glaze did not write, or the input of the
+    command) or that failed (a full disk); names the path (``glaze_core.safe_files``); exit 2."""
+
+
 class PluginError(GlazeError):
     """A plugin failed to load, registered something twice or implemented an unknown hook."""
 

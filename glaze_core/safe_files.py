@@ -28,7 +28,7 @@
    directories, not symlinks, are pruned (:func:`prune_run_folder`).
 
 Every refusal and every failed write (a full disk, a read-only folder) is a
-:class:`UnsafeWrite` (a :class:`GlazeError`: exit 2) naming the path.
+``glaze_core.errors.UnsafeWrite`` (a ``GlazeError``: exit 2) naming the path.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ import stat
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import GlazeError
+from .errors import UnsafeWrite
 
 TMP_MARK = ".tmp-"  # named temporaries: ".<target name>.tmp-<random hex>[<suffix>]"
 MANIFEST = ".glaze-files"
@@ -61,10 +61,6 @@ KIND_NAMES = {"index": "glaze run index", "checkpoint": "glaze checkpoint", "sur
               "vtkhdf": "glaze VTKHDF export", "usd": "glaze USD export", "ply": "glaze PLY file",
               "obj": "glaze OBJ file", "png": "glaze image", "gif": "glaze animation", "csv": "glaze table",
               "schema": "glaze JSON Schema"}
-
-
-class UnsafeWrite(GlazeError):
-    """A write glaze refuses (it would replace or delete what glaze did not write) or that failed; exit 2."""
 
 
 def _q(path) -> str:
@@ -306,8 +302,8 @@ def _record(target: Path, kind: str, owner: str | None, st: os.stat_result) -> N
 # -- checks -----------------------------------------------------------------------------------------
 
 def _other_run(owner: str | None, entry_owner) -> bool:
-    """True when ``entry_owner`` is another run than ``owner`` whose index still exists."""
-    return (bool(owner) and isinstance(entry_owner, str) and entry_owner != owner
+    """True when ``entry_owner`` (an absolute path) is another run than ``owner`` whose index still exists."""
+    return (bool(owner) and isinstance(entry_owner, str) and entry_owner != os.path.realpath(owner)
             and os.path.isfile(entry_owner))
 
 

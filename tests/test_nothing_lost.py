@@ -155,6 +155,8 @@ def test_export_usd_writes_no_surface_file_unasked(tmp_path):
     r = run_glaze("export", str(path), "--to", "usd", "--frames", "last")
     assert r.returncode == 0, r.stderr
     assert path.with_name("t.usdc").is_file() and not path.with_name("t.surface.h5").exists()
+    r = run_glaze("export", "t.h5", "--to", "usd", "--frames", "last", cwd=tmp_path)  # the run named another way
+    assert r.returncode == 0, r.stderr
 
 
 def test_mesh_over_a_user_file_is_refused(run):
