@@ -26,10 +26,25 @@ from glaze_core import simulate
 from glaze_core.safe_files import MANIFEST, TMP_MARK, UnsafeWrite, glaze_kind, writing
 
 from .bad_inputs import TINY_BRANCH, TINY_DISC, scene
-from .conftest import run_glaze
 from .test_export import tiny_run_doc
 
 FORMATS = {"usd": ".usdc", "vtkhdf": ".vtkhdf", "ply": "_ply", "obj": "_obj"}
+
+
+def glaze(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """The ``glaze`` command line in this process (plugin commands added), as a finished process."""
+    from typer.testing import CliRunner
+
+    from glaze_core.cli import add_plugin_commands, app
+
+    add_plugin_commands()
+    old = Path.cwd()
+    try:
+        os.chdir(cwd or old)
+        r = CliRunner().invoke(app, list(args))
+    finally:
+        os.chdir(old)
+    return subprocess.CompletedProcess(args, r.exit_code, r.stdout, r.stderr)
 
 
 def refused(r: subprocess.CompletedProcess, *names: str) -> str:
@@ -57,7 +72,7 @@ def meshed_run(tmp_path_factory):
     """The tiny export run (3 snapshots), meshed once (``glaze mesh``) so exports read its surfaces."""
     path = tmp_path_factory.mktemp("run") / "tiny.h5"
     simulate(tiny_run_doc(path)).run(progress=False)
-    r = run_glaze("mesh", str(path), "--smooth", "2")
+    r = glaze("mesh", str(path), "--smooth", "2")
     assert r.returncode == 0, r.stderr
     return path
 
@@ -131,13 +146,13 @@ def test_a_symlinked_run_folder_does_not_empty_its_target(tmp_path):
 def test_export_over_a_user_file_is_refused_and_force_replaces_it(run):
     mine = run.with_name("mine.toml")
     mine.write_text("[precious]\n")
-    refused(run_glaze("export", str(run), "--to", "usd", "--out", str(mine)), "mine.toml", "--force")
+    refused(glaze("export", str(run), "--to", "usd", "--out", str(mine)), "mine.toml", "--force")
     user_h5 = run.with_name("A.h5")
     with h5py.File(user_h5, "w") as f:
         f["data"] = np.arange(4)
-    refused(run_glaze("export", str(run), "--to", "vtkhdf", "--out", str(user_h5)), "A.h5", "glaze did not write")
+    refused(glaze("export", str(run), "--to", "vtkhdf", "--out", str(user_h5)), "A.h5", "glaze did not write")
     assert mine.read_text() == "[precious]\n" and h5py.File(user_h5, "r")["data"].shape == (4,)
-    r = run_glaze("export", str(run), "--to", "vtkhdf", "--out", str(user_h5), "--force")
+    r = glaze("export", str(run), "--to", "vtkhdf", "--out", str(user_h5), "--force")
     assert r.returncode == 0, r.stderr
     assert glaze_kind(user_h5) == "vtkhdf"
 
@@ -145,24 +160,24 @@ def test_export_over_a_user_file_is_refused_and_force_replaces_it(run):
 def test_export_at_the_runs_own_index_is_refused_even_with_force(run):
     before = tree(run.parent)
     for extra in ((), ("--force",)):
-        refused(run_glaze("export", str(run), "--to", "vtkhdf", "--out", str(run), *extra), "tiny.h5")
+        refused(glaze("export", str(run), "--to", "vtkhdf", "--out", str(run), *extra), "tiny.h5")
     assert tree(run.parent) == before
 
 
 def test_export_usd_writes_no_surface_file_unasked(tmp_path):
     path = tmp_path / "t.h5"
     simulate(tiny_run_doc(path)).run(progress=False)
-    r = run_glaze("export", str(path), "--to", "usd", "--frames", "last")
+    r = glaze("export", str(path), "--to", "usd", "--frames", "last")
     assert r.returncode == 0, r.stderr
     assert path.with_name("t.usdc").is_file() and not path.with_name("t.surface.h5").exists()
-    r = run_glaze("export", "t.h5", "--to", "usd", "--frames", "last", cwd=tmp_path)  # the run named another way
+    r = glaze("export", "t.h5", "--to", "usd", "--frames", "last", cwd=tmp_path)  # the run named another way
     assert r.returncode == 0, r.stderr
 
 
 def test_mesh_over_a_user_file_is_refused(run):
     spath = run.with_name("tiny.surface.h5")
     spath.write_text("my notes")
-    refused(run_glaze("mesh", str(run)), "tiny.surface.h5", "glaze did not write")
+    refused(glaze("mesh", str(run)), "tiny.surface.h5", "glaze did not write")
     assert spath.read_text() == "my notes"
 
 
@@ -171,7 +186,7 @@ def test_out_at_a_regular_file_where_a_folder_is_needed(run, command):
     f = run.with_name("afile")
     f.write_text("x")
     args = ("--to", "ply") if command == "export" else ()
-    refused(run_glaze(command, str(run), *args, "--out", str(f)), "afile", "not a directory")
+    refused(glaze(command, str(run), *args, "--out", str(f)), "afile", "not a directory")
     assert f.read_text() == "x"
 
 
@@ -191,12 +206,12 @@ def test_external_links_and_raw_storage_are_refused(run, tmp_path):
         del f["particle_x"]
         f.create_dataset("particle_x", shape=(3, 3), dtype="<f4", external=[(str(secret), 0, 36)])
     for to in ("ply", "usd"):
-        refused(run_glaze("export", str(run), "--to", to, "--out", str(tmp_path / f"o_{to}")), "particle_x",
+        refused(glaze("export", str(run), "--to", to, "--out", str(tmp_path / f"o_{to}")), "particle_x",
                 "external")
     with h5py.File(run, "r+") as f:
         del f["snapshots/step_000000"]
         f["snapshots/step_000000"] = h5py.ExternalLink(str(step), "/")  # absolute: outside the run
-    refused(run_glaze("export", str(run), "--to", "ply"), "points outside")
+    refused(glaze("export", str(run), "--to", "ply"), "points outside")
     assert not list(tmp_path.glob("o_*/*.ply"))
 
 
@@ -220,7 +235,7 @@ def _edit_index(run: Path, how: str) -> None:
 def test_a_malformed_index_is_one_clear_line(run, how, message):
     _edit_index(run, how)
     for args in (("export", str(run), "--to", "usd"), ("render", str(run), "--spp", "1")):
-        refused(run_glaze(*args), "tiny.h5", message)
+        refused(glaze(*args), "tiny.h5", message)
     assert not run.with_name("tiny.usdc").exists() and not run.with_name("tiny_render").exists()
 
 
@@ -238,14 +253,13 @@ def test_bad_names_in_output_path(tmp_path, name, message):
     doc = scene(TINY_DISC, tmp_path / "x.h5")
     doc["output"]["path"] = str(tmp_path / name)
     path.write_text(json.dumps(doc))
-    r = run_glaze("run", str(path))
+    r = glaze("run", str(path))
     assert r.returncode == 2 and "Traceback" not in r.stderr and message in r.stderr and "output.path" in r.stderr
 
 
 def test_invalid_utf8_in_output_is_named(tmp_path):
     path = _scene_file(tmp_path, str(tmp_path / "x.h5"))
-    r = subprocess.run([sys.executable, "-m", "glaze_core.cli", "run", str(path), "--output",
-                        os.fsencode(str(tmp_path)) + b"/\xff.h5"], capture_output=True, text=True, timeout=600)
+    r = glaze("run", str(path), "--output", os.fsdecode(os.fsencode(str(tmp_path)) + b"/\xff.h5"))
     line = refused(r, "--output", "not valid UTF-8")
     assert "Invalid JSON" not in line
 
@@ -253,15 +267,15 @@ def test_invalid_utf8_in_output_is_named(tmp_path):
 def test_schema_out_at_a_file_or_in_proc(tmp_path):
     f = tmp_path / "schemas"
     f.write_text("mine")
-    refused(run_glaze("schema", "--out", str(f)), "schemas", "not a directory")
+    refused(glaze("schema", "--out", str(f)), "schemas", "not a directory")
     assert f.read_text() == "mine"
-    refused(run_glaze("schema", "--out", "/proc"), "/proc")
+    refused(glaze("schema", "--out", "/proc"), "/proc")
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "scene.schema.json").write_text("{}")
-    refused(run_glaze("schema", "--out", str(tmp_path / "d")), "scene.schema.json", "--force")
-    r = run_glaze("schema", "--out", str(tmp_path / "d"), "--force")
+    refused(glaze("schema", "--out", str(tmp_path / "d")), "scene.schema.json", "--force")
+    r = glaze("schema", "--out", str(tmp_path / "d"), "--force")
     assert r.returncode == 0 and glaze_kind(tmp_path / "d" / "scene.schema.json") == "schema"
-    assert run_glaze("schema", "--out", str(tmp_path / "d")).returncode == 0  # its own files: replaced
+    assert glaze("schema", "--out", str(tmp_path / "d")).returncode == 0  # its own files: replaced
 
 
 # -- observers --------------------------------------------------------------------------------------
@@ -275,7 +289,7 @@ def test_two_runs_into_one_folder_keep_their_previews(tmp_path):
     assert pngs
     b = tmp_path / "b.json"
     b.write_text(json.dumps({**doc, "output": {**doc["output"], "path": str(tmp_path / "b.h5")}}))
-    refused(run_glaze("run", str(b)), "frame_000000.png", "a.h5")
+    refused(glaze("run", str(b)), "frame_000000.png", "a.h5")
     assert {k: v for k, v in tree(tmp_path).items() if k in before} == before
     simulate(doc).run(progress=False)  # the same run again replaces its own previews
 
@@ -284,9 +298,9 @@ def test_an_observer_table_over_a_user_file_is_refused_up_front(tmp_path):
     (tmp_path / "ledger.csv").write_text("my,table\n")
     path = tmp_path / "s.json"
     path.write_text(json.dumps(scene(TINY_BRANCH, tmp_path / "out.h5")))
-    refused(run_glaze("run", str(path)), "ledger.csv", "glaze did not write")
+    refused(glaze("run", str(path)), "ledger.csv", "glaze did not write")
     assert (tmp_path / "ledger.csv").read_text() == "my,table\n" and not (tmp_path / "out.h5").exists()
-    assert run_glaze("run", str(path), "--force").returncode == 0
+    assert glaze("run", str(path), "--force").returncode == 0
     assert glaze_kind(tmp_path / "ledger.csv") == "csv"
 
 
