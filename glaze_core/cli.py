@@ -53,7 +53,8 @@ def user_errors():
         raise typer.Exit(exc.exit_code) from None
 
 
-def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=(), refine: int = 1):
+    from .refine import refine_document
     from .runner import resolve_scene_path
 
     reg = default_registry()
@@ -61,6 +62,7 @@ def _plan(scene: Optional[str], overrides: dict, skip_observers=()):
     doc = read_document(path)
     if skip_observers and isinstance(doc.get("observers"), list):
         doc["observers"] = [o for o in doc["observers"] if not (isinstance(o, dict) and o.get("name") in skip_observers)]
+    doc = refine_document(doc, refine, reg)  # before the overrides: an --output given is kept as given
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
@@ -86,7 +88,10 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                                              help="continue the run with output index OUT (or checkpoint folder or "
                                                   "file OUT) from its newest complete checkpoint"),
         checkpoint_every: Optional[int] = typer.Option(None, "--checkpoint-every", metavar="N",
-                                                       help="write a checkpoint every N steps (checkpoint.every)")
+                                                       help="write a checkpoint every N steps (checkpoint.every)"),
+        refine: int = typer.Option(1, "--refine", metavar="K",
+                                   help="K times finer cells and particles per axis, same box, rain and dt "
+                                        "(1 to 8; glaze_core.refine)")
         ) -> None:
     """Run a scene and write its output (or resume it from a checkpoint)."""
     from .runner import resume as resume_run
@@ -98,7 +103,7 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
-                  skip_observers=skip)
+                  skip_observers=skip, refine=refine)
         sim = resume_run(p, resume) if resume else simulation_from_plan(p)
         try:
             summary = sim.run()

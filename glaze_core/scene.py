@@ -30,6 +30,12 @@ class SceneBuilder:
         """How many particles ``build`` places (checked against the capacity before allocation)."""
         return 0
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """``scene.params`` (raw dict) for the scene refined K times per axis (``glaze_core.refine``):
+        unchanged by default (lengths in metres stay); a mass per particle or a count per cell changes."""
+        return params
+
     def facts(self) -> SceneFacts:
         """The scene facts of this scene (none by default)."""
         return SceneFacts()

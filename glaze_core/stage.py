@@ -89,6 +89,13 @@ class Stage:
         self.params = params
         self.ctx = ctx
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """This stage's parameters (a config's raw dict) for the scene refined K times per axis
+        (``glaze_core.refine``): unchanged by default; a stage with a count per drop, a mass per particle
+        or a bound in cells overrides it."""
+        return params
+
     def setup(self, state) -> None:  # noqa: B027 - optional hook with a no-op default
         """Allocate scratch and precompute, once, after the state is allocated."""
 

@@ -460,6 +460,13 @@ class RungeKuttaAdvection(Stage):
              *FACE_FIELDS, *FACE_MARK_FIELDS)
     writes = ("particle_x", "particle_v", "particle_in_flight", REMOVED_COUNT, REMOVED_MASS)
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """Cells K times smaller at the same dt: K times as many inner steps keep a particle within ``cfl``
+        cells per inner step, so the bound on them grows by K (``glaze_core.refine``)."""
+        n = int(params.get("max_substeps", AdvectParams.model_fields["max_substeps"].default))
+        return {**params, "max_substeps": n * k}
+
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
         if params.gather == "flip":  # G2P fused in: P2G's copy of the face velocity is read here, no g2p stage

@@ -95,6 +95,13 @@ class FlipBlocksScene(SceneBuilder):
     Params = BlocksParams
     provides = ("particle_x", "particle_v", "particle_phase", "particle_T")
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """A given particle mass is K³ times smaller for particles K times smaller (``glaze_core.refine``)."""
+        if params.get("particle_mass") is None:
+            return params
+        return {**params, "particle_mass": float(params["particle_mass"]) / k**3}
+
     def __init__(self, params):
         super().__init__(params)
         if params.particle_mass is not None:

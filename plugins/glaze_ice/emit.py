@@ -233,6 +233,17 @@ class MarshallPalmerRain(Stage):
     writes = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "rain_mass_emitted",
               "particles_removed_mass", "particles_removed_heat")
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """Particles K times smaller: K³ as many per drop (the cap too), a given particle mass K³ times smaller;
+        the rain rate and the drop sizes stay (``glaze_core.refine``)."""
+        out = dict(params)
+        out["max_particles_per_drop"] = int(params.get("max_particles_per_drop",
+                                                       EmitParams.model_fields["max_particles_per_drop"].default)) * k**3
+        if params.get("particle_mass") is not None:
+            out["particle_mass"] = float(params["particle_mass"]) / k**3
+        return out
+
     def __init__(self, params: EmitParams, ctx):
         super().__init__(params, ctx)
         p = params

@@ -302,6 +302,17 @@ class StickingStage(Stage):
     reads = ("particle_x", "particle_v", "particle_phase", "particle_mass")
     writes = ("particle_x", "particle_v")
 
+    @classmethod
+    def refined_params(cls, params: dict, k: int) -> dict:
+        """κ ∝ r_d² under a refinement by K (``glaze_core.refine``), as the physical preset's γ·(2r_d)² is: the
+        adhesion per contact then scales with r_d, the same force per unit wetted length. A κ given as a
+        number, or the paper preset's, is scaled by 1/K² through ``kappa_scale``; the physical preset's follows
+        r_d by itself."""
+        if params.get("preset", "paper") == "physical" and params.get("kappa_liquid") is None \
+                and params.get("kappa_solid") is None:
+            return params
+        return {**params, "kappa_scale": float(params.get("kappa_scale", 1.0)) / k**2}
+
     def length(self) -> float:
         """The law's length parameter [m] (ε for the paper law, ℓ for the smooth one)."""
         return self.params.length * self.ctx.particle_radius
