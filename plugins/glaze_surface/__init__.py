@@ -7,7 +7,8 @@ a run and renders its last frame) and three subcommands added through ``glaze_co
   snapshot, anisotropic kernels (Yu & Turk 2013) + Warp's marching cubes (``reconstruct``),
   into ``RUN.surface.h5`` (``meshing``);
 - ``glaze export RUN.h5 --to usd|vtkhdf|ply|obj`` (``usd``, ``vtkhdf``, ``writers``);
-- ``glaze render RUN.h5``: PNG frames and a GIF with Mitsuba 3 (``render``).
+- ``glaze render RUN.h5``: PNG frames and a GIF with Mitsuba 3 (``render``), with ``--figure`` a panel
+  figure of them (``figure``), with ``--movie`` an MP4 (``movie``).
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ def glaze_commands(app: typer.Typer) -> None:
 
     @app.command()
     def render(run: Path = typer.Argument(..., help="a run's index file (e.g. glaze-out/default.h5)"),
-               frames: Optional[str] = typer.Option("last", help="comma list of steps, 'last' allowed; '' = all"),
+               frames: Optional[str] = typer.Option(None, help="comma list of steps, 'last' allowed; '' = all "
+                                                               "(default: last; every snapshot with --movie)"),
                out: Optional[Path] = typer.Option(None, "--out", help="folder of the PNGs (default RUN_render/)"),
                width: int = typer.Option(640, min=16, max=8192), height: int = typer.Option(400, min=16, max=8192),
                spp: int = typer.Option(64, min=1, max=65536, help="samples per pixel"),
@@ -83,10 +85,23 @@ def glaze_commands(app: typer.Typer) -> None:
                variant: Optional[str] = typer.Option(None, help="force a Mitsuba variant (e.g. scalar_rgb)"),
                eye: Optional[str] = typer.Option(None, help="camera position x,y,z [m] (default: framed "
                                                             "automatically)"),
-               target: Optional[str] = typer.Option(None, help="camera target x,y,z [m]")) -> None:
+               target: Optional[str] = typer.Option(None, help="camera target x,y,z [m]"),
+               view: str = typer.Option("auto", help="camera preset: auto, paper (side-on, the paper's figures) "
+                                                     "or end (along the branch)"),
+               sky: str = typer.Option("overcast", help="overcast (CIE overcast sky and a weak sun) or sunsky "
+                                                        "(Mitsuba's sun and clear sky)"),
+               denoise: bool = typer.Option(True, "--denoise/--no-denoise", help="OptiX denoiser (CUDA variants)"),
+               figure: bool = typer.Option(False, "--figure", help="also figure.png: the frames in a row with "
+                                                                   "their times (the paper's Fig. 8)"),
+               movie: bool = typer.Option(False, "--movie", help="also render.mp4 of the frames (every snapshot "
+                                                                 "unless --frames is given)"),
+               fps: float = typer.Option(4.0, min=0.1, max=120.0, help="frames a second of the movie and GIF")) -> None:
         """Render a run's surfaces physically based (Mitsuba 3): clear ice on the branch, PNG per frame."""
         from .export import parse_frames, render_run
 
+        if frames is None:
+            frames = "" if movie else "last"
         with user_errors():
-            render_run(run, out, parse_frames(frames), width, height, spp, gif, device, variant,
-                       _vec(eye, "eye"), _vec(target, "target"))
+            render_run(run, out, parse_frames(frames), width, height, spp, gif,
+                       device, variant, _vec(eye, "eye"), _vec(target, "target"), sky=sky, view=view,
+                       denoise=denoise, figure=figure, movie=movie, fps=fps)

@@ -109,36 +109,57 @@ def mesh_run(run: Path, device: str = "cpu", params: SurfaceParams | None = None
 
 def render_run(run: Path, out: Path | None = None, frames: list[int] | None = None, width: int = 640,
                height: int = 400, spp: int = 64, gif: bool = True, device: str = "auto", variant: str | None = None,
-               eye=None, target=None, log=print) -> list[Path]:
-    """PNG per frame (and a GIF of them) of the run's surfaces; the camera is framed once on the last frame."""
-    from .render import Camera, check_variant, choose_variant, frame_camera, render_frame, write_animation, write_png
+               eye=None, target=None, log=print, *, sky: str = "overcast", view: str = "auto", denoise: bool = True,
+               figure: bool = False, movie: bool = False, fps: float = 4.0) -> list[Path]:
+    """PNG per frame (and a GIF, a panel figure, an MP4 of them) of the run's surfaces: one camera, one ground
+    and one exposure for the whole sequence, framed on the union of the frames' boxes."""
+    from .figure import time_label, time_lapse_of, write_figure
+    from .movie import write_movie
+    from .render import (VIEWS, Camera, check_sky, check_variant, choose_variant, denoiser_of, frame_camera, render_frame,
+                         sky_exposure, write_animation, write_png)
 
     variant_given = variant is not None or bool(os.environ.get("GLAZE_MITSUBA_VARIANT"))
+    if view not in VIEWS:  # the user's choices first, before any meshing
+        raise GlazeError(f"--view: {view!r} is not one of {', '.join(VIEWS)}")
+    variant = check_variant(variant or choose_variant(device))
+    check_sky(sky, variant)
 
     config, fr = load_meshed(run, _resolve_last(run, frames), device=mesh_device(device), log=log)
     fr = [f for f in fr if any(len(s.faces) for s in f.surfaces.values())]
     if not fr:
         raise GlazeError(f"{run}: no frame has a surface to render")
-    variant = check_variant(variant or choose_variant(device))
-    log(f"Mitsuba variant {variant} ({'given' if variant_given else 'chosen for device ' + repr(device)})")
+    log(f"Mitsuba variant {variant} ({'given' if variant_given else 'chosen for device ' + repr(device)}); "
+        + (f"denoiser: {denoiser_of(variant)}" if denoise and denoiser_of(variant) else
+           "denoiser: none" + ("" if not denoise else f" (the {variant} variant has none: OptiX is CUDA only)")))
     lo, hi = _union_bounds(fr)
     if eye is not None:
         cam = Camera(np.asarray(eye, float), np.asarray(target, float) if target is not None else 0.5 * (lo + hi),
                      np.array([0.0, 1.0, 0.0]), 30.0)
     else:
-        cam = frame_camera(lo, hi, width, height)
+        cam = frame_camera(lo, hi, width, height, view=view)
+    floor = float(lo[1] - max(hi[1] - lo[1], 0.25 * float(np.max(hi - lo))))  # one ground for the sequence
+    exposure = sky_exposure(sky, variant)
     folder = out or default_out(run, "_render")
-    paths, images = [], []
+    k = time_lapse_of(config)
+    paths, images, labels = [], [], []
     for f in fr:
         t0 = time.perf_counter()
-        img = render_frame(f.surfaces, width=width, height=height, spp=spp, camera=cam, variant=variant)
+        img = render_frame(f.surfaces, width=width, height=height, spp=spp, camera=cam, variant=variant, sky=sky,
+                           exposure=exposure, denoise=denoise, floor=floor)
         paths.append(write_png(folder / f"render_{f.step:06d}.png", img))
         images.append(img)
+        labels.append(time_label(f.step, f.time, k))
         log(f"rendered step {f.step} ({variant}, {width}×{height}, {spp} spp) in {time.perf_counter() - t0:.2f} s "
             f"-> {paths[-1]}")
     if gif and len(images) > 1:
-        paths.append(write_animation(folder / "render.gif", images))
+        paths.append(write_animation(folder / "render.gif", images, fps=fps))
         log(f"wrote {paths[-1]}")
+    if figure:
+        paths.append(write_figure(folder / "figure.png", images, labels, title=str(config.get("title") or "")))
+        log(f"wrote {paths[-1]} ({len(images)} panels)")
+    if movie:
+        paths.append(write_movie(folder / "render.mp4", images, labels, fps=fps))
+        log(f"wrote {paths[-1]} ({len(images)} frames at {fps:g} fps)")
     return paths
 
 
