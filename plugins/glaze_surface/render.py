@@ -58,7 +58,7 @@ IOR = {"ice": 1.31, "liquid": 1.33}
 # absorption coefficient of pure ice [1/m] at 650, 550, 450 nm (R, G, B): 4π·m_im/λ with m_im = 1.43e-8, 2.29e-9,
 # 9.24e-11 of the Warren & Brandt (2008) compilation
 ICE_ABSORPTION = (0.276, 0.0523, 0.00258)
-BARK = (0.22, 0.13, 0.07)  # linear RGB reflectance of dark bark
+BARK = (0.14, 0.095, 0.065)  # linear RGB reflectance of grey-brown bark (albedo about 0.1)
 GROUND = (0.30, 0.30, 0.30)  # linear RGB reflectance of the neutral ground (wet soil, asphalt: 0.1–0.3)
 SKIES = ("overcast", "sunsky")
 VIEWS = ("auto", "paper", "end")
