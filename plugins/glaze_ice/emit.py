@@ -63,6 +63,9 @@ R2_A1_W = wp.constant(wp.uint32(R2_A1))
 R2_A2_W = wp.constant(wp.uint32(R2_A2))
 
 
+MAX_PER_DROP = 4096  # the most particles one drop is split into [1]
+
+
 class EmitParams(StageParams):
     preset: Literal["paper", "physical"] = Field("physical",
                                                  description="'paper': Table 2 as printed (λ = 119.2 /m, eq. 4 "
@@ -88,7 +91,7 @@ class EmitParams(StageParams):
     particle_mass: float | None = Field(None, gt=0.0, le=1.0,
                                         description="mass of one particle under mass_rule='paper' [kg]; "
                                                     "default ρ_w·4/3·π·r_d³")
-    max_particles_per_drop: int = Field(64, ge=1, le=4096, description="cap on particles per drop [1]")
+    max_particles_per_drop: int = Field(64, ge=1, le=MAX_PER_DROP, description="cap on particles per drop [1]")
     sampling: Literal["quasi", "random"] = Field("quasi", description="drop position/size sampling")
     max_drops: int | None = Field(None, ge=1, le=10_000_000,
                                   description="drops launched per substep at most [1]; default from the mean rate")
@@ -235,11 +238,12 @@ class MarshallPalmerRain(Stage):
 
     @classmethod
     def refined_params(cls, params: dict, k: int) -> dict:
-        """Particles K times smaller: K³ as many per drop (the cap too), a given particle mass K³ times smaller;
-        the rain rate and the drop sizes stay (``glaze_core.refine``)."""
+        """Particles K times smaller: K³ as many per drop (the cap too, at most its bound: a drop split into
+        fewer particles keeps its mass), a given particle mass K³ times smaller; the rain rate and the drop
+        sizes stay (``glaze_core.refine``)."""
         out = dict(params)
-        out["max_particles_per_drop"] = int(params.get("max_particles_per_drop",
-                                                       EmitParams.model_fields["max_particles_per_drop"].default)) * k**3
+        cap = int(params.get("max_particles_per_drop", EmitParams.model_fields["max_particles_per_drop"].default))
+        out["max_particles_per_drop"] = min(cap * k**3, MAX_PER_DROP)
         if params.get("particle_mass") is not None:
             out["particle_mass"] = float(params["particle_mass"]) / k**3
         return out
