@@ -27,12 +27,13 @@ def test_figure_and_movie_from_the_command_line(tiny_run, tmp_path):  # noqa: F8
     fig = iio.imread(out / "figure.png")
     assert fig.shape[1] == 2 * 64 and fig.shape[0] > 40  # two panels in a row, the labels under them
     panel = iio.imread(out / "render_000003.png")
-    assert np.abs(fig[: fig.shape[0], 64:128].astype(float).mean() - 128).max() < 128  # not blank
+    assert fig[:, 64:128].std() > 5 and panel.std() > 5  # the second panel is a picture, not a blank
+    labels = fig[-(fig.shape[0] - 40) // 2:, :64]  # the label band under the first panel holds dark text
+    assert labels.min() < 100
     reader = imageio_ffmpeg.read_frames(str(out / "render.mp4"))
     meta = next(reader)
     frames = list(reader)
     assert meta["size"] == (64, 40) and len(frames) == 2
-    assert panel.std() > 5
 
 
 def test_movie_alone_takes_every_snapshot(tiny_run, tmp_path):  # noqa: F811
