@@ -136,3 +136,26 @@ def test_a_failed_write_keeps_the_file_that_was_there(tmp_path):
     assert path.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["figure.png"]
     written(path, lambda tmp: tmp.write_bytes(b"new"))
     assert path.read_bytes() == b"new"
+
+
+def _cuda_variant() -> bool:
+    import mitsuba as mi
+    import warp as wp
+
+    return wp.is_cuda_available() and "cuda_ad_rgb" in mi.variants()
+
+
+@pytest.mark.skipif(not _cuda_variant(), reason="the OptiX denoiser needs a CUDA variant and a GPU")
+def test_the_optix_denoiser_smooths_the_ground_on_cuda():
+    from .test_render import box
+
+    scene = {"solid": box([-0.02, -0.004, -0.004], [0.02, 0.0, 0.004]), "ice": box([-0.01, 0.0, -0.003],
+                                                                                  [0.01, 0.006, 0.003])}
+    cam = R.frame_camera(*R.bounds(scene), 96, 60)
+    kw = dict(width=96, height=60, spp=4, camera=cam, variant="cuda_ad_rgb")
+    assert R.denoiser_of("cuda_ad_rgb") == "optix"
+    noisy = R.render_frame(scene, denoise=False, **kw).astype(float)
+    clean = R.render_frame(scene, denoise=True, **kw).astype(float)
+    assert clean.shape == noisy.shape == (60, 96, 3)
+    ground = (slice(50, 60), slice(0, 96))  # the bottom rows: ground only
+    assert clean[ground].std() < noisy[ground].std()

@@ -313,7 +313,13 @@ def render_frame(surfaces: dict[str, Surface], *, width: int = 640, height: int 
         scene = mi.load_dict(scene_dict(surfaces, camera, width, height, spp, Path(tmp), sky=sky, floor=floor))
         img = mi.render(scene, spp=spp)
     if denoise and denoiser_of(variant):
-        img = mi.OptixDenoiser(input_size=[width, height], albedo=False, normals=False, temporal=False)(img)
+        try:  # the Bitmap form: its size() is (width, height), as the denoiser's input_size wants it
+            noisy = mi.Bitmap(img)
+            img = mi.TensorXf(np.asarray(mi.OptixDenoiser(input_size=noisy.size(), albedo=False, normals=False,
+                                                          temporal=False)(noisy)))
+        except Exception as exc:  # an OptiX the driver lacks: say so, and how to render without it
+            raise GlazeError(f"the OptiX denoiser failed on {variant} ({type(exc).__name__}: {exc}); "
+                             "render with --no-denoise") from None
     if exposure != 1.0:
         img = img * exposure
     return np.asarray(mi.util.convert_to_bitmap(img))[..., :3].copy()
