@@ -146,7 +146,7 @@ def _cuda_variant() -> bool:
 
 
 @pytest.mark.skipif(not _cuda_variant(), reason="the OptiX denoiser needs a CUDA variant and a GPU")
-def test_the_optix_denoiser_smooths_the_ground_on_cuda():
+def test_the_optix_denoiser_removes_grain_on_cuda():
     from .test_render import box
 
     scene = {"solid": box([-0.02, -0.004, -0.004], [0.02, 0.0, 0.004]), "ice": box([-0.01, 0.0, -0.003],
@@ -157,5 +157,8 @@ def test_the_optix_denoiser_smooths_the_ground_on_cuda():
     noisy = R.render_frame(scene, denoise=False, **kw).astype(float)
     clean = R.render_frame(scene, denoise=True, **kw).astype(float)
     assert clean.shape == noisy.shape == (60, 96, 3)
-    ground = (slice(50, 60), slice(0, 96))  # the bottom rows: ground only
-    assert clean[ground].std() < noisy[ground].std()
+    def grain(img):  # mean difference between neighbouring pixels: the path tracer's noise at 4 spp
+        return np.abs(np.diff(img, axis=1)).mean() + np.abs(np.diff(img, axis=0)).mean()
+
+    assert grain(clean) < 0.7 * grain(noisy)
+    assert abs(clean.mean() - noisy.mean()) < 0.1 * noisy.mean()  # the same picture, less grain
