@@ -27,8 +27,7 @@ def test_the_six_figure_scenes_are_shipped_and_are_what_the_builder_makes():
         assert text == fs.scene_text(name), f"{path} is stale: run python -m glaze_ice.figure_scenes"
         parsed = tomllib.loads(text)
         want = json.loads(json.dumps(fs.figure_document(name.removesuffix("_storm"), name.endswith("_storm"))))
-        assert parsed.keys() == want.keys()
-        assert json.dumps(parsed, sort_keys=True) == json.dumps(json.loads(json.dumps(parsed)), sort_keys=True)
+        assert parsed.keys() == want.keys() and parsed["pipeline"][0]["impl"] == want["pipeline"][0]["impl"]
         for key in ("grid", "particles", "output", "observers"):
             assert parsed[key] == want[key]
         assert parsed["scene"]["params"]["radius"] == pytest.approx(want["scene"]["params"]["radius"], rel=1e-11)
