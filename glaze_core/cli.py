@@ -54,7 +54,8 @@ def user_errors():
         raise typer.Exit(exc.exit_code) from None
 
 
-def _plan(scene: Optional[str], overrides: dict, skip_observers=(), force: bool = False):
+def _plan(scene: Optional[str], overrides: dict, skip_observers=(), force: bool = False, refine: int = 1):
+    from .refine import refine_document
     from .runner import resolve_scene_path
     from .safe_files import name_problem
 
@@ -66,6 +67,7 @@ def _plan(scene: Optional[str], overrides: dict, skip_observers=(), force: bool 
     doc = read_document(path)
     if skip_observers and isinstance(doc.get("observers"), list):
         doc["observers"] = [o for o in doc["observers"] if not (isinstance(o, dict) and o.get("name") in skip_observers)]
+    doc = refine_document(doc, refine, reg)  # before the overrides: an --output given is kept as given
     for (section, key), value in overrides.items():
         if value is not None:
             doc.setdefault(section, {})
@@ -96,7 +98,10 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
                                                           "(docs/files.md)"),
         fallback: bool = typer.Option(False, "--fallback",
                                       help="with --resume: if the newest checkpoint is damaged, resume from the "
-                                           "newest intact older one")
+                                           "newest intact older one"),
+        refine: int = typer.Option(1, "--refine", metavar="K",
+                                   help="K times finer cells and particles per axis, same box, rain and dt "
+                                        "(1 to 8; glaze_core.refine)")
         ) -> None:
     """Run a scene and write its output (or resume it from a checkpoint)."""
     from .runner import resume as resume_run
@@ -108,7 +113,7 @@ def run(scene: Optional[str] = typer.Argument(None, help="shipped scene name (gl
         p = _plan(scene, {("simulation", "steps"): steps, ("simulation", "device"): device,
                           ("simulation", "timing"): True if timing else None,
                           ("output", "path"): output, ("checkpoint", "every"): checkpoint_every},
-                  skip_observers=skip, force=force)
+                  skip_observers=skip, force=force, refine=refine)
         if fallback and not resume:
             raise GlazeError("--fallback: only with --resume (resume from an older checkpoint)")
         sim = (resume_run(p, resume, fallback=fallback, log=lambda line: err.print(Text(f"warning: {visible(line)}"), soft_wrap=True))

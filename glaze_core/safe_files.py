@@ -59,7 +59,8 @@ HDF5_KINDS = {"glaze-snapshots-": "index", "glaze-checkpoint-": "checkpoint", "g
 SCHEMA_TITLES = ("SceneConfig", "glaze built-in plugin parameters")
 KIND_NAMES = {"index": "glaze run index", "checkpoint": "glaze checkpoint", "surfaces": "glaze surface file",
               "vtkhdf": "glaze VTKHDF export", "usd": "glaze USD export", "ply": "glaze PLY file",
-              "obj": "glaze OBJ file", "png": "glaze image", "gif": "glaze animation", "csv": "glaze table",
+              "obj": "glaze OBJ file", "png": "glaze image", "gif": "glaze animation", "mp4": "glaze movie",
+              "csv": "glaze table",
               "schema": "glaze JSON Schema"}
 
 
