@@ -11,6 +11,7 @@ from .advect import BallisticAdvect
 from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
+from .film import FILM_FIELDS, FilmStage
 from .observers import IceLedger, IcePreview
 from .freeze import FreezeStage, HeatBalanceFreeze, ThresholdFreeze
 from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
@@ -20,13 +21,13 @@ __all__ = ["FreezeStage", "StickingStage"]
 
 @hookimpl
 def glaze_fields():
-    return list(ICE_FIELDS)
+    return [*ICE_FIELDS, *FILM_FIELDS]
 
 
 @hookimpl
 def glaze_stages():
     return [MarshallPalmerRain, HeatBalanceFreeze, ThresholdFreeze, PaperSticking, SmoothSticking, NoSticking,
-            BallisticAdvect]
+            BallisticAdvect, FilmStage]
 
 
 @hookimpl

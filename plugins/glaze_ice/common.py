@@ -23,19 +23,23 @@ def from_scene(value, ctx, key: str, param: str, default=None):
 
 def ice_mass(state) -> float:
     """The ice of a state [kg]: the ICE particles' mass plus the deposits layer growth holds below a particle's
-    mass (``particle_deposit``, when allocated; host, between steps)."""
+    mass (``particle_deposit``, when allocated) and the surface film's ice not yet a particle (``particle_film_ice``,
+    film/lubrication; host, between steps)."""
     ph = state.live_particles("particle_phase")
     ice = float(state.live_particles("particle_mass").astype("float64")[ph == 2].sum())
-    if state.has("particle_deposit"):
-        ice += float(state.live_particles("particle_deposit").astype("float64").sum())
+    for name in ("particle_deposit", "particle_film_ice"):
+        if state.has(name):
+            ice += float(state.live_particles(name).astype("float64").sum())
     return ice
 
 
 def liquid_mass(state) -> float:
     """The liquid water of a state [kg]: the liquid particles' mass plus the pendant drops spongy or tube tips hold below a
-    particle's mass (``particle_pendant_mass``, when allocated; host, between steps)."""
+    particle's mass (``particle_pendant_mass``, when allocated) and the surface film (``particle_film_mass``,
+    film/lubrication; host, between steps)."""
     ph = state.live_particles("particle_phase")
     liquid = float(state.live_particles("particle_mass").astype("float64")[ph <= 1].sum())
-    if state.has("particle_pendant_mass"):
-        liquid += float(state.live_particles("particle_pendant_mass").astype("float64").sum())
+    for name in ("particle_pendant_mass", "particle_film_mass"):
+        if state.has(name):
+            liquid += float(state.live_particles(name).astype("float64").sum())
     return liquid
