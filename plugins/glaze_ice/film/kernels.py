@@ -68,14 +68,16 @@ class FilmConstants:
 @wp.kernel
 def element_geometry(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                      head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), dirs: wp.array(dtype=wp.vec3),
-                     c: FilmConstants, area: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
-                     base: wp.array(dtype=wp.vec4)):
-    """Every fixed particle's element: its patch's area [m²] and unit normal (``freeze_surface.exposed_cap``; 0 for a
-    buried one or a particle that is not fixed); an element without a base yet (a SOLID or ICE particle the film
-    did not grow) takes its own position, with no ice under it."""
+                     c: FilmConstants, dirty: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32),
+                     normal: wp.array(dtype=wp.vec3), base: wp.array(dtype=wp.vec4)):
+    """Every marked (``dirty``) particle's element: its patch's area [m²] and unit normal
+    (``freeze_surface.exposed_cap``; 0 for a buried one or a particle that is not fixed); the mark is cleared. An
+    element without a base yet (a SOLID or ICE particle the film did not grow) takes its own position, with no ice
+    under it."""
     i = wp.tid()
-    if i >= count[0]:
+    if i >= count[0] or dirty[i] == 0:
         return
+    dirty[i] = 0
     area[i] = 0.0
     normal[i] = wp.vec3(0.0)
     if not is_fixed(phase[i]):
@@ -119,17 +121,48 @@ def element_links(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), c
         links[i, k] = -1
 
 
+@wp.func
+def shadowed(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+             head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), c: FilmConstants,
+             up: wp.vec3) -> bool:
+    """True when the rain coming from direction ``up`` (unit, towards where it comes from) meets another fixed
+    particle's ball (radius ρ) before it reaches element i: a march from i's point x_i + ρ·up along ``up`` in
+    steps of ρ/2 to the grid's box, ignoring the particles within 2ρ of x_i (the element's own stretch of surface,
+    whose bumps a grazing ray would clip)."""
+    xi = x[i]
+    p = xi + up * c.rho
+    step = 0.5 * c.rho
+    while p[0] >= c.origin[0] and p[1] >= c.origin[1] and p[2] >= c.origin[2] and p[0] <= c.box_hi[0] \
+            and p[1] <= c.box_hi[1] and p[2] <= c.box_hi[2]:
+        cp = cell_in(head, p, c.origin, c.inv_h)
+        at = first_in_block(cp, c.reach, head, nxt)
+        while at[1] >= 0:
+            j = at[1]
+            if j != i and j < count[0] and is_fixed(phase[j]):
+                dj = x[j] - p
+                di = x[j] - xi
+                if wp.dot(dj, dj) < c.rho * c.rho and wp.dot(di, di) > 4.0 * c.rho * c.rho:
+                    return True
+            at = next_in_block(cp, at, c.reach, head, nxt)
+        p = p + up * step
+    return False
+
+
 @wp.kernel
-def impinge(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
-            c: FilmConstants, film_m: wp.array(dtype=wp.float64), film_H: wp.array(dtype=wp.float64),
-            ledger: wp.array(dtype=wp.float64)):
-    """The rain lands on every element facing it: max(0, −F·n)·A·dt [kg] at T_rain (``flux`` F [kg/(m²·s)]: Jones'
-    flux along the rain's direction; collection efficiency 1), with its enthalpy m·c_w·(T_rain − T_m)."""
+def impinge(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+            head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32),
+            normal: wp.array(dtype=wp.vec3), c: FilmConstants, film_m: wp.array(dtype=wp.float64),
+            film_H: wp.array(dtype=wp.float64), ledger: wp.array(dtype=wp.float64)):
+    """The rain lands on every element facing it that no other part of the object shadows (:func:`shadowed`):
+    max(0, −F·n)·A·dt [kg] at T_rain (``flux`` F [kg/(m²·s)]: Jones' flux along the rain's direction, straight
+    lines; collection efficiency 1), with its enthalpy m·c_w·(T_rain − T_m)."""
     i = wp.tid()
     if i >= count[0] or area[i] <= 0.0:
         return
     w = wp.max(0.0, -wp.dot(c.flux, normal[i]))
     if w <= 0.0:
+        return
+    if shadowed(i, x, phase, count, head, nxt, c, -wp.normalize(c.flux)):  # w > 0: the flux is not zero
         return
     dm = wp.float64(w * area[i] * c.dt)
     dH = dm * wp.float64(c.c_w * (c.T_rain - T_MELT))
@@ -343,9 +376,11 @@ def hand_ice(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), 
 @wp.kernel
 def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  made: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
-                 c: FilmConstants, base: wp.array(dtype=wp.vec4)):
-    """A particle just made from a film's ice (the last ``made[0]`` slots) takes the base of the nearest older
-    fixed particle (its parent, within 2ρ): the substrate point its ice grew from and the ice thickness under it."""
+                 ready: wp.array(dtype=wp.int32), c: FilmConstants, base: wp.array(dtype=wp.vec4)):
+    """A particle just made from a film's ice (the last ``made[0]`` slots) takes its parent's base: the substrate
+    point its ice grew from and the ice thickness under it. The parent is the nearest ``ready`` element (layer
+    growth places one particle within 3ρ at a time, at most ρ from its parent), else the nearest older fixed
+    particle."""
     i = wp.tid()
     first = count[0] - made[0]
     if i >= count[0] or i < first:
@@ -354,15 +389,20 @@ def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     ci = cell_in(head, xi, c.origin, c.inv_h)
     best = float(1.0e30)
     k = int(-1)
+    parent = int(0)
     at = first_in_block(ci, c.reach, head, nxt)
     while at[1] >= 0:
         j = at[1]
         if j < first and is_fixed(phase[j]):
             d = x[j] - xi
             dd = wp.dot(d, d)
-            if dd < best:
+            r = int(0)
+            if ready[j] != 0:
+                r = 1
+            if r > parent or (r == parent and dd < best):
                 best = dd
                 k = j
+                parent = r
         at = next_in_block(ci, at, c.reach, head, nxt)
     if k >= 0:
         base[i] = base[k]

@@ -3,7 +3,8 @@ balance per element, and the dense ice it grows (docs/film.md).
 
 Per step (Warp launches only): the elements' geometry (areas, normals) and links; the water that lands (liquid
 particles that touch an element, or the scene's rain as Jones' flux); ``substeps`` upwind flow substeps of the
-lubrication velocity; the heat balance of every wet element, which freezes ice into its float64 store; and a store
+lubrication velocity, after the heat balance of every wet element, which freezes ice into its float64 store and
+leaves the rest to run off (Messinger's runback); and a store
 that reached a whole particle's mass becomes an ICE particle through layer growth's placement.
 """
 
@@ -23,7 +24,7 @@ from glaze_core.particles import NewSlots, ParticleCompactor
 from glaze_core.physics import G, T_MELT
 
 from ..common import L_FUSION
-from ..freeze_layer import TOUCH, finish_growth, grow_particles
+from ..freeze_layer import TOUCH, finish_growth, grow_particles, mark_made
 from ..freeze_surface import sample_directions
 from ..rain import MM_PER_H
 from . import kernels as K
@@ -147,6 +148,7 @@ class FilmStage(Stage):
         self.tmp_m = state.scratch.borrow(self, (n,), wp.float64, name="film.mass")
         self.tmp_H = state.scratch.borrow(self, (n,), wp.float64, name="film.heat")
         self.ready = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.dirty = wp.ones(n, dtype=wp.int32, device=dev)  # elements whose geometry is recomputed
         self.made = wp.zeros(1, dtype=wp.int32, device=dev)
         self.none = wp.zeros(1, dtype=wp.float32, device=dev)  # no pendant drops: layer growth's tip arrays
         # layer growth's tallies (freeze_layer.LayerGrowth): 1 ICE particles made, 2 full deposits with no site,
@@ -162,10 +164,8 @@ class FilmStage(Stage):
         st, dev, c = state, self.ctx.device, self.c
         cap = st.capacity
         self.bins.refresh(self.key, st)
-        wp.launch(K.element_geometry, dim=cap,
-                  inputs=[st.particle_x, st.particle_phase, st.particle_count, self.bins.head, self.bins.next,
-                          self.dirs, c, st.particle_surface_area, st.particle_film_normal, st.particle_film_base],
-                  device=dev)
+        self.dirty.fill_(1)  # every element: another stage may have frozen or melted particles
+        self.geometry(st)
         if self.compactor is not None:
             wp.launch(K.join_film, dim=cap,
                       inputs=[st.particle_x, st.particle_phase, st.particle_count, self.bins.head, self.bins.next,
@@ -175,18 +175,27 @@ class FilmStage(Stage):
             self.bins.build(st)
         else:
             wp.launch(K.impinge, dim=cap,
-                      inputs=[st.particle_count, st.particle_surface_area, st.particle_film_normal, c,
+                      inputs=[st.particle_x, st.particle_phase, st.particle_count, self.bins.head, self.bins.next,
+                              st.particle_surface_area, st.particle_film_normal, c,
                               st.particle_film_mass, st.particle_film_heat, self.ledger], device=dev)
         wp.launch(K.element_links, dim=cap,
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, self.bins.head, self.bins.next, c,
                           st.particle_film_normal, self.links, self.ledger], device=dev)
-        for _ in range(self.substeps):
-            self.flow(st)
+        # the balance first: what the element cannot freeze runs off (Messinger's runback), as LEWICE orders it
         wp.launch(K.freeze_elements, dim=cap,
                   inputs=[st.particle_count, st.particle_x, st.particle_surface_area, st.particle_film_normal,
                           st.cell_T, st.cell_T_fixed, c, st.particle_film_base, st.particle_film_mass,
                           st.particle_film_heat, st.particle_film_ice, st.particle_film_T, self.ledger], device=dev)
+        for _ in range(self.substeps):
+            self.flow(st)
         self.grow(st)
+
+    def geometry(self, st) -> None:
+        """The areas and normals of the marked elements (``dirty``)."""
+        wp.launch(K.element_geometry, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, self.bins.head, self.bins.next,
+                          self.dirs, self.c, self.dirty, st.particle_surface_area, st.particle_film_normal,
+                          st.particle_film_base], device=self.ctx.device)
 
     def flow(self, st) -> None:
         """One upwind flow substep: velocities, then the fluxes into a copy of the film, copied back."""
@@ -224,7 +233,11 @@ class FilmStage(Stage):
         self.bins.build(st)
         wp.launch(K.inherit_base, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, self.made, self.bins.head,
-                          self.bins.next, c, st.particle_film_base], device=dev)
+                          self.bins.next, self.ready, c, st.particle_film_base], device=dev)
+        wp.launch(mark_made, dim=st.capacity,  # the new elements and those they cover: the next step sees them
+                  inputs=[st.particle_x, st.particle_phase, st.particle_count, self.made, self.bins.head,
+                          self.bins.next, c.origin, c.inv_h, c.reach, (2.0 * c.rho) ** 2, self.dirty], device=dev)
+        self.geometry(st)
 
     def check(self, state) -> None:
         from glaze_core.errors import SimulationError
