@@ -115,6 +115,33 @@ def test_film_mass_is_exact_through_landing_flow_and_freezing(device):
     assert d["film_particles_made"] >= 10 and (ph == ICE).sum() == d["film_particles_made"]  # and froze into ICE
 
 
+def enthalpy(sim) -> float:
+    """The water's enthalpy relative to ice at T_m [J]: liquid particles m·(L_f + c_w·(T − T_m)), the film
+    m·L_f + H; the ICE particles, the film's ice and the deposits are ice at T_m."""
+    st = sim.state
+    ph = st.live_particles("particle_phase")
+    m = st.live_particles("particle_mass").astype(np.float64)
+    T = st.live_particles("particle_T").astype(np.float64)
+    liquid = ph <= 1
+    film = (L_F * st.live_particles("particle_film_mass") + st.live_particles("particle_film_heat")).sum()
+    return float((m[liquid] * (L_F + C_W * (T[liquid] - T_M))).sum() + film)
+
+
+def test_film_energy_goes_to_the_cells(device):
+    """The heat the water gives up landing, running and freezing is the heat the cells took (held ones: the
+    reservoir), to float32 round-off: the per-element balance loses and makes no energy."""
+    sim = rain_on_a_cold_plate(device, 0)
+    start = enthalpy(sim)
+    for _ in range(120):
+        sim.step()
+    d = sim.stages[-1].diagnostics(sim.state)
+    to_cells = d["film_heat_to_free_cells_J"] + d["film_heat_to_held_cells_J"]
+    left = float(sim.state.particles_removed_mass.numpy()[0]) * (L_F + C_W * (265.15 - T_M))  # drops that missed
+    assert start - enthalpy(sim) - left == pytest.approx(to_cells, rel=1e-6)
+    assert d["film_heat_released_J"] == pytest.approx(to_cells, rel=1e-6)
+    assert to_cells > 0.9 * start  # most of it froze
+
+
 def test_film_step_is_capturable(monkeypatch):
     """The film stage's step (geometry, landing, flow, balance, new particles) is Warp launches only."""
     sim = rain_on_a_cold_plate("cpu", 0)
