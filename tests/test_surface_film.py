@@ -207,10 +207,9 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
     held at T_air), k = 1000: the ice thickness B (``particle_film_base.w``, weighted by the area the rain sees) on
     the elements within 15° of the top of the middle rings follows the 1-D model within 10 % (rime at −10 °C: all
     freezes, B_g = 12.9 mm lies beyond the run; glaze at −2 °C: the top turns wet at Myers' B_g = 2.03 mm, within
-    10 %, and grows at the heat-limited rate after). Measured (CPU): rime 0.92, 0.91, 0.93, 0.95 of the model at
-    steps 50–200; glaze 0.92, 0.96, 0.97, 0.98, the onset at B = 2.10 mm (+3.6 %). The rime deficit is the
-    placement's: a new ICE particle goes to the hollow site that touches the most ice, up to ρ from its parent, so
-    some of the top's elements are particles grown from the flank's ice, and inherit its thinner B."""
+    10 %, and grows at the heat-limited rate after). Measured (CPU, 2026-12-25): rime 0.973, 0.969, 0.974, 0.976 of
+    the model at steps 50–200; glaze 0.973, 0.995, 0.997, 0.998, the onset at B = 2.067 mm against B_g = 2.028 mm
+    (+1.9 %)."""
     dt, steps = 0.005, 200
     pos = cylinder(0.006)
     sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)

@@ -352,6 +352,33 @@ def freeze_elements(count: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec3),
 
 
 @wp.kernel
+def unbury_ice(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), phase: wp.array(dtype=wp.int32),
+               area: wp.array(dtype=wp.float32), links: wp.array2d(dtype=wp.int32),
+               film_ice: wp.array(dtype=wp.float64)):
+    """A buried element (a fixed particle whose patch went to 0 under new ice) gives the film's ice it held below a
+    particle's mass to its nearest linked element with an area, which places it as particles on the surface: ice
+    below the outer surface that no particle will carry would leave a void in the deposit. Only buried elements
+    give and only elements with an area take, so no element both gives and takes."""
+    i = wp.tid()
+    if i >= count[0] or area[i] > 0.0 or not is_fixed(phase[i]) or film_ice[i] <= wp.float64(0.0):
+        return
+    best = float(1.0e30)
+    k = int(-1)
+    for n in range(MAX_LINKS):
+        j = links[i, n]
+        if j < 0:
+            break
+        if area[j] > 0.0:
+            d = x[j] - x[i]
+            if wp.dot(d, d) < best:
+                best = wp.dot(d, d)
+                k = j
+    if k >= 0:
+        wp.atomic_add(film_ice, k, film_ice[i])
+        film_ice[i] = wp.float64(0.0)
+
+
+@wp.kernel
 def hand_ice(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), c: FilmConstants,
              film_ice: wp.array(dtype=wp.float64), deposit: wp.array(dtype=wp.float32),
              ready: wp.array(dtype=wp.int32), ledger: wp.array(dtype=wp.float64)):
@@ -376,11 +403,13 @@ def hand_ice(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), 
 @wp.kernel
 def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                  made: wp.array(dtype=wp.int32), head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32),
-                 ready: wp.array(dtype=wp.int32), c: FilmConstants, base: wp.array(dtype=wp.vec4)):
-    """A particle just made from a film's ice (the last ``made[0]`` slots) takes its parent's base: the substrate
-    point its ice grew from and the ice thickness under it. The parent is the nearest ``ready`` element (layer
-    growth places one particle within 3ρ at a time, at most ρ from its parent), else the nearest older fixed
-    particle."""
+                 ready: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), c: FilmConstants,
+                 base: wp.array(dtype=wp.vec4)):
+    """A particle just made from a film's ice (the last ``made[0]`` slots) takes a base: the substrate point of its
+    parent (the nearest ``ready`` element: layer growth places one particle within 3ρ at a time, at most ρ from its
+    parent; else the nearest older fixed particle) and, as the thickness of the ice under it, the largest of the
+    thicknesses of its parent and the surface elements it rests on (older fixed particles with an area closer than
+    :data:`LINK` × 2r_d): it sits in a hollow above them all, on the ice of the thickest."""
     i = wp.tid()
     first = count[0] - made[0]
     if i >= count[0] or i < first:
@@ -390,6 +419,7 @@ def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
     best = float(1.0e30)
     k = int(-1)
     parent = int(0)
+    under = float(0.0)
     at = first_in_block(ci, c.reach, head, nxt)
     while at[1] >= 0:
         j = at[1]
@@ -403,8 +433,11 @@ def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
                 best = dd
                 k = j
                 parent = r
+            if area[j] > 0.0 and dd < c.link2:
+                under = wp.max(under, base[j][3])
         at = next_in_block(ci, at, c.reach, head, nxt)
-    if k >= 0:
-        base[i] = base[k]
-    else:
+    if k < 0:
         base[i] = wp.vec4(xi[0], xi[1], xi[2], 0.0)
+        return
+    b = base[k]
+    base[i] = wp.vec4(b[0], b[1], b[2], wp.max(b[3], under))

@@ -60,6 +60,11 @@ class FilmParams(StageParams):
                                                                           "default: the scene's")
     T_rain: float | None = Field(None, gt=150.0, le=400.0, description="impingement = \"flux\": the rain's "
                                                                        "temperature [K]; default: the scene's")
+    ice_particle: Literal["packed", "drop"] = Field(
+        "packed", description="the mass of an ICE particle the film's ice makes: \"packed\" (the ice of its site in "
+                              "a close packing of touching particles, ρ_i·(2r_d)³/√2: the placement fills the "
+                              "surface with touching particles, so the deposit is dense ice) or \"drop\" (the "
+                              "liquid particle's ρ_w·4/3·π·r_d³, a frozen drop)")
 
 
 class FilmStage(Stage):
@@ -103,7 +108,9 @@ class FilmStage(Stage):
         u_max = film_speed(p.max_thickness, 1.0, mats.liquid.density, MU_WATER) \
             + math.sqrt(sum(s * s for s in p.shear)) * p.max_thickness / (2.0 * MU_WATER)
         self.substeps = max(1, int(math.ceil(3.0 * u_max * ctx.dt / r)))
-        self.m0 = mats.liquid.density * 4.0 / 3.0 * math.pi * r**3  # a full particle [kg]
+        # an ICE particle's mass [kg]: the ice of a site of close-packed touching particles, or a frozen drop
+        self.m0 = (mats.ice.density * (2.0 * r) ** 3 / math.sqrt(2.0) if p.ice_particle == "packed"
+                   else mats.liquid.density * 4.0 / 3.0 * math.pi * r**3)
         if p.impingement == "particles":
             self.writes = (*self.writes, "particles_removed_mass")
 
@@ -216,6 +223,9 @@ class FilmStage(Stage):
         """A film's ice of a whole particle's mass becomes an ICE particle (layer growth's placement); the new
         particles inherit their parents' bases."""
         dev, c, ctx = self.ctx.device, self.c, self.ctx
+        wp.launch(K.unbury_ice, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_count, st.particle_phase, st.particle_surface_area, self.links,
+                          st.particle_film_ice], device=dev)
         wp.launch(K.hand_ice, dim=st.capacity,
                   inputs=[st.particle_count, st.particle_surface_area, c, st.particle_film_ice, st.particle_deposit,
                           self.ready, self.ledger], device=dev)
@@ -233,7 +243,8 @@ class FilmStage(Stage):
         self.bins.build(st)
         wp.launch(K.inherit_base, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, self.made, self.bins.head,
-                          self.bins.next, self.ready, c, st.particle_film_base], device=dev)
+                          self.bins.next, self.ready, st.particle_surface_area, c, st.particle_film_base],
+                  device=dev)
         wp.launch(mark_made, dim=st.capacity,  # the new elements and those they cover: the next step sees them
                   inputs=[st.particle_x, st.particle_phase, st.particle_count, self.made, self.bins.head,
                           self.bins.next, c.origin, c.inv_h, c.reach, (2.0 * c.rho) ** 2, self.dirty], device=dev)
@@ -261,12 +272,16 @@ class FilmStage(Stage):
         t = self.tallies.numpy()
         area = state.live_particles("particle_surface_area").astype(np.float64)
         fm = state.live_particles("particle_film_mass")
+        fi = state.live_particles("particle_film_ice")
         w = self.water(state)
         return {"film_mass_kg": w["film"], "film_ice_kg": w["film_ice"], "film_impinged_kg": float(L[0]),
                 "film_joined_kg": float(L[4]), "film_frozen_kg": float(L[6]), "film_heat_released_J": float(L[7]),
                 "film_heat_to_air_J": float(L[8]), "film_heat_to_substrate_J": float(L[9]),
                 "film_heat_to_free_cells_J": float(L[2]), "film_heat_to_held_cells_J": float(L[3]),
                 "film_wet_area_m2": float(area[fm > 0.0].sum()), "film_area_m2": float(area.sum()),
-                "film_particles_made": float(t[1]), "film_deposits_without_site": float(t[2]),
+                "film_particles_made": float(t[1]),
+                # ice waiting beyond a whole particle on an element whose deposit is not placed yet: the placement
+                # (one new particle within 3ρ a step) lags the freezing; lower dt·k when it grows [kg]
+                "film_ice_waiting_kg": float(np.maximum(fi - self.m0, 0.0).sum()), "film_deposits_without_site": float(t[2]),
                 "film_link_overflows": float(L[10]), "film_substeps": float(self.substeps),
                 "film_h_c_W_m2K": self.h_c, "film_q_e_W_m2": self.q_e}
