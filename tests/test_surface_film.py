@@ -240,3 +240,33 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
     else:
         assert B_g < 0.5 * model(dt * steps)[0]
         assert onset == pytest.approx(B_g, rel=0.10), (onset, B_g)
+
+
+def test_film_drips_from_the_bottom_of_a_warm_cylinder():
+    """Rain at T_m on a cylinder in air at T_m (nothing freezes): the film runs round it to its lowest line and leaves
+    as pendant drops (5 mm, as the liquid particles that fill that ball), every one within 15° of the bottom; the
+    mass stays exact across the hand-over to particles."""
+    pos = cylinder(0.006)
+    sim = (SceneBuilderAPI(dt=0.01, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
+           .particles(len(pos) + 3000, R_D)
+           .scene("placed", T_air=T_M, positions=pos, phases=["solid"] * len(pos), hold_air=True,
+                  time_lapse=LAPSE)
+           .stage("film", "lubrication", h_c=0.0, impingement="flux", rain_rate=25.0 / 3.6e6, T_rain=T_M,
+                  max_thickness=5e-4)
+           .build())
+    stage, st = sim.stages[0], sim.state
+    n_solid = len(pos)
+    for _ in range(150):
+        sim.step()
+        w = stage.water(st)
+        assert w["film"] + w["liquid_particles"] == pytest.approx(stage.diagnostics(st)["film_impinged_kg"],
+                                                                   rel=1e-12)
+    d = stage.diagnostics(st)
+    assert d["film_drops_shed"] >= 2 and d["film_frozen_kg"] == 0.0
+    x = st.live_particles("particle_x")[n_solid:].astype(np.float64)
+    assert len(x) == d["film_drops_shed"] * d["film_drop_particles"]
+    below = np.degrees(np.arctan2(np.abs(x[:, 0] - 0.016), 0.016 - x[:, 1]))  # 0: straight below the axis
+    drops = x.reshape(-1, int(d["film_drop_particles"]), 3).mean(axis=1)
+    centre_angle = np.degrees(np.arctan2(np.abs(drops[:, 0] - 0.016), 0.016 - drops[:, 1]))
+    assert np.all(centre_angle <= 15.0), centre_angle
+    assert np.all(x[:, 1] < 0.016 - 0.006) and below.max() < 45.0

@@ -11,7 +11,7 @@ import warp as wp
 
 from glaze_core.gridfuncs import cell_in, cell_of
 from glaze_core.particles import remove_particle
-from glaze_core.physics import T_MELT, is_fixed, is_liquid
+from glaze_core.physics import SUPERCOOLED, T_MELT, WATER, is_fixed, is_liquid
 
 from ..freeze_layer import FULL, heat_into_cell
 from ..freeze_surface import exposed_cap, first_in_block, next_in_block
@@ -62,7 +62,10 @@ class FilmConstants:
     flux: wp.vec3  # the impinging water's mass flux vector, times the time-lapse [kg/(m²·s)]
     T_rain: float  # the impinging water's temperature [K]
     C_cell: float  # a cell's heat capacity [J/K]
-    m0: float  # a full particle's mass [kg]
+    m0: float  # an ICE particle's mass [kg]
+    m_w: float  # a liquid particle's mass [kg]
+    drip_mass: float  # a pendant drop's water [kg]
+    drip_diameter: float  # its diameter [m]
 
 
 @wp.kernel
@@ -441,3 +444,49 @@ def inherit_base(x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), co
         return
     b = base[k]
     base[i] = wp.vec4(b[0], b[1], b[2], wp.max(b[3], under))
+
+
+@wp.kernel
+def drip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
+         phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
+         capacity: int, area: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
+         velocity: wp.array(dtype=wp.vec3), offsets: wp.array(dtype=wp.vec3), c: FilmConstants,
+         film_m: wp.array(dtype=wp.float64), film_H: wp.array(dtype=wp.float64),
+         tallies: wp.array(dtype=wp.float64)):
+    """An element that faces down (its normal within 45° of gravity) and holds a pendant drop's water,
+    ``drip_mass`` [kg], sheds it as ``len(offsets)`` liquid particles of a liquid particle's mass ``m_w`` (the
+    ``offsets`` [m]: a packing of them in a ball of the drop's diameter, hung below the element's surface), at the
+    film's temperature and velocity; the film keeps the rest. Mass is exact: the film gives n·m_w, in float64, of
+    the float32 m_w the particles carry. Tallies: 0 drops shed, 1 drops the store had no room for."""
+    i = wp.tid()
+    if i >= count[0] or area[i] <= 0.0:
+        return
+    m = film_m[i]
+    if m < wp.float64(c.drip_mass):
+        return
+    n = normal[i]
+    down = wp.normalize(c.gravity)
+    if wp.dot(n, down) < 0.7071067811865476:
+        return
+    k = offsets.shape[0]
+    s = wp.atomic_add(count, 0, k)
+    if s + k > capacity:
+        wp.atomic_sub(count, 0, k)
+        wp.atomic_add(tallies, 1, wp.float64(1.0))
+        return
+    out = wp.float64(k) * wp.float64(c.m_w)
+    H = film_H[i]
+    T_f = T_MELT + float(H / m) / c.c_w
+    ph = WATER
+    if T_f < T_MELT:
+        ph = SUPERCOOLED
+    centre = x[i] + down * (c.rho + 0.5 * c.drip_diameter)
+    for j in range(k):
+        x[s + j] = centre + offsets[j]
+        v[s + j] = velocity[i]
+        T[s + j] = T_f
+        phase[s + j] = ph
+        mass[s + j] = c.m_w
+    film_m[i] = m - out
+    film_H[i] = H - H * (out / m)
+    wp.atomic_add(tallies, 0, wp.float64(1.0))

@@ -18,6 +18,7 @@ import warp as wp
 from pydantic import Field
 
 from glaze_core import Stage, StageParams
+from glaze_core.errors import SimulationError
 from glaze_core.model import Acceleration
 from glaze_core.neighbours import shared_bins
 from glaze_core.particles import NewSlots, ParticleCompactor
@@ -31,6 +32,18 @@ from . import kernels as K
 from .physics import MU_WATER, evaporative_loss, film_speed, heat_transfer_coefficient
 
 Stress = Annotated[float, Field(ge=-100.0, le=100.0)]
+
+
+def drop_offsets(diameter: float, r: float, device) -> wp.array:
+    """The positions [m] of the liquid particles a pendant drop of ``diameter`` [m] leaves as, about its centre: the
+    sites of a cubic lattice of spacing 2r inside the ball (at least one), vec3 (n,)."""
+    n = max(1, int(math.ceil(diameter / (2.0 * r))))
+    g = (np.arange(n) - 0.5 * (n - 1)) * 2.0 * r
+    pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = pts[np.linalg.norm(pts, axis=1) <= 0.5 * diameter]
+    if not len(inside):
+        inside = np.zeros((1, 3))
+    return wp.array(inside.astype(np.float32), dtype=wp.vec3, device=device)
 
 
 class FilmParams(StageParams):
@@ -60,6 +73,10 @@ class FilmParams(StageParams):
                                                                           "default: the scene's")
     T_rain: float | None = Field(None, gt=150.0, le=400.0, description="impingement = \"flux\": the rain's "
                                                                        "temperature [K]; default: the scene's")
+    drip_diameter: float = Field(5.0e-3, gt=0.0, le=0.02,
+                                 description="the diameter of the pendant drop a downward-facing element sheds "
+                                             "once its film holds that drop's water [m] (Makkonen 1988: about 5 mm; "
+                                             "a Bond number ρ_w·g·D²/σ of 3.2); the drop leaves as liquid particles")
     ice_particle: Literal["packed", "drop"] = Field(
         "packed", description="the mass of an ICE particle the film's ice makes: \"packed\" (the ice of its site in "
                               "a close packing of touching particles, ρ_i·(2r_d)³/√2: the placement fills the "
@@ -109,6 +126,7 @@ class FilmStage(Stage):
             + math.sqrt(sum(s * s for s in p.shear)) * p.max_thickness / (2.0 * MU_WATER)
         self.substeps = max(1, int(math.ceil(3.0 * u_max * ctx.dt / r)))
         # an ICE particle's mass [kg]: the ice of a site of close-packed touching particles, or a frozen drop
+        self.m_w = mats.liquid.density * 4.0 / 3.0 * math.pi * r**3  # a liquid particle [kg]
         self.m0 = (mats.ice.density * (2.0 * r) ** 3 / math.sqrt(2.0) if p.ice_particle == "packed"
                    else mats.liquid.density * 4.0 / 3.0 * math.pi * r**3)
         if p.impingement == "particles":
@@ -149,6 +167,10 @@ class FilmStage(Stage):
         c.T_rain = self.T_rain
         c.C_cell = mats.medium.volumetric_heat_capacity * g.cell_volume
         c.m0 = self.m0
+        c.m_w = self.m_w
+        self.offsets = drop_offsets(p.drip_diameter, r, dev)
+        c.drip_mass = self.offsets.shape[0] * self.m_w
+        c.drip_diameter = p.drip_diameter
         self.c = c
         self.ledger = wp.zeros(K.LEDGER, dtype=wp.float64, device=dev)
         self.links = state.scratch.borrow(self, (n, K.MAX_LINKS), wp.int32, name="film.links")
@@ -161,6 +183,7 @@ class FilmStage(Stage):
         # layer growth's tallies (freeze_layer.LayerGrowth): 1 ICE particles made, 2 full deposits with no site,
         # 3 particles the store had no room for
         self.tallies = wp.zeros(7, dtype=wp.float64, device=dev)
+        self.drips = wp.zeros(2, dtype=wp.float64, device=dev)  # 0 drops shed, 1 drops the store had no room for
         self.compactor = ParticleCompactor(state, holder=self) if p.impingement == "particles" else None
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
                                       "particle_cooling"))
@@ -195,6 +218,7 @@ class FilmStage(Stage):
                           st.particle_film_heat, st.particle_film_ice, st.particle_film_T, self.ledger], device=dev)
         for _ in range(self.substeps):
             self.flow(st)
+        self.shed(st)
         self.grow(st)
 
     def geometry(self, st) -> None:
@@ -218,6 +242,17 @@ class FilmStage(Stage):
                   device=dev)
         wp.copy(st.particle_film_mass, self.tmp_m)
         wp.copy(st.particle_film_heat, self.tmp_H)
+
+    def shed(self, st) -> None:
+        """Downward-facing elements that hold a pendant drop's water shed it as liquid particles."""
+        self.slots.begin()
+        wp.launch(K.drip, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
+                          st.particle_count, st.capacity, st.particle_surface_area, st.particle_film_normal,
+                          st.particle_film_velocity, self.offsets, self.c, st.particle_film_mass,
+                          st.particle_film_heat, self.drips], device=self.ctx.device)
+        self.slots.finish()
+        self.bins.build(st)
 
     def grow(self, st) -> None:
         """A film's ice of a whole particle's mass becomes an ICE particle (layer growth's placement); the new
@@ -251,10 +286,9 @@ class FilmStage(Stage):
         self.geometry(st)
 
     def check(self, state) -> None:
-        from glaze_core.errors import SimulationError
-
-        if self.tallies.numpy()[3] > 0:
-            raise SimulationError(f"film/{self.name}: the film's ice found the particle store full "
+        """Raise if the film's ice or a drop found the particle store full (host; between steps)."""
+        if self.tallies.numpy()[3] > 0 or self.drips.numpy()[1] > 0:
+            raise SimulationError(f"film/{self.name}: the film's ice or a drop found the particle store full "
                                   f"(particles.capacity = {self.ctx.capacity}); raise the capacity")
 
     def water(self, state) -> dict[str, float]:
@@ -283,5 +317,6 @@ class FilmStage(Stage):
                 # ice waiting beyond a whole particle on an element whose deposit is not placed yet: the placement
                 # (one new particle within 3ρ a step) lags the freezing; lower dt·k when it grows [kg]
                 "film_ice_waiting_kg": float(np.maximum(fi - self.m0, 0.0).sum()), "film_deposits_without_site": float(t[2]),
+                "film_drops_shed": float(self.drips.numpy()[0]), "film_drop_particles": float(self.offsets.shape[0]),
                 "film_link_overflows": float(L[10]), "film_substeps": float(self.substeps),
                 "film_h_c_W_m2K": self.h_c, "film_q_e_W_m2": self.q_e}
