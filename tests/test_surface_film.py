@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from glaze_core import SceneBuilderAPI
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, WATER
+from glaze_core.physics import G, T_MELT
 
 from .test_capture_contract import guarded_substep
 
@@ -43,7 +44,7 @@ def plate(theta_deg: float, origin=(0.004, 0.026, 0.002)) -> list[tuple[float, f
 def plate_scene(pos, phases, dt, device="cpu", **film):
     return (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 3), cell_size=0.004, device=device, check_every=1)
             .particles(len(pos) + 200, R_D)
-            .scene("placed", T_air=film.pop("T_air", 273.15), positions=pos, phases=phases, hold_air=True)
+            .scene("placed", T_air=film.pop("T_air", T_MELT), positions=pos, phases=phases, hold_air=True)
             .stage("film", "lubrication", **film)
             .build())
 
@@ -51,7 +52,7 @@ def plate_scene(pos, phases, dt, device="cpu", **film):
 @pytest.mark.parametrize("theta, h", [(30, 2e-5), (30, 3e-4), (60, 1e-4), (90, 2e-5), (90, 3e-4)])
 def test_film_on_an_incline_has_nusselts_thickness(theta, h):
     s = math.sin(math.radians(theta))
-    q = 9.81 * s * h**3 / (3.0 * NU)  # the feed [m²/s] that makes Nusselt's h
+    q = G * s * h**3 / (3.0 * NU)  # the feed [m²/s] that makes Nusselt's h
     steps = 100
     dt = 2.5 * NS * D / (q / h) / steps  # the front (speed ū = q/h) crosses the plate 2.5 times
     pos = plate(theta)
@@ -122,7 +123,7 @@ def enthalpy(sim) -> float:
     ph = st.live_particles("particle_phase")
     m = st.live_particles("particle_mass").astype(np.float64)
     T = st.live_particles("particle_T").astype(np.float64)
-    liquid = ph <= 1
+    liquid = ph <= int(WATER)
     film = (L_F * st.live_particles("particle_film_mass") + st.live_particles("particle_film_heat")).sum()
     return float((m[liquid] * (L_F + C_W * (T[liquid] - T_M))).sum() + film)
 
@@ -151,7 +152,7 @@ def test_film_step_is_capturable(monkeypatch):
 
 # --- the heat balance: stagnation-line growth on a cylinder against the 1-D Messinger/Myers model -------------------
 
-T_M = 273.15
+T_M = T_MELT
 RHO_I = 917.0  # the default ice's density [kg/m³]
 K_I = 2.22  # its conductivity [W/(m·K)]
 C_W = 4217.0  # the default liquid's specific heat [J/(kg·K)]

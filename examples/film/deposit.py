@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-ICE = 2
+from glaze_core.phases import ICE
 
 
 def apparent_density(state, centre, r_in: float, r_d: float, z_range, sector: float = 10.0, slab: float = 1e-3,
@@ -34,7 +34,7 @@ def apparent_density(state, centre, r_in: float, r_d: float, z_range, sector: fl
     dx, dy = x[:, 0] - centre[0], x[:, 1] - centre[1]
     r = np.hypot(dx, dy)
     phi = np.degrees(np.arctan2(dx, dy))  # 0 up
-    ice = np.where(ph == ICE, m, 0.0) + np.where(ph >= ICE, held, 0.0)
+    ice = np.where(ph == int(ICE), m, 0.0) + np.where(ph >= int(ICE), held, 0.0)
     edges_phi = np.arange(-top, top + 1e-9, sector)
     edges_z = np.arange(z_range[0], z_range[1] + 1e-12, slab)
     masses, volumes, thick = [], [], []
@@ -42,7 +42,7 @@ def apparent_density(state, centre, r_in: float, r_d: float, z_range, sector: fl
         for z0, z1 in zip(edges_z[:-1], edges_z[1:]):
             col = (phi >= a0) & (phi < a1) & (x[:, 2] >= z0) & (x[:, 2] < z1)
             mass = float(ice[col].sum())
-            grown = col & (ph == ICE)
+            grown = col & (ph == int(ICE))
             if mass <= 0.0 or not grown.any():
                 continue
             r_out = float(r[grown].max()) + r_d

@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 
+from glaze_core.physics import G, celsius
+
 sys.path.insert(0, ".")
 from tests.test_surface_film import (D, H_C, LAPSE, NS, NT, NU, R_D, RHO_W, SceneBuilderAPI, cylinder,  # noqa: E402
                                      myers_1d, plate, plate_scene)
@@ -13,7 +15,7 @@ from tests.test_surface_film import (D, H_C, LAPSE, NS, NT, NU, R_D, RHO_W, Scen
 
 def nusselt(theta, h):
     s = math.sin(math.radians(theta))
-    q = 9.81 * s * h**3 / (3.0 * NU)
+    q = G * s * h**3 / (3.0 * NU)
     steps = 100
     dt = 2.5 * NS * D / (q / h) / steps
     pos = plate(theta)
@@ -62,7 +64,7 @@ for theta, h in [(30, 2e-5), (30, 3e-4), (60, 2e-5), (60, 1e-4), (60, 3e-4), (90
     print(f"Nusselt theta = {theta} deg, h = {h * 1e3:.2f} mm: h/h_N = {lo:.4f} .. {hi:.4f} (rows 6-11, middle)")
 for T_air in (263.15, 271.15):
     rows, onset, B_g = stagnation(T_air)
-    print(f"stagnation line at {T_air - 273.15:.0f} C: " + ", ".join(f"step {s}: B = {B * 1e3:.3f} mm, model "
+    print(f"stagnation line at {celsius(T_air):.0f} C: " + ", ".join(f"step {s}: B = {B * 1e3:.3f} mm, model "
                                                                      f"{m * 1e3:.3f} mm ({B / m:.3f})"
                                                                      for s, B, m in rows))
     print(f"  B_g = {B_g * 1e3:.3f} mm; the top turned wet at B = " + ("never" if onset is None else

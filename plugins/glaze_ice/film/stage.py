@@ -22,7 +22,7 @@ from glaze_core.errors import SimulationError
 from glaze_core.model import Acceleration
 from glaze_core.neighbours import shared_bins
 from glaze_core.particles import NewSlots, ParticleCompactor
-from glaze_core.physics import G, T_MELT
+from glaze_core.physics import ICE, WATER, G, T_MELT
 
 from ..common import L_FUSION
 from ..freeze_layer import TOUCH, finish_growth, grow_particles, mark_made
@@ -299,7 +299,8 @@ class FilmStage(Stage):
         return {"film": float(state.live_particles("particle_film_mass").sum()),
                 "film_ice": float(state.live_particles("particle_film_ice").sum()),
                 "deposit": float(state.live_particles("particle_deposit").astype(np.float64).sum()),
-                "liquid_particles": float(m[ph <= 1].sum()), "ice_particles": float(m[ph == 2].sum())}
+                "liquid_particles": float(m[ph <= int(WATER)].sum()),
+                "ice_particles": float(m[ph == int(ICE)].sum())}
 
     def diagnostics(self, state) -> dict[str, float]:
         L = self.ledger.numpy()
