@@ -271,3 +271,40 @@ def test_film_drips_from_the_bottom_of_a_warm_cylinder():
     centre_angle = np.degrees(np.arctan2(np.abs(drops[:, 0] - 0.016), 0.016 - drops[:, 1]))
     assert np.all(centre_angle <= 15.0), centre_angle
     assert np.all(x[:, 1] < 0.016 - 0.006) and below.max() < 45.0
+
+
+# --- the heat transfer coefficient and the parameters ---------------------------------------------------------------
+
+@pytest.mark.parametrize("Re, tol", [(4e3, 0.15), (1e4, 0.10), (4e4, 0.05)])
+def test_churchill_bernstein_agrees_with_hilpert(Re, tol):
+    """Churchill & Bernstein (1977) against Hilpert's correlation for a cylinder in cross-flow, Nu = 0.193·Re^0.618
+    ·Pr^⅓ for 4e3 < Re < 4e4 (Incropera & DeWitt, Fundamentals of Heat and Mass Transfer, Table 7.2), in air
+    (Pr = 0.71); the two correlations differ by up to 13 % at the low end (Hilpert's own scatter is ±20 %)."""
+    from glaze_ice.film.physics import churchill_bernstein
+
+    assert churchill_bernstein(Re, 0.71) == pytest.approx(0.193 * Re**0.618 * 0.71 ** (1 / 3), rel=tol)
+
+
+@pytest.mark.parametrize("Ra", [1e5, 1e6, 1e7])
+def test_churchill_chu_agrees_with_morgan(Ra):
+    """Churchill & Chu (1975) against Morgan's correlation for natural convection from a horizontal cylinder,
+    Nu = 0.48·Ra^¼ for 1e4 < Ra < 1e7 (Incropera & DeWitt, Table 9.1), within 10 %, in air."""
+    from glaze_ice.film.physics import churchill_chu
+
+    assert churchill_chu(Ra, 0.71) == pytest.approx(0.48 * Ra**0.25, rel=0.10)
+
+
+def test_heat_transfer_coefficient_of_a_twig():
+    """A 12 mm cylinder at −5 °C, its surface at T_m: in still air h_c is natural convection's, about the paper's
+    5.69 W/(m²·K); at 5 m/s forced convection's, in the 30–130 W/(m²·K) of wind."""
+    from glaze_core.materials import Materials
+    from glaze_ice.film.physics import heat_transfer_coefficient
+
+    air = Materials().medium
+    assert heat_transfer_coefficient(0.012, 0.0, T_MELT - 5.0, air) == pytest.approx(5.69, rel=0.10)
+    assert 30.0 < heat_transfer_coefficient(0.012, 5.0, T_MELT - 5.0, air) < 130.0
+
+
+def test_film_needs_a_diameter_or_h_c():
+    with pytest.raises(Exception, match="diameter"):
+        plate_scene(plate(30), ["solid"] * 2 * NS * NT, 0.01, impingement="flux", rain_rate=0.0)
