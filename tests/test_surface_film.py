@@ -189,11 +189,12 @@ def myers_1d(T_air, rain_mm_h, t_end):
     return sol.sol, B_g
 
 
-def cylinder(radius, rings=5, centre=(0.016, 0.016)):
-    """A cylinder of SOLID particles along z: two layers (the outer at ``radius`` [m]) of rings at spacing ≈ 2r_d,
-    a particle at the top of each ring, ``rings`` rings 2r_d apart."""
+def cylinder(radius, rings=5, centre=(0.016, 0.016), layers=2):
+    """A cylinder of SOLID particles along z: ``layers`` layers (the outer at ``radius`` [m]) of rings at spacing
+    ≈ 2r_d, a particle at the top of each ring, ``rings`` rings 2r_d apart (a shell with an inner surface of its
+    own, unless the layers fill it)."""
     pos = []
-    for layer in range(2):
+    for layer in range(layers):
         r = radius - layer * D
         n = int(round(2 * math.pi * r / D))
         for k in range(n):
@@ -246,8 +247,9 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
 def test_film_drips_from_the_bottom_of_a_warm_cylinder():
     """Rain at T_m on a cylinder in air at T_m (nothing freezes): the film runs round it to its lowest line and leaves
     as pendant drops (5 mm, as the liquid particles that fill that ball), every one within 15° of the bottom; the
-    mass stays exact across the hand-over to particles."""
-    pos = cylinder(0.006)
+    mass stays exact across the hand-over to particles. The cylinder is filled (a shell's inner surface would
+    collect water of its own)."""
+    pos = cylinder(0.006, layers=6)
     sim = (SceneBuilderAPI(dt=0.01, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
            .particles(len(pos) + 3000, R_D)
            .scene("placed", T_air=T_M, positions=pos, phases=["solid"] * len(pos), hold_air=True,
@@ -271,6 +273,38 @@ def test_film_drips_from_the_bottom_of_a_warm_cylinder():
     centre_angle = np.degrees(np.arctan2(np.abs(drops[:, 0] - 0.016), 0.016 - drops[:, 1]))
     assert np.all(centre_angle <= 15.0), centre_angle
     assert np.all(x[:, 1] < 0.016 - 0.006) and below.max() < 45.0
+
+
+
+def test_a_thick_film_becomes_flip_water_again():
+    """Rain at T_m on a level plate in air at T_m: the film cannot run off, thickens to a particle's diameter
+    (``shed_thickness``, 2r_d = 1 mm) and then sheds liquid particles of a particle's mass above it, one per element
+    and step, so that no element holds more than 2r_d plus one step's rain and one particle; the mass is exact."""
+    pos = plate(0)
+    rate = 25.0 / 3.6e6
+    sim = plate_scene(pos, ["solid"] * len(pos), 0.02, h_c=0.0, impingement="flux", rain_rate=rate, T_rain=T_MELT)
+    st, stage = sim.state, sim.stages[0]
+    n = NS * NT
+    for _ in range(60):
+        sim.step()
+    k = 2000.0  # no time-lapse here: feed the film faster by hand, to reach 1 mm in a few steps
+    for _ in range(40):
+        m = st.particle_film_mass.numpy()
+        m[:n] += 1e-3 * rate / 1e-3 * RHO_W * k * 1e-6 * 0.02  # ~0.05 mm of water per element and step
+        st.particle_film_mass.assign(m)
+        sim.step()
+    w = stage.water(st)
+    d = stage.diagnostics(st)
+    fed = 40 * n * 1e-3 * rate / 1e-3 * RHO_W * k * 1e-6 * 0.02
+    assert w["film"] + w["liquid_particles"] == pytest.approx(d["film_impinged_kg"] + fed, rel=1e-12)
+    assert d["film_particles_shed"] > n  # every top element shed
+    a = st.particle_surface_area.numpy()[:n].astype(np.float64)
+    h = st.particle_film_mass.numpy()[:n] / (RHO_W * a)
+    m_w = RHO_W * 4.0 / 3.0 * math.pi * R_D**3
+    assert np.all(h < 2 * R_D + 0.06e-3 + m_w / (RHO_W * a))
+    x = st.live_particles("particle_x").astype(np.float64)
+    gap = np.linalg.norm(x[len(pos):, None, :] - x[None, :len(pos), :], axis=2).min(axis=1)
+    assert np.all(gap > 1.25 * 2 * R_D)  # beyond the contact distance: they do not join the film where they are made
 
 
 # --- the heat transfer coefficient and the parameters ---------------------------------------------------------------

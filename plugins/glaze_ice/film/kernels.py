@@ -66,6 +66,8 @@ class FilmConstants:
     m_w: float  # a liquid particle's mass [kg]
     drip_mass: float  # a pendant drop's water [kg]
     drip_diameter: float  # its diameter [m]
+    shed_h: float  # a film thicker than this sheds a particle [m]
+    shed_offset: float  # where the shed particle goes, along the normal from the element's centre [m]
 
 
 @wp.kernel
@@ -490,3 +492,43 @@ def drip(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dty
     film_m[i] = m - out
     film_H[i] = H - H * (out / m)
     wp.atomic_add(tallies, 0, wp.float64(1.0))
+
+
+@wp.kernel
+def shed_thick(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp.array(dtype=wp.float32),
+               phase: wp.array(dtype=wp.int32), mass: wp.array(dtype=wp.float32), count: wp.array(dtype=wp.int32),
+               capacity: int, area: wp.array(dtype=wp.float32), normal: wp.array(dtype=wp.vec3),
+               velocity: wp.array(dtype=wp.vec3), c: FilmConstants, film_m: wp.array(dtype=wp.float64),
+               film_H: wp.array(dtype=wp.float64), tallies: wp.array(dtype=wp.float64)):
+    """A film thicker than ``shed_h`` (h = m/(ρ_w·A)) that holds a liquid particle's mass, on an element that does
+    not face down (those drip, :func:`drip`), sheds one liquid particle
+    of mass m_w a step, along its element's normal just beyond the contact distance (so it does not join the film
+    again where it is made), at the film's temperature and velocity: the water the film cannot hold becomes FLIP
+    water again. The film gives exactly m_w. Tallies: 2 particles shed, 1 the store had no room for."""
+    i = wp.tid()
+    if i >= count[0] or area[i] <= 0.0:
+        return
+    m = film_m[i]
+    if m < wp.float64(c.m_w) or float(m) < c.shed_h * c.rho_w * area[i]:
+        return
+    if wp.dot(normal[i], wp.normalize(c.gravity)) >= 0.7071067811865476:
+        return  # a downward-facing element holds a pendant drop instead (drip)
+    s = wp.atomic_add(count, 0, 1)
+    if s >= capacity:
+        wp.atomic_sub(count, 0, 1)
+        wp.atomic_add(tallies, 1, wp.float64(1.0))
+        return
+    out = wp.float64(c.m_w)
+    H = film_H[i]
+    T_f = T_MELT + float(H / m) / c.c_w
+    ph = WATER
+    if T_f < T_MELT:
+        ph = SUPERCOOLED
+    x[s] = x[i] + normal[i] * c.shed_offset
+    v[s] = velocity[i]
+    T[s] = T_f
+    phase[s] = ph
+    mass[s] = c.m_w
+    film_m[i] = m - out
+    film_H[i] = H - H * (out / m)
+    wp.atomic_add(tallies, 2, wp.float64(1.0))

@@ -73,6 +73,10 @@ class FilmParams(StageParams):
                                                                           "default: the scene's")
     T_rain: float | None = Field(None, gt=150.0, le=400.0, description="impingement = \"flux\": the rain's "
                                                                        "temperature [K]; default: the scene's")
+    shed_thickness: float | None = Field(None, gt=0.0, le=0.01,
+                                         description="a film thicker than this sheds a liquid particle (FLIP water "
+                                                     "again) off its element, along the normal, beyond the contact "
+                                                     "distance [m]; default: a particle's diameter 2r_d")
     drip_diameter: float = Field(5.0e-3, gt=0.0, le=0.02,
                                  description="the diameter of the pendant drop a downward-facing element sheds "
                                              "once its film holds that drop's water [m] (Makkonen 1988: about 5 mm; "
@@ -106,7 +110,7 @@ class FilmStage(Stage):
         speed = math.hypot(wind[0], wind[2])
         mats = ctx.materials
         if p.h_c is None and p.diameter is None:
-            raise ValueError("film/lubrication needs the object's diameter (or h_c) for its heat transfer "
+            raise ValueError("needs the object's diameter (parameter diameter) or h_c for its heat transfer "
                              "coefficient")
         self.h_c = float(p.h_c if p.h_c is not None else heat_transfer_coefficient(p.diameter, speed, T_air,
                                                                                    mats.medium))
@@ -171,6 +175,8 @@ class FilmStage(Stage):
         self.offsets = drop_offsets(p.drip_diameter, r, dev)
         c.drip_mass = self.offsets.shape[0] * self.m_w
         c.drip_diameter = p.drip_diameter
+        c.shed_h = p.shed_thickness if p.shed_thickness is not None else 2.0 * r
+        c.shed_offset = 1.05 * p.contact_distance * 2.0 * r
         self.c = c
         self.ledger = wp.zeros(K.LEDGER, dtype=wp.float64, device=dev)
         self.links = state.scratch.borrow(self, (n, K.MAX_LINKS), wp.int32, name="film.links")
@@ -183,7 +189,8 @@ class FilmStage(Stage):
         # layer growth's tallies (freeze_layer.LayerGrowth): 1 ICE particles made, 2 full deposits with no site,
         # 3 particles the store had no room for
         self.tallies = wp.zeros(7, dtype=wp.float64, device=dev)
-        self.drips = wp.zeros(2, dtype=wp.float64, device=dev)  # 0 drops shed, 1 drops the store had no room for
+        # 0 drops shed, 1 drops or particles the store had no room for, 2 particles shed by thick films
+        self.drips = wp.zeros(3, dtype=wp.float64, device=dev)
         self.compactor = ParticleCompactor(state, holder=self) if p.impingement == "particles" else None
         self.slots = NewSlots(state, ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass",
                                       "particle_cooling"))
@@ -244,8 +251,14 @@ class FilmStage(Stage):
         wp.copy(st.particle_film_heat, self.tmp_H)
 
     def shed(self, st) -> None:
-        """Downward-facing elements that hold a pendant drop's water shed it as liquid particles."""
+        """Downward-facing elements that hold a pendant drop's water shed it as liquid particles; a film thicker than
+        ``shed_thickness`` elsewhere sheds one liquid particle a step."""
         self.slots.begin()
+        wp.launch(K.shed_thick, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
+                          st.particle_count, st.capacity, st.particle_surface_area, st.particle_film_normal,
+                          st.particle_film_velocity, self.c, st.particle_film_mass, st.particle_film_heat,
+                          self.drips], device=self.ctx.device)
         wp.launch(K.drip, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
                           st.particle_count, st.capacity, st.particle_surface_area, st.particle_film_normal,
@@ -318,6 +331,6 @@ class FilmStage(Stage):
                 # ice waiting beyond a whole particle on an element whose deposit is not placed yet: the placement
                 # (one new particle within 3ρ a step) lags the freezing; lower dt·k when it grows [kg]
                 "film_ice_waiting_kg": float(np.maximum(fi - self.m0, 0.0).sum()), "film_deposits_without_site": float(t[2]),
-                "film_drops_shed": float(self.drips.numpy()[0]), "film_drop_particles": float(self.offsets.shape[0]),
+                "film_drops_shed": float(self.drips.numpy()[0]), "film_particles_shed": float(self.drips.numpy()[2]), "film_drop_particles": float(self.offsets.shape[0]),
                 "film_link_overflows": float(L[10]), "film_substeps": float(self.substeps),
                 "film_h_c_W_m2K": self.h_c, "film_q_e_W_m2": self.q_e}
