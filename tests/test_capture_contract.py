@@ -121,6 +121,13 @@ def _ice_docs():
     doc["pipeline"] = [st for st in doc["pipeline"] if st["slot"] in ("emit", "freeze")]
     doc["pipeline"].insert(1, {"slot": "advect", "impl": "ballistic", "params": {}})
     yield "glaze ballistic", doc
+    for impingement in ("particles", "flux"):  # the surface film: rain particles that join it, or rain as a flux
+        doc, _ = glaze_scene(8, "cpu", steps=2, particles=200, time_lapse=50.0)
+        film = {"slot": "film", "impl": "lubrication", "params": {"impingement": impingement, "h_c": 10.0}}
+        doc["pipeline"] = ([st for st in doc["pipeline"] if st["slot"] == "emit"]
+                           + [{"slot": "advect", "impl": "ballistic", "params": {}}, film]
+                           if impingement == "particles" else [film])
+        yield f"glaze film {impingement}", doc
 
 
 SCENES = [*_disc_docs(), *_flip_docs(), *_ice_docs()]
