@@ -342,3 +342,28 @@ def test_heat_transfer_coefficient_of_a_twig():
 def test_film_needs_a_diameter_or_h_c():
     with pytest.raises(Exception, match="diameter"):
         plate_scene(plate(30), ["solid"] * 2 * NS * NT, 0.01, impingement="flux", rain_rate=0.0)
+
+
+@pytest.mark.parametrize("wind", [0.0, 5.0])
+def test_dry_growth_on_a_cylinder_matches_jones(wind):
+    """Jones (1998): with all impinging water frozen, a horizontal cylinder of radius R gains w·2R of ice per unit
+    length and time (w his flux, tilted by the wind). A 12 mm filled cylinder (the ``cylinder`` builder) across the
+    whole domain at −10 °C, 25 mm/h, k = 100, rain as a flux: all of it freezes dry, and the ice is Jones' within
+    10 % without wind and at 5 m/s (measured +6.0 % and +6.1 % after 100 steps, +4.6 % and +5.5 % after 150: the film's surface is the union of the particles'
+    balls of 2r_d, a little wider than R)."""
+    from glaze_ice.common import ice_mass
+    from glaze_ice.rain import jones_flux
+
+    R, rate, k, dt, steps, length = 0.006, 25.0 / 3.6e6, 100.0, 0.01, 100, 0.008
+    sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
+           .particles(6000, R_D)
+           .scene("cylinder", T_air=T_MELT - 10.0, rain_rate=rate, wind=(wind, 0.0, 0.0), centre=(0.016, 0.016),
+                  radius=R, layers=0, time_lapse=k, hold_air=True)
+           .stage("film", "lubrication", impingement="flux", diameter=2 * R, T_rain=T_MELT - 10.0)
+           .build())
+    for _ in range(steps):
+        sim.step()
+    d = sim.stages[0].diagnostics(sim.state)
+    assert d["film_frozen_kg"] == pytest.approx(d["film_impinged_kg"], rel=1e-9)  # dry: all of it froze
+    jones = jones_flux(rate, wind) * 2 * R * length * k * dt * steps
+    assert ice_mass(sim.state) == pytest.approx(jones, rel=0.10)
