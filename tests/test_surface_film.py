@@ -227,7 +227,8 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
     for s in range(1, steps + 1):
         sim.step()
         x = st.live_particles("particle_x")
-        top = ((st.live_particles("particle_surface_area") > 0) & (np.abs(x[:, 2] - 0.004) < 1.6 * D) & (x[:, 1] > 0.016)
+        top = ((st.live_particles("particle_surface_area") > 0) & (np.abs(x[:, 2] - 0.004) < 1.6 * D)
+               & (x[:, 1] > 0.016)
                & (st.live_particles("particle_film_normal")[:, 1] > math.cos(math.radians(15.0))))
         weight = (st.live_particles("particle_surface_area") * st.live_particles("particle_film_normal")[:, 1])[top]
         B = float(np.average(st.live_particles("particle_film_base")[top, 3], weights=weight))
@@ -349,8 +350,8 @@ def test_dry_growth_on_a_cylinder_matches_jones(wind):
     """Jones (1998): with all impinging water frozen, a horizontal cylinder of radius R gains w·2R of ice per unit
     length and time (w his flux, tilted by the wind). A 12 mm filled cylinder (the ``cylinder`` builder) across the
     whole domain at −10 °C, 25 mm/h, k = 100, rain as a flux: all of it freezes dry, and the ice is Jones' within
-    10 % without wind and at 5 m/s (measured +6.0 % and +6.1 % after 100 steps, +4.6 % and +5.5 % after 150: the film's surface is the union of the particles'
-    balls of 2r_d, a little wider than R)."""
+    10 % without wind and at 5 m/s (measured +6.0 % and +6.1 % after 100 steps, +4.6 % and +5.5 % after 150: the
+    film's surface is the union of the particles' balls of 2r_d, a little wider than R)."""
     from glaze_ice.common import ice_mass
     from glaze_ice.rain import jones_flux
 

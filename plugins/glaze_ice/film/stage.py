@@ -330,7 +330,9 @@ class FilmStage(Stage):
                 "film_particles_made": float(t[1]),
                 # ice waiting beyond a whole particle on an element whose deposit is not placed yet: the placement
                 # (one new particle within 3ρ a step) lags the freezing; lower dt·k when it grows [kg]
-                "film_ice_waiting_kg": float(np.maximum(fi - self.m0, 0.0).sum()), "film_deposits_without_site": float(t[2]),
-                "film_drops_shed": float(self.drips.numpy()[0]), "film_particles_shed": float(self.drips.numpy()[2]), "film_drop_particles": float(self.offsets.shape[0]),
+                "film_ice_waiting_kg": float(np.maximum(fi - self.m0, 0.0).sum()),
+                "film_deposits_without_site": float(t[2]),
+                "film_drops_shed": float(self.drips.numpy()[0]), "film_particles_shed": float(self.drips.numpy()[2]),
+                "film_drop_particles": float(self.offsets.shape[0]),
                 "film_link_overflows": float(L[10]), "film_substeps": float(self.substeps),
                 "film_h_c_W_m2K": self.h_c, "film_q_e_W_m2": self.q_e}
