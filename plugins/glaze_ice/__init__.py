@@ -12,6 +12,7 @@ from .advect import BallisticAdvect
 from .builders import BUILDERS
 from .emit import MarshallPalmerRain
 from .fields import ICE_FIELDS
+from .film import FILM_FIELDS, FilmStage
 from .observers import IceLedger, IcePreview
 from .freeze import FreezeParams, FreezeStage, HeatBalanceFreeze, ThresholdFreeze
 from .sticking import NoSticking, PaperSticking, SmoothSticking, StickingStage
@@ -37,13 +38,13 @@ def glaze_freeze_laws():
 
 @hookimpl
 def glaze_fields():
-    return list(ICE_FIELDS)
+    return [*ICE_FIELDS, *FILM_FIELDS]
 
 
 @hookimpl
 def glaze_stages():
     return [MarshallPalmerRain, HeatBalanceFreeze, ThresholdFreeze, PaperSticking, SmoothSticking, NoSticking,
-            BallisticAdvect]
+            BallisticAdvect, FilmStage]
 
 
 @hookimpl
