@@ -13,6 +13,7 @@ import pytest
 
 from glaze_core.errors import PluginError
 from glaze_core.phases import ICE, WATER
+from glaze_core.physics import T_MELT
 from glaze_core.plugins import Registry, plugin_module
 from glaze_core.hookspecs import hookimpl
 from glaze_ice.common import ice_mass
@@ -104,7 +105,7 @@ def test_a_third_party_tip_law_runs_in_a_scene_with_no_kernel_edit(device):
     from glaze_example_law import FIXED_SPONGE, SPONGE_ICE
 
     assert laws.lookup("tip", "fixed_sponge") is FIXED_SPONGE
-    sim, pos = hanging_drop(device, "fixed_sponge", T_drop=273.15)
+    sim, pos = hanging_drop(device, "fixed_sponge", T_drop=T_MELT)
     assert type(sim.stages[0]).__module__ == "glaze_ice.freeze.stage"  # glaze_ice's own stage and kernels
     sim.step()
     patch = float(sim.state.particle_surface_area.numpy()[13])
@@ -120,5 +121,5 @@ def test_a_third_party_tip_law_runs_in_a_scene_with_no_kernel_edit(device):
     held = float(st.particle_cooling.numpy()[19]) * 4 * math.pi * R_D**2
     assert held == pytest.approx((M - ice) * L_F, rel=1e-3)
     assert ice_mass(st) + float(m[ph <= WATER].sum()) == pytest.approx(1.2 * M, rel=1e-5)
-    spongy, _ = hanging_drop(device, "spongy", T_drop=273.15)  # the built-in law on the same drop: dense at T_m
+    spongy, _ = hanging_drop(device, "spongy", T_drop=T_MELT)  # the built-in law on the same drop: dense at T_m
     assert steps_to_new_particle(spongy, 19, first + 1) is None

@@ -95,7 +95,7 @@ class TipLaw:
     doc: str = ""
 
 
-# -- the freezing criteria (the stages' own, ``FreezeStage.criterion``) -------------------------------------------------
+# -- the freezing criteria (the stages' own, ``FreezeStage.criterion``) ------------------------------------------------
 
 @wp.func
 def heat_balance_criterion(cooling: float, T_particle: float, T_air: float, c: wp.vec4) -> int:

@@ -72,7 +72,7 @@ import warp as wp
 from glaze_core import Stage
 from glaze_core.errors import SimulationError
 from glaze_core.neighbours import shared_bins
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, WATER
 
 from ..common import from_scene, ice_mass, liquid_mass
 from ..rain import jones_flux
@@ -231,7 +231,8 @@ class FreezeStage(Stage):
         stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
         pendant = (float(state.live_particles("particle_pendant_heat").astype(np.float64).sum())
                    if state.has("particle_pendant_heat") else 0.0)  # a spongy or tube tip's pendant drops (freeze.layer)
-        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= 1].sum() + stored.sum() + pendant)
+        latent = self.L_f * m[ph <= WATER].sum() + stored.sum() + pendant
+        return float(np.sum(m * c * (T - T_MELT))), float(latent)
 
     def cell_enthalpy(self, state) -> float:
         """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
@@ -281,7 +282,7 @@ class FreezeStage(Stage):
         if not self.surface:
             return {}
         ph = state.live_particles("particle_phase")
-        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= 1].sum() * self.area)
+        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= WATER].sum() * self.area)
         surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
         lost = float(L[9] + L[11])
         return {"surface_heat_lost_J": lost, "surface_heat_given_J": float(L[9]),
