@@ -74,9 +74,8 @@ from glaze_core.errors import SimulationError
 from glaze_core.neighbours import shared_bins
 from glaze_core.phases import ICE, WATER
 
-from ..common import from_scene, ice_mass, liquid_mass
+from ..common import ice_mass, liquid_mass
 from ..rain import jones_flux
-from ..timelapse import storm_time_lapse
 from . import laws
 from .kernels import FreezeConstants, commit_phase, make_freeze_kernel
 from .laws import heat_balance_criterion, threshold_criterion
@@ -103,12 +102,12 @@ class FreezeStage(Stage):
     def __init__(self, params, ctx):
         super().__init__(params, ctx)
         p = params
-        self.rain_rate = float(from_scene(p.rain_rate, ctx, "rain_rate", "rain_rate", 0.0))
-        wind = from_scene(None, ctx, "wind", "wind_speed", (0.0, 0.0, 0.0))
+        self.rain_rate = float(ctx.scene.resolve("rain_rate", p.rain_rate, param="rain_rate", default=0.0))
+        wind = ctx.scene.resolve("wind", None, param="wind_speed", default=(0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
         # the storm's time-lapse k: every surface heat flux and the impinging water flux run k times
         # faster (docs/ice.md, Time-lapse), so the freezing fraction n = -(Qs+Qi)/Qf is the storm's
-        self.time_lapse = k = storm_time_lapse(ctx)
+        self.time_lapse = k = ctx.scene.lapse
         self.h_a = k * p.coefficient("h_a")
         self.L_f = p.coefficient("L_f")
         self.Qi = -k * math.pi * p.coefficient("L_e") * p.coefficient("h_v") * p.coefficient("delta_rho_v")  # W/m^2
