@@ -103,7 +103,7 @@ class FreezeStage(Stage):
         super().__init__(params, ctx)
         p = params
         self.rain_rate = float(ctx.scene.resolve("rain_rate", p.rain_rate, param="rain_rate", default=0.0))
-        wind = ctx.scene.resolve("wind", None, param="wind_speed", default=(0.0, 0.0, 0.0))
+        wind = ctx.scene.resolve("wind", param="wind_speed", default=(0.0, 0.0, 0.0))
         self.wind_speed = float(p.wind_speed if p.wind_speed is not None else math.hypot(wind[0], wind[2]))
         # the storm's time-lapse k: every surface heat flux and the impinging water flux run k times
         # faster (docs/ice.md, Time-lapse), so the freezing fraction n = -(Qs+Qi)/Qf is the storm's
@@ -230,8 +230,7 @@ class FreezeStage(Stage):
         stored = state.live_particles("particle_cooling").astype(np.float64)[ph >= int(ICE)] * self.area
         pendant = (float(state.live_particles("particle_pendant_heat").astype(np.float64).sum())
                    if state.has("particle_pendant_heat") else 0.0)  # a spongy or tube tip's pendant drops (freeze.layer)
-        latent = self.L_f * m[ph <= WATER].sum() + stored.sum() + pendant
-        return float(np.sum(m * c * (T - T_MELT))), float(latent)
+        return float(np.sum(m * c * (T - T_MELT))), float(self.L_f * m[ph <= int(WATER)].sum() + stored.sum() + pendant)
 
     def cell_enthalpy(self, state) -> float:
         """Σ free cells ρc·h³·(T − T_m) [J] (held cells are a reservoir, outside the ledger)."""
@@ -281,7 +280,7 @@ class FreezeStage(Stage):
         if not self.surface:
             return {}
         ph = state.live_particles("particle_phase")
-        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= WATER].sum() * self.area)
+        liquid = float(state.live_particles("particle_cooling").astype(np.float64)[ph <= int(WATER)].sum() * self.area)
         surface = float(state.live_particles("particle_surface_heat").astype(np.float64)[ph >= int(ICE)].sum())
         lost = float(L[9] + L[11])
         return {"surface_heat_lost_J": lost, "surface_heat_given_J": float(L[9]),
