@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -12,23 +11,16 @@ from glaze_core import simulate
 from glaze_core.devices import available_devices
 from glaze_flip.presets import flip_document
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "dam_break"
 SCENE = Path(__file__).resolve().parents[1] / "plugins" / "glaze_flip" / "scenes" / "dam_break.toml"
-
-
-def _plot_front():
-    spec = importlib.util.spec_from_file_location("dam_break_plot_front", EXAMPLE / "plot_front.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_dam_break_front_matches_martin_moyce(device, tmp_path):
     """The shipped example (2-D, h = a/16, 2048 particles, 200 steps): the front stays within 15 % (mean)
     and 20 % (worst point) of the measured one up to Z = 5. Measured on CPU: +11.3 % mean, 14.0 % worst
     (the simulation leads, as inviscid models do against this experiment's gate-opening delay)."""
-    mod = _plot_front()
-    result = mod.main(["--device", device, "--out", str(tmp_path), "--no-plot"])
+    from glaze_flip import dam_break_front
+
+    result = dam_break_front.main(["--device", device, "--out", str(tmp_path), "--no-plot"])
     dev = result["deviation_vs_a_2.25in"]
     print(f"\ndam break on {device}: {dev['points']} points, mean {100 * dev['mean_relative']:+.1f} %, "
           f"worst {100 * dev['max_abs_relative']:.1f} %")

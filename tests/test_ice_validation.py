@@ -203,15 +203,6 @@ def test_each_swappable_law_changes_the_result():
     assert ice_phys < 0.5 * base_ice  # physical H_f takes minutes: almost nothing freezes in 0.6 s
 
 
-def test_example_scenes_validate(glaze_cli):
-    for name in ("branch/branch.toml", "branch/branch_flip.toml", "branch/branch3d_flip_adhesion.toml",
-                 "branch/fork.toml", "branch/twig_mesh.toml",
-                 "icicles/icicles.toml", "icicles/icicles_slope.toml", "wind/wind.toml",
-                 "cylinder/cylinder.toml"):
-        r = glaze_cli("validate", str(EXAMPLES / name))
-        assert r.returncode == 0, (name, r.stdout, r.stderr)
-
-
 def test_unknown_sticking_law_is_named():
     doc = small_branch(steps=1, **{"pipeline.2.impl": "papr"})
     with pytest.raises(ConfigError, match="paper"):

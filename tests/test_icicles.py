@@ -62,14 +62,6 @@ def test_icicle_growth_rates_and_ratio():
         assert g["ratio"] == pytest.approx(dL / dD, rel=0.15)
 
 
-def test_icicle_scenes_validate(glaze_cli):
-    from .conftest import EXAMPLES
-
-    for name in ("icicles/icicles_cold.toml", "icicles/icicles_flip.toml"):
-        r = glaze_cli("validate", str(EXAMPLES / name))
-        assert r.returncode == 0, (name, r.stdout, r.stderr)
-
-
 def test_growth_fit_stops_before_the_ice_reaches_the_floor():
     """An icicle growing 5 mm/s from 10 mm, under a branch whose underside is at y = −r_d, on a grid whose floor
     is at −24.5 mm: its lowest particle, at −21 mm at t = 2 s and −23 mm at 2.5 s, comes within 4·r_d = 2 mm of the

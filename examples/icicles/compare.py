@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 
 from glaze_core.output import read_snapshots
-from growth import scene_numbers  # examples/icicles/, next to this script
-from trend import rates, series
+from glaze_ice.icicle_growth import scene_numbers
+from glaze_ice.icicle_trend import rates, series
 
 
 def main() -> None:
