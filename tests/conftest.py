@@ -18,6 +18,52 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 DEVICES = available_devices()
+"""The devices every ``device`` test runs on: the same list in every xdist worker (each worker starts Warp and
+lists them itself), so that the workers collect the same test ids."""
+
+
+def _serialise_kernel_builds() -> None:
+    """Under pytest-xdist (``-n``): one worker at a time loads (and so compiles) a given Warp module.
+
+    Warp's kernel cache is safe for concurrent processes (each builds in a folder of its own and renames it into
+    place), but two workers that need the same module at once would both compile it, doubling the suite's longest
+    waits on a 2-core machine. A lock file per module name in the cache makes the second wait for the first and
+    then load the cached binary. Warp's ``Module.load`` is private: on a Warp without it nothing is changed."""
+    import fcntl
+    import re
+    import threading
+
+    import warp as wp
+
+    Module = getattr(getattr(getattr(wp, "_src", None), "context", None), "Module", None)
+    if Module is None or not hasattr(Module, "load") or getattr(Module.load, "_glaze_serialised", False):
+        return
+    locks = Path(wp.config.kernel_cache_dir or Path.home() / ".cache" / "warp") / "glaze-xdist-locks"
+    locks.mkdir(parents=True, exist_ok=True)
+    held = threading.local()
+    original = Module.load
+
+    def load(self, device, *args, **kwargs):
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(self.name))[:200]
+        if getattr(held, "names", None) is None:
+            held.names = set()
+        if name in held.names:
+            return original(self, device, *args, **kwargs)
+        with open(locks / f"{name}.lock", "w") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            held.names.add(name)
+            try:
+                return original(self, device, *args, **kwargs)
+            finally:
+                held.names.discard(name)
+                fcntl.flock(fh, fcntl.LOCK_UN)
+
+    load._glaze_serialised = True
+    Module.load = load
+
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    _serialise_kernel_builds()
 
 
 def pytest_terminal_summary(terminalreporter):
