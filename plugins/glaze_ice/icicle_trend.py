@@ -35,7 +35,7 @@ Nusselt film (``film_shear``; outputs in …_film/). ``--layer`` runs the surfac
 pendant drop's water, Maeno et al. 1994; outputs in …_layer_spongy/); ``--tube`` the tube tip instead (``tip = "tube"``:
 the tip grows as a hollow tube of ice round the pendant drop, Makkonen 1988; outputs in …_layer_tube/). ``--adhere`` makes the water wet the ice at a
 particle's scale (``sticking/smooth`` with the physical preset's κ_solid and no liquid–liquid force; outputs in
-…_adhere/), an experiment docs/ice.md reports. The table's "D_eq" ratio uses each icicle's mass-equivalent
+…_adhere/), an experiment docs/results/2026-12-24-branch-wind-icicles-cpu/ reports. The table's "D_eq" ratio uses each icicle's mass-equivalent
 diameter (``icicle_growth``'s ``ratio_eq``)."""
 
 from __future__ import annotations
