@@ -53,7 +53,7 @@ def duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
-COMPILING = ("compiling the scene's kernels (the first run on this machine: minutes on a CPU; Warp caches them "
+COMPILING = ("compiling the scene's kernels (the first run on this machine: minutes on a CPU; they are cached "
              "for the next run)")
 """Said once, on stderr, when a printing run's first step is still busy after ``notice_after_s``."""
 
