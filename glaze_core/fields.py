@@ -98,5 +98,5 @@ CORE_FIELDS: tuple[FieldSpec, ...] = (
     # glaze_ice's layer growth writes it; glaze_surface's meshes read it
     FieldSpec("particle_deposit", "particle", wp.float32, "kg",
               "fixed particles (freeze/heat_balance with growth = \"layer\"): ice frozen onto the particle's patch, at "
-              "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze_layer)"),
+              "T_m, not yet a particle of its own (it becomes one at a full particle's mass; freeze.layer)"),
 )

@@ -9,7 +9,7 @@ the fraction of the surface wetted (liquid within the contact distance), average
 
     python examples/cylinder/wet_growth_map.py OUT.png [--time 12] [--device cpu] [--growth layer]
 
-``--growth layer``: the surface balance's layer growth (``glaze_ice.freeze_layer``), whose stores are drawn the same
+``--growth layer``: the surface balance's layer growth (``glaze_ice.freeze.layer``), whose stores are drawn the same
 way; the default is whole-particle growth.
 """
 

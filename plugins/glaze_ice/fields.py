@@ -21,7 +21,7 @@ ICE_FIELDS = (
     FieldSpec("particle_pendant_mass", "particle", wp.float32, "kg",
               "fixed particles (freeze/heat_balance with tip = \"spongy\" or \"tube\"): water hanging from the particle, "
               "an icicle's tip, as a pendant drop below a particle's mass (it and the tip's ice in the deposit become "
-              "a tip particle at a full particle's mass; freeze_layer); liquid in the mass ledger"),
+              "a tip particle at a full particle's mass; freeze.layer); liquid in the mass ledger"),
     FieldSpec("particle_pendant_heat", "particle", wp.float32, "J",
               "fixed particles (tip = \"spongy\" or \"tube\"): the heat that turns the pendant drop's water (particle_pendant_mass) "
               "into ice at T_m, Σ m·(L_f + c_liq·(T_w − T_m)) over the drops it took in"),

@@ -273,7 +273,7 @@ class IcePreview(Observer):
         x = st.live_particles("particle_x")
         ph = st.live_particles("particle_phase")
         T = st.live_particles("particle_T") if st.has("particle_T") else None
-        held = grown = None  # layer growth's deposits (freeze_layer), where stored
+        held = grown = None  # layer growth's deposits (freeze.layer), where stored
         if st.has("particle_deposit"):
             cfg = sim.config
             m0 = cfg.materials.liquid.density * 4.0 / 3.0 * np.pi * cfg.particles.radius**3

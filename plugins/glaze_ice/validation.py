@@ -247,8 +247,8 @@ def wet_growth_cylinder(radius: float = 0.006, rain_rate: float = 25 * MM_PER_H,
     (``sticking/none`` with Nusselt's wall friction 1 − exp(−3ν·dt/r_d²)); without, by the physical
     ``sticking/paper`` with full wall friction. ``balance``: the freeze stage's (``"surface"``, the wetted surface's
     heat loss, or the paper's ``"particle"``); ``skin_conduction``: the surface balance's lateral conduction of
-    the dry patches' cold (``freeze_surface.SkinConduction``); ``growth``: its ``"whole"``-particle or ``"layer"``
-    growth (``freeze_layer``; the ice then includes the deposits below a particle's mass). The rain's drops are at least ``D_min`` (default
+    the dry patches' cold (``freeze.surface.SkinConduction``); ``growth``: its ``"whole"``-particle or ``"layer"``
+    growth (``freeze.layer``; the ice then includes the deposits below a particle's mass). The rain's drops are at least ``D_min`` (default
     2r_d) across: a smaller drop is one particle of full size and little mass, which freezes into a full sphere of ice and puffs
     the deposit (and its surface) up; the heat-limited rate does not depend on the drop size.
 
