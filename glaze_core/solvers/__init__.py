@@ -4,24 +4,26 @@ Jacobi or by a multigrid V-cycle (``multigrid``). Pressure projection and implic
 :class:`ConjugateGradient`."""
 
 from .cg import ConjugateGradient
-from .multigrid import Multigrid
+from .multigrid import Cycle, Multigrid
 from .stencil import Operator, OperatorFuncs, rows_operator
 
 PRECONDITIONERS = ("jacobi", "multigrid")
 
 
-def make_solver(system: Operator, device, preconditioner: str, alloc=None, **cg) -> ConjugateGradient:
-    """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``); ``alloc(shape, dtype,
-    name)`` makes the CG's vectors and the V-cycle's arrays (default: their own; see ``ConjugateGradient``)."""
+def make_solver(system: Operator, device, preconditioner: str, alloc=None, cycle: Cycle | None = None,
+                **cg) -> ConjugateGradient:
+    """A CG on ``system`` with the named preconditioner (``"jacobi"`` or ``"multigrid"``, its ``cycle``: default
+    ``Cycle()``); ``alloc(shape, dtype, name)`` makes the CG's vectors and the cycle's arrays (default: their own;
+    see ``ConjugateGradient``)."""
     if preconditioner not in PRECONDITIONERS:
         raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
     solver = ConjugateGradient(system, device, alloc=alloc, **cg)  # its vectors first: the large arrays
     if preconditioner == "multigrid":
         if system.stored:  # built with its diagonal vector: the V-cycle's level-0 kernels compute it instead
             system.drop_diagonal()
-        solver.pre = Multigrid(system, device, alloc)
+        solver.pre = Multigrid(system, device, alloc, cycle)
     return solver
 
 
-__all__ = ["PRECONDITIONERS", "ConjugateGradient", "Multigrid", "Operator", "OperatorFuncs", "make_solver",
+__all__ = ["PRECONDITIONERS", "ConjugateGradient", "Cycle", "Multigrid", "Operator", "OperatorFuncs", "make_solver",
            "rows_operator"]

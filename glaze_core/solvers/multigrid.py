@@ -39,13 +39,36 @@ import warp as wp
 
 from .stencil import Operator, own_array
 
-OMEGA = 2.0 / 3.0
-"""Jacobi weight of the smoother (the optimal damping of the 3-D 7-point Laplacian's high modes)."""
+SMOOTHERS = ("jacobi", "rbgs")
+SHAPES = ("V", "W")
 
-COARSEST_SWEEPS = 15
-"""Jacobi sweeps on the coarsest level (≤ 4 cells per axis); odd, so the ping-pong ends in x."""
 
-COARSEST_CELLS = 4
+@dataclass(frozen=True)
+class Cycle:
+    """The knobs of the preconditioner's cycle (defaults: the configuration measured best, ``docs/solvers.md``).
+
+    ``smoother``: weighted Jacobi (``"jacobi"``, ping-pong between two vectors) or red-black Gauss–Seidel
+    (``"rbgs"``, in place; ``omega`` ≠ 1 makes it SOR); ``omega``: the smoother's weight; ``sweeps``: smoothing
+    sweeps before and as many after the coarse correction (a red-black sweep is a red and a black half sweep);
+    ``shape``: ``"V"`` or ``"W"`` (two coarse cycles per level); ``coarsest``: most cells per axis of the coarsest
+    level; ``coarsest_sweeps``: sweeps there (red-black: followed by one more red half sweep, for symmetry)."""
+
+    smoother: str = "jacobi"
+    omega: float = 2.0 / 3.0
+    sweeps: int = 2
+    shape: str = "V"
+    coarsest: int = 4
+    coarsest_sweeps: int = 15
+
+    def __post_init__(self):
+        if self.smoother not in SMOOTHERS:
+            raise ValueError(f"Cycle.smoother must be one of {SMOOTHERS}, got {self.smoother!r}")
+        if self.shape not in SHAPES:
+            raise ValueError(f"Cycle.shape must be one of {SHAPES}, got {self.shape!r}")
+        if not 0.0 < self.omega < 2.0:
+            raise ValueError(f"Cycle.omega must lie in (0, 2), got {self.omega}")
+        if self.sweeps < 1 or self.coarsest_sweeps < 1 or self.coarsest < 1:
+            raise ValueError(f"Cycle.sweeps, coarsest_sweeps and coarsest must be ≥ 1, got {self}")
 
 
 
@@ -78,11 +101,12 @@ class Level:
                    diag=z("diag", shape), x=z("x", shape), t=z("t", shape), b=z("b", shape))
 
 
-def hierarchy_shapes(shape) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
-    """(shape, coarsened axes) of each coarse level below a fine grid ``shape``."""
+def hierarchy_shapes(shape, coarsest: int = Cycle.coarsest) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """(shape, coarsened axes) of each coarse level below a fine grid ``shape``, down to at most ``coarsest`` cells
+    per axis."""
     out = []
     cur = tuple(shape)
-    while max(cur) > COARSEST_CELLS or not out:
+    while max(cur) > coarsest or not out:
         flags = tuple(1 if n > 1 else 0 for n in cur)
         if not any(flags):
             break
@@ -160,11 +184,18 @@ def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.flo
 @wp.kernel
 def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32),
                 gz: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
-                x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int):
-    """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0."""
+                x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int,
+                color: int):
+    """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0. ``color`` 0 or 1: a
+    red-black Gauss–Seidel half sweep in place (x_in is x_out) on the cells with (i + j + k) mod 2 = color; with
+    ``from_zero`` the other colour is set to 0."""
     i, j, k = wp.tid()
     if kind[i, j, k] != 1:
         x_out[i, j, k] = 0.0
+        return
+    if color >= 0 and (i + j + k) % 2 != color:
+        if from_zero != 0:
+            x_out[i, j, k] = 0.0
         return
     d = diag[i, j, k]
     if from_zero != 0:
@@ -319,17 +350,19 @@ def dense_prolong(kind: wp.array3d(dtype=wp.int32), x: wp.array3d(dtype=wp.float
 
 
 class Multigrid:
-    """V-cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
-    protocol of ``cg``)."""
+    """V- (or W-) cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
+    protocol of ``cg``), shaped by a :class:`Cycle`."""
 
-    def __init__(self, op: Operator, device, alloc=None):
+    def __init__(self, op: Operator, device, alloc=None, cycle: Cycle | None = None):
         """``alloc(shape, dtype, name)`` makes the level-0 work vector and every coarse level's arrays (default:
         arrays of its own; they are all rebuilt at every solve, so a stage may pass its scratch pool's borrow)."""
         alloc = alloc or own_array(device)
         self.op = op
         self.device = device
+        self.cycle = cycle or Cycle()
         self.t0 = alloc(op.size, wp.float32, "multigrid.t0")
-        self.levels = [Level.allocate(s, c, alloc, i + 1) for i, (s, c) in enumerate(hierarchy_shapes(op.shape))]
+        self.levels = [Level.allocate(s, c, alloc, i + 1)
+                       for i, (s, c) in enumerate(hierarchy_shapes(op.shape, self.cycle.coarsest))]
 
     def prepare(self) -> None:
         """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""
@@ -349,40 +382,74 @@ class Multigrid:
                       device=dev)
 
     def apply(self, r: wp.array, z: wp.array) -> None:
-        """z = M⁻¹ r by one V-cycle (launches only)."""
+        """z = M⁻¹ r by one cycle (launches only)."""
         op = self.op
         ny, nz = op.shape[1], op.shape[2]
-        op.sweep(r, self.t0, self.t0, OMEGA, True)
-        op.sweep(r, self.t0, z, OMEGA, False)
+
+        def sweep(x_in, x_out, from_zero, color):
+            op.sweep(r, x_in, x_out, self.cycle.omega, from_zero, color)
+
+        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, True, pre=True)  # from zero: lands in z
         if self.levels:
             first = self.levels[0]
             wp.launch(dense_zero, dim=first.shape, inputs=[first.b], device=self.device)
-            op.launch(op.k.residual_restrict, *op.diagonal_args, r, z, ny, nz, first.coarsened, first.b)
-            self._cycle(0)
-            op.launch(op.k.prolong, z, ny, nz, first.coarsened, first.x)
-        op.sweep(r, z, self.t0, OMEGA, False)
-        op.sweep(r, self.t0, z, OMEGA, False)
+            op.launch(op.k.residual_restrict, *op.diagonal_args, r, x, ny, nz, first.coarsened, first.b)
+            self._solve_coarse(0)
+            op.launch(op.k.prolong, x, ny, nz, first.coarsened, first.x)
+        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, False, pre=False)
+        if x is not z:
+            wp.copy(z, x)
 
-    def _sweep(self, lv: Level, x_in, x_out, from_zero: bool) -> None:
-        wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out, OMEGA,
-                                                     1 if from_zero else 0], device=self.device)
+    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool):
+        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color)``) starting from x (or zero);
+        returns the array holding the result. Jacobi ping-pongs between x and ``other``; red-black Gauss–Seidel
+        works in x, red then black before the coarse correction and black then red after it, so that the cycle
+        is symmetric."""
+        if self.cycle.smoother == "jacobi":
+            if from_zero and count % 2 == 1:  # from zero, land in x
+                x, other = other, x
+            for n in range(count):
+                sweep(x, other, from_zero and n == 0, -1)
+                x, other = other, x
+            return x
+        colors = (0, 1) if pre else (1, 0)
+        for n in range(count):
+            for m, color in enumerate(colors):
+                sweep(x, x, from_zero and n == 0 and m == 0, color)
+        return x
 
-    def _cycle(self, n: int) -> None:
-        """Approximate solve on coarse level n (b given, result in x)."""
-        lv = self.levels[n]
+    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int) -> None:
+        wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out,
+                                                     self.cycle.omega, 1 if from_zero else 0, color],
+                  device=self.device)
+
+    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool) -> None:
+        """``count`` sweeps on a dense level, the result in lv.x."""
+        x = self._smooth(lambda xi, xo, zero, color: self._dense_sweep(lv, xi, xo, zero, color), lv.x, lv.t, count,
+                         from_zero, pre)
+        if x is not lv.x:
+            wp.copy(lv.x, x)
+
+    def _solve_coarse(self, n: int) -> None:
+        """Approximate solve on coarse level n (b given, result in x): one cycle from zero, or (W-cycle, above the
+        coarsest level) a second one from the first's result."""
+        self._coarse(n, True)
+        if self.cycle.shape == "W" and n < len(self.levels) - 1:
+            self._coarse(n, False)
+
+    def _coarse(self, n: int, from_zero: bool) -> None:
+        """One cycle on coarse level n (b given, result in x; from x when not ``from_zero``)."""
+        cyc, lv = self.cycle, self.levels[n]
         if n == len(self.levels) - 1:
-            self._sweep(lv, lv.t, lv.x, True)
-            for _ in range((COARSEST_SWEEPS - 1) // 2):
-                self._sweep(lv, lv.x, lv.t, False)
-                self._sweep(lv, lv.t, lv.x, False)
+            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True)
+            if cyc.smoother != "jacobi":  # close the red-black pairs symmetrically (R B ... R B R)
+                self._dense_sweep(lv, lv.x, lv.x, False, 0)
             return
         coarse = self.levels[n + 1]
-        self._sweep(lv, lv.t, lv.t, True)
-        self._sweep(lv, lv.t, lv.x, False)
+        self._level_sweeps(lv, cyc.sweeps, from_zero, pre=True)
         wp.launch(dense_zero, dim=coarse.shape, inputs=[coarse.b], device=self.device)
         wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
                                                                  coarse.coarsened, coarse.b], device=self.device)
-        self._cycle(n + 1)
+        self._solve_coarse(n + 1)
         wp.launch(dense_prolong, dim=lv.shape, inputs=[lv.kind, lv.x, coarse.coarsened, coarse.x], device=self.device)
-        self._sweep(lv, lv.x, lv.t, False)
-        self._sweep(lv, lv.t, lv.x, False)
+        self._level_sweeps(lv, cyc.sweeps, False, pre=False)

@@ -176,10 +176,19 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
               mass: wp.array(dtype=wp.float32), stored: int, b: wp.array(dtype=wp.float32),
               x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32), omega: float, from_zero: int,
-              stride: int):
+              ny: int, nz: int, color: int, stride: int):
         """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (read only for
-        the diagonal when it is not stored: A·0 is 0 either way)."""
+        the diagonal when it is not stored: A·0 is 0 either way). ``color`` 0 or 1: a red-black Gauss–Seidel half
+        sweep instead, in place (x_in is x_out), on the rows whose cell has (i + j + k) mod 2 = color (their
+        neighbours are all of the other colour, so no row reads one being written); with ``from_zero`` the other
+        colour's rows are set to 0."""
         for a in range(wp.tid(), count[0], stride):
+            if color >= 0:
+                c = cell_of_flat(cell(op, a), ny, nz)
+                if (c[0] + c[1] + c[2]) % 2 != color:
+                    if from_zero != 0:
+                        x_out[a] = 0.0
+                    continue
             if from_zero != 0:
                 d = float(0.0)
                 if stored != 0:
@@ -284,8 +293,10 @@ class Operator:
     def residual(self, x, b, r, part, rr_row: int, bb_row: int) -> None:
         self.launch(self.k.residual, *self.diagonal_args, x, b, r, part, rr_row, bb_row)
 
-    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool) -> None:
-        self.launch(self.k.sweep, *self.diagonal_args, b, x_in, x_out, omega, 1 if from_zero else 0)
+    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool, color: int = -1) -> None:
+        """A weighted-Jacobi sweep (``color`` −1) or an in-place red-black half sweep (``color`` 0 or 1)."""
+        self.launch(self.k.sweep, *self.diagonal_args, b, x_in, x_out, omega, 1 if from_zero else 0, self.shape[1],
+                    self.shape[2], color)
 
 
 # ----------------------------------------------------------------------------- explicit rows
