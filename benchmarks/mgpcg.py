@@ -14,7 +14,9 @@ the bench's cold solve. Per configuration:
 - ``launches_per_iteration``: ``wp.launch`` and ``wp.copy`` calls of one CG iteration (the preconditioner's
   cycle included), counted on the host; ``launches_setup``: those of one solve outside the loop;
 - ``solve_ms``: wall time of one whole cold ``solve()`` (median of ``--repeats``, synchronised; on CUDA the solve
-  captured once as a CUDA graph and replayed, as the bench does).
+  captured once as a CUDA graph and replayed, as the bench does); ``solve_process_cpu_ms``: the process's CPU time
+  over the same solve (on the CPU device Warp runs the kernels in this thread, so this is the solve's cost even
+  on a machine shared with other work).
 
 Progress is printed as it goes; every result is appended to ``--out`` (JSON) and to the CSV beside it.
 
@@ -58,11 +60,27 @@ CONFIGS = {
     "RB1.2-1-V-c4": Cycle(smoother="rbgs", omega=1.2, sweeps=1, shape="V", coarsest=4, coarsest_sweeps=8),
     "RB1-1-V-c2": Cycle(smoother="rbgs", omega=1.0, sweeps=1, shape="V", coarsest=2, coarsest_sweeps=4),
     "RB1-1-V-c4s2": Cycle(smoother="rbgs", omega=1.0, sweeps=1, shape="V", coarsest=4, coarsest_sweeps=2),
+    "J0.75-2-V-c4": Cycle(smoother="jacobi", omega=0.75, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=15),
+    "J0.85-2-V-c4": Cycle(smoother="jacobi", omega=0.85, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=15),
+    "J0.9-2-V-c4": Cycle(smoother="jacobi", omega=0.9, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=15),
+    "J0.8-3-V-c4": Cycle(smoother="jacobi", omega=0.8, sweeps=3, shape="V", coarsest=4, coarsest_sweeps=15),
+    "J0.8-2-V-c4s5": Cycle(smoother="jacobi", omega=0.8, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=5),
+    "J0.8-2-V-c2s3": Cycle(smoother="jacobi", omega=0.8, sweeps=2, shape="V", coarsest=2, coarsest_sweeps=3),
+    "RB1-2-V-c4s2": Cycle(smoother="rbgs", omega=1.0, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=2),
+    "RB1-2-V-c2s1": Cycle(smoother="rbgs", omega=1.0, sweeps=2, shape="V", coarsest=2, coarsest_sweeps=1),
+    "RB1.1-2-V-c4s2": Cycle(smoother="rbgs", omega=1.1, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=2),
+    "C2-V-c4s5": Cycle(smoother="chebyshev", sweeps=2, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=5),
+    "C2l.25-V-c4s5": Cycle(smoother="chebyshev", sweeps=2, chebyshev_lower=0.25, coarsest=4, coarsest_sweeps=5),
+    "C2l.5-V-c4s5": Cycle(smoother="chebyshev", sweeps=2, chebyshev_lower=0.5, coarsest=4, coarsest_sweeps=5),
+    "C3-V-c4s5": Cycle(smoother="chebyshev", sweeps=3, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=5),
+    "C1-V-c4s5": Cycle(smoother="chebyshev", sweeps=1, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=5),
+    "C2-V-c4": Cycle(smoother="chebyshev", sweeps=2, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=15),
+    "J0.9-2-V-c4s5": Cycle(smoother="jacobi", omega=0.9, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=5),
     "default": Cycle(),
 }
-"""Named configurations of the study (``--configs``); J/RB: Jacobi / red-black Gauss–Seidel, then ω, sweeps before
-(and after) the coarse correction, V/W, and the coarsest level's cells per axis (``s``: its sweeps when not the
-usual)."""
+"""Named configurations of the study (``--configs``); J/RB/C: Jacobi / red-black Gauss–Seidel / Chebyshev-weighted
+Jacobi, then ω (C: ``l`` the lower end of the damped interval when not 1/3), sweeps before (and after) the coarse
+correction, V/W, and the coarsest level's cells per axis (``s``: its sweeps when not the usual)."""
 
 
 @contextlib.contextmanager
@@ -120,17 +138,21 @@ def run_config(sol, name: str, cycle, b, tolerance: float, repeats: int, log) ->
 
     # eager run with the history: the launches capture_while replays, the loop flag and residual read per iteration
     reset()
-    history = []
+    history, restarts = [], []
     t0 = time.perf_counter()
     with counting_launches() as setup:
         sol.sys.prepare()
         if sol.pre is not None:
             sol.pre.prepare()
     per_iteration = None
+    restart_at = []
     for restart in range(1 + sol.refinements):
+        restart_at.append(len(history))
         with counting_launches() as c:
             sol._start(restart)
         setup[0] += c[0]
+        s = sol.scal.numpy()
+        restarts.append(math.sqrt(max(float(s[RR]), 0.0) / float(s[BB])) if s[BB] > 0 else 0.0)
         while int(sol.active.numpy()[0]):
             with counting_launches() as c:
                 sol._iterate()
@@ -148,21 +170,24 @@ def run_config(sol, name: str, cycle, b, tolerance: float, repeats: int, log) ->
         with wp.ScopedCapture(device=dev) as cap:
             sol.solve()
         graph = cap.graph
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
         reset()
         wp.synchronize_device(dev)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         wp.capture_launch(graph) if graph is not None else sol.solve()
         wp.synchronize_device(dev)
         times.append(1e3 * (time.perf_counter() - t0))
+        cpu.append(1e3 * (time.process_time() - c0))
     st = sol.stats() if repeats else st_hist
     return {"config": name, "cycle": asdict(cycle) if cycle is not None else "jacobi preconditioner",
             "levels": len(sol.pre.levels) if sol.pre is not None else 0,
             "iterations": st["iterations"], "relative_residual": st["relative_residual"],
             "converged": st["converged"], "iterations_eager": st_hist["iterations"], "history": history,
+            "true_residual_at_starts": restarts, "iterations_at_restart": restart_at,
             "launches_per_iteration": per_iteration, "launches_setup": setup[0],
             "solve_ms": statistics.median(times) if times else None, "solve_ms_all": times,
+            "solve_process_cpu_ms": statistics.median(cpu) if cpu else None,
             "eager_with_history_ms": eager_ms, "cuda_graph": graph is not None}
 
 
@@ -206,17 +231,18 @@ def main(argv=None) -> int:
                 r.update(n=n, unknowns=unknowns, wall_s=time.perf_counter() - t1)
                 out["results"].append(r)
                 log(f"{n}³ {name}: {r['iterations']} iterations (‖r‖/‖b‖ {r['relative_residual']:.2e}), "
-                    f"{r['launches_per_iteration']} launches/iteration, solve {r['solve_ms'] or 0:.1f} ms; history "
-                    + " ".join(f"{h:.1e}" for h in r["history"]))
+                    f"{r['launches_per_iteration']} launches/iteration, solve {r['solve_ms'] or 0:.1f} ms ({r['solve_process_cpu_ms'] or 0:.1f} ms CPU time); true residual at "
+                    f"the starts {' '.join(f'{v:.1e}' for v in r['true_residual_at_starts'])} (after "
+                    f"{r['iterations_at_restart']} iterations); history " + " ".join(f"{h:.1e}" for h in r["history"]))
                 a.out.write_text(json.dumps(out, indent=1))
         del sim, proj, sol
     with a.out.with_suffix(".csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["n", "unknowns", "config", "iterations", "relative_residual", "launches_per_iteration",
-                    "solve_ms", "device"])
+                    "solve_ms", "solve_process_cpu_ms", "device"])
         for r in out["results"]:
             w.writerow([r["n"], r["unknowns"], r["config"], r["iterations"], f"{r['relative_residual']:.3e}",
-                        r["launches_per_iteration"], f"{r['solve_ms'] or 0:.2f}", out["device_name"]])
+                        r["launches_per_iteration"], f"{r['solve_ms'] or 0:.2f}", f"{r['solve_process_cpu_ms'] or 0:.2f}", out["device_name"]])
     log(f"wrote {a.out} and {a.out.with_suffix('.csv')}")
     return 0
 

@@ -33,13 +33,26 @@ coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import warp as wp
 
 from .stencil import Operator, own_array
 
-SMOOTHERS = ("jacobi", "rbgs")
+SMOOTHERS = ("jacobi", "chebyshev", "rbgs")
+
+CHEBYSHEV_UPPER = 2.0
+"""Upper end of the spectrum of D⁻¹A that the Chebyshev smoother damps (D⁻¹A of a stencil of the ``stencil`` form
+has its eigenvalues in (0, 2]: Gershgorin)."""
+
+
+def chebyshev_weights(count: int, lower: float, upper: float = CHEBYSHEV_UPPER) -> list[float]:
+    """Jacobi weights ω_k = 1/λ_k of ``count`` sweeps whose error polynomial Π (1 − ω_k λ) is the Chebyshev
+    polynomial of least maximum on [lower, upper] (λ_k its roots), largest root first."""
+    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+    return [1.0 / (mid + half * math.cos(math.pi * (2 * k + 1) / (2 * count))) for k in range(count)]
+
 SHAPES = ("V", "W")
 
 
@@ -59,6 +72,7 @@ class Cycle:
     shape: str = "V"
     coarsest: int = 4
     coarsest_sweeps: int = 15
+    chebyshev_lower: float = 1.0 / 3.0
 
     def __post_init__(self):
         if self.smoother not in SMOOTHERS:
@@ -386,8 +400,8 @@ class Multigrid:
         op = self.op
         ny, nz = op.shape[1], op.shape[2]
 
-        def sweep(x_in, x_out, from_zero, color):
-            op.sweep(r, x_in, x_out, self.cycle.omega, from_zero, color)
+        def sweep(x_in, x_out, from_zero, color, omega):
+            op.sweep(r, x_in, x_out, omega, from_zero, color)
 
         x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, True, pre=True)  # from zero: lands in z
         if self.levels:
@@ -400,33 +414,38 @@ class Multigrid:
         if x is not z:
             wp.copy(z, x)
 
-    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool):
-        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color)``) starting from x (or zero);
-        returns the array holding the result. Jacobi ping-pongs between x and ``other``; red-black Gauss–Seidel
-        works in x, red then black before the coarse correction and black then red after it, so that the cycle
-        is symmetric."""
-        if self.cycle.smoother == "jacobi":
-            if from_zero and count % 2 == 1:  # from zero, land in x
-                x, other = other, x
+    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool, smoother: str | None = None):
+        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color, omega)``) starting from x (or zero);
+        returns the array holding the result. Jacobi and Chebyshev ping-pong between x and ``other`` (Chebyshev's
+        weights in reverse order after the coarse correction); red-black Gauss–Seidel works in x, red then black
+        before the coarse correction and black then red after it, so that the cycle is symmetric."""
+        smoother = smoother or self.cycle.smoother
+        if smoother == "rbgs":
+            colors = (0, 1) if pre else (1, 0)
             for n in range(count):
-                sweep(x, other, from_zero and n == 0, -1)
-                x, other = other, x
+                for m, color in enumerate(colors):
+                    sweep(x, x, from_zero and n == 0 and m == 0, color, self.cycle.omega)
             return x
-        colors = (0, 1) if pre else (1, 0)
-        for n in range(count):
-            for m, color in enumerate(colors):
-                sweep(x, x, from_zero and n == 0 and m == 0, color)
+        weights = [self.cycle.omega] * count
+        if smoother == "chebyshev":
+            weights = chebyshev_weights(count, self.cycle.chebyshev_lower, CHEBYSHEV_UPPER)
+            if not pre:
+                weights = weights[::-1]
+        if from_zero and count % 2 == 1:  # from zero, land in x
+            x, other = other, x
+        for n, omega in enumerate(weights):
+            sweep(x, other, from_zero and n == 0, -1, omega)
+            x, other = other, x
         return x
 
-    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int) -> None:
+    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int, omega: float) -> None:
         wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out,
-                                                     self.cycle.omega, 1 if from_zero else 0, color],
-                  device=self.device)
+                                                     omega, 1 if from_zero else 0, color], device=self.device)
 
-    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool) -> None:
+    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool, smoother: str | None = None) -> None:
         """``count`` sweeps on a dense level, the result in lv.x."""
-        x = self._smooth(lambda xi, xo, zero, color: self._dense_sweep(lv, xi, xo, zero, color), lv.x, lv.t, count,
-                         from_zero, pre)
+        x = self._smooth(lambda xi, xo, zero, color, omega: self._dense_sweep(lv, xi, xo, zero, color, omega), lv.x,
+                         lv.t, count, from_zero, pre, smoother)
         if x is not lv.x:
             wp.copy(lv.x, x)
 
@@ -441,9 +460,10 @@ class Multigrid:
         """One cycle on coarse level n (b given, result in x; from x when not ``from_zero``)."""
         cyc, lv = self.cycle, self.levels[n]
         if n == len(self.levels) - 1:
-            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True)
-            if cyc.smoother != "jacobi":  # close the red-black pairs symmetrically (R B ... R B R)
-                self._dense_sweep(lv, lv.x, lv.x, False, 0)
+            rbgs = cyc.smoother == "rbgs"
+            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True, smoother="rbgs" if rbgs else "jacobi")
+            if rbgs:  # close the red-black pairs symmetrically (R B ... R B R)
+                self._dense_sweep(lv, lv.x, lv.x, False, 0, cyc.omega)
             return
         coarse = self.levels[n + 1]
         self._level_sweeps(lv, cyc.sweeps, from_zero, pre=True)
