@@ -12,8 +12,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
-from glaze_core.solvers import PRECONDITIONERS, make_solver, rows_operator
-from glaze_core.solvers.multigrid import hierarchy_shapes
+from glaze_core.solvers import PRECONDITIONERS, Cycle, make_solver, rows_operator
+from glaze_core.solvers.multigrid import Multigrid, chebyshev_weights, hierarchy_shapes
 
 UNKNOWN, DIRICHLET, SOLID = 1, 0, 2
 
@@ -78,7 +78,8 @@ def assemble(kind, weights, walls_dirichlet, mass, inert=False):
     return cells, slot, g, A
 
 
-def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=None, **cg):
+def device_rows(device, shape, cells, slot, g, mass):
+    """The explicit-rows operator of a host layout (``assemble``'s list, slots and g) on ``device``."""
     n = len(cells)
     size = max(n, 1)
     sys = rows_operator(wp.array(np.pad(cells, (0, size - n)), dtype=wp.int32, device=device),
@@ -86,8 +87,15 @@ def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=N
                         wp.array(np.maximum(slot, 0), dtype=wp.int32, device=device),
                         wp.array(np.pad(g, ((0, size - n), (0, 0))), dtype=wp.float32, device=device), shape, device)
     sys.mass.assign(np.array([mass], np.float32))
+    return sys
+
+
+def solve_on_device(device, shape, cells, slot, g, mass, b, preconditioner, x0=None, cycle=None, **cg):
+    n = len(cells)
+    size = max(n, 1)
+    sys = device_rows(device, shape, cells, slot, g, mass)
     opts = {"tolerance": 1e-6, "absolute_tolerance": 0.0, "max_iterations": 500, "refinements": 1} | cg
-    solver = make_solver(sys, device, preconditioner, **opts)
+    solver = make_solver(sys, device, preconditioner, cycle=cycle, **opts)
     solver.b.assign(np.pad(b, (0, size - n)).astype(np.float32))
     if x0 is not None:
         solver.x.assign(np.pad(x0, (0, size - n)).astype(np.float32))
@@ -122,6 +130,62 @@ def test_cg_matches_direct_solve(device, case, preconditioner):
         assert st["converged"] == 1
         assert st["relative_residual"] <= 1e-6
         assert err < 1e-4
+
+
+CYCLES = {
+    "jacobi 2/3, 1 sweep, W": Cycle(smoother="jacobi", omega=2 / 3, sweeps=1, shape="W"),
+    "chebyshev, 3 sweeps, coarsest 2": Cycle(smoother="chebyshev", sweeps=3, coarsest=2, coarsest_sweeps=4),
+    "red-black GS, 2 sweeps": Cycle(smoother="rbgs", omega=1.0, sweeps=2, coarsest_sweeps=3),
+    "red-black SOR 1.2, 1 sweep, W": Cycle(smoother="rbgs", omega=1.2, sweeps=1, shape="W", coarsest_sweeps=2),
+}
+
+
+@pytest.mark.parametrize("name", list(CYCLES))
+def test_every_cycle_is_a_symmetric_preconditioner_and_converges(device, name):
+    """CG needs M⁻¹ symmetric: s·M⁻¹r = r·M⁻¹s for random r, s (float32 round-off apart) and positive, rᵀM⁻¹r > 0;
+    and each cycle's MGPCG reaches the direct solve."""
+    c = CASES["pressure, sub-cell weights"]
+    kind, weights, walls = random_layout((12, 10, 9), 3, fractional=True)
+    cells, slot, g, A = assemble(kind, weights, walls, c["mass"])
+    n = len(cells)
+    sys = device_rows(device, kind.shape, cells, slot, g, c["mass"])
+    sys.drop_diagonal()
+    mg = Multigrid(sys, device, None, CYCLES[name])
+    mg.prepare()
+    rng = np.random.default_rng(7)
+    r_host, s_host = rng.standard_normal(n), rng.standard_normal(n)
+    out = []
+    for v in (r_host, s_host):
+        r = wp.array(v.astype(np.float32), dtype=wp.float32, device=device)
+        z = wp.zeros(n, dtype=wp.float32, device=device)
+        mg.apply(r, z)
+        out.append(z.numpy().astype(np.float64))
+    s_Mr, r_Ms = s_host @ out[0], r_host @ out[1]
+    print(f"\n{name}: s·M⁻¹r = {s_Mr:.6g}, r·M⁻¹s = {r_Ms:.6g}, r·M⁻¹r = {r_host @ out[0]:.4g}")
+    assert abs(s_Mr - r_Ms) <= 1e-4 * np.sqrt((r_host @ out[0]) * (s_host @ out[1]))
+    assert r_host @ out[0] > 0 and s_host @ out[1] > 0
+    b = rng.standard_normal(n)
+    exact = spla.spsolve(A.tocsc(), b)
+    x, st = solve_on_device(device, kind.shape, cells, slot, g, c["mass"], b, "multigrid", cycle=CYCLES[name])
+    assert st["converged"] == 1
+    assert np.linalg.norm(x - exact) / np.linalg.norm(exact) < 1e-4
+
+
+def test_chebyshev_weights_minimise_the_smoothed_interval():
+    """The Chebyshev weights damp [1/3, 2] by 1/T_k(7/5), better than any one weight repeated (ω = 6/7 is the best
+    of those: |1 − ωλ| ≤ 5/7)."""
+    lam = np.linspace(1 / 3, 2, 2001)
+    for k, bound in ((2, 1 / (2 * 1.4**2 - 1)), (3, 1 / (4 * 1.4**3 - 3 * 1.4))):
+        err = np.prod([1 - w * lam for w in chebyshev_weights(k, 1 / 3)], axis=0)
+        assert np.max(np.abs(err)) == pytest.approx(bound, rel=1e-9)
+        assert np.max(np.abs(err)) < (5 / 7) ** k
+
+
+def test_cycle_rejects_bad_knobs():
+    with pytest.raises(ValueError, match="smoother"):
+        Cycle(smoother="sor")
+    with pytest.raises(ValueError, match="omega"):
+        Cycle(omega=2.0)
 
 
 def test_hierarchy_halves_long_axes_only():

@@ -7,8 +7,8 @@ iteration count nearly independent of the grid size on free-surface Poisson prob
 
 Hierarchy. Level 0 is the caller's compact system (the liquid list, or every cell). Level
 ℓ ≥ 1 is a dense grid with half the cells of level ℓ−1 along every axis longer than one
-cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most 4 cells
-per axis. Per level: ``kind`` and the face conductances ``gx, gy, gz``. As in McAdams et
+cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most
+``Cycle.coarsest`` (4) cells per axis. Per level: ``kind`` and the face conductances ``gx, gy, gz``. As in McAdams et
 al., a Dirichlet child wins: a coarse cell is Dirichlet (kind 2, holds 0) when a child is
 (at level 0: a row has a Dirichlet face to a cell of the same coarse cell, e.g. the air
 of the free surface), else an unknown (kind 1) when a child is, else nothing (kind 0,
@@ -22,13 +22,18 @@ A child face is counted once: from its unknown side, or from its high side when 
 sides are unknowns. The uniform diagonal term m (conduction's identity, the pressure's
 regularisation) is the same on every level.
 
-Cycle (symmetric, so CG's theory holds): at each level 2 weighted-Jacobi sweeps (ω = 2/3)
-from zero, the residual restricted by R = Pᵀ/2^d (trilinear full weighting, d coarsened
-axes; the fine-to-coarse stencil is clamped at the domain edge), the coarse correction
-prolonged by trilinear P and added, then 2 more sweeps; on the coarsest level
-``COARSEST_SWEEPS`` sweeps from zero. Every step is a Warp launch over the list (level 0)
-or the level's dense grid, so the cycle is graph-capturable. Cost and memory of the
-coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
+Cycle (symmetric, so CG's theory holds; its knobs are a :class:`Cycle`): at each level
+``sweeps`` smoothing sweeps from zero, the residual restricted by R = Pᵀ/2^d (trilinear full
+weighting, d coarsened axes; the fine-to-coarse stencil is clamped at the domain edge), the
+coarse correction prolonged by trilinear P and added, then as many sweeps again (in the
+adjoint order); on the coarsest level ``coarsest_sweeps`` sweeps from zero. The default
+smoother is two Jacobi sweeps with the Chebyshev weights of [1/3, 2] (0.570, 1.732): on the
+128³ dam break (CPU, cold, to ‖r‖/‖b‖ ≤ 1e-6) it takes fewer CG iterations than two
+sweeps at ω = 2/3 (the earlier default) for the same cost per sweep, and fewer launches than
+red-black Gauss–Seidel (whose half sweeps each read every row); see
+``benchmarks/mgpcg.py`` and docs/solvers.md. Every step is a Warp launch over the list
+(level 0) or the level's dense grid, so the cycle is graph-capturable. Cost and memory of
+the coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
 """
 
 from __future__ import annotations
@@ -58,20 +63,24 @@ SHAPES = ("V", "W")
 
 @dataclass(frozen=True)
 class Cycle:
-    """The knobs of the preconditioner's cycle (defaults: the configuration measured best, ``docs/solvers.md``).
+    """The knobs of the preconditioner's cycle (defaults: the configuration measured best on the dam break,
+    ``benchmarks/mgpcg.py``, docs/results/2026-12-25-multigrid).
 
-    ``smoother``: weighted Jacobi (``"jacobi"``, ping-pong between two vectors) or red-black Gauss–Seidel
-    (``"rbgs"``, in place; ``omega`` ≠ 1 makes it SOR); ``omega``: the smoother's weight; ``sweeps``: smoothing
-    sweeps before and as many after the coarse correction (a red-black sweep is a red and a black half sweep);
-    ``shape``: ``"V"`` or ``"W"`` (two coarse cycles per level); ``coarsest``: most cells per axis of the coarsest
-    level; ``coarsest_sweeps``: sweeps there (red-black: followed by one more red half sweep, for symmetry)."""
+    ``smoother``: ``"jacobi"`` (weighted Jacobi, weight ``omega``, ping-pong between two vectors),
+    ``"chebyshev"`` (Jacobi sweeps whose weights are the reciprocal Chebyshev nodes of [``chebyshev_lower``, 2],
+    the part of D⁻¹A's spectrum a smoother must damp: the error polynomial of least maximum there) or ``"rbgs"``
+    (red-black Gauss–Seidel in place; ``omega`` ≠ 1 makes it SOR); ``sweeps``: smoothing sweeps before and as many
+    after the coarse correction (a red-black sweep is a red and a black half sweep); ``shape``: ``"V"`` or ``"W"``
+    (two coarse cycles per level); ``coarsest``: most cells per axis of the coarsest level; ``coarsest_sweeps``:
+    sweeps there (weighted Jacobi at ``omega``, or red-black ones followed by one more red half sweep, for
+    symmetry)."""
 
-    smoother: str = "jacobi"
+    smoother: str = "chebyshev"
     omega: float = 2.0 / 3.0
     sweeps: int = 2
     shape: str = "V"
     coarsest: int = 4
-    coarsest_sweeps: int = 15
+    coarsest_sweeps: int = 5
     chebyshev_lower: float = 1.0 / 3.0
 
     def __post_init__(self):
