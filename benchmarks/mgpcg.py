@@ -76,6 +76,12 @@ CONFIGS = {
     "C1-V-c4s5": Cycle(smoother="chebyshev", sweeps=1, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=5),
     "C2-V-c4": Cycle(smoother="chebyshev", sweeps=2, chebyshev_lower=1 / 3, coarsest=4, coarsest_sweeps=15),
     "J0.9-2-V-c4s5": Cycle(smoother="jacobi", omega=0.9, sweeps=2, shape="V", coarsest=4, coarsest_sweeps=5),
+    "C2-V-c4s3": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=3),
+    "C2-V-c4s1": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=1),
+    "C2-V-c8s5": Cycle(smoother="chebyshev", sweeps=2, coarsest=8, coarsest_sweeps=5),
+    "C2-V-c8s9": Cycle(smoother="chebyshev", sweeps=2, coarsest=8, coarsest_sweeps=9),
+    "C2-V-c2s2": Cycle(smoother="chebyshev", sweeps=2, coarsest=2, coarsest_sweeps=2),
+    "C2-W-c4s5": Cycle(smoother="chebyshev", sweeps=2, shape="W", coarsest=4, coarsest_sweeps=5),
     "default": Cycle(),
 }
 """Named configurations of the study (``--configs``); J/RB/C: Jacobi / red-black Gauss–Seidel / Chebyshev-weighted

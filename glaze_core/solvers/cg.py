@@ -15,7 +15,9 @@ Solves A x = b for the unknowns of a :class:`~glaze_core.solvers.stencil.Operato
 - **reductions**: float64 dot products through sharded partial sums (``reduce``);
 - **preconditioner**: Jacobi (fused into the update kernel: 6 launches per iteration) or
   any object with ``prepare()`` and ``apply(r, z)`` launching z ≈ A⁻¹ r symmetrically and
-  positively (the multigrid V-cycle of ``multigrid``).
+  positively (the multigrid cycle of ``multigrid``); one with ``fuses_dot`` true takes
+  ``apply(r, z, (part, row))`` and adds Σ r·z into that row of the shards itself (the
+  multigrid does it in its last sweep), sparing the CG a launch and a pass over r and z.
 """
 
 from __future__ import annotations
@@ -197,7 +199,9 @@ class ConjugateGradient:
         jac = 1 if self.pre is None else 0
         wp.launch(cg_update, dim=dim, inputs=[s.count, self.p, self.Ap, s.diag, self.x, self.r, self.z, jac,
                                               self.scal, self.part, dim], device=dev)
-        if self.pre is not None:
+        if getattr(self.pre, "fuses_dot", False):  # the preconditioner's last sweep adds r·z into RZ_NEW
+            self.pre.apply(self.r, self.z, (self.part, RZ_NEW))
+        elif self.pre is not None:
             self.pre.apply(self.r, self.z)
             wp.launch(cg_dot, dim=dim, inputs=[s.count, self.r, self.z, self.p, 0, self.part, RZ_NEW, dim], device=dev)
         fold(self.part, RZ_NEW, 4, self.scal, dev)  # rows RZ_NEW..RR_NEW (RR, BB rows are empty here)

@@ -183,13 +183,6 @@ def dense_apply(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
 
 
 @wp.kernel
-def dense_zero(x: wp.array3d(dtype=wp.float32)):
-    """x = 0 (a kernel, not a memset, so that it may sit in the body of a graph's conditional loop)."""
-    i, j, k = wp.tid()
-    x[i, j, k] = 0.0
-
-
-@wp.kernel
 def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
                    gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
                    mass: wp.array(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32)):
@@ -208,11 +201,15 @@ def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.flo
 def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32),
                 gz: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
                 x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int,
-                color: int):
+                color: int, clear_b: int):
     """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0. ``color`` 0 or 1: a
     red-black Gauss–Seidel half sweep in place (x_in is x_out) on the cells with (i + j + k) mod 2 = color; with
-    ``from_zero`` the other colour is set to 0."""
+    ``from_zero`` the other colour is set to 0. ``clear_b``: b = 0 after (the level's last sweep of a cycle: the
+    next restriction adds into a zero b; each cell reads only its own b)."""
     i, j, k = wp.tid()
+    bi = b[i, j, k]
+    if clear_b != 0:
+        b[i, j, k] = 0.0
     if kind[i, j, k] != 1:
         x_out[i, j, k] = 0.0
         return
@@ -222,10 +219,10 @@ def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
         return
     d = diag[i, j, k]
     if from_zero != 0:
-        x_out[i, j, k] = omega * b[i, j, k] / d
+        x_out[i, j, k] = omega * bi / d
     else:
         c = wp.vec3i(i, j, k)
-        x_out[i, j, k] = x_in[i, j, k] + omega * (b[i, j, k] - dense_apply(kind, gx, gy, gz, x_in, c, d)) / d
+        x_out[i, j, k] = x_in[i, j, k] + omega * (bi - dense_apply(kind, gx, gy, gz, x_in, c, d)) / d
 
 
 # ------------------------------------------------------------------------------------- transfer between levels
@@ -391,7 +388,7 @@ class Multigrid:
         """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""
         op, dev = self.op, self.device
         for lv in self.levels:
-            for a in (lv.kind, lv.gx, lv.gy, lv.gz):
+            for a in (lv.kind, lv.gx, lv.gy, lv.gz, lv.b):  # b: then kept 0 between cycles by each level's last sweep
                 a.zero_()
         if not self.levels:
             return
@@ -404,36 +401,41 @@ class Multigrid:
             wp.launch(dense_diagonal, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, op.mass, lv.diag],
                       device=dev)
 
-    def apply(self, r: wp.array, z: wp.array) -> None:
-        """z = M⁻¹ r by one cycle (launches only)."""
+    fuses_dot = True
+    """``apply`` can add Σ r·z into the CG's shards itself (in its last sweep), sparing the CG that pass."""
+
+    def apply(self, r: wp.array, z: wp.array, dot=None) -> None:
+        """z = M⁻¹ r by one cycle (launches only); ``dot`` (part, row): also Σ r·z into that row of the shards."""
         op = self.op
         ny, nz = op.shape[1], op.shape[2]
 
-        def sweep(x_in, x_out, from_zero, color, omega):
-            op.sweep(r, x_in, x_out, omega, from_zero, color)
+        def sweep(x_in, x_out, from_zero, color, omega, last):
+            op.sweep(r, x_in, x_out, omega, from_zero, color, dot if last else None)
 
         x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, True, pre=True)  # from zero: lands in z
         if self.levels:
-            first = self.levels[0]
-            wp.launch(dense_zero, dim=first.shape, inputs=[first.b], device=self.device)
+            first = self.levels[0]  # its b is 0: prepare, then its own last sweep of each cycle, zeroes it
             op.launch(op.k.residual_restrict, *op.diagonal_args, r, x, ny, nz, first.coarsened, first.b)
             self._solve_coarse(0)
             op.launch(op.k.prolong, x, ny, nz, first.coarsened, first.x)
-        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, False, pre=False)
+        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, False, pre=False, mark_last=True)
         if x is not z:
             wp.copy(z, x)
 
-    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool, smoother: str | None = None):
-        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color, omega)``) starting from x (or zero);
-        returns the array holding the result. Jacobi and Chebyshev ping-pong between x and ``other`` (Chebyshev's
-        weights in reverse order after the coarse correction); red-black Gauss–Seidel works in x, red then black
-        before the coarse correction and black then red after it, so that the cycle is symmetric."""
+    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool, smoother: str | None = None,
+                mark_last: bool = False):
+        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color, omega, last)``, ``last`` true on the
+        last one when ``mark_last``) starting from x (or zero); returns the array holding the result. Jacobi and
+        Chebyshev ping-pong between x and ``other`` (Chebyshev's weights in reverse order after the coarse
+        correction); red-black Gauss–Seidel works in x, red then black before the coarse correction and black then
+        red after it, so that the cycle is symmetric."""
         smoother = smoother or self.cycle.smoother
         if smoother == "rbgs":
             colors = (0, 1) if pre else (1, 0)
             for n in range(count):
                 for m, color in enumerate(colors):
-                    sweep(x, x, from_zero and n == 0 and m == 0, color, self.cycle.omega)
+                    sweep(x, x, from_zero and n == 0 and m == 0, color, self.cycle.omega,
+                          mark_last and n == count - 1 and m == 1)
             return x
         weights = [self.cycle.omega] * count
         if smoother == "chebyshev":
@@ -443,42 +445,49 @@ class Multigrid:
         if from_zero and count % 2 == 1:  # from zero, land in x
             x, other = other, x
         for n, omega in enumerate(weights):
-            sweep(x, other, from_zero and n == 0, -1, omega)
+            sweep(x, other, from_zero and n == 0, -1, omega, mark_last and n == count - 1)
             x, other = other, x
         return x
 
-    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int, omega: float) -> None:
+    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int, omega: float,
+                     clear_b: bool = False) -> None:
         wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out,
-                                                     omega, 1 if from_zero else 0, color], device=self.device)
+                                                     omega, 1 if from_zero else 0, color, 1 if clear_b else 0],
+                  device=self.device)
 
-    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool, smoother: str | None = None) -> None:
-        """``count`` sweeps on a dense level, the result in lv.x."""
-        x = self._smooth(lambda xi, xo, zero, color, omega: self._dense_sweep(lv, xi, xo, zero, color, omega), lv.x,
-                         lv.t, count, from_zero, pre, smoother)
+    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool, smoother: str | None = None,
+                      clear_b: bool = False) -> None:
+        """``count`` sweeps on a dense level, the result in lv.x; ``clear_b``: the last one zeroes b."""
+        def sweep(x_in, x_out, zero, color, omega, last):
+            self._dense_sweep(lv, x_in, x_out, zero, color, omega, last)
+
+        x = self._smooth(sweep, lv.x, lv.t, count, from_zero, pre, smoother, mark_last=clear_b)
         if x is not lv.x:
             wp.copy(lv.x, x)
 
     def _solve_coarse(self, n: int) -> None:
         """Approximate solve on coarse level n (b given, result in x): one cycle from zero, or (W-cycle, above the
         coarsest level) a second one from the first's result."""
-        self._coarse(n, True)
-        if self.cycle.shape == "W" and n < len(self.levels) - 1:
-            self._coarse(n, False)
+        twice = self.cycle.shape == "W" and n < len(self.levels) - 1
+        self._coarse(n, True, clear_b=not twice)
+        if twice:
+            self._coarse(n, False, clear_b=True)
 
-    def _coarse(self, n: int, from_zero: bool) -> None:
-        """One cycle on coarse level n (b given, result in x; from x when not ``from_zero``)."""
+    def _coarse(self, n: int, from_zero: bool, clear_b: bool) -> None:
+        """One cycle on coarse level n (b given, result in x; from x when not ``from_zero``); ``clear_b``: its last
+        sweep zeroes b (the level's last cycle of this visit)."""
         cyc, lv = self.cycle, self.levels[n]
         if n == len(self.levels) - 1:
             rbgs = cyc.smoother == "rbgs"
-            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True, smoother="rbgs" if rbgs else "jacobi")
+            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True, smoother="rbgs" if rbgs else "jacobi",
+                               clear_b=clear_b and not rbgs)
             if rbgs:  # close the red-black pairs symmetrically (R B ... R B R)
-                self._dense_sweep(lv, lv.x, lv.x, False, 0, cyc.omega)
+                self._dense_sweep(lv, lv.x, lv.x, False, 0, cyc.omega, clear_b)
             return
         coarse = self.levels[n + 1]
         self._level_sweeps(lv, cyc.sweeps, from_zero, pre=True)
-        wp.launch(dense_zero, dim=coarse.shape, inputs=[coarse.b], device=self.device)
         wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
                                                                  coarse.coarsened, coarse.b], device=self.device)
         self._solve_coarse(n + 1)
         wp.launch(dense_prolong, dim=lv.shape, inputs=[lv.kind, lv.x, coarse.coarsened, coarse.x], device=self.device)
-        self._level_sweeps(lv, cyc.sweeps, False, pre=False)
+        self._level_sweeps(lv, cyc.sweeps, False, pre=False, clear_b=clear_b)

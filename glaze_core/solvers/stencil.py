@@ -176,29 +176,38 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
               mass: wp.array(dtype=wp.float32), stored: int, b: wp.array(dtype=wp.float32),
               x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32), omega: float, from_zero: int,
-              ny: int, nz: int, color: int, stride: int):
+              ny: int, nz: int, color: int, part: wp.array2d(dtype=wp.float64), dot_row: int, stride: int):
         """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (read only for
         the diagonal when it is not stored: A·0 is 0 either way). ``color`` 0 or 1: a red-black Gauss–Seidel half
         sweep instead, in place (x_in is x_out), on the rows whose cell has (i + j + k) mod 2 = color (their
         neighbours are all of the other colour, so no row reads one being written); with ``from_zero`` the other
-        colour's rows are set to 0."""
-        for a in range(wp.tid(), count[0], stride):
+        colour's rows are set to 0. ``dot_row`` ≥ 0: also Σ b·x_out into that row of the shards (the CG's r·z when
+        this is the preconditioner's last sweep)."""
+        tid = wp.tid()
+        dot = wp.float64(0.0)
+        for a in range(tid, count[0], stride):
+            update = True
             if color >= 0:
                 c = cell_of_flat(cell(op, a), ny, nz)
                 if (c[0] + c[1] + c[2]) % 2 != color:
+                    update = False
                     if from_zero != 0:
                         x_out[a] = 0.0
-                    continue
-            if from_zero != 0:
-                d = float(0.0)
-                if stored != 0:
-                    d = diag[a]
+            if update:
+                if from_zero != 0:
+                    d = float(0.0)
+                    if stored != 0:
+                        d = diag[a]
+                    else:
+                        d = row_diagonal(op, a, cell(op, a), mass)
+                    x_out[a] = omega * b[a] / d
                 else:
-                    d = row_diagonal(op, a, cell(op, a), mass)
-                x_out[a] = omega * b[a] / d
-            else:
-                ad = row_apply(op, x_in, a, cell(op, a), diag, mass, stored)
-                x_out[a] = x_in[a] + omega * (b[a] - ad[0]) / ad[1]
+                    ad = row_apply(op, x_in, a, cell(op, a), diag, mass, stored)
+                    x_out[a] = x_in[a] + omega * (b[a] - ad[0]) / ad[1]
+            if dot_row >= 0:
+                dot += wp.float64(b[a]) * wp.float64(x_out[a])
+        if dot_row >= 0:
+            add_to_shard(part, dot_row, tid, dot)
 
     @wp.kernel(module=module)
     def coarsen(op: Data, count: wp.array(dtype=wp.int32), fine_shape: wp.vec3i, coarsened: wp.vec3i,
@@ -259,6 +268,7 @@ class Operator:
         self.shape = tuple(shape)
         self.device = device
         self.mass = wp.zeros(1, dtype=wp.float32, device=device)
+        self._no_part = wp.zeros((1, 1), dtype=wp.float64, device=device)  # the shards of a sweep without a dot
         self.stored = 1  # the diagonal is a vector (Jacobi needs it); ``drop_diagonal`` computes it on the fly
         if diagonal:
             self.diag = (alloc or own_array(device))(self.size, wp.float32, "operator.diag")
@@ -293,10 +303,12 @@ class Operator:
     def residual(self, x, b, r, part, rr_row: int, bb_row: int) -> None:
         self.launch(self.k.residual, *self.diagonal_args, x, b, r, part, rr_row, bb_row)
 
-    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool, color: int = -1) -> None:
-        """A weighted-Jacobi sweep (``color`` −1) or an in-place red-black half sweep (``color`` 0 or 1)."""
+    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool, color: int = -1, dot=None) -> None:
+        """A weighted-Jacobi sweep (``color`` −1) or an in-place red-black half sweep (``color`` 0 or 1); ``dot``
+        (part, row): also Σ b·x_out into that row of the shards ``part``."""
+        part, row = dot if dot is not None else (self._no_part, -1)
         self.launch(self.k.sweep, *self.diagonal_args, b, x_in, x_out, omega, 1 if from_zero else 0, self.shape[1],
-                    self.shape[2], color)
+                    self.shape[2], color, part, row)
 
 
 # ----------------------------------------------------------------------------- explicit rows
