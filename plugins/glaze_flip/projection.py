@@ -69,8 +69,9 @@ EPS_DIAG = wp.constant(1.0e-6)
 AUTO_MULTIGRID_ROWS = 1 << 17
 """Unknowns (the bound min(cells, particle capacity)) from which ``preconditioner = "auto"`` takes the multigrid:
 Jacobi-PCG's iterations grow with the liquid's extent (measured on CPU, cold dam break to 1e-6: 46, 95, 222 at
-16³, 32³, 64³ cells; multigrid 8, 10, 11), while a V-cycle costs a fixed ~50 launches, which small systems do not
-repay. A heuristic; the GPU crossover is measured by ``glaze bench`` (dam_break against dam_break_jacobi_pcg)."""
+16³, 32³, 64³ cells, against 8, 10, 11 for the earlier V-cycle; ``benchmarks/mgpcg.py``, after 25 steps: Jacobi 102
+at 32³, the default cycle 8, 10 at 32³, 64³ and 12 at 128³ after 3 steps), while a cycle costs a fixed ~30–40 launches (41 at 128³),
+which small systems do not repay. A heuristic; the GPU crossover is measured by ``glaze bench`` (dam_break against dam_break_jacobi_pcg)."""
 
 
 class BoundParams(StageParams):
@@ -94,7 +95,7 @@ class PCGParams(BoundParams):
                                          "when already converged [1]")
     preconditioner: Literal["auto", "jacobi", "multigrid"] = Field(
         "auto", description="Jacobi (diagonal), or one multigrid V-cycle per iteration (MGPCG, McAdams et al. 2010: "
-                            "~50 launches per iteration, an iteration count nearly independent of the grid); auto: "
+                            "~40 launches per iteration, an iteration count nearly independent of the grid); auto: "
                             f"multigrid where the system can exceed {AUTO_MULTIGRID_ROWS} unknowns "
                             "(min(cells, particle capacity)), else Jacobi")
 
