@@ -236,10 +236,12 @@ def main(argv=None) -> int:
                 r = run_config(sol, name, CONFIGS[name], b, a.tolerance, a.repeats, lambda m: None)
                 r.update(n=n, unknowns=unknowns, wall_s=time.perf_counter() - t1)
                 out["results"].append(r)
+                starts = " ".join(f"{v:.1e}" for v in r["true_residual_at_starts"])
                 log(f"{n}³ {name}: {r['iterations']} iterations (‖r‖/‖b‖ {r['relative_residual']:.2e}), "
-                    f"{r['launches_per_iteration']} launches/iteration, solve {r['solve_ms'] or 0:.1f} ms ({r['solve_process_cpu_ms'] or 0:.1f} ms CPU time); true residual at "
-                    f"the starts {' '.join(f'{v:.1e}' for v in r['true_residual_at_starts'])} (after "
-                    f"{r['iterations_at_restart']} iterations); history " + " ".join(f"{h:.1e}" for h in r["history"]))
+                    f"{r['launches_per_iteration']} launches/iteration, solve {r['solve_ms'] or 0:.1f} ms "
+                    f"({r['solve_process_cpu_ms'] or 0:.1f} ms CPU time); true residual at the starts {starts} "
+                    f"(after {r['iterations_at_restart']} iterations); history "
+                    + " ".join(f"{h:.1e}" for h in r["history"]))
                 a.out.write_text(json.dumps(out, indent=1))
         del sim, proj, sol
     with a.out.with_suffix(".csv").open("w", newline="") as f:
@@ -248,7 +250,8 @@ def main(argv=None) -> int:
                     "solve_ms", "solve_process_cpu_ms", "device"])
         for r in out["results"]:
             w.writerow([r["n"], r["unknowns"], r["config"], r["iterations"], f"{r['relative_residual']:.3e}",
-                        r["launches_per_iteration"], f"{r['solve_ms'] or 0:.2f}", f"{r['solve_process_cpu_ms'] or 0:.2f}", out["device_name"]])
+                        r["launches_per_iteration"], f"{r['solve_ms'] or 0:.2f}",
+                        f"{r['solve_process_cpu_ms'] or 0:.2f}", out["device_name"]])
     log(f"wrote {a.out} and {a.out.with_suffix('.csv')}")
     return 0
 
