@@ -28,10 +28,12 @@ weighting, d coarsened axes; the fine-to-coarse stencil is clamped at the domain
 coarse correction prolonged by trilinear P and added, then as many sweeps again (in the
 adjoint order); on the coarsest level ``coarsest_sweeps`` sweeps from zero. The default
 smoother is two Jacobi sweeps with the Chebyshev weights of [1/3, 2] (0.570, 1.732): on the
-128³ dam break (CPU, cold, to ‖r‖/‖b‖ ≤ 1e-6) it takes fewer CG iterations than two
-sweeps at ω = 2/3 (the earlier default) for the same cost per sweep, and fewer launches than
-red-black Gauss–Seidel (whose half sweeps each read every row); see
-``benchmarks/mgpcg.py`` and docs/solvers.md. Every step is a Warp launch over the list
+128³ dam break of the bench (526,848 unknowns, cold, to ‖r‖/‖b‖ ≤ 1e-6) CG takes 14
+iterations with it against 18 with two sweeps at ω = 2/3 (the earlier default), at the same
+cost per sweep, and 41 launches per iteration against 61 for red-black Gauss–Seidel (whose
+half sweeps each read every row; 12 iterations); see ``benchmarks/mgpcg.py`` and
+docs/solvers.md. Each coarse level's last sweep of a cycle clears its b for the next
+restriction, and the last level-0 sweep adds r·z for the CG (``fuses_dot``). Every step is a Warp launch over the list
 (level 0) or the level's dense grid, so the cycle is graph-capturable. Cost and memory of
 the coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
 """

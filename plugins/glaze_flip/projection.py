@@ -70,8 +70,8 @@ AUTO_MULTIGRID_ROWS = 1 << 17
 """Unknowns (the bound min(cells, particle capacity)) from which ``preconditioner = "auto"`` takes the multigrid:
 Jacobi-PCG's iterations grow with the liquid's extent (measured on CPU, cold dam break to 1e-6: 46, 95, 222 at
 16³, 32³, 64³ cells, against 8, 10, 11 for the earlier V-cycle; ``benchmarks/mgpcg.py``, after 25 steps: Jacobi
-102 at 32³, the default cycle 8, 10 at 32³, 64³ and 12 at 128³ after 3 steps), while a cycle costs a fixed ~30–40
-launches (41 at 128³), which small systems do not repay. A heuristic; the GPU crossover is measured by
+102 at 32³, the default cycle 8, 10, 14 at 32³, 64³, 128³), while a cycle costs a fixed ~30–40 launches (41 at
+128³), which small systems do not repay. A heuristic; the GPU crossover is measured by
 ``glaze bench`` (dam_break against dam_break_jacobi_pcg)."""
 
 
