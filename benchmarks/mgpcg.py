@@ -82,11 +82,18 @@ CONFIGS = {
     "C2-V-c8s9": Cycle(smoother="chebyshev", sweeps=2, coarsest=8, coarsest_sweeps=9),
     "C2-V-c2s2": Cycle(smoother="chebyshev", sweeps=2, coarsest=2, coarsest_sweeps=2),
     "C2-W-c4s5": Cycle(smoother="chebyshev", sweeps=2, shape="W", coarsest=4, coarsest_sweeps=5),
+    "C2-V-c4s5-b1": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=5, boundary_sweeps=1),
+    "C2-V-c4s5-b2": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=5, boundary_sweeps=2),
+    "C2-V-c4s5-b1all": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=5, boundary_sweeps=1,
+                             boundary_levels=99),
+    "C2-V-c4s5-b2all": Cycle(smoother="chebyshev", sweeps=2, coarsest=4, coarsest_sweeps=5, boundary_sweeps=2,
+                             boundary_levels=99),
     "default": Cycle(),
 }
 """Named configurations of the study (``--configs``); J/RB/C: Jacobi / red-black Gauss–Seidel / Chebyshev-weighted
 Jacobi, then ω (C: ``l`` the lower end of the damped interval when not 1/3), sweeps before (and after) the coarse
-correction, V/W, and the coarsest level's cells per axis (``s``: its sweeps when not the usual)."""
+correction, V/W, and the coarsest level's cells per axis (``s``: its sweeps when not the usual; ``b``: boundary
+Gauss–Seidel sweeps on level 0, ``all``: on every level above the coarsest)."""
 
 
 @contextlib.contextmanager

@@ -137,6 +137,7 @@ CYCLES = {
     "chebyshev, 3 sweeps, coarsest 2": Cycle(smoother="chebyshev", sweeps=3, coarsest=2, coarsest_sweeps=4),
     "red-black GS, 2 sweeps": Cycle(smoother="rbgs", omega=1.0, sweeps=2, coarsest_sweeps=3),
     "red-black SOR 1.2, 1 sweep, W": Cycle(smoother="rbgs", omega=1.2, sweeps=1, shape="W", coarsest_sweeps=2),
+    "chebyshev with boundary sweeps on every level": Cycle(boundary_sweeps=2, boundary_levels=9),
 }
 
 

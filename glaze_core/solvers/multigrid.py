@@ -75,7 +75,9 @@ class Cycle:
     after the coarse correction (a red-black sweep is a red and a black half sweep); ``shape``: ``"V"`` or ``"W"``
     (two coarse cycles per level); ``coarsest``: most cells per axis of the coarsest level; ``coarsest_sweeps``:
     sweeps there (weighted Jacobi at ``omega``, or red-black ones followed by one more red half sweep, for
-    symmetry)."""
+    symmetry); ``boundary_sweeps``: red-black Gauss–Seidel sweeps on the cells beside a Dirichlet face only, after
+    the pre-smoothing and (in the adjoint order) before the post-smoothing, on the first ``boundary_levels``
+    levels (McAdams et al.'s extra boundary smoothing)."""
 
     smoother: str = "chebyshev"
     omega: float = 2.0 / 3.0
@@ -84,6 +86,8 @@ class Cycle:
     coarsest: int = 4
     coarsest_sweeps: int = 5
     chebyshev_lower: float = 1.0 / 3.0
+    boundary_sweeps: int = 0
+    boundary_levels: int = 1
 
     def __post_init__(self):
         if self.smoother not in SMOOTHERS:
@@ -92,7 +96,7 @@ class Cycle:
             raise ValueError(f"Cycle.shape must be one of {SHAPES}, got {self.shape!r}")
         if not 0.0 < self.omega < 2.0:
             raise ValueError(f"Cycle.omega must lie in (0, 2), got {self.omega}")
-        if self.sweeps < 1 or self.coarsest_sweeps < 1 or self.coarsest < 1:
+        if self.sweeps < 1 or self.coarsest_sweeps < 1 or self.coarsest < 1 or self.boundary_sweeps < 0:
             raise ValueError(f"Cycle.sweeps, coarsest_sweeps and coarsest must be ≥ 1, got {self}")
 
 
@@ -203,11 +207,12 @@ def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.flo
 def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32),
                 gz: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
                 x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int,
-                color: int, clear_b: int):
+                color: int, boundary: int, clear_b: int):
     """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0. ``color`` 0 or 1: a
     red-black Gauss–Seidel half sweep in place (x_in is x_out) on the cells with (i + j + k) mod 2 = color; with
-    ``from_zero`` the other colour is set to 0. ``clear_b``: b = 0 after (the level's last sweep of a cycle: the
-    next restriction adds into a zero b; each cell reads only its own b)."""
+    ``from_zero`` the other colour is set to 0. ``boundary``: only the unknowns with a face to a cell that is not
+    one (the extra boundary smoothing). ``clear_b``: b = 0 after (the level's last sweep of a cycle: the next
+    restriction adds into a zero b; each cell reads only its own b)."""
     i, j, k = wp.tid()
     bi = b[i, j, k]
     if clear_b != 0:
@@ -219,6 +224,13 @@ def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
         if from_zero != 0:
             x_out[i, j, k] = 0.0
         return
+    if boundary != 0:
+        edge = False
+        for f in range(6):
+            if face_g(gx, gy, gz, wp.vec3i(i, j, k), f) > 0.0 and not is_unknown(kind, across(wp.vec3i(i, j, k), f)):
+                edge = True
+        if not edge:
+            return
     d = diag[i, j, k]
     if from_zero != 0:
         x_out[i, j, k] = omega * bi / d
@@ -414,12 +426,17 @@ class Multigrid:
         def sweep(x_in, x_out, from_zero, color, omega, last):
             op.sweep(r, x_in, x_out, omega, from_zero, color, dot if last else None)
 
+        def edge(x, pre):
+            self._boundary(0, lambda color: op.sweep(r, x, x, 1.0, False, color, None, True), pre)
+
         x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, True, pre=True)  # from zero: lands in z
+        edge(x, True)
         if self.levels:
             first = self.levels[0]  # its b is 0: prepare, then its own last sweep of each cycle, zeroes it
             op.launch(op.k.residual_restrict, *op.diagonal_args, r, x, ny, nz, first.coarsened, first.b)
             self._solve_coarse(0)
             op.launch(op.k.prolong, x, ny, nz, first.coarsened, first.x)
+        edge(z, False)
         x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, False, pre=False, mark_last=True)
         if x is not z:
             wp.copy(z, x)
@@ -451,11 +468,19 @@ class Multigrid:
             x, other = other, x
         return x
 
+    def _boundary(self, depth: int, half_sweep, pre: bool) -> None:
+        """The boundary sweeps at level ``depth`` (0: the rows), ``half_sweep(color)`` each half: red then black
+        before the coarse correction, black then red after it."""
+        if depth < self.cycle.boundary_levels:
+            for _ in range(self.cycle.boundary_sweeps):
+                for color in ((0, 1) if pre else (1, 0)):
+                    half_sweep(color)
+
     def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int, omega: float,
-                     clear_b: bool = False) -> None:
+                     clear_b: bool = False, boundary: bool = False) -> None:
         wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out,
-                                                     omega, 1 if from_zero else 0, color, 1 if clear_b else 0],
-                  device=self.device)
+                                                     omega, 1 if from_zero else 0, color, 1 if boundary else 0,
+                                                     1 if clear_b else 0], device=self.device)
 
     def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool, smoother: str | None = None,
                       clear_b: bool = False) -> None:
@@ -487,9 +512,15 @@ class Multigrid:
                 self._dense_sweep(lv, lv.x, lv.x, False, 0, cyc.omega, clear_b)
             return
         coarse = self.levels[n + 1]
+
+        def edge(color):
+            self._dense_sweep(lv, lv.x, lv.x, False, color, 1.0, boundary=True)
+
         self._level_sweeps(lv, cyc.sweeps, from_zero, pre=True)
+        self._boundary(n + 1, edge, True)
         wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
                                                                  coarse.coarsened, coarse.b], device=self.device)
         self._solve_coarse(n + 1)
         wp.launch(dense_prolong, dim=lv.shape, inputs=[lv.kind, lv.x, coarse.coarsened, coarse.x], device=self.device)
+        self._boundary(n + 1, edge, False)
         self._level_sweeps(lv, cyc.sweeps, False, pre=False, clear_b=clear_b)

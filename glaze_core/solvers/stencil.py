@@ -176,13 +176,15 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
     def sweep(op: Data, count: wp.array(dtype=wp.int32), diag: wp.array(dtype=wp.float32),
               mass: wp.array(dtype=wp.float32), stored: int, b: wp.array(dtype=wp.float32),
               x_in: wp.array(dtype=wp.float32), x_out: wp.array(dtype=wp.float32), omega: float, from_zero: int,
-              ny: int, nz: int, color: int, part: wp.array2d(dtype=wp.float64), dot_row: int, stride: int):
+              ny: int, nz: int, color: int, boundary: int, part: wp.array2d(dtype=wp.float64), dot_row: int,
+              stride: int):
         """One weighted-Jacobi sweep x_out = x_in + ω D⁻¹ (b − A x_in); ``from_zero`` takes x_in = 0 (read only for
         the diagonal when it is not stored: A·0 is 0 either way). ``color`` 0 or 1: a red-black Gauss–Seidel half
         sweep instead, in place (x_in is x_out), on the rows whose cell has (i + j + k) mod 2 = color (their
         neighbours are all of the other colour, so no row reads one being written); with ``from_zero`` the other
-        colour's rows are set to 0. ``dot_row`` ≥ 0: also Σ b·x_out into that row of the shards (the CG's r·z when
-        this is the preconditioner's last sweep)."""
+        colour's rows are set to 0. ``boundary``: only the rows with a Dirichlet face are updated (the multigrid's
+        extra boundary smoothing, in place). ``dot_row`` ≥ 0: also Σ b·x_out into that row of the shards (the CG's
+        r·z when this is the preconditioner's last sweep)."""
         tid = wp.tid()
         dot = wp.float64(0.0)
         for a in range(tid, count[0], stride):
@@ -193,6 +195,12 @@ def kernels(fn: OperatorFuncs) -> SimpleNamespace:
                     update = False
                     if from_zero != 0:
                         x_out[a] = 0.0
+            if update and boundary != 0:
+                update = False
+                for f in range(6):
+                    gs = face(op, a, cell(op, a), f)
+                    if gs[1] == 0.0 and gs[0] > 0.0:
+                        update = True
             if update:
                 if from_zero != 0:
                     d = float(0.0)
@@ -303,12 +311,14 @@ class Operator:
     def residual(self, x, b, r, part, rr_row: int, bb_row: int) -> None:
         self.launch(self.k.residual, *self.diagonal_args, x, b, r, part, rr_row, bb_row)
 
-    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool, color: int = -1, dot=None) -> None:
-        """A weighted-Jacobi sweep (``color`` −1) or an in-place red-black half sweep (``color`` 0 or 1); ``dot``
-        (part, row): also Σ b·x_out into that row of the shards ``part``."""
+    def sweep(self, b, x_in, x_out, omega: float, from_zero: bool, color: int = -1, dot=None,
+              boundary: bool = False) -> None:
+        """A weighted-Jacobi sweep (``color`` −1) or an in-place red-black half sweep (``color`` 0 or 1; with
+        ``boundary`` on the rows with a Dirichlet face only); ``dot`` (part, row): also Σ b·x_out into that row of
+        the shards ``part``."""
         part, row = dot if dot is not None else (self._no_part, -1)
         self.launch(self.k.sweep, *self.diagonal_args, b, x_in, x_out, omega, 1 if from_zero else 0, self.shape[1],
-                    self.shape[2], color, part, row)
+                    self.shape[2], color, 1 if boundary else 0, part, row)
 
 
 # ----------------------------------------------------------------------------- explicit rows
