@@ -7,8 +7,8 @@ iteration count nearly independent of the grid size on free-surface Poisson prob
 
 Hierarchy. Level 0 is the caller's compact system (the liquid list, or every cell). Level
 ℓ ≥ 1 is a dense grid with half the cells of level ℓ−1 along every axis longer than one
-cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most 4 cells
-per axis. Per level: ``kind`` and the face conductances ``gx, gy, gz``. As in McAdams et
+cell (ceil(n/2); a one-cell axis of a 2-D scene stays one cell), down to at most
+``Cycle.coarsest`` (4) cells per axis. Per level: ``kind`` and the face conductances ``gx, gy, gz``. As in McAdams et
 al., a Dirichlet child wins: a coarse cell is Dirichlet (kind 2, holds 0) when a child is
 (at level 0: a row has a Dirichlet face to a cell of the same coarse cell, e.g. the air
 of the free surface), else an unknown (kind 1) when a child is, else nothing (kind 0,
@@ -22,17 +22,25 @@ A child face is counted once: from its unknown side, or from its high side when 
 sides are unknowns. The uniform diagonal term m (conduction's identity, the pressure's
 regularisation) is the same on every level.
 
-Cycle (symmetric, so CG's theory holds): at each level 2 weighted-Jacobi sweeps (ω = 2/3)
-from zero, the residual restricted by R = Pᵀ/2^d (trilinear full weighting, d coarsened
-axes; the fine-to-coarse stencil is clamped at the domain edge), the coarse correction
-prolonged by trilinear P and added, then 2 more sweeps; on the coarsest level
-``COARSEST_SWEEPS`` sweeps from zero. Every step is a Warp launch over the list (level 0)
-or the level's dense grid, so the cycle is graph-capturable. Cost and memory of the
-coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
+Cycle (symmetric, so CG's theory holds; its knobs are a :class:`Cycle`): at each level
+``sweeps`` smoothing sweeps from zero, the residual restricted by R = Pᵀ/2^d (trilinear full
+weighting, d coarsened axes; the fine-to-coarse stencil is clamped at the domain edge), the
+coarse correction prolonged by trilinear P and added, then as many sweeps again (in the
+adjoint order); on the coarsest level ``coarsest_sweeps`` sweeps from zero. The default
+smoother is two Jacobi sweeps with the Chebyshev weights of [1/3, 2] (0.570, 1.732): on the
+128³ dam break of the bench (526,848 unknowns, cold, to ‖r‖/‖b‖ ≤ 1e-6) CG takes 14
+iterations with it against 18 with two sweeps at ω = 2/3 (the earlier default), at the same
+cost per sweep, and 41 launches per iteration against 61 for red-black Gauss–Seidel (whose
+half sweeps each read every row; 12 iterations); see ``benchmarks/mgpcg.py`` and
+docs/solvers.md. Each coarse level's last sweep of a cycle clears its b for the next
+restriction, and the last level-0 sweep adds r·z for the CG (``fuses_dot``). Every step is a Warp launch over the list
+(level 0) or the level's dense grid, so the cycle is graph-capturable. Cost and memory of
+the coarse levels: at most 1/7 of a dense fine grid (32 B per coarse cell).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import warp as wp
@@ -40,13 +48,57 @@ import warp as wp
 from .stencil import Operator, own_array
 from .transfer import coarsen_face, gather_prolong, mark_parent, scatter_restrict
 
-OMEGA = 2.0 / 3.0
-"""Jacobi weight of the smoother (the optimal damping of the 3-D 7-point Laplacian's high modes)."""
+SMOOTHERS = ("jacobi", "chebyshev", "rbgs")
 
-COARSEST_SWEEPS = 15
-"""Jacobi sweeps on the coarsest level (≤ 4 cells per axis); odd, so the ping-pong ends in x."""
+CHEBYSHEV_UPPER = 2.0
+"""Upper end of the spectrum of D⁻¹A that the Chebyshev smoother damps (D⁻¹A of a stencil of the ``stencil`` form
+has its eigenvalues in (0, 2]: Gershgorin)."""
 
-COARSEST_CELLS = 4
+
+def chebyshev_weights(count: int, lower: float, upper: float = CHEBYSHEV_UPPER) -> list[float]:
+    """Jacobi weights ω_k = 1/λ_k of ``count`` sweeps whose error polynomial Π (1 − ω_k λ) is the Chebyshev
+    polynomial of least maximum on [lower, upper] (λ_k its roots), largest root first."""
+    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+    return [1.0 / (mid + half * math.cos(math.pi * (2 * k + 1) / (2 * count))) for k in range(count)]
+
+SHAPES = ("V", "W")
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """The knobs of the preconditioner's cycle (defaults: the configuration measured best on the dam break,
+    ``benchmarks/mgpcg.py``, docs/results/2026-12-25-multigrid).
+
+    ``smoother``: ``"jacobi"`` (weighted Jacobi, weight ``omega``, ping-pong between two vectors),
+    ``"chebyshev"`` (Jacobi sweeps whose weights are the reciprocal Chebyshev nodes of [``chebyshev_lower``, 2],
+    the part of D⁻¹A's spectrum a smoother must damp: the error polynomial of least maximum there) or ``"rbgs"``
+    (red-black Gauss–Seidel in place; ``omega`` ≠ 1 makes it SOR); ``sweeps``: smoothing sweeps before and as many
+    after the coarse correction (a red-black sweep is a red and a black half sweep); ``shape``: ``"V"`` or ``"W"``
+    (two coarse cycles per level); ``coarsest``: most cells per axis of the coarsest level; ``coarsest_sweeps``:
+    sweeps there (weighted Jacobi at ``omega``, or red-black ones followed by one more red half sweep, for
+    symmetry); ``boundary_sweeps``: red-black Gauss–Seidel sweeps on the cells beside a Dirichlet face only, after
+    the pre-smoothing and (in the adjoint order) before the post-smoothing, on the first ``boundary_levels``
+    levels (McAdams et al.'s extra boundary smoothing)."""
+
+    smoother: str = "chebyshev"
+    omega: float = 2.0 / 3.0
+    sweeps: int = 2
+    shape: str = "V"
+    coarsest: int = 4
+    coarsest_sweeps: int = 5
+    chebyshev_lower: float = 1.0 / 3.0
+    boundary_sweeps: int = 0
+    boundary_levels: int = 1
+
+    def __post_init__(self):
+        if self.smoother not in SMOOTHERS:
+            raise ValueError(f"Cycle.smoother must be one of {SMOOTHERS}, got {self.smoother!r}")
+        if self.shape not in SHAPES:
+            raise ValueError(f"Cycle.shape must be one of {SHAPES}, got {self.shape!r}")
+        if not 0.0 < self.omega < 2.0:
+            raise ValueError(f"Cycle.omega must lie in (0, 2), got {self.omega}")
+        if self.sweeps < 1 or self.coarsest_sweeps < 1 or self.coarsest < 1 or self.boundary_sweeps < 0:
+            raise ValueError(f"Cycle.sweeps, coarsest_sweeps and coarsest must be ≥ 1, got {self}")
 
 
 
@@ -79,11 +131,12 @@ class Level:
                    diag=z("diag", shape), x=z("x", shape), t=z("t", shape), b=z("b", shape))
 
 
-def hierarchy_shapes(shape) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
-    """(shape, coarsened axes) of each coarse level below a fine grid ``shape``."""
+def hierarchy_shapes(shape, coarsest: int = Cycle.coarsest) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """(shape, coarsened axes) of each coarse level below a fine grid ``shape``, down to at most ``coarsest`` cells
+    per axis."""
     out = []
     cur = tuple(shape)
-    while max(cur) > COARSEST_CELLS or not out:
+    while max(cur) > coarsest or not out:
         flags = tuple(1 if n > 1 else 0 for n in cur)
         if not any(flags):
             break
@@ -137,13 +190,6 @@ def dense_apply(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float3
 
 
 @wp.kernel
-def dense_zero(x: wp.array3d(dtype=wp.float32)):
-    """x = 0 (a kernel, not a memset, so that it may sit in the body of a graph's conditional loop)."""
-    i, j, k = wp.tid()
-    x[i, j, k] = 0.0
-
-
-@wp.kernel
 def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32),
                    gy: wp.array3d(dtype=wp.float32), gz: wp.array3d(dtype=wp.float32),
                    mass: wp.array(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32)):
@@ -161,18 +207,37 @@ def dense_diagonal(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.flo
 @wp.kernel
 def dense_sweep(kind: wp.array3d(dtype=wp.int32), gx: wp.array3d(dtype=wp.float32), gy: wp.array3d(dtype=wp.float32),
                 gz: wp.array3d(dtype=wp.float32), diag: wp.array3d(dtype=wp.float32), b: wp.array3d(dtype=wp.float32),
-                x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int):
-    """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0."""
+                x_in: wp.array3d(dtype=wp.float32), x_out: wp.array3d(dtype=wp.float32), omega: float, from_zero: int,
+                color: int, boundary: int, clear_b: int):
+    """Weighted Jacobi on the level's unknowns (0 elsewhere); ``from_zero`` takes x_in = 0. ``color`` 0 or 1: a
+    red-black Gauss–Seidel half sweep in place (x_in is x_out) on the cells with (i + j + k) mod 2 = color; with
+    ``from_zero`` the other colour is set to 0. ``boundary``: only the unknowns with a face to a cell that is not
+    one (the extra boundary smoothing). ``clear_b``: b = 0 after (the level's last sweep of a cycle: the next
+    restriction adds into a zero b; each cell reads only its own b)."""
     i, j, k = wp.tid()
+    bi = b[i, j, k]
+    if clear_b != 0:
+        b[i, j, k] = 0.0
     if kind[i, j, k] != 1:
         x_out[i, j, k] = 0.0
         return
+    if color >= 0 and (i + j + k) % 2 != color:
+        if from_zero != 0:
+            x_out[i, j, k] = 0.0
+        return
+    if boundary != 0:
+        edge = False
+        for f in range(6):
+            if face_g(gx, gy, gz, wp.vec3i(i, j, k), f) > 0.0 and not is_unknown(kind, across(wp.vec3i(i, j, k), f)):
+                edge = True
+        if not edge:
+            return
     d = diag[i, j, k]
     if from_zero != 0:
-        x_out[i, j, k] = omega * b[i, j, k] / d
+        x_out[i, j, k] = omega * bi / d
     else:
         c = wp.vec3i(i, j, k)
-        x_out[i, j, k] = x_in[i, j, k] + omega * (b[i, j, k] - dense_apply(kind, gx, gy, gz, x_in, c, d)) / d
+        x_out[i, j, k] = x_in[i, j, k] + omega * (bi - dense_apply(kind, gx, gy, gz, x_in, c, d)) / d
 
 
 # ------------------------------------------- kernels between levels (their @wp.func helpers: .transfer)
@@ -221,23 +286,25 @@ def dense_prolong(kind: wp.array3d(dtype=wp.int32), x: wp.array3d(dtype=wp.float
 
 
 class Multigrid:
-    """V-cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
-    protocol of ``cg``)."""
+    """V- (or W-) cycle preconditioner of an :class:`~glaze_core.solvers.stencil.Operator` (the ``prepare``/``apply``
+    protocol of ``cg``), shaped by a :class:`Cycle`."""
 
-    def __init__(self, op: Operator, device, alloc=None):
+    def __init__(self, op: Operator, device, alloc=None, cycle: Cycle | None = None):
         """``alloc(shape, dtype, name)`` makes the level-0 work vector and every coarse level's arrays (default:
         arrays of its own; they are all rebuilt at every solve, so a stage may pass its scratch pool's borrow)."""
         alloc = alloc or own_array(device)
         self.op = op
         self.device = device
+        self.cycle = cycle or Cycle()
         self.t0 = alloc(op.size, wp.float32, "multigrid.t0")
-        self.levels = [Level.allocate(s, c, alloc, i + 1) for i, (s, c) in enumerate(hierarchy_shapes(op.shape))]
+        self.levels = [Level.allocate(s, c, alloc, i + 1)
+                       for i, (s, c) in enumerate(hierarchy_shapes(op.shape, self.cycle.coarsest))]
 
     def prepare(self) -> None:
         """Coarsen the operator (kinds and face conductances) down the hierarchy, then the diagonals."""
         op, dev = self.op, self.device
         for lv in self.levels:
-            for a in (lv.kind, lv.gx, lv.gy, lv.gz):
+            for a in (lv.kind, lv.gx, lv.gy, lv.gz, lv.b):  # b: then kept 0 between cycles by each level's last sweep
                 a.zero_()
         if not self.levels:
             return
@@ -250,41 +317,112 @@ class Multigrid:
             wp.launch(dense_diagonal, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, op.mass, lv.diag],
                       device=dev)
 
-    def apply(self, r: wp.array, z: wp.array) -> None:
-        """z = M⁻¹ r by one V-cycle (launches only)."""
+    fuses_dot = True
+    """``apply`` can add Σ r·z into the CG's shards itself (in its last sweep), sparing the CG that pass."""
+
+    def apply(self, r: wp.array, z: wp.array, dot=None) -> None:
+        """z = M⁻¹ r by one cycle (launches only); ``dot`` (part, row): also Σ r·z into that row of the shards."""
         op = self.op
         ny, nz = op.shape[1], op.shape[2]
-        op.sweep(r, self.t0, self.t0, OMEGA, True)
-        op.sweep(r, self.t0, z, OMEGA, False)
+
+        def sweep(x_in, x_out, from_zero, color, omega, last):
+            op.sweep(r, x_in, x_out, omega, from_zero, color, dot if last else None)
+
+        def edge(x, pre):
+            self._boundary(0, lambda color: op.sweep(r, x, x, 1.0, False, color, None, True), pre)
+
+        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, True, pre=True)  # from zero: lands in z
+        edge(x, True)
         if self.levels:
-            first = self.levels[0]
-            wp.launch(dense_zero, dim=first.shape, inputs=[first.b], device=self.device)
-            op.launch(op.k.residual_restrict, *op.diagonal_args, r, z, ny, nz, first.coarsened, first.b)
-            self._cycle(0)
-            op.launch(op.k.prolong, z, ny, nz, first.coarsened, first.x)
-        op.sweep(r, z, self.t0, OMEGA, False)
-        op.sweep(r, self.t0, z, OMEGA, False)
+            first = self.levels[0]  # its b is 0: prepare, then its own last sweep of each cycle, zeroes it
+            op.launch(op.k.residual_restrict, *op.diagonal_args, r, x, ny, nz, first.coarsened, first.b)
+            self._solve_coarse(0)
+            op.launch(op.k.prolong, x, ny, nz, first.coarsened, first.x)
+        edge(z, False)
+        x = self._smooth(sweep, z, self.t0, self.cycle.sweeps, False, pre=False, mark_last=True)
+        if x is not z:
+            wp.copy(z, x)
 
-    def _sweep(self, lv: Level, x_in, x_out, from_zero: bool) -> None:
-        wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out, OMEGA,
-                                                     1 if from_zero else 0], device=self.device)
+    def _smooth(self, sweep, x, other, count: int, from_zero: bool, pre: bool, smoother: str | None = None,
+                mark_last: bool = False):
+        """``count`` smoothing sweeps (``sweep(x_in, x_out, from_zero, color, omega, last)``, ``last`` true on the
+        last one when ``mark_last``) starting from x (or zero); returns the array holding the result. Jacobi and
+        Chebyshev ping-pong between x and ``other`` (Chebyshev's weights in reverse order after the coarse
+        correction); red-black Gauss–Seidel works in x, red then black before the coarse correction and black then
+        red after it, so that the cycle is symmetric."""
+        smoother = smoother or self.cycle.smoother
+        if smoother == "rbgs":
+            colors = (0, 1) if pre else (1, 0)
+            for n in range(count):
+                for m, color in enumerate(colors):
+                    sweep(x, x, from_zero and n == 0 and m == 0, color, self.cycle.omega,
+                          mark_last and n == count - 1 and m == 1)
+            return x
+        weights = [self.cycle.omega] * count
+        if smoother == "chebyshev":
+            weights = chebyshev_weights(count, self.cycle.chebyshev_lower, CHEBYSHEV_UPPER)
+            if not pre:
+                weights = weights[::-1]
+        if from_zero and count % 2 == 1:  # from zero, land in x
+            x, other = other, x
+        for n, omega in enumerate(weights):
+            sweep(x, other, from_zero and n == 0, -1, omega, mark_last and n == count - 1)
+            x, other = other, x
+        return x
 
-    def _cycle(self, n: int) -> None:
-        """Approximate solve on coarse level n (b given, result in x)."""
-        lv = self.levels[n]
+    def _boundary(self, depth: int, half_sweep, pre: bool) -> None:
+        """The boundary sweeps at level ``depth`` (0: the rows), ``half_sweep(color)`` each half: red then black
+        before the coarse correction, black then red after it."""
+        if depth < self.cycle.boundary_levels:
+            for _ in range(self.cycle.boundary_sweeps):
+                for color in ((0, 1) if pre else (1, 0)):
+                    half_sweep(color)
+
+    def _dense_sweep(self, lv: Level, x_in, x_out, from_zero: bool, color: int, omega: float,
+                     clear_b: bool = False, boundary: bool = False) -> None:
+        wp.launch(dense_sweep, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, x_in, x_out,
+                                                     omega, 1 if from_zero else 0, color, 1 if boundary else 0,
+                                                     1 if clear_b else 0], device=self.device)
+
+    def _level_sweeps(self, lv: Level, count: int, from_zero: bool, pre: bool, smoother: str | None = None,
+                      clear_b: bool = False) -> None:
+        """``count`` sweeps on a dense level, the result in lv.x; ``clear_b``: the last one zeroes b."""
+        def sweep(x_in, x_out, zero, color, omega, last):
+            self._dense_sweep(lv, x_in, x_out, zero, color, omega, last)
+
+        x = self._smooth(sweep, lv.x, lv.t, count, from_zero, pre, smoother, mark_last=clear_b)
+        if x is not lv.x:
+            wp.copy(lv.x, x)
+
+    def _solve_coarse(self, n: int) -> None:
+        """Approximate solve on coarse level n (b given, result in x): one cycle from zero, or (W-cycle, above the
+        coarsest level) a second one from the first's result."""
+        twice = self.cycle.shape == "W" and n < len(self.levels) - 1
+        self._coarse(n, True, clear_b=not twice)
+        if twice:
+            self._coarse(n, False, clear_b=True)
+
+    def _coarse(self, n: int, from_zero: bool, clear_b: bool) -> None:
+        """One cycle on coarse level n (b given, result in x; from x when not ``from_zero``); ``clear_b``: its last
+        sweep zeroes b (the level's last cycle of this visit)."""
+        cyc, lv = self.cycle, self.levels[n]
         if n == len(self.levels) - 1:
-            self._sweep(lv, lv.t, lv.x, True)
-            for _ in range((COARSEST_SWEEPS - 1) // 2):
-                self._sweep(lv, lv.x, lv.t, False)
-                self._sweep(lv, lv.t, lv.x, False)
+            rbgs = cyc.smoother == "rbgs"
+            self._level_sweeps(lv, cyc.coarsest_sweeps, from_zero, pre=True, smoother="rbgs" if rbgs else "jacobi",
+                               clear_b=clear_b and not rbgs)
+            if rbgs:  # close the red-black pairs symmetrically (R B ... R B R)
+                self._dense_sweep(lv, lv.x, lv.x, False, 0, cyc.omega, clear_b)
             return
         coarse = self.levels[n + 1]
-        self._sweep(lv, lv.t, lv.t, True)
-        self._sweep(lv, lv.t, lv.x, False)
-        wp.launch(dense_zero, dim=coarse.shape, inputs=[coarse.b], device=self.device)
+
+        def edge(color):
+            self._dense_sweep(lv, lv.x, lv.x, False, color, 1.0, boundary=True)
+
+        self._level_sweeps(lv, cyc.sweeps, from_zero, pre=True)
+        self._boundary(n + 1, edge, True)
         wp.launch(dense_residual_restrict, dim=lv.shape, inputs=[lv.kind, lv.gx, lv.gy, lv.gz, lv.diag, lv.b, lv.x,
                                                                  coarse.coarsened, coarse.b], device=self.device)
-        self._cycle(n + 1)
+        self._solve_coarse(n + 1)
         wp.launch(dense_prolong, dim=lv.shape, inputs=[lv.kind, lv.x, coarse.coarsened, coarse.x], device=self.device)
-        self._sweep(lv, lv.x, lv.t, False)
-        self._sweep(lv, lv.t, lv.x, False)
+        self._boundary(n + 1, edge, False)
+        self._level_sweeps(lv, cyc.sweeps, False, pre=False, clear_b=clear_b)
