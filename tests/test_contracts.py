@@ -317,6 +317,11 @@ def test_readme_plugin_snippet_installs_as_written(glaze_cli, tmp_path):
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     block = re.search(r"<!-- plugin-pyproject -->\s*```toml\n(.*?)```", readme, re.S)
     assert block, "README: the plugin pyproject snippet is missing its marker"
+    from glaze_core.config import tomllib
+
+    ours = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["name"]
+    assert tomllib.loads(block.group(1))["project"]["dependencies"] == [ours], \
+        f"README: the plugin snippet must depend on this distribution, {ours!r} ('glaze' on PyPI is another project)"
     src = tmp_path / "src"
     src.mkdir()
     (src / "pyproject.toml").write_text(textwrap.dedent(block.group(1)))
