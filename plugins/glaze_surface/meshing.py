@@ -10,6 +10,13 @@ particles are first pressed onto the bark, never upwards (``compact``, ``Reconst
 and its thin features (lone drops, icicles) are kept at their own volume (``Reconstructor.thin_field``). Ice and
 liquid meshes are then Taubin-smoothed, their volume restored (``smooth``, ``smoothing.taubin``).
 
+Where the steps run (``steps``): on the device by default, every step after the particles' selection
+as Warp kernels (``neighbours``, ``smoothing_device``; the same kernels on CPU and CUDA) and one host copy
+of each final mesh; the branch's volumes, level and mesh are made once per run (``SOLIDS``, keyed by a hash
+of its samples). ``steps = "host"`` runs compaction's and the thin features' neighbour queries (scipy),
+the solid's spacing and Taubin's filter (numpy) on the host, as before: the reference the device path is
+tested against (``tests/test_surface_device.py``). docs/surface-gpu.md.
+
 Surface file ``RUN.surface.h5`` (beside the run's index ``RUN.h5``), written to a temporary
 name and renamed into place: attributes ``format = "glaze-surfaces-1"``, ``radius`` [m],
 ``voxel`` [m]; one group per snapshot ``step_NNNNNN`` (attributes ``step``, ``time`` [s]) holding
@@ -25,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import hashlib
+
 import h5py
 import numpy as np
 from pydantic import Field
@@ -33,8 +42,10 @@ from glaze_core import Materials, StageParams
 from glaze_core.errors import GlazeError
 from glaze_core.safe_files import check_replace, glaze_kind, write_hdf5
 
+from .neighbours import median, nearest_other_distance
 from .reconstruct import Reconstructor, Surface
 from .smoothing import taubin
+from .smoothing_device import taubin_device
 
 PHASE_GROUPS = {"ice": (2,), "liquid": (0, 1), "solid": (3,)}
 
@@ -51,6 +62,10 @@ class SurfaceParams(StageParams):
                                                              "(Reconstructor.compacted); 0 = not compacted [1]")
     smooth: int = Field(10, ge=0, le=1000, description="Taubin λ|μ smoothing passes of the ice and liquid meshes, "
                                                       "their volume restored (smoothing.taubin); 0 = none [1]")
+    steps: Literal["device", "host"] = Field("device", description="where the steps after the splat run: "
+                                                                    "device (Warp kernels, one host copy of "
+                                                                    "each mesh) or host (scipy and numpy, "
+                                                                    "the reference path)")
     phases: list[Literal["ice", "liquid", "solid"]] = Field(default_factory=lambda: list(PHASE_GROUPS), max_length=3,
                                                           description="phases to mesh: ice, liquid, solid")
 
@@ -77,14 +92,43 @@ def check_phases(phases) -> None:
         raise GlazeError(f"surface phases: unknown {', '.join(map(repr, bad))}; known: {', '.join(PHASE_GROUPS)}")
 
 
-def solid_volumes(x: np.ndarray) -> np.ndarray:
-    """Volume [m³] each sample of a solid stands for: d³, d the median nearest-neighbour distance [m]."""
+class SolidCache(dict):
+    """The branch's volumes and ``(level, surface)`` by key (``solid_volumes``, ``Reconstructor.surface_on``), the
+    last ``size`` entries kept: a run's branch stays the same over its frames and is meshed once."""
+
+    size = 8
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        while len(self) > self.size:
+            del self[next(iter(self))]
+
+
+#: the solids of the runs meshed in this process (``mesh_frame`` on the device path)
+SOLIDS = SolidCache()
+
+
+def solid_volumes(x: np.ndarray, device=None) -> np.ndarray:
+    """Volume [m³] each sample of a solid stands for: d³, d the median nearest-neighbour distance [m];
+    on the host (``scipy.spatial.cKDTree``) without ``device``, else by Warp kernels there
+    (``neighbours.nearest_other_distance``, ``neighbours.median``)."""
     if len(x) < 2:
         return np.zeros(len(x))
-    from scipy.spatial import cKDTree
+    if device is None:
+        from scipy.spatial import cKDTree
 
-    d, _ = cKDTree(x).query(x, k=2)
-    return np.full(len(x), float(np.median(d[:, 1])) ** 3)
+        d, _ = cKDTree(x).query(x, k=2)
+        return np.full(len(x), float(np.median(d[:, 1])) ** 3)
+    import warp as wp
+
+    dev = wp.get_device(device)
+    xs = wp.array(np.ascontiguousarray(x, dtype=np.float32), dtype=wp.vec3, device=dev)
+    span = np.ptp(x, axis=0)
+    first = float(np.cbrt(np.prod(np.maximum(span, 1e-9)) / len(x)))  # the spacing of a filled box
+    grid = wp.HashGrid(*np.clip(np.ceil(span / first).astype(int) + 1, 1, 128), device=dev)
+    grid.build(xs, first)
+    d = median(nearest_other_distance(grid, xs, first, float(np.linalg.norm(span)) + first))
+    return np.full(len(x), d**3)
 
 
 def up_of(pipeline) -> np.ndarray:
@@ -100,18 +144,23 @@ def up_of(pipeline) -> np.ndarray:
 
 
 def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, materials: Materials,
-               device="cpu", up=(0.0, 1.0, 0.0)) -> dict[str, Surface]:
+               device="cpu", up=(0.0, 1.0, 0.0), timings: dict | None = None) -> dict[str, Surface]:
     """The closed surface of each phase in ``params.phases`` (an empty one where there is none); ``up``
-    (3,): against gravity (``up_of``), the direction compaction never moves ice in."""
+    (3,): against gravity (``up_of``), the direction compaction never moves ice in; ``timings``: when a dict,
+    seconds per step are added to it (``Reconstructor.timings``; ``benchmarks/bench_surface.py``)."""
     check_phases(params.phases)
+    on_host = params.steps == "host"
     rec = Reconstructor(params.radius * particle_radius, params.voxel * particle_radius, device=device,
-                        max_nodes=params.max_nodes, compact=params.compact, up=up)
+                        max_nodes=params.max_nodes, compact=params.compact, up=up, steps=params.steps)
+    rec.timings = timings
     rho = {"ice": materials.ice.density, "liquid": materials.liquid.density, "solid": materials.solid.density}
     parts = {}
     for name in params.phases:
-        sel = np.isin(frame.phase, PHASE_GROUPS[name])
+        with rec._phase("select particles (host)"):
+            sel = np.isin(frame.phase, PHASE_GROUPS[name])
         if name == "solid":
-            vol = solid_volumes(frame.x[sel])
+            with rec._phase("solid: volumes"):
+                vol = solid_volumes(frame.x[sel]) if on_host else _cached_solid_volumes(frame.x[sel], rec.device)
         elif frame.mass is not None:
             vol = frame.mass[sel].astype(np.float64) / rho[name]
         else:  # no masses stored: a particle stands for a sphere of the particle radius
@@ -125,14 +174,26 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
         parts[name] = (x, vol)
     out = {}
     if "ice" in parts and "solid" in parts:  # the ice grows on the branch (reconstruct.Reconstructor.surface_on)
-        out["ice"], out["solid"] = rec.surface_on(*parts["ice"], *parts["solid"])
+        out["ice"], out["solid"] = rec.surface_on(*parts["ice"], *parts["solid"], host=on_host,
+                                                  solids=None if on_host else SOLIDS)
     for name, (x, vol) in parts.items():
         if name not in out:
-            out[name] = rec.surface(x, vol)
+            out[name] = rec.surface(x, vol, host=on_host)
     # the branch is not smoothed: its surface is the ice's inner face, which smoothing keeps in place
-    frame.surfaces = {name: out[name] if name == "solid" else taubin(out[name], params.smooth)
-                      for name in params.phases}
+    with rec._phase("smoothing"):
+        smooth = taubin if on_host else taubin_device
+        out = {name: out[name] if name == "solid" else smooth(out[name], params.smooth) for name in params.phases}
+    with rec._phase("mesh to host"):
+        frame.surfaces = {name: out[name].host() for name in params.phases}
     return frame.surfaces
+
+
+def _cached_solid_volumes(x: np.ndarray, device) -> np.ndarray:
+    """``solid_volumes`` on the device, once per solid (``SOLIDS``, keyed by a hash of its samples)."""
+    key = ("volumes", hashlib.blake2b(np.ascontiguousarray(x).tobytes(), digest_size=16).hexdigest(), str(device))
+    if key not in SOLIDS:
+        SOLIDS[key] = solid_volumes(x, device)
+    return SOLIDS[key]
 
 
 def run_paths(run: str | Path) -> tuple[Path, Path]:

@@ -61,14 +61,17 @@ surface encloses the volume its samples fill (``meshing.solid_volumes``).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import warp as wp
 from warp.geometry import IsoSurfaceMarchingCubes
+
+from .neighbours import flag_at_most, near_flagged, nearest, select
 
 KERNEL_NORM = 315.0 / (64.0 * math.pi)  # poly6 over the unit ball
 HIST_BINS = 4096
@@ -277,6 +280,27 @@ def compact_on_base(x: wp.array(dtype=wp.vec3), foot: wp.array(dtype=wp.vec3), f
 
 
 @wp.kernel
+def foot_on_base(x: wp.array(dtype=wp.vec3), base: wp.array(dtype=wp.vec3), idx: wp.array(dtype=wp.int32),
+                 dist: wp.array(dtype=float), d: float, foot: wp.array(dtype=wp.vec3)):
+    """A point's foot on the bark (``Reconstructor.compacted``): its nearest base sample moved d/2 towards it,
+    or the point itself within d/2 of the sample."""
+    i = wp.tid()
+    r = dist[i]
+    if r > 0.5 * d:
+        b = base[idx[i]]
+        foot[i] = b + (0.5 * d / r) * (x[i] - b)
+    else:
+        foot[i] = x[i]
+
+
+@wp.kernel
+def reverse_winding(tris: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.int32)):
+    t = wp.tid()
+    for k in range(3):
+        out[3 * t + k] = tris[3 * t + 2 - k]
+
+
+@wp.kernel
 def faces_on_base(verts: wp.array(dtype=wp.vec3), tris: wp.array(dtype=wp.int32), total: wp.array3d(dtype=float),
                   thin: wp.array3d(dtype=float), base: wp.array3d(dtype=float), level: float, thin_level: float,
                   has_thin: int, base_level: float, lower: wp.vec3, dx: float, out: wp.array(dtype=wp.int32)):
@@ -315,6 +339,8 @@ class Surface:
     the bark, not air). ``reconstructed_volume`` [m³]: for a smoothed mesh (``smoothing.taubin``,
     which gives the mesh ``target_volume`` back), the volume the level set enclosed before, i.e.
     what the reconstruction itself achieved; None for a mesh straight from the level set.
+    On the device path (``Reconstructor(steps="device")``) a surface may hold device arrays instead:
+    ``vertices`` (V,) vec3, ``faces`` (3F,) int32, ``on_base`` (F,) int32; ``host()`` copies it to the host.
     """
 
     vertices: np.ndarray
@@ -326,6 +352,14 @@ class Surface:
     voxel: float
     on_base: np.ndarray | None = None
     reconstructed_volume: float | None = None
+
+    def host(self) -> Surface:
+        """The surface with host arrays (one copy of a device mesh; itself when already on the host)."""
+        if isinstance(self.vertices, np.ndarray):
+            return self
+        flags = None if self.on_base is None else self.on_base.numpy().astype(bool)
+        return replace(self, vertices=self.vertices.numpy().reshape(-1, 3).astype(np.float32),
+                       faces=self.faces.numpy().reshape(-1, 3).astype(np.int32), on_base=flags)
 
     @property
     def level_set_volume(self) -> float:
@@ -346,7 +380,10 @@ class Reconstructor:
     corrections of the level at most, stopping once the enclosed volume is within
     ``tolerance`` (relative) of the particles'; ``compact``: the fill φ at which a layer meshed
     by ``surface_on`` counts as solid, its porous part pressed onto the base (``compacted``;
-    0 = not compacted); ``up``: the direction against gravity (compaction never moves ice along it).
+    0 = not compacted); ``up``: the direction against gravity (compaction never moves ice along it);
+    ``steps``: where compaction's and the thin features' neighbour queries run, ``"device"`` (Warp kernels,
+    ``neighbours``; the layer's points never leave the device) or ``"host"`` (``scipy.spatial.cKDTree``, the
+    path the device one is tested against, ``tests/test_surface_device.py``).
     """
 
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
@@ -360,16 +397,20 @@ class Reconstructor:
 
     def __init__(self, radius: float, voxel: float, *, device="cpu", lam: float = 0.9, n_eps: int = 25,
                  k_r: float = 4.0, max_nodes: int = 512, refine: int = 8, tolerance: float = 1e-2,
-                 compact: float = 0.0, up=(0.0, 1.0, 0.0)):
+                 compact: float = 0.0, up=(0.0, 1.0, 0.0), steps: str = "device"):
         if radius <= 0 or voxel <= 0:
             raise ValueError(f"radius ({radius}) and voxel ({voxel}) must be positive")
         self.h, self.voxel, self.device = float(radius), float(voxel), wp.get_device(device)
         self.lam, self.n_eps, self.k_r, self.max_nodes, self.refine = lam, n_eps, k_r, max_nodes, refine
         self.tolerance, self.compact = tolerance, compact
+        if steps not in ("device", "host"):
+            raise ValueError(f"steps must be 'device' or 'host', not {steps!r}")
+        self.steps = steps
         self.up = np.asarray(up, float) / np.linalg.norm(up)
         #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
         #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
         self.timings: dict[str, float] | None = None
+        self._nested: list[float] = []  # the time of the phases nested in each open one [s]
         self._hash_grids: dict[tuple, wp.HashGrid] = {}
 
     @contextmanager
@@ -379,9 +420,17 @@ class Reconstructor:
             return
         wp.synchronize_device(self.device)
         t0 = time.perf_counter()
-        yield
-        wp.synchronize_device(self.device)
-        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
+        self._nested.append(0.0)
+        try:
+            yield
+        finally:
+            wp.synchronize_device(self.device)
+            spent = time.perf_counter() - t0
+            inner = self._nested.pop()
+            if self._nested:
+                self._nested[-1] += spent
+            # a phase's own time, its nested phases' left out: the phases add up to the whole
+            self.timings[name] = self.timings.get(name, 0.0) + spent - inner
 
     def hash_grid(self, x: wp.array, span, radius: float) -> wp.HashGrid:
         """A ``wp.HashGrid`` built over the points ``x`` for queries of ``radius`` [m], their bounding box
@@ -419,7 +468,8 @@ class Reconstructor:
         pad = self.h * self.k_r ** (2.0 / 3.0)  # the longest semi-axis a stretched kernel can have
         lo = pts.min(axis=0) - pad
         hi = pts.max(axis=0) + pad
-        dx = max(self.voxel, float((hi - lo).max()) / (self.max_nodes - 3))
+        dx = max(self.voxel, float((hi - lo).max()) / (self.max_nodes - 4))
+        lo = np.floor(lo / dx) * dx  # nodes on one lattice of dx: a base splatted on two frames' grids agrees
         shape = tuple(int(v) for v in np.ceil((hi - lo) / dx).astype(int) + 3)
         return lo - dx, dx, shape
 
@@ -435,14 +485,34 @@ class Reconstructor:
             field = wp.zeros(shape, dtype=float, device=self.device)
             if not len(points):
                 return field, wp.zeros(0, dtype=wp.int32, device=self.device)
-            x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=self.device)
-            vol = wp.array(np.ascontiguousarray(volumes, dtype=np.float32), dtype=float, device=self.device)
+            x, vol = self.upload(points), self.upload(volumes, float)
         with self._phase("neighbourhoods + anisotropy"):
-            centre, G, reach, nb = self.kernels(x, np.ptp(points, axis=0))
+            centre, G, reach, nb = self.kernels(x, self.span(points, dx, shape))
         with self._phase("splat"):
             wp.launch(splat, dim=len(points), inputs=[centre, G, reach, vol, wp.vec3(*lower), dx, field],
                       device=self.device)
         return field, nb
+
+    def upload(self, a, dtype=wp.vec3) -> wp.array:
+        """A host array as a float32 device array of ``dtype`` (a device array as it is)."""
+        if isinstance(a, wp.array):
+            return a
+        return wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=dtype, device=self.device)
+
+    @staticmethod
+    def span(points, dx: float, shape) -> np.ndarray:
+        """(3,) [m]: the points' bounding box (host points) or the grid's, which holds them (device points)."""
+        if isinstance(points, wp.array):
+            return dx * np.asarray(shape, float)
+        return np.ptp(points, axis=0)
+
+    def thin_points(self, x: wp.array, vol: wp.array, neighbours: wp.array, dx: float, shape):
+        """``(the points of thin features (M,) vec3 [m], their volume [m³])`` on the device: ``thin_features``
+        as Warp kernels (``neighbours.near_flagged``, ``neighbours.select``)."""
+        a = self.thin_support * self.h
+        lone = flag_at_most(neighbours, self.n_eps)
+        grid = self.hash_grid(x, self.span(x, dx, shape), a)
+        return select(near_flagged(grid, x, lone, a), x, vol)
 
     def thin_features(self, points: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
         """(N,) bool: the points of thin features: those with at most N_ε neighbours within h (Yu & Turk's
@@ -467,8 +537,8 @@ class Reconstructor:
         a = self.thin_support * self.h
         dev = self.device
         n = len(points)
-        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
-        grid = self.hash_grid(x, np.ptp(points, axis=0), a)
+        x = self.upload(points)
+        grid = self.hash_grid(x, self.span(points, dx, shape), a)
         G = wp.empty(n, dtype=wp.mat33, device=dev)
         reach = wp.empty(n, dtype=wp.vec3, device=dev)
         vol = wp.empty(n, dtype=float, device=dev)
@@ -544,8 +614,16 @@ class Reconstructor:
                 best = trial
         return best
 
-    def _finish(self, best, target, particles, dx) -> Surface:
+    def _finish(self, best, target, particles, dx, host: bool = True) -> Surface:
+        """The surface of a solved level: host arrays, or (``host`` False) device arrays, faces wound outwards."""
         c, verts, tris, vol = best
+        if not host:
+            faces = wp.empty(tris.shape[0], dtype=wp.int32, device=self.device)
+            if self._winding < 0 and tris.shape[0]:
+                wp.launch(reverse_winding, dim=tris.shape[0] // 3, inputs=[tris, faces], device=self.device)
+            else:
+                faces = tris
+            return Surface(verts, faces, float(c), vol, target, particles, dx)
         with self._phase("mesh to host"):
             faces = tris.numpy().reshape(-1, 3)
             if self._winding < 0:
@@ -553,8 +631,9 @@ class Reconstructor:
             return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
                            particles, dx)
 
-    def surface(self, points: np.ndarray, volumes: np.ndarray) -> Surface:
-        """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]."""
+    def surface(self, points: np.ndarray, volumes: np.ndarray, host: bool = True) -> Surface:
+        """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]
+        (``host`` False: left on the device, ``Surface.host``)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
         target = float(volumes.sum())
@@ -563,10 +642,9 @@ class Reconstructor:
         field, lower, dx = self.field(points, volumes)
         fmax, hist = self._histogram(field)
         best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
-        return self._finish(best, target, len(points), dx)
+        return self._finish(best, target, len(points), dx, host)
 
-    def compacted(self, points: np.ndarray, base: np.ndarray, base_volumes: np.ndarray, phi: wp.array,
-                  lower, dx: float) -> np.ndarray:
+    def compacted(self, points, base, base_volumes: np.ndarray, phi: wp.array, lower, dx: float, shape=None):
         """The layer's points (N, 3) [m] moved along the base's normal to the height of the solid below them.
 
         Each point's foot b is its nearest base sample moved half the base's lattice spacing
@@ -578,23 +656,41 @@ class Reconstructor:
         it landed, on the upper side; ice below the branch hangs from it (icicles, frozen pendant drops),
         and pressed onto the bark it would be lifted onto the underside. Beside the branch the move is
         sideways and kept; below it, only its sideways part.
+        On the device path (``steps="device"``) ``points`` and ``base`` may be device arrays and the result
+        stays on the device (the nearest sample by ``neighbours.nearest``); on the host path, a host array.
         """
-        from scipy.spatial import cKDTree
-
         d = float(np.median(np.cbrt(base_volumes)))
-        dist, idx = cKDTree(base).query(points)
-        n = (points - base[idx]) / np.maximum(dist, 1e-30)[:, None]
-        foot = np.where((dist > 0.5 * d)[:, None], base[idx] + 0.5 * d * n, points)
         dev = self.device
-        x = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=dev)
+        x = self.upload(points)
+        if self.steps == "device":
+            b = self.upload(base)
+            span = dx * np.asarray(shape, float)
+            idx, dist = nearest(self.hash_grid(b, span, self.h), b, x, self.h, float(np.linalg.norm(span)))
+            foot = wp.empty_like(x)
+            wp.launch(foot_on_base, dim=x.shape[0], inputs=[x, b, idx, dist, d, foot], device=dev)
+        else:
+            from scipy.spatial import cKDTree
+
+            dist, idx = cKDTree(base).query(points)
+            n = (points - base[idx]) / np.maximum(dist, 1e-30)[:, None]
+            foot = self.upload(np.where((dist > 0.5 * d)[:, None], base[idx] + 0.5 * d * n, points))
         out = wp.empty_like(x)
-        wp.launch(compact_on_base, dim=len(points),
-                  inputs=[x, wp.array(foot.astype(np.float32), dtype=wp.vec3, device=dev), phi, wp.vec3(*lower), dx,
-                          float(self.compact), wp.vec3(*self.up), out], device=dev)
-        return out.numpy().astype(np.float64)
+        wp.launch(compact_on_base, dim=x.shape[0],
+                  inputs=[x, foot, phi, wp.vec3(*lower), dx, float(self.compact), wp.vec3(*self.up), out], device=dev)
+        return out if self.steps == "device" else out.numpy().astype(np.float64)
+
+    def base_key(self, base: np.ndarray, base_volumes: np.ndarray, dx: float) -> str:
+        """A key of a base's mesh and level on grids of voxel ``dx`` (``surface_on``'s ``solids``): a hash of
+        its samples, their volumes and every setting the level depends on."""
+        digest = hashlib.blake2b(digest_size=16)
+        for a in (base, base_volumes):
+            digest.update(np.ascontiguousarray(a).tobytes())
+        digest.update(repr((dx, self.h, self.lam, self.n_eps, self.k_r, self.refine, self.tolerance,
+                            str(self.device))).encode())
+        return digest.hexdigest()
 
     def surface_on(self, points: np.ndarray, volumes: np.ndarray, base: np.ndarray,
-                   base_volumes: np.ndarray) -> tuple[Surface, Surface]:
+                   base_volumes: np.ndarray, host: bool = True, solids: dict | None = None) -> tuple[Surface, Surface]:
         """Surfaces of a layer grown on a base (ice on the branch): ``(layer, base)``.
 
         The base is meshed alone, at the level c_b that encloses Σ ``base_volumes``. The
@@ -606,40 +702,61 @@ class Reconstructor:
         particles) are kept in place by compaction and added as the level set {F ≥ τ} of their own
         normalised field (``thin_field``), τ solved for their own volume: ψ = min(max(φ_layer + φ_base
         − c, (c/τ)(F − τ)), c_b − φ_base), c then solved for the whole layer's volume (module docs).
+        ``host`` False: the layer is left on the device (``Surface.host``), the base is always a host copy.
+        ``solids``: a cache of the base's ``(level, surface)`` by ``base_key``, so that a branch that stays the
+        same is meshed once per run: the grid's nodes lie on one lattice of the voxel (``grid``), so the
+        base's field, splatted again on a later frame's larger grid (it is needed there for ψ), is the same
+        at every node, and so are its level set and its mesh.
         """
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
         volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
         base_volumes = np.asarray(base_volumes, dtype=np.float64).reshape(-1)
         if len(points) == 0 or len(base) == 0:
-            return self.surface(points, volumes), self.surface(base, base_volumes)
+            return self.surface(points, volumes, host), self.surface(base, base_volumes)
         lower, dx, shape = self.grid(points, base)
-        phi_b = self.splat_field(base, base_volumes, lower, dx, shape)
-        fmax, hist = self._histogram(phi_b)
+        base_x = self.upload(base)
+        phi_b = self.splat_field(base_x, base_volumes, lower, dx, shape)
         target_b = float(base_volumes.sum())
-        best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
-        c_b = best_b[0]
+        key = self.base_key(base, base_volumes, dx) if solids is not None else None
+        if key in (solids or {}):
+            c_b, base_surface = solids[key]
+        else:
+            with self._phase("solid: level and mesh"):
+                fmax, hist = self._histogram(phi_b)
+                best_b = self._solve(target_b, fmax, hist, dx, lambda c: self._mesh(phi_b, lower, dx, c))
+                c_b, base_surface = best_b[0], self._finish(best_b, target_b, len(base), dx)
+            if solids is not None:
+                solids[key] = (c_b, base_surface)
+        on_device = self.steps == "device"
+        x, vol = (self.upload(points), self.upload(volumes, float)) if on_device else (points, volumes)
         if self.compact:
-            points = self.compacted(points, base, base_volumes, self.splat_field(points, volumes, lower, dx, shape),
-                                    lower, dx)
-        phi, nb = self.splat_counted(points, volumes, lower, dx, shape)
-        thin = self.thin_features(points, nb.numpy())
-        psi = wp.empty(shape, dtype=float, device=self.device)
-        F, tau = phi, 1.0  # no thin features: F unused (has_thin = 0)
-        if thin.any():
-            F = self.thin_field(points[thin], lower, dx, shape)
-            fmax, hist = self._histogram(F, phi_b, c_b)
+            with self._phase("compaction"):
+                x = self.compacted(x, base_x if on_device else base, base_volumes,
+                                   self.splat_field(x, vol, lower, dx, shape), lower, dx, shape)
+        phi, nb = self.splat_counted(x, vol, lower, dx, shape)
+        with self._phase("thin features"):
+            if on_device:
+                thin_x, thin_volume = self.thin_points(self.upload(x), self.upload(vol, float), nb, dx, shape)
+                has_thin = int(thin_x.shape[0] > 0)
+            else:
+                thin = self.thin_features(x, nb.numpy())
+                thin_x, thin_volume, has_thin = x[thin], float(volumes[thin].sum()), int(thin.any())
+            psi = wp.empty(shape, dtype=float, device=self.device)
+            F, tau = phi, 1.0  # no thin features: F unused (has_thin = 0)
+            if has_thin:
+                F = self.thin_field(thin_x, lower, dx, shape)
+                fmax, hist = self._histogram(F, phi_b, c_b)
 
-            def thin_at(t):
-                wp.launch(layer_outside_base, dim=shape, inputs=[F, F, phi_b, float(t), 1.0, 0, float(c_b), psi],
-                          device=self.device)
-                return self._mesh(psi, lower, dx, 0.0)
+                def thin_at(t):
+                    wp.launch(layer_outside_base, dim=shape, inputs=[F, F, phi_b, float(t), 1.0, 0, float(c_b), psi],
+                              device=self.device)
+                    return self._mesh(psi, lower, dx, 0.0)
 
-            tau = self._solve(float(volumes[thin].sum()), fmax, hist, dx, thin_at)[0]
+                tau = self._solve(thin_volume, fmax, hist, dx, thin_at)[0]
         wp.launch(add_fields, dim=shape, inputs=[phi, phi_b], device=self.device)  # φ_layer + φ_base
         total = phi
         fmax, hist = self._histogram(total, phi_b, c_b)
-        has_thin = int(thin.any())
 
         def mesh_at(c):
             wp.launch(layer_outside_base, dim=shape, inputs=[total, F, phi_b, float(c), float(tau), has_thin,
@@ -648,12 +765,12 @@ class Reconstructor:
 
         target = float(volumes.sum())
         best = self._solve(target, fmax, hist, dx, mesh_at)
-        layer = self._finish(best, target, len(points), dx)
+        layer = self._finish(best, target, len(points), dx, host)
         c, verts, tris = best[:3]
-        flag = wp.zeros(max(tris.shape[0] // 3, 1), dtype=wp.int32, device=self.device)
+        flag = wp.zeros(tris.shape[0] // 3, dtype=wp.int32, device=self.device)
         if tris.shape[0]:
             wp.launch(faces_on_base, dim=tris.shape[0] // 3,
                       inputs=[verts, tris, total, F, phi_b, float(c), float(tau), has_thin, float(c_b),
                               wp.vec3(*lower), dx, flag], device=self.device)
-        layer.on_base = flag.numpy()[: len(layer.faces)].astype(bool)
-        return layer, self._finish(best_b, target_b, len(base), dx)
+        layer.on_base = flag.numpy().astype(bool) if host else flag
+        return layer, base_surface

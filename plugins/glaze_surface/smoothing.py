@@ -47,20 +47,20 @@ def _vertex_normals(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return vn / np.maximum(np.linalg.norm(vn, axis=1), 1e-30)[:, None], fn
 
 
-def _offset(v: np.ndarray, f: np.ndarray, step: np.ndarray, target: float, area: float, voxel: float) -> float:
+def _offset(v0: float, volume_at, target: float, area: float, voxel: float) -> float:
     """The normal offset δ [m] of one restoring pass (module docs): (V_target − V)/A, at most one voxel either way,
     and where the mesh would pass its target volume on the way (a fragment far smaller than its volume grows faster
-    than A·δ), the δ that reaches it, by bisection; ``step`` (V, 3): each vertex's move per metre of δ."""
-    v0 = _volume(v, f)
+    than A·δ), the δ that reaches it, by bisection; ``v0`` the volume now [m³], ``volume_at(δ)`` the volume once
+    every free vertex has moved δ along its normal [m³]."""
     delta = (target - v0) / area
     if voxel > 0:
         delta = float(np.clip(delta, -voxel, voxel))
-    if (_volume(v + delta * step, f) - target) * (v0 - target) >= 0.0:
+    if (volume_at(delta) - target) * (v0 - target) >= 0.0:
         return delta  # still short of the target (or on it): the whole step
     lo, hi = 0.0, delta
     for _ in range(40):
         mid = 0.5 * (lo + hi)
-        if (_volume(v + mid * step, f) - target) * (v0 - target) > 0.0:
+        if (volume_at(mid) - target) * (v0 - target) > 0.0:
             lo = mid
         else:
             hi = mid
@@ -90,6 +90,8 @@ def taubin(s: Surface, iterations: int = 10, lam: float = 0.5, mu: float = -0.53
         area = float(np.linalg.norm(fn[moving], axis=1).sum())
         if area <= 0:
             break
-        v = v + w * vn * _offset(v, f, w * vn, target, area, s.voxel)
+        step = w * vn
+        v = v + step * _offset(_volume(v, f), lambda d, v=v, step=step: _volume(v + d * step, f), target, area,
+                               s.voxel)
     return Surface(v.astype(np.float32), s.faces, s.level, _volume(v, f), s.target_volume, s.particles, s.voxel,
                    s.on_base, s.level_set_volume)
