@@ -108,6 +108,14 @@ class SolidCache(dict):
 SOLIDS = SolidCache()
 
 
+def in_group(phase: np.ndarray, name: str) -> np.ndarray:
+    """(N,) bool: the particles whose phase code is one of the group ``name``'s (``PHASE_GROUPS``)."""
+    sel = np.zeros(phase.shape, bool)
+    for code in PHASE_GROUPS[name]:
+        sel |= phase == code
+    return sel
+
+
 def solid_volumes(x: np.ndarray, device=None) -> np.ndarray:
     """Volume [m³] each sample of a solid stands for: d³, d the median nearest-neighbour distance [m];
     on the host (``scipy.spatial.cKDTree``) without ``device``, else by Warp kernels there
@@ -157,19 +165,19 @@ def mesh_frame(frame: Frame, params: SurfaceParams, particle_radius: float, mate
     parts = {}
     for name in params.phases:
         with rec._phase("select particles (host)"):
-            sel = np.isin(frame.phase, PHASE_GROUPS[name])
+            sel = in_group(frame.phase, name)
         if name == "solid":
             with rec._phase("solid: volumes"):
                 vol = solid_volumes(frame.x[sel]) if on_host else _cached_solid_volumes(frame.x[sel], rec.device)
         elif frame.mass is not None:
-            vol = frame.mass[sel].astype(np.float64) / rho[name]
+            vol = frame.mass[sel].astype(np.float64 if on_host else np.float32) / rho[name]
         else:  # no masses stored: a particle stands for a sphere of the particle radius
             vol = np.full(int(sel.sum()), 4.0 / 3.0 * np.pi * particle_radius**3)
         x = frame.x[sel]
         if name == "ice" and frame.deposit is not None:  # layer growth: the ice held below a particle's mass
             dep = frame.deposit.astype(np.float64)
             vol = vol + dep[sel] / rho["ice"]
-            held = (dep > 0.0) & ~sel & np.isin(frame.phase, PHASE_GROUPS["solid"])  # on the branch's samples
+            held = (dep > 0.0) & ~sel & in_group(frame.phase, "solid")  # on the branch's samples
             x, vol = np.concatenate([x, frame.x[held]]), np.concatenate([vol, dep[held] / rho["ice"]])
         parts[name] = (x, vol)
     out = {}

@@ -294,6 +294,16 @@ def foot_on_base(x: wp.array(dtype=wp.vec3), base: wp.array(dtype=wp.vec3), idx:
 
 
 @wp.kernel
+def bounds(x: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+    """The points' bounding box into out[0:3] (lower) and out[3:6] (upper) [m]."""
+    i = wp.tid()
+    p = x[i]
+    for k in range(3):
+        wp.atomic_min(out, k, p[k])
+        wp.atomic_max(out, 3 + k, p[k])
+
+
+@wp.kernel
 def reverse_winding(tris: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.int32)):
     t = wp.tid()
     for k in range(3):
@@ -410,7 +420,7 @@ class Reconstructor:
         #: when a dict: seconds per phase of the last calls are added to it, the device synchronised
         #: after each phase (``benchmarks/bench_surface.py``); ``None`` (default): no synchronisation
         self.timings: dict[str, float] | None = None
-        self._nested: list[float] = []  # the time of the phases nested in each open one [s]
+        self._open: list[list] = []  # [name, time of the phases nested in it [s]] of each open phase
         self._hash_grids: dict[tuple, wp.HashGrid] = {}
 
     @contextmanager
@@ -420,17 +430,18 @@ class Reconstructor:
             return
         wp.synchronize_device(self.device)
         t0 = time.perf_counter()
-        self._nested.append(0.0)
+        self._open.append([name, 0.0])
         try:
             yield
         finally:
             wp.synchronize_device(self.device)
             spent = time.perf_counter() - t0
-            inner = self._nested.pop()
-            if self._nested:
-                self._nested[-1] += spent
+            key = " / ".join(n for n, _ in self._open)  # a nested phase is named after the ones around it
+            inner = self._open.pop()[1]
+            if self._open:
+                self._open[-1][1] += spent
             # a phase's own time, its nested phases' left out: the phases add up to the whole
-            self.timings[name] = self.timings.get(name, 0.0) + spent - inner
+            self.timings[key] = self.timings.get(key, 0.0) + spent - inner
 
     def hash_grid(self, x: wp.array, span, radius: float) -> wp.HashGrid:
         """A ``wp.HashGrid`` built over the points ``x`` for queries of ``radius`` [m], their bounding box
@@ -464,14 +475,26 @@ class Reconstructor:
 
     def grid(self, *point_sets: np.ndarray):
         """``(lower [m], voxel [m], shape)`` of a node grid padded past every kernel around the points."""
-        pts = np.concatenate([p for p in point_sets if len(p)])
         pad = self.h * self.k_r ** (2.0 / 3.0)  # the longest semi-axis a stretched kernel can have
-        lo = pts.min(axis=0) - pad
-        hi = pts.max(axis=0) + pad
+        lo, hi = self.bounding_box(*point_sets)
+        lo, hi = lo - pad, hi + pad
         dx = max(self.voxel, float((hi - lo).max()) / (self.max_nodes - 4))
         lo = np.floor(lo / dx) * dx  # nodes on one lattice of dx: a base splatted on two frames' grids agrees
         shape = tuple(int(v) for v in np.ceil((hi - lo) / dx).astype(int) + 3)
         return lo - dx, dx, shape
+
+    def bounding_box(self, *point_sets) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` (3,) float64 [m] of the non-empty point sets: host arrays on the host, device
+        arrays on the device (``bounds``, one read-back)."""
+        sets = [p for p in point_sets if len(p)]
+        if not any(isinstance(p, wp.array) for p in sets):
+            pts = np.concatenate(sets)
+            return pts.min(axis=0).astype(np.float64), pts.max(axis=0).astype(np.float64)
+        box = wp.array([np.inf] * 3 + [-np.inf] * 3, dtype=float, device=self.device)
+        for p in sets:
+            wp.launch(bounds, dim=len(p), inputs=[self.upload(p), box], device=self.device)
+        box = box.numpy().astype(np.float64)
+        return box[:3], box[3:]
 
     def splat_field(self, points: np.ndarray, volumes: np.ndarray, lower, dx: float, shape) -> wp.array:
         """φ of the points on the node grid ``(lower, dx, shape)`` (zero without points)."""
@@ -631,14 +654,22 @@ class Reconstructor:
             return Surface(verts.numpy(), np.ascontiguousarray(faces, dtype=np.int32), float(c), vol, target,
                            particles, dx)
 
+    def inputs(self, points, volumes) -> tuple[np.ndarray, np.ndarray]:
+        """Points (N, 3) and volumes (N,) as host arrays: float64 on the host path (scipy's and numpy's steps),
+        as given (float32 from a run's file) on the device path, which uploads them as float32."""
+        dtype = np.float64 if self.steps == "host" else None
+        return np.asarray(points, dtype=dtype).reshape(-1, 3), np.asarray(volumes, dtype=dtype).reshape(-1)
+
     def surface(self, points: np.ndarray, volumes: np.ndarray, host: bool = True) -> Surface:
         """The closed surface of the points ``(N, 3)`` [m] enclosing their volume Σ ``volumes`` [m³]
         (``host`` False: left on the device, ``Surface.host``)."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
-        target = float(volumes.sum())
+        points, volumes = self.inputs(points, volumes)
+        target = float(volumes.sum(dtype=np.float64))
         if len(points) == 0:
             return empty_surface(target, self.voxel)
+        if self.steps == "device":  # uploaded once; the grid from their bounds on the device
+            with self._phase("upload"):
+                points, volumes = self.upload(points), self.upload(volumes, float)
         field, lower, dx = self.field(points, volumes)
         fmax, hist = self._histogram(field)
         best = self._solve(target, fmax, hist, dx, lambda c: self._mesh(field, lower, dx, c))
@@ -708,16 +739,21 @@ class Reconstructor:
         base's field, splatted again on a later frame's larger grid (it is needed there for ψ), is the same
         at every node, and so are its level set and its mesh.
         """
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
-        volumes = np.asarray(volumes, dtype=np.float64).reshape(-1)
-        base_volumes = np.asarray(base_volumes, dtype=np.float64).reshape(-1)
+        points, volumes = self.inputs(points, volumes)
+        base, base_volumes = self.inputs(base, base_volumes)
         if len(points) == 0 or len(base) == 0:
             return self.surface(points, volumes, host), self.surface(base, base_volumes)
-        lower, dx, shape = self.grid(points, base)
-        base_x = self.upload(base)
-        phi_b = self.splat_field(base_x, base_volumes, lower, dx, shape)
-        target_b = float(base_volumes.sum())
+        on_device = self.steps == "device"
+        if on_device:  # uploaded once; the grid from their bounds on the device
+            with self._phase("upload"):
+                x, vol, base_x = self.upload(points), self.upload(volumes, float), self.upload(base)
+            lower, dx, shape = self.grid(x, base_x)
+        else:
+            x, vol, base_x = points, volumes, base
+            lower, dx, shape = self.grid(points, base)
+        with self._phase("solid: field"):
+            phi_b = self.splat_field(base_x, base_volumes, lower, dx, shape)
+        target_b = float(base_volumes.sum(dtype=np.float64))
         key = self.base_key(base, base_volumes, dx) if solids is not None else None
         if key in (solids or {}):
             c_b, base_surface = solids[key]
@@ -728,13 +764,12 @@ class Reconstructor:
                 c_b, base_surface = best_b[0], self._finish(best_b, target_b, len(base), dx)
             if solids is not None:
                 solids[key] = (c_b, base_surface)
-        on_device = self.steps == "device"
-        x, vol = (self.upload(points), self.upload(volumes, float)) if on_device else (points, volumes)
         if self.compact:
             with self._phase("compaction"):
-                x = self.compacted(x, base_x if on_device else base, base_volumes,
+                x = self.compacted(x, base_x, base_volumes,
                                    self.splat_field(x, vol, lower, dx, shape), lower, dx, shape)
-        phi, nb = self.splat_counted(x, vol, lower, dx, shape)
+        with self._phase("layer: field"):
+            phi, nb = self.splat_counted(x, vol, lower, dx, shape)
         with self._phase("thin features"):
             if on_device:
                 thin_x, thin_volume = self.thin_points(self.upload(x), self.upload(vol, float), nb, dx, shape)
@@ -754,23 +789,24 @@ class Reconstructor:
                     return self._mesh(psi, lower, dx, 0.0)
 
                 tau = self._solve(thin_volume, fmax, hist, dx, thin_at)[0]
-        wp.launch(add_fields, dim=shape, inputs=[phi, phi_b], device=self.device)  # φ_layer + φ_base
-        total = phi
-        fmax, hist = self._histogram(total, phi_b, c_b)
+        with self._phase("layer: level and mesh"):
+            wp.launch(add_fields, dim=shape, inputs=[phi, phi_b], device=self.device)  # φ_layer + φ_base
+            total = phi
+            fmax, hist = self._histogram(total, phi_b, c_b)
 
-        def mesh_at(c):
-            wp.launch(layer_outside_base, dim=shape, inputs=[total, F, phi_b, float(c), float(tau), has_thin,
-                                                             float(c_b), psi], device=self.device)
-            return self._mesh(psi, lower, dx, 0.0)
+            def mesh_at(c):
+                wp.launch(layer_outside_base, dim=shape, inputs=[total, F, phi_b, float(c), float(tau), has_thin,
+                                                                 float(c_b), psi], device=self.device)
+                return self._mesh(psi, lower, dx, 0.0)
 
-        target = float(volumes.sum())
-        best = self._solve(target, fmax, hist, dx, mesh_at)
-        layer = self._finish(best, target, len(points), dx, host)
-        c, verts, tris = best[:3]
-        flag = wp.zeros(tris.shape[0] // 3, dtype=wp.int32, device=self.device)
-        if tris.shape[0]:
-            wp.launch(faces_on_base, dim=tris.shape[0] // 3,
-                      inputs=[verts, tris, total, F, phi_b, float(c), float(tau), has_thin, float(c_b),
-                              wp.vec3(*lower), dx, flag], device=self.device)
-        layer.on_base = flag.numpy().astype(bool) if host else flag
+            target = float(volumes.sum(dtype=np.float64))
+            best = self._solve(target, fmax, hist, dx, mesh_at)
+            layer = self._finish(best, target, len(points), dx, host)
+            c, verts, tris = best[:3]
+            flag = wp.zeros(tris.shape[0] // 3, dtype=wp.int32, device=self.device)
+            if tris.shape[0]:
+                wp.launch(faces_on_base, dim=tris.shape[0] // 3,
+                          inputs=[verts, tris, total, F, phi_b, float(c), float(tau), has_thin, float(c_b),
+                                  wp.vec3(*lower), dx, flag], device=self.device)
+            layer.on_base = flag.numpy().astype(bool) if host else flag
         return layer, base_surface
