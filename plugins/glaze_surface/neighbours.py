@@ -9,9 +9,10 @@ device:
   spacing, ``meshing.solid_volumes``);
 - ``near_flagged``: the points within a distance of a flagged point (thin features: the isolated points and
   every point within the thin field's support of one);
+- ``flag_at_most``: the points with few neighbours (Yu & Turk's isolated particles), their number read back;
 - ``select``: the flagged points gathered into a new array (a prefix sum, ``wp.utils.array_scan``), with
-  their count and the sum of their volumes read back together: the one scalar read-back a caller needs to
-  size the next arrays.
+  their count and the sum of their volumes read back together: the one read-back a caller needs to size
+  the next arrays.
 """
 
 from __future__ import annotations
@@ -79,9 +80,14 @@ def near_flagged_kernel(grid: wp.uint64, x: wp.array(dtype=wp.vec3), flag: wp.ar
 
 
 @wp.kernel
-def at_most(count: wp.array(dtype=wp.int32), limit: int, out: wp.array(dtype=wp.int32)):
+def at_most(count: wp.array(dtype=wp.int32), limit: int, out: wp.array(dtype=wp.int32),
+            total: wp.array(dtype=wp.int32)):
     i = wp.tid()
-    out[i] = wp.where(count[i] <= limit, 1, 0)
+    if count[i] <= limit:
+        out[i] = 1
+        wp.atomic_add(total, 0, 1)
+    else:
+        out[i] = 0
 
 
 @wp.kernel
@@ -132,11 +138,13 @@ def near_flagged(grid: wp.HashGrid, x: wp.array, flag: wp.array, a: float) -> wp
     return out
 
 
-def flag_at_most(count: wp.array, limit: int) -> wp.array:
-    """(N,) int32: 1 where ``count`` ≤ ``limit``."""
+def flag_at_most(count: wp.array, limit: int) -> tuple[wp.array, int]:
+    """``((N,) int32: 1 where ``count`` ≤ ``limit``, how many)``: the number read back, so that a caller skips
+    the queries when there are none."""
     out = wp.empty(count.shape[0], dtype=wp.int32, device=count.device)
-    wp.launch(at_most, dim=count.shape[0], inputs=[count, int(limit), out], device=count.device)
-    return out
+    total = wp.zeros(1, dtype=wp.int32, device=count.device)
+    wp.launch(at_most, dim=count.shape[0], inputs=[count, int(limit), out, total], device=count.device)
+    return out, int(total.numpy()[0])
 
 
 def select(flag: wp.array, x: wp.array, vol: wp.array) -> tuple[wp.array, float]:

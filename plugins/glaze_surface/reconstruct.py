@@ -533,7 +533,9 @@ class Reconstructor:
         """``(the points of thin features (M,) vec3 [m], their volume [m³])`` on the device: ``thin_features``
         as Warp kernels (``neighbours.near_flagged``, ``neighbours.select``)."""
         a = self.thin_support * self.h
-        lone = flag_at_most(neighbours, self.n_eps)
+        lone, n_lone = flag_at_most(neighbours, self.n_eps)
+        if n_lone == 0:
+            return x[:0], 0.0
         grid = self.hash_grid(x, self.span(x, dx, shape), a)
         return select(near_flagged(grid, x, lone, a), x, vol)
 
