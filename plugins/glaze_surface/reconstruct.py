@@ -391,9 +391,10 @@ class Reconstructor:
     ``tolerance`` (relative) of the particles'; ``compact``: the fill φ at which a layer meshed
     by ``surface_on`` counts as solid, its porous part pressed onto the base (``compacted``;
     0 = not compacted); ``up``: the direction against gravity (compaction never moves ice along it);
-    ``steps``: where compaction's and the thin features' neighbour queries run, ``"device"`` (Warp kernels,
-    ``neighbours``; the layer's points never leave the device) or ``"host"`` (``scipy.spatial.cKDTree``, the
-    path the device one is tested against, ``tests/test_surface_device.py``).
+    ``steps``: ``"device"``: the points are uploaded once (float32), the grid's bounds found there, and
+    compaction's and the thin features' neighbour queries run as Warp kernels (``neighbours``), so the
+    layer's points never come back; ``"host"``: float64 host arrays, those queries by
+    ``scipy.spatial.cKDTree``, the path the device one is tested against (``tests/test_surface_device.py``).
     """
 
     #: Warp's marching-cubes table winds triangles clockwise seen from where φ exceeds the
