@@ -699,7 +699,9 @@ class Reconstructor:
         if self.steps == "device":
             b = self.upload(base)
             span = dx * np.asarray(shape, float)
-            idx, dist = nearest(self.hash_grid(b, span, self.h), b, x, self.h, float(np.linalg.norm(span)))
+            # cells of 2h, first query radius h: where the bark is farther than h, the growing queries visit
+            # fewer cells than over cells of h (compaction's step in benchmarks/bench_surface.py)
+            idx, dist = nearest(self.hash_grid(b, span, 2.0 * self.h), b, x, self.h, float(np.linalg.norm(span)))
             foot = wp.empty_like(x)
             wp.launch(foot_on_base, dim=x.shape[0], inputs=[x, b, idx, dist, d, foot], device=dev)
         else:
