@@ -162,3 +162,10 @@ def test_readme_scene_validates_as_printed(glaze_cli, tmp_path):
     (tmp_path / "scene.toml").write_text(block.group(1))
     done = glaze_cli("validate", "scene.toml", cwd=tmp_path)
     assert done.returncode == 0 and "ok" in done.stdout, done.stdout + done.stderr
+
+
+def test_ci_runs_the_readmes_test_command_exactly():
+    """`.ci/run` runs the README's second command, character for character (the brief's "two commands")."""
+    ci = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if line.startswith("python3 -m pip")]
+    assert len(ci) == 1, ".ci/run: expected one install-and-test line"
+    assert ci[0] in (ROOT / "README.md").read_text().splitlines(), "README.md does not carry .ci/run's test command"
