@@ -31,6 +31,7 @@ def quick_result(tmp_path_factory):
     return result, out
 
 
+@pytest.mark.slow
 def test_quick_bench_is_well_formed(quick_result):
     result, out = quick_result
     data = json.loads((out / "bench.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
@@ -134,6 +135,7 @@ def test_peer_voxel_size_gives_the_particle_count():
         assert (2 * k + 1) ** 3 == count == n
 
 
+@pytest.mark.slow
 def test_peer_runs_on_cpu():
     """Warp's APIC example at its smallest size (343 particles), in a subprocess, headless."""
     r = bench.run_peer(343, "cpu", warmup=1, steps=2, timeout_s=300)
@@ -142,6 +144,7 @@ def test_peer_runs_on_cpu():
     assert _finite_pos(r["ms_per_step"]) and _finite_pos(r["particle_steps_per_s"])
 
 
+@pytest.mark.slow
 def test_cli_bench_writes_and_prints_a_table(glaze_cli, tmp_path):
     res = glaze_cli("bench", "--quick", "--device", "cpu", "--no-peer", "--scenes", "dam_break,scale_grid",
                     "--sizes", "8,12", "--out", str(tmp_path / "b"))

@@ -88,6 +88,7 @@ def killed(scene: str, step: int, cwd, resume_from: str | None = None) -> None:
     assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["branch", "branch_sorted", "branch_layer", "disc"])
 def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
     rng = np.random.default_rng({"branch": 11, "branch_sorted": 13, "branch_layer": 17}.get(kind, 12))
@@ -116,6 +117,7 @@ def test_killed_and_resumed_run_is_bitwise_identical(tmp_path, glaze_cli, kind):
     assert kept == [f"ckpt_{STEPS - 2:06d}.h5", f"ckpt_{STEPS:06d}.h5"]  # keep = 2 (28 = 4·7, 30 the end)
 
 
+@pytest.mark.slow
 def test_resume_refuses_another_scene_another_version_and_no_checkpoint(tmp_path, glaze_cli):
     scene = scene_file(tmp_path, "branch", "a")
     doc = json.loads(open(scene).read())
@@ -136,6 +138,7 @@ def test_resume_refuses_another_scene_another_version_and_no_checkpoint(tmp_path
     assert res.returncode == 2 and "no complete checkpoint" in res.stderr
 
 
+@pytest.mark.slow
 def test_checkpoint_every_from_the_command_line_and_a_resume_extends_the_run(tmp_path, glaze_cli):
     scene = scene_file(tmp_path, "branch", "e")
     doc = json.loads(open(scene).read())

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections import defaultdict
 
+import pytest
+
 from glaze_core.plugins import Registry
 
 
@@ -306,6 +308,7 @@ def test_nothing_cites_notes_outside_the_repository():
     assert not hits, hits
 
 
+@pytest.mark.slow
 def test_readme_plugin_snippet_installs_as_written(glaze_cli, tmp_path):
     """The README's pyproject.toml, copied as printed with a one-law module, pip-installs and registers."""
     import re

@@ -33,6 +33,7 @@ def rain_on_cylinder(device, *, hold_air: bool, freeze: str, latent_heat_to: str
     (True, "threshold", "air", 1.0),                  # latent heat into the held air (reservoir)
     (False, "heat_balance", "surface_flux", 2000.0),  # free air, conduction to held walls, heat carried away
 ])
+@pytest.mark.slow
 def test_energy_ledger_closes(device, hold_air, freeze, latent, k):
     rows = rain_on_cylinder(device, hold_air=hold_air, freeze=freeze, latent_heat_to=latent, time_lapse=k)
     last = rows[-1]

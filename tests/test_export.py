@@ -94,6 +94,7 @@ def test_usd_stage_opens_validates_and_holds_time_samples(tiny_run):
             np.testing.assert_allclose([lo, hi], [s.vertices.min(axis=0), s.vertices.max(axis=0)], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_vtkhdf_time_series_reads_back_with_vtk(tiny_run):
     import vtk
     from vtk.util.numpy_support import vtk_to_numpy
@@ -124,6 +125,7 @@ def test_vtkhdf_time_series_reads_back_with_vtk(tiny_run):
         np.testing.assert_allclose(vtk_to_numpy(out.GetPoints().GetData())[:n], f.x, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_ply_and_obj_one_file_per_frame(tiny_run):
     import trimesh
     from plyfile import PlyData
@@ -145,6 +147,7 @@ def test_ply_and_obj_one_file_per_frame(tiny_run):
         assert [ln[2:] for ln in obj_path.read_text().splitlines() if ln.startswith("o ")] == ["ice", "liquid", "solid"]
 
 
+@pytest.mark.slow
 def test_export_errors_name_the_thing_at_fault(tmp_path, tiny_run):
     r = run_glaze("export", str(tmp_path / "none.h5"), "--to", "usd")
     assert r.returncode == 2 and "none.h5" in r.stderr

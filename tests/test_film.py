@@ -74,6 +74,7 @@ def film_speed(theta_deg: float, device: str) -> tuple[float, float, float]:
     return float(v[middle, 0].mean()), nusselt, float(x[middle, 1].max() / H)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("theta", [30.0, 60.0])
 def test_nusselt_film_on_inclined_plate(theta):
     measured, nusselt, top = film_speed(theta, "cpu")
@@ -116,6 +117,7 @@ def film_under_a_ceiling(film_cells: int, adhesion: dict | None, steps: int = 20
     return float((depth < film_cells * CEILING_H).sum()) / (4 * film_cells * n // 2)
 
 
+@pytest.mark.slow
 def test_adhesion_holds_a_wetting_film_under_a_ceiling():
     """A 1 mm water layer under a plate: with adhesion (θ_c = 0, a = 2g within the capillary length) it hangs
     (spreading along the plate: a wetting liquid spreads); without, or on a solid it does not
@@ -166,6 +168,7 @@ def drainage(device: str, steps: int = 500):
             .build())
 
 
+@pytest.mark.slow
 def test_drainage_from_a_warm_cylinder():
     """Water that lands on the top runs round to the underside and drips: every drop that has left the cylinder
     left within ±15° of the bottom, and emitted = liquid + removed. Where a drop left is its x when first seen

@@ -14,6 +14,7 @@ from glaze_flip.presets import flip_document
 SCENE = Path(__file__).resolve().parents[1] / "plugins" / "glaze_flip" / "scenes" / "dam_break.toml"
 
 
+@pytest.mark.slow
 def test_dam_break_front_matches_martin_moyce(device, tmp_path):
     """The shipped example (2-D, h = a/16, 2048 particles, 200 steps): the front stays within 15 % (mean)
     and 20 % (worst point) of the measured one up to Z = 5. Measured on CPU: +11.3 % mean, 14.0 % worst

@@ -23,6 +23,7 @@ def jones_runs():
     return {r: jones_cylinder(radius=r) for r in (0.01, 0.02)}
 
 
+@pytest.mark.slow
 def test_jones_accretion_without_wind(jones_runs):
     """All impinging drops frozen: ice per metre and hour = Jones's w·D within 5 %, for two diameters,
     and the radial growth rate does not depend on the diameter."""
@@ -36,6 +37,7 @@ def test_jones_accretion_without_wind(jones_runs):
     assert a == pytest.approx(b, rel=0.05)
 
 
+@pytest.mark.slow
 def test_jones_wind_tilts_the_ice_maximum():
     """With 5 m/s wind the ice faces into the flux: its direction follows the flux tilt atan(V/v̄)."""
     d = jones_cylinder(radius=0.01, wind=5.0, slope=None, D_max=6e-3, length=0.2, time=20.0)
@@ -92,6 +94,7 @@ def ice_positions(sim):
     return st.live_particles("particle_x")[ph == ICE], st.live_particles("particle_mass")[ph == ICE]
 
 
+@pytest.mark.slow
 def test_wind_scene_puts_more_ice_windward():
     doc = scene("wind/wind.toml", steps=1500, check_every=100)
     sim = simulate(doc)
@@ -102,6 +105,7 @@ def test_wind_scene_puts_more_ice_windward():
     assert windward > 1.5 * leeward
 
 
+@pytest.mark.slow
 def test_icicles_hang_below_the_twig_in_warm_air():
     """Air at +2 °C (paper Fig. 9), 3-D twig: water runs round the twig, hangs from its underside and
     freezes there (evaporative cooling, Qs + Qi < 0), so ice grows below the twig (reported length)."""
@@ -118,6 +122,7 @@ def test_icicles_hang_below_the_twig_in_warm_air():
     assert length > 0.005 and below > 0.2 * m.sum()
 
 
+@pytest.mark.slow
 def test_warm_air_water_freezes_downslope():
     """Air at +2 °C, 2-D sloping branch: the rain does not freeze where it lands on the upper part of
     the branch, it runs down and freezes on the lower part (paper Fig. 9's description)."""
@@ -149,6 +154,7 @@ EXTREMES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(EXTREMES))
 def test_extremes_stay_finite_and_outside_solids(case):
     doc = small_branch(steps=60 if case != "dt 1 s" else 12, **EXTREMES[case])
@@ -183,6 +189,7 @@ def _liquid_centre(sim) -> np.ndarray:
     return st.live_particles("particle_x")[st.live_particles("particle_phase") <= WATER].mean(axis=0)
 
 
+@pytest.mark.slow
 def test_each_swappable_law_changes_the_result():
     def law(impl):
         return run_variant(**{"pipeline.2.impl": impl, "pipeline.2.params": {"wall_friction": 1.0}})

@@ -49,6 +49,7 @@ def test_disc_study_converges_and_plots(tmp_path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_dam_break_study_tracks_the_experiment():
     trials = study.study_problems()["dam_break"]("cpu", quick=True)
     _ok(trials)

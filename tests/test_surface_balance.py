@@ -158,6 +158,7 @@ def test_surface_balance_step_is_capturable(monkeypatch):
     guarded_substep(sim, monkeypatch)
 
 
+@pytest.mark.slow
 def test_energy_ledger_closes_with_the_surface_balance(device, monkeypatch):
     """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with ``balance = "surface"``: the
     ledger closes as with the particle rule, and water froze (a few particles: at the heat-limited rate a
