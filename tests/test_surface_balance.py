@@ -216,6 +216,7 @@ def test_intermittent_film_freezes_at_the_heat_limited_rate(device):
     assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_dry_patch_stores_the_cold_its_skin_holds(device):
     """One SOLID particle in held air at −5 °C, never wet: its store grows at k·q·A (A = πρ², an isolated ball's
     cap projected) and stops at k·m·c_solid·(T_m − T_air), what its skin can hold (k: the time-lapse)."""

@@ -58,6 +58,7 @@ def client():
         yield c
 
 
+@pytest.mark.slow
 def test_sweep_survives_a_killed_worker_and_skips_done_trials(tmp_path, client, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = sweep_dir(tmp_path)
@@ -136,6 +137,7 @@ def test_bad_sweep_file_exits_2(tmp_path, glaze_cli):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_extremes_cells_run_in_parallel_on_the_cluster(client):
     """glaze study on the same engine: matrix cells as Dask jobs, each in its own process, in matrix order."""
     from glaze_lab import study

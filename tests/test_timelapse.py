@@ -34,6 +34,7 @@ def wet_cylinder(device, k: float, *, T_air=268.15, rain_rate=25 * MM_PER_H, ste
     return sim, sim.run(progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k,steps,dt", [(1.0, 600, 0.05), (30.0, 150, 0.01), (1000.0, 150, 0.01)])
 def test_simulated_freezing_fraction_is_the_storms(device, k, steps, dt):
     """n measured from the run — heat the attached water lost per second and area over L_f × the
