@@ -8,6 +8,7 @@ import pytest
 from glaze_ice.validation import jones_cylinder
 
 
+@pytest.mark.slow
 def test_jones_accretion_with_the_flip_pipeline_no_wind():
     """25 mm/h, no wind, R = 10 mm, 0.2 m of cylinder, 8 s: the ice per metre and hour is Jones's
     w·2(R + r_d) within 5 % (1,099 ice particles: ~3 % sampling noise)."""
@@ -18,6 +19,7 @@ def test_jones_accretion_with_the_flip_pipeline_no_wind():
     assert d["emitted_kg"] == pytest.approx(d["ice_mass_kg"] + d["liquid_kg"] + d["removed_kg"], rel=1e-5)
 
 
+@pytest.mark.slow
 def test_jones_accretion_with_the_flip_pipeline_at_5_m_s():
     """25 mm/h, 5 m/s, R = 10 mm, 0.2 m, 8 s, drops of 1–3 mm (Λ = 4000 /m: many drops, ~2 % sampling
     noise over seeds; all faster than 4 m/s, so the emitter reaches far enough upwind for every one):

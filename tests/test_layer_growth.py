@@ -115,6 +115,7 @@ def test_layer_growth_step_is_capturable(monkeypatch):
 
 @pytest.mark.parametrize("latent_heat_to, tip, tol", [("surface_flux", "dense", 2e-5), ("air", "dense", 5e-5),
                                                        ("air", "spongy", 5e-5), ("air", "tube", 5e-5)])
+@pytest.mark.slow
 def test_energy_ledger_closes_with_layer_growth(device, monkeypatch, latent_heat_to, tip, tol):
     """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with layer growth: the ledger closes,
     mass is exact (deposits counted as ice) and ice formed. Measured on the CPU: residual 1–3e-6 with the latent

@@ -16,6 +16,7 @@ from glaze_ice.rain import MM_PER_H
 from glaze_ice.validation import wet_growth_cylinder
 
 
+@pytest.mark.slow
 def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
     r = wet_growth_cylinder(rain_rate=5 * MM_PER_H, time_lapse=300.0, time=4.0, dt=0.004, pipeline="flip",
                             cell_size=1.25e-3, device=device)
@@ -32,6 +33,7 @@ def test_wet_growth_flip_runs_off_what_it_does_not_freeze(device):
     assert 0.2 <= r["ratio"] <= 1.1
 
 
+@pytest.mark.slow
 def test_wet_growth_flip_layer_is_heat_limited(device):
     """With layer growth (``growth = "layer"``: each wet patch freezes its own loss out of the water on it, below a
     particle's mass) the FLIP film's ice grows at the heat-limited rate of the deposit's own surface within 10 %
@@ -47,6 +49,7 @@ def test_wet_growth_flip_layer_is_heat_limited(device):
     assert r["runoff_rate_kg_m_s"] >= 0.4 * (r["impinging_kg_m_s"] - r["ice_rate_kg_m_s"])  # the rest runs off
 
 
+@pytest.mark.slow
 def test_wet_growth_under_a_covering_film_is_heat_limited(device):
     """The particle pipeline's packed film covers the cylinder (wetted patches ~0.7 of its surface over the second
     half): with the skin conducting the dry patches' cold to it, the ice grows at the heat-limited rate of the
