@@ -158,6 +158,7 @@ def test_surface_balance_step_is_capturable(monkeypatch):
     guarded_substep(sim, monkeypatch)
 
 
+@pytest.mark.slow
 def test_energy_ledger_closes_with_the_surface_balance(device, monkeypatch):
     """The energy tests' rain on a cylinder (free air, conduction, k = 2000) with ``balance = "surface"``: the
     ledger closes as with the particle rule, and water froze (a few particles: at the heat-limited rate a
@@ -215,6 +216,7 @@ def test_intermittent_film_freezes_at_the_heat_limited_rate(device):
     assert ice[-1] == pytest.approx(2 * SIDE * SIDE * M, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_dry_patch_stores_the_cold_its_skin_holds(device):
     """One SOLID particle in held air at −5 °C, never wet: its store grows at k·q·A (A = πρ², an isolated ball's
     cap projected) and stops at k·m·c_solid·(T_m − T_air), what its skin can hold (k: the time-lapse)."""
