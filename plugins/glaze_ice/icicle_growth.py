@@ -17,6 +17,7 @@ import argparse
 import numpy as np
 
 from glaze_core.output import read_snapshots
+from glaze_core.phases import ICE
 from glaze_ice.freeze import FreezeParams
 from glaze_ice.validation import before_floor, find_icicles, hanging_strands, icicle_growth
 
@@ -71,7 +72,7 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     for j, s in enumerate(picks):
         x, ph = s["particle_x"], s["particle_phase"]
         y_b = find_icicles(s, r_d, link)["y_b"]
-        hang = (ph == 2) & (x[:, 1] < y_b - 2.0 * r_d)
+        hang = (ph == ICE) & (x[:, 1] < y_b - 2.0 * r_d)
         for row, (a, name) in enumerate(((0, "x"), (2, "z"))):
             ax = axes[row, j]
             ax.scatter(x[:, a] * 1e3, x[:, 1] * 1e3, s=4, c=[colours[int(p)] for p in ph], lw=0)

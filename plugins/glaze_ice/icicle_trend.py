@@ -50,6 +50,8 @@ import numpy as np
 from glaze_core import simulate
 from glaze_core.config import read_document
 from glaze_core.output import read_snapshots
+from glaze_core.phases import ICE
+from glaze_core.physics import T_MELT
 from glaze_ice.freeze import PRESETS
 from glaze_ice.rain import MM_PER_H, jones_flux
 from glaze_ice.sticking import nusselt_film_thickness, nusselt_wall_friction
@@ -68,7 +70,7 @@ def variants() -> dict[str, dict]:
         h_a, h_v = cylinder_heat_transfer(V, 0.01)
         out[f"-2 °C, wind {V:g} m/s"] = dict(T=271.15, R=15.0, k=60.0, h_a=h_a, h_v=h_v)
     for T in (271.15, 268.15):  # Maeno et al.'s set-up: the same water supply to the icicles, colder air
-        out[f"{T - 273.15:g} °C, still air, held runoff"] = dict(
+        out[f"{T - T_MELT:g} °C, still air, held runoff"] = dict(
             T=T, R=held_runoff_rain(T, still, 271.15, 5.0, still), k=300.0, **still)
     breeze = out["-2 °C, wind 1 m/s"]
     for V in (1.0, 2.0):  # ... and more wind: the 1 m/s run's water supply
@@ -172,7 +174,7 @@ def series(snaps, r_d: float, t_from: float = 2.0) -> dict[str, np.ndarray]:
         if "particle_deposit" in s:  # layer growth's ice below a particle's mass
             m = m + s["particle_deposit"]
         y_b = x[ph == 3, 1].min() - r_d
-        hang = (ph == 2) & (x[:, 1] < y_b - 2 * r_d)
+        hang = (ph == ICE) & (x[:, 1] < y_b - 2 * r_d)
         below = (ph <= 2) & (x[:, 1] < y_b)  # liquid (supercooled or not) and ice
         out["t"].append(s["time"])
         out["depth"].append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
@@ -240,7 +242,7 @@ def main() -> None:
         snaps = fitted_snapshots(config, snaps, r_d)  # the growth fits: up to the ice reaching the domain's floor
         ics = icicle_growth(snaps, r_d, link, t_from=2.0, time_lapse=v["k"])
         n = freezing_fraction(v["T"], v["R"] * MM_PER_H, 0.0, v["h_a"], L_E, v["h_v"], DELTA_RHO_V, L_F)
-        ice = (float(np.sum(last["particle_mass"][last["particle_phase"] == 2]))
+        ice = (float(np.sum(last["particle_mass"][last["particle_phase"] == ICE]))
                + float(np.sum(last.get("particle_deposit", 0.0)))) * 1e3
         g = rates(snaps, r_d, v["k"])
         deep, hang, rain, under = g["depth"], g["hang"], g["emitted"], g["under"]
