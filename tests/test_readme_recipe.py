@@ -2,9 +2,9 @@
 that sets ``criterion`` and ``criterion_constants()``, installed with pip, and the shipped default scene copied
 with only the freeze stage's ``impl`` changed.
 
-Without ``Params`` the law inherits the bare ``StageParams``: ``glaze validate`` must then refuse with exit 2 and
-one line naming the plugin and the parameter it lacks (no traceback). With ``Params = glaze_ice.FreezeParams``
-(the step the recipe needs) the copied scene validates as it is, ``preset`` and ``contact_distance`` included.
+``FreezeStage.Params`` is ``FreezeParams``, so the law as printed takes the copied scene's freeze parameters as
+they are (``preset`` and ``contact_distance`` included), and a fault in them is one exit-2 line naming the plugin;
+naming ``Params = glaze_ice.FreezeParams`` explicitly changes nothing.
 """
 
 from __future__ import annotations
@@ -22,12 +22,14 @@ LAW_NAME = "early"
 
 
 def readme_recipe() -> tuple[str, str]:
-    """(the plugin pyproject.toml, the criterion's parameter list) as the README prints them."""
+    """(the plugin pyproject.toml, the criterion's parameter list) as the README and the recipe it links to,
+    docs/plugins.md, print them."""
     text = README.read_text()
     block = re.search(r"<!-- plugin-pyproject -->\s*```toml\n(.*?)```", text, re.S)
     assert block, "README: the plugin pyproject snippet is missing its marker"
-    sig = re.search(r"`@wp\.func\s+criterion\((.*?)\)\s*->\s*int`", text, re.S)
-    assert sig, "README: the freezing-law step (a @wp.func criterion(...) -> int) is missing"
+    recipe = (ROOT / "docs" / "plugins.md").read_text()  # the README's "The whole recipe" link
+    sig = re.search(r"`@wp\.func\s+criterion\((.*?)\)\s*->\s*int`", recipe, re.S)
+    assert sig, "docs/plugins.md: the freezing-law step (a @wp.func criterion(...) -> int) is missing"
     return textwrap.dedent(block.group(1)), " ".join(sig.group(1).split())
 
 
@@ -108,21 +110,20 @@ def _one_line_errors(res) -> list[str]:
     return res.stderr.strip().splitlines()
 
 
-def test_law_as_printed_is_listed_and_its_faults_name_the_plugin(glaze_cli, tmp_path, law_as_printed):
+def test_law_as_printed_takes_the_copied_default_scene_and_its_faults_name_the_plugin(glaze_cli, tmp_path,
+                                                                                      law_as_printed):
     env = {"PYTHONPATH": str(law_as_printed)}
     listing = glaze_cli("plugins", env=env)
     assert listing.returncode == 0, listing.stderr
     assert f"freeze/{LAW_NAME}" in listing.stdout
-    # the copied default scene keeps the shipped freeze params, which the bare StageParams does not take
-    lines = _one_line_errors(glaze_cli("validate", str(copied_default_scene(tmp_path)), cwd=tmp_path, env=env))
-    assert {re.search(r"params\.(\w+):", ln).group(1) for ln in lines} == {"preset", "contact_distance"}
-    assert all(f"freeze/{LAW_NAME} (plugin 'mylaw') takes no parameters" in ln and "StageParams" in ln
-               for ln in lines), lines
-    # without params, the stage reads a FreezeParams field its StageParams lacks: exit 2 naming the plugin
-    lines = _one_line_errors(glaze_cli("validate", str(copied_default_scene(tmp_path, params="{}")), cwd=tmp_path,
-                                       env=env))
-    assert len(lines) == 1 and "plugin 'mylaw'" in lines[0] and f"freeze/{LAW_NAME}" in lines[0], lines
-    assert "'rain_rate'" in lines[0] and "Params" in lines[0], lines
+    # FreezeStage's Params is FreezeParams: the copied default scene's freeze params are taken as shipped
+    res = glaze_cli("validate", str(copied_default_scene(tmp_path)), cwd=tmp_path, env=env)
+    assert res.returncode == 0, res.stderr
+    # a misspelt key: exit 2, one line naming the plugin, the key and the closest one it takes
+    lines = _one_line_errors(glaze_cli("validate", str(copied_default_scene(tmp_path, params="{ contact_distnce = 1.0 }")),
+                                       cwd=tmp_path, env=env))
+    assert len(lines) == 1 and "plugin 'mylaw'" in lines[0] and "contact_distnce" in lines[0], lines
+    assert "contact_distance" in lines[0], lines
 
 
 def test_law_with_freeze_params_takes_the_copied_default_scene(glaze_cli, tmp_path, law_with_params):

@@ -80,7 +80,7 @@ from . import laws
 from .kernels import FreezeConstants, commit_phase, make_freeze_kernel
 from .laws import heat_balance_criterion, threshold_criterion
 from .layer import LayerGrowth
-from .params import PRESETS, HeatBalanceParams, ThresholdParams
+from .params import PRESETS, FreezeParams, HeatBalanceParams, ThresholdParams
 from .physics import T_MELT, particle_area, particle_mass
 from .surface import SkinConduction, SurfacePatches, surface_heat_to_liquid
 
@@ -89,9 +89,12 @@ class FreezeStage(Stage):
     """Base of the freezing stages: contact, heat balance, melting, latent heat (module docs).
 
     Subclasses set ``criterion`` (a ``@wp.func``: ``(cooling, T_particle, T_air, c: vec4) -> int``)
-    and ``criterion_constants()``; a third-party criterion subclasses this the same way."""
+    and ``criterion_constants()``; a third-party criterion subclasses this the same way. ``Params`` is the
+    parameters every freezing law reads (:class:`FreezeParams`), so a subclass that only sets a criterion takes a
+    shipped scene's freeze parameters as they are."""
 
     slot = "freeze"
+    Params = FreezeParams
     criterion = None
     reads = ("particle_x", "particle_v", "particle_T", "particle_phase", "particle_mass", "cell_T", "cell_T_fixed")
     writes = ("particle_v", "particle_T", "particle_phase", "particle_cooling", "cell_T")
