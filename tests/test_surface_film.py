@@ -368,3 +368,48 @@ def test_dry_growth_on_a_cylinder_matches_jones(wind):
     assert d["film_frozen_kg"] == pytest.approx(d["film_impinged_kg"], rel=1e-9)  # dry: all of it froze
     jones = jones_flux(rate, wind) * 2 * R * length * k * dt * steps
     assert ice_mass(sim.state) == pytest.approx(jones, rel=0.10)
+
+
+@pytest.mark.parametrize("wind", [0.0, 5.0])
+def test_wet_growth_on_a_cylinder_is_heat_limited(wind):
+    """Freezing rain whose latent heat the air cannot take away (the loss at T_m, q·πD, below L_f·w·D): the film
+    wets the whole cylinder and it grows at the heat-limited rate (Jones 1998's wet growth; Makkonen 1984, Cold
+    Reg. Sci. Technol. 9:111), the ice mass rate ∫ q dA / L_f + w·2R·c_w·(T_m − T_d)/L_f per unit length over the
+    bare cylinder's surface 2πR, q = h_c·(T_m − T_a) + q_e + k_i·(T_m − T_s)/b_0 with h_c from the stage's own
+    correlation (``heat_transfer_coefficient``: Churchill–Bernstein and Churchill–Chu) and q_e its Chilton–Colburn
+    evaporation; b_0 = 1 m of ice-equivalent substrate resistance (5 cm of wood) keeps the conduction a few per cent.
+    12 mm cylinder at −2 °C, 25 mm/h at −2 °C, k = 100: from the step every element is wet, the ice's rate over 50
+    steps is within 10 % (measured: +5.4 % in still air, +1.0 % at 5 m/s; the elements' surface is 1.047 × 2πR, the
+    union of the particles' balls)."""
+    from glaze_core.materials import Materials
+    from glaze_ice.common import ice_mass
+    from glaze_ice.film.physics import evaporative_loss, heat_transfer_coefficient
+    from glaze_ice.rain import jones_flux
+
+    R, rate, k, dt, length, b0 = 0.006, 25.0 / 3.6e6, 100.0, 0.01, 0.008, 1.0
+    T_air = T_MELT - 2.0
+    sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
+           .particles(6000, R_D)
+           .scene("cylinder", T_air=T_air, rain_rate=rate, wind=(wind, 0.0, 0.0), centre=(0.016, 0.016),
+                  radius=R, layers=0, time_lapse=k, hold_air=True)
+           .stage("film", "lubrication", impingement="flux", diameter=2 * R, T_rain=T_air, base_resistance=b0)
+           .build())
+    st = sim.state
+    air = Materials().medium
+    h_c = heat_transfer_coefficient(2 * R, wind, T_air, air)
+    w = jones_flux(rate, wind)
+    q = h_c * (T_MELT - T_air) + evaporative_loss(h_c, T_air, 1.0, air) + K_I / b0 * (T_MELT - T_air)
+    assert q * math.pi < L_F * w  # wet: the loss is below the latent heat of what lands
+    heat_limited = k * (q * 2 * math.pi * R + w * 2 * R * C_W * (T_MELT - T_air)) * length / L_F  # [kg/s]
+    for _ in range(200):
+        sim.step()
+        if (st.live_particles("particle_film_mass")[st.live_particles("particle_surface_area") > 0] > 0).all():
+            break
+    else:
+        pytest.fail("the film never wetted the whole cylinder")
+    start, steps = ice_mass(st), 50
+    for _ in range(steps):
+        sim.step()
+    assert (ice_mass(st) - start) / (steps * dt) == pytest.approx(heat_limited, rel=0.10)
+    d = sim.stages[0].diagnostics(st)
+    assert d["film_frozen_kg"] < 0.5 * d["film_impinged_kg"]  # most of the water ran off: glaze, not rime

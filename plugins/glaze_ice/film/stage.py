@@ -62,9 +62,10 @@ class FilmParams(StageParams):
     gravity: Acceleration = Field((0.0, -G, 0.0), description="gravitational acceleration [m/s²]")
     shear: tuple[Stress, Stress, Stress] = Field((0.0, 0.0, 0.0),
                                                  description="the air's shear stress on the film's surface [Pa]")
-    base_resistance: float = Field(0.0, ge=0.0, le=0.1,
+    base_resistance: float = Field(0.0, ge=0.0, le=1.0,
                                    description="the substrate's thermal resistance below the film's ice, as a "
-                                               "thickness of ice b_0 [m]")
+                                               "thickness of ice b_0 [m] (wood, k ≈ 0.1 W/(m·K): 1 cm of it is "
+                                               "0.2 m of ice)")
     max_thickness: float = Field(1.0e-3, gt=1.0e-6, le=0.01,
                                  description="the thickest film the flow substeps are stable for [m] "
                                              "(substeps: 3·ū(h)·dt_sub ≤ r_d)")
