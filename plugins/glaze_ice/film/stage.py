@@ -26,7 +26,7 @@ from glaze_core.physics import ICE, WATER, G, T_MELT
 
 from ..common import L_FUSION
 from ..freeze.kernels import FreezeConstants
-from ..freeze.layer import TOUCH, LayerConstants, finish_growth, grow_particles, mark_made
+from ..freeze.layer import LATTICE_REACH, TOUCH, LayerConstants, finish_growth, grow_particles, mark_made
 from ..freeze.surface import sample_directions
 from ..rain import MM_PER_H
 from . import kernels as K
@@ -88,6 +88,11 @@ class FilmParams(StageParams):
                               "a close packing of touching particles, ρ_i·(2r_d)³/√2: the placement fills the "
                               "surface with touching particles, so the deposit is dense ice) or \"drop\" (the "
                               "liquid particle's ρ_w·4/3·π·r_d³, a frozen drop)")
+    ice_site: Literal["lattice", "hollow"] = Field(
+        "lattice", description="where a new ICE particle goes: \"lattice\" (a site of the close-packed lattice "
+                               "of spacing 2r_d next to its element, each site standing for ρ_i·(2r_d)³/√2 of "
+                               "ice: the deposit fills at ice's density) or \"hollow\" (the freezing stage's "
+                               "hollow of the surface, which packs loosely)")
 
 
 class FilmStage(Stage):
@@ -208,7 +213,9 @@ class FilmStage(Stage):
         lc = LayerConstants()
         lc.m0, lc.capacity, lc.reach, lc.rho, lc.box_hi, lc.margin = c.m0, state.capacity, c.reach, c.rho, c.box_hi, r
         lc.reach_touch = max(1, int(math.ceil(TOUCH * c.rho / g.cell_size)))
-        lc.reach_turn = max(1, int(math.ceil(3.0 * c.rho / g.cell_size)))
+        lc.lattice = int(self.params.ice_site == "lattice")
+        turn = 2.0 * LATTICE_REACH + 1.0 if lc.lattice else 3.0  # the new particles that could overlap [ρ]
+        lc.reach_turn = max(1, int(math.ceil(turn * c.rho / g.cell_size)))
         return fc, lc
 
     def step(self, state) -> None:

@@ -109,6 +109,12 @@ PENDANT = 0.7071067811865476
 """Water hangs from a patch (a pendant drop, ``tip = "spongy"``) when it lies within 45° of straight below the patch's
 particle: d·(−ŷ) ≥ this × |d| (glaze's y axis is up, the scenes' gravity −y) [1]."""
 
+LATTICE_REACH = 1.25
+"""``lattice_site``: a new particle's lattice site lies within this × 2r_d of its patch's particle [1]."""
+
+SQRT2 = 1.4142135623730951
+"""√2: the cube edge of the close-packed (face-centred cubic) lattice of spacing ρ is √2·ρ [1]."""
+
 READY_FULL = wp.constant(1)
 """``mark_ready``: the patch's deposit holds a full particle's mass and becomes an ICE particle."""
 
@@ -125,7 +131,9 @@ class LayerConstants:
     ``spent_mass`` = SPENT·m0 [kg]; ``tip_c`` the tip law's constants; ``capacity`` the particle store's slots;
     ``reach``, ``reach_touch``, ``reach_turn`` the cell blocks of a patch's occluders (2ρ), a site's neighbours
     (TOUCH·ρ) and new particles that could overlap (3ρ) [cells]; ``rho`` = 2r_d [m]; ``box_hi`` the grid box's upper
-    corner [m]; ``margin`` = r_d [m], a new particle's distance from the box's walls."""
+    corner [m]; ``margin`` = r_d [m], a new particle's distance from the box's walls; ``lattice`` the site law of a
+    new ICE particle: 0 its patch's hollow (:func:`hollow_site`, the freezing stage's), 1 a site of the
+    close-packed lattice next to it (:func:`lattice_site`, the film's)."""
 
     m0: float
     spent_mass: float
@@ -137,6 +145,7 @@ class LayerConstants:
     rho: float
     box_hi: wp.vec3
     margin: float
+    lattice: int
 
 
 @wp.func
@@ -549,6 +558,48 @@ def hollow_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(
 
 
 @wp.func
+def lattice_site(i: int, n: wp.vec3, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
+                 head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
+                 reach: int, rho: float, lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
+    """The place of patch i's new particle on the close-packed lattice of spacing ρ: the face-centred cubic lattice
+    of cube edge √2·ρ anchored at the grid's ``origin``, whose sites each stand for ρ³/√2 of space (74 % of it the
+    particle's ball), so that ICE particles of mass ρ_i·ρ³/√2 placed on it fill the deposit with ice of density
+    ρ_i. Of the lattice points on the cap's side ((p − x_i)·n > 0) within ρ to ``LATTICE_REACH``·ρ of x_i, inside
+    the box [lo, hi] and no closer than ρ to any fixed particle, the one touching the most fixed particles (closer
+    than ``TOUCH``·ρ), the nearest to the normal n among equals, as :func:`hollow_site` chooses. (xyz; w = 1, or 0
+    when there is none.)"""
+    a = SQRT2 * rho
+    q = (x[i] - origin) / a
+    c0 = wp.vec3i(int(wp.floor(q[0])), int(wp.floor(q[1])), int(wp.floor(q[2])))
+    best = float(-1.0)
+    site = wp.vec4(0.0)
+    for k in range(500):  # the 5³ cubes around x_i's, 4 points each (one loop: not unrolled)
+        b = k % 4
+        cz = (k // 4) % 5 - 2
+        cy = (k // 20) % 5 - 2
+        cx = k // 100 - 2
+        f = wp.vec3(0.0)
+        if b == 1:
+            f = wp.vec3(0.5, 0.5, 0.0)
+        if b == 2:
+            f = wp.vec3(0.5, 0.0, 0.5)
+        if b == 3:
+            f = wp.vec3(0.0, 0.5, 0.5)
+        corner = wp.vec3(float(c0[0] + cx), float(c0[1] + cy), float(c0[2] + cz))
+        p = origin + (corner + f) * a
+        d = p - x[i]
+        dist = wp.length(d)
+        up = wp.dot(d, n)
+        if dist >= rho * (1.0 - 1.0e-4) and dist <= LATTICE_REACH * rho and up > 0.0:
+            touching = site_contacts(i, p, x, phase, live, head, nxt, origin, inv_h, reach, rho, lo, hi)
+            score = float(touching) + 0.5 * up / dist
+            if touching >= 0 and score > best:
+                best = score
+                site = wp.vec4(p[0], p[1], p[2], 1.0)
+    return site
+
+
+@wp.func
 def hanging_site(i: int, x: wp.array(dtype=wp.vec3), phase: wp.array(dtype=wp.int32), live: int,
                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), origin: wp.vec3, inv_h: float,
                  reach: int, rho: float, dirs: wp.array(dtype=wp.vec3), lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
@@ -590,7 +641,9 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     keeps that water's latent heat, Σ m_j·(L_f + c_liq·(T_j − T_m)) (the enthalpy is conserved exactly; it freezes
     as partly melted ice refreezes, the freeze kernel's convective rule). Two new particles must not overlap, so
     within 3ρ (where their sites could be closer than 2r_d) only the ready particle of the lowest slot places its
-    particle this substep; the others wait (so no two take the same water). Only particles live before the launch
+    particle this substep; the others wait (so no two take the same water). With ``lc.lattice`` the site is a
+    close-packed lattice point next to the patch (:func:`lattice_site`; the hollow site where it finds none), and
+    the turn reaches (2·``LATTICE_REACH`` + 1)ρ. Only particles live before the launch
     (``old``) take part. Tallies: 1 ICE particles made, 2 ready deposits with no site (particle-substeps), 3
     particles the store had no room for, 4 deposits melted, 5 tip particles made, spongy or tube (also counted in
     1)."""
@@ -608,12 +661,15 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     m0 = lc.m0
     xi = x[i]
     c = cell_in(head, xi, origin, inv_h)
+    turn = 3.0 * rho  # sites ρ from their patches overlap only for patches closer than this
+    if lc.lattice != 0:
+        turn = (2.0 * LATTICE_REACH + 1.0) * rho
     at = first_in_block(c, lc.reach_turn, head, nxt)
     while at[1] >= 0:
         j = at[1]
         if j < i and ready[j] != 0:
             d = x[j] - xi
-            if wp.dot(d, d) < 9.0 * rho * rho:
+            if wp.dot(d, d) < turn * turn:
                 return  # j goes first
         at = next_in_block(c, at, lc.reach_turn, head, nxt)
     cap = exposed_cap(i, x, phase, old, head, nxt, origin, inv_h, lc.reach, rho, dirs, lc.box_hi)
@@ -622,6 +678,9 @@ def grow_particles(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), T: wp
     site = wp.vec4(0.0)
     if ready[i] == READY_TIP:  # a tip grows down into its pendant drop
         site = hanging_site(i, x, phase, old[0], head, nxt, origin, inv_h, lc.reach_touch, rho, dirs, lo, hi)
+    if site[3] == 0.0 and lc.lattice != 0:
+        site = lattice_site(i, wp.vec3(cap[0], cap[1], cap[2]), x, phase, old[0], head, nxt, origin, inv_h,
+                            lc.reach_touch, rho, lo, hi)
     if site[3] == 0.0:
         site = hollow_site(i, wp.vec3(cap[0], cap[1], cap[2]), x, phase, old[0], head, nxt, origin, inv_h,
                            lc.reach_touch, rho, dirs, lo, hi)
@@ -732,6 +791,7 @@ class LayerGrowth:
         lc.rho = self.rho
         lc.box_hi = wp.vec3(*(o + n * g.cell_size for o, n in zip(g.origin, g.shape)))
         lc.margin = r
+        lc.lattice = 0  # the hollow site
         self.ready = wp.zeros(max(1, state.capacity), dtype=wp.int32, device=ctx.device)  # mark_ready, per substep
         self.dirs = sample_directions(ctx.device)
         self.compactor = ParticleCompactor(state, holder=holder)
