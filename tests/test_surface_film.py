@@ -413,3 +413,33 @@ def test_wet_growth_on_a_cylinder_is_heat_limited(wind):
     assert (ice_mass(st) - start) / (steps * dt) == pytest.approx(heat_limited, rel=0.10)
     d = sim.stages[0].diagnostics(st)
     assert d["film_frozen_kg"] < 0.5 * d["film_impinged_kg"]  # most of the water ran off: glaze, not rime
+
+
+def test_film_ice_fills_the_close_packed_lattice():
+    """examples/film/cylinder_glaze.toml for 450 steps (−2 °C, 25 mm/h, 12 mm cylinder, k = 100; a 3 mm deposit):
+    the deposit's apparent density over the top (examples/film/deposit.py: ice over the volume between the cylinder
+    and the outermost ICE particle, column by column) is ≥ 0.8 g/cm³ counting the ice held below a particle's
+    mass on the surface elements, and ≥ 0.65 for the ICE particles alone (the hollow site: 0.58 after 700 steps).
+    Measured (CPU, 2026-12-25): 0.834 and 0.680; after 700 steps 0.880 and 0.743
+    (docs/results/2026-12-25-film/density.md)."""
+    import importlib.util
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    here = Path(__file__).resolve().parents[1] / "examples" / "film"
+    spec = importlib.util.spec_from_file_location("film_deposit", here / "deposit.py")
+    deposit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(deposit)
+    p = plan_file(here / "cylinder_glaze.toml")
+    sim = simulation_from_plan(p)
+    sim.run(450, progress=False)
+    sp = p.config.scene.params
+    mid = 0.5 * sum(sp["z_range"])
+    args = (sim.state, sp["centre"], sp["radius"], p.config.particles.radius, (mid - 1e-3, mid + 1e-3))
+    assert deposit.apparent_density(*args)["density"] >= 800.0
+    assert deposit.apparent_density(*args, stores=False)["density"] >= 650.0
+    ph = sim.state.live_particles("particle_phase")
+    x = sim.state.live_particles("particle_x")[ph == ICE].astype(np.float64)
+    gap = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x))
+    assert gap.min() > 2 * R_D * (1 - 1e-4)  # no two ICE particles overlap
