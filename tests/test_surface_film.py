@@ -443,3 +443,26 @@ def test_film_ice_fills_the_close_packed_lattice():
     x = sim.state.live_particles("particle_x")[ph == ICE].astype(np.float64)
     gap = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x))
     assert gap.min() > 2 * R_D * (1 - 1e-4)  # no two ICE particles overlap
+
+
+def test_film_with_flip_rain_on_the_branch_keeps_its_mass():
+    """examples/film/branch_glaze.toml (the default scene's branch, FLIP rain, a −5 °C storm ×300, the film stage
+    and no sticking or freeze stage) for 150 steps: the rain joins the film and freezes, and the water in the
+    particles, the film, its ice, the deposits and what left the domain is the rain emitted to 1e-6 (float32
+    particle masses; measured after 2000 steps: 1e-7)."""
+    import importlib.util
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    here = Path(__file__).resolve().parents[1] / "examples" / "film"
+    spec = importlib.util.spec_from_file_location("film_branch_deposit", here / "branch_deposit.py")
+    branch = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(branch)
+    sim = simulation_from_plan(plan_file(here / "branch_glaze.toml"))
+    film = next(s for s in sim.stages if s.key == "film/lubrication")
+    sim.run(150, progress=False)  # its ice_ledger observer checks the mass every 50 steps too
+    water, rain = branch.water_ledger(sim, film)
+    assert water == pytest.approx(rain, rel=1e-6)
+    d = film.diagnostics(sim.state)
+    assert d["film_joined_kg"] > 0.5 * rain and d["film_frozen_kg"] > 0.5 * d["film_joined_kg"]

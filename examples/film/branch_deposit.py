@@ -4,7 +4,9 @@ the ice on its top against its flanks, and the mass ledger (issue 28's measures,
 A particle's column is found from the nearest segment of the branch's polylines: its position along the axis s
 and its angle φ about it (0 straight up: the direction of +y off the axis; ±90° the flanks). Columns are
 ``sector`` degrees × ``slab`` along the axis; the density is as examples/film/deposit.py computes it (ice over
-the volume between the branch's surface and the outermost ICE particle's surface, summed over |φ| < 60°). The
+the volume between the branch's surface and the outermost ICE particle's surface, summed over |φ| < 60°); the
+columns must be several particles wide (a column narrower than a particle's site counts the particle's mass in
+the columns that hold its centre only: the default 30° × 6 r_d, 3 × 3 particles of r_d = 1 mm at a 12 mm branch). The
 top-vs-flank ratio is the ice per degree within 15° of the top over that within 15° of either flank.
 """
 
@@ -94,6 +96,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene")
     ap.add_argument("--steps", type=int, default=None)
+    ap.add_argument("--sector", type=float, default=30.0, help="column width about the axis [deg]")
+    ap.add_argument("--slab", type=float, default=6.0, help="column length along the axis [particle radii]")
     args = ap.parse_args(argv)
     p = plan_file(args.scene)
     sim = simulation_from_plan(p)
@@ -103,12 +107,14 @@ def main(argv=None) -> None:
     wall = time.perf_counter() - t
     sp = p.config.scene.params
     r_d = p.config.particles.radius
-    d = branch_deposit(sim.state, sp["polylines"], sp["radius"], r_d)
-    bare = branch_deposit(sim.state, sp["polylines"], sp["radius"], r_d, stores=False)
+    cols = {"sector": args.sector, "slab": args.slab * r_d}
+    d = branch_deposit(sim.state, sp["polylines"], sp["radius"], r_d, **cols)
+    bare = branch_deposit(sim.state, sp["polylines"], sp["radius"], r_d, stores=False, **cols)
     water, rain = water_ledger(sim, film)
     diag = film.diagnostics(sim.state)
     print(f"{args.scene}: {args.steps or p.config.simulation.steps} steps in {wall:.1f} s")
-    print(f"apparent density over the top (|phi| < 60 deg, {d['columns']} columns): {d['density'] / 1000:.3f} g/cm3 "
+    print(f"apparent density over the top (|phi| < 60 deg, {d['columns']} columns of {args.sector:g} deg x "
+          f"{args.slab:g} r_d): {d['density'] / 1000:.3f} g/cm3 "
           f"(median column {d['median'] / 1000:.3f}); the ICE particles alone: {bare['density'] / 1000:.3f} g/cm3 "
           f"(median column {bare['median'] / 1000:.3f})")
     print(f"ice within 15 deg of the top / on the flanks, per degree: {d['top_vs_flank']:.2f}")
