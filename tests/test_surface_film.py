@@ -209,9 +209,9 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
     held at T_air), k = 1000: the ice thickness B (``particle_film_base.w``, weighted by the area the rain sees) on
     the elements within 15° of the top of the middle rings follows the 1-D model within 10 % (rime at −10 °C: all
     freezes, B_g = 12.9 mm lies beyond the run; glaze at −2 °C: the top turns wet at Myers' B_g = 2.03 mm, within
-    10 %, and grows at the heat-limited rate after). Measured (CPU, 2026-12-25): rime 0.973, 0.969, 0.974, 0.976 of
-    the model at steps 50–200; glaze 0.973, 0.995, 0.997, 0.998, the onset at B = 2.067 mm against B_g = 2.028 mm
-    (+1.9 %)."""
+    10 %, and grows at the heat-limited rate after). Measured (CPU, 2026-12-25, the lattice site): rime 0.951,
+    0.955, 0.951, 0.961 of the model at steps 50–200; glaze 0.951, 0.984, 0.992, 0.995, the onset at B = 2.047 mm
+    against B_g = 2.028 mm (+0.9 %)."""
     dt, steps = 0.005, 200
     pos = cylinder(0.006)
     sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
@@ -350,7 +350,7 @@ def test_dry_growth_on_a_cylinder_matches_jones(wind):
     """Jones (1998): with all impinging water frozen, a horizontal cylinder of radius R gains w·2R of ice per unit
     length and time (w his flux, tilted by the wind). A 12 mm filled cylinder (the ``cylinder`` builder) across the
     whole domain at −10 °C, 25 mm/h, k = 100, rain as a flux: all of it freezes dry, and the ice is Jones' within
-    10 % without wind and at 5 m/s (measured +6.0 % and +6.1 % after 100 steps, +4.6 % and +5.5 % after 150: the
+    10 % without wind and at 5 m/s (measured +6.2 % and +5.6 % after 100 steps, +4.2 % and +4.4 % after 150: the
     film's surface is the union of the particles' balls of 2r_d, a little wider than R)."""
     from glaze_ice.common import ice_mass
     from glaze_ice.rain import jones_flux
