@@ -13,7 +13,7 @@ from glaze_core.gridfuncs import cell_in, cell_of
 from glaze_core.particles import remove_particle
 from glaze_core.physics import SUPERCOOLED, T_MELT, WATER, is_fixed, is_liquid
 
-from ..freeze.layer import FULL, heat_into_cell
+from ..freeze.layer import FULL, LayerConstants, heat_into_cell, hollow_site, lattice_site
 from ..freeze.surface import exposed_cap, first_in_block, next_in_block
 from .physics import element_balance, film_velocity
 
@@ -403,6 +403,73 @@ def hand_ice(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32), 
         wp.atomic_add(ledger, 11, m0)
     if deposit[i] >= c.m0 * (1.0 - FULL):
         ready[i] = 1
+
+
+@wp.kernel
+def mark_siteless(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), phase: wp.array(dtype=wp.int32),
+                  head: wp.array3d(dtype=wp.int32), nxt: wp.array(dtype=wp.int32), dirs: wp.array(dtype=wp.vec3),
+                  c: FilmConstants, lc: LayerConstants, film_ice: wp.array(dtype=wp.float64),
+                  deposit: wp.array(dtype=wp.float32), ready: wp.array(dtype=wp.int32),
+                  ledger: wp.array(dtype=wp.float64)):
+    """A ready element with no site for its particle (the lattice's, or the hollow's, as ``grow_particles`` looks
+    for them: hemmed in by the ice around it) takes its deposit back into its film ice and is marked −1, not ready:
+    in layer growth's turn it would hold back every ready element within reach, which would wait for it for
+    ever, and its ice would never become a particle. :func:`pass_siteless_ice` then hands its ice on."""
+    i = wp.tid()
+    if i >= count[0] or ready[i] != 1:
+        return
+    cap = exposed_cap(i, x, phase, count, head, nxt, c.origin, c.inv_h, lc.reach, lc.rho, dirs, lc.box_hi)
+    lo = c.origin + wp.vec3(lc.margin)
+    hi = lc.box_hi - wp.vec3(lc.margin)
+    n = wp.vec3(cap[0], cap[1], cap[2])
+    site = wp.vec4(0.0)
+    if lc.lattice != 0:
+        site = lattice_site(i, n, x, phase, count[0], head, nxt, c.origin, c.inv_h, lc.reach_touch, lc.rho, lo, hi)
+    if site[3] == 0.0:
+        site = hollow_site(i, n, x, phase, count[0], head, nxt, c.origin, c.inv_h, lc.reach_touch, lc.rho, dirs,
+                           lo, hi)
+    if cap[3] > 0.0 and site[3] != 0.0:
+        return
+    dep = wp.float64(deposit[i])
+    deposit[i] = 0.0
+    film_ice[i] = film_ice[i] + dep
+    wp.atomic_add(ledger, 11, -dep)
+    ready[i] = -1
+
+
+@wp.kernel
+def pass_siteless_ice(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32),
+                      area: wp.array(dtype=wp.float32), links: wp.array2d(dtype=wp.int32),
+                      ready: wp.array(dtype=wp.int32), film_ice: wp.array(dtype=wp.float64)):
+    """An element with no site (``ready`` −1, :func:`mark_siteless`) gives its film ice to its nearest linked
+    element with an area that has not been marked so, which places it where it can; only marked elements give and
+    only unmarked ones take, so no element both gives and takes (the mass moves exactly); :func:`clear_siteless`
+    unmarks them after."""
+    i = wp.tid()
+    if i >= count[0] or ready[i] != -1:
+        return
+    best = float(1.0e30)
+    k = int(-1)
+    for m in range(MAX_LINKS):
+        j = links[i, m]
+        if j < 0:
+            break
+        if area[j] > 0.0 and ready[j] != -1:
+            d = x[j] - x[i]
+            if wp.dot(d, d) < best:
+                best = wp.dot(d, d)
+                k = j
+    if k >= 0:
+        wp.atomic_add(film_ice, k, film_ice[i])
+        film_ice[i] = wp.float64(0.0)
+
+
+@wp.kernel
+def clear_siteless(count: wp.array(dtype=wp.int32), ready: wp.array(dtype=wp.int32)):
+    """The elements :func:`mark_siteless` marked are not ready (0) for layer growth's placement."""
+    i = wp.tid()
+    if i < count[0] and ready[i] == -1:
+        ready[i] = 0
 
 
 @wp.kernel

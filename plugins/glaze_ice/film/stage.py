@@ -298,6 +298,14 @@ class FilmStage(Stage):
         wp.launch(K.hand_ice, dim=st.capacity,
                   inputs=[st.particle_count, st.particle_surface_area, c, st.particle_film_ice, st.particle_deposit,
                           self.ready, self.ledger], device=dev)
+        wp.launch(K.mark_siteless, dim=st.capacity,  # a ready element with no site would hold back its neighbours
+                  inputs=[st.particle_x, st.particle_count, st.particle_phase, self.bins.head, self.bins.next,
+                          self.dirs, c, self.grow_lc, st.particle_film_ice, st.particle_deposit, self.ready,
+                          self.ledger], device=dev)
+        wp.launch(K.pass_siteless_ice, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_count, st.particle_surface_area, self.links, self.ready,
+                          st.particle_film_ice], device=dev)
+        wp.launch(K.clear_siteless, dim=st.capacity, inputs=[st.particle_count, self.ready], device=dev)
         self.slots.begin()
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
