@@ -466,3 +466,24 @@ def test_film_with_flip_rain_on_the_branch_keeps_its_mass():
     assert water == pytest.approx(rain, rel=1e-6)
     d = film.diagnostics(sim.state)
     assert d["film_joined_kg"] > 0.5 * rain and d["film_frozen_kg"] > 0.5 * d["film_joined_kg"]
+
+
+@pytest.mark.slow
+def test_a_hemmed_in_element_does_not_stall_the_placement():
+    """examples/film/cylinder_glaze.toml for 1400 steps (a 6 mm deposit): an element whose particle has no site
+    hands its ice on (``mark_siteless``) instead of holding back the elements around it, so no full deposit waits
+    without a site and under a fifth of the ice waits below a particle's mass (measured 0; 0.12 of 0.71 g; before:
+    998 waits and 0.28 of 0.66 g, up to ten particles' worth on one element). About 35–60 s on the CPU."""
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    sim = simulation_from_plan(plan_file(Path(__file__).resolve().parents[1] / "examples" / "film"
+                                         / "cylinder_glaze.toml"))
+    film = sim.stages[0]
+    total = water(sim)
+    sim.run(1400, progress=False)
+    d = film.diagnostics(sim.state)
+    assert d["film_deposits_without_site"] == 0.0
+    assert d["film_ice_kg"] < 0.2 * d["film_frozen_kg"]
+    assert water(sim) == pytest.approx(total + d["film_impinged_kg"], rel=1e-12)
