@@ -209,9 +209,9 @@ def test_stagnation_line_growth_matches_messinger_myers(T_air, regime):
     held at T_air), k = 1000: the ice thickness B (``particle_film_base.w``, weighted by the area the rain sees) on
     the elements within 15° of the top of the middle rings follows the 1-D model within 10 % (rime at −10 °C: all
     freezes, B_g = 12.9 mm lies beyond the run; glaze at −2 °C: the top turns wet at Myers' B_g = 2.03 mm, within
-    10 %, and grows at the heat-limited rate after). Measured (CPU, 2026-12-25): rime 0.973, 0.969, 0.974, 0.976 of
-    the model at steps 50–200; glaze 0.973, 0.995, 0.997, 0.998, the onset at B = 2.067 mm against B_g = 2.028 mm
-    (+1.9 %)."""
+    10 %, and grows at the heat-limited rate after). Measured (CPU, 2026-12-25, the lattice site): rime 0.951,
+    0.955, 0.951, 0.961 of the model at steps 50–200; glaze 0.951, 0.984, 0.992, 0.995, the onset at B = 2.047 mm
+    against B_g = 2.028 mm (+0.9 %)."""
     dt, steps = 0.005, 200
     pos = cylinder(0.006)
     sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
@@ -350,7 +350,7 @@ def test_dry_growth_on_a_cylinder_matches_jones(wind):
     """Jones (1998): with all impinging water frozen, a horizontal cylinder of radius R gains w·2R of ice per unit
     length and time (w his flux, tilted by the wind). A 12 mm filled cylinder (the ``cylinder`` builder) across the
     whole domain at −10 °C, 25 mm/h, k = 100, rain as a flux: all of it freezes dry, and the ice is Jones' within
-    10 % without wind and at 5 m/s (measured +6.0 % and +6.1 % after 100 steps, +4.6 % and +5.5 % after 150: the
+    10 % without wind and at 5 m/s (measured +6.2 % and +5.6 % after 100 steps, +4.2 % and +4.4 % after 150: the
     film's surface is the union of the particles' balls of 2r_d, a little wider than R)."""
     from glaze_ice.common import ice_mass
     from glaze_ice.rain import jones_flux
@@ -368,3 +368,122 @@ def test_dry_growth_on_a_cylinder_matches_jones(wind):
     assert d["film_frozen_kg"] == pytest.approx(d["film_impinged_kg"], rel=1e-9)  # dry: all of it froze
     jones = jones_flux(rate, wind) * 2 * R * length * k * dt * steps
     assert ice_mass(sim.state) == pytest.approx(jones, rel=0.10)
+
+
+@pytest.mark.parametrize("wind", [0.0, 5.0])
+def test_wet_growth_on_a_cylinder_is_heat_limited(wind):
+    """Freezing rain whose latent heat the air cannot take away (the loss at T_m, q·πD, below L_f·w·D): the film
+    wets the whole cylinder and it grows at the heat-limited rate (Jones 1998's wet growth; Makkonen 1984, Cold
+    Reg. Sci. Technol. 9:111), the ice mass rate ∫ q dA / L_f + w·2R·c_w·(T_m − T_d)/L_f per unit length over the
+    bare cylinder's surface 2πR, q = h_c·(T_m − T_a) + q_e + k_i·(T_m − T_s)/b_0 with h_c from the stage's own
+    correlation (``heat_transfer_coefficient``: Churchill–Bernstein and Churchill–Chu) and q_e its Chilton–Colburn
+    evaporation; b_0 = 1 m of ice-equivalent substrate resistance (5 cm of wood) keeps the conduction a few per cent.
+    12 mm cylinder at −2 °C, 25 mm/h at −2 °C, k = 100: from the step every element is wet, the ice's rate over 50
+    steps is within 10 % (measured: +5.4 % in still air, +1.0 % at 5 m/s; the elements' surface is 1.047 × 2πR, the
+    union of the particles' balls)."""
+    from glaze_core.materials import Materials
+    from glaze_ice.common import ice_mass
+    from glaze_ice.film.physics import evaporative_loss, heat_transfer_coefficient
+    from glaze_ice.rain import jones_flux
+
+    R, rate, k, dt, length, b0 = 0.006, 25.0 / 3.6e6, 100.0, 0.01, 0.008, 1.0
+    T_air = T_MELT - 2.0
+    sim = (SceneBuilderAPI(dt=dt, steps=1, grid=(8, 8, 2), cell_size=0.004, device="cpu", check_every=1)
+           .particles(6000, R_D)
+           .scene("cylinder", T_air=T_air, rain_rate=rate, wind=(wind, 0.0, 0.0), centre=(0.016, 0.016),
+                  radius=R, layers=0, time_lapse=k, hold_air=True)
+           .stage("film", "lubrication", impingement="flux", diameter=2 * R, T_rain=T_air, base_resistance=b0)
+           .build())
+    st = sim.state
+    air = Materials().medium
+    h_c = heat_transfer_coefficient(2 * R, wind, T_air, air)
+    w = jones_flux(rate, wind)
+    q = h_c * (T_MELT - T_air) + evaporative_loss(h_c, T_air, 1.0, air) + K_I / b0 * (T_MELT - T_air)
+    assert q * math.pi < L_F * w  # wet: the loss is below the latent heat of what lands
+    heat_limited = k * (q * 2 * math.pi * R + w * 2 * R * C_W * (T_MELT - T_air)) * length / L_F  # [kg/s]
+    for _ in range(200):
+        sim.step()
+        if (st.live_particles("particle_film_mass")[st.live_particles("particle_surface_area") > 0] > 0).all():
+            break
+    else:
+        pytest.fail("the film never wetted the whole cylinder")
+    start, steps = ice_mass(st), 50
+    for _ in range(steps):
+        sim.step()
+    assert (ice_mass(st) - start) / (steps * dt) == pytest.approx(heat_limited, rel=0.10)
+    d = sim.stages[0].diagnostics(st)
+    assert d["film_frozen_kg"] < 0.5 * d["film_impinged_kg"]  # most of the water ran off: glaze, not rime
+
+
+def test_film_ice_fills_the_close_packed_lattice():
+    """examples/film/cylinder_glaze.toml for 450 steps (−2 °C, 25 mm/h, 12 mm cylinder, k = 100; a 3 mm deposit):
+    the deposit's apparent density over the top (examples/film/deposit.py: ice over the volume between the cylinder
+    and the outermost ICE particle, column by column) is ≥ 0.8 g/cm³ counting the ice held below a particle's
+    mass on the surface elements, and ≥ 0.65 for the ICE particles alone (the hollow site: 0.58 after 700 steps).
+    Measured (CPU, 2026-12-25): 0.834 and 0.680; after 700 steps 0.880 and 0.743
+    (docs/results/2026-12-25-film/density.md)."""
+    import importlib.util
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    here = Path(__file__).resolve().parents[1] / "examples" / "film"
+    spec = importlib.util.spec_from_file_location("film_deposit", here / "deposit.py")
+    deposit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(deposit)
+    p = plan_file(here / "cylinder_glaze.toml")
+    sim = simulation_from_plan(p)
+    sim.run(450, progress=False)
+    sp = p.config.scene.params
+    mid = 0.5 * sum(sp["z_range"])
+    args = (sim.state, sp["centre"], sp["radius"], p.config.particles.radius, (mid - 1e-3, mid + 1e-3))
+    assert deposit.apparent_density(*args)["density"] >= 800.0
+    assert deposit.apparent_density(*args, stores=False)["density"] >= 650.0
+    ph = sim.state.live_particles("particle_phase")
+    x = sim.state.live_particles("particle_x")[ph == ICE].astype(np.float64)
+    gap = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x))
+    assert gap.min() > 2 * R_D * (1 - 1e-4)  # no two ICE particles overlap
+
+
+def test_film_with_flip_rain_on_the_branch_keeps_its_mass():
+    """examples/film/branch_glaze.toml (the default scene's branch, FLIP rain, a −5 °C storm ×300, the film stage
+    and no sticking or freeze stage) for 150 steps: the rain joins the film and freezes, and the water in the
+    particles, the film, its ice, the deposits and what left the domain is the rain emitted to 1e-6 (float32
+    particle masses; measured after 2000 steps: 1e-7)."""
+    import importlib.util
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    here = Path(__file__).resolve().parents[1] / "examples" / "film"
+    spec = importlib.util.spec_from_file_location("film_branch_deposit", here / "branch_deposit.py")
+    branch = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(branch)
+    sim = simulation_from_plan(plan_file(here / "branch_glaze.toml"))
+    film = next(s for s in sim.stages if s.key == "film/lubrication")
+    sim.run(150, progress=False)  # its ice_ledger observer checks the mass every 50 steps too
+    water, rain = branch.water_ledger(sim, film)
+    assert water == pytest.approx(rain, rel=1e-6)
+    d = film.diagnostics(sim.state)
+    assert d["film_joined_kg"] > 0.5 * rain and d["film_frozen_kg"] > 0.5 * d["film_joined_kg"]
+
+
+@pytest.mark.slow
+def test_a_hemmed_in_element_does_not_stall_the_placement():
+    """examples/film/cylinder_glaze.toml for 1400 steps (a 6 mm deposit): an element whose particle has no site
+    hands its ice on (``mark_siteless``) instead of holding back the elements around it, so no full deposit waits
+    without a site and under a fifth of the ice waits below a particle's mass (measured 0; 0.12 of 0.71 g; before:
+    998 waits and 0.28 of 0.66 g, up to ten particles' worth on one element). About 35–60 s on the CPU."""
+    from pathlib import Path
+
+    from glaze_core.runner import plan_file, simulation_from_plan
+
+    sim = simulation_from_plan(plan_file(Path(__file__).resolve().parents[1] / "examples" / "film"
+                                         / "cylinder_glaze.toml"))
+    film = sim.stages[0]
+    total = water(sim)
+    sim.run(1400, progress=False)
+    d = film.diagnostics(sim.state)
+    assert d["film_deposits_without_site"] == 0.0
+    assert d["film_ice_kg"] < 0.2 * d["film_frozen_kg"]
+    assert water(sim) == pytest.approx(total + d["film_impinged_kg"], rel=1e-12)

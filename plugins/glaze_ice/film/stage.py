@@ -26,7 +26,7 @@ from glaze_core.physics import ICE, WATER, G, T_MELT
 
 from ..common import L_FUSION
 from ..freeze.kernels import FreezeConstants
-from ..freeze.layer import TOUCH, LayerConstants, finish_growth, grow_particles, mark_made
+from ..freeze.layer import LATTICE_REACH, TOUCH, LayerConstants, finish_growth, grow_particles, mark_made
 from ..freeze.surface import sample_directions
 from ..rain import MM_PER_H
 from . import kernels as K
@@ -62,9 +62,10 @@ class FilmParams(StageParams):
     gravity: Acceleration = Field((0.0, -G, 0.0), description="gravitational acceleration [m/s²]")
     shear: tuple[Stress, Stress, Stress] = Field((0.0, 0.0, 0.0),
                                                  description="the air's shear stress on the film's surface [Pa]")
-    base_resistance: float = Field(0.0, ge=0.0, le=0.1,
+    base_resistance: float = Field(0.0, ge=0.0, le=1.0,
                                    description="the substrate's thermal resistance below the film's ice, as a "
-                                               "thickness of ice b_0 [m]")
+                                               "thickness of ice b_0 [m] (wood, k ≈ 0.1 W/(m·K): 1 cm of it is "
+                                               "0.2 m of ice)")
     max_thickness: float = Field(1.0e-3, gt=1.0e-6, le=0.01,
                                  description="the thickest film the flow substeps are stable for [m] "
                                              "(substeps: 3·ū(h)·dt_sub ≤ r_d)")
@@ -87,6 +88,11 @@ class FilmParams(StageParams):
                               "a close packing of touching particles, ρ_i·(2r_d)³/√2: the placement fills the "
                               "surface with touching particles, so the deposit is dense ice) or \"drop\" (the "
                               "liquid particle's ρ_w·4/3·π·r_d³, a frozen drop)")
+    ice_site: Literal["lattice", "hollow"] = Field(
+        "lattice", description="where a new ICE particle goes: \"lattice\" (a site of the close-packed lattice "
+                               "of spacing 2r_d next to its element, each site standing for ρ_i·(2r_d)³/√2 of "
+                               "ice: the deposit fills at ice's density) or \"hollow\" (the freezing stage's "
+                               "hollow of the surface, which packs loosely)")
 
 
 class FilmStage(Stage):
@@ -207,7 +213,9 @@ class FilmStage(Stage):
         lc = LayerConstants()
         lc.m0, lc.capacity, lc.reach, lc.rho, lc.box_hi, lc.margin = c.m0, state.capacity, c.reach, c.rho, c.box_hi, r
         lc.reach_touch = max(1, int(math.ceil(TOUCH * c.rho / g.cell_size)))
-        lc.reach_turn = max(1, int(math.ceil(3.0 * c.rho / g.cell_size)))
+        lc.lattice = int(self.params.ice_site == "lattice")
+        turn = 2.0 * LATTICE_REACH + 1.0 if lc.lattice else 3.0  # the new particles that could overlap [ρ]
+        lc.reach_turn = max(1, int(math.ceil(turn * c.rho / g.cell_size)))
         return fc, lc
 
     def step(self, state) -> None:
@@ -290,6 +298,14 @@ class FilmStage(Stage):
         wp.launch(K.hand_ice, dim=st.capacity,
                   inputs=[st.particle_count, st.particle_surface_area, c, st.particle_film_ice, st.particle_deposit,
                           self.ready, self.ledger], device=dev)
+        wp.launch(K.mark_siteless, dim=st.capacity,  # a ready element with no site would hold back its neighbours
+                  inputs=[st.particle_x, st.particle_count, st.particle_phase, self.bins.head, self.bins.next,
+                          self.dirs, c, self.grow_lc, st.particle_film_ice, st.particle_deposit, self.ready,
+                          self.ledger], device=dev)
+        wp.launch(K.pass_siteless_ice, dim=st.capacity,
+                  inputs=[st.particle_x, st.particle_count, st.particle_surface_area, self.links, self.ready,
+                          st.particle_film_ice], device=dev)
+        wp.launch(K.clear_siteless, dim=st.capacity, inputs=[st.particle_count, self.ready], device=dev)
         self.slots.begin()
         wp.launch(grow_particles, dim=st.capacity,
                   inputs=[st.particle_x, st.particle_v, st.particle_T, st.particle_phase, st.particle_mass,
