@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from glaze_core.output import read_snapshots
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, SOLID, SUPERCOOLED, WATER
 from glaze_ice.freeze import FreezeParams
 from glaze_ice.validation import before_floor, find_icicles, hanging_strands, icicle_growth
 
@@ -65,9 +65,9 @@ def draw(snaps, icicles, r_d: float, link: float, path: str) -> None:
     picks = [snaps[i] for i in np.unique(np.linspace(0, len(snaps) - 1, 4).round().astype(int))]
     fig, axes = plt.subplots(2, len(picks) + 1, figsize=(3.2 * (len(picks) + 1), 7.0),
                              gridspec_kw={"width_ratios": [1] * len(picks) + [1.3]})
-    colours = {0: "#9ecae1", 1: "#9ecae1", 2: "#08519c", 3: "#8c510a"}
+    colours = {SUPERCOOLED: "#9ecae1", WATER: "#9ecae1", ICE: "#08519c", SOLID: "#8c510a"}
     last = snaps[-1]["particle_x"] * 1e3
-    solid = snaps[0]["particle_x"][snaps[0]["particle_phase"] == 3] * 1e3
+    solid = snaps[0]["particle_x"][snaps[0]["particle_phase"] == SOLID] * 1e3
     y_lim = (last[:, 1].min() - 2, solid[:, 1].max() + 8)  # from the lowest particle to just above the branch
     for j, s in enumerate(picks):
         x, ph = s["particle_x"], s["particle_phase"]

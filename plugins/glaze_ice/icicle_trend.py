@@ -50,7 +50,7 @@ import numpy as np
 from glaze_core import simulate
 from glaze_core.config import read_document
 from glaze_core.output import read_snapshots
-from glaze_core.phases import ICE
+from glaze_core.phases import ICE, SOLID
 from glaze_core.physics import T_MELT
 from glaze_ice.freeze import PRESETS
 from glaze_ice.rain import MM_PER_H, jones_flux
@@ -173,9 +173,9 @@ def series(snaps, r_d: float, t_from: float = 2.0) -> dict[str, np.ndarray]:
         x, ph, m = s["particle_x"], s["particle_phase"], s["particle_mass"]
         if "particle_deposit" in s:  # layer growth's ice below a particle's mass
             m = m + s["particle_deposit"]
-        y_b = x[ph == 3, 1].min() - r_d
+        y_b = x[ph == SOLID, 1].min() - r_d
         hang = (ph == ICE) & (x[:, 1] < y_b - 2 * r_d)
-        below = (ph <= 2) & (x[:, 1] < y_b)  # liquid (supercooled or not) and ice
+        below = (ph <= ICE) & (x[:, 1] < y_b)  # liquid (supercooled or not) and ice
         out["t"].append(s["time"])
         out["depth"].append(y_b - (x[hang, 1].min() - r_d) if hang.any() else 0.0)
         out["hang"].append(float(m[hang].sum()))

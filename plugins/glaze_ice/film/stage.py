@@ -19,7 +19,7 @@ from pydantic import Field
 
 from glaze_core import Stage, StageParams
 from glaze_core.errors import SimulationError
-from glaze_core.model import Acceleration
+from glaze_core.model import Acceleration, Length
 from glaze_core.neighbours import shared_bins
 from glaze_core.particles import NewSlots, ParticleCompactor
 from glaze_core.physics import ICE, WATER, G, T_MELT
@@ -62,10 +62,10 @@ class FilmParams(StageParams):
     gravity: Acceleration = Field((0.0, -G, 0.0), description="gravitational acceleration [m/s²]")
     shear: tuple[Stress, Stress, Stress] = Field((0.0, 0.0, 0.0),
                                                  description="the air's shear stress on the film's surface [Pa]")
-    base_resistance: float = Field(0.0, ge=0.0, le=1.0,
-                                   description="the substrate's thermal resistance below the film's ice, as a "
-                                               "thickness of ice b_0 [m] (wood, k ≈ 0.1 W/(m·K): 1 cm of it is "
-                                               "0.2 m of ice)")
+    base_resistance: Length(1.0) | None = Field(None,
+                                                description="the substrate's thermal resistance below the film's "
+                                                            "ice, as a thickness of ice b_0 [m] (wood, k ≈ 0.1 "
+                                                            "W/(m·K): 1 cm of it is 0.2 m of ice); unset: none")
     max_thickness: float = Field(1.0e-3, gt=1.0e-6, le=0.01,
                                  description="the thickest film the flow substeps are stable for [m] "
                                              "(substeps: 3·ū(h)·dt_sub ≤ r_d)")
@@ -75,11 +75,11 @@ class FilmParams(StageParams):
                                                                           "default: the scene's")
     T_rain: float | None = Field(None, gt=150.0, le=400.0, description="impingement = \"flux\": the rain's "
                                                                        "temperature [K]; default: the scene's")
-    shed_thickness: float | None = Field(None, gt=0.0, le=0.01,
+    shed_thickness: Length(0.01) | None = Field(None,
                                          description="a film thicker than this sheds a liquid particle (FLIP water "
                                                      "again) off its element, along the normal, beyond the contact "
                                                      "distance [m]; default: a particle's diameter 2r_d")
-    drip_diameter: float = Field(5.0e-3, gt=0.0, le=0.02,
+    drip_diameter: Length(0.02) = Field(5.0e-3,
                                  description="the diameter of the pendant drop a downward-facing element sheds "
                                              "once its film holds that drop's water [m] (Makkonen 1988: about 5 mm; "
                                              "a Bond number ρ_w·g·D²/σ of 3.2); the drop leaves as liquid particles")
@@ -173,7 +173,7 @@ class FilmStage(Stage):
         c.h_c = k * self.h_c
         c.q_e = k * self.q_e
         c.k_ice = k * mats.ice.conductivity
-        c.b0 = p.base_resistance
+        c.b0 = p.base_resistance if p.base_resistance is not None else 0.0
         c.flux = wp.vec3(*self.flux)
         c.T_rain = self.T_rain
         c.C_cell = mats.medium.volumetric_heat_capacity * g.cell_volume

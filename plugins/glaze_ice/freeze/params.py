@@ -28,6 +28,10 @@ PRESETS = {
 }
 
 
+LAW_NAME_LENGTH = 64
+"""The longest name of a freezing law [characters]."""
+
+
 class FreezeParams(StageParams):
     preset: Literal["paper", "physical"] = Field("physical", description="source of every coefficient left "
                                                                          "unset (docs/ice.md, Presets)")
@@ -57,7 +61,7 @@ class HeatBalanceParams(FreezeParams):
                               description="heat per unit area to freeze, eq. 14 [J/m²] (paper prints 333.4 J/m³); "
                                           "unset: the preset's (physical: m·L_f/(4π r_d²))")
     balance: str = Field(
-        "particle", description="a balance law (glaze_freeze_laws; docs/freeze-laws.md): whose heat loss fills "
+        "particle", max_length=LAW_NAME_LENGTH, description="a balance law (glaze_freeze_laws; docs/freeze-laws.md): whose heat loss fills "
                                 "the integral of eq. 14: \"particle\" (the paper: each attached liquid particle's "
                                 "own, reset when it detaches) or \"surface\" (the wetted surface's, each fixed "
                                 "particle's patch of it, given to the liquid covering it and kept while it is "
@@ -67,14 +71,14 @@ class HeatBalanceParams(FreezeParams):
                           "deposit's and the branch's conduction at the storm's time-lapse (freeze.surface."
                           "SkinConduction); false: each patch keeps its own")
     growth: str = Field(
-        "whole", description="a growth law (glaze_freeze_laws); with a surface balance: how the surface's heat "
+        "whole", max_length=LAW_NAME_LENGTH, description="a growth law (glaze_freeze_laws); with a surface balance: how the surface's heat "
                              "loss makes ice: \"whole\" (the covering liquid collects it and freezes whole at its "
                              "own m·L_f) or \"layer\" (each wet patch freezes its loss out of the water on it, "
                              "below a particle's mass, and the deposit becomes an ICE particle on the patch at a "
                              "full particle's mass; freeze.layer, docs/ice.md)")
 
     tip: str = Field(
-        "dense", description="a tip law (glaze_freeze_laws); with layer growth: how an icicle's tip lengthens: "
+        "dense", max_length=LAW_NAME_LENGTH, description="a tip law (glaze_freeze_laws); with layer growth: how an icicle's tip lengthens: "
                              "\"dense\" (by a full particle of ice each m_0 its patch freezes), \"spongy\" (Maeno "
                              "et al. 1994: dendrites grow into "
                              "the supercooled pendant drop and hold its water: a new tip particle once the patch has "
