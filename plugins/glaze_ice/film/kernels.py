@@ -235,6 +235,16 @@ def film_flow_velocity(count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.
     velocity[i] = film_velocity(g_t, tau_t, h, c.rho_w, c.mu)
 
 
+@wp.func
+def outflow_weight(u: wp.vec3, d: wp.vec3, a: float) -> float:
+    """The share of an element's outflow toward a linked element at offset ``d`` [m]: the film's velocity ``u``
+    [m/s] along d (0 upstream); 1 for every link when the element has no area ``a`` (a buried element empties
+    evenly)."""
+    if a > 0.0:
+        return wp.max(0.0, wp.dot(u, d)) / wp.length(d)
+    return 1.0
+
+
 @wp.kernel
 def film_outflow(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), area: wp.array(dtype=wp.float32),
                  velocity: wp.array(dtype=wp.vec3), links: wp.array2d(dtype=wp.int32), c: FilmConstants,
@@ -265,10 +275,7 @@ def film_outflow(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), ar
         if j < 0:
             break
         if area[j] > 0.0:
-            w = float(1.0)
-            if a > 0.0:
-                d = x[j] - x[i]
-                w = wp.max(0.0, wp.dot(u, d)) / wp.length(d)
+            w = outflow_weight(u, x[j] - x[i], a)
             if w > 0.0:
                 total += w
                 last = j
@@ -286,10 +293,7 @@ def film_outflow(x: wp.array(dtype=wp.vec3), count: wp.array(dtype=wp.int32), ar
         if j < 0:
             break
         if area[j] > 0.0:
-            w = float(1.0)
-            if a > 0.0:
-                d = x[j] - x[i]
-                w = wp.max(0.0, wp.dot(u, d)) / wp.length(d)
+            w = outflow_weight(u, x[j] - x[i], a)
             if w > 0.0:
                 pm = left_m
                 pH = left_H
