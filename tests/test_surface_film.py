@@ -49,8 +49,10 @@ def plate_scene(pos, phases, dt, device="cpu", **film):
             .build())
 
 
-@pytest.mark.parametrize("theta, h", [(30, 2e-5), (30, 3e-4), (60, 1e-4), (90, 2e-5), (90, 3e-4)])
-def test_film_on_an_incline_has_nusselts_thickness(theta, h):
+def nusselt_run(theta: float, h: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """A plate at ``theta`` [°] fed at the rate q [m²/s] that makes Nusselt's thickness ``h`` [m] on its second top
+    row, run until the front crosses it 2.5 times: (q, the film thickness [m] and the speed [m/s] of the middle
+    column's rows 6..11)."""
     s = math.sin(math.radians(theta))
     q = G * s * h**3 / (3.0 * NU)  # the feed [m²/s] that makes Nusselt's h
     steps = 100
@@ -70,9 +72,14 @@ def test_film_on_an_incline_has_nusselts_thickness(theta, h):
     a = st.particle_surface_area.numpy()[:n].reshape(NS, NT).astype(np.float64)
     u = np.linalg.norm(st.particle_film_velocity.numpy()[:n].reshape(NS, NT, 3), axis=2)
     rows = slice(6, 12)
-    got = m[rows, NT // 2] / (RHO_W * a[rows, NT // 2])
+    return q, m[rows, NT // 2] / (RHO_W * a[rows, NT // 2]), u[rows, NT // 2]
+
+
+@pytest.mark.parametrize("theta, h", [(30, 2e-5), (30, 3e-4), (60, 1e-4), (90, 2e-5), (90, 3e-4)])
+def test_film_on_an_incline_has_nusselts_thickness(theta, h):
+    q, got, u = nusselt_run(theta, h)
     assert np.allclose(got, h, rtol=0.05), got / h
-    assert np.allclose(u[rows, NT // 2], q / h, rtol=0.10), u[rows, NT // 2] / (q / h)  # ū = q/h, ∝ h²
+    assert np.allclose(u, q / h, rtol=0.10), u / (q / h)  # ū = q/h, ∝ h²
 
 
 def water(sim) -> float:

@@ -6,31 +6,15 @@ import sys
 
 import numpy as np
 
-from glaze_core.physics import G, celsius
+from glaze_core.physics import celsius
 
 sys.path.insert(0, ".")
-from tests.test_surface_film import (D, H_C, LAPSE, NS, NT, NU, R_D, RHO_W, SceneBuilderAPI, cylinder,  # noqa: E402
-                                     myers_1d, plate, plate_scene)
+from tests.test_surface_film import (D, H_C, LAPSE, R_D, SceneBuilderAPI, cylinder, myers_1d, nusselt_run)  # noqa: E402
 
 
 def nusselt(theta, h):
-    s = math.sin(math.radians(theta))
-    q = G * s * h**3 / (3.0 * NU)
-    steps = 100
-    dt = 2.5 * NS * D / (q / h) / steps
-    pos = plate(theta)
-    sim = plate_scene(pos, ["solid"] * len(pos), dt, h_c=0.0, impingement="flux", rain_rate=0.0, max_thickness=1.5 * h)
-    st = sim.state
-    fed = NT + np.arange(NT)
-    for _ in range(steps):
-        m = st.particle_film_mass.numpy()
-        m[fed] += RHO_W * q * D * dt
-        st.particle_film_mass.assign(m)
-        sim.step()
-    n = NS * NT
-    m = st.particle_film_mass.numpy()[:n].reshape(NS, NT)
-    a = st.particle_surface_area.numpy()[:n].reshape(NS, NT).astype(np.float64)
-    got = m[6:12, NT // 2] / (RHO_W * a[6:12, NT // 2])
+    """(min, max) of the film thickness over Nusselt's h on the incline (the test's own run)."""
+    _, got, _ = nusselt_run(theta, h)
     return got.min() / h, got.max() / h
 
 
